@@ -1,0 +1,213 @@
+"""The 5-DOF AUV model of SPEC 3 as pure numpy functions (no Drake).
+
+State ``x = (η, ν)`` with pose ``η = (x, y, z, θ, ψ)`` (NED earth frame, roll neglected) and body
+velocity ``ν = (u, v, w, q, r)``; input ``τ = (F_x, δ_r, δ_s)``.
+
+Kinetics (SPEC 3)::
+
+    M ν̇ = (1 + δ_CD) h(ν) + f_hs(θ) + G(u) τ + τ_d(t)
+
+An ocean current enters through the relative velocity ``ν_r = ν − ν_c``, with
+``ν_c = (R(η)ᵀ V_c, 0, 0)`` the body-frame image of a constant, irrotational earth-frame current
+``V_c``: hydrodynamics and fin lift see ``ν_r``, kinematics see ``ν``. For such a current
+(Fossen 2011, §10.3) ``M ν̇_r = (1 + δ_CD) h(ν_r) + f_hs + G(u_r) τ + τ_d`` and
+``ν̇ = ν̇_r + ν̇_c`` with ``ν̇_c = −ω × ν_c``. With ``V_c = 0`` this is exactly SPEC 3.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from auv_drake.model.vehicle import VehicleParameters
+
+__all__ = [
+    "POSE_SIZE",
+    "VELOCITY_SIZE",
+    "STATE_SIZE",
+    "ACTUATION_SIZE",
+    "rotation_earth_from_body",
+    "kinematics_matrix",
+    "pose_derivative",
+    "hydrodynamic_forces",
+    "restoring_forces",
+    "control_forces",
+    "body_current_velocity",
+    "velocity_derivative",
+    "state_derivative",
+    "saturate_actuation",
+    "wrap_angle",
+]
+
+POSE_SIZE = 5
+VELOCITY_SIZE = 5
+STATE_SIZE = 10
+ACTUATION_SIZE = 3
+
+
+def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
+    """Wrap angles to (−π, π] (used where angles are compared, never on the state)."""
+    wrapped = np.mod(np.asarray(angle) + np.pi, 2.0 * np.pi) - np.pi
+    wrapped = np.where(wrapped == -np.pi, np.pi, wrapped)
+    return float(wrapped) if np.ndim(wrapped) == 0 else wrapped
+
+
+def rotation_earth_from_body(theta: float, psi: float) -> np.ndarray:
+    """Rotation ``R = R_z(ψ) R_y(θ)`` from body to NED axes (roll φ = 0)."""
+    ct, st, cp, sp = np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi)
+    return np.array([[cp * ct, -sp, cp * st], [sp * ct, cp, sp * st], [-st, 0.0, ct]])
+
+
+def kinematics_matrix(pose: np.ndarray) -> np.ndarray:
+    """The 5x5 ``J(η)`` of SPEC 3 (corrected paper eq. 17): ``η̇ = J(η) ν``."""
+    theta, psi = pose[3], pose[4]
+    jac = np.zeros((POSE_SIZE, VELOCITY_SIZE))
+    jac[:3, :3] = rotation_earth_from_body(theta, psi)
+    jac[3, 3] = 1.0
+    jac[4, 4] = 1.0 / np.cos(theta)
+    return jac
+
+
+def pose_derivative(pose: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+    """``η̇ = J(η) ν`` (SPEC 3 kinematics)."""
+    theta, psi = pose[3], pose[4]
+    u, v, w, q, r = velocity
+    ct, st, cp, sp = np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi)
+    return np.array(
+        [
+            cp * ct * u - sp * v + cp * st * w,
+            sp * ct * u + cp * v + sp * st * w,
+            -st * u + ct * w,
+            q,
+            r / ct,
+        ]
+    )
+
+
+def hydrodynamic_forces(vehicle: VehicleParameters, velocity: np.ndarray) -> np.ndarray:
+    """``h(ν)``: every velocity-dependent Coriolis, damping and lift term of SPEC 3."""
+    p = vehicle
+    m, zg = p.mass, p.z_g
+    u, v, w, q, r = velocity
+    return np.array(
+        [
+            p.X_uu * u * abs(u) + (p.X_wq - m) * w * q + p.X_qq * q * q + (p.X_vr + m) * v * r
+            + p.X_rr * r * r,
+            p.Y_vv * v * abs(v) + p.Y_rr * r * abs(r) + p.Y_uv * u * v + (p.Y_ur - m) * u * r
+            - m * zg * q * r,
+            p.Z_ww * w * abs(w) + p.Z_qq * q * abs(q) + p.Z_uw * u * w + (p.Z_uq + m) * u * q
+            + m * zg * q * q,
+            p.M_ww * w * abs(w) + p.M_qq * q * abs(q) + p.M_uw * u * w + p.M_uq * u * q
+            + m * zg * (v * r - w * q),
+            p.N_vv * v * abs(v) + p.N_rr * r * abs(r) + p.N_uv * u * v + p.N_ur * u * r,
+        ]
+    )
+
+
+def restoring_forces(vehicle: VehicleParameters, theta: float) -> np.ndarray:
+    """``f_hs(θ)`` of SPEC 3 (hydrostatics, roll neglected)."""
+    w_minus_b = vehicle.weight - vehicle.buoyancy
+    return np.array(
+        [
+            -w_minus_b * np.sin(theta),
+            0.0,
+            w_minus_b * np.cos(theta),
+            -vehicle.z_g * vehicle.weight * np.sin(theta),
+            0.0,
+        ]
+    )
+
+
+def control_forces(vehicle: VehicleParameters, surge: float, actuation: np.ndarray) -> np.ndarray:
+    """``G(u) τ`` of SPEC 3: thrust and fin lift at surge speed ``u``."""
+    f_x, delta_r, delta_s = actuation
+    uu = surge * surge
+    return np.array(
+        [
+            f_x,
+            vehicle.Y_uudr * uu * delta_r,
+            vehicle.Z_uuds * uu * delta_s,
+            vehicle.M_uuds * uu * delta_s,
+            vehicle.N_uudr * uu * delta_r,
+        ]
+    )
+
+
+def body_current_velocity(pose: np.ndarray, current_earth: np.ndarray) -> np.ndarray:
+    """``ν_c = (R(η)ᵀ V_c, 0, 0)``: the earth-frame current seen in body axes."""
+    linear = rotation_earth_from_body(pose[3], pose[4]).T @ np.asarray(current_earth, dtype=float)
+    return np.array([linear[0], linear[1], linear[2], 0.0, 0.0])
+
+
+def velocity_derivative(
+    vehicle: VehicleParameters,
+    pose: np.ndarray,
+    velocity: np.ndarray,
+    actuation: np.ndarray,
+    disturbance: np.ndarray,
+    delta_cd: float = 0.0,
+    current_earth: np.ndarray | None = None,
+    mass_matrix_inverse: np.ndarray | None = None,
+) -> np.ndarray:
+    """``ν̇`` from the SPEC 3 kinetics, with the current through the relative velocity.
+
+    Parameters
+    ----------
+    vehicle
+        Coefficients.
+    pose, velocity
+        ``η`` (5) and ``ν`` (5).
+    actuation
+        ``τ = (F_x, δ_r, δ_s)``, already saturated.
+    disturbance
+        ``τ_d`` (5 generalised forces: N, N, N, N m, N m).
+    delta_cd
+        Multiplicative uncertainty on ``h`` (paper: 0.2 in the true plant, 0 in every model).
+    current_earth
+        Earth-frame current velocity ``V_c`` (3, m/s), or ``None`` for still water.
+    mass_matrix_inverse
+        ``M⁻¹`` if the caller has it cached.
+    """
+    m_inv = np.linalg.inv(vehicle.mass_matrix()) if mass_matrix_inverse is None else mass_matrix_inverse
+    if current_earth is None or not np.any(current_earth):
+        relative = velocity
+        current_rate = np.zeros(VELOCITY_SIZE)
+    else:
+        nu_c = body_current_velocity(pose, current_earth)
+        relative = velocity - nu_c
+        omega = np.array([0.0, velocity[3], velocity[4]])
+        current_rate = np.zeros(VELOCITY_SIZE)
+        current_rate[:3] = -np.cross(omega, nu_c[:3])
+    forces = (
+        (1.0 + delta_cd) * hydrodynamic_forces(vehicle, relative)
+        + restoring_forces(vehicle, pose[3])
+        + control_forces(vehicle, relative[0], actuation)
+        + disturbance
+    )
+    return m_inv @ forces + current_rate
+
+
+def state_derivative(
+    vehicle: VehicleParameters,
+    state: np.ndarray,
+    actuation: np.ndarray,
+    disturbance: np.ndarray | None = None,
+    delta_cd: float = 0.0,
+    current_earth: np.ndarray | None = None,
+    mass_matrix_inverse: np.ndarray | None = None,
+) -> np.ndarray:
+    """``ẋ = (J(η) ν, ν̇)`` for the 10-state model (SPEC 3)."""
+    pose, velocity = state[:POSE_SIZE], state[POSE_SIZE:]
+    tau_d = np.zeros(VELOCITY_SIZE) if disturbance is None else disturbance
+    return np.concatenate(
+        [
+            pose_derivative(pose, velocity),
+            velocity_derivative(
+                vehicle, pose, velocity, actuation, tau_d, delta_cd, current_earth, mass_matrix_inverse
+            ),
+        ]
+    )
+
+
+def saturate_actuation(actuation: np.ndarray, limits: np.ndarray) -> np.ndarray:
+    """Clip ``τ`` component-wise to ``|τ_i| ≤ limits_i``."""
+    return np.clip(actuation, -limits, limits)

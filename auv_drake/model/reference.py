@@ -1,0 +1,170 @@
+"""Reference paths: time-parametrised curves with the pose and speeds that follow them.
+
+A shape is one small class: it gives the position ``p(t)`` and its first two derivatives; the base
+class :class:`PathShape` derives the reference attitude from the tangent (``ψ_r = atan2(ẏ, ẋ)``,
+``θ_r = −atan2(ż, √(ẋ² + ẏ²))``, nose down for a descending path in NED), the path speed
+``|ṗ|`` and the angular rates. The reference velocity is ``v_r = (u_sr, 0, 0, q_r, r_r)`` with
+``q_r = θ̇_r`` and ``r_r = ψ̇_r cos θ_r`` (SPEC 3 kinematics inverted with ``v = w = 0``).
+
+``u_sr`` is the path's own speed by default (SPEC 4); ``constant_surge_speed`` restores the paper's
+``u_sr = 1``.
+
+To add a shape: subclass :class:`PathShape` with a frozen ``Parameters`` dataclass and the three
+derivative methods, and add it to :data:`PATH_SHAPES`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+import numpy as np
+
+__all__ = [
+    "PathShape",
+    "PaperSinePath",
+    "StraightLinePath",
+    "HelixPath",
+    "PATH_SHAPES",
+    "ReferencePoint",
+]
+
+
+@dataclass(frozen=True)
+class ReferencePoint:
+    """Reference pose ``η_r`` (5) and velocity ``v_r`` (5) at one time."""
+
+    pose: np.ndarray
+    velocity: np.ndarray
+
+
+class PathShape:
+    """Base class: attitude and speeds from the tangent of ``p(t)``."""
+
+    Parameters: ClassVar[type]
+
+    def __init__(self, parameters: object, constant_surge_speed: float | None = None) -> None:
+        self.parameters = parameters
+        self.constant_surge_speed = constant_surge_speed
+
+    def position(self, t: float) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def velocity(self, t: float) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def acceleration(self, t: float) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def evaluate(self, t: float) -> ReferencePoint:
+        """``η_r(t)`` and ``v_r(t)``."""
+        p = self.position(t)
+        dp = self.velocity(t)
+        ddp = self.acceleration(t)
+        horizontal_sq = dp[0] ** 2 + dp[1] ** 2
+        horizontal = np.sqrt(horizontal_sq)
+        psi = np.arctan2(dp[1], dp[0])
+        theta = -np.arctan2(dp[2], horizontal)
+        speed = float(np.linalg.norm(dp))
+        psi_rate = (dp[0] * ddp[1] - dp[1] * ddp[0]) / horizontal_sq
+        horizontal_rate = (dp[0] * ddp[0] + dp[1] * ddp[1]) / horizontal
+        theta_rate = -(horizontal * ddp[2] - dp[2] * horizontal_rate) / (speed**2)
+        surge = speed if self.constant_surge_speed is None else self.constant_surge_speed
+        pose = np.array([p[0], p[1], p[2], theta, psi])
+        velocity = np.array([surge, 0.0, 0.0, theta_rate, psi_rate * np.cos(theta)])
+        return ReferencePoint(pose=pose, velocity=velocity)
+
+
+class PaperSinePath(PathShape):
+    """Paper eq. (41): ``x = t, y = A sin(ω t), z = c t`` (defaults A = 5 m, ω = 0.1, c = 0.01)."""
+
+    @dataclass(frozen=True)
+    class Parameters:
+        forward_speed_m_s: float = field(default=1.0, metadata={"positive": True})
+        amplitude_m: float = 5.0
+        angular_frequency_rad_s: float = field(default=0.1, metadata={"positive": True})
+        descent_rate_m_s: float = 0.01
+
+    def position(self, t: float) -> np.ndarray:
+        p = self.parameters
+        return np.array(
+            [p.forward_speed_m_s * t, p.amplitude_m * np.sin(p.angular_frequency_rad_s * t),
+             p.descent_rate_m_s * t]
+        )
+
+    def velocity(self, t: float) -> np.ndarray:
+        p = self.parameters
+        w = p.angular_frequency_rad_s
+        return np.array([p.forward_speed_m_s, p.amplitude_m * w * np.cos(w * t), p.descent_rate_m_s])
+
+    def acceleration(self, t: float) -> np.ndarray:
+        p = self.parameters
+        w = p.angular_frequency_rad_s
+        return np.array([0.0, -p.amplitude_m * w * w * np.sin(w * t), 0.0])
+
+
+class StraightLinePath(PathShape):
+    """A straight line from ``start_m`` along ``direction`` at ``speed_m_s``."""
+
+    @dataclass(frozen=True)
+    class Parameters:
+        start_m: tuple[float, ...] = field(default=(0.0, 0.0, 0.0), metadata={"length": 3})
+        direction: tuple[float, ...] = field(default=(1.0, 0.0, 0.0), metadata={"length": 3})
+        speed_m_s: float = field(default=1.0, metadata={"positive": True})
+
+    def __init__(self, parameters: object, constant_surge_speed: float | None = None) -> None:
+        super().__init__(parameters, constant_surge_speed)
+        direction = np.asarray(self.parameters.direction, dtype=float)
+        norm = np.linalg.norm(direction)
+        if norm == 0.0 or np.hypot(direction[0], direction[1]) == 0.0:
+            raise ValueError("reference.parameters.direction: must have a horizontal component")
+        self._unit = direction / norm
+
+    def position(self, t: float) -> np.ndarray:
+        return np.asarray(self.parameters.start_m) + self.parameters.speed_m_s * t * self._unit
+
+    def velocity(self, t: float) -> np.ndarray:
+        return self.parameters.speed_m_s * self._unit
+
+    def acceleration(self, t: float) -> np.ndarray:
+        return np.zeros(3)
+
+
+class HelixPath(PathShape):
+    """A helix about a vertical axis: radius ``R``, angular rate ``ω``, descent rate ``c``."""
+
+    @dataclass(frozen=True)
+    class Parameters:
+        center_m: tuple[float, ...] = field(default=(0.0, 20.0, 0.0), metadata={"length": 3})
+        radius_m: float = field(default=20.0, metadata={"positive": True})
+        angular_rate_rad_s: float = 0.05
+        descent_rate_m_s: float = 0.02
+        initial_angle_rad: float = -np.pi / 2
+
+    def _angle(self, t: float) -> float:
+        return self.parameters.initial_angle_rad + self.parameters.angular_rate_rad_s * t
+
+    def position(self, t: float) -> np.ndarray:
+        p = self.parameters
+        a = self._angle(t)
+        return np.array(
+            [p.center_m[0] + p.radius_m * np.cos(a), p.center_m[1] + p.radius_m * np.sin(a),
+             p.center_m[2] + p.descent_rate_m_s * t]
+        )
+
+    def velocity(self, t: float) -> np.ndarray:
+        p = self.parameters
+        a, w = self._angle(t), p.angular_rate_rad_s
+        return np.array([-p.radius_m * w * np.sin(a), p.radius_m * w * np.cos(a), p.descent_rate_m_s])
+
+    def acceleration(self, t: float) -> np.ndarray:
+        p = self.parameters
+        a, w = self._angle(t), p.angular_rate_rad_s
+        return np.array([-p.radius_m * w * w * np.cos(a), -p.radius_m * w * w * np.sin(a), 0.0])
+
+
+PATH_SHAPES: dict[str, type[PathShape]] = {
+    "paper_sine": PaperSinePath,
+    "straight_line": StraightLinePath,
+    "helix": HelixPath,
+}

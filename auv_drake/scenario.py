@@ -1,0 +1,245 @@
+"""Scenarios: the typed description of one simulated experiment (SPEC 4, 9).
+
+A scenario is a YAML file in ``diagrams/`` (``diagrams/paper.yaml`` is the paper's experiment)
+loaded into the nested frozen dataclass :class:`Scenario`. Every field has a default here (or in
+the component's own config dataclass), so a scenario file lists only what differs. Bad input raises
+:class:`auv_drake.config.ConfigError` with the dotted name of the field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from auv_drake.config import ConfigError, dataclass_to_dict, load_dataclass, load_yaml_file
+from auv_drake.control.config import ControllersConfig, GuidanceConfig
+from auv_drake.model.reference import PATH_SHAPES, PathShape
+from auv_drake.synthesis.config import SynthesisConfig
+
+__all__ = [
+    "Scenario",
+    "VehicleConfig",
+    "ActuatorLimits",
+    "InitialState",
+    "ReferenceConfig",
+    "DisturbanceConfig",
+    "OpenLoopConfig",
+    "SimulationConfig",
+    "load_scenario",
+    "scenario_directory",
+    "available_scenarios",
+    "make_path_shape",
+]
+
+_POSITIVE = {"positive": True}
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """Which vehicle data file, and the true plant's parametric uncertainty (SPEC 3)."""
+
+    data: str = "remus100"
+    delta_cd: float = 0.2
+
+
+@dataclass(frozen=True)
+class ActuatorLimits:
+    """Actuator magnitude limits (the plant saturates) and per-step rate limits (paper Tables 2–4)."""
+
+    surge_force_n: float = field(default=15.0, metadata=_POSITIVE)
+    surge_force_rate_n: float = field(default=2.0, metadata=_POSITIVE)
+    rudder_deg: float = field(default=20.0, metadata=_POSITIVE)
+    rudder_rate_deg: float = field(default=5.0, metadata=_POSITIVE)
+    stern_deg: float = field(default=14.0, metadata=_POSITIVE)
+    stern_rate_deg: float = field(default=5.0, metadata=_POSITIVE)
+
+    def magnitude(self) -> np.ndarray:
+        """``|τ| ≤`` this vector, in SI (N, rad, rad)."""
+        return np.array([self.surge_force_n, np.deg2rad(self.rudder_deg), np.deg2rad(self.stern_deg)])
+
+    def rate_per_step(self) -> np.ndarray:
+        """``|Δτ| ≤`` this vector per control period, in SI (N, rad, rad)."""
+        return np.array(
+            [self.surge_force_rate_n, np.deg2rad(self.rudder_rate_deg), np.deg2rad(self.stern_rate_deg)]
+        )
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """``η0 = (x, y, z, θ, ψ)`` (angles in degrees here) and ``ν0`` (SPEC 4)."""
+
+    position_m: tuple[float, ...] = field(default=(0.0, 0.0, 0.0), metadata={"length": 3})
+    pitch_deg: float = 0.0
+    yaw_deg: float = 27.0
+    velocity: tuple[float, ...] = field(default=(0.1, 0.0, 0.0, 0.0, 0.0), metadata={"length": 5})
+
+    def state(self) -> np.ndarray:
+        """The 10-vector ``(η0, ν0)`` in SI units."""
+        pose = [*self.position_m, np.deg2rad(self.pitch_deg), np.deg2rad(self.yaw_deg)]
+        return np.array(pose + list(self.velocity), dtype=float)
+
+
+@dataclass(frozen=True)
+class ReferenceConfig:
+    """The reference path: a shape from :data:`~auv_drake.model.reference.PATH_SHAPES`.
+
+    ``surge_speed`` is ``"path"`` (the path's own speed, SPEC 4 default) or ``"constant"`` (the
+    paper's literal ``u_sr = constant_surge_speed``). ``parameters`` are checked against the
+    shape's own ``Parameters`` dataclass.
+    """
+
+    shape: str = field(default="paper_sine", metadata={"choices": tuple(PATH_SHAPES)})
+    parameters: dict[str, Any] = field(default_factory=dict)
+    surge_speed: str = field(default="path", metadata={"choices": ("path", "constant")})
+    constant_surge_speed: float = field(default=1.0, metadata=_POSITIVE)
+
+
+@dataclass(frozen=True)
+class DisturbanceConfig:
+    """``τ_d(t) = scale · a ⊙ sin(ω t + φ) + bias`` and an earth-frame current (SPEC 3)."""
+
+    amplitude: tuple[float, ...] = field(
+        default=(1.25, 0.785, 0.485, 0.0325, 0.325), metadata={"length": 5}
+    )
+    angular_frequency_rad_s: tuple[float, ...] = field(
+        default=(1.0, 1.0, 1.0, 1.0, 1.0), metadata={"length": 5, "nonnegative": True}
+    )
+    phase_rad: tuple[float, ...] = field(default=(0.0, 0.0, 0.0, 0.0, 0.0), metadata={"length": 5})
+    bias: tuple[float, ...] = field(default=(0.0, 0.0, 0.0, 0.0, 0.0), metadata={"length": 5})
+    scale: float = field(default=1.0, metadata={"nonnegative": True})
+    current_velocity_m_s: tuple[float, ...] = field(default=(0.0, 0.0, 0.0), metadata={"length": 3})
+
+
+@dataclass(frozen=True)
+class OpenLoopConfig:
+    """Constant actuation of the ``open-loop`` controller."""
+
+    surge_force_n: float = 10.0
+    rudder_deg: float = 0.0
+    stern_deg: float = 0.0
+
+    def actuation(self) -> np.ndarray:
+        return np.array([self.surge_force_n, np.deg2rad(self.rudder_deg), np.deg2rad(self.stern_deg)])
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """Timing and integration (SPEC 4: ``T = 0.05 s``, 100 s)."""
+
+    duration_s: float = field(default=100.0, metadata=_POSITIVE)
+    control_period_s: float = field(default=0.05, metadata=_POSITIVE)
+    log_period_s: float = field(default=0.05, metadata=_POSITIVE)
+    integrator_accuracy: float = field(default=1e-6, metadata=_POSITIVE)
+    tracking_phase_start_s: float = field(default=10.0, metadata={"nonnegative": True})
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything one experiment depends on."""
+
+    name: str = "unnamed"
+    description: str = ""
+    vehicle: VehicleConfig = VehicleConfig()
+    actuators: ActuatorLimits = ActuatorLimits()
+    initial: InitialState = InitialState()
+    reference: ReferenceConfig = ReferenceConfig()
+    disturbance: DisturbanceConfig = DisturbanceConfig()
+    simulation: SimulationConfig = SimulationConfig()
+    guidance: GuidanceConfig = GuidanceConfig()
+    controllers: ControllersConfig = ControllersConfig()
+    synthesis: SynthesisConfig = SynthesisConfig()
+    open_loop: OpenLoopConfig = OpenLoopConfig()
+
+    def replace(self, **changes: Any) -> Scenario:
+        """Copy with top-level sections replaced."""
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclass_to_dict(self)
+
+    def digest(self, *sections: str) -> str:
+        """A short hash of the given sections (all if none): a cache key for derived data."""
+        data = self.to_dict()
+        chosen = {k: data[k] for k in sections} if sections else data
+        return hashlib.sha256(json.dumps(chosen, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def scenario_directory() -> Path:
+    """The ``diagrams/`` folder with the named scenarios (repository checkout or installed copy)."""
+    here = Path(__file__).resolve().parent
+    for candidate in (here.parent / "diagrams", here / "scenarios"):
+        if candidate.is_dir():
+            return candidate
+    return here.parent / "diagrams"
+
+
+def available_scenarios() -> list[str]:
+    return sorted(p.stem for p in scenario_directory().glob("*.yaml"))
+
+
+def make_path_shape(reference: ReferenceConfig) -> PathShape:
+    """Instantiate the reference shape, checking its parameters (names ``reference.parameters.*``)."""
+    shape_class = PATH_SHAPES[reference.shape]
+    parameters = load_dataclass(shape_class.Parameters, reference.parameters, "reference.parameters")
+    constant = reference.constant_surge_speed if reference.surge_speed == "constant" else None
+    try:
+        return shape_class(parameters, constant)
+    except ValueError as error:
+        raise ConfigError(str(error)) from None
+
+
+def load_scenario(name_or_path: str | Path = "paper", overrides: dict[str, Any] | None = None) -> Scenario:
+    """Load a scenario by name (``diagrams/NAME.yaml``) or path, and check it.
+
+    Parameters
+    ----------
+    name_or_path
+        A name from :func:`available_scenarios` or a path to a YAML file.
+    overrides
+        Top-level plain-data sections merged over the file (used by the CLI and campaigns).
+
+    Raises
+    ------
+    ConfigError
+        Naming the file or the field at fault.
+    """
+    path = Path(name_or_path)
+    if not (path.suffix in (".yaml", ".yml") or path.exists()):
+        path = scenario_directory() / f"{name_or_path}.yaml"
+        if not path.exists():
+            raise ConfigError(
+                f"unknown scenario {str(name_or_path)!r} (available: {', '.join(available_scenarios())},"
+                " or a path to a .yaml file)"
+            )
+    data = load_yaml_file(path)
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: a scenario must be a mapping of sections")
+    data.setdefault("name", path.stem)
+    for key, value in (overrides or {}).items():
+        if isinstance(value, dict) and isinstance(data.get(key), dict):
+            data[key] = {**data[key], **value}
+        else:
+            data[key] = value
+    scenario = load_dataclass(Scenario, data)
+    make_path_shape(scenario.reference)  # checks the shape's parameters now, not mid-run
+    _check_vehicle(scenario)
+    return scenario
+
+
+def _check_vehicle(scenario: Scenario) -> None:
+    from auv_drake.model.vehicle import load_vehicle
+
+    try:
+        load_vehicle(scenario.vehicle.data)
+    except ValueError as error:
+        raise ConfigError(str(error).replace("vehicle:", "vehicle.data:", 1)) from None
+    if not -0.9 < scenario.vehicle.delta_cd < 10.0:
+        raise ConfigError(f"vehicle.delta_cd: must lie in (-0.9, 10), got {scenario.vehicle.delta_cd}")
