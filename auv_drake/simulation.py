@@ -1,0 +1,251 @@
+"""Build the closed-loop diagram for a scenario and a controller, run it, collect the logs.
+
+:func:`build_diagram` is the one builder used by the CLI, the tests and the notebooks. It wires
+``ReferencePath``, ``CurrentDisturbance``, the controller and ``AuvPlant`` in a ``DiagramBuilder``
+and adds ``VectorLogSink`` loggers sampled every control period. :func:`simulate` runs the diagram
+and returns a :class:`SimulationLog` of plain arrays, the input of metrics, figures and recordings.
+
+Logging convention: the plant state and the reference are sampled at ``t_k = k T``. Signals the
+controller holds (its command, nominal states, mode) are logged by the same sinks, which publish
+at the end of a simulator step, before the discrete update at ``t_k`` fires; so the raw sample at
+``t_k`` is the value applied on ``[t_{k−1}, t_k)``. :func:`simulate` shifts those rows by one so that
+row ``k`` of every array is "the state at ``t_k`` and the command applied on ``[t_k, t_{k+1})``".
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem, OutputPort
+from pydrake.systems.primitives import ConstantVectorSource, VectorLogSink
+
+from auv_drake.model.vehicle import load_vehicle
+from auv_drake.scenario import Scenario, make_path_shape
+from auv_drake.systems.plant import AuvPlant
+from auv_drake.systems.sources import CurrentDisturbance, ReferencePath
+
+__all__ = [
+    "CONTROLLERS",
+    "BuiltDiagram",
+    "SimulationLog",
+    "build_diagram",
+    "simulate",
+]
+
+CONTROLLERS = ("open-loop", "mpc", "rtmpc", "atmpc")
+
+# Signals a controller may expose (output port name -> log key); sizes come from the ports.
+_CONTROLLER_SIGNALS = {
+    "speed_command": "speed_command",
+    "nominal_velocity": "nominal_velocity",
+    "nominal_actuation": "nominal_actuation",
+    "mode": "mode",
+    "tube_level": "tube_level",
+}
+
+
+@dataclass
+class BuiltDiagram:
+    """A built diagram with handles on its parts and the loggers to read after a run."""
+
+    diagram: Diagram
+    plant: AuvPlant
+    reference: ReferencePath
+    disturbance: CurrentDisturbance
+    controller: LeafSystem
+    loggers: dict[str, VectorLogSink]
+    scenario: Scenario
+    controller_name: str
+
+
+@dataclass
+class SimulationLog:
+    """Plain arrays of one run, row ``k`` at ``time[k] = k T`` (see module docstring)."""
+
+    controller: str
+    scenario: str
+    time: np.ndarray
+    state: np.ndarray
+    actuation: np.ndarray
+    reference_pose: np.ndarray
+    reference_velocity: np.ndarray
+    disturbance: np.ndarray
+    signals: dict[str, np.ndarray] = field(default_factory=dict)
+    wall_time_s: float = 0.0
+    controller_stats: dict[str, object] = field(default_factory=dict)
+
+    @property
+    def pose(self) -> np.ndarray:
+        return self.state[:, :5]
+
+    @property
+    def velocity(self) -> np.ndarray:
+        return self.state[:, 5:]
+
+    def save_npz(self, path: str) -> None:
+        np.savez_compressed(
+            path,
+            time=self.time,
+            state=self.state,
+            actuation=self.actuation,
+            reference_pose=self.reference_pose,
+            reference_velocity=self.reference_velocity,
+            disturbance=self.disturbance,
+            **{f"signal_{k}": v for k, v in self.signals.items()},
+        )
+
+    def save_csv(self, path: str) -> None:
+        columns = (
+            ["t", "x", "y", "z", "theta", "psi", "u", "v", "w", "q", "r", "F_x", "delta_r", "delta_s"]
+            + [f"{n}_r" for n in ("x", "y", "z", "theta", "psi")]
+        )
+        table = np.column_stack([self.time, self.state, self.actuation, self.reference_pose])
+        np.savetxt(path, table, delimiter=",", header=",".join(columns), comments="", fmt="%.9g")
+
+
+def _make_controller(
+    scenario: Scenario, controller: str, builder: DiagramBuilder, **options: object
+) -> LeafSystem:
+    if controller == "open-loop":
+        source = ConstantVectorSource(scenario.open_loop.actuation())
+        source.set_name("open_loop_actuation")
+        return builder.AddSystem(source)
+    if controller in ("mpc", "rtmpc", "atmpc"):
+        from auv_drake.systems.controllers import make_path_tracking_controller
+
+        return builder.AddSystem(make_path_tracking_controller(scenario, controller, **options))
+    raise ValueError(f"controller: unknown {controller!r} (choose from {', '.join(CONTROLLERS)})")
+
+
+def build_diagram(scenario: Scenario, controller: str = "open-loop", **options: object) -> BuiltDiagram:
+    """Wire reference, disturbance, controller and plant for ``scenario``.
+
+    Parameters
+    ----------
+    scenario
+        The experiment.
+    controller
+        One of :data:`CONTROLLERS`.
+    **options
+        Passed to the controller factory (e.g. a precomputed ``synthesis``).
+    """
+    builder = DiagramBuilder()
+    vehicle = load_vehicle(scenario.vehicle.data)
+    plant = builder.AddSystem(
+        AuvPlant(vehicle, scenario.vehicle.delta_cd, scenario.actuators.magnitude(), scenario.initial.state())
+    )
+    plant.set_name("auv_plant")
+    reference = builder.AddSystem(ReferencePath(make_path_shape(scenario.reference)))
+    reference.set_name("reference_path")
+    disturbance = builder.AddSystem(CurrentDisturbance(scenario.disturbance))
+    disturbance.set_name("current_disturbance")
+    builder.Connect(disturbance.GetOutputPort("generalized_force"), plant.GetInputPort("disturbance"))
+    builder.Connect(disturbance.GetOutputPort("current_velocity"), plant.GetInputPort("current_velocity"))
+
+    control = _make_controller(scenario, controller, builder, **options)
+    for port_name, source in (
+        ("state", plant.GetOutputPort("state")),
+        ("reference_pose", reference.GetOutputPort("pose")),
+        ("reference_velocity", reference.GetOutputPort("velocity")),
+    ):
+        if control.HasInputPort(port_name):
+            builder.Connect(source, control.GetInputPort(port_name))
+    actuation_port = control.get_output_port(0) if controller == "open-loop" else control.GetOutputPort("actuation")
+    builder.Connect(actuation_port, plant.GetInputPort("actuation"))
+
+    period = scenario.simulation.log_period_s
+    loggers: dict[str, VectorLogSink] = {}
+
+    def log(name: str, port: OutputPort) -> None:
+        sink = builder.AddSystem(VectorLogSink(port.size(), period))
+        sink.set_name(f"log_{name}")
+        builder.Connect(port, sink.get_input_port())
+        loggers[name] = sink
+
+    log("state", plant.GetOutputPort("state"))
+    log("actuation", actuation_port)
+    log("reference_pose", reference.GetOutputPort("pose"))
+    log("reference_velocity", reference.GetOutputPort("velocity"))
+    log("disturbance", disturbance.GetOutputPort("generalized_force"))
+    for port_name, key in _CONTROLLER_SIGNALS.items():
+        if control.HasOutputPort(port_name):
+            log(f"signal:{key}", control.GetOutputPort(port_name))
+    diagram = builder.Build()
+    diagram.set_name(f"auv_{controller}")
+    return BuiltDiagram(diagram, plant, reference, disturbance, control, loggers, scenario, controller)
+
+
+def simulate(
+    scenario: Scenario,
+    controller: str = "open-loop",
+    duration_s: float | None = None,
+    progress: Callable[[float], None] | None = None,
+    built: BuiltDiagram | None = None,
+    **options: object,
+) -> SimulationLog:
+    """Run one closed-loop simulation and return its log.
+
+    Parameters
+    ----------
+    scenario, controller
+        What to run.
+    duration_s
+        Overrides ``scenario.simulation.duration_s``.
+    progress
+        Called with the simulated time about once per simulated second.
+    built
+        A diagram from :func:`build_diagram` to reuse.
+    """
+    built = built or build_diagram(scenario, controller, **options)
+    duration = scenario.simulation.duration_s if duration_s is None else float(duration_s)
+    simulator = Simulator(built.diagram)
+    simulator.get_mutable_integrator().set_target_accuracy(scenario.simulation.integrator_accuracy)
+    context = simulator.get_mutable_context()
+    start = time.perf_counter()
+    simulator.Initialize()
+    if progress is None:
+        simulator.AdvanceTo(duration)
+    else:
+        t = 0.0
+        while t < duration - 1e-12:
+            t = min(duration, t + 1.0)
+            simulator.AdvanceTo(t)
+            progress(t)
+    wall = time.perf_counter() - start
+
+    def read(name: str) -> np.ndarray:
+        sink_log = built.loggers[name].FindLog(context)
+        return sink_log.data().T.copy()
+
+    times = built.loggers["state"].FindLog(context).sample_times().copy()
+    signals = {}
+    actuation = read("actuation")
+    held = {"actuation": actuation}
+    for name in built.loggers:
+        if name.startswith("signal:"):
+            held[name] = read(name)
+    if controller != "open-loop":
+        for name, data in held.items():  # row k: value applied on [t_k, t_{k+1})
+            held[name] = np.vstack([data[1:], data[-1:]])
+    for name, data in held.items():
+        if name.startswith("signal:"):
+            signals[name.removeprefix("signal:")] = data
+    limits = built.plant.actuator_limits
+    stats = getattr(built.controller, "statistics", None)
+    return SimulationLog(
+        controller=controller,
+        scenario=scenario.name,
+        time=times,
+        state=read("state"),
+        actuation=np.clip(held["actuation"], -limits, limits),
+        reference_pose=read("reference_pose"),
+        reference_velocity=read("reference_velocity"),
+        disturbance=read("disturbance"),
+        signals=signals,
+        wall_time_s=wall,
+        controller_stats=stats(context) if callable(stats) else {},
+    )
