@@ -61,8 +61,14 @@ def _json_default(value: Any) -> Any:
 def _progress_bar(total: float, description: str):
     from tqdm import tqdm
 
-    bar = tqdm(total=total, desc=description, unit="sim s", leave=False, file=sys.stderr,
-               bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} sim s [{elapsed}<{remaining}]")
+    bar = tqdm(
+        total=total,
+        desc=description,
+        unit="sim s",
+        leave=False,
+        file=sys.stderr,
+        bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} sim s [{elapsed}<{remaining}]",
+    )
     state = {"last": 0.0}
 
     def update(t: float) -> None:

@@ -134,9 +134,7 @@ def load_dataclass(schema: type[T], data: Any, path: str = "") -> T:
     fields = {f.name: f for f in dataclasses.fields(schema)}
     unknown = [k for k in data if k not in fields]
     if unknown:
-        raise ConfigError(
-            f"{_join(path, str(unknown[0]))}: unknown key (known: {', '.join(fields)})"
-        )
+        raise ConfigError(f"{_join(path, str(unknown[0]))}: unknown key (known: {', '.join(fields)})")
     hints = typing.get_type_hints(schema)
     values: dict[str, Any] = {}
     for name, spec in fields.items():

@@ -104,9 +104,7 @@ class ReferenceConfig:
 class DisturbanceConfig:
     """``τ_d(t) = scale · a ⊙ sin(ω t + φ) + bias`` and an earth-frame current (SPEC 3)."""
 
-    amplitude: tuple[float, ...] = field(
-        default=(1.25, 0.785, 0.485, 0.0325, 0.325), metadata={"length": 5}
-    )
+    amplitude: tuple[float, ...] = field(default=(1.25, 0.785, 0.485, 0.0325, 0.325), metadata={"length": 5})
     angular_frequency_rad_s: tuple[float, ...] = field(
         default=(1.0, 1.0, 1.0, 1.0, 1.0), metadata={"length": 5, "nonnegative": True}
     )

@@ -99,10 +99,22 @@ class SimulationLog:
         )
 
     def save_csv(self, path: str) -> None:
-        columns = (
-            ["t", "x", "y", "z", "theta", "psi", "u", "v", "w", "q", "r", "F_x", "delta_r", "delta_s"]
-            + [f"{n}_r" for n in ("x", "y", "z", "theta", "psi")]
-        )
+        columns = [
+            "t",
+            "x",
+            "y",
+            "z",
+            "theta",
+            "psi",
+            "u",
+            "v",
+            "w",
+            "q",
+            "r",
+            "F_x",
+            "delta_r",
+            "delta_s",
+        ] + [f"{n}_r" for n in ("x", "y", "z", "theta", "psi")]
         table = np.column_stack([self.time, self.state, self.actuation, self.reference_pose])
         np.savetxt(path, table, delimiter=",", header=",".join(columns), comments="", fmt="%.9g")
 
@@ -154,7 +166,9 @@ def build_diagram(scenario: Scenario, controller: str = "open-loop", **options: 
     ):
         if control.HasInputPort(port_name):
             builder.Connect(source, control.GetInputPort(port_name))
-    actuation_port = control.get_output_port(0) if controller == "open-loop" else control.GetOutputPort("actuation")
+    actuation_port = (
+        control.get_output_port(0) if controller == "open-loop" else control.GetOutputPort("actuation")
+    )
     builder.Connect(actuation_port, plant.GetInputPort("actuation"))
 
     period = scenario.simulation.log_period_s

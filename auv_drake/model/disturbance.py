@@ -22,4 +22,6 @@ def sinusoidal_disturbance(
     scale: float = 1.0,
 ) -> np.ndarray:
     """Generalised disturbance forces ``τ_d(t)`` (N, N, N, N m, N m)."""
-    return scale * np.asarray(amplitude) * np.sin(np.asarray(angular_frequency) * t + np.asarray(phase)) + np.asarray(bias)
+    return scale * np.asarray(amplitude) * np.sin(
+        np.asarray(angular_frequency) * t + np.asarray(phase)
+    ) + np.asarray(bias)

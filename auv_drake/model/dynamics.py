@@ -90,13 +90,25 @@ def hydrodynamic_forces(vehicle: VehicleParameters, velocity: np.ndarray) -> np.
     u, v, w, q, r = velocity
     return np.array(
         [
-            p.X_uu * u * abs(u) + (p.X_wq - m) * w * q + p.X_qq * q * q + (p.X_vr + m) * v * r
+            p.X_uu * u * abs(u)
+            + (p.X_wq - m) * w * q
+            + p.X_qq * q * q
+            + (p.X_vr + m) * v * r
             + p.X_rr * r * r,
-            p.Y_vv * v * abs(v) + p.Y_rr * r * abs(r) + p.Y_uv * u * v + (p.Y_ur - m) * u * r
+            p.Y_vv * v * abs(v)
+            + p.Y_rr * r * abs(r)
+            + p.Y_uv * u * v
+            + (p.Y_ur - m) * u * r
             - m * zg * q * r,
-            p.Z_ww * w * abs(w) + p.Z_qq * q * abs(q) + p.Z_uw * u * w + (p.Z_uq + m) * u * q
+            p.Z_ww * w * abs(w)
+            + p.Z_qq * q * abs(q)
+            + p.Z_uw * u * w
+            + (p.Z_uq + m) * u * q
             + m * zg * q * q,
-            p.M_ww * w * abs(w) + p.M_qq * q * abs(q) + p.M_uw * u * w + p.M_uq * u * q
+            p.M_ww * w * abs(w)
+            + p.M_qq * q * abs(q)
+            + p.M_uw * u * w
+            + p.M_uq * u * q
             + m * zg * (v * r - w * q),
             p.N_vv * v * abs(v) + p.N_rr * r * abs(r) + p.N_uv * u * v + p.N_ur * u * r,
         ]

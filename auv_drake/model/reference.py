@@ -88,8 +88,11 @@ class PaperSinePath(PathShape):
     def position(self, t: float) -> np.ndarray:
         p = self.parameters
         return np.array(
-            [p.forward_speed_m_s * t, p.amplitude_m * np.sin(p.angular_frequency_rad_s * t),
-             p.descent_rate_m_s * t]
+            [
+                p.forward_speed_m_s * t,
+                p.amplitude_m * np.sin(p.angular_frequency_rad_s * t),
+                p.descent_rate_m_s * t,
+            ]
         )
 
     def velocity(self, t: float) -> np.ndarray:
@@ -148,8 +151,11 @@ class HelixPath(PathShape):
         p = self.parameters
         a = self._angle(t)
         return np.array(
-            [p.center_m[0] + p.radius_m * np.cos(a), p.center_m[1] + p.radius_m * np.sin(a),
-             p.center_m[2] + p.descent_rate_m_s * t]
+            [
+                p.center_m[0] + p.radius_m * np.cos(a),
+                p.center_m[1] + p.radius_m * np.sin(a),
+                p.center_m[2] + p.descent_rate_m_s * t,
+            ]
         )
 
     def velocity(self, t: float) -> np.ndarray:

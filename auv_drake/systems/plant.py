@@ -75,9 +75,7 @@ class AuvPlant(LeafSystem):
         self._disturbance_port = self.DeclareVectorInputPort("disturbance", VELOCITY_SIZE)
         self._current_port = self.DeclareVectorInputPort("current_velocity", 3)
         state_ticket = {self.all_state_ticket()}
-        self.DeclareVectorOutputPort(
-            "pose", POSE_SIZE, self._calc_pose, prerequisites_of_calc=state_ticket
-        )
+        self.DeclareVectorOutputPort("pose", POSE_SIZE, self._calc_pose, prerequisites_of_calc=state_ticket)
         self.DeclareVectorOutputPort(
             "velocity", VELOCITY_SIZE, self._calc_velocity, prerequisites_of_calc=state_ticket
         )

@@ -45,7 +45,9 @@ class CurrentDisturbance(LeafSystem):
 
     def force(self, t: float) -> np.ndarray:
         """``τ_d(t)`` without a context (for analysis and tests)."""
-        return sinusoidal_disturbance(t, self._amplitude, self._frequency, self._phase, self._bias, self._scale)
+        return sinusoidal_disturbance(
+            t, self._amplitude, self._frequency, self._phase, self._bias, self._scale
+        )
 
     def _calc_force(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self.force(context.get_time()))
