@@ -107,6 +107,76 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_synthesize(args: argparse.Namespace) -> int:
+    from auv_drake.scenario import load_scenario
+    from auv_drake.synthesis.report import format_synthesis_table, synthesis_to_json
+    from auv_drake.synthesis.synthesize import synthesize
+
+    scenario = load_scenario(args.scenario)
+    if args.strict or args.bound_scale is not None:
+        changes = {"mode": "strict"} if args.strict else {}
+        if args.bound_scale is not None:
+            changes["bound_scale"] = args.bound_scale
+        import dataclasses
+
+        scenario = scenario.replace(synthesis=dataclasses.replace(scenario.synthesis, **changes))
+    result = synthesize(scenario, use_cache=not args.no_cache)
+    print(format_synthesis_table(result))
+    if args.out:
+        _write_json(Path(args.out), synthesis_to_json(result))
+        print(f"wrote {args.out}")
+    return EXIT_OK
+
+
+def _controller_list(text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    allowed = ("mpc", "rtmpc", "atmpc", "open-loop")
+    bad = [n for n in names if n not in allowed]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(
+            f"--controllers must be a comma-separated subset of {','.join(allowed)}, got {text!r}"
+        )
+    return names
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from auv_drake.compare import run_comparison
+    from auv_drake.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    duration = args.duration or scenario.simulation.duration_s
+    out = Path(args.out or f"results/{scenario.name}")
+    from tqdm import tqdm
+
+    total = duration * len(args.controllers)
+    done: dict[str, float] = {}
+    with tqdm(total=total, desc="compare", unit="sim s", file=sys.stderr, leave=False,
+              bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} sim s [{elapsed}<{remaining}]") as bar:
+
+        def progress(name: str, t: float) -> None:
+            bar.set_description(f"compare ({name})")
+            bar.update(t - done.get(name, 0.0))
+            done[name] = t
+
+        summary = run_comparison(scenario, out, args.controllers, duration, progress=progress)
+    print((out / "summary.md").read_text())
+    print(f"wrote {out}/summary.json, summary.md, */metrics.json, figures and recording.html "
+          f"in {summary['wall_time_s']:.1f} s")
+    return EXIT_OK
+
+
+def _cmd_diagram(args: argparse.Namespace) -> int:
+    from auv_drake.scenario import load_scenario
+    from auv_drake.simulation import build_diagram
+    from auv_drake.viz.diagram_graph import render_diagram_svg
+
+    scenario = load_scenario(args.scenario)
+    built = build_diagram(scenario, args.controller)
+    path = render_diagram_svg(built.diagram, Path(args.out or f"diagrams/{args.controller}.svg"))
+    print(f"wrote {path}")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     from auv_drake.simulation import CONTROLLERS
 
@@ -120,6 +190,29 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--out", help="output folder (default results/SCENARIO/CONTROLLER)")
     simulate.add_argument("--record", action="store_true", help="also write a Meshcat recording.html")
     simulate.set_defaults(handler=_cmd_simulate)
+
+    compare = commands.add_parser("compare", help="the paper comparison: mpc, rtmpc, atmpc (the main job)")
+    compare.add_argument("--scenario", default="paper", help="scenario name in diagrams/ or a YAML path")
+    compare.add_argument("--out", help="output folder (default results/SCENARIO)")
+    compare.add_argument("--duration", type=_positive_float("--duration"), help="simulated seconds")
+    compare.add_argument("--controllers", type=_controller_list, default=["mpc", "rtmpc", "atmpc"],
+                         help="comma-separated, default mpc,rtmpc,atmpc")
+    compare.set_defaults(handler=_cmd_compare)
+
+    synth = commands.add_parser("synthesize", help="offline tube synthesis; prints a table, writes JSON")
+    synth.add_argument("--scenario", default="paper", help="scenario name in diagrams/ or a YAML path")
+    synth.add_argument("--out", help="JSON file to write")
+    synth.add_argument("--strict", action="store_true", help="fail instead of certifying a fraction")
+    synth.add_argument("--bound-scale", type=_positive_float("--bound-scale"),
+                       help="certify exactly this multiple of the computed mismatch bound (or fail)")
+    synth.add_argument("--no-cache", action="store_true", help="recompute even if cached")
+    synth.set_defaults(handler=_cmd_synthesize)
+
+    diagram = commands.add_parser("diagram", help="render the system diagram of a controller to SVG")
+    diagram.add_argument("--controller", default="atmpc", choices=CONTROLLERS)
+    diagram.add_argument("--scenario", default="paper")
+    diagram.add_argument("--out", help="SVG file (default diagrams/CONTROLLER.svg)")
+    diagram.set_defaults(handler=_cmd_diagram)
     return parser
 
 

@@ -65,14 +65,23 @@ class ReferencePath(LeafSystem):
         output_ports:
         - pose
         - velocity
+        - preview
+
+    ``preview`` stacks ``(η_r(t + kT), u_sr(t + kT))`` for ``k = 0 … preview_steps`` (6 numbers per
+    step): what a predictive controller with horizon ``preview_steps`` and period ``T`` needs.
     """
 
-    def __init__(self, shape: PathShape) -> None:
+    def __init__(self, shape: PathShape, preview_steps: int = 0, period: float = 0.05) -> None:
         super().__init__()
         self._shape = shape
+        self._preview_steps = int(preview_steps)
+        self._period = float(period)
         time_only = {self.time_ticket()}
         self.DeclareVectorOutputPort("pose", 5, self._calc_pose, prerequisites_of_calc=time_only)
         self.DeclareVectorOutputPort("velocity", 5, self._calc_velocity, prerequisites_of_calc=time_only)
+        self.DeclareVectorOutputPort(
+            "preview", 6 * (self._preview_steps + 1), self._calc_preview, prerequisites_of_calc=time_only
+        )
 
     @property
     def shape(self) -> PathShape:
@@ -83,3 +92,14 @@ class ReferencePath(LeafSystem):
 
     def _calc_velocity(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self._shape.evaluate(context.get_time()).velocity)
+
+    def preview(self, t: float) -> np.ndarray:
+        """The ``preview`` port's value at time ``t`` as an array (steps + 1, 6)."""
+        rows = []
+        for k in range(self._preview_steps + 1):
+            point = self._shape.evaluate(t + k * self._period)
+            rows.append(np.concatenate([point.pose, point.velocity[:1]]))
+        return np.array(rows)
+
+    def _calc_preview(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(self.preview(context.get_time()).reshape(-1))
