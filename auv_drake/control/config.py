@@ -1,49 +1,122 @@
 """Parameters of the online controllers (paper Tables 1–4, with the SPEC 5/8 changes).
 
 These dataclasses are the single source of their defaults; a scenario YAML overrides any field.
+The reasons for every value that differs from the paper are in ``docs/decisions-control.md``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-__all__ = ["GuidanceConfig", "ChannelMpcConfig", "ControllersConfig"]
+__all__ = ["GuidanceConfig", "ChannelMpcConfig", "ControllersConfig", "SolverConfig"]
 
 
 @dataclass(frozen=True)
 class GuidanceConfig:
-    """Kinematic LMPC (SPEC 5, paper eqs. 24–30, Table 1)."""
+    """Kinematic LMPC (SPEC 5, paper eqs. 24–30, Table 1).
+
+    ``jacobian``: where ``J(η)`` of eq. (24) is evaluated — ``current_pose`` (the default: the
+    same ``J(η_k)`` on every stage) or ``previous_plan`` (``J`` along the previous predicted pose
+    sequence, shifted by one step). ``pose_feedback``: ``measured`` (SPEC 8.1 default, the LMPC
+    starts from the measured pose) or ``nominal`` (the paper's literal reading: the pose is
+    integrated open loop from the nominal speeds). ``solver``: ``osqp`` or ``clarabel`` (the
+    other is the fallback).
+    """
 
     ORDERED_PAIRS = (("speed_min", "speed_max"),)
 
     horizon: int = field(default=4, metadata={"positive": True})
-    Q_eta: tuple[float, ...] = field(default=(4.4, 19.2, 5.2, 20.5, 25.5), metadata={"length": 5, "nonnegative": True})
-    P_eta: tuple[float, ...] = field(default=(4.4, 19.2, 5.2, 20.5, 25.5), metadata={"length": 5, "nonnegative": True})
+    Q_eta: tuple[float, ...] = field(
+        default=(4.4, 19.2, 5.2, 20.5, 25.5), metadata={"length": 5, "nonnegative": True}
+    )
+    P_eta: tuple[float, ...] = field(
+        default=(4.4, 19.2, 5.2, 20.5, 25.5), metadata={"length": 5, "nonnegative": True}
+    )
     Q_us: float = field(default=25.5, metadata={"nonnegative": True})
     P_us: float = field(default=25.5, metadata={"nonnegative": True})
-    R_v: tuple[float, ...] = field(default=(2.0, 0.3, 5.0, 2.0, 0.1), metadata={"length": 5, "positive": True})
-    increment_max: tuple[float, ...] = field(default=(0.2, 0.01, 0.01, 0.03, 0.05), metadata={"length": 5, "positive": True})
+    R_v: tuple[float, ...] = field(
+        default=(2.0, 0.3, 5.0, 2.0, 0.1), metadata={"length": 5, "positive": True}
+    )
+    increment_max: tuple[float, ...] = field(
+        default=(0.2, 0.01, 0.01, 0.03, 0.05), metadata={"length": 5, "positive": True}
+    )
     speed_min: tuple[float, ...] = field(default=(0.0, -0.06, -0.01, -0.03, -0.08), metadata={"length": 5})
     speed_max: tuple[float, ...] = field(default=(1.2, 0.06, 0.01, 0.03, 0.08), metadata={"length": 5})
     jacobian: str = field(default="current_pose", metadata={"choices": ("current_pose", "previous_plan")})
     pose_feedback: str = field(default="measured", metadata={"choices": ("measured", "nominal")})
+    solver: str = field(default="osqp", metadata={"choices": ("osqp", "clarabel")})
+
+
+@dataclass(frozen=True)
+class SolverConfig:
+    """QP solver settings of the channel OCPs (SPEC 8, 'details that decide').
+
+    OSQP is called with a modest iteration cap; on failure Clarabel solves the same program; if
+    both fail the caller applies the shifted previous plan (counted as a fallback).
+    """
+
+    primary: str = field(default="osqp", metadata={"choices": ("osqp", "clarabel")})
+    fallback: str = field(default="clarabel", metadata={"choices": ("clarabel", "osqp", "none")})
+    osqp_max_iter: int = field(default=400, metadata={"positive": True})
+    osqp_eps: float = field(default=1.0e-6, metadata={"positive": True})
+    osqp_polishing: bool = True
 
 
 @dataclass(frozen=True)
 class ChannelMpcConfig:
-    """One channel's nominal/tube OCP (paper eqs. 14, 38; Tables 2–4)."""
+    """One channel's nominal/tube OCP (SPEC 8.3; paper eqs. 14, 38; Tables 2–4).
+
+    Cost ``Σ_{k=1}^{N−1} ‖x̄_k − x_d‖²_Q + Σ_{k=0}^{N−1} R_increment Δū_k² + ‖x̄_N − x_s‖²_{P_T}``
+    plus ``terminal_penalty · σ`` for the exact-penalty slack ``σ ≥ 0`` of the soft terminal
+    constraint (``x̄_N − x_s`` in a polytopic inner approximation of ``X_f`` with
+    ``terminal_facets`` facets, enlarged by ``σ``). ``terminal_weight_scale`` multiplies the
+    ``P_T`` of the synthesis in the cost (1 = as synthesised).
+
+    Weights (defaults in :class:`ControllersConfig`) are in SI units: ``Q`` on (m/s)² or
+    (rad/s)², ``R_increment`` on N² or rad² per step. The paper's surge ``R_T = 50.5`` on ``ΔF_x``
+    against ``Q_T = 20.5`` on the speed error ramps thrust at ≈ 0.4 N/s on REMUS (31.4 kg): the
+    baseline lags metres behind a 1.1 m/s reference after 20 s. The REMUS defaults make a full
+    ``ΔF_x = 2 N`` step cheaper than a 0.1 m/s speed error held over the horizon, i.e. the rate
+    limit, not the weight, sets the ramp at start-up; heading and depth keep the paper's ratio
+    of state to fin-increment weight but are rescaled for REMUS' fin authority (see
+    ``docs/decisions-control.md``).
+
+    ``sqp_iterations``: number of re-linearisations per step (1 = real-time iteration, SPEC 8.3).
+    ``flexible_initial_level``: the flexible tube's ``s_0`` — ``zero`` (eq. 38 literally,
+    ``s_{0|t} = 0``) or ``measured`` (``s_0 = sqrt(z'Pz/γ)``, the measured error level in
+    rigid-tube units, SPEC 8 'details that decide').
+    """
 
     horizon: int = field(default=9, metadata={"positive": True})
     Q: tuple[float, ...] = field(default=(1.0,), metadata={"nonnegative": True})
     R_increment: float = field(default=1.0, metadata={"positive": True})
     terminal_penalty: float = field(default=1.0e3, metadata={"nonnegative": True})
+    terminal_weight_scale: float = field(default=1.0, metadata={"nonnegative": True})
+    terminal_facets: int = field(default=8, metadata={"positive": True})
+    sqp_iterations: int = field(default=1, metadata={"positive": True})
+    flexible_initial_level: str = field(default="zero", metadata={"choices": ("zero", "measured")})
+    solver: SolverConfig = SolverConfig()
 
 
 @dataclass(frozen=True)
 class ControllersConfig:
-    """The three channels' OCP weights and the event trigger threshold (SPEC 8)."""
+    """The three channels' OCP weights and the event trigger threshold (SPEC 8).
 
-    surge: ChannelMpcConfig = ChannelMpcConfig(horizon=5, Q=(20.5,), R_increment=50.5)
-    heading: ChannelMpcConfig = ChannelMpcConfig(horizon=9, Q=(190.5, 180.5), R_increment=50.0)
-    depth: ChannelMpcConfig = ChannelMpcConfig(horizon=9, Q=(2.5, 5.5), R_increment=5.0)
+    Paper values (Tables 2–4): surge ``Q = 20.5, R = 50.5`` (N = 5); heading
+    ``Q = diag(190.5, 180.5), R = 50`` (N = 9); depth ``Q = diag(2.5, 5.5), R = 5`` (N = 9).
+    REMUS defaults (reasons in :class:`ChannelMpcConfig` and ``docs/decisions-control.md``):
+    surge ``Q = 200, R = 0.5``; heading ``Q = diag(190.5, 1800), R = 5``; depth
+    ``Q = diag(250, 550), R = 5``.
+
+    ``startup``: what runs below the certified surge-speed range (SPEC 8, start-up) — the nominal
+    MPC from the measured state (``nominal``). ``rate_saturation``: also clip the applied input's
+    per-step change to the actuator rate limit (default off: only the magnitude is saturated, so
+    rate violations of the tube law stay visible in the metrics).
+    """
+
+    surge: ChannelMpcConfig = ChannelMpcConfig(horizon=5, Q=(200.0,), R_increment=0.5)
+    heading: ChannelMpcConfig = ChannelMpcConfig(horizon=9, Q=(190.5, 1800.0), R_increment=5.0)
+    depth: ChannelMpcConfig = ChannelMpcConfig(horizon=9, Q=(250.0, 550.0), R_increment=5.0)
     trigger_surge_step: float = field(default=0.05, metadata={"positive": True})
+    startup: str = field(default="nominal", metadata={"choices": ("nominal",)})
+    rate_saturation: bool = False

@@ -1,0 +1,297 @@
+"""Kinematic LMPC guidance (SPEC 5, paper eqs. 24–30) as a QP built once.
+
+Prediction model (eq. 24, with ``J`` frozen so the problem is a QP)::
+
+    η̄_{k+1} = η̄_k + T J_k v̄_k,    v̄_k = v̄_{t−1} + Σ_{j≤k} Δv̄_j,    k = 0 … N−1
+
+with ``J_k = J(η_t)`` (``jacobian = "current_pose"``) or ``J_k = J(η̂_k)`` along the previous
+predicted pose sequence shifted by one step (``"previous_plan"``). ``v̄_{t−1}`` is the speed the
+LMPC commanded at the previous step (the paper's ``v̄_t``, eq. 29). Cost (eq. 26)::
+
+    Σ_{k=1}^{N−1} ‖η̄_k − η_r,k‖²_{Q_η} + ‖η̄_N − η_r,N‖²_{P_η}
+      + Σ_{k=0}^{N−1} (Q_us (ū_k − u_sr,k)² + ‖Δv̄_k‖²_{R_v}) + P_us (ū_{N−1} − u_sr,N)²
+
+(the ``k = 0`` pose term is constant and dropped; ``ū_k`` is the surge entry of ``v̄_k``, and
+``v̄_N ≡ v̄_{N−1}`` because no increment is applied after the horizon). Constraints (27)–(28):
+``|Δv̄_k| ≤ Δv̄_max`` and ``v_min ≤ v̄_k ≤ v_max``. Angle errors are wrapped to (−π, π] by
+unwrapping the reference angles next to the current pose before they enter the QP. Output
+(eq. 30): ``v_d = v̄_{t−1} + Δv̄*_0``.
+
+The decision vector is ``Δ = (Δv̄_0, …, Δv̄_{N−1})`` (5N). The condensed cost ``½ Δ'HΔ + b'Δ``
+and the speed-constraint offsets are recomputed with a few small numpy products each step and
+written into the program in place (``UpdateCoefficients``/``set_bounds``); the
+``MathematicalProgram`` is built once.
+
+Memory (explicit, for a Drake discrete state): :meth:`LmpcGuidance.get_memory` returns the flat
+vector ``[v_prev (5), plan (5(N+1)), nominal_pose (5), initialised (1)]`` where ``plan`` is the
+last predicted pose sequence ``η̄_0 … η̄_N`` and ``nominal_pose`` the open-loop nominal pose of the
+``pose_feedback = "nominal"`` option. The object is otherwise stateless and deterministic.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.solvers import (
+    ClarabelSolver,
+    MathematicalProgram,
+    OsqpSolver,
+    SolverOptions,
+)
+
+from auv_drake.control.config import GuidanceConfig
+from auv_drake.model.dynamics import kinematics_matrix, wrap_angle
+
+__all__ = ["LmpcGuidance", "LmpcResult", "ReferenceFunction", "unwrap_reference"]
+
+ReferenceFunction = Callable[[float], tuple[np.ndarray, np.ndarray]]
+"""``t ↦ (η_r(t) (5), v_r(t) (5))``; only the surge entry ``v_r[0] = u_sr`` is used."""
+
+_ANGLES = (3, 4)
+
+
+@dataclass
+class LmpcResult:
+    """One LMPC step: the command and what the QP predicted."""
+
+    v_d: np.ndarray
+    increments: np.ndarray
+    predicted_poses: np.ndarray
+    predicted_speeds: np.ndarray
+    success: bool
+    solver: str
+    solve_time_s: float
+    setup_time_s: float
+
+
+def unwrap_reference(pose: np.ndarray, reference_poses: np.ndarray) -> np.ndarray:
+    """Reference poses with θ_r, ψ_r moved by multiples of 2π to lie within π of ``pose``.
+
+    After this, ``η − η_r`` has its angle entries in (−π, π] (SPEC 5: wrapped angle errors).
+    """
+    out = np.array(reference_poses, dtype=float, copy=True)
+    for i in _ANGLES:
+        out[:, i] = pose[i] - wrap_angle(pose[i] - out[:, i])
+    return out
+
+
+class LmpcGuidance:
+    """The LMPC of SPEC 5 (paper eqs. 24–30); one QP built at construction.
+
+    Parameters
+    ----------
+    config
+        Weights, bounds, Jacobian and pose-feedback options (:class:`GuidanceConfig`).
+    period
+        Control period ``T`` (s).
+    reference
+        Optional default reference: a callable ``t ↦ (η_r, v_r)``; :meth:`step` may instead be
+        given arrays.
+    initial_speed
+        ``v̄_{−1}``, the speed assumed commanded before the first step (default: zero; the
+        systems engineer should pass the initial body velocity ``ν_0``).
+    """
+
+    def __init__(
+        self,
+        config: GuidanceConfig,
+        period: float,
+        reference: ReferenceFunction | None = None,
+        initial_speed: np.ndarray | None = None,
+    ) -> None:
+        self.config = config
+        self.period = float(period)
+        self.reference = reference
+        n = config.horizon
+        self.horizon = n
+        nv = 5
+        self._n_dec = nv * n
+        self._q_eta = np.asarray(config.Q_eta, float)
+        self._p_eta = np.asarray(config.P_eta, float)
+        self._r_v = np.asarray(config.R_v, float)
+        self._dv_max = np.asarray(config.increment_max, float)
+        self._v_min = np.asarray(config.speed_min, float)
+        self._v_max = np.asarray(config.speed_max, float)
+        # v = 1⊗v_prev + C Δ, C block lower triangular of identities
+        self._C = np.kron(np.tril(np.ones((n, n))), np.eye(nv))
+        # pose weights W for η_1 … η_N, speed weights on v_0 … v_{N−1}
+        self._W = np.concatenate([np.tile(self._q_eta, n - 1), self._p_eta])
+        wv = np.zeros((n, nv))
+        wv[:, 0] = config.Q_us
+        wv[-1, 0] += config.P_us
+        self._Wv = wv.reshape(-1)
+        self._R = np.tile(self._r_v, n)
+        # --- program, built once
+        prog = MathematicalProgram()
+        self._x = prog.NewContinuousVariables(self._n_dec, "dv")
+        self._cost = prog.AddQuadraticCost(np.eye(self._n_dec), np.zeros(self._n_dec), self._x,
+                                           is_convex=True)
+        lim = np.tile(self._dv_max, n)
+        self._box = prog.AddBoundingBoxConstraint(-lim, lim, self._x)
+        self._speed = prog.AddLinearConstraint(self._C, np.full(self._n_dec, -1.0),
+                                               np.full(self._n_dec, 1.0), self._x)
+        self.prog = prog
+        self._osqp = OsqpSolver()
+        self._clarabel = ClarabelSolver()
+        self._osqp_options = SolverOptions()
+        for key, value in (("eps_abs", 1e-7), ("eps_rel", 1e-7), ("max_iter", 4000),
+                           ("polishing", 1), ("verbose", 0)):
+            self._osqp_options.SetOption(self._osqp.solver_id(), key, value)
+        self._clarabel_options = SolverOptions()
+        self._v_prev = np.zeros(nv) if initial_speed is None else np.asarray(initial_speed, float).copy()
+        self._plan = np.zeros((n + 1, 5))
+        self._nominal_pose = np.zeros(5)
+        self._initialised = False
+        self.qp_failures = 0
+        self.fallbacks = 0
+        self.last_result: LmpcResult | None = None
+
+    # ------------------------------------------------------------------ memory
+    @property
+    def memory_size(self) -> int:
+        return 5 + 5 * (self.horizon + 1) + 5 + 1
+
+    def get_memory(self) -> np.ndarray:
+        """Flat memory ``[v_prev (5), plan (5(N+1)), nominal_pose (5), initialised (1)]``."""
+        return np.concatenate([self._v_prev, self._plan.reshape(-1), self._nominal_pose,
+                               [1.0 if self._initialised else 0.0]])
+
+    def set_memory(self, memory: np.ndarray) -> None:
+        """Restore the memory written by :meth:`get_memory`."""
+        m = np.asarray(memory, float)
+        n = self.horizon
+        self._v_prev = m[:5].copy()
+        self._plan = m[5:5 + 5 * (n + 1)].reshape(n + 1, 5).copy()
+        self._nominal_pose = m[5 + 5 * (n + 1):10 + 5 * (n + 1)].copy()
+        self._initialised = bool(m[-1] > 0.5)
+
+    def reset(self, pose: np.ndarray, speed: np.ndarray) -> None:
+        """Start from ``pose`` with ``v̄_{−1} = speed`` (the nominal pose too)."""
+        self._v_prev = np.asarray(speed, float).copy()
+        self._nominal_pose = np.asarray(pose, float).copy()
+        self._plan = np.tile(self._nominal_pose, (self.horizon + 1, 1))
+        self._initialised = True
+
+    # ------------------------------------------------------------------ helpers
+    def reference_arrays(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """``η_r`` (N+1, 5) and ``u_sr`` (N+1) at ``t + kT`` from the callable reference."""
+        if self.reference is None:
+            raise ValueError("LmpcGuidance: no reference callable; pass reference arrays to step()")
+        poses = np.empty((self.horizon + 1, 5))
+        surge = np.empty(self.horizon + 1)
+        for k in range(self.horizon + 1):
+            eta_r, v_r = self.reference(t + k * self.period)
+            poses[k] = eta_r
+            surge[k] = v_r[0]
+        return poses, surge
+
+    def _jacobians(self, pose: np.ndarray) -> list[np.ndarray]:
+        if self.config.jacobian == "current_pose" or not self._initialised:
+            jac = kinematics_matrix(pose)
+            return [jac] * self.horizon
+        # previous plan η̂_0 … η̂_N (made at t − T): stage k (time t + kT) uses η̂_{k+1}, translated
+        # so that the shifted plan starts at the current pose; stage 0 uses the pose itself.
+        plan = self._plan + (pose - self._plan[1])
+        return [kinematics_matrix(pose)] + [kinematics_matrix(plan[k + 1]) for k in range(1, self.horizon)]
+
+    def condensed(self, pose: np.ndarray, v_prev: np.ndarray, ref_poses: np.ndarray,
+                  ref_surge: np.ndarray, jacobians: list[np.ndarray]
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Condensed QP data ``(H, b, M, c)``: cost ``½Δ'HΔ + b'Δ``, poses ``η_{1..N} = c + MΔ``."""
+        n, T = self.horizon, self.period
+        # L maps stacked v_0..v_{N−1} to stacked η_1..η_N: block (k−1, j) = T J_j for j < k
+        L = np.zeros((5 * n, 5 * n))
+        for j in range(n):
+            tj = T * jacobians[j]
+            for k in range(j + 1, n + 1):
+                L[5 * (k - 1):5 * k, 5 * j:5 * j + 5] = tj
+        v0 = np.tile(v_prev, n)
+        c = np.tile(pose, n) + L @ v0
+        M = L @ self._C
+        ref = unwrap_reference(pose, ref_poses)[1:].reshape(-1)
+        vr = np.zeros((n, 5))
+        vr[:, 0] = self.config.Q_us * ref_surge[:n]
+        vr[-1, 0] += self.config.P_us * ref_surge[n]
+        # Σ w_v (v − r)²: linear coefficient of v is 2(W_v v0 − vr)
+        MW = M.T * self._W
+        H = 2.0 * (MW @ M + (self._C.T * self._Wv) @ self._C + np.diag(self._R))
+        b = 2.0 * (MW @ (c - ref) + self._C.T @ (self._Wv * v0 - vr.reshape(-1)))
+        return H, b, M, c
+
+    # ------------------------------------------------------------------ step
+    def step(
+        self,
+        t: float,
+        pose: np.ndarray,
+        reference_poses: np.ndarray | None = None,
+        reference_surge: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """One LMPC step (paper Algorithm 2, line 2); returns ``v_d`` (5) and updates the memory.
+
+        Parameters
+        ----------
+        t
+            Time of the step (s); used only with the callable reference.
+        pose
+            Measured pose ``η_k`` (5). With ``pose_feedback = "nominal"`` it is used only at the
+            first step; afterwards the open-loop nominal pose ``η̄_{k} = η̄_{k−1} + T J v_d`` is.
+        reference_poses, reference_surge
+            ``η_r`` at ``t, t+T, …, t+NT`` (N+1, 5) and ``u_sr`` (N+1); taken from the callable
+            reference when omitted.
+        """
+        t0 = time.perf_counter()
+        pose = np.asarray(pose, float)
+        if not self._initialised:
+            self._nominal_pose = pose.copy()
+            self._plan = np.tile(pose, (self.horizon + 1, 1))
+        if self.config.pose_feedback == "nominal" and self._initialised:
+            pose = self._nominal_pose
+        if reference_poses is None:
+            reference_poses, reference_surge = self.reference_arrays(t)
+        reference_poses = np.asarray(reference_poses, float)
+        reference_surge = np.asarray(reference_surge, float)
+        jacobians = self._jacobians(pose)
+        H, b, M, c = self.condensed(pose, self._v_prev, reference_poses, reference_surge, jacobians)
+        self._cost.evaluator().UpdateCoefficients(H, b)
+        v0 = np.tile(self._v_prev, self.horizon)
+        self._speed.evaluator().set_bounds(np.tile(self._v_min, self.horizon) - v0,
+                                           np.tile(self._v_max, self.horizon) - v0)
+        t1 = time.perf_counter()
+        primary, secondary = ((self._osqp, self._clarabel) if self.config.solver == "osqp"
+                              else (self._clarabel, self._osqp))
+        result = self._solve(primary)
+        name = "osqp" if primary is self._osqp else "clarabel"
+        if not result.is_success():
+            self.qp_failures += 1
+            result = self._solve(secondary)
+            name = "clarabel" if name == "osqp" else "osqp"
+        t2 = time.perf_counter()
+        if result.is_success():
+            dv = result.GetSolution(self._x)
+            success = True
+        else:  # hold the previous command (the shifted plan's first speed is v_prev)
+            self.fallbacks += 1
+            dv = np.zeros(self._n_dec)
+            success = False
+        increments = dv.reshape(self.horizon, 5)
+        speeds = self._v_prev + np.cumsum(increments, axis=0)
+        poses = np.vstack([pose, (c + M @ dv).reshape(self.horizon, 5)])
+        v_d = speeds[0].copy()
+        # memory update
+        self._plan = poses
+        if self.config.pose_feedback == "nominal":
+            self._nominal_pose = poses[1].copy()
+        self._v_prev = v_d.copy()
+        self._initialised = True
+        self.last_result = LmpcResult(v_d=v_d, increments=increments, predicted_poses=poses,
+                                      predicted_speeds=speeds, success=success, solver=name,
+                                      solve_time_s=t2 - t1, setup_time_s=t1 - t0)
+        return v_d
+
+    def _solve(self, solver):
+        if solver is self._osqp:
+            return solver.Solve(self.prog, None, self._osqp_options)
+        return solver.Solve(self.prog, None, self._clarabel_options)
