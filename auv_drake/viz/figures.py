@@ -1,0 +1,442 @@
+"""The paper's figures (Figs. 3–7), the trigger mode and the tube sets, as PNG files.
+
+:func:`make_figures` takes the logs of one comparison (one per controller) and writes
+
+======================================  ================================================
+``fig3_trajectory.png``                 3-D paths, the reference and the nominal paths
+``fig4_deviation.png``                  ``x, y, z, θ, ψ`` deviations from the reference
+``fig5_integral_deviation.png``         integral deviations ``∫|e| dt`` (paper eq. 40)
+``fig6_speeds.png``                     body speeds against the guidance commands ``v_d``
+``fig7_inputs.png``                     inputs, limits, tightened bounds, tube band, inset
+``trigger_mode.png``                    the event trigger's mode (and tube level) over time
+``tube_sets.png`` (with ``synthesis``)  Ω ellipses, terminal sets and boxes per channel
+======================================  ================================================
+
+Every figure uses whichever optional log signals are present (see :mod:`auv_drake.viz.common`)
+and skips the rest, so the same call serves ``open-loop`` logs and the tube controllers.
+
+Figures are built on :class:`matplotlib.figure.Figure` objects with the Agg canvas, never through
+``pyplot``'s global state, so the module is safe in tests, notebooks and headless CI alike.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Ellipse, Rectangle
+
+from auv_drake.metrics import integral_deviation, tracking_errors
+from auv_drake.scenario import Scenario
+from auv_drake.simulation import SimulationLog
+from auv_drake.synthesis.results import ChannelTube, TubeSynthesis
+from auv_drake.viz.common import controller_color, nominal_pose, signal
+
+__all__ = [
+    "DPI",
+    "FIGURE_NAMES",
+    "make_figures",
+    "plot_trajectory",
+    "plot_deviation",
+    "plot_integral_deviation",
+    "plot_speeds",
+    "plot_inputs",
+    "plot_trigger_mode",
+    "plot_tube_sets",
+    "ellipse_axes",
+    "input_tube_halfwidth",
+]
+
+#: Resolution of every PNG (print quality).
+DPI = 200
+#: Files :func:`make_figures` always writes (``tube_sets.png`` is added with a synthesis result).
+FIGURE_NAMES = (
+    "fig3_trajectory.png",
+    "fig4_deviation.png",
+    "fig5_integral_deviation.png",
+    "fig6_speeds.png",
+    "fig7_inputs.png",
+    "trigger_mode.png",
+)
+
+_POSE_LABELS = (
+    ("x", "m", 1.0),
+    ("y", "m", 1.0),
+    ("z", "m", 1.0),
+    ("θ", "deg", 180.0 / np.pi),
+    ("ψ", "deg", 180.0 / np.pi),
+)
+_SPEED_LABELS = (("u", "m/s"), ("v", "m/s"), ("w", "m/s"), ("q", "rad/s"), ("r", "rad/s"))
+_INPUT_LABELS = (("F_x", "N", 1.0), ("δ_r", "deg", 180.0 / np.pi), ("δ_s", "deg", 180.0 / np.pi))
+_INPUT_CHANNELS = ("surge", "heading", "depth")  # the channel that owns input j
+_TUBE_CONTROLLERS = ("rtmpc", "atmpc")
+_MODE_NAMES = {0: "start-up", 1: "rigid", 2: "adaptive"}
+
+
+def _figure(rows: int, columns: int = 1, height: float = 1.9, width: float = 7.0) -> tuple[Figure, np.ndarray]:
+    figure = Figure(figsize=(width, max(2.8, height * rows)), layout="constrained")
+    FigureCanvasAgg(figure)
+    axes = figure.subplots(rows, columns, sharex=columns == 1, squeeze=False)
+    return figure, axes.ravel()
+
+
+def _label(log: SimulationLog) -> str:
+    return log.controller.upper() if log.controller in ("mpc", "rtmpc", "atmpc") else log.controller
+
+
+def _mark_tracking_phase(ax: Axes, scenario: Scenario, logs: Sequence[SimulationLog]) -> None:
+    start = scenario.simulation.tracking_phase_start_s
+    if any(len(log.time) and log.time[-1] > start for log in logs):
+        ax.axvline(start, color="0.6", linewidth=0.8, linestyle=":", zorder=0)
+
+
+def _finish(figure: Figure, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=DPI)
+    return path
+
+
+def _legend(ax: Axes, **kwargs: object) -> None:
+    handles, labels = ax.get_legend_handles_labels()
+    if handles:
+        ax.legend(fontsize=7, **kwargs)
+
+
+def _figure_legend(figure: Figure, axes: Sequence[Axes], columns: int = 4) -> None:
+    """One legend below all panels (unique labels, in order of appearance)."""
+    seen: dict[str, object] = {}
+    for ax in axes:
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            seen.setdefault(label, handle)
+    if seen:
+        figure.legend(list(seen.values()), list(seen), loc="outside lower center", ncols=columns, fontsize=7)
+
+
+def plot_trajectory(logs: Sequence[SimulationLog], scenario: Scenario, path: Path) -> Path:
+    """Paper Fig. 3: 3-D paths (NED, depth axis pointing down), reference and nominal paths."""
+    figure = Figure(figsize=(7.5, 5.5), layout="constrained")
+    FigureCanvasAgg(figure)
+    ax = figure.add_subplot(projection="3d")
+    longest = max(logs, key=lambda log: log.time[-1])
+    ref = longest.reference_pose
+    ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], color="k", linestyle="--", linewidth=1.2, label="reference")
+    for index, log in enumerate(logs):
+        color = controller_color(log.controller, index)
+        ax.plot(log.pose[:, 0], log.pose[:, 1], log.pose[:, 2], color=color, linewidth=1.4, label=_label(log))
+        nominal = nominal_pose(log)
+        if nominal is not None:
+            ax.plot(nominal[:, 0], nominal[:, 1], nominal[:, 2], color=color, linewidth=0.6, linestyle=":",
+                    label=f"{_label(log)} nominal")
+    ax.set_xlabel("x (north) [m]")
+    ax.set_ylabel("y (east) [m]")
+    ax.set_zlabel("z (depth) [m]")
+    ax.invert_zaxis()  # NED: z is depth, drawn downwards
+    ax.set_title(f"Trajectories — scenario {scenario.name}")
+    _legend(ax, loc="upper left")
+    return _finish(figure, path)
+
+
+def plot_deviation(logs: Sequence[SimulationLog], scenario: Scenario, path: Path) -> Path:
+    """Paper Fig. 4: position (m) and attitude (deg) deviations ``η − η_r`` over time."""
+    figure, axes = _figure(5)
+    for index, log in enumerate(logs):
+        errors = tracking_errors(log)
+        color = controller_color(log.controller, index)
+        for i, (_, _, factor) in enumerate(_POSE_LABELS):
+            axes[i].plot(log.time, errors[:, i] * factor, color=color, linewidth=1.0, label=_label(log))
+    for i, (name, unit, _) in enumerate(_POSE_LABELS):
+        axes[i].set_ylabel(f"e_{name} [{unit}]")
+        axes[i].axhline(0.0, color="0.3", linewidth=0.5)
+        axes[i].grid(alpha=0.3)
+        _mark_tracking_phase(axes[i], scenario, logs)
+    axes[-1].set_xlabel("time [s]")
+    axes[0].set_title("Deviations from the reference (dotted line: start of the tracking phase)")
+    _figure_legend(figure, axes[:1])
+    return _finish(figure, path)
+
+
+def plot_integral_deviation(logs: Sequence[SimulationLog], scenario: Scenario, path: Path) -> Path:
+    """Paper Fig. 5: ``Se(t) = ∫_0^t |e| dτ`` per axis (eq. 40)."""
+    figure, axes = _figure(5)
+    for index, log in enumerate(logs):
+        errors = tracking_errors(log)
+        finite = np.all(np.isfinite(errors), axis=1)
+        integral = integral_deviation(log.time[finite], errors[finite])
+        color = controller_color(log.controller, index)
+        for i, (_, _, factor) in enumerate(_POSE_LABELS):
+            axes[i].plot(log.time[finite], integral[:, i] * factor, color=color, linewidth=1.1, label=_label(log))
+    for i, (name, unit, _) in enumerate(_POSE_LABELS):
+        axes[i].set_ylabel(f"∫|e_{name}|dt [{unit}·s]")
+        axes[i].grid(alpha=0.3)
+    axes[-1].set_xlabel("time [s]")
+    axes[0].set_title("Integral deviations (paper eq. 40)")
+    _figure_legend(figure, axes[:1])
+    return _finish(figure, path)
+
+
+def plot_speeds(logs: Sequence[SimulationLog], scenario: Scenario, path: Path) -> Path:
+    """Paper Fig. 6: body speeds ``ν`` against the guidance commands ``v_d`` (when logged)."""
+    figure, axes = _figure(5)
+    longest = max(logs, key=lambda log: log.time[-1])
+    for i in range(5):
+        axes[i].plot(longest.time, longest.reference_velocity[:, i], color="k", linewidth=0.8, linestyle="--",
+                     label="reference v_r")
+    for index, log in enumerate(logs):
+        color = controller_color(log.controller, index)
+        command = signal(log, "speed_command", 5)
+        for i in range(5):
+            axes[i].plot(log.time, log.velocity[:, i], color=color, linewidth=1.1, label=_label(log))
+            if command is not None:
+                axes[i].plot(log.time, command[:, i], color=color, linewidth=0.8, linestyle=":",
+                             label=f"{_label(log)} command v_d")
+    for i, (name, unit) in enumerate(_SPEED_LABELS):
+        axes[i].set_ylabel(f"{name} [{unit}]")
+        axes[i].grid(alpha=0.3)
+        _mark_tracking_phase(axes[i], scenario, logs)
+    axes[-1].set_xlabel("time [s]")
+    axes[0].set_title("Body speeds (solid), guidance commands v_d (dotted), reference (dashed)")
+    _figure_legend(figure, axes[:1], columns=3)
+    return _finish(figure, path)
+
+
+def input_tube_halfwidth(tube: ChannelTube) -> float:
+    """Half-width of the rigid tube in the channel's input: ``sqrt(γ K P⁻¹ K')`` (eq. 11).
+
+    Equals ``input_max − input_max_tightened`` of the offline tightening when both are consistent;
+    computed here from ``K``, ``P`` and ``γ`` so it holds for any :class:`ChannelTube`.
+    """
+    K = np.atleast_2d(np.asarray(tube.K, dtype=float))
+    P = np.atleast_2d(np.asarray(tube.P, dtype=float))
+    return float(np.sqrt(max(0.0, tube.gamma * (K @ np.linalg.solve(P, K.T)).item())))
+
+
+def _inset_window(time: np.ndarray, scenario: Scenario) -> tuple[float, float] | None:
+    if len(time) < 4:
+        return None
+    end = float(time[-1])
+    start = min(max(scenario.simulation.tracking_phase_start_s, 0.3 * end), 0.8 * end)
+    return start, min(end, start + max(0.1 * end, min(10.0, 0.2 * end)))
+
+
+def plot_inputs(
+    logs: Sequence[SimulationLog], scenario: Scenario, path: Path, synthesis: TubeSynthesis | None = None
+) -> Path:
+    """Paper Fig. 7: inputs ``τ`` with limits, tightened bounds and the tube band, and an ``F_x`` inset.
+
+    The tube band (tube controllers only: a ``tube_level`` signal or ``rtmpc``/``atmpc``) is
+    ``τ̄ ± h`` around the nominal input ``τ̄`` (``nominal_actuation`` signal) with
+    ``h`` the rigid tube's input half-width (:func:`input_tube_halfwidth`); a ``tube_level``
+    signal, read in rigid-tube units (``s = 1`` is Ω), scales it step by step. Without a synthesis
+    result the band and the tightened bounds are omitted.
+    """
+    figure, axes = _figure(3, height=2.4)
+    limits = scenario.actuators.magnitude()
+    for index, log in enumerate(logs):
+        color = controller_color(log.controller, index)
+        nominal = signal(log, "nominal_actuation", 3)
+        level = signal(log, "tube_level", 3)
+        for j, (_, _, factor) in enumerate(_INPUT_LABELS):
+            axes[j].plot(log.time, log.actuation[:, j] * factor, color=color, linewidth=1.0, label=_label(log))
+            if nominal is None:
+                continue
+            axes[j].plot(log.time, nominal[:, j] * factor, color=color, linewidth=0.6, linestyle="--",
+                         label=f"{_label(log)} nominal τ̄")
+            if synthesis is not None and (level is not None or log.controller in _TUBE_CONTROLLERS):
+                width = input_tube_halfwidth(synthesis.channel(_INPUT_CHANNELS[j]))
+                scale = np.ones(len(log.time)) if level is None else np.nan_to_num(level[:, j], nan=1.0)
+                axes[j].fill_between(log.time, (nominal[:, j] - width * scale) * factor,
+                                     (nominal[:, j] + width * scale) * factor, color=color, alpha=0.18,
+                                     linewidth=0, label=f"{_label(log)} tube band")
+    for j, (name, unit, factor) in enumerate(_INPUT_LABELS):
+        ax = axes[j]
+        for sign in (-1.0, 1.0):
+            ax.axhline(sign * limits[j] * factor, color="0.2", linestyle="--", linewidth=0.8,
+                       label="actuator limit" if sign > 0 else None)
+            if synthesis is not None:
+                tight = synthesis.channel(_INPUT_CHANNELS[j]).tightening.input_max_tightened
+                ax.axhline(sign * tight * factor, color="tab:purple", linestyle="-.", linewidth=0.8,
+                           label="tightened bound" if sign > 0 else None)
+        ax.set_ylabel(f"{name} [{unit}]")
+        ax.grid(alpha=0.3)
+        _mark_tracking_phase(ax, scenario, logs)
+    axes[-1].set_xlabel("time [s]")
+    axes[0].set_title("Control inputs")
+    _figure_legend(figure, axes, columns=3)
+    window = _inset_window(max(logs, key=lambda log: log.time[-1]).time, scenario)
+    if window is not None:
+        inset = axes[0].inset_axes([0.42, 0.52, 0.3, 0.42])
+        values = []
+        for index, log in enumerate(logs):
+            inside = (log.time >= window[0]) & (log.time <= window[1])
+            inset.plot(log.time[inside], log.actuation[inside, 0], color=controller_color(log.controller, index),
+                       linewidth=0.9)
+            values.append(log.actuation[inside, 0])
+        data = np.concatenate(values) if values else np.zeros(1)
+        data = data[np.isfinite(data)]
+        if data.size:
+            pad = max(0.05 * (data.max() - data.min()), 0.05)
+            inset.set_ylim(data.min() - pad, data.max() + pad)
+        inset.set_xlim(*window)
+        inset.tick_params(labelsize=6)
+        axes[0].indicate_inset_zoom(inset, edgecolor="0.4")
+    return _finish(figure, path)
+
+
+def plot_trigger_mode(logs: Sequence[SimulationLog], scenario: Scenario, path: Path) -> Path:
+    """The event trigger's mode (0 start-up, 1 rigid, 2 adaptive) and the tube levels over time."""
+    with_level = [log for log in logs if signal(log, "tube_level", 3) is not None]
+    figure, axes = _figure(2 if with_level else 1, height=2.4)
+    ax = axes[0]
+    plotted = False
+    for index, log in enumerate(logs):
+        mode = signal(log, "mode")
+        if mode is None:
+            continue
+        offset = 0.06 * (index - 0.5 * (len(logs) - 1))  # keep coincident steps apart
+        ax.step(log.time, mode[:, 0] + offset, where="post", color=controller_color(log.controller, index),
+                linewidth=1.0, label=_label(log))
+        plotted = True
+    ax.set_yticks(list(_MODE_NAMES), list(_MODE_NAMES.values()))
+    ax.set_ylim(-0.4, 2.4)
+    ax.set_ylabel("mode")
+    ax.grid(alpha=0.3)
+    ax.set_title("Event-trigger mode")
+    if not plotted:
+        ax.text(0.5, 0.5, "no controller in these runs logs a mode", ha="center", va="center",
+                transform=ax.transAxes, color="0.4")
+    if with_level:
+        for index, log in enumerate(logs):
+            level = signal(log, "tube_level", 3)
+            if level is None:
+                continue
+            color = controller_color(log.controller, index)
+            for j, style in enumerate(("-", "--", ":")):
+                axes[1].plot(log.time, level[:, j], color=color, linestyle=style, linewidth=0.9,
+                             label=f"{_label(log)} {_INPUT_CHANNELS[j]}")
+        axes[1].set_ylabel("tube level s [rigid-tube units]")
+        axes[1].grid(alpha=0.3)
+    _figure_legend(figure, axes, columns=4)
+    axes[-1].set_xlabel("time [s]")
+    ax.set_xlim(left=0.0)
+    return _finish(figure, path)
+
+
+def ellipse_axes(P: np.ndarray, level: float) -> tuple[float, float, float]:
+    """Width, height (full axes) and angle (deg) of the 2-D ellipse ``{z : z' P z ≤ level}``."""
+    values, vectors = np.linalg.eigh(0.5 * (P + P.T))
+    if np.any(values <= 0) or level <= 0:
+        raise ValueError("ellipse_axes: P must be positive definite and the level positive")
+    half = np.sqrt(level / values)
+    angle = float(np.degrees(np.arctan2(vectors[1, 0], vectors[0, 0])))
+    return 2.0 * float(half[0]), 2.0 * float(half[1]), angle
+
+
+_CHANNEL_STATES = {
+    "surge": (("u", "m/s"),),
+    "heading": (("v", "m/s"), ("r", "rad/s")),
+    "depth": (("w", "m/s"), ("q", "rad/s")),
+}
+
+
+def _plot_channel_tube(ax: Axes, tube: ChannelTube) -> None:
+    P = np.atleast_2d(np.asarray(tube.P, dtype=float))
+    P_T = np.atleast_2d(np.asarray(tube.terminal.P_T, dtype=float))
+    names = _CHANNEL_STATES.get(tube.channel, tuple((f"x{i}", "") for i in range(P.shape[0])))
+    t = tube.tightening
+    if P.shape == (1, 1):
+        omega = float(np.sqrt(tube.gamma / P[0, 0]))
+        terminal = float(np.sqrt(tube.terminal.level / P_T[0, 0]))
+        rows = (
+            ("state box", t.state_lower[0], t.state_upper[0], "0.5"),
+            ("tightened box", t.state_lower_tightened[0], t.state_upper_tightened[0], "tab:purple"),
+            ("Ω (error tube z)", -omega, omega, "tab:blue"),
+            ("X_f − x_s (terminal)", -terminal, terminal, "tab:orange"),
+        )
+        for y, (label, low, high, color) in enumerate(rows):
+            ax.plot([low, high], [y, y], color=color, linewidth=5, solid_capstyle="butt", label=label)
+        ax.set_yticks(range(len(rows)), [r[0] for r in rows], fontsize=7)
+        ax.set_ylim(-0.7, len(rows) - 0.3)
+        ax.set_xlabel(f"{names[0][0]} [{names[0][1]}]")
+    else:
+        width, height, angle = ellipse_axes(P[:2, :2], tube.gamma)
+        ax.add_patch(Ellipse((0.0, 0.0), width, height, angle=angle, fill=True, alpha=0.25, color="tab:blue",
+                             label="Ω = {z : z'Pz ≤ γ}"))
+        tw, th, ta = ellipse_axes(P_T[:2, :2], tube.terminal.level)
+        ax.add_patch(Ellipse((0.0, 0.0), tw, th, angle=ta, fill=False, linewidth=1.4, color="tab:orange",
+                             label="X_f − x_s (terminal set)"))
+        for low, high, color, label in (
+            (t.state_lower, t.state_upper, "0.5", "state box"),
+            (t.state_lower_tightened, t.state_upper_tightened, "tab:purple", "tightened box"),
+        ):
+            ax.add_patch(Rectangle((low[0], low[1]), high[0] - low[0], high[1] - low[1], fill=False,
+                                   linestyle="--", color=color, label=label))
+        span = np.array([max(abs(t.state_lower[i]), abs(t.state_upper[i]), 0.5 * max(width, height, tw, th))
+                         for i in range(2)])
+        ax.set_xlim(-1.1 * span[0], 1.1 * span[0])
+        ax.set_ylim(-1.1 * span[1], 1.1 * span[1])
+        ax.set_xlabel(f"{names[0][0]} [{names[0][1]}]")
+        ax.set_ylabel(f"{names[1][0]} [{names[1][1]}]")
+    ax.grid(alpha=0.3)
+    ax.set_title(f"{tube.channel}: form {tube.form}, certified fraction {tube.certified_fraction:.2f}", fontsize=8)
+    _legend(ax, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncols=2)
+
+
+def plot_tube_sets(tubes: TubeSynthesis | Sequence[ChannelTube], path: Path) -> Path:
+    """The tube sets per channel: Ω ellipse, terminal set (about its centre ``x_s``) and the boxes.
+
+    Ω is ``{z : z' P z ≤ γ}`` in the error ``z = x − x̄``; the terminal set is
+    ``{x : (x − x_s)' P_T (x − x_s) ≤ level}`` drawn about ``x_s = 0``. A one-state channel
+    (surge) is drawn as intervals.
+    """
+    channels = [tubes.surge, tubes.heading, tubes.depth] if isinstance(tubes, TubeSynthesis) else list(tubes)
+    figure, axes = _figure(1, len(channels), width=4.2 * len(channels), height=3.6)
+    for ax, tube in zip(axes, channels):
+        _plot_channel_tube(ax, tube)
+    figure.suptitle("Offline tube sets per channel")
+    return _finish(figure, path)
+
+
+def make_figures(
+    logs: Sequence[SimulationLog],
+    scenario: Scenario,
+    out_dir: Path,
+    synthesis: TubeSynthesis | None = None,
+) -> list[Path]:
+    """Write every figure of a comparison to ``out_dir`` and return the paths.
+
+    Parameters
+    ----------
+    logs
+        One run per controller.
+    scenario
+        The scenario the runs used (limits, tracking-phase start, name).
+    out_dir
+        Folder for the PNG files (created).
+    synthesis
+        The offline tube data; adds the tightened bounds and tube band to Fig. 7 and writes
+        ``tube_sets.png``.
+
+    Returns
+    -------
+    list[Path]
+        :data:`FIGURE_NAMES` in ``out_dir``, then ``tube_sets.png`` when a synthesis is given.
+    """
+    if not logs:
+        raise ValueError("make_figures: no logs")
+    out_dir = Path(out_dir)
+    logs = list(logs)
+    paths = [
+        plot_trajectory(logs, scenario, out_dir / FIGURE_NAMES[0]),
+        plot_deviation(logs, scenario, out_dir / FIGURE_NAMES[1]),
+        plot_integral_deviation(logs, scenario, out_dir / FIGURE_NAMES[2]),
+        plot_speeds(logs, scenario, out_dir / FIGURE_NAMES[3]),
+        plot_inputs(logs, scenario, out_dir / FIGURE_NAMES[4], synthesis),
+        plot_trigger_mode(logs, scenario, out_dir / FIGURE_NAMES[5]),
+    ]
+    if synthesis is not None:
+        paths.append(plot_tube_sets(synthesis, out_dir / "tube_sets.png"))
+    return paths
