@@ -1,5 +1,5 @@
-"""Hand-made inputs for the visualisation tests: a short open-loop log, a fake closed-loop log that
-carries every optional controller signal, and a hand-made :class:`TubeSynthesis`."""
+"""Synthetic inputs for visualisation demos and tests: a fake closed-loop log that carries every
+optional controller signal, and a hand-made :class:`TubeSynthesis` (numbers chosen by hand)."""
 
 from __future__ import annotations
 
@@ -9,6 +9,8 @@ import numpy as np
 
 from auv_drake.simulation import SimulationLog
 from auv_drake.synthesis.results import ChannelTube, TerminalSet, Tightening, TubeSynthesis, TubeTable
+
+__all__ = ["fake_closed_loop", "hand_made_channel", "hand_made_synthesis"]
 
 
 def fake_closed_loop(log: SimulationLog, name: str, offset: float = 0.3) -> SimulationLog:
