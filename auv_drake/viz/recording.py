@@ -23,8 +23,11 @@ conventions of the vehicle data file.
 
 from __future__ import annotations
 
+import base64
+import re
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from pydrake.geometry import Box, Cylinder, Ellipsoid, Meshcat, MeshcatCone, Rgba
@@ -36,7 +39,7 @@ from auv_drake.scenario import Scenario
 from auv_drake.simulation import SimulationLog
 from auv_drake.viz.common import control_period, controller_color, nominal_pose
 
-__all__ = ["VehicleShape", "record_runs", "display_pose", "FIN_NAMES"]
+__all__ = ["VehicleShape", "record_runs", "display_pose", "recording_commands", "FIN_NAMES"]
 
 _FLIP = np.diag([1.0, -1.0, -1.0])
 #: Fin paths below ``/auv/<controller>/vehicle``: ``rudder`` and ``stern`` are the hinge frames
@@ -315,3 +318,26 @@ def record_runs(
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(meshcat.StaticHtml())
     return path
+
+
+_EMBEDDED = re.compile(r"data:application/octet-binary;base64,([A-Za-z0-9+/=]+)")
+
+
+def recording_commands(html: str | Path) -> list[dict[str, Any]]:
+    """Decode the Meshcat commands embedded in a static HTML file (for checks and tests).
+
+    Parameters
+    ----------
+    html
+        The HTML text, or the path of the file.
+
+    Returns
+    -------
+    list[dict]
+        One msgpack-decoded command per embedded message (``set_object``, ``set_transform``,
+        ``set_property``, ``set_animation``, ``set_target`` …), in file order.
+    """
+    import umsgpack  # a dependency of the meshcat package
+
+    text = html.read_text() if isinstance(html, Path) else html
+    return [umsgpack.unpackb(base64.b64decode(data)) for data in _EMBEDDED.findall(text)]
