@@ -1,0 +1,133 @@
+"""Monte Carlo campaigns on Dask ``distributed`` (issue 7): ``auv-drake campaign``.
+
+Wiring into :mod:`auv_drake.cli` (two lines in ``build_parser``)::
+
+    from auv_drake.campaign import add_campaign_parser
+    add_campaign_parser(commands)
+
+``add_campaign_parser`` sets ``handler=run_campaign_command``; bad flags and inputs raise
+:class:`auv_drake.config.ConfigError` (a ``ValueError``) naming the flag or file, which the CLI
+maps to exit code 2. See ``docs/campaign.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+
+from auv_drake.campaign.runner import CampaignConfig, CampaignResult, SanityBounds, run_campaign
+from auv_drake.campaign.sampling import SamplingBounds
+from auv_drake.config import ConfigError
+
+__all__ = [
+    "CampaignConfig",
+    "CampaignResult",
+    "SamplingBounds",
+    "SanityBounds",
+    "add_campaign_parser",
+    "config_from_args",
+    "run_campaign",
+    "run_campaign_command",
+]
+
+
+def add_campaign_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``campaign`` sub-command to an ``add_subparsers()`` object.
+
+    Values are parsed as text and checked by :func:`config_from_args`, so every bad value is a
+    :class:`ConfigError` (exit 2) whatever parser class the CLI uses.
+    """
+    parser = subparsers.add_parser(
+        "campaign", help="Monte Carlo campaign of disturbed, uncertain runs on Dask (resumable)"
+    )
+    parser.add_argument("--runs", required=True, help="number of sampled runs N (each runs every controller)")
+    parser.add_argument("--controllers", default="mpc,rtmpc,atmpc", help="comma-separated controllers")
+    parser.add_argument("--workers", default=None, help="local worker processes (default: CPU count)")
+    parser.add_argument("--scheduler", default=None, help="existing Dask scheduler, tcp://HOST:PORT")
+    parser.add_argument("--seed", default="0", help="campaign seed (default 0)")
+    parser.add_argument("--out", default=None, help="campaign folder (default results/campaign/SCENARIO)")
+    parser.add_argument("--scale", default="1", help="disturbance budget multiplier (default 1)")
+    parser.add_argument("--scenario", default="paper", help="scenario name in diagrams/ or a YAML path")
+    parser.add_argument("--duration", default=None, help="simulated seconds per run (default: scenario's)")
+    parser.add_argument(
+        "--retry", default="crashed", help="failed rows a resumed campaign reruns: crashed (default), all, none"
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.set_defaults(handler=run_campaign_command)
+
+
+def _integer(flag: str, text: str | None) -> int:
+    try:
+        value = int(str(text).strip())
+    except ValueError:
+        raise ConfigError(f"{flag}: expected an integer, got {text!r}") from None
+    return value
+
+
+def _number(flag: str, text: str | None) -> float:
+    try:
+        value = float(str(text).strip())
+    except ValueError:
+        raise ConfigError(f"{flag}: expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise ConfigError(f"{flag}: must be finite, got {text!r}")
+    return value
+
+
+def config_from_args(args: argparse.Namespace) -> CampaignConfig:
+    """Check the flags and build the :class:`CampaignConfig` (scenario loading is checked too).
+
+    Raises
+    ------
+    ConfigError
+        Naming the flag (``--runs``, ``--scale``, ``--workers``, ``--scheduler`` ...) or the
+        scenario file/field at fault.
+    """
+    from auv_drake.scenario import load_scenario
+    from auv_drake.simulation import CONTROLLERS
+
+    if args.workers is not None and args.scheduler is not None:
+        raise ConfigError("--workers and --scheduler: give one or the other, not both")
+    controllers = tuple(c.strip() for c in str(args.controllers).split(",") if c.strip())
+    unknown = [c for c in controllers if c not in CONTROLLERS]
+    if unknown:
+        raise ConfigError(f"--controllers: unknown {unknown[0]!r} (choose from {', '.join(CONTROLLERS)})")
+    seed = _integer("--seed", args.seed)
+    if seed < 0:
+        raise ConfigError(f"--seed: must be non-negative, got {seed}")
+    scenario = load_scenario(args.scenario)  # ConfigError names the file or field
+    workers = _integer("--workers", args.workers) if args.workers is not None else min(os.cpu_count() or 1, 8)
+    return CampaignConfig(
+        runs=_integer("--runs", args.runs),
+        controllers=controllers,
+        out=args.out or f"results/campaign/{scenario.name}",
+        scenario=str(args.scenario),
+        seed=seed,
+        scale=_number("--scale", args.scale),
+        duration_s=_number("--duration", args.duration) if args.duration is not None else None,
+        workers=workers,
+        scheduler=args.scheduler,
+        retry=str(args.retry),
+        progress=not getattr(args, "no_progress", False),
+    )
+
+
+def run_campaign_command(args: argparse.Namespace) -> int:
+    """Handler of ``auv-drake campaign``: run or resume, print a one-line report, return 0.
+
+    Failed or diverged rows are results, not errors: the exit code is 0 when the campaign ran to
+    the end. Bad input raises :class:`ConfigError` (exit 2 in the CLI).
+    """
+    config = config_from_args(args)
+    result = run_campaign(config)
+    table = result.table
+    counts = table["status"].value_counts().to_dict() if len(table) else {}
+    print(
+        f"campaign: {result.ran} rows run, {result.skipped} already done; table has {len(table)} rows "
+        f"(ok {counts.get('ok', 0)}, diverged {counts.get('diverged', 0)}, failed {counts.get('failed', 0)}) "
+        f"in {result.wall_time_s:.1f} s; wrote {result.out}/runs.parquet and summary.md",
+        file=sys.stdout,
+    )
+    return 0

@@ -1,0 +1,198 @@
+"""``summary.md`` and ``summary.png`` of a campaign table (percentiles, containment, violations)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+__all__ = ["KEY_FIGURES", "summarise", "write_summary"]
+
+#: Figures whose distribution the summary reports (those present in the table).
+KEY_FIGURES: tuple[str, ...] = (
+    "max_position_deviation_m",
+    "tracking_phase_max_position_deviation_m",
+    "max_pitch_deviation_deg",
+    "max_yaw_deviation_deg",
+    "integral_deviation_x",
+    "integral_deviation_y",
+    "integral_deviation_z",
+    "step_time_ms_p99",
+    "step_time_ms_max",
+    "realtime_factor",
+)
+_CONTAINMENT = ("tube_containment_surge", "tube_containment_heading", "tube_containment_depth")
+_VIOLATIONS = ("constraint_violations_state", "constraint_violations_input", "constraint_violations_rate")
+_EVENTS = ("fallbacks", "qp_failures")
+_PERCENTILES = (50, 90, 99)
+
+
+def _groups(table: pd.DataFrame):
+    return table.groupby(["controller", "scale"], sort=True)
+
+
+def summarise(table: pd.DataFrame) -> dict[tuple[str, float], dict[str, object]]:
+    """Per (controller, scale): counts by status, percentiles, containment and violation figures.
+
+    Percentiles are over rows with status ``ok`` or ``diverged`` (finite values only).
+    Containment rate is the mean over runs of the per-run fraction of tube-mode steps inside the
+    tube, per channel, and the share of runs with every channel at 100 %.
+    """
+    out: dict[tuple[str, float], dict[str, object]] = {}
+    if table.empty:
+        return out
+    for (controller, scale), group in _groups(table):
+        status = group["status"].value_counts().to_dict()
+        ran = group[group["status"].isin(["ok", "diverged"])]
+        entry: dict[str, object] = {
+            "rows": len(group),
+            "ok": int(status.get("ok", 0)),
+            "diverged": int(status.get("diverged", 0)),
+            "failed": int(status.get("failed", 0)),
+            "percentiles": {},
+            "containment": {},
+            "violations": {},
+        }
+        for name in KEY_FIGURES:
+            if name in ran:
+                values = pd.to_numeric(ran[name], errors="coerce").to_numpy(float)
+                values = values[np.isfinite(values)]
+                if len(values):
+                    entry["percentiles"][name] = {
+                        **{f"p{p}": float(np.percentile(values, p)) for p in _PERCENTILES},
+                        "max": float(values.max()),
+                    }
+        present = [c for c in _CONTAINMENT if c in ran]
+        for name in present:
+            values = pd.to_numeric(ran[name], errors="coerce")
+            entry["containment"][name.removeprefix("tube_containment_")] = float(values.mean())
+        if present:
+            full = (ran[present].apply(pd.to_numeric, errors="coerce") >= 1.0).all(axis=1)
+            entry["containment"]["runs_fully_contained"] = float(full.mean()) if len(full) else float("nan")
+        for name in (*_VIOLATIONS, *_EVENTS):
+            if name in ran:
+                values = pd.to_numeric(ran[name], errors="coerce").fillna(0)
+                entry["violations"][name] = {
+                    "total": float(values.sum()),
+                    "runs_with_any": int((values > 0).sum()),
+                }
+        out[(str(controller), float(scale))] = entry
+    return out
+
+
+def _fmt(value: float) -> str:
+    return "–" if value is None or not np.isfinite(value) else f"{value:.4g}"
+
+
+def _markdown(table: pd.DataFrame, summary: dict[tuple[str, float], dict[str, object]]) -> str:
+    lines = ["# Campaign summary", ""]
+    if table.empty:
+        return "\n".join([*lines, "No rows.", ""])
+    lines += [
+        f"{len(table)} rows; {table['run_id'].nunique()} runs; controllers "
+        f"{', '.join(sorted(table['controller'].unique()))}; scales "
+        f"{', '.join(f'{s:g}' for s in sorted(table['scale'].unique()))}.",
+        "",
+        "## Status",
+        "",
+        "| controller | scale | rows | ok | diverged | failed |",
+        "|---|---|---|---|---|---|",
+    ]
+    for (c, s), e in summary.items():
+        lines.append(f"| {c} | {s:g} | {e['rows']} | {e['ok']} | {e['diverged']} | {e['failed']} |")
+    lines += ["", "## Tube containment (mean fraction of tube-mode steps inside the tube)", ""]
+    if any(e["containment"] for e in summary.values()):
+        lines += [
+            "| controller | scale | surge | heading | depth | runs fully contained |",
+            "|---|---|---|---|---|---|",
+        ]
+        for (c, s), e in summary.items():
+            k = e["containment"]
+            cells = [_fmt(k.get(n, float("nan"))) for n in ("surge", "heading", "depth", "runs_fully_contained")]
+            lines.append(f"| {c} | {s:g} | " + " | ".join(cells) + " |")
+    else:
+        lines.append("No containment figures (no tube controller in this table).")
+    lines += ["", "## Constraint violations and fault events (total over runs / runs with any)", ""]
+    names = [n for n in (*_VIOLATIONS, *_EVENTS) if n in table]
+    if names:
+        lines += ["| controller | scale | " + " | ".join(names) + " |", "|---|---|" + "---|" * len(names)]
+        for (c, s), e in summary.items():
+            v = e["violations"]
+            cells = [f"{v[n]['total']:g} / {v[n]['runs_with_any']}" if n in v else "–" for n in names]
+            lines.append(f"| {c} | {s:g} | " + " | ".join(cells) + " |")
+    else:
+        lines.append("No violation counts in this table (controllers that do not report them).")
+    lines += ["", "## Percentiles (rows with status ok or diverged)", ""]
+    lines += ["| controller | scale | figure | p50 | p90 | p99 | max |", "|---|---|---|---|---|---|---|"]
+    for (c, s), e in summary.items():
+        for name, p in e["percentiles"].items():
+            lines.append(
+                f"| {c} | {s:g} | {name} | {_fmt(p['p50'])} | {_fmt(p['p90'])} | {_fmt(p['p99'])} | {_fmt(p['max'])} |"
+            )
+    failed = table[table["status"] != "ok"]
+    if len(failed):
+        lines += [
+            "",
+            "## Runs not ok (first 20)",
+            "",
+            "| run_id | controller | scale | status | error |",
+            "|---|---|---|---|---|",
+        ]
+        for _, r in failed.head(20).iterrows():
+            error = str(r.get("error", "")).replace("|", "\\|").replace("\n", " ")[:160]
+            lines.append(f"| {r['run_id']} | {r['controller']} | {r['scale']:g} | {r['status']} | {error} |")
+    lines += ["", "![distributions](summary.png)", ""]
+    return "\n".join(lines)
+
+
+def _plot(table: pd.DataFrame, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = [("max_position_deviation_m", "max position deviation (m)")]
+    panels += [(n, n.removeprefix("tube_containment_") + " containment") for n in _CONTAINMENT if n in table]
+    violations = [n for n in _VIOLATIONS if n in table]
+    if violations:
+        panels.append(("__violations__", "constraint violations (state+input+rate)"))
+    ran = table[table["status"].isin(["ok", "diverged"])]
+    groups = [(f"{c}\n×{s:g}", g) for (c, s), g in _groups(ran)]
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), squeeze=False)
+    for ax, (name, title) in zip(axes[0], panels):
+        data, labels = [], []
+        for label, g in groups:
+            if name == "__violations__":
+                values = g[violations].apply(pd.to_numeric, errors="coerce").fillna(0).sum(axis=1).to_numpy(float)
+            elif name in g:
+                values = pd.to_numeric(g[name], errors="coerce").to_numpy(float)
+            else:
+                continue
+            values = values[np.isfinite(values)]
+            if len(values):
+                data.append(values)
+                labels.append(label)
+        if data:
+            ax.boxplot(data, showfliers=True)
+            ax.set_xticks(range(1, len(labels) + 1), labels, fontsize=8)
+        else:
+            ax.text(0.5, 0.5, "no data", ha="center", va="center", transform=ax.transAxes)
+        ax.set_title(title, fontsize=9)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, format="png")
+    plt.close(fig)
+
+
+def write_summary(table: pd.DataFrame, out: Path) -> Path:
+    """Write ``out/summary.md`` and ``out/summary.png``; returns the Markdown path."""
+    from auv_drake.campaign.store import atomic_write_bytes
+
+    out = Path(out)
+    summary = summarise(table)
+    text = _markdown(table, summary)
+    atomic_write_bytes(out / "summary.md", lambda tmp: Path(tmp).write_text(text))
+    if not table.empty:
+        atomic_write_bytes(out / "summary.png", lambda tmp: _plot(table, Path(tmp)))
+    return out / "summary.md"

@@ -1,0 +1,454 @@
+"""Run a Monte Carlo campaign on Dask ``distributed``: one task per (run, controller), resumable.
+
+Execution
+---------
+:func:`run_campaign` starts a ``LocalCluster`` (worker *processes*, ``threads_per_worker=1``,
+``n_workers = workers``) or connects a ``Client`` to ``scheduler`` (``tcp://HOST:PORT``). It
+submits one task per pending ``(run_id, controller)`` at the campaign's scale; each task
+(:func:`run_task`) rebuilds the scenario from plain data plus the run's sampled overrides
+(:mod:`auv_drake.campaign.sampling`), simulates, computes ``metrics.json`` and returns one flat
+row. The client writes each row as its own part file when it arrives
+(:mod:`auv_drake.campaign.store`), consolidates ``runs.parquet`` every ``consolidate_every``
+rows and at the end, and writes ``summary.md`` and ``summary.png``.
+
+Row status
+----------
+- ``ok``: the run finished and passed the sanity check.
+- ``diverged``: non-finite state (``metrics["diverged"]``), a position error above
+  ``SanityBounds.position_error_m`` or a body velocity component above ``SanityBounds.velocity``,
+  or Drake's integrator giving up with its "step smaller than minimum allowed" error (the state is
+  blowing up). The metrics computed from the log (if any) are kept; ``error`` says why.
+- ``failed``: the run raised (``failure_kind = "exception"``, ``error`` = ``Type: message``,
+  ``traceback`` = the worker's traceback), or the infrastructure lost it (``failure_kind =
+  "worker"``: Dask gave up with ``KilledWorker`` after the task's workers died
+  ``distributed.scheduler.allowed-failures`` times, or the task was cancelled / lost).
+
+Faults and resumption
+---------------------
+- A worker process that dies mid-campaign: the nanny restarts it and the scheduler reschedules
+  its tasks; a task whose workers keep dying ends as ``KilledWorker``, which becomes a ``failed``
+  row with ``failure_kind = "worker"`` (it is *not* retried in the client process: a task that
+  kills its worker would kill the client too). So every row is present exactly once at the end.
+- Re-running the same command resumes: rows already stored are skipped, except, by default
+  (``retry="crashed"``), ``failed`` rows with ``failure_kind = "worker"``, which are run again
+  and replaced; ``retry="all"`` also reruns ``exception`` failures, ``retry="none"`` nothing.
+  Rows are keyed by ``(run_id, controller, scale)``, so campaigns at several ``--scale`` values
+  can share one folder; the seed, scenario, duration and bounds must match (``campaign.json``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+import traceback
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from auv_drake.campaign.sampling import (
+    SamplingBounds,
+    certified_fractions,
+    disturbance_budget,
+    sample_run,
+)
+from auv_drake.campaign.store import RowStore, row_key
+from auv_drake.config import ConfigError
+
+__all__ = [
+    "CampaignConfig",
+    "SanityBounds",
+    "RunTask",
+    "CampaignResult",
+    "flatten_metrics",
+    "make_tasks",
+    "run_task",
+    "run_campaign",
+]
+
+_DIVERGENCE_MESSAGES = ("step smaller than minimum allowed",)
+
+
+@dataclass(frozen=True)
+class SanityBounds:
+    """Beyond these the state is called diverged even if it is finite.
+
+    Parameters
+    ----------
+    position_error_m
+        Largest admissible Euclidean position error (m).
+    velocity
+        Largest admissible magnitude of any body velocity component (m/s or rad/s).
+    """
+
+    position_error_m: float = 1000.0
+    velocity: float = 50.0
+
+
+@dataclass(frozen=True)
+class CampaignConfig:
+    """What a campaign runs (the ``auv-drake campaign`` flags).
+
+    Parameters
+    ----------
+    runs
+        Number of sampled runs ``N`` (``run_id = 0 … N−1``); each runs every controller.
+    controllers
+        Controller names (:data:`auv_drake.simulation.CONTROLLERS`).
+    out
+        Campaign folder.
+    scenario
+        Scenario name or YAML path (the nominal experiment the runs perturb).
+    seed
+        Campaign seed.
+    scale
+        Multiplies the disturbance budget (``--scale``).
+    duration_s
+        Simulated seconds per run (``None``: the scenario's).
+    workers
+        Local worker processes (ignored when ``scheduler`` is given).
+    scheduler
+        Address of an existing Dask scheduler, e.g. ``tcp://10.0.0.2:8786``.
+    retry
+        Which stored ``failed`` rows a resumed campaign reruns: ``crashed`` (worker deaths only),
+        ``all`` or ``none``.
+    consolidate_every
+        Rewrite ``runs.parquet`` after this many new rows.
+    bounds, sanity
+        Sampling ranges and the divergence check.
+    progress
+        Show a tqdm progress bar on stderr.
+    """
+
+    runs: int
+    controllers: tuple[str, ...] = ("mpc", "rtmpc", "atmpc")
+    out: str = "results/campaign"
+    scenario: str = "paper"
+    seed: int = 0
+    scale: float = 1.0
+    duration_s: float | None = None
+    workers: int = 2
+    scheduler: str | None = None
+    retry: str = "crashed"
+    consolidate_every: int = 20
+    bounds: SamplingBounds = field(default_factory=SamplingBounds)
+    sanity: SanityBounds = field(default_factory=SanityBounds)
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if isinstance(self.runs, bool) or not isinstance(self.runs, int) or self.runs < 1:
+            raise ConfigError(f"--runs: must be a positive integer, got {self.runs!r}")
+        if not self.controllers or any(not c for c in self.controllers):
+            raise ConfigError(f"--controllers: need at least one controller name, got {self.controllers!r}")
+        if len(set(self.controllers)) != len(self.controllers):
+            raise ConfigError(f"--controllers: duplicate names in {','.join(self.controllers)}")
+        if not (math.isfinite(self.scale) and self.scale >= 0):
+            raise ConfigError(f"--scale: must be a non-negative finite number, got {self.scale!r}")
+        if self.duration_s is not None and not (math.isfinite(self.duration_s) and self.duration_s > 0):
+            raise ConfigError(f"--duration: must be a positive finite number, got {self.duration_s!r}")
+        if isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers < 1:
+            raise ConfigError(f"--workers: must be a positive integer, got {self.workers!r}")
+        if self.scheduler is not None and "://" not in self.scheduler:
+            raise ConfigError(f"--scheduler: expected an address like tcp://HOST:PORT, got {self.scheduler!r}")
+        if self.retry not in ("crashed", "all", "none"):
+            raise ConfigError(f"--retry: must be crashed, all or none, got {self.retry!r}")
+        if self.consolidate_every < 1:
+            raise ConfigError(f"consolidate_every: must be positive, got {self.consolidate_every!r}")
+
+
+@dataclass(frozen=True)
+class RunTask:
+    """Everything one worker task needs, as plain picklable data."""
+
+    run_id: int
+    seed: int
+    controller: str
+    scale: float
+    scenario_data: Mapping[str, Any]
+    overrides: Mapping[str, Any]
+    duration_s: float
+    parameters: Mapping[str, float]
+    sanity: SanityBounds
+
+    def base_row(self) -> dict[str, Any]:
+        return {
+            "run_id": self.run_id,
+            "seed": self.seed,
+            "controller": self.controller,
+            "scale": float(self.scale),
+            "status": "ok",
+            "failure_kind": "",
+            "error": "",
+            "traceback": "",
+            "scenario": str(self.scenario_data.get("name", "")),
+            **self.parameters,
+        }
+
+
+@dataclass(frozen=True)
+class CampaignResult:
+    """What :func:`run_campaign` returns."""
+
+    table: pd.DataFrame
+    out: Path
+    ran: int
+    skipped: int
+    complete: bool
+    wall_time_s: float
+
+
+def flatten_metrics(metrics: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """``{"a": {"b": 1}}`` → ``{"a_b": 1}``; lists (``final_state``) and strings are skipped.
+
+    ``None`` becomes NaN so the column stays numeric.
+    """
+    flat: dict[str, Any] = {}
+    for key, value in metrics.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            flat.update(flatten_metrics(value, f"{name}_"))
+        elif isinstance(value, (list, tuple, str)):
+            continue
+        elif value is None:
+            flat[name] = float("nan")
+        elif isinstance(value, bool):
+            flat[name] = value
+        elif isinstance(value, (int, float)):
+            flat[name] = value
+        else:
+            try:
+                flat[name] = float(value)
+            except (TypeError, ValueError):
+                continue
+    return flat
+
+
+def _sanity_reason(log: Any, metrics: Mapping[str, Any], sanity: SanityBounds) -> str:
+    import numpy as np
+
+    if metrics.get("diverged") or not np.all(np.isfinite(log.state)):
+        return "non-finite state"
+    deviation = float(metrics.get("max_position_deviation_m", 0.0))
+    if not deviation <= sanity.position_error_m:
+        return f"position error {deviation:.3g} m above the sanity bound {sanity.position_error_m:g} m"
+    speed = float(np.abs(log.velocity).max()) if len(log.velocity) else 0.0
+    if not speed <= sanity.velocity:
+        return f"body velocity {speed:.3g} above the sanity bound {sanity.velocity:g}"
+    return ""
+
+
+def run_task(task: RunTask) -> dict[str, Any]:
+    """Simulate one (run, controller) and return its row; never raises for a failing run.
+
+    Runs inside a Dask worker (or in-process). Exceptions of the run become a ``failed`` row with
+    the error text and traceback; Drake's integrator blow-up becomes ``diverged``.
+    """
+    row = task.base_row()
+    start = time.perf_counter()
+    try:
+        from auv_drake.config import load_dataclass
+        from auv_drake.metrics import compute_metrics
+        from auv_drake.scenario import Scenario
+        from auv_drake.simulation import simulate
+
+        data = {k: dict(v) if isinstance(v, Mapping) else v for k, v in task.scenario_data.items()}
+        for key, value in task.overrides.items():
+            data[key] = {**data.get(key, {}), **value} if isinstance(value, Mapping) else value
+        scenario = load_dataclass(Scenario, data)
+        log = simulate(scenario, task.controller, task.duration_s)
+        metrics = compute_metrics(log, scenario)
+        row.update(flatten_metrics(metrics))
+        reason = _sanity_reason(log, metrics, task.sanity)
+        if reason:
+            row.update(status="diverged", error=reason)
+    except Exception as error:  # noqa: BLE001 - a failed run is a row, never a lost one
+        message = f"{type(error).__name__}: {error}".strip()
+        row.update(error=message[:4000], traceback=traceback.format_exc()[-8000:])
+        if any(m in str(error) for m in _DIVERGENCE_MESSAGES):
+            row.update(status="diverged")
+        else:
+            row.update(status="failed", failure_kind="exception")
+    row["task_wall_time_s"] = time.perf_counter() - start
+    return row
+
+
+def make_tasks(config: CampaignConfig) -> tuple[list[RunTask], dict[str, Any]]:
+    """All tasks of the campaign (pending or not) and its ``campaign.json`` manifest.
+
+    Raises
+    ------
+    ConfigError
+        For a bad scenario (the message names the file or field).
+    """
+    from auv_drake.scenario import load_scenario
+
+    scenario = load_scenario(config.scenario)
+    duration = scenario.simulation.duration_s if config.duration_s is None else float(config.duration_s)
+    fractions = certified_fractions(scenario)
+    budget = disturbance_budget(scenario, config.scale, fractions)
+    scenario_data = scenario.to_dict()
+    manifest = {
+        "seed": config.seed,
+        "scenario": scenario.name,
+        "scenario_digest": scenario.digest(),
+        "duration_s": duration,
+        "bounds": config.bounds.to_dict(),
+        "sanity": {"position_error_m": config.sanity.position_error_m, "velocity": config.sanity.velocity},
+    }
+    fraction_columns = {
+        f"bound_fraction_{c}": (math.nan if fractions is None else fractions[c]) for c in ("surge", "heading", "depth")
+    }
+    tasks = []
+    for run_id in range(config.runs):
+        params = sample_run(config.seed, run_id, budget, config.bounds, config.scale)
+        overrides = params.scenario_overrides(scenario)
+        columns = {**params.columns(), **fraction_columns}
+        for controller in config.controllers:
+            tasks.append(
+                RunTask(
+                    run_id,
+                    config.seed,
+                    controller,
+                    float(config.scale),
+                    scenario_data,
+                    overrides,
+                    duration,
+                    columns,
+                    config.sanity,
+                )
+            )
+    return tasks, manifest
+
+
+def _needs_run(row: Mapping[str, Any] | None, retry: str) -> bool:
+    if row is None:
+        return True
+    if row.get("status") != "failed" or retry == "none":
+        return False
+    return retry == "all" or row.get("failure_kind") == "worker"
+
+
+def _lost_row(task: RunTask, error: BaseException) -> dict[str, Any]:
+    row = task.base_row()
+    row.update(
+        status="failed",
+        failure_kind="worker",
+        error=f"{type(error).__name__}: {error}"[:4000],
+        traceback="".join(traceback.format_exception(error))[-8000:],
+    )
+    return row
+
+
+def _open_client(config: CampaignConfig) -> tuple[Any, Any]:
+    from distributed import Client, LocalCluster
+
+    if config.scheduler:
+        try:
+            return Client(config.scheduler, timeout="10s"), None
+        except (OSError, TimeoutError) as error:
+            raise ConfigError(f"--scheduler: cannot connect to {config.scheduler} ({error})") from None
+    cluster = LocalCluster(
+        n_workers=config.workers,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        silence_logs=40,
+    )
+    return Client(cluster), cluster
+
+
+def run_campaign(
+    config: CampaignConfig,
+    *,
+    client: Any = None,
+    on_row: Callable[[int, Mapping[str, Any]], None] | None = None,
+    stop_after: int | None = None,
+) -> CampaignResult:
+    """Run (or resume) a campaign and write ``runs.parquet``, ``summary.md`` and ``summary.png``.
+
+    Parameters
+    ----------
+    config
+        The campaign.
+    client
+        An existing ``distributed.Client`` to use (not closed); otherwise one is made from
+        ``config`` and closed at the end.
+    on_row
+        Called in the client after each stored row with the number of rows stored in this call
+        and the row (tests use it to kill workers mid-campaign).
+    stop_after
+        Stop (cancel the rest, as an interruption would) after this many new rows.
+
+    Returns
+    -------
+    CampaignResult
+        The consolidated table and counts; ``complete`` is false when stopped early.
+    """
+    from distributed import as_completed
+
+    from auv_drake.campaign.report import write_summary
+
+    start = time.perf_counter()
+    tasks, manifest = make_tasks(config)
+    store = RowStore(Path(config.out))
+    store.check_manifest(manifest)
+    pending = [t for t in tasks if _needs_run(store.rows.get(row_key(t.base_row())), config.retry)]
+    by_key = {row_key(t.base_row()): t for t in pending}
+    skipped = len(tasks) - len(pending)
+    ran = 0
+    complete = True
+    if pending:
+        own_cluster = None
+        if client is None:
+            client, own_cluster = _open_client(config)
+        from tqdm import tqdm
+
+        bar = tqdm(
+            total=len(tasks),
+            initial=skipped,
+            unit="run",
+            desc="campaign",
+            file=sys.stderr,
+            disable=not config.progress,
+            dynamic_ncols=True,
+        )
+        futures = {}
+        try:
+            for task in pending:
+                name = f"run-{task.run_id}-{task.controller}-s{task.scale:g}-{os.urandom(4).hex()}"
+                future = client.submit(run_task, task, pure=False, key=name)
+                futures[future] = row_key(task.base_row())
+            for future in as_completed(list(futures)):
+                key = futures[future]
+                try:
+                    row = future.result()
+                except BaseException as error:  # noqa: BLE001 - KilledWorker, CancelledError, comm errors
+                    if isinstance(error, KeyboardInterrupt):
+                        raise
+                    row = _lost_row(by_key[key], error)
+                store.add(row)
+                ran += 1
+                bar.update(1)
+                bar.set_postfix_str(f"{row['controller']} #{row['run_id']}: {row['status']}", refresh=False)
+                if on_row is not None:
+                    on_row(ran, row)
+                if ran % config.consolidate_every == 0:
+                    store.consolidate()
+                if stop_after is not None and ran >= stop_after and ran < len(pending):
+                    complete = False
+                    break
+        finally:
+            bar.close()
+            if not complete or sys.exc_info()[0] is not None:
+                client.cancel([f for f in futures if not f.done()])
+            store.consolidate()
+            if own_cluster is not None:
+                client.close()
+                own_cluster.close()
+    table = store.consolidate()
+    write_summary(table, Path(config.out))
+    return CampaignResult(table, Path(config.out), ran, skipped, complete, time.perf_counter() - start)
