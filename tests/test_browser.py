@@ -1,0 +1,116 @@
+"""A real browser plays ``recording.html``: no JavaScript errors, and the canvas is not blank.
+
+Headless Chromium (Debian package ``chromium``) loads a copy of the recording whose ``<head>``
+gets a small probe script: it records uncaught errors, unhandled rejections and
+``console.error`` calls into a ``<pre id="js-errors">`` element, which ``--dump-dom`` prints after
+a few seconds of (virtual) playback; the same run takes a screenshot then, and the test checks
+that the WebGL canvas drew a scene (many colours, the controllers' colours present).
+Skipped when no Chromium is installed.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from matplotlib.image import imread
+
+from auv_drake.scenario import Scenario
+from auv_drake.simulation import simulate
+from auv_drake.viz.common import controller_color
+from auv_drake.viz.recording import record_runs
+from auv_drake.viz.samples import fake_closed_loop
+
+
+def _browser() -> str | None:
+    for candidate in (os.environ.get("AUV_DRAKE_CHROMIUM"), "/usr/bin/chromium", "chromium",
+                      "chromium-browser", "google-chrome"):
+        if candidate and shutil.which(candidate):
+            return shutil.which(candidate)
+    return None
+
+
+BROWSER = _browser()
+pytestmark = pytest.mark.skipif(BROWSER is None, reason="no Chromium browser installed")
+
+_PROBE = """<script>
+(function () {
+  var errors = [];
+  function note(text) { errors.push(String(text)); }
+  window.addEventListener('error', function (e) { note('error: ' + e.message); });
+  window.addEventListener('unhandledrejection', function (e) { note('rejection: ' + e.reason); });
+  var original = console.error;
+  console.error = function () { note('console.error: ' + Array.from(arguments).join(' '));
+                                 original.apply(console, arguments); };
+  window.addEventListener('load', function () {
+    setTimeout(function () {
+      var pre = document.createElement('pre'); pre.id = 'js-errors';
+      pre.textContent = 'JS-ERRORS' + '-BEGIN' + JSON.stringify(errors) + 'JS-ERRORS' + '-END';
+      document.body.appendChild(pre);
+    }, 2500);
+  });
+})();
+</script>"""
+
+_IGNORED = ("GL Driver Message", "software WebGL", "WebGL-")  # swiftshader/performance notices
+
+
+def _chromium(url: str, profile: Path, *extra: str) -> subprocess.CompletedProcess[str]:
+    command = [
+        BROWSER, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync",
+        f"--user-data-dir={profile}", "--enable-logging=stderr", "--v=0", "--window-size=1024,640",
+        "--virtual-time-budget=4000", *extra, url,
+    ]
+    return subprocess.run(command, capture_output=True, text=True, timeout=90, check=False)
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory: pytest.TempPathFactory, paper_scenario: Scenario) -> Path:
+    log = simulate(paper_scenario, "open-loop", 20.0)
+    logs = [log, fake_closed_loop(log, "atmpc", 0.5)]
+    return record_runs(logs, paper_scenario, tmp_path_factory.mktemp("browser") / "recording.html",
+                       camera="start")
+
+
+@pytest.fixture(scope="module")
+def browser_run(recording: Path) -> tuple[subprocess.CompletedProcess[str], Path]:
+    """One Chromium run on the probed recording: its DOM dump, console log and screenshot."""
+    probed = recording.with_name("probed.html")
+    text = recording.read_text()
+    head = text.index("<head>") + len("<head>")
+    probed.write_text(text[:head] + _PROBE + text[head:])
+    shot = recording.with_name("shot.png")
+    with tempfile.TemporaryDirectory() as profile:
+        result = _chromium(probed.as_uri(), Path(profile), "--dump-dom", f"--screenshot={shot}")
+    return result, shot
+
+
+def test_recording_loads_without_javascript_errors(browser_run: tuple[subprocess.CompletedProcess[str], Path]) -> None:
+    result, _ = browser_run
+    assert "JS-ERRORS-BEGIN" in result.stdout, f"page did not finish loading:\n{result.stderr[-2000:]}"
+    payload = html.unescape(result.stdout.rsplit("JS-ERRORS-BEGIN", 1)[1].split("JS-ERRORS-END", 1)[0])
+    errors = [e for e in json.loads(payload) if not any(k in e for k in _IGNORED)]
+    assert errors == [], errors
+    uncaught = [line for line in result.stderr.splitlines() if "CONSOLE" in line and "Uncaught" in line]
+    assert uncaught == []
+
+
+def test_screenshot_after_playback_is_not_blank(browser_run: tuple[subprocess.CompletedProcess[str], Path]) -> None:
+    result, shot = browser_run
+    assert shot.exists(), result.stderr[-2000:]
+    image = imread(shot)[..., :3]
+    colours = np.unique((image.reshape(-1, 3) * 255).round().astype(np.uint8), axis=0)
+    assert len(colours) > 50, f"only {len(colours)} colours: blank canvas?"
+    # the vehicles and trails are drawn in the controllers' colours
+    for name in ("open-loop", "atmpc"):
+        target = np.array(controller_color(name))
+        close = np.all(np.abs(image - target) < 0.12, axis=-1)
+        assert close.sum() > 20, f"no {name} pixels in the screenshot"
