@@ -54,6 +54,11 @@ def add_campaign_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--retry", default="crashed", help="failed rows a resumed campaign reruns: crashed (default), all, none"
     )
+    parser.add_argument(
+        "--bound",
+        default="auto",
+        help="disturbance budget: auto (certified by synthesis when available), certified, scenario",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(handler=run_campaign_command)
 
@@ -110,6 +115,7 @@ def config_from_args(args: argparse.Namespace) -> CampaignConfig:
         workers=workers,
         scheduler=args.scheduler,
         retry=str(args.retry),
+        bound=str(getattr(args, "bound", "auto")),
         progress=not getattr(args, "no_progress", False),
     )
 

@@ -113,6 +113,10 @@ class CampaignConfig:
         Local worker processes (ignored when ``scheduler`` is given).
     scheduler
         Address of an existing Dask scheduler, e.g. ``tcp://10.0.0.2:8786``.
+    bound
+        Disturbance budget: ``auto`` (certified fractions when the synthesis is importable),
+        ``certified`` (required) or ``scenario`` (the scenario's amplitudes); see
+        :mod:`auv_drake.campaign.sampling`.
     retry
         Which stored ``failed`` rows a resumed campaign reruns: ``crashed`` (worker deaths only),
         ``all`` or ``none``.
@@ -134,6 +138,7 @@ class CampaignConfig:
     workers: int = 2
     scheduler: str | None = None
     retry: str = "crashed"
+    bound: str = "auto"
     consolidate_every: int = 20
     bounds: SamplingBounds = field(default_factory=SamplingBounds)
     sanity: SanityBounds = field(default_factory=SanityBounds)
@@ -156,6 +161,8 @@ class CampaignConfig:
             raise ConfigError(f"--scheduler: expected an address like tcp://HOST:PORT, got {self.scheduler!r}")
         if self.retry not in ("crashed", "all", "none"):
             raise ConfigError(f"--retry: must be crashed, all or none, got {self.retry!r}")
+        if self.bound not in ("auto", "certified", "scenario"):
+            raise ConfigError(f"--bound: must be auto, certified or scenario, got {self.bound!r}")
         if self.consolidate_every < 1:
             raise ConfigError(f"consolidate_every: must be positive, got {self.consolidate_every!r}")
 
@@ -288,7 +295,7 @@ def make_tasks(config: CampaignConfig) -> tuple[list[RunTask], dict[str, Any]]:
 
     scenario = load_scenario(config.scenario)
     duration = scenario.simulation.duration_s if config.duration_s is None else float(config.duration_s)
-    fractions = certified_fractions(scenario)
+    fractions = certified_fractions(scenario, config.bound)
     budget = disturbance_budget(scenario, config.scale, fractions)
     scenario_data = scenario.to_dict()
     manifest = {
@@ -296,6 +303,7 @@ def make_tasks(config: CampaignConfig) -> tuple[list[RunTask], dict[str, Any]]:
         "scenario": scenario.name,
         "scenario_digest": scenario.digest(),
         "duration_s": duration,
+        "bound": "scenario" if fractions is None else "certified",
         "bounds": config.bounds.to_dict(),
         "sanity": {"position_error_m": config.sanity.position_error_m, "velocity": config.sanity.velocity},
     }
@@ -355,7 +363,7 @@ def _open_client(config: CampaignConfig) -> tuple[Any, Any]:
         n_workers=config.workers,
         threads_per_worker=1,
         processes=True,
-        dashboard_address=None,
+        dashboard_address=":0",
         silence_logs=40,
     )
     return Client(cluster), cluster

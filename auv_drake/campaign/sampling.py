@@ -15,7 +15,9 @@ Generalised-force disturbance ``τ_d,i(t) = a_i sin(ω_i t + φ_i) + b_i`` per c
 - ``B_i = f_c(i) · A_i · s_scn · scale`` where ``A_i`` is the scenario's ``disturbance.amplitude``,
   ``s_scn`` its ``disturbance.scale``, ``scale`` the campaign's ``--scale``, and ``f_c(i)`` the
   certified fraction of the channel that component ``i`` acts on (X → surge, Y and N → heading,
-  Z and M → depth) when :func:`auv_drake.synthesis.synthesize.synthesize` is importable, else 1;
+  Z and M → depth) when :func:`auv_drake.synthesis.synthesize.synthesize` is importable, else 1
+  (``--bound auto``, the default; ``--bound certified`` requires the synthesis, ``--bound
+  scenario`` never uses it);
 - bias ``b_i ~ U[−β B_i, β B_i]`` with ``β = bias_fraction`` (the "current bias" as a constant
   generalised force), amplitude ``a_i ~ U[0, (1 − β) B_i]``, so ``|τ_d,i(t)| ≤ B_i`` always:
   at ``--scale 1`` every sampled disturbance lies inside the certified bound;
@@ -159,16 +161,31 @@ class RunParameters:
         }
 
 
-def certified_fractions(scenario: Scenario) -> dict[str, float] | None:
-    """Per-channel certified fraction from the offline synthesis, or ``None`` if it is not available.
+def certified_fractions(scenario: Scenario, bound: str = "auto") -> dict[str, float] | None:
+    """Per-channel certified fraction from the offline synthesis, or ``None`` for the plain budget.
 
-    ``None`` means :mod:`auv_drake.synthesis.synthesize` cannot be imported (not written yet); the
-    budget then uses the scenario's amplitudes as they are. Errors of the synthesis itself
-    propagate (the CLI maps ``SynthesisError`` to exit code 2).
+    Parameters
+    ----------
+    scenario
+        The nominal scenario (its synthesis settings).
+    bound
+        ``"auto"``: the certified fractions when :mod:`auv_drake.synthesis.synthesize` can be
+        imported, else ``None``; ``"certified"``: they are required; ``"scenario"``: ``None``
+        (the scenario's amplitudes as they are).
+
+    Raises
+    ------
+    ConfigError
+        ``bound="certified"`` without the synthesis module. Errors of the synthesis itself
+        propagate (the CLI maps ``SynthesisError`` to exit code 2).
     """
+    if bound == "scenario":
+        return None
     try:
         from auv_drake.synthesis.synthesize import synthesize
     except ImportError:
+        if bound == "certified":
+            raise ConfigError("--bound certified: auv_drake.synthesis.synthesize is not available") from None
         return None
     tubes = synthesize(scenario)
     return {c: float(tubes.channel(c).certified_fraction) for c in ("surge", "heading", "depth")}
