@@ -123,3 +123,12 @@ def test_bad_input(tmp_path: Path, paper_scenario: Scenario, open_loop_log: Simu
         record_runs([open_loop_log, open_loop_log], paper_scenario, tmp_path / "x.html")
     with pytest.raises(ValueError, match="camera"):
         record_runs([open_loop_log], paper_scenario, tmp_path / "x.html", camera="nowhere")
+
+
+def test_camera_on_load(tmp_path: Path, paper_scenario: Scenario, open_loop_log: SimulationLog) -> None:
+    for camera in ("overview", "start", (np.array([-6.0, 9.0, 9.0]), np.array([4.0, -7.0, 2.0]))):
+        path = record_runs([open_loop_log], paper_scenario, tmp_path / "c.html", camera=camera)
+        targets = [c for c in recording_commands(path) if c["type"] == "set_target"]
+        assert len(targets) == 1
+    # three.js is y-up: Meshcat's target (x, y, z) is sent as (x, z, −y)
+    assert targets[0]["value"] == pytest.approx([4.0, 2.0, 7.0])

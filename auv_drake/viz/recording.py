@@ -186,7 +186,11 @@ def _keyframe_indices(values: np.ndarray, tolerance: float) -> list[int]:
     return kept
 
 
-def _camera(meshcat: Meshcat, logs: list[SimulationLog], mode: str) -> None:
+def _camera(meshcat: Meshcat, logs: list[SimulationLog], mode: str | tuple[np.ndarray, np.ndarray]) -> None:
+    if not isinstance(mode, str):
+        camera, target = (np.asarray(v, dtype=float).reshape(3) for v in mode)
+        meshcat.SetCameraPose(camera, target)
+        return
     points = np.vstack([log.reference_pose[:, :3] for log in logs] + [log.pose[:, :3] for log in logs])
     points = points[np.all(np.isfinite(points), axis=1)] @ _FLIP
     if mode == "start":
@@ -215,7 +219,7 @@ def record_runs(
     frames_per_second: float | None = None,
     trail_segments: int = 50,
     fin_tolerance_deg: float = 0.1,
-    camera: str = "overview",
+    camera: str | tuple[np.ndarray, np.ndarray] = "overview",
 ) -> Path:
     """Write a self-contained Meshcat HTML file animating ``logs`` side by side.
 
@@ -239,7 +243,8 @@ def record_runs(
         Fin keyframes are kept where linear interpolation between them would miss the logged
         deflection by more than this (the vehicle pose has a keyframe at every sample).
     camera
-        ``"overview"`` (the whole path, oblique view) or ``"start"`` (behind the start point).
+        ``"overview"`` (the whole path, oblique view), ``"start"`` (behind the start point), or
+        ``(camera_position, target)`` in the display (z-up) frame.
 
     Returns
     -------
