@@ -12,10 +12,7 @@ from __future__ import annotations
 
 import html
 import json
-import os
-import shutil
 import subprocess
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -24,20 +21,12 @@ from matplotlib.image import imread
 
 from auv_drake.scenario import Scenario
 from auv_drake.simulation import simulate
+from auv_drake.viz.browser import find_browser, run_headless, screenshot
 from auv_drake.viz.common import controller_color
 from auv_drake.viz.recording import record_runs
 from auv_drake.viz.samples import fake_closed_loop
 
-
-def _browser() -> str | None:
-    for candidate in (os.environ.get("AUV_DRAKE_CHROMIUM"), "/usr/bin/chromium", "chromium",
-                      "chromium-browser", "google-chrome"):
-        if candidate and shutil.which(candidate):
-            return shutil.which(candidate)
-    return None
-
-
-BROWSER = _browser()
+BROWSER = find_browser()
 pytestmark = pytest.mark.skipif(BROWSER is None, reason="no Chromium browser installed")
 
 _PROBE = """<script>
@@ -62,16 +51,6 @@ _PROBE = """<script>
 _IGNORED = ("GL Driver Message", "software WebGL", "WebGL-")  # swiftshader/performance notices
 
 
-def _chromium(url: str, profile: Path, *extra: str) -> subprocess.CompletedProcess[str]:
-    command = [
-        BROWSER, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-        "--disable-background-networking", "--disable-component-update", "--disable-sync",
-        f"--user-data-dir={profile}", "--enable-logging=stderr", "--v=0", "--window-size=1024,640",
-        "--virtual-time-budget=4000", *extra, url,
-    ]
-    return subprocess.run(command, capture_output=True, text=True, timeout=90, check=False)
-
-
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory: pytest.TempPathFactory, paper_scenario: Scenario) -> Path:
     log = simulate(paper_scenario, "open-loop", 20.0)
@@ -88,8 +67,8 @@ def browser_run(recording: Path) -> tuple[subprocess.CompletedProcess[str], Path
     head = text.index("<head>") + len("<head>")
     probed.write_text(text[:head] + _PROBE + text[head:])
     shot = recording.with_name("shot.png")
-    with tempfile.TemporaryDirectory() as profile:
-        result = _chromium(probed.as_uri(), Path(profile), "--dump-dom", f"--screenshot={shot}")
+    result = run_headless(probed.as_uri(), "--dump-dom", f"--screenshot={shot}", window=(1024, 640),
+                          playback_s=4.0, browser=BROWSER)
     return result, shot
 
 
@@ -114,3 +93,9 @@ def test_screenshot_after_playback_is_not_blank(browser_run: tuple[subprocess.Co
         target = np.array(controller_color(name))
         close = np.all(np.abs(image - target) < 0.12, axis=-1)
         assert close.sum() > 20, f"no {name} pixels in the screenshot"
+
+
+def test_screenshot_helper(recording: Path, tmp_path: Path) -> None:
+    png = screenshot(recording, tmp_path / "docs" / "recording.png", playback_s=1.0, window=(640, 400),
+                     browser=BROWSER)
+    assert imread(png).shape[:2] == (400, 640)
