@@ -1,4 +1,11 @@
-"""Parameters of the offline tube synthesis (SPEC 7); defaults are the documented choices."""
+"""Parameters of the offline tube synthesis (SPEC 7); defaults are the documented choices.
+
+Units are SI (m/s, rad/s, N, rad) except the fields whose name ends in ``_deg``. "Need" fields say
+what the *nominal* needs to track the paper's path (SPEC 7.2): each tightening is normalised by the
+room left after that need (``room = bound − need``), and a channel is certified at a fraction of the
+computed disturbance bound when every tightened row (state, input, input rate) still leaves the need.
+See ``docs/decisions-synthesis.md``.
+"""
 
 from __future__ import annotations
 
@@ -6,14 +13,67 @@ from dataclasses import dataclass, field
 
 __all__ = ["SynthesisConfig"]
 
+_POS = {"positive": True}
+_NONNEG = {"nonnegative": True}
+
 
 @dataclass(frozen=True)
 class SynthesisConfig:
-    """Offline synthesis settings (SPEC 7)."""
+    """Offline synthesis settings (SPEC 7).
 
-    ORDERED_PAIRS = (("speed_min", "speed_max"),)
+    Attributes
+    ----------
+    mode
+        ``auto``: certify the largest fraction of the bound (warn when below 1); ``strict``: raise
+        :class:`~auv_drake.synthesis.errors.SynthesisError` unless the whole bound is certified.
+    bound_scale
+        Multiplies the computed additive mismatch bound (1 = the computed bound).
+    speed_min, speed_max
+        Surge-speed range over which heading and depth certificates hold (scheduling range).
+    speed_hold
+        How the online controller schedules heading/depth on surge within a period:
+        ``predicted`` (propagates with the predicted surge speed; the residual is the surge error
+        growth over one period) or ``held`` (held at the sampled speed; residual ``T·surge_accel_max``).
+    """
+
+    ORDERED_PAIRS = (("speed_min", "speed_max"), ("surge_state_min", "surge_state_max"),
+                     ("lambda_min", "lambda_max"))
 
     mode: str = field(default="auto", metadata={"choices": ("auto", "strict")})
-    bound_scale: float = field(default=1.0, metadata={"positive": True})
-    speed_min: float = field(default=0.9, metadata={"positive": True})
-    speed_max: float = field(default=1.15, metadata={"positive": True})
+    bound_scale: float = field(default=1.0, metadata=_POS)
+    speed_min: float = field(default=0.9, metadata=_POS)
+    speed_max: float = field(default=1.15, metadata=_POS)
+    # channel state boxes (SPEC 6)
+    surge_state_min: float = field(default=0.0, metadata=_NONNEG)
+    surge_state_max: float = field(default=1.2, metadata=_POS)
+    heading_state_max: tuple[float, ...] = field(default=(0.06, 0.11), metadata={"length": 2, "positive": True})
+    depth_state_max: tuple[float, ...] = field(default=(0.02, 0.07), metadata={"length": 2, "positive": True})
+    # what the nominal needs (SPEC 7.2): surge speed interval, |state|, |input|, |rate| per step
+    surge_need_speed: tuple[float, ...] = field(default=(0.9, 1.12), metadata={"length": 2, "positive": True})
+    surge_need_force_n: float = field(default=4.0, metadata=_NONNEG)
+    surge_need_rate_n: float = field(default=0.2, metadata=_NONNEG)
+    heading_need_state: tuple[float, ...] = field(default=(0.025, 0.055), metadata={"length": 2, **_NONNEG})
+    heading_need_rudder_deg: float = field(default=5.0, metadata=_NONNEG)
+    heading_need_rate_deg: float = field(default=0.5, metadata=_NONNEG)
+    depth_need_state: tuple[float, ...] = field(default=(0.005, 0.01), metadata={"length": 2, **_NONNEG})
+    depth_need_stern_deg: float = field(default=3.0, metadata=_NONNEG)
+    depth_need_rate_deg: float = field(default=0.5, metadata=_NONNEG)
+    # mismatch model (SPEC 7.1)
+    pitch_max_deg: float = field(default=30.0, metadata=_POS)
+    speed_hold: str = field(default="predicted", metadata={"choices": ("predicted", "held")})
+    surge_accel_max: float = field(default=0.5, metadata=_POS)
+    sampled_bound_margin: float = field(default=1.02, metadata=_POS)
+    # feedback / RPI search (SPEC 7.2)
+    lambda_min: float = field(default=0.05, metadata=_POS)
+    lambda_max: float = field(default=20.0, metadata=_POS)
+    lambda_grid: int = field(default=8, metadata=_POS)
+    lambda_refine: int = field(default=5, metadata=_NONNEG)
+    forms: tuple[str, ...] = field(default=("vertex", "lipschitz"))
+    input_weights: tuple[float, ...] = field(default=(0.6, 0.35, 0.2, 0.1), metadata=_POS)
+    fixed_point_iterations: int = field(default=3, metadata=_POS)
+    # flexible tube, the paper's constants (SPEC 7.6, Tables 2–4), flagged uncertified
+    paper_rho: float = field(default=0.5, metadata=_POS)
+    paper_c_delta_u: float = field(default=0.01, metadata=_NONNEG)
+    paper_a: tuple[float, ...] = field(default=(0.2, 0.1, 0.05), metadata=_NONNEG)
+    # terminal set (SPEC 7.5): volume kept when the terminal cost scale is minimised
+    terminal_shrink: float = field(default=0.9, metadata=_POS)

@@ -2,23 +2,33 @@
 
 Owned by the synthesis layer; the online controllers read them. Units: the channel's SI state
 units (surge: m/s; heading: (v m/s, r rad/s); depth: (w m/s, q rad/s)) and SI inputs (N, rad).
+Row order wherever rows are listed: ``(state rows..., input, rate)``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Tightening", "TerminalSet", "TubeTable", "ChannelTube", "TubeSynthesis"]
+__all__ = ["Tightening", "TerminalSet", "TubeTable", "ChannelTube", "TubeSynthesis", "SynthesisError"]
+
+
+class SynthesisError(ValueError):
+    """The offline synthesis cannot certify a channel; the message names the channel and what failed.
+
+    The CLI maps it to exit code 2.
+    """
 
 
 @dataclass(frozen=True)
 class Tightening:
-    """Original and tightened box bounds (eq. 11): ``|x̄_i| ≤ state_tightened_i`` etc.
+    """Original and tightened box bounds (eq. 11): ``state_lower_tightened ≤ x̄ ≤ state_upper_tightened``,
+    ``|ū| ≤ input_max_tightened``, ``|Δū| ≤ rate_max_tightened`` per step.
 
-    Bounds are symmetric magnitudes except the surge state box, which carries explicit lower and
-    upper bounds (``state_lower``/``state_upper``, tightened versions likewise).
+    ``state_tube``, ``input_tube``, ``rate_tube`` are the amounts the rigid tube takes (the support
+    of ``Ω`` in each row, and the per-step change of ``K z``). The tightened state box can be a little
+    smaller than ``X ⊖ Ω`` because the additive bound was computed over it (SPEC 7.1 c).
     """
 
     state_lower: np.ndarray
@@ -29,23 +39,31 @@ class Tightening:
     input_max_tightened: float
     rate_max: float
     rate_max_tightened: float
+    state_tube: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    input_tube: float = 0.0
+    rate_tube: float = 0.0
 
 
 @dataclass(frozen=True)
 class TerminalSet:
-    """``X_f = {x : (x − x_s)' P_T (x − x_s) ≤ level}`` with terminal law ``K_f`` (eqs. 33–37)."""
+    """``X_f = {x : (x − x_s)' P_T (x − x_s) ≤ level}`` with terminal law ``u = u_s + K_f (x − x_s)``
+    (eqs. 33–37). ``half_width``/``input_bound``: the rows it was sized for (see
+    :mod:`auv_drake.synthesis.terminal` for the level scaling when ``x_s`` is off-centre).
+    """
 
     P_T: np.ndarray
     level: float
     K_f: np.ndarray
+    half_width: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    input_bound: float = 0.0
 
 
 @dataclass(frozen=True)
 class TubeTable:
     """Flexible tube (eqs. 38–39): ``s_k`` per prediction step and per-row tightening ``c_j s_k``.
 
-    ``row_tightening[k, j]`` is the amount subtracted from row ``j`` at step ``k``; the rows are
-    ``(state rows..., input, rate)`` in the order of :class:`Tightening`.
+    ``s`` is in rigid-tube units (``s = 1`` is ``Ω``). ``row_tightening[k, j]`` is the amount
+    subtracted from row ``j`` at step ``k``; rows ``(state rows..., input, rate)``.
     """
 
     rho: float
@@ -60,7 +78,15 @@ class TubeTable:
 
 @dataclass(frozen=True)
 class ChannelTube:
-    """Everything the online tube MPC needs for one channel."""
+    """Everything the online tube MPC needs for one channel.
+
+    ``Ω = {z : zᵀ P z ≤ gamma}``, feedback ``u = ū + K z`` (held over the period),
+    ``disturbance_bound``: the additive mismatch bound actually certified (force units per channel
+    row, i.e. ``certified_fraction`` times the computed bound), ``bound_parts`` its split (SPEC 7.1),
+    ``tube_share``: each row's tightening over the room left after the nominal's need.
+    ``lambda_`` is the LMI decay, ``decay`` the certified decay of ``V`` (``λ`` or ``λ₀``),
+    ``mu = Σ μ_i`` (so ``gamma = mu/decay``), ``sample_error`` the bound ``ē`` of ``|K Δz|`` per period.
+    """
 
     channel: str
     form: str
@@ -76,6 +102,22 @@ class ChannelTube:
     paper_tube_table: TubeTable
     certified_fraction: float
     speed_range: tuple[float, float]
+    decay: float = 0.0
+    mu_components: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    room: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    tube_share: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    sample_error: float = 0.0
+    bound_parts: dict[str, np.ndarray] = field(default_factory=dict)
+    computed_bound: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    forms_tried: dict[str, float] = field(default_factory=dict)
+    vertices: int = 0
+    period: float = 0.05
+    input_weight: float = 1.0
+
+    def in_tube(self, z: np.ndarray, tolerance: float = 1e-9) -> bool:
+        """Whether ``zᵀPz ≤ gamma (1 + tolerance)``."""
+        z = np.asarray(z, dtype=float)
+        return bool(z @ self.P @ z <= self.gamma * (1 + tolerance))
 
 
 @dataclass(frozen=True)
@@ -86,6 +128,8 @@ class TubeSynthesis:
     heading: ChannelTube
     depth: ChannelTube
     key: str
+    wall_time_s: float = 0.0
+    from_cache: bool = False
 
     def channel(self, name: str) -> ChannelTube:
         return {"surge": self.surge, "heading": self.heading, "depth": self.depth}[name]

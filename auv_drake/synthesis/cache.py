@@ -1,0 +1,62 @@
+"""Per-scenario cache of synthesis results (JSON files).
+
+Key: a hash of the scenario sections the synthesis depends on (``vehicle``, ``actuators``,
+``disturbance``, ``synthesis``, ``controllers``, ``simulation``) and :data:`SYNTHESIS_VERSION`.
+Directory: ``$AUV_DRAKE_CACHE_DIR`` if set, else ``~/.cache/auv_drake``. A corrupt or unreadable
+file is ignored (recomputed); write failures are ignored too (the cache is an optimisation).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+
+from auv_drake.scenario import Scenario
+from auv_drake.synthesis.results import TubeSynthesis
+
+__all__ = ["cache_dir", "cache_key", "cache_path", "load_cached", "store_cached"]
+
+SECTIONS = ("vehicle", "actuators", "disturbance", "synthesis", "controllers", "simulation")
+
+
+def cache_dir() -> Path:
+    """``$AUV_DRAKE_CACHE_DIR`` or ``~/.cache/auv_drake``."""
+    env = os.environ.get("AUV_DRAKE_CACHE_DIR")
+    return Path(env) if env else Path.home() / ".cache" / "auv_drake"
+
+
+def cache_key(scenario: Scenario) -> str:
+    from auv_drake.synthesis.synthesize import SYNTHESIS_VERSION
+
+    digest = scenario.digest(*SECTIONS)
+    return hashlib.sha256(f"{digest}-v{SYNTHESIS_VERSION}".encode()).hexdigest()[:16]
+
+
+def cache_path(key: str) -> Path:
+    return cache_dir() / f"synthesis-{key}.json"
+
+
+def load_cached(key: str) -> TubeSynthesis | None:
+    from auv_drake.synthesis.report import synthesis_from_json
+
+    path = cache_path(key)
+    try:
+        data = json.loads(path.read_text())
+        return synthesis_from_json(data)
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def store_cached(result: TubeSynthesis) -> None:
+    from auv_drake.synthesis.report import synthesis_to_json
+
+    path = cache_path(result.key)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(synthesis_to_json(result)))
+        tmp.replace(path)
+    except OSError:
+        pass

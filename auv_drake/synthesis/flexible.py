@@ -1,0 +1,58 @@
+"""Flexible (adaptive) tube data, paper eqs. (38)–(39) and SPEC 7.6.
+
+Unit of ``s``: rigid-tube units — ``s = 1`` is the rigid tube ``Ω`` (``s = sqrt(V/γ)``), and row ``j``
+is tightened by ``c_j s`` with ``c_j`` the rigid tightening of that row (eq. 11).
+
+*Certified* table. With ``V̇ ≤ −λ(V − γ)`` (the RPI certificate, :mod:`auv_drake.synthesis.lmi`),
+an error that starts at ``z = 0`` obeys ``V(kT) ≤ γ (1 − e^{−λkT})``, i.e.
+``s_{k+1}² = ρ² s_k² + c_w²`` with ``ρ = e^{−λT/2}`` and ``c_w = sqrt(1 − ρ²)`` (``s → 1``). In the
+paper's form ``s_{k+1} = ρ s_k + w_k`` this is ``w_k = s_{k+1} − ρ s_k``, tabulated.
+
+*Paper* table (Tables 2–4): ``s_{k+1} = ρ s_k + sqrt(c_δu) c_w + Σ a_i s_k^i`` with ``ρ = 0.5``,
+``c_δu = 0.01``, ``a = (0.2, 0.1, 0.05)`` and the same ``c_w`` (one period of the worst additive
+disturbance, in rigid units). No certificate supports it: it is flagged ``certified = False``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from auv_drake.synthesis.results import TubeTable
+
+__all__ = ["certified_table", "paper_table"]
+
+
+def certified_table(decay: float, period: float, horizon: int, row_coefficients: np.ndarray) -> TubeTable:
+    """The flexible-tube table implied by the RPI certificate (decay ``λ`` or ``λ₀``), ``s_0 = 0``.
+
+    Parameters
+    ----------
+    decay
+        Certified decay rate of ``V`` (1/s).
+    period
+        ``T`` (s).
+    horizon
+        Number of prediction steps ``N``; the table has ``N + 1`` entries ``s_0 … s_N``.
+    row_coefficients
+        ``c_j``: the rigid tightening of each row (state rows..., input, rate).
+    """
+    rho = float(np.exp(-0.5 * decay * period))
+    c_w = float(np.sqrt(1.0 - rho * rho))
+    k = np.arange(horizon + 1)
+    s = np.sqrt(1.0 - rho ** (2 * k))
+    return TubeTable(rho, c_w, 1.0, np.zeros(0), s, np.asarray(row_coefficients, float),
+                     np.outer(s, row_coefficients), True)
+
+
+def paper_table(rho: float, c_delta_u: float, a: tuple[float, ...], c_w: float, horizon: int,
+                row_coefficients: np.ndarray) -> TubeTable:
+    """The table of eq. (38)–(39) with the paper's constants (uncertified), ``s_0 = 0``.
+
+    ``w_k = sqrt(c_δu) c_w + Σ_i a_i s_k^i`` (the smallest admissible ``w``, SPEC 8 fast path).
+    """
+    s = np.zeros(horizon + 1)
+    for k in range(horizon):
+        alpha = sum(ai * s[k] ** (i + 1) for i, ai in enumerate(a))
+        s[k + 1] = rho * s[k] + np.sqrt(c_delta_u) * c_w + alpha
+    return TubeTable(float(rho), float(c_w), float(c_delta_u), np.asarray(a, float), s,
+                     np.asarray(row_coefficients, float), np.outer(s, row_coefficients), False)

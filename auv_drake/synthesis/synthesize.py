@@ -1,0 +1,380 @@
+"""Offline tube synthesis for the three channels (paper Algorithm 1, SPEC 7): the entry point.
+
+``synthesize(scenario)`` runs, per channel (surge first: its tube bounds the surge-speed residual
+the heading and depth schedules see):
+
+1. the LDI vertices and the additive mismatch bound (:mod:`auv_drake.synthesis.mismatch`);
+2. for each LMI form (``vertex``, ``lipschitz``) a search over ``λ`` (log grid, then golden-section
+   refinement) minimising the largest tightening normalised by the room left after the nominal's
+   need (state, input and rate rows), then the better certifying form;
+3. at the chosen ``λ`` a fixed point: the additive bound over the tightened nominal box ↔ the tube,
+   and the sampled-data hold error ``ē`` ↔ the tube (:mod:`auv_drake.synthesis.lmi`);
+4. the certified fraction (SPEC 7.3): if the tube does not fit, mode ``strict`` raises
+   :class:`SynthesisError`; mode ``auto`` finds the largest fraction of the bound that fits (the
+   tube scales linearly with it at fixed nominal box; a safeguarded secant/bisection handles the
+   box dependence) and warns;
+5. tightened constraints (eq. 11), terminal set (eqs. 35–37), flexible tube tables (eqs. 38–39).
+
+Results are cached per scenario (:mod:`auv_drake.synthesis.cache`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from auv_drake.model.channels import CHANNELS
+from auv_drake.model.vehicle import VehicleParameters, load_vehicle
+from auv_drake.scenario import Scenario
+from auv_drake.synthesis.flexible import certified_table, paper_table
+from auv_drake.synthesis.lmi import VERIFY_INFLATION, RpiProblem, RpiSolution, sample_error_bound, solve_rpi
+from auv_drake.synthesis.mismatch import AdditiveBound, ChannelSetup, additive_bound, channel_setup, ldi_vertices
+from auv_drake.synthesis.results import (
+    ChannelTube,
+    SynthesisError,
+    TerminalSet,
+    Tightening,
+    TubeSynthesis,
+)
+from auv_drake.synthesis.terminal import solve_terminal
+
+__all__ = ["synthesize", "synthesize_channel", "SynthesisError", "CertifiedFractionWarning", "ROW_NAMES",
+           "SYNTHESIS_VERSION"]
+
+SYNTHESIS_VERSION = "1"
+"""Bumped when the method changes, so cached results are recomputed."""
+
+ROW_NAMES: dict[str, tuple[str, ...]] = {
+    "surge": ("u", "F_x", "ΔF_x"),
+    "heading": ("v", "r", "δ_r", "Δδ_r"),
+    "depth": ("w", "q", "δ_s", "Δδ_s"),
+}
+
+
+class CertifiedFractionWarning(UserWarning):
+    """Mode ``auto`` certified only a fraction of the computed mismatch bound for a channel."""
+
+
+class PaperTubeWarning(UserWarning):
+    """The paper's flexible-tube constants are not covered by any certificate."""
+
+
+@dataclass(frozen=True)
+class _Evaluation:
+    sol: RpiSolution
+    bound: AdditiveBound
+    sample_error: float
+    state_tube: np.ndarray
+    input_tube: float
+    lower_used: np.ndarray
+    upper_used: np.ndarray
+    input_used: float
+    lower_pub: np.ndarray
+    upper_pub: np.ndarray
+    input_pub: float
+    rate_pub: float
+    share: np.ndarray      # tube / room per row
+    eff_share: np.ndarray  # (bound − published)/room per row
+    input_weight: float
+
+    @property
+    def worst(self) -> float:
+        return float(np.max(self.eff_share))
+
+
+class _Channel:
+    """Per-channel synthesis state (pure functions of the scenario; no globals)."""
+
+    def __init__(self, vehicle: VehicleParameters, scenario: Scenario, name: str, speed_change: float) -> None:
+        self.vehicle = vehicle
+        self.scenario = scenario
+        self.cfg = scenario.synthesis
+        self.setup: ChannelSetup = channel_setup(vehicle, scenario, name)
+        self.name = name
+        self.speed_change = speed_change
+        s = self.setup
+        self.A, self.B = ldi_vertices(s, s.state_lower, s.state_upper)
+        self.b_max = max(self.B, key=lambda b: float(np.linalg.norm(b)))
+
+    # --- one SDP with a given bound -----------------------------------------------------------
+    def _problem(self, bound: AdditiveBound, input_weight: float) -> tuple[RpiProblem, np.ndarray]:
+        s = self.setup
+        b_w = s.model.mass_inverse @ np.diag(bound.total)
+        prob = RpiProblem.from_unscaled(self.A, self.B, b_w, s.state_room,
+                                        input_weight * (s.input_max - s.input_need), s.state_scale, s.input_max)
+        return prob, b_w
+
+    def _bound(self, lower: np.ndarray, upper: np.ndarray, u_nom: float, beta: float) -> AdditiveBound:
+        return additive_bound(self.vehicle, self.scenario, self.setup, lower, upper, u_nom,
+                              self.speed_change).scaled(beta)
+
+    def evaluate(self, lam: float, form: str, beta: float, lower: np.ndarray, upper: np.ndarray,
+                 u_nom: float, input_weight: float = 1.0) -> _Evaluation | None:
+        """One certificate at ``λ`` with the bound over the nominal box ``[lower, upper]``, ``|ū| ≤ u_nom``.
+
+        ``input_weight < 1`` penalises the input tightening in the SDP (smaller gains, hence a smaller
+        rate row: the gain penalty of SPEC 7.4).
+        """
+        s = self.setup
+        bound = self._bound(lower, upper, u_nom, beta)
+        prob, b_w = self._problem(bound, input_weight)
+        sol = solve_rpi(prob, lam, form)
+        if sol is None:
+            return None
+        ebar = sample_error_bound(self.A, self.B, b_w, sol.shape, sol.K, s.period)
+        if not math.isfinite(ebar):
+            return None
+        t_x = sol.state_tightening()
+        t_u = sol.input_tightening()
+        lo_pub = np.maximum(lower, s.state_lower + t_x)
+        hi_pub = np.minimum(upper, s.state_upper - t_x)
+        u_pub = min(u_nom, s.input_max - t_u)
+        r_pub = s.rate_max - ebar
+        room = s.room
+        share = np.concatenate([t_x, [t_u, ebar]]) / room
+        side = np.maximum((lo_pub - s.state_lower) / (s.need_lower - s.state_lower),
+                          (s.state_upper - hi_pub) / (s.state_upper - s.need_upper))
+        eff = np.concatenate([np.maximum(side, share[:s.n]), [(s.input_max - u_pub) / room[s.n], share[-1]]])
+        return _Evaluation(sol, bound, ebar, t_x, t_u, lower, upper, u_nom, lo_pub, hi_pub, u_pub, r_pub,
+                           share, eff, input_weight)
+
+    def search_box(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """Nominal box used during the ``λ`` search: need plus half the room in every row."""
+        s = self.setup
+        half = 0.5 * s.state_room
+        return s.need_lower - half, s.need_upper + half, s.input_need + 0.5 * (s.input_max - s.input_need)
+
+    def search(self, form: str) -> tuple[float, float, float]:
+        """Minimise the largest normalised tightening (state, input, rate rows) over ``λ`` and the gain
+        penalty: log grid in ``λ``, then the penalty at the best ``λ``, then golden section in ``λ``.
+
+        Returns ``(λ, input_weight, cost)``.
+        """
+        lo, hi, u_nom = self.search_box()
+        cache: dict[tuple[float, float], float] = {}
+
+        def cost(log_lam: float, weight: float) -> float:
+            key = (log_lam, weight)
+            if key not in cache:
+                ev = self.evaluate(math.exp(log_lam), form, 1.0, lo, hi, u_nom, weight)
+                cache[key] = np.inf if ev is None else float(np.max(ev.share))
+            return cache[key]
+
+        grid = np.linspace(math.log(self.cfg.lambda_min), math.log(self.cfg.lambda_max), self.cfg.lambda_grid)
+        values = [cost(g, 1.0) for g in grid]
+        i = int(np.argmin(values))
+        if not math.isfinite(values[i]):
+            return math.nan, 1.0, np.inf
+        weights = [1.0, *self.cfg.input_weights]
+        weight = min(weights, key=lambda w: cost(grid[i], w))
+        a = grid[max(i - 1, 0)]
+        b = grid[min(i + 1, len(grid) - 1)]
+        golden = 0.5 * (math.sqrt(5) - 1)
+        c, d = b - golden * (b - a), a + golden * (b - a)
+        for _ in range(self.cfg.lambda_refine):
+            if cost(c, weight) <= cost(d, weight):
+                b, d = d, c
+                c = b - golden * (b - a)
+            else:
+                a, c = c, d
+                d = a + golden * (b - a)
+        best = min(cache, key=cache.get)
+        return math.exp(best[0]), best[1], cache[best]
+
+    def fixed_point(self, lam: float, form: str, beta: float, weight: float) -> _Evaluation | None:
+        """Step 3: the additive bound over the tightened nominal box ↔ the tube."""
+        s = self.setup
+        lo, hi, u_nom = self.search_box()
+        best: _Evaluation | None = None
+        for _ in range(self.cfg.fixed_point_iterations):
+            ev = self.evaluate(lam, form, beta, lo, hi, u_nom, weight)
+            if ev is None:
+                return best
+            if best is None or ev.worst <= best.worst:
+                best = ev
+            new_lo = np.minimum(s.state_lower + ev.state_tube, s.need_lower)
+            new_hi = np.maximum(s.state_upper - ev.state_tube, s.need_upper)
+            new_u = max(s.input_max - ev.input_tube, s.input_need)
+            if np.allclose(new_lo, lo, rtol=1e-3, atol=1e-9) and np.allclose(new_hi, hi, rtol=1e-3, atol=1e-9) \
+                    and abs(new_u - u_nom) <= 1e-3 * abs(u_nom):
+                break
+            lo, hi, u_nom = new_lo, new_hi, new_u
+        return best
+
+    def certified(self, lam: float, form: str, weight: float) -> tuple[_Evaluation, float]:
+        """Step 4: the certified fraction (auto) or an error (strict)."""
+        ev1 = self.fixed_point(lam, form, 1.0, weight)
+        if ev1 is None:
+            raise SynthesisError(f"{self.name}: the {form} certificate at λ = {lam:.3g} failed its "
+                                 "a-posteriori check")
+        if ev1.worst <= 1.0:
+            return ev1, 1.0
+        if self.cfg.mode == "strict":
+            row = int(np.argmax(ev1.eff_share))
+            empty = self._empty_rows(ev1)
+            raise SynthesisError(
+                f"{self.name}: mode strict, bound scale {self.cfg.bound_scale:g}: the rigid tube needs "
+                f"{ev1.worst:.0%} of the room left after the nominal's need in row "
+                f"{ROW_NAMES[self.name][row]}" + (f"; tightened bound empty in {', '.join(empty)}" if empty else "")
+                + " — no certificate for the whole computed bound")
+        lo_b, hi_b = 0.0, 1.0
+        beta = 0.995 / ev1.worst
+        found: tuple[_Evaluation, float] | None = None
+        for _ in range(8):
+            ev = self.fixed_point(lam, form, beta, weight)
+            if ev is not None and ev.worst <= 1.0:
+                found = (ev, beta)
+                lo_b = beta
+                if ev.worst >= 0.99:
+                    break
+                proposal = beta * 0.995 / ev.worst
+            else:
+                hi_b = beta
+                proposal = beta * 0.995 / ev.worst if ev is not None else 0.5 * (lo_b + hi_b)
+            beta = proposal if lo_b < proposal < hi_b else 0.5 * (lo_b + hi_b)
+        if found is None:
+            raise SynthesisError(f"{self.name}: no fraction of the disturbance bound could be certified "
+                                 f"({form} form, λ = {lam:.3g})")
+        return found
+
+    def _empty_rows(self, ev: _Evaluation) -> list[str]:
+        names = ROW_NAMES[self.name]
+        out = [names[i] for i in range(self.setup.n) if ev.lower_pub[i] >= ev.upper_pub[i]]
+        if ev.input_pub <= 0:
+            out.append(names[self.setup.n])
+        if ev.rate_pub <= 0:
+            out.append(names[self.setup.n + 1])
+        return out
+
+
+def synthesize_channel(vehicle: VehicleParameters, scenario: Scenario, name: str,
+                       speed_change: float = 0.0) -> tuple[ChannelTube, float]:
+    """Synthesise one channel; return its result and the bound on ``|ż|`` of its error (surge: for the
+    speed-schedule residual of the other channels).
+
+    Raises
+    ------
+    SynthesisError
+        Naming the channel: no certificate at any ``λ``; strict mode and the whole bound does not
+        fit; a tightened bound empty; the terminal SDP failed.
+    """
+    ch = _Channel(vehicle, scenario, name, speed_change)
+    s = ch.setup
+    cfg = ch.cfg
+    forms_tried: dict[str, float] = {}
+    best_form, best_lam, best_weight, best_cost = "", math.nan, 1.0, np.inf
+    for form in cfg.forms:
+        if form not in ("vertex", "lipschitz"):
+            raise SynthesisError(f"{name}: unknown LMI form {form!r} (vertex, lipschitz)")
+        lam, weight, cost = ch.search(form)
+        forms_tried[form] = float(cost)
+        if cost < best_cost:
+            best_form, best_lam, best_weight, best_cost = form, lam, weight, cost
+    if not math.isfinite(best_cost):
+        raise SynthesisError(f"{name}: no RPI certificate at any λ in [{cfg.lambda_min:g}, {cfg.lambda_max:g}] "
+                             f"with the forms {', '.join(cfg.forms)}")
+    ev, beta = ch.certified(best_lam, best_form, best_weight)
+    empty = ch._empty_rows(ev)
+    if empty:
+        raise SynthesisError(f"{name}: tightened bound empty in {', '.join(empty)}")
+    if beta < 1.0:
+        warnings.warn(f"{name}: only {beta:.3f} of the computed mismatch bound (bound scale "
+                      f"{cfg.bound_scale:g}) is certified; the tube carries that fraction "
+                      "(mode auto; SPEC 7.3)", CertifiedFractionWarning, stacklevel=3)
+    sol = ev.sol
+    # terminal set: nominal LDI (δ = 0) over the published box
+    a_nom, b_nom = ldi_vertices(s, ev.lower_pub, ev.upper_pub, delta_range=(0.0, 0.0))
+    half = 0.5 * (ev.upper_pub - ev.lower_pub)
+    term = solve_terminal(s.model, a_nom, b_nom, s.Q, s.R, half, ev.input_pub, s.input_max,
+                          cfg.terminal_shrink)
+    if term is None:
+        raise SynthesisError(f"{name}: the terminal-set SDP (eqs. 35–37) failed or its certificate did not "
+                             "verify")
+    decay = sol.lam0 if sol.form == "lipschitz" else sol.lam * (1 - VERIFY_INFLATION)
+    rows = np.concatenate([ev.state_tube, [ev.input_tube, ev.sample_error]])
+    horizon = getattr(scenario.controllers, name).horizon
+    table = certified_table(decay, s.period, horizon, rows)
+    c_w = float(np.sqrt(1.0 - np.exp(-decay * s.period)))
+    ptable = paper_table(cfg.paper_rho, cfg.paper_c_delta_u, tuple(cfg.paper_a), c_w, horizon, rows)
+    computed = ch._bound(ev.lower_used, ev.upper_used, ev.input_used, 1.0)
+    tight = Tightening(s.state_lower.copy(), s.state_upper.copy(), ev.lower_pub, ev.upper_pub, s.input_max,
+                       ev.input_pub, s.rate_max, ev.rate_pub, ev.state_tube, ev.input_tube, ev.sample_error)
+    mu = sol.mu * (1 + VERIFY_INFLATION)
+    tube = ChannelTube(
+        channel=name, form=sol.form, lambda_=sol.lam, mu=float(np.sum(mu)), K=sol.K, P=sol.P, gamma=sol.gamma,
+        disturbance_bound=ev.bound.total, tightening=tight,
+        terminal=TerminalSet(term.P_T, term.level, term.K_f, term.half_width, term.input_bound),
+        tube_table=table, paper_tube_table=ptable, certified_fraction=float(beta),
+        speed_range=s.speed_range, decay=float(decay), mu_components=mu, room=s.room, tube_share=ev.share,
+        sample_error=ev.sample_error, bound_parts=ev.bound.parts, computed_bound=computed.total,
+        forms_tried=forms_tried, vertices=len(ch.A), period=s.period, input_weight=ev.input_weight,
+    )
+    k = float(abs(sol.K[0, 0])) if s.n == 1 else float(np.linalg.norm(sol.K))
+    zdot = ev.sample_error / (s.period * k) if s.n == 1 and k > 0 else math.inf
+    return tube, zdot
+
+
+def synthesize(scenario: Scenario, *, use_cache: bool = True) -> TubeSynthesis:
+    """Offline synthesis of all three channels for ``scenario`` (paper Algorithm 1, SPEC 7).
+
+    Parameters
+    ----------
+    scenario
+        The experiment; reads ``vehicle``, ``actuators``, ``disturbance``, ``synthesis``,
+        ``controllers`` and ``simulation``.
+    use_cache
+        Load/store the result under the cache directory (``$AUV_DRAKE_CACHE_DIR`` or
+        ``~/.cache/auv_drake``), keyed by a hash of those sections.
+
+    Returns
+    -------
+    TubeSynthesis
+        Frozen per-channel results; ``wall_time_s`` is the time this call took.
+
+    Raises
+    ------
+    SynthesisError
+        A channel cannot be certified as asked (message names the channel).
+    """
+    from auv_drake.synthesis.cache import cache_key, load_cached, store_cached
+
+    start = time.perf_counter()
+    key = cache_key(scenario)
+    if use_cache:
+        cached = load_cached(key)
+        if cached is not None:
+            for name in CHANNELS:
+                frac = cached.channel(name).certified_fraction
+                if frac < 1.0:
+                    warnings.warn(f"{name}: only {frac:.3f} of the computed mismatch bound is certified "
+                                  "(cached result; SPEC 7.3)", CertifiedFractionWarning, stacklevel=2)
+            return _with_time(cached, time.perf_counter() - start, True)
+    vehicle = load_vehicle(scenario.vehicle.data)
+    surge, surge_zdot = synthesize_channel(vehicle, scenario, "surge")
+    cfg = scenario.synthesis
+    period = scenario.simulation.control_period_s
+    if cfg.speed_hold == "held":
+        speed_change = period * cfg.surge_accel_max
+    else:
+        speed_change = period * surge_zdot
+    heading, _ = synthesize_channel(vehicle, scenario, "heading", speed_change)
+    depth, _ = synthesize_channel(vehicle, scenario, "depth", speed_change)
+    uncovered = [c.channel for c in (surge, heading, depth) if not c.paper_tube_table.certified]
+    if uncovered:
+        warnings.warn("the paper's flexible-tube constants (rho, c_delta_u, a) are not covered by the "
+                      f"certificate in {', '.join(uncovered)}; tube_table holds the certified values and "
+                      "paper_tube_table is flagged uncertified", PaperTubeWarning, stacklevel=2)
+    result = TubeSynthesis(surge, heading, depth, key, time.perf_counter() - start, False)
+    if use_cache:
+        store_cached(result)
+    return result
+
+
+def _with_time(result: TubeSynthesis, wall: float, cached: bool) -> TubeSynthesis:
+    from dataclasses import replace
+
+    return replace(result, wall_time_s=wall, from_cache=cached)
