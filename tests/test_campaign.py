@@ -21,7 +21,7 @@ import pytest
 
 from auv_drake.campaign import CampaignConfig, SamplingBounds, add_campaign_parser, run_campaign
 from auv_drake.campaign.runner import SanityBounds, flatten_metrics, make_tasks, run_task
-from auv_drake.campaign.sampling import disturbance_budget, sample_run
+from auv_drake.campaign.sampling import COMPONENT_CHANNELS, disturbance_budget, sample_run
 from auv_drake.config import ConfigError
 from auv_drake.scenario import load_scenario
 
@@ -107,6 +107,23 @@ def test_sampled_runs_apply_to_the_scenario(paper_scenario) -> None:
     assert scenario.initial.yaw_deg == pytest.approx(27.0 + draw.yaw_offset_deg)
 
 
+def test_budget_uses_the_certified_fraction_when_synthesis_exists(tmp_path: Path, paper_scenario) -> None:
+    tasks, manifest, tubes = make_tasks(_config(tmp_path, runs=30, scale=2.0, bound="auto"))
+    amplitude = np.array([[t.parameters[f"disturbance_amplitude_{i}"] for i in range(5)] for t in tasks])
+    fraction = np.array([tasks[0].parameters[f"bound_fraction_{c}"] for c in COMPONENT_CHANNELS])
+    nominal = 2.0 * np.array(paper_scenario.disturbance.amplitude)
+    try:
+        import auv_drake.synthesis.synthesize  # noqa: F401
+    except ImportError:
+        assert tubes is None and manifest["bound"] == "scenario" and np.all(np.isnan(fraction))
+        fraction = np.ones(5)
+    else:
+        assert manifest["bound"] == "certified" and np.all((fraction > 0) & (fraction <= 1))
+        assert tubes.channel("heading").certified_fraction == tasks[0].parameters["bound_fraction_heading"]
+    assert np.all(amplitude <= fraction * nominal + 1e-12)
+    assert np.all(amplitude.max(axis=0) > 0.5 * (1 - SamplingBounds().bias_fraction) * fraction * nominal)
+
+
 def test_flatten_metrics_names_and_skips_lists() -> None:
     flat = flatten_metrics(
         {
@@ -142,10 +159,10 @@ def test_config_rejects_bad_values(tmp_path: Path) -> None:
 
 
 def test_divergence_and_sanity_bound_give_status_diverged(tmp_path: Path) -> None:
-    tasks, _ = make_tasks(_config(tmp_path, runs=1, scale=1e4, duration_s=3.0))
+    tasks, _, _ = make_tasks(_config(tmp_path, runs=1, scale=1e4, duration_s=3.0))
     row = run_task(tasks[0])  # integrator blow-up under a huge disturbance
     assert row["status"] == "diverged" and "minimum allowed" in row["error"]
-    tasks, _ = make_tasks(_config(tmp_path, runs=1, sanity=SanityBounds(position_error_m=0.01)))
+    tasks, _, _ = make_tasks(_config(tmp_path, runs=1, sanity=SanityBounds(position_error_m=0.01)))
     row = run_task(tasks[0])
     assert row["status"] == "diverged" and "sanity bound" in row["error"]
     assert np.isfinite(row["max_position_deviation_m"])

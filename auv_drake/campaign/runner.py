@@ -53,6 +53,7 @@ import pandas as pd
 from auv_drake.campaign.sampling import (
     SamplingBounds,
     certified_fractions,
+    design_synthesis,
     disturbance_budget,
     sample_run,
 )
@@ -71,6 +72,9 @@ __all__ = [
 ]
 
 _DIVERGENCE_MESSAGES = ("step smaller than minimum allowed",)
+
+#: Controllers that receive the campaign's shared design synthesis (``synthesis=`` option).
+TUBE_CONTROLLERS = ("rtmpc", "atmpc")
 
 
 @dataclass(frozen=True)
@@ -248,11 +252,18 @@ def _sanity_reason(log: Any, metrics: Mapping[str, Any], sanity: SanityBounds) -
     return ""
 
 
-def run_task(task: RunTask) -> dict[str, Any]:
+def run_task(task: RunTask, synthesis: Any = None) -> dict[str, Any]:
     """Simulate one (run, controller) and return its row; never raises for a failing run.
 
     Runs inside a Dask worker (or in-process). Exceptions of the run become a ``failed`` row with
     the error text and traceback; Drake's integrator blow-up becomes ``diverged``.
+
+    Parameters
+    ----------
+    task
+        The run.
+    synthesis
+        The campaign's design ``TubeSynthesis``, passed to tube controllers as ``synthesis=``.
     """
     row = task.base_row()
     start = time.perf_counter()
@@ -266,7 +277,8 @@ def run_task(task: RunTask) -> dict[str, Any]:
         for key, value in task.overrides.items():
             data[key] = {**data.get(key, {}), **value} if isinstance(value, Mapping) else value
         scenario = load_dataclass(Scenario, data)
-        log = simulate(scenario, task.controller, task.duration_s)
+        options = {"synthesis": synthesis} if synthesis is not None and task.controller in TUBE_CONTROLLERS else {}
+        log = simulate(scenario, task.controller, task.duration_s, **options)
         metrics = compute_metrics(log, scenario)
         row.update(flatten_metrics(metrics))
         reason = _sanity_reason(log, metrics, task.sanity)
@@ -283,8 +295,9 @@ def run_task(task: RunTask) -> dict[str, Any]:
     return row
 
 
-def make_tasks(config: CampaignConfig) -> tuple[list[RunTask], dict[str, Any]]:
-    """All tasks of the campaign (pending or not) and its ``campaign.json`` manifest.
+def make_tasks(config: CampaignConfig) -> tuple[list[RunTask], dict[str, Any], Any]:
+    """All tasks of the campaign (pending or not), its ``campaign.json`` manifest, and the design
+    synthesis (``None`` without one).
 
     Raises
     ------
@@ -295,7 +308,8 @@ def make_tasks(config: CampaignConfig) -> tuple[list[RunTask], dict[str, Any]]:
 
     scenario = load_scenario(config.scenario)
     duration = scenario.simulation.duration_s if config.duration_s is None else float(config.duration_s)
-    fractions = certified_fractions(scenario, config.bound)
+    tubes = design_synthesis(scenario, config.bounds, config.bound)
+    fractions = certified_fractions(tubes)
     budget = disturbance_budget(scenario, config.scale, fractions)
     scenario_data = scenario.to_dict()
     manifest = {
@@ -329,7 +343,7 @@ def make_tasks(config: CampaignConfig) -> tuple[list[RunTask], dict[str, Any]]:
                     config.sanity,
                 )
             )
-    return tasks, manifest
+    return tasks, manifest, tubes
 
 
 def _needs_run(row: Mapping[str, Any] | None, retry: str) -> bool:
@@ -401,7 +415,7 @@ def run_campaign(
     from auv_drake.campaign.report import write_summary
 
     start = time.perf_counter()
-    tasks, manifest = make_tasks(config)
+    tasks, manifest, tubes = make_tasks(config)
     store = RowStore(Path(config.out))
     store.check_manifest(manifest)
     pending = [t for t in tasks if _needs_run(store.rows.get(row_key(t.base_row())), config.retry)]
@@ -428,7 +442,9 @@ def run_campaign(
         try:
             for task in pending:
                 name = f"run-{task.run_id}-{task.controller}-s{task.scale:g}-{os.urandom(4).hex()}"
-                future = client.submit(run_task, task, pure=False, key=name)
+                # the design synthesis is small (~10 kB): sent with each task rather than scattered, so a
+                # restarted worker never misses it
+                future = client.submit(run_task, task, tubes, pure=False, key=name)
                 futures[future] = row_key(task.base_row())
             for future in as_completed(list(futures)):
                 key = futures[future]

@@ -23,6 +23,14 @@ Generalised-force disturbance ``τ_d,i(t) = a_i sin(ω_i t + φ_i) + b_i`` per c
   at ``--scale 1`` every sampled disturbance lies inside the certified bound;
 - ``ω_i ~ U[frequency_rad_s]`` and ``φ_i ~ U[0, 2π)``.
 
+The certified fractions come from the synthesis of the *design scenario*
+(:func:`design_scenario`: the nominal scenario with ``δ_CD`` at the largest magnitude sampled),
+which is also the synthesis handed to the tube controllers, so every run of a campaign uses the
+same tube design while the true plant's ``δ_CD`` varies. Caveat: the certified fraction is a
+fraction of the whole mismatch bound (disturbance plus model mismatch); scaling only the
+disturbance amplitudes by it is an approximation of "inside the certified bound" that is exact
+when the fraction is 1 (surge and depth on REMUS) and slightly optimistic below 1.
+
 Optionally an earth-frame current ``V_c`` (each horizontal component ``~ U[±current_m_s · scale]``,
 vertical zero). It acts through the relative velocity, outside the certificate, so it is off by
 default (``current_m_s = 0``).
@@ -35,7 +43,9 @@ yaw ``~ U[±yaw_offset_deg]``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import warnings
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -50,6 +60,8 @@ __all__ = [
     "RunParameters",
     "disturbance_budget",
     "certified_fractions",
+    "design_scenario",
+    "design_synthesis",
     "sample_run",
 ]
 
@@ -161,17 +173,25 @@ class RunParameters:
         }
 
 
-def certified_fractions(scenario: Scenario, bound: str = "auto") -> dict[str, float] | None:
-    """Per-channel certified fraction from the offline synthesis, or ``None`` for the plain budget.
+def design_scenario(scenario: Scenario, bounds: SamplingBounds) -> Scenario:
+    """The scenario the tube controllers are designed for: the nominal one with ``δ_CD`` set to the
+    largest magnitude the campaign samples (the synthesis uses ``|δ_CD|`` as the uncertainty bound)."""
+    worst = max(abs(bounds.delta_cd[0]), abs(bounds.delta_cd[1]), abs(scenario.vehicle.delta_cd))
+    return scenario.replace(vehicle=dataclasses.replace(scenario.vehicle, delta_cd=worst))
+
+
+def design_synthesis(scenario: Scenario, bounds: SamplingBounds, bound: str = "auto") -> Any | None:
+    """The offline synthesis of :func:`design_scenario`, or ``None`` for the plain budget.
 
     Parameters
     ----------
     scenario
-        The nominal scenario (its synthesis settings).
+        The nominal scenario.
+    bounds
+        The sampling ranges (their ``δ_CD`` range sets the design uncertainty).
     bound
-        ``"auto"``: the certified fractions when :mod:`auv_drake.synthesis.synthesize` can be
-        imported, else ``None``; ``"certified"``: they are required; ``"scenario"``: ``None``
-        (the scenario's amplitudes as they are).
+        ``"auto"``: synthesise when :mod:`auv_drake.synthesis.synthesize` can be imported, else
+        ``None``; ``"certified"``: the synthesis is required; ``"scenario"``: ``None``.
 
     Raises
     ------
@@ -187,7 +207,15 @@ def certified_fractions(scenario: Scenario, bound: str = "auto") -> dict[str, fl
         if bound == "certified":
             raise ConfigError("--bound certified: auv_drake.synthesis.synthesize is not available") from None
         return None
-    tubes = synthesize(scenario)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the certified-fraction warnings; the fractions are recorded
+        return synthesize(design_scenario(scenario, bounds))
+
+
+def certified_fractions(tubes: Any | None) -> dict[str, float] | None:
+    """Per-channel ``certified_fraction`` of a ``TubeSynthesis`` (``None`` stays ``None``)."""
+    if tubes is None:
+        return None
     return {c: float(tubes.channel(c).certified_fraction) for c in ("surge", "heading", "depth")}
 
 
