@@ -66,10 +66,10 @@ class SynthesisConfig:
     # feedback / RPI search (SPEC 7.2)
     lambda_min: float = field(default=0.05, metadata=_POS)
     lambda_max: float = field(default=20.0, metadata=_POS)
-    lambda_grid: int = field(default=8, metadata=_POS)
+    lambda_grid: int = field(default=7, metadata=_POS)
     lambda_refine: int = field(default=5, metadata=_NONNEG)
     forms: tuple[str, ...] = field(default=("vertex", "lipschitz"))
-    input_weights: tuple[float, ...] = field(default=(0.6, 0.35, 0.2, 0.1), metadata=_POS)
+    input_weights: tuple[float, ...] = field(default=(0.6, 0.3, 0.15), metadata=_POS)
     fixed_point_iterations: int = field(default=3, metadata=_POS)
     # flexible tube, the paper's constants (SPEC 7.6, Tables 2–4), flagged uncertified
     paper_rho: float = field(default=0.5, metadata=_POS)

@@ -213,7 +213,7 @@ def verify_rpi(A_list: list[np.ndarray], B_list: list[np.ndarray], B_w: np.ndarr
     """Re-check eq. (31) at every vertex from the numbers alone (P-form, congruent to the X-form).
 
     Checks ``[[He(P(A_j + B_j K)) + λ(1−κ)P, P B_ω], [B_ωᵀP, −(1+κ)diag(μ)]] ⪯ 0`` by its largest
-    eigenvalue (normalised by the matrix norm), and ``P ≻ 0``.
+    eigenvalue (normalised by the largest entry), and ``P ≻ 0``.
 
     Returns
     -------
@@ -228,7 +228,7 @@ def verify_rpi(A_list: list[np.ndarray], B_list: list[np.ndarray], B_w: np.ndarr
         top = P @ acl + acl.T @ P + lam * (1 - inflation) * P
         m = np.block([[top, P @ B_w], [B_w.T @ P, -(1 + inflation) * np.diag(mu)]])
         m = 0.5 * (m + m.T)
-        ev = np.linalg.eigvalsh(m)[-1] / max(np.linalg.norm(m, 2), 1e-300)
+        ev = np.linalg.eigvalsh(m)[-1] / max(float(np.abs(m).max()), 1e-300)
         worst = max(worst, ev)
     return bool(worst <= 1e-13), float(worst)
 

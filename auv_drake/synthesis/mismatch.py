@@ -243,6 +243,8 @@ def additive_bound(vehicle: VehicleParameters, scenario: Scenario, setup: Channe
       depth pitch ``m z_g |u̇ − a_x|`` with ``u̇ − a_x = (δ h_X + τ_dX − m z_g q̇)/(m − X_u̇)``;
     - ``speed_hold``: ``|∂(M_c f)/∂ū| · Δu`` at the nominal box and input, ``Δu = surge_speed_change``
       (the surge-speed change within a period the online schedule does not follow);
+    - ``known_hold``: the change over one period of the known terms, which the online controller
+      evaluates at the sample and holds (``T`` times the bound of their time derivative);
     - ``current``: change of the channel forces through the relative velocity, sampled.
 
     Parameters
@@ -303,6 +305,18 @@ def additive_bound(vehicle: VehicleParameters, scenario: Scenario, setup: Channe
         nmax = np.maximum(np.abs(nominal_lower), np.abs(nominal_upper))
         b2 = np.abs(model.mass @ model.B_per_speed2[:, 0])
         parts["speed_hold"] = (lin1 @ nmax + 2.0 * setup.speed_range[1] * b2 * nominal_input_max) * surge_speed_change
+    # known terms are evaluated at the sample and held over the period: their change within it
+    T = setup.period
+    a_ = acc
+    wb = abs(p.weight - p.buoyancy)
+    if setup.name == "surge":
+        rate = (abs(p.X_wq - m) * (a_[2] * q_ + w_ * a_[3]) + abs(p.X_qq) * 2 * q_ * a_[3]
+                + abs(p.X_vr + m) * (a_[1] * r_ + v_ * a_[4]) + abs(p.X_rr) * 2 * r_ * a_[4] + wb * q_)
+        parts["known_hold"] = np.array([T * rate])
+    elif setup.name == "heading":
+        parts["known_hold"] = np.array([T * mzg * (a_[3] * r_ + q_ * a_[4]), 0.0])
+    else:
+        parts["known_hold"] = np.array([T * wb * q_, T * (p.z_g * p.weight * q_ + mzg * (a_[1] * r_ + v_ * a_[4]))])
     parts["current"] = _current_bound(vehicle, scenario, setup, margin)
     total = sum(parts.values())
     scale = cfg.bound_scale

@@ -98,7 +98,7 @@ class _Channel:
         self.speed_change = speed_change
         s = self.setup
         self.A, self.B = ldi_vertices(s, s.state_lower, s.state_upper)
-        self.b_max = max(self.B, key=lambda b: float(np.linalg.norm(b)))
+        self._bounds: dict[tuple, AdditiveBound] = {}
 
     # --- one SDP with a given bound -----------------------------------------------------------
     def _problem(self, bound: AdditiveBound, input_weight: float) -> tuple[RpiProblem, np.ndarray]:
@@ -109,8 +109,11 @@ class _Channel:
         return prob, b_w
 
     def _bound(self, lower: np.ndarray, upper: np.ndarray, u_nom: float, beta: float) -> AdditiveBound:
-        return additive_bound(self.vehicle, self.scenario, self.setup, lower, upper, u_nom,
-                              self.speed_change).scaled(beta)
+        key = (tuple(np.round(lower, 12)), tuple(np.round(upper, 12)), round(float(u_nom), 12))
+        if key not in self._bounds:
+            self._bounds[key] = additive_bound(self.vehicle, self.scenario, self.setup, lower, upper, u_nom,
+                                               self.speed_change)
+        return self._bounds[key].scaled(beta)
 
     def evaluate(self, lam: float, form: str, beta: float, lower: np.ndarray, upper: np.ndarray,
                  u_nom: float, input_weight: float = 1.0) -> _Evaluation | None:

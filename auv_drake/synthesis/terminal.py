@@ -204,7 +204,7 @@ def verify_terminal(A: list[np.ndarray], B: list[np.ndarray], Q: np.ndarray, R: 
         acl = a + b @ K_f
         m = P_T @ acl + acl.T @ P_T + q_margin * (Q + R * K_f.T @ K_f)
         m = 0.5 * (m + m.T)
-        worst = max(worst, np.linalg.eigvalsh(m)[-1] / max(np.linalg.norm(m, 2), 1e-300))
+        worst = max(worst, np.linalg.eigvalsh(m)[-1] / max(float(np.abs(m).max()), 1e-300))
     shape = level * np.linalg.inv(P_T)
     rows_ok = bool(np.all(np.sqrt(np.diag(shape)) <= half_width * (1 + 1e-9))
                    and np.sqrt(K_f @ shape @ K_f.T)[0, 0] <= input_bound * (1 + 1e-9))
