@@ -51,12 +51,16 @@ class GuidanceConfig:
 class SolverConfig:
     """QP solver settings of the channel OCPs (SPEC 8, 'details that decide').
 
-    OSQP is called with a modest iteration cap; on failure Clarabel solves the same program; if
-    both fail the caller applies the shifted previous plan (counted as a fallback).
+    The primary solver is tried first, the fallback on failure (or on a returned point that
+    violates a hard row); if both fail the caller applies the shifted previous plan (counted as a
+    fallback). OSQP always runs with a modest iteration cap. Default: Clarabel first, OSQP second —
+    measured on the channel QPs (``docs/decisions-control.md``): with the exact-penalty slack OSQP
+    needs 300–3600 ADMM iterations (median ≈ 400, so it hits any modest cap) while Clarabel
+    converges in ≈ 13 interior-point iterations at a similar or lower wall time.
     """
 
-    primary: str = field(default="osqp", metadata={"choices": ("osqp", "clarabel")})
-    fallback: str = field(default="clarabel", metadata={"choices": ("clarabel", "osqp", "none")})
+    primary: str = field(default="clarabel", metadata={"choices": ("osqp", "clarabel")})
+    fallback: str = field(default="osqp", metadata={"choices": ("clarabel", "osqp", "none")})
     osqp_max_iter: int = field(default=400, metadata={"positive": True})
     osqp_eps: float = field(default=1.0e-6, metadata={"positive": True})
     osqp_polishing: bool = True

@@ -1,0 +1,456 @@
+"""Per-channel nominal OCP of the tube MPC (SPEC 8.3; paper eqs. 14 and 38), one QP per step.
+
+Channels (SPEC 6, :mod:`auv_drake.model.channels`): surge ``x = u``, input ``F_x``; heading
+``x = (v, r)``, input ``δ_r``; depth ``x = (w, q)``, input ``δ_s``.
+
+Prediction model (real-time iteration, SPEC 8.3). The nonlinear channel model
+``ẋ = A(ū_k) x + g(x) + B(ū_k) u + d`` (``ū_k`` the scheduled surge speed of stage ``k``, ``d`` the
+known terms fed forward from the measurement, :func:`~auv_drake.model.channels.channel_known_term`)
+is linearised at every stage along the *shifted previous nominal plan* ``(x̂_k, û_k)`` (stage 0 at
+the current nominal state), and the affine model ``ẋ = J_k x + B_k u + c_k`` is discretised over
+``T`` with the input held: ``[A_d, B_d, c_d]`` is the top block row of ``exp([[J, B, c], 0] T)``,
+evaluated by a fifth-order Taylor series batched over the stages (error ``(‖J‖T)⁶/720 < 1e-8``
+on REMUS; one ``scipy.linalg.expm`` per stage would cost ≈ 10–20 µs each). The next nominal state is the QP's own
+prediction ``x̄_1`` — the same model the QP used (SPEC 8, details that decide).
+
+Decision variables: the input increments ``Δū_k = ū_k − ū_{k−1}``, ``k = 0 … N−1`` (``ū_{−1}`` the
+previous nominal input), plus one slack ``σ ≥ 0``. Condensed: ``x̄_k = x_free,k + G_k Δ``.
+Cost (SPEC 8.3)::
+
+    Σ_{k=1}^{N−1} ‖x̄_k − x_d‖²_Q + R Σ_k Δū_k² + ‖x̄_N − x_s‖²_{P_T} + ρ_σ σ
+
+Hard rows: ``x_lo,k ≤ x̄_k ≤ x_hi,k`` (k = 1 … N), ``|ū_k| ≤ u_max,k``, ``|Δū_k| ≤ Δu_max,k``,
+with the per-stage bounds of the mode:
+
+- ``nominal``: the original boxes (the ``mpc`` baseline and the start-up mode);
+- ``rigid``: the offline tightening of eq. (11)/(14) (:class:`~auv_drake.synthesis.results.Tightening`);
+- ``flexible``: eq. (38) as the fast QP of SPEC 8 — row ``j`` at stage ``k`` tightened by
+  ``c_j s_k`` with ``s_{k+1} = ρ s_k + w̃(s_k)`` the smallest tube (precomputed
+  ``TubeTable.row_tightening`` when ``s_0 = 0``, else the scalar recursion from ``s_0``).
+  ``s`` is in rigid-tube units (``s = 1`` is Ω) and ``TubeTable.a[i]`` multiplies ``s^{i+1}``.
+
+Soft terminal constraint (exact penalty): ``x̄_N − x_s ∈ X_f = {z : z'P_T z ≤ level}`` is replaced
+by the polytope inscribed in it — with ``P_T = LL'`` and unit normals ``a_i`` (``terminal_facets``
+of them, 2 for a scalar channel), ``a_i' L'(x̄_N − x_s) ≤ √level cos(π/m) + σ`` — and the slack is
+priced linearly (``terminal_penalty``), which is exact whenever the penalty exceeds the constraint's
+multiplier and keeps the QP feasible when the terminal set is out of reach (e.g. surge at start-up).
+``x_s`` is the steady state of the terminal-stage model nearest to ``x_d`` in the ``Q`` metric
+(SPEC 7.5: the speed command of a one-input channel is generally not an equilibrium).
+
+Solvers: OSQP (iteration cap, polishing) first; on failure — or a returned point violating a hard
+row by more than 1e-5 (scaled) — Clarabel; if both fail the caller gets ``success = False`` and the
+shifted previous plan (the recursive-feasibility candidate) with its predicted state, and the
+``fallbacks`` counter increases. The program is built once; each step updates coefficients and
+bounds in place.
+
+Memory (Drake discrete state): ``[plan_x ((N+1)·n), plan_u (N), valid (1)]``
+(:meth:`ChannelOcp.get_memory`). Everything else is deterministic.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.solvers import ClarabelSolver, MathematicalProgram, OsqpSolver, SolverOptions
+
+from auv_drake.control.config import ChannelMpcConfig
+from auv_drake.model.channels import CHANNEL_STATES, channel_model
+from auv_drake.model.vehicle import VehicleParameters
+from auv_drake.synthesis.results import ChannelTube, TubeTable
+
+__all__ = ["ChannelOcp", "ChannelSolution", "MODES", "flexible_levels", "LinearisedModel"]
+
+MODES = ("nominal", "rigid", "flexible")
+
+
+def flexible_levels(table: TubeTable, s0: float, steps: int) -> np.ndarray:
+    """Smallest flexible tube ``s_0 … s_steps`` of eqs. (38)–(39): ``s_{k+1} = ρ s_k + w̃(s_k)``.
+
+    ``w̃(s) = sqrt(c_δu) c_w + Σ_i a_i s^{i+1}`` (``a`` as stored in the table, ``a_i ≥ 0``).
+    """
+    out = np.empty(steps + 1)
+    s = float(s0)
+    const = np.sqrt(table.c_delta_u) * table.c_w
+    a = np.asarray(table.a, float)
+    for k in range(steps + 1):
+        out[k] = s
+        alpha = 0.0
+        power = s
+        for coeff in a:
+            alpha += coeff * power
+            power *= s
+        s = table.rho * s + const + alpha
+    return out
+
+
+@dataclass
+class LinearisedModel:
+    """The affine discrete prediction model of one step: ``x_{k+1} = A_k x_k + B_k u_k + c_k``."""
+
+    A: np.ndarray  # (N, n, n)
+    B: np.ndarray  # (N, n)
+    c: np.ndarray  # (N, n)
+
+
+@dataclass
+class ChannelSolution:
+    """Result of one channel step."""
+
+    u0: float
+    plan_u: np.ndarray
+    plan_x: np.ndarray
+    success: bool
+    solver: str
+    slack: float
+    x_s: np.ndarray
+    s: np.ndarray
+    times: dict[str, float] = field(default_factory=dict)
+
+
+class ChannelOcp:
+    """The nominal OCP of one channel (SPEC 8.3), built once, updated in place each step.
+
+    Parameters
+    ----------
+    name
+        ``"surge"``, ``"heading"`` or ``"depth"``.
+    vehicle
+        Coefficients (the controller model uses ``δ_CD = 0``).
+    tube
+        Offline data of the channel (bounds, tightening, terminal set, tube table). For the
+        ``nominal`` mode only the original bounds and the terminal set are used.
+    config
+        Weights, horizon, penalty and solver settings.
+    period
+        Control period ``T`` (s).
+    """
+
+    def __init__(self, name: str, vehicle: VehicleParameters, tube: ChannelTube,
+                 config: ChannelMpcConfig, period: float) -> None:
+        if name not in CHANNEL_STATES:
+            raise ValueError(f"unknown channel {name!r}")
+        self.name = name
+        self.tube = tube
+        self.config = config
+        self.period = float(period)
+        self.model = channel_model(vehicle, name, 1.0)
+        n = self.model.n
+        self.n = n
+        N = config.horizon
+        self.horizon = N
+        q = np.asarray(config.Q, float)
+        if q.size != n:
+            raise ValueError(f"controllers.{name}.Q: expected {n} values, got {q.size}")
+        self._Q = q
+        self._R = float(config.R_increment)
+        self._P = np.asarray(tube.terminal.P_T, float).reshape(n, n) * config.terminal_weight_scale
+        self._level = float(tube.terminal.level)
+        # terminal facets in z = x_N − x_s: F z ≤ f
+        L = np.linalg.cholesky(np.asarray(tube.terminal.P_T, float).reshape(n, n))
+        if n == 1:
+            normals = np.array([[1.0], [-1.0]])
+            dist = np.sqrt(self._level)
+        else:
+            m = max(3, int(config.terminal_facets))
+            ang = 2 * np.pi * np.arange(m) / m
+            normals = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+            dist = np.sqrt(self._level) * np.cos(np.pi / m)
+        self._F = normals @ L.T
+        self._f = np.full(self._F.shape[0], dist)
+        # bounds
+        tt = tube.tightening
+        self._x_lo = np.asarray(tt.state_lower, float).reshape(n)
+        self._x_hi = np.asarray(tt.state_upper, float).reshape(n)
+        self._x_lo_t = np.asarray(tt.state_lower_tightened, float).reshape(n)
+        self._x_hi_t = np.asarray(tt.state_upper_tightened, float).reshape(n)
+        self._u_max, self._u_max_t = float(tt.input_max), float(tt.input_max_tightened)
+        self._du_max, self._du_max_t = float(tt.rate_max), float(tt.rate_max_tightened)
+        self._table = tube.tube_table
+        self.base_bounds = (self._x_lo, self._x_hi, self._u_max, self._du_max)
+        # constant matrices
+        self._C = np.tril(np.ones((N, N)))
+        self._eye_n = np.eye(n)
+        self._mass_inv = self.model.mass_inverse
+        self._lin_per_speed = self.model.linear_per_speed
+        self._b_per_speed2 = self.model.B_per_speed2[:, 0]
+        self._b_surge = self.model.B[:, 0]
+        # --- the program, built once: variables (Δ_0 … Δ_{N−1}, σ)
+        prog = MathematicalProgram()
+        self._vars = prog.NewContinuousVariables(N + 1, f"{name}_du")
+        nv = N + 1
+        self._H = np.zeros((nv, nv))
+        self._b = np.zeros(nv)
+        self._cost = prog.AddQuadraticCost(np.eye(nv), np.zeros(nv), self._vars, is_convex=True)
+        n_rows = n * N + self._F.shape[0]
+        self._A_rows = np.zeros((n_rows, nv))
+        self._lb_rows = np.full(n_rows, -np.inf)
+        self._ub_rows = np.full(n_rows, np.inf)
+        self._A_rows[n * N:, N] = -1.0
+        self._rows = prog.AddLinearConstraint(self._A_rows, self._lb_rows, self._ub_rows, self._vars)
+        a_in = np.zeros((N, nv))
+        a_in[:, :N] = self._C
+        self._inputs = prog.AddLinearConstraint(a_in, -np.ones(N), np.ones(N), self._vars)
+        self._box = prog.AddBoundingBoxConstraint(np.zeros(nv), np.zeros(nv), self._vars)
+        self.prog = prog
+        self._osqp, self._clarabel = OsqpSolver(), ClarabelSolver()
+        sc = config.solver
+        self._osqp_options = SolverOptions()
+        for key, value in (("max_iter", sc.osqp_max_iter), ("eps_abs", sc.osqp_eps), ("eps_rel", sc.osqp_eps),
+                           ("polishing", int(sc.osqp_polishing)), ("verbose", 0)):
+            self._osqp_options.SetOption(self._osqp.solver_id(), key, value)
+        self._clarabel_options = SolverOptions()
+        # scale used for the feasibility re-check of a returned point
+        self._row_scale = np.concatenate([np.tile(np.maximum(np.abs(self._x_hi), np.abs(self._x_lo)), N),
+                                          np.full(self._F.shape[0], max(dist, 1e-9))])
+        # memory
+        self._plan_x = np.zeros((N + 1, n))
+        self._plan_u = np.zeros(N)
+        self._valid = False
+        # counters
+        self.solves = 0
+        self.qp_failures = 0
+        self.secondary_solves = 0
+        self.fallbacks = 0
+        self.empty_bounds = 0
+        self.last: ChannelSolution | None = None
+        self.last_condensed: tuple | None = None  # (xf, G, x_s, u_prev, x_d) of the last solve
+
+    # ------------------------------------------------------------------ memory
+    @property
+    def memory_size(self) -> int:
+        return (self.horizon + 1) * self.n + self.horizon + 1
+
+    def get_memory(self) -> np.ndarray:
+        """``[plan_x ((N+1)·n), plan_u (N), valid]``."""
+        return np.concatenate([self._plan_x.reshape(-1), self._plan_u, [1.0 if self._valid else 0.0]])
+
+    def set_memory(self, memory: np.ndarray) -> None:
+        m = np.asarray(memory, float)
+        k = (self.horizon + 1) * self.n
+        self._plan_x = m[:k].reshape(self.horizon + 1, self.n).copy()
+        self._plan_u = m[k:k + self.horizon].copy()
+        self._valid = bool(m[-1] > 0.5)
+
+    def reset(self, x0: np.ndarray, u_prev: float) -> None:
+        """Forget the plan: the next linearisation is about ``(x0, u_prev)`` held."""
+        self._plan_x = np.tile(np.asarray(x0, float).reshape(self.n), (self.horizon + 1, 1))
+        self._plan_u = np.full(self.horizon, float(u_prev))
+        self._valid = True
+
+    # ------------------------------------------------------------------ model
+    def linearise(self, x_hat: np.ndarray, u_hat: np.ndarray, speeds: np.ndarray,
+                  known: np.ndarray) -> LinearisedModel:
+        """Batched affine ZOH model of every stage about ``(x̂_k, û_k)`` at speeds ``ū_k``."""
+        N, n, T = self.horizon, self.n, self.period
+        if self.name == "surge":
+            jac = self.model.g_jacobian(x_hat)  # (N, 1, 1)
+            bvec = np.broadcast_to(self._b_surge, (N, n))
+        else:
+            jac = speeds[:, None, None] * self._lin_per_speed + self.model.g_jacobian(x_hat)
+            bvec = (speeds * speeds)[:, None] * self._b_per_speed2
+        fx = np.einsum("kij,kj->ki", jac, x_hat)
+        # f(x̂, û) = A(ū) x̂ + g(x̂) + B û + d ;  c = f − J x̂ − B û
+        f = self.model.g(x_hat) + bvec * u_hat[:, None] + known
+        if self.name != "surge":
+            f = f + np.einsum("kij,kj->ki", speeds[:, None, None] * self._lin_per_speed, x_hat)
+        c = f - fx - bvec * u_hat[:, None]
+        # augmented M = [[J, b, c], 0]; Φ = Σ_{i≤5} (MT)^i / i!, top block row
+        m = np.zeros((N, n + 2, n + 2))
+        m[:, :n, :n] = jac * T
+        m[:, :n, n] = bvec * T
+        m[:, :n, n + 1] = c * T
+        m2 = m @ m
+        m3 = m2 @ m
+        phi = m + m2 / 2.0 + m3 / 6.0 + (m3 @ m) / 24.0 + (m3 @ m2) / 120.0
+        A = phi[:, :n, :n] + self._eye_n
+        return LinearisedModel(A=A, B=phi[:, :n, n].copy(), c=phi[:, :n, n + 1].copy())
+
+    def steady_state(self, x_d: np.ndarray, model: LinearisedModel, u_lim: float) -> np.ndarray:
+        """Steady state ``x_s`` of the terminal-stage discrete model nearest ``x_d`` (Q metric)."""
+        A, b, c = model.A[-1], model.B[-1], model.c[-1]
+        I_A = self._eye_n - A
+        try:
+            d = np.linalg.solve(I_A, b)
+            e = np.linalg.solve(I_A, c)
+        except np.linalg.LinAlgError:
+            return x_d.copy()
+        dq = d * self._Q
+        denom = float(dq @ d)
+        if not np.isfinite(denom) or denom < 1e-14 or abs(np.linalg.det(I_A)) < 1e-12:
+            return x_d.copy()
+        u = float(np.clip(dq @ (x_d - e) / denom, -u_lim, u_lim))
+        return d * u + e
+
+    def bounds(self, mode: str, s0: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                                          np.ndarray]:
+        """Per-stage ``(x_lo (N+1, n), x_hi, u_max (N), du_max (N), s (N+1))`` of ``mode``."""
+        N, n = self.horizon, self.n
+        s = np.zeros(N + 1)
+        if mode == "nominal":
+            x_lo, x_hi = np.tile(self._x_lo, (N + 1, 1)), np.tile(self._x_hi, (N + 1, 1))
+            u_max, du_max = np.full(N, self._u_max), np.full(N, self._du_max)
+        elif mode == "rigid":
+            x_lo, x_hi = np.tile(self._x_lo_t, (N + 1, 1)), np.tile(self._x_hi_t, (N + 1, 1))
+            u_max, du_max = np.full(N, self._u_max_t), np.full(N, self._du_max_t)
+            s[:] = 1.0
+        elif mode == "flexible":
+            table = self._table
+            rows = np.asarray(table.row_tightening, float)
+            if s0 == 0.0 and rows.shape[0] >= N + 1:
+                tight = rows[:N + 1]
+                s = np.asarray(table.s, float)[:N + 1].copy()
+            else:
+                s = flexible_levels(table, s0, N)
+                tight = s[:, None] * np.asarray(table.row_coefficients, float)[None, :]
+            x_lo = self._x_lo[None, :] + tight[:, :n]
+            x_hi = self._x_hi[None, :] - tight[:, :n]
+            u_max = self._u_max - tight[:N, n]
+            du_max = self._du_max - tight[:N, n + 1]
+        else:
+            raise ValueError(f"unknown mode {mode!r} (modes: {', '.join(MODES)})")
+        return x_lo, x_hi, u_max, du_max, s
+
+    # ------------------------------------------------------------------ step
+    def solve(self, x0: np.ndarray, u_prev: float, x_d: np.ndarray, speeds: np.ndarray | float,
+              known: np.ndarray | None = None, mode: str = "nominal", s0: float = 0.0,
+              shift: bool = True) -> ChannelSolution:
+        """Solve the channel OCP from ``x̄_0 = x0`` and update the plan (memory).
+
+        Parameters
+        ----------
+        x0
+            Initial nominal state (the measured state in ``nominal`` mode).
+        u_prev
+            ``ū_{k−1}``, the previous nominal input.
+        x_d
+            Channel part of the LMPC command ``v_d``.
+        speeds
+            Scheduled surge speed per stage (N,) or one value (ignored by surge).
+        known
+            Known-term acceleration (n,) held over the horizon, or ``None``.
+        mode
+            ``nominal``, ``rigid`` or ``flexible``.
+        s0
+            Initial flexible tube level (rigid-tube units).
+        shift
+            Linearise along the *shifted* previous plan (a new step) or along the plan itself (an
+            SQP re-iteration within the step).
+        """
+        t0 = time.perf_counter()
+        N, n = self.horizon, self.n
+        x0 = np.asarray(x0, float).reshape(n)
+        x_d = np.asarray(x_d, float).reshape(n)
+        speeds = np.broadcast_to(np.asarray(speeds, float), (N,)).astype(float)
+        known = np.zeros(n) if known is None else np.asarray(known, float).reshape(n)
+        if not self._valid:
+            self.reset(x0, u_prev)
+        if shift:
+            x_hat = np.vstack([x0, self._plan_x[2:], self._plan_x[-1:]])[:N]
+            u_hat = np.concatenate([self._plan_u[1:], self._plan_u[-1:]])
+        else:
+            x_hat = np.vstack([x0, self._plan_x[1:N]])
+            u_hat = self._plan_u.copy()
+        model = self.linearise(x_hat, u_hat, speeds, known)
+        t1 = time.perf_counter()
+        # condensing: x_k = xf_k + G_k Δ
+        xf = np.empty((N + 1, n))
+        G = np.zeros((N + 1, n, N))
+        xf[0] = x0
+        for k in range(N):
+            xf[k + 1] = model.A[k] @ xf[k] + model.B[k] * u_prev + model.c[k]
+            G[k + 1] = model.A[k] @ G[k]
+            G[k + 1, :, :k + 1] += model.B[k][:, None]
+        x_lo, x_hi, u_max, du_max, s = self.bounds(mode, s0)
+        x_s = self.steady_state(x_d, model, float(u_max[-1]))
+        # cost
+        Gs = G[1:N]
+        ex = xf[1:N] - x_d
+        H = self._H
+        b = self._b
+        GN = G[N]
+        PG = self._P @ GN
+        H[:N, :N] = 2.0 * (np.einsum("kin,ki,kim->nm", Gs, np.broadcast_to(self._Q, ex.shape), Gs)
+                           + GN.T @ PG)
+        H[np.arange(N), np.arange(N)] += 2.0 * self._R
+        H[N, N] = 1e-8
+        b[:N] = 2.0 * (np.einsum("kin,ki->n", Gs, ex * self._Q) + PG.T @ (xf[N] - x_s))
+        b[N] = self.config.terminal_penalty
+        # rows: states k = 1..N, terminal facets
+        A_rows = self._A_rows
+        A_rows[:n * N, :N] = G[1:].reshape(n * N, N)
+        self._lb_rows[:n * N] = (x_lo[1:] - xf[1:]).reshape(-1)
+        self._ub_rows[:n * N] = (x_hi[1:] - xf[1:]).reshape(-1)
+        A_rows[n * N:, :N] = self._F @ GN
+        self._ub_rows[n * N:] = self._f - self._F @ (xf[N] - x_s)
+        self.last_condensed = (xf.copy(), G.copy(), x_s, u_prev, x_d)
+        t2 = time.perf_counter()
+        self._cost.evaluator().UpdateCoefficients(H, b)
+        self._rows.evaluator().UpdateCoefficients(A_rows, self._lb_rows, self._ub_rows)
+        self._inputs.evaluator().set_bounds(-u_max - u_prev, u_max - u_prev)
+        self._box.evaluator().set_bounds(np.concatenate([-du_max, [0.0]]),
+                                         np.concatenate([du_max, [np.inf]]))
+        t3 = time.perf_counter()
+        self.solves += 1
+        if np.any(x_lo > x_hi) or np.any(u_max < 0.0) or np.any(du_max < 0.0):
+            self.qp_failures += 1  # the tightened set is empty: infeasible without asking a solver
+            self.empty_bounds += 1
+            sol, solver = None, "none"
+        else:
+            sol, solver = self._run_solvers(u_prev, u_max, du_max)
+        t4 = time.perf_counter()
+        if sol is None:
+            self.fallbacks += 1
+            plan_u = np.concatenate([self._plan_u[1:], self._plan_u[-1:]])
+            plan_u = np.clip(plan_u, -self._u_max, self._u_max)
+            dv = np.diff(np.concatenate([[u_prev], plan_u]))
+            slack = np.nan
+            success = False
+        else:
+            dv = sol[:N]
+            plan_u = u_prev + np.cumsum(dv)
+            slack = float(sol[N])
+            success = True
+        plan_x = xf + G @ dv
+        self._plan_x = plan_x
+        self._plan_u = plan_u
+        self._valid = True
+        t5 = time.perf_counter()
+        result = ChannelSolution(
+            u0=float(plan_u[0]), plan_u=plan_u, plan_x=plan_x, success=success, solver=solver,
+            slack=slack, x_s=x_s, s=s,
+            times={"linearise": t1 - t0, "condense": t2 - t1, "update": t3 - t2, "solve": t4 - t3,
+                   "total": t5 - t0})
+        self.last = result
+        return result
+
+    def _check(self, z: np.ndarray, u_prev: float, u_max: np.ndarray, du_max: np.ndarray) -> bool:
+        if not np.all(np.isfinite(z)):
+            return False
+        N = self.horizon
+        r = self._A_rows @ z
+        viol = np.maximum(np.maximum(self._lb_rows - r, r - self._ub_rows), 0.0) / self._row_scale
+        u = u_prev + np.cumsum(z[:N])
+        tol = 1e-5
+        return bool(np.max(viol) <= tol and np.all(np.abs(u) <= u_max + tol * self._u_max)
+                    and np.all(np.abs(z[:N]) <= du_max + tol * self._du_max) and z[N] >= -tol)
+
+    def _run_solvers(self, u_prev: float, u_max: np.ndarray, du_max: np.ndarray
+                     ) -> tuple[np.ndarray | None, str]:
+        sc = self.config.solver
+        order = [sc.primary] + ([sc.fallback] if sc.fallback not in ("none", sc.primary) else [])
+        for i, name in enumerate(order):
+            if name == "osqp":
+                res = self._osqp.Solve(self.prog, None, self._osqp_options)
+            else:
+                res = self._clarabel.Solve(self.prog, None, self._clarabel_options)
+            if res.is_success():
+                z = res.GetSolution(self._vars)
+                if self._check(z, u_prev, u_max, du_max):
+                    if i > 0:
+                        self.secondary_solves += 1
+                    return z, name
+            if i == 0:
+                self.qp_failures += 1
+        return None, "none"

@@ -1,0 +1,194 @@
+"""Channel OCPs (SPEC 8.3): the fast flexible-tube QP against eq. (38), modes, fallback, solvers."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from auv_drake.control.channel_ocp import ChannelOcp, flexible_levels
+from auv_drake.control.config import ControllersConfig, SolverConfig
+from auv_drake.control.flexible_nlp import FlexibleTubeNlp
+from auv_drake.control.stand_in import SPEC6_BOXES, stand_in_tube
+from auv_drake.model.vehicle import load_vehicle
+
+T = 0.05
+LIMITS = {"surge": (15.0, 2.0), "heading": (np.deg2rad(20), np.deg2rad(5)),
+          "depth": (np.deg2rad(14), np.deg2rad(5))}
+VEHICLE = load_vehicle()
+
+
+FRACTION = {"surge": 0.3, "heading": 0.1, "depth": 0.2}  # made-up tubes that leave room to control
+
+
+def _tube(name, fraction=None, **kw):
+    cfg = getattr(ControllersConfig(), name)
+    fraction = FRACTION[name] if fraction is None else fraction
+    table = dict(rho=0.9, c_w=0.1, c_delta_u=1.0, a=(0.1, 0.05, 0.02))
+    table.update(kw)
+    return stand_in_tube(VEHICLE, name, T, *LIMITS[name], fraction=fraction, Q=cfg.Q,
+                         R=cfg.R_increment, **table)
+
+
+def _ocp(name, tube=None, primary="clarabel", fallback="osqp"):
+    cfg = getattr(ControllersConfig(), name)
+    cfg = dataclasses.replace(cfg, solver=SolverConfig(primary=primary, fallback=fallback))
+    return ChannelOcp(name, VEHICLE, tube or _tube(name), cfg, T)
+
+
+def _random_problem(rng, name, ocp, s0):
+    lo, hi = (np.array(b) for b in SPEC6_BOXES[name])
+    c = np.asarray(ocp.tube.tube_table.row_coefficients)
+    n = lo.size
+    margin = c[:n] * s0
+    if name == "surge":
+        x0 = rng.uniform(0.85, 1.1, size=1)
+        x_d = rng.uniform(0.8, 1.15, size=1)
+        u_prev = rng.uniform(-2.0, 5.0)
+    else:
+        x0 = rng.uniform(lo + margin, hi - margin) * 0.8
+        x_d = rng.uniform(lo, hi) * 0.9
+        u_prev = rng.uniform(-1.0, 1.0) * 0.5 * (LIMITS[name][0] - c[n] * s0)
+    speed = rng.uniform(0.9, 1.15)
+    known = rng.normal(0.0, 0.002, size=n)
+    return x0, u_prev, x_d, speed, known
+
+
+@pytest.mark.parametrize("name", ["surge", "heading", "depth"])
+def test_fast_flexible_qp_equals_eq38(name):
+    """SPEC 8 'Flexible tube as a QP': same first input (1e-5) and tube on ≥ 100 feasible states."""
+    rng = np.random.default_rng({"surge": 1, "heading": 2, "depth": 3}[name])
+    ocp = _ocp(name)
+    nlp = FlexibleTubeNlp(ocp)
+    table = ocp.tube.tube_table
+    feasible = tried = active = 0
+    worst_u = worst_s = 0.0
+    while feasible < 100:
+        tried += 1
+        assert tried < 400, "too few feasible random problems"
+        s0 = 0.0 if tried % 2 else float(rng.uniform(0.0, 1.0))
+        x0, u_prev, x_d, speed, known = _random_problem(rng, name, ocp, s0)
+        ocp.reset(x0, u_prev)
+        qp = ocp.solve(x0, u_prev, x_d, speed, known, mode="flexible", s0=s0)
+        if not qp.success:
+            continue
+        feasible += 1
+        ref = nlp.solve(s0)
+        assert ref["success"]
+        worst_u = max(worst_u, abs(ref["u0"] - qp.u0))
+        assert abs(ref["u0"] - qp.u0) <= 1e-5 * max(1.0, LIMITS[name][0]), (ref["u0"], qp.u0)
+        # the tube of (38) is the smallest one, which is what the fast QP tightens with
+        expected = flexible_levels(table, s0, ocp.horizon)
+        worst_s = max(worst_s, float(np.max(np.abs(ref["s"] - expected))))
+        assert np.allclose(ref["s"], expected, atol=1e-5), (ref["s"], expected)
+        assert np.allclose(qp.s, expected, atol=1e-12)
+        # count problems where a tightened row is active (the test is not vacuous)
+        x_lo, x_hi, u_max, du_max, _ = ocp.bounds("flexible", s0)
+        u = qp.plan_u
+        active += bool(np.any(np.abs(u) >= u_max - 1e-6) or np.any(np.abs(np.diff(np.r_[u_prev, u]))
+                                                                    >= du_max - 1e-6)
+                       or np.any(qp.plan_x[1:] >= x_hi[1:] - 1e-6) or np.any(qp.plan_x[1:] <= x_lo[1:] + 1e-6))
+    assert active >= 20, f"only {active} problems with an active tightened row"
+    print(f"{name}: {feasible}/{tried} feasible, {active} with active tightened rows, "
+          f"max |u0 diff| {worst_u:.2e}, max |s diff| {worst_s:.2e}")
+
+
+@pytest.mark.parametrize("name", ["surge", "heading", "depth"])
+def test_modes_respect_their_bounds_and_solvers_agree(name):
+    rng = np.random.default_rng(7)
+    ocp_c = _ocp(name, primary="clarabel", fallback="none")
+    ocp_o = _ocp(name, primary="osqp", fallback="none")
+    ocp_o._osqp_options.SetOption(ocp_o._osqp.solver_id(), "max_iter", 20000)
+    for mode in ("nominal", "rigid", "flexible"):
+        for _ in range(5):
+            x0, u_prev, x_d, speed, known = _random_problem(rng, name, ocp_c, 1.0)
+            ocp_c.reset(x0, u_prev)
+            ocp_o.reset(x0, u_prev)
+            a = ocp_c.solve(x0, u_prev, x_d, speed, known, mode)
+            b = ocp_o.solve(x0, u_prev, x_d, speed, known, mode)
+            if not a.success:
+                continue
+            x_lo, x_hi, u_max, du_max, _ = ocp_c.bounds(mode)
+            tol = 1e-6
+            assert np.all(a.plan_x[1:] <= x_hi[1:] + tol) and np.all(a.plan_x[1:] >= x_lo[1:] - tol)
+            assert np.all(np.abs(a.plan_u) <= u_max + tol * max(1.0, u_max[0]))
+            assert np.all(np.abs(np.diff(np.r_[u_prev, a.plan_u])) <= du_max + tol * max(1.0, du_max[0]))
+            if b.success:
+                assert abs(a.u0 - b.u0) <= 1e-3 * LIMITS[name][1], (mode, a.u0, b.u0)
+
+
+def test_rigid_is_tighter_than_nominal_and_flexible_between():
+    ocp = _ocp("heading")
+    nom, rig, flex = (ocp.bounds(m) for m in ("nominal", "rigid", "flexible"))
+    assert np.all(rig[1] <= nom[1]) and np.all(rig[2] < nom[2])
+    assert np.all(flex[1] <= nom[1] + 1e-15) and np.all(flex[2] <= nom[2])
+    assert np.all(flex[1][0] == nom[1][0])  # s_0 = 0: the first stage is not tightened
+
+
+def test_soft_terminal_keeps_surge_feasible_from_startup():
+    """From 0.1 m/s towards 1.1 m/s the terminal set is out of reach: the slack takes it."""
+    ocp = _ocp("surge", tube=_tube("surge", fraction=0.0))
+    x, u = np.array([0.1]), 0.0
+    sol = ocp.solve(x, u, np.array([1.1]), 1.0, None, "nominal")
+    assert sol.success and sol.slack > 0.0
+    assert sol.u0 == pytest.approx(2.0, abs=1e-6)  # full rate: the weights do not hold thrust back
+
+
+def test_infeasible_problem_falls_back_to_shifted_plan():
+    ocp = _ocp("heading")
+    x0 = np.zeros(2)
+    ok = ocp.solve(x0, 0.0, np.array([-0.02, 0.05]), 1.0, None, "rigid")
+    assert ok.success
+    plan = ok.plan_u.copy()
+    bad = ocp.solve(np.array([0.3, 0.5]), ok.u0, np.zeros(2), 1.0, None, "rigid")  # far outside the box
+    assert not bad.success
+    assert ocp.fallbacks == 1 and ocp.qp_failures == 1
+    assert bad.u0 == pytest.approx(plan[1])
+    assert np.allclose(bad.plan_u[:-1], plan[1:])
+
+
+def test_memory_roundtrip_gives_identical_step():
+    a = _ocp("depth")
+    x0 = np.array([0.005, 0.01])
+    a.solve(x0, 0.01, np.array([0.0, 0.02]), 1.0, None, "flexible")
+    b = _ocp("depth")
+    b.set_memory(a.get_memory())
+    sa = a.solve(x0, 0.01, np.array([0.0, 0.03]), 1.05, None, "flexible")
+    sb = b.solve(x0, 0.01, np.array([0.0, 0.03]), 1.05, None, "flexible")
+    assert sa.u0 == sb.u0
+    assert a.memory_size == a.get_memory().size
+
+
+def test_prediction_model_matches_nonlinear_channel_over_one_step():
+    """The batched third-order ZOH of the linearised model against an RK4 of the nonlinear model."""
+    from auv_drake.model.channels import channel_model, discretize
+
+    ocp = _ocp("heading")
+    rng = np.random.default_rng(3)
+    x = rng.uniform(-0.04, 0.04, size=(ocp.horizon, 2))
+    u = rng.uniform(-0.2, 0.2, size=ocp.horizon)
+    speeds = rng.uniform(0.9, 1.15, size=ocp.horizon)
+    known = np.array([0.001, -0.002])
+    lin = ocp.linearise(x, u, speeds, known)
+    for k in range(ocp.horizon):
+        model = channel_model(VEHICLE, "heading", speeds[k])
+
+        def f(y, k=k, model=model):
+            return model.f(y, u[k], 0.0, known)
+
+        y, h = x[k].copy(), T / 20
+        for _ in range(20):
+            k1 = f(y)
+            k2 = f(y + h / 2 * k1)
+            k3 = f(y + h / 2 * k2)
+            k4 = f(y + h * k3)
+            y = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        pred = lin.A[k] @ x[k] + lin.B[k] * u[k] + lin.c[k]
+        # against the exact ZOH (one expm) of the same affine model: the Taylor series error
+        A_d, B_d, c_d = discretize(model, x[k], u[k], T, known)
+        assert np.allclose(lin.A[k], A_d, atol=1e-7) and np.allclose(lin.B[k], B_d[:, 0], atol=1e-8)
+        assert np.allclose(pred, A_d @ x[k] + B_d[:, 0] * u[k] + c_d, atol=1e-9)
+        # against the nonlinear model: exact up to the curvature of g over one step,
+        # ≈ T²/2 ‖∂²g‖ |ẋ| |Δx| with |ẋ| ≲ 0.3, |Δx| ≲ T|ẋ|, ‖∂²g‖ ≲ 2|Y_vv|/m_y ≈ 4
+        assert np.allclose(pred, y, atol=T**2 / 2 * 4 * 0.3 * T * 0.3, rtol=0), (pred - y)
