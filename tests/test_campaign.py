@@ -141,6 +141,47 @@ def test_flatten_metrics_names_and_skips_lists() -> None:
     assert "final_state" not in flat and "controller" not in flat and flat["diverged"] is False
 
 
+def test_summary_reports_containment_and_violations_per_controller_and_scale(tmp_path: Path) -> None:
+    from auv_drake.campaign.report import summarise, write_summary
+
+    rows = []
+    for scale in (1.0, 2.0):
+        for run_id in range(10):
+            for controller in ("rtmpc", "atmpc"):
+                bad = scale == 2.0 and controller == "atmpc" and run_id < 3
+                rows.append(
+                    {
+                        "run_id": run_id,
+                        "controller": controller,
+                        "scale": scale,
+                        "status": "ok",
+                        "error": "",
+                        "max_position_deviation_m": 0.1 * (run_id + 1) * scale,
+                        "tube_containment_surge": 1.0,
+                        "tube_containment_heading": 0.9 if bad else 1.0,
+                        "tube_containment_depth": 1.0,
+                        "constraint_violations_state": 2 if bad else 0,
+                        "constraint_violations_input": 0,
+                        "constraint_violations_rate": 0,
+                        "fallbacks": 1 if bad else 0,
+                    }
+                )
+    rows.append({"run_id": 10, "controller": "atmpc", "scale": 2.0, "status": "failed", "error": "boom | x"})
+    table = pd.DataFrame(rows)
+    summary = summarise(table)
+    entry = summary[("atmpc", 2.0)]
+    assert entry["failed"] == 1 and entry["ok"] == 10
+    assert entry["violations"]["constraint_violations_state"] == {"total": 6.0, "runs_with_any": 3}
+    assert entry["containment"]["heading"] == pytest.approx(0.97)
+    assert entry["containment"]["runs_fully_contained"] == pytest.approx(0.7)
+    assert entry["percentiles"]["max_position_deviation_m"]["max"] == pytest.approx(2.0)
+    assert entry["percentiles"]["max_position_deviation_m"]["p50"] == pytest.approx(1.1)
+    assert summary[("rtmpc", 1.0)]["violations"]["constraint_violations_state"]["runs_with_any"] == 0
+    text = write_summary(table, tmp_path).read_text()
+    assert "| atmpc | 2 | 1 | 0.97 | 1 | 0.7 | 0.9 |" in text and "| atmpc | 2 | 6 / 3 |" in text
+    assert "boom \\| x" in text and (tmp_path / "summary.png").stat().st_size > 1000
+
+
 def test_config_rejects_bad_values(tmp_path: Path) -> None:
     for changes, flag in (
         ({"runs": 0}, "--runs"),

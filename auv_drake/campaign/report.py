@@ -37,7 +37,8 @@ def summarise(table: pd.DataFrame) -> dict[tuple[str, float], dict[str, object]]
 
     Percentiles are over rows with status ``ok`` or ``diverged`` (finite values only).
     Containment rate is the mean over runs of the per-run fraction of tube-mode steps inside the
-    tube, per channel, and the share of runs with every channel at 100 %.
+    tube, per channel; also the share of runs with every channel at 100 % and the smallest
+    per-run, per-channel fraction.
     """
     out: dict[tuple[str, float], dict[str, object]] = {}
     if table.empty:
@@ -70,6 +71,8 @@ def summarise(table: pd.DataFrame) -> dict[tuple[str, float], dict[str, object]]
         if present:
             full = (ran[present].apply(pd.to_numeric, errors="coerce") >= 1.0).all(axis=1)
             entry["containment"]["runs_fully_contained"] = float(full.mean()) if len(full) else float("nan")
+            worst = ran[present].apply(pd.to_numeric, errors="coerce").min(axis=1).min()
+            entry["containment"]["worst_run"] = float(worst)
         for name in (*_VIOLATIONS, *_EVENTS):
             if name in ran:
                 values = pd.to_numeric(ran[name], errors="coerce").fillna(0)
@@ -109,7 +112,9 @@ def _markdown(table: pd.DataFrame, summary: dict[tuple[str, float], dict[str, ob
         ]
         for (c, s), e in summary.items():
             k = e["containment"]
-            cells = [_fmt(k.get(n, float("nan"))) for n in ("surge", "heading", "depth", "runs_fully_contained")]
+            cells = [
+                _fmt(k.get(n, float("nan"))) for n in ("surge", "heading", "depth", "runs_fully_contained", "worst_run")
+            ]
             lines.append(f"| {c} | {s:g} | " + " | ".join(cells) + " |")
     else:
         lines.append("No containment figures (no tube controller in this table).")
