@@ -55,8 +55,10 @@ _IGNORED = ("GL Driver Message", "software WebGL", "WebGL-")  # swiftshader/perf
 def recording(tmp_path_factory: pytest.TempPathFactory, paper_scenario: Scenario) -> Path:
     log = simulate(paper_scenario, "open-loop", 20.0)
     logs = [log, fake_closed_loop(log, "atmpc", 0.5)]
+    # camera close to the start, so that the vehicles (not only 1-px trails) fill part of the view
+    camera = (np.array([0.4, 3.5, 2.0]), np.array([2.4, -1.0, 0.0]))  # the first ~3 m, from the side
     return record_runs(logs, paper_scenario, tmp_path_factory.mktemp("browser") / "recording.html",
-                       camera="start")
+                       camera=camera)
 
 
 @pytest.fixture(scope="module")
@@ -88,11 +90,16 @@ def test_screenshot_after_playback_is_not_blank(browser_run: tuple[subprocess.Co
     image = imread(shot)[..., :3]
     colours = np.unique((image.reshape(-1, 3) * 255).round().astype(np.uint8), axis=0)
     assert len(colours) > 50, f"only {len(colours)} colours: blank canvas?"
-    # the vehicles and trails are drawn in the controllers' colours
+    # the vehicles are drawn in the controllers' colours: count saturated pixels of the same hue
+    # (shading changes the brightness, not the hue)
+    chroma = image.max(axis=-1) - image.min(axis=-1)
+    centred = image - image.mean(axis=-1, keepdims=True)
     for name in ("open-loop", "atmpc"):
         target = np.array(controller_color(name))
-        close = np.all(np.abs(image - target) < 0.12, axis=-1)
-        assert close.sum() > 20, f"no {name} pixels in the screenshot"
+        direction = (target - target.mean()) / np.linalg.norm(target - target.mean())
+        cosine = (centred @ direction) / np.maximum(np.linalg.norm(centred, axis=-1), 1e-9)
+        matching = (chroma > 0.2) & (cosine > 0.97)
+        assert matching.sum() > 200, f"no {name} vehicle in the screenshot ({matching.sum()} pixels)"
 
 
 def test_screenshot_helper(recording: Path, tmp_path: Path) -> None:
