@@ -187,9 +187,9 @@ def _simulate_error(tube: ChannelTube, setup, rng, n_trials=256, duration=20.0, 
         feedback = z @ K  # held over the period
         f_nom = _f(base, A, B, xbar, ubar, np.zeros(n_trials))
 
-        def rhs(zz):
+        def rhs(zz, k=k, xbar=xbar, u_in=ubar + feedback, f_nom=f_nom):
             omega = _disturbance(kind, rng, n_trials, n, zz, PBw, k, state)
-            return _f(base, A, B, xbar + zz, ubar + feedback, delta) - f_nom + omega @ Bw.T
+            return _f(base, A, B, xbar + zz, u_in, delta) - f_nom + omega @ Bw.T
 
         for _ in range(substeps):
             k1 = rhs(z)
@@ -233,7 +233,7 @@ def test_terminal_invariance_by_simulation(result, scenario, name):
     for _ in range(int(20.0 / T)):
         u = u_s + e @ term.K_f[0]
 
-        def rhs(ee):
+        def rhs(ee, u=u):
             return _f(base, A, B, centre + ee, u, zero) - _f(base, A, B, np.tile(centre, (n_trials, 1)),
                                                              np.full(n_trials, u_s), zero)
 
@@ -292,12 +292,12 @@ def _full_plant_run(result, scenario, delta, rng, duration=20.0, substeps=4):
         tau = np.clip(tau, -limits, limits)
         knowns = {n: channel_known_term(VEHICLE, n, pose, nu, tau[0]) for n in CHANNELS}
         for _ in range(substeps):
-            def plant(p, v, tt):
+            def plant(p, v, tt, tau=tau):
                 tau_d = amp * np.sin(tt + phase)
                 return pose_derivative(p, v), velocity_derivative(VEHICLE, p, v, tau, tau_d, delta,
                                                                   mass_matrix_inverse=m_inv)
 
-            def nominal(xb):
+            def nominal(xb, models=models, ubar=ubar, knowns=knowns):
                 return {n: models[n].f(xb[n], ubar[n], 0.0, knowns[n]) for n in CHANNELS}
 
             k1p, k1v = plant(pose, nu, t_now)

@@ -29,7 +29,10 @@ class SynthesisConfig:
     bound_scale
         Multiplies the computed additive mismatch bound (1 = the computed bound).
     speed_min, speed_max
-        Surge-speed range over which heading and depth certificates hold (scheduling range).
+        Surge-speed range over which heading and depth certificates hold (scheduling range on the
+        *measured* surge speed). Default 0.96–1.16 m/s: the paper path's speed range 1.00–1.118 m/s
+        plus the certified surge tube (±0.034 m/s) — a wider range costs heading room (0.9–1.15
+        certifies 0.73 of the heading bound, 0.96–1.16 certifies 0.85; docs/decisions-synthesis.md).
     speed_hold
         How the online controller schedules heading/depth on surge within a period:
         ``predicted`` (propagates with the predicted surge speed; the residual is the surge error
@@ -41,8 +44,8 @@ class SynthesisConfig:
 
     mode: str = field(default="auto", metadata={"choices": ("auto", "strict")})
     bound_scale: float = field(default=1.0, metadata=_POS)
-    speed_min: float = field(default=0.9, metadata=_POS)
-    speed_max: float = field(default=1.15, metadata=_POS)
+    speed_min: float = field(default=0.96, metadata=_POS)
+    speed_max: float = field(default=1.16, metadata=_POS)
     # channel state boxes (SPEC 6)
     surge_state_min: float = field(default=0.0, metadata=_NONNEG)
     surge_state_max: float = field(default=1.2, metadata=_POS)
