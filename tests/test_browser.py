@@ -54,7 +54,7 @@ _IGNORED = ("GL Driver Message", "software WebGL", "WebGL-")  # swiftshader/perf
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory: pytest.TempPathFactory, paper_scenario: Scenario) -> Path:
     log = simulate(paper_scenario, "open-loop", 20.0)
-    logs = [log, fake_closed_loop(log, "atmpc", 0.5)]
+    logs = [log, fake_closed_loop(log, "rtmpc", 0.5), fake_closed_loop(log, "atmpc", 1.0)]
     # camera close to the start, so that the vehicles (not only 1-px trails) fill part of the view
     camera = (np.array([0.4, 3.5, 2.0]), np.array([2.4, -1.0, 0.0]))  # the first ~3 m, from the side
     return record_runs(logs, paper_scenario, tmp_path_factory.mktemp("browser") / "recording.html",
@@ -94,11 +94,11 @@ def test_screenshot_after_playback_is_not_blank(browser_run: tuple[subprocess.Co
     # (shading changes the brightness, not the hue)
     chroma = image.max(axis=-1) - image.min(axis=-1)
     centred = image - image.mean(axis=-1, keepdims=True)
-    for name in ("open-loop", "atmpc"):
+    for name in ("open-loop", "rtmpc", "atmpc"):
         target = np.array(controller_color(name))
         direction = (target - target.mean()) / np.linalg.norm(target - target.mean())
         cosine = (centred @ direction) / np.maximum(np.linalg.norm(centred, axis=-1), 1e-9)
-        matching = (chroma > 0.2) & (cosine > 0.97)
+        matching = (chroma > 0.25) & (cosine > 0.97)
         assert matching.sum() > 200, f"no {name} vehicle in the screenshot ({matching.sum()} pixels)"
 
 

@@ -82,8 +82,8 @@ def test_recording_names_the_expected_objects(recording: Path) -> None:
         for part in ("hull", "nose", "tail", *FIN_NAMES):
             assert f"/auv/{controller}/vehicle/{part}" in objects
         assert f"/auv/{controller}/trail/0000" in objects
-    assert "/auv/rtmpc/nominal" in objects  # fake closed loop logs nominal_velocity
-    assert "/auv/open-loop/nominal" not in objects  # open loop has no nominal trajectory
+    assert "/auv/rtmpc/nominal/0000" in objects  # fake closed loop logs nominal_velocity
+    assert not any(p.startswith("/auv/open-loop/nominal") for p in objects)  # open loop: no nominal
 
 
 def test_vehicle_hull_has_data_file_dimensions(recording: Path, paper_scenario: Scenario) -> None:

@@ -3,7 +3,8 @@
 :func:`record_runs` draws, for every :class:`~auv_drake.simulation.SimulationLog`, a REMUS-shaped
 vehicle (hull cylinder of the data file's length and diameter, an ellipsoidal nose, a conical tail
 and four fins that deflect with ``δ_r`` and ``δ_s``), its actual path as a trail that grows during
-playback and, when the controller logs a nominal trajectory, the nominal path as a lighter line.
+playback and, when the controller logs a nominal trajectory, the nominal path as a thinner, lighter
+trail (``/auv/<controller>/nominal``; see :func:`auv_drake.viz.common.nominal_pose`).
 The reference path is a dark line. Everything of one controller sits under ``/auv/<controller>``
 so it can be switched on and off in the Meshcat tree. The animation has one frame per log sample
 (20 fps for ``T = 0.05 s``) and plays in real time.
@@ -105,6 +106,12 @@ def display_pose(pose: np.ndarray) -> RigidTransform:
     return RigidTransform(RotationMatrix(_FLIP @ R @ _FLIP), _FLIP @ np.asarray(pose[:3], dtype=float))
 
 
+def _three_quaternion(X: RigidTransform) -> list[float]:
+    """The orientation of ``X`` as a three.js quaternion ``[x, y, z, w]``."""
+    q = X.rotation().ToQuaternion()
+    return [float(q.x()), float(q.y()), float(q.z()), float(q.w())]
+
+
 def _points_to_display(positions: np.ndarray) -> np.ndarray:
     """N×3 NED positions → 3×N display vertices (rows with NaN dropped)."""
     positions = np.asarray(positions, dtype=float)
@@ -160,6 +167,23 @@ def _segments(count: int, pieces: int) -> list[tuple[int, int]]:
     """Split ``range(count)`` into ≤ ``pieces`` overlapping index ranges ``[start, stop]``."""
     edges = np.unique(np.linspace(0, count - 1, pieces + 1).round().astype(int))
     return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
+
+
+def _growing_line(
+    meshcat: Meshcat, path: str, positions: np.ndarray, times: np.ndarray, pieces: int, width: float,
+    rgba: Rgba,
+) -> None:
+    """A polyline in ``pieces`` parts under ``path``; part ``j`` appears when the run reaches it."""
+    for j, (a, b) in enumerate(_segments(len(times), pieces)):
+        piece = f"{path}/{j:04d}"
+        vertices = _points_to_display(positions[a : b + 1])
+        if vertices.shape[1] < 2:
+            continue
+        meshcat.SetLine(piece, vertices, width, rgba)
+        meshcat.SetProperty(piece, "visible", a == 0)
+        if a > 0:
+            meshcat.SetProperty(piece, "visible", False, 0.0)
+            meshcat.SetProperty(piece, "visible", True, float(times[a]))
 
 
 def _keyframe_indices(values: np.ndarray, tolerance: float) -> list[int]:
@@ -237,8 +261,8 @@ def record_runs(
     frames_per_second
         Animation frame rate; default (and minimum) one frame per log sample, ``1 / T``.
     trail_segments
-        The actual path is drawn as this many pieces that appear as the vehicle passes, so the
-        trail grows during playback.
+        The actual and the nominal paths are drawn as this many pieces that appear as the
+        vehicle passes, so the trails grow during playback.
     fin_tolerance_deg
         Fin keyframes are kept where linear interpolation between them would miss the logged
         deflection by more than this (the vehicle pose has a keyframe at every sample).
@@ -272,8 +296,8 @@ def record_runs(
     if fps < sample_rate - 1e-9:
         raise ValueError(f"frames_per_second must be at least one frame per sample ({sample_rate:g})")
 
-    meshcat.SetProperty("/Background/<object>", "top_color", [0.62, 0.78, 0.90])
-    meshcat.SetProperty("/Background/<object>", "bottom_color", [0.05, 0.20, 0.36])
+    meshcat.SetProperty("/Background/<object>", "top_color", [0.88, 0.91, 0.94])
+    meshcat.SetProperty("/Background/<object>", "bottom_color", [0.50, 0.56, 0.62])
     longest = max(logs, key=lambda log: log.time[-1])
     meshcat.SetLine("/reference/path", _points_to_display(longest.reference_pose[:, :3]), 2.0,
                     Rgba(0.1, 0.1, 0.1, 1.0))
@@ -293,26 +317,17 @@ def record_runs(
         tolerance = np.deg2rad(fin_tolerance_deg)
         for pair, column, make in (("rudder", 1, _rudder_transform), ("stern", 2, _stern_transform)):
             angles = actuation[:, column]
+            # the hinge position is fixed: animate only the orientation (half the bytes of a pose)
             for k in _keyframe_indices(angles, tolerance):
-                meshcat.SetTransform(f"{vehicle}/{pair}", make(shape, float(angles[k])), float(times[k]))
+                meshcat.SetProperty(f"{vehicle}/{pair}", "quaternion",
+                                    _three_quaternion(make(shape, float(angles[k]))), float(times[k]))
             meshcat.SetTransform(f"{vehicle}/{pair}", make(shape, float(np.nan_to_num(angles[0]))))
 
-        for j, (a, b) in enumerate(_segments(len(times), trail_segments)):
-            piece = f"{root}/trail/{j:04d}"
-            vertices = _points_to_display(log.pose[a : b + 1, :3])
-            if vertices.shape[1] < 2:
-                continue
-            meshcat.SetLine(piece, vertices, 3.0, _rgba(rgb))
-            meshcat.SetProperty(piece, "visible", a == 0)
-            if a > 0:
-                meshcat.SetProperty(piece, "visible", False, 0.0)
-                meshcat.SetProperty(piece, "visible", True, float(times[a]))
-
+        _growing_line(meshcat, f"{root}/trail", log.pose[:, :3], times, trail_segments, 3.0, _rgba(rgb))
         nominal = nominal_pose(log)
         if nominal is not None:
-            vertices = _points_to_display(nominal[:, :3])
-            if vertices.shape[1] >= 2:
-                meshcat.SetLine(f"{root}/nominal", vertices, 1.0, _rgba(rgb, alpha=0.6, scale=1.5))
+            _growing_line(meshcat, f"{root}/nominal", nominal[:, :3], times, trail_segments, 1.0,
+                          _rgba(rgb, alpha=0.6, scale=1.5))
     meshcat.StopRecording()
     animation = meshcat.get_mutable_recording()
     animation.set_autoplay(True)
