@@ -430,7 +430,7 @@ def test_bad_campaign_input_exits_2_naming_the_flag(case: str, tmp_path: Path, c
     assert not out.exists()
 
 
-def test_campaign_command_runs(tmp_path: Path, capsys) -> None:
+def test_campaign_command_runs_on_an_existing_scheduler(tmp_path: Path, capsys, client) -> None:
     out = tmp_path / "cli"
     code = _main(
         [
@@ -439,8 +439,8 @@ def test_campaign_command_runs(tmp_path: Path, capsys) -> None:
             "3",
             "--controllers",
             "open-loop",
-            "--workers",
-            "2",
+            "--scheduler",
+            client.scheduler.address,
             "--duration",
             "2",
             "--seed",

@@ -424,8 +424,8 @@ def run_campaign(
     ran = 0
     complete = True
     if pending:
-        own_cluster = None
-        if client is None:
+        own_client, own_cluster = client is None, None
+        if own_client:
             client, own_cluster = _open_client(config)
         from tqdm import tqdm
 
@@ -451,7 +451,7 @@ def run_campaign(
                 try:
                     row = future.result()
                 except BaseException as error:  # noqa: BLE001 - KilledWorker, CancelledError, comm errors
-                    if isinstance(error, KeyboardInterrupt):
+                    if isinstance(error, (KeyboardInterrupt, SystemExit)):
                         raise
                     row = _lost_row(by_key[key], error)
                 store.add(row)
@@ -470,8 +470,9 @@ def run_campaign(
             if not complete or sys.exc_info()[0] is not None:
                 client.cancel([f for f in futures if not f.done()])
             store.consolidate()
-            if own_cluster is not None:
+            if own_client:
                 client.close()
+            if own_cluster is not None:
                 own_cluster.close()
     table = store.consolidate()
     write_summary(table, Path(config.out))
