@@ -10,7 +10,7 @@ import pytest
 
 from auv_drake.scenario import Scenario
 from auv_drake.simulation import SimulationLog, simulate
-from auv_drake.viz.recording import FIN_NAMES, display_pose, record_runs, recording_commands
+from auv_drake.viz.recording import FIN_NAMES, MODE_LAMPS, display_pose, record_runs, recording_commands
 from auv_drake.viz.samples import fake_closed_loop
 
 DURATION_S = 6.0
@@ -132,3 +132,18 @@ def test_camera_on_load(tmp_path: Path, paper_scenario: Scenario, open_loop_log:
         assert len(targets) == 1
     # three.js is y-up: Meshcat's target (x, y, z) is sent as (x, z, −y)
     assert targets[0]["value"] == pytest.approx([4.0, 2.0, 7.0])
+
+
+def test_mode_lamps_follow_the_trigger(recording: Path, open_loop_log: SimulationLog) -> None:
+    animations = _animations(recording)
+    mode = fake_closed_loop(open_loop_log, "atmpc").signals["mode"][:, 0]
+    times = open_loop_log.time
+    for value, (name, _) in MODE_LAMPS.items():
+        keys = animations[f"/auv/atmpc/vehicle/mode/{name}"][".visible"]["keys"]
+        frames = np.array([k["time"] for k in keys]) / 20.0
+        shown = np.array([k["value"] for k in keys])
+        # replay the discrete track at every sample: the lamp is on exactly in its mode
+        index = np.searchsorted(frames, times + 1e-9, side="right") - 1
+        assert np.array_equal(shown[index], mode == value)
+    objects = {c["path"] for c in recording_commands(recording) if c["type"] == "set_object"}
+    assert not any(p.startswith("/auv/open-loop/vehicle/mode") for p in objects)

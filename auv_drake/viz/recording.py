@@ -17,6 +17,9 @@ turn about x): a point ``p`` is drawn at ``F p`` and a body pose ``X_NB`` as ``F
 display x = north, display y = west, display z = up (height above the surface ``z = 0``, which
 is Meshcat's ground grid). Depth below the surface therefore shows as negative display z.
 
+Controllers that log the event trigger's ``mode`` carry a lamp above the hull
+(``vehicle/mode/*``): white during start-up, yellow in rigid-tube mode, cyan in adaptive mode.
+
 Fins: the rudder pair turns about the body z axis by ``+δ_r`` (trailing edge to port for
 ``δ_r > 0``), the stern planes about the body y axis by ``+δ_s`` (trailing edge down), the
 conventions of the vehicle data file.
@@ -31,16 +34,16 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pydrake.geometry import Box, Cylinder, Ellipsoid, Meshcat, MeshcatCone, Rgba
+from pydrake.geometry import Box, Cylinder, Ellipsoid, Meshcat, MeshcatCone, Rgba, Sphere
 from pydrake.math import RigidTransform, RotationMatrix
 
 from auv_drake.model.dynamics import rotation_earth_from_body
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import Scenario
 from auv_drake.simulation import SimulationLog
-from auv_drake.viz.common import control_period, controller_color, nominal_pose
+from auv_drake.viz.common import control_period, controller_color, nominal_pose, signal
 
-__all__ = ["VehicleShape", "record_runs", "display_pose", "recording_commands", "FIN_NAMES"]
+__all__ = ["VehicleShape", "record_runs", "display_pose", "recording_commands", "FIN_NAMES", "MODE_LAMPS"]
 
 _FLIP = np.diag([1.0, -1.0, -1.0])
 #: Fin paths below ``/auv/<controller>/vehicle``: ``rudder`` and ``stern`` are the hinge frames
@@ -161,6 +164,29 @@ def _draw_vehicle(meshcat: Meshcat, path: str, shape: VehicleShape, rgb: tuple[f
     ):
         meshcat.SetObject(f"{path}/{name}", box, fin)
         meshcat.SetTransform(f"{path}/{name}", _to_display(RigidTransform(position)))
+
+
+#: Event-trigger mode lamps above the hull (``mode`` signal): name and colour per mode value.
+MODE_LAMPS = {0: ("startup", Rgba(0.95, 0.95, 0.95, 1.0)), 1: ("rigid", Rgba(1.0, 0.85, 0.0, 1.0)),
+              2: ("adaptive", Rgba(0.0, 0.85, 0.95, 1.0))}
+
+
+def _draw_mode_lamps(
+    meshcat: Meshcat, path: str, shape: VehicleShape, times: np.ndarray, mode: np.ndarray
+) -> None:
+    """One small sphere per trigger mode above the hull, visible while that mode is active."""
+    position = _to_display(RigidTransform([0.15 * shape.length, 0.0, -(shape.radius + 0.08)]))
+    values = np.nan_to_num(mode, nan=-1.0).round().astype(int)
+    changes = np.flatnonzero(np.diff(values)) + 1
+    for value, (name, rgba) in MODE_LAMPS.items():
+        lamp = f"{path}/{name}"
+        meshcat.SetObject(lamp, Sphere(0.06), rgba)
+        meshcat.SetTransform(lamp, position)
+        meshcat.SetProperty(lamp, "visible", bool(values[0] == value))
+        meshcat.SetProperty(lamp, "visible", bool(values[0] == value), 0.0)
+        for k in changes:
+            if (values[k] == value) != (values[k - 1] == value):
+                meshcat.SetProperty(lamp, "visible", bool(values[k] == value), float(times[k]))
 
 
 def _segments(count: int, pieces: int) -> list[tuple[int, int]]:
@@ -323,6 +349,9 @@ def record_runs(
                                     _three_quaternion(make(shape, float(angles[k]))), float(times[k]))
             meshcat.SetTransform(f"{vehicle}/{pair}", make(shape, float(np.nan_to_num(angles[0]))))
 
+        mode = signal(log, "mode")
+        if mode is not None and len(times):
+            _draw_mode_lamps(meshcat, f"{vehicle}/mode", shape, times, mode[:, 0])
         _growing_line(meshcat, f"{root}/trail", log.pose[:, :3], times, trail_segments, 3.0, _rgba(rgb))
         nominal = nominal_pose(log)
         if nominal is not None:
