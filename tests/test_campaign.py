@@ -409,6 +409,7 @@ BAD_CLI = {
     "unreadable yaml": (["--runs", "2", "--scenario", "{tmp}/broken.yaml"], "broken.yaml"),
     "bad bound": (["--runs", "2", "--bound", "tight"], "--bound"),
     "bad retry": (["--runs", "2", "--retry", "always"], "--retry"),
+    "out is a file": (["--runs", "2", "--bound", "scenario", "--out", "{tmp}/broken.yaml/sub"], "--out"),
     "missing --runs": ([], "--runs"),
 }
 
@@ -421,7 +422,9 @@ def test_bad_campaign_input_exits_2_naming_the_flag(case: str, tmp_path: Path, c
     if "--controllers" not in flags:
         flags += ["--controllers", "open-loop"]
     out = tmp_path / "out"
-    code = _main(["campaign", *flags, "--out", str(out), "--no-progress"])
+    if "--out" not in flags:
+        flags += ["--out", str(out)]
+    code = _main(["campaign", *flags, "--no-progress"])
     captured = capsys.readouterr()
     assert code == 2, captured
     lines = [line for line in captured.err.splitlines() if line.strip()]

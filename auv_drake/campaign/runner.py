@@ -266,7 +266,7 @@ def run_task(task: RunTask, synthesis: Any = None) -> dict[str, Any]:
         The campaign's design ``TubeSynthesis``, passed to tube controllers as ``synthesis=``.
     """
     row = task.base_row()
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     try:
         from auv_drake.config import load_dataclass
         from auv_drake.metrics import compute_metrics
@@ -292,6 +292,7 @@ def run_task(task: RunTask, synthesis: Any = None) -> dict[str, Any]:
         else:
             row.update(status="failed", failure_kind="exception")
     row["task_wall_time_s"] = time.perf_counter() - start
+    row["task_cpu_time_s"] = time.process_time() - cpu_start
     return row
 
 
@@ -441,7 +442,7 @@ def run_campaign(
         futures = {}
         try:
             for task in pending:
-                name = f"run-{task.run_id}-{task.controller}-s{task.scale:g}-{os.urandom(4).hex()}"
+                name = f"run-{task.run_id}-{task.controller}-s{task.scale:.12g}-{os.urandom(4).hex()}"
                 # the design synthesis is small (~10 kB): sent with each task rather than scattered, so a
                 # restarted worker never misses it
                 future = client.submit(run_task, task, tubes, pure=False, key=name)

@@ -60,7 +60,7 @@ def row_key(row: Mapping[str, Any]) -> tuple[int, str, float]:
 def part_name(key: tuple[int, str, float]) -> str:
     """File name of a row's part file (``12-rtmpc-s2.parquet``)."""
     run_id, controller, scale = key
-    return f"{run_id}-{controller}-s{scale:g}.parquet"
+    return f"{run_id}-{controller}-s{scale:.12g}.parquet"
 
 
 def atomic_write_bytes(path: Path, write: Any) -> None:
@@ -126,7 +126,10 @@ class RowStore:
     def __init__(self, out: Path) -> None:
         self.out = Path(out)
         self.parts = self.out / "parts"
-        self.parts.mkdir(parents=True, exist_ok=True)
+        try:
+            self.parts.mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            raise ConfigError(f"--out {self.out}: cannot create the campaign folder ({error.strerror})") from None
         for stale in self.parts.glob(".*.tmp"):  # from a write interrupted before os.replace
             stale.unlink(missing_ok=True)
         self.rows: dict[tuple[int, str, float], dict[str, Any]] = {}
