@@ -73,7 +73,7 @@ class SynthesisConfig:
     lambda_refine: int = field(default=5, metadata=_NONNEG)
     forms: tuple[str, ...] = field(default=("vertex", "lipschitz"))
     input_weights: tuple[float, ...] = field(default=(0.6, 0.3, 0.15), metadata=_POS)
-    fixed_point_iterations: int = field(default=3, metadata=_POS)
+    fixed_point_iterations: int = field(default=5, metadata=_POS)
     # flexible tube, the paper's constants (SPEC 7.6, Tables 2–4), flagged uncertified
     paper_rho: float = field(default=0.5, metadata=_POS)
     paper_c_delta_u: float = field(default=0.01, metadata=_NONNEG)

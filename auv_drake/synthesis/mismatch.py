@@ -34,7 +34,7 @@ from auv_drake.scenario import Scenario
 from auv_drake.synthesis.config import SynthesisConfig
 
 __all__ = ["ChannelSetup", "channel_setup", "ldi_vertices", "additive_bound", "AdditiveBound",
-           "full_state_box", "acceleration_bounds"]
+           "full_state_box", "acceleration_bounds", "current_bound"]
 
 
 @dataclass(frozen=True)
@@ -230,7 +230,7 @@ def _grid(lower: np.ndarray, upper: np.ndarray, points: int) -> np.ndarray:
 
 def additive_bound(vehicle: VehicleParameters, scenario: Scenario, setup: ChannelSetup,
                    nominal_lower: np.ndarray, nominal_upper: np.ndarray, nominal_input_max: float,
-                   surge_speed_change: float) -> AdditiveBound:
+                   surge_speed_change: float, current_part: np.ndarray | None = None) -> AdditiveBound:
     """Per-row force bound of the additive remainder (SPEC 7.1 c) for one channel.
 
     Parts (force units, per channel row):
@@ -253,6 +253,8 @@ def additive_bound(vehicle: VehicleParameters, scenario: Scenario, setup: Channe
         The tightened nominal box and input bound over which ``x̄, ū`` range.
     surge_speed_change
         ``Δu`` for ``speed_hold`` (m/s); 0 for the surge channel.
+    current_part
+        The ``current`` part if already computed (it does not depend on the nominal box).
     """
     cfg = scenario.synthesis
     p, m = vehicle, vehicle.mass
@@ -317,21 +319,22 @@ def additive_bound(vehicle: VehicleParameters, scenario: Scenario, setup: Channe
         parts["known_hold"] = np.array([T * mzg * (a_[3] * r_ + q_ * a_[4]), 0.0])
     else:
         parts["known_hold"] = np.array([T * wb * q_, T * (p.z_g * p.weight * q_ + mzg * (a_[1] * r_ + v_ * a_[4]))])
-    parts["current"] = _current_bound(vehicle, scenario, setup, margin)
+    parts["current"] = (current_bound(vehicle, scenario, setup) if current_part is None
+                        else np.asarray(current_part, dtype=float))
     total = sum(parts.values())
     scale = cfg.bound_scale
     parts = {k: scale * v for k, v in parts.items()}
     return AdditiveBound(parts, scale * np.asarray(total, dtype=float))
 
 
-def _current_bound(vehicle: VehicleParameters, scenario: Scenario, setup: ChannelSetup,
-                   margin: float) -> np.ndarray:
+def current_bound(vehicle: VehicleParameters, scenario: Scenario, setup: ChannelSetup) -> np.ndarray:
     """Sampled bound of the channel-row force change due to a current of the scenario's speed.
 
     Corners and midpoints of the state box, body-frame current components in ``±|V_c|`` per axis,
     fin angles at their limits; the transport term ``−ω × ν_c`` is added through ``M_c``.
     """
     vc = float(np.linalg.norm(scenario.disturbance.current_velocity_m_s))
+    margin = scenario.synthesis.sampled_bound_margin
     rows = list(CHANNEL_ROWS[setup.name])
     if vc == 0.0:
         return np.zeros(setup.n)

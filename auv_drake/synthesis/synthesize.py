@@ -32,7 +32,14 @@ from auv_drake.model.vehicle import VehicleParameters, load_vehicle
 from auv_drake.scenario import Scenario
 from auv_drake.synthesis.flexible import certified_table, paper_table
 from auv_drake.synthesis.lmi import VERIFY_INFLATION, RpiProblem, RpiSolution, sample_error_bound, solve_rpi
-from auv_drake.synthesis.mismatch import AdditiveBound, ChannelSetup, additive_bound, channel_setup, ldi_vertices
+from auv_drake.synthesis.mismatch import (
+    AdditiveBound,
+    ChannelSetup,
+    additive_bound,
+    channel_setup,
+    current_bound,
+    ldi_vertices,
+)
 from auv_drake.synthesis.results import (
     ChannelTube,
     SynthesisError,
@@ -99,6 +106,7 @@ class _Channel:
         s = self.setup
         self.A, self.B = ldi_vertices(s, s.state_lower, s.state_upper)
         self._bounds: dict[tuple, AdditiveBound] = {}
+        self._current = current_bound(vehicle, scenario, self.setup)
 
     # --- one SDP with a given bound -----------------------------------------------------------
     def _problem(self, bound: AdditiveBound, input_weight: float) -> tuple[RpiProblem, np.ndarray]:
@@ -112,7 +120,7 @@ class _Channel:
         key = (tuple(np.round(lower, 12)), tuple(np.round(upper, 12)), round(float(u_nom), 12))
         if key not in self._bounds:
             self._bounds[key] = additive_bound(self.vehicle, self.scenario, self.setup, lower, upper, u_nom,
-                                               self.speed_change)
+                                               self.speed_change, self._current)
         return self._bounds[key].scaled(beta)
 
     def evaluate(self, lam: float, form: str, beta: float, lower: np.ndarray, upper: np.ndarray,
@@ -193,19 +201,21 @@ class _Channel:
         s = self.setup
         lo, hi, u_nom = self.search_box()
         best: _Evaluation | None = None
-        for _ in range(self.cfg.fixed_point_iterations):
+        for it in range(self.cfg.fixed_point_iterations):
             ev = self.evaluate(lam, form, beta, lo, hi, u_nom, weight)
             if ev is None:
                 return best
-            if best is None or ev.worst <= best.worst:
-                best = ev
+            best = ev  # the last iterate: the tightened box closest to X ⊖ Ω
             new_lo = np.minimum(s.state_lower + ev.state_tube, s.need_lower)
             new_hi = np.maximum(s.state_upper - ev.state_tube, s.need_upper)
             new_u = max(s.input_max - ev.input_tube, s.input_need)
             if np.allclose(new_lo, lo, rtol=1e-3, atol=1e-9) and np.allclose(new_hi, hi, rtol=1e-3, atol=1e-9) \
                     and abs(new_u - u_nom) <= 1e-3 * abs(u_nom):
                 break
-            lo, hi, u_nom = new_lo, new_hi, new_u
+            # first step undamped (from the search box to X ⊖ Ω), then damped N ← ½ (N + X ⊖ t(N)):
+            # the undamped map oscillates (the tube grows with the box the bound is taken over)
+            w = 1.0 if it == 0 else 0.5
+            lo, hi, u_nom = lo + w * (new_lo - lo), hi + w * (new_hi - hi), u_nom + w * (new_u - u_nom)
         return best
 
     def certified(self, lam: float, form: str, weight: float) -> tuple[_Evaluation, float]:

@@ -35,8 +35,9 @@ from pydrake.solvers import ClarabelSolver, MathematicalProgram
 
 from auv_drake.model.channels import ChannelModel
 from auv_drake.synthesis.lmi import sym_basis
+from auv_drake.synthesis.results import ChannelTube
 
-__all__ = ["TerminalSolution", "solve_terminal", "verify_terminal", "nearest_steady_state"]
+__all__ = ["TerminalSolution", "solve_terminal", "verify_terminal", "nearest_steady_state", "terminal_level"]
 
 
 @dataclass(frozen=True)
@@ -239,3 +240,20 @@ def nearest_steady_state(model: ChannelModel, x_desired: np.ndarray, weight: np.
         sol = np.linalg.lstsq(kkt, rhs, rcond=None)[0]
         x, u = sol[:n], float(sol[n])
     return x, u
+
+
+def terminal_level(tube: ChannelTube, x_s: np.ndarray, u_s: float) -> float:
+    """Level of the terminal set centred on a steady state ``(x_s, u_s)`` (SPEC 7.5).
+
+    ``X_f(x_s) = {x : (x − x_s)ᵀ P_T (x − x_s) ≤ level σ²}`` with
+    ``σ = min(min_i dist(x_s,i, tightened row i)/half_width_i, (ū_max,t − |u_s|)/input_bound)``, clipped
+    to ``[0, 1]``; every such set lies in the tightened box and is invariant under ``u_s + K_f e``.
+    Returns 0 when ``x_s`` or ``u_s`` is outside the tightened bounds.
+    """
+    t = tube.tightening
+    term = tube.terminal
+    x_s = np.asarray(x_s, dtype=float)
+    dist = np.minimum(x_s - t.state_lower_tightened, t.state_upper_tightened - x_s) / term.half_width
+    du = (t.input_max_tightened - abs(float(u_s))) / term.input_bound
+    sigma = float(np.clip(min(float(np.min(dist)), du), 0.0, 1.0))
+    return term.level * sigma * sigma
