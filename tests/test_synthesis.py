@@ -178,6 +178,8 @@ def _simulate_error(tube: ChannelTube, setup, rng, n_trials=256, duration=20.0, 
     steps = int(round(duration / T))
     h = T / substeps
     xbar = rng.uniform(lo_t, hi_t, (n_trials, n))
+    previous = None
+    rate = 0.0
     for k in range(steps):
         if k % 40 == 0:  # nominal redrawn every 2 s, half the trials at box corners
             xbar = rng.uniform(lo_t, hi_t, (n_trials, n))
@@ -185,6 +187,9 @@ def _simulate_error(tube: ChannelTube, setup, rng, n_trials=256, duration=20.0, 
             xbar[corners] = np.where(rng.random((int(corners.sum()), n)) < 0.5, lo_t, hi_t)
         ubar = np.zeros(n_trials)
         feedback = z @ K  # held over the period
+        if previous is not None:
+            rate = max(rate, float(np.max(np.abs(feedback - previous))))
+        previous = feedback
         f_nom = _f(base, A, B, xbar, ubar, np.zeros(n_trials))
 
         def rhs(zz, k=k, xbar=xbar, u_in=ubar + feedback, f_nom=f_nom):
@@ -198,16 +203,19 @@ def _simulate_error(tube: ChannelTube, setup, rng, n_trials=256, duration=20.0, 
             k4 = rhs(z + h * k3)
             z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
             worst = max(worst, float(np.max(np.einsum("ti,ij,tj->t", z, tube.P, z)) / tube.gamma))
-    return worst
+    return worst, rate
 
 
 @pytest.mark.parametrize("name", CHANNELS)
 def test_rpi_invariance_by_simulation(result, scenario, name):
-    """≥ 200 trials from ∂Ω stay in Ω for 20 s (sampled-data feedback, true nonlinear error dynamics)."""
+    """≥ 200 trials from ∂Ω stay in Ω for 20 s (sampled-data feedback, true nonlinear error dynamics),
+    and ``|K(z_{k+1} − z_k)|`` stays within the rate-row tightening."""
     tube = result.channel(name)
     setup = channel_setup(VEHICLE, scenario, name)
-    worst = _simulate_error(tube, setup, np.random.default_rng(7))
+    worst, rate = _simulate_error(tube, setup, np.random.default_rng(7))
     assert worst <= 1.0 + 1e-6, f"{name}: max zᵀPz/γ = {worst:.8f}"
+    # the per-period change of the feedback stays within the rate tightening (eq. 11 rate rows)
+    assert rate <= tube.tightening.rate_tube, f"{name}: |K Δz| = {rate:.4g} > {tube.tightening.rate_tube:.4g}"
 
 
 @pytest.mark.parametrize("name", CHANNELS)
