@@ -206,9 +206,12 @@ def plot_speeds(logs: Sequence[SimulationLog], scenario: Scenario, path: Path) -
 def input_tube_halfwidth(tube: ChannelTube) -> float:
     """Half-width of the rigid tube in the channel's input: ``sqrt(γ K P⁻¹ K')`` (eq. 11).
 
-    Equals ``input_max − input_max_tightened`` of the offline tightening when both are consistent;
-    computed here from ``K``, ``P`` and ``γ`` so it holds for any :class:`ChannelTube`.
+    The synthesis records it as ``tightening.input_tube``; when that is absent (zero) it is
+    computed here from ``K``, ``P`` and ``γ``.
     """
+    recorded = float(getattr(tube.tightening, "input_tube", 0.0) or 0.0)
+    if recorded > 0.0:
+        return recorded
     K = np.atleast_2d(np.asarray(tube.K, dtype=float))
     P = np.atleast_2d(np.asarray(tube.P, dtype=float))
     return float(np.sqrt(max(0.0, tube.gamma * (K @ np.linalg.solve(P, K.T)).item())))
@@ -342,7 +345,7 @@ _CHANNEL_STATES = {
 }
 
 
-def _plot_channel_tube(ax: Axes, tube: ChannelTube) -> None:
+def _plot_channel_tube(ax: Axes, tube: ChannelTube, operating_speed: float | None = None) -> None:
     P = np.atleast_2d(np.asarray(tube.P, dtype=float))
     P_T = np.atleast_2d(np.asarray(tube.terminal.P_T, dtype=float))
     names = _CHANNEL_STATES.get(tube.channel, tuple((f"x{i}", "") for i in range(P.shape[0])))
@@ -350,11 +353,12 @@ def _plot_channel_tube(ax: Axes, tube: ChannelTube) -> None:
     if P.shape == (1, 1):
         omega = float(np.sqrt(tube.gamma / P[0, 0]))
         terminal = float(np.sqrt(tube.terminal.level / P_T[0, 0]))
+        centre = 0.5 * sum(tube.speed_range) if operating_speed is None else operating_speed
         rows = (
             ("state box", t.state_lower[0], t.state_upper[0], "0.5"),
             ("tightened box", t.state_lower_tightened[0], t.state_upper_tightened[0], "tab:purple"),
-            ("Ω (error tube z)", -omega, omega, "tab:blue"),
-            ("X_f − x_s (terminal)", -terminal, terminal, "tab:orange"),
+            (f"ū + Ω (ū = {centre:.2f})", centre - omega, centre + omega, "tab:blue"),
+            (f"X_f (x_s = {centre:.2f})", centre - terminal, centre + terminal, "tab:orange"),
         )
         for y, (label, low, high, color) in enumerate(rows):
             ax.plot([low, high], [y, y], color=color, linewidth=5, solid_capstyle="butt", label=label)
@@ -390,12 +394,18 @@ def plot_tube_sets(tubes: TubeSynthesis | Sequence[ChannelTube], path: Path) -> 
 
     Ω is ``{z : z' P z ≤ γ}`` in the error ``z = x − x̄``; the terminal set is
     ``{x : (x − x_s)' P_T (x − x_s) ≤ level}`` drawn about ``x_s = 0``. A one-state channel
-    (surge) is drawn as intervals.
+    (surge) is drawn as intervals, Ω and X_f about the middle of the speed range the heading
+    and depth certificates are scheduled on (of its own ``speed_range`` for a channel list).
     """
-    channels = [tubes.surge, tubes.heading, tubes.depth] if isinstance(tubes, TubeSynthesis) else list(tubes)
+    operating_speed = None
+    if isinstance(tubes, TubeSynthesis):
+        channels = [tubes.surge, tubes.heading, tubes.depth]
+        operating_speed = 0.5 * sum(tubes.heading.speed_range)  # the scheduled (certified) speeds
+    else:
+        channels = list(tubes)
     figure, axes = _figure(1, len(channels), width=4.2 * len(channels), height=3.6)
     for ax, tube in zip(axes, channels):
-        _plot_channel_tube(ax, tube)
+        _plot_channel_tube(ax, tube, operating_speed)
     figure.suptitle("Offline tube sets per channel")
     return _finish(figure, path)
 
