@@ -21,6 +21,17 @@ class GuidanceConfig:
     starts from the measured pose) or ``nominal`` (the paper's literal reading: the pose is
     integrated open loop from the nominal speeds). ``solver``: ``osqp`` or ``clarabel`` (the
     other is the fallback).
+
+    Defaults are Table 1 except two REMUS changes (measured in closed loop on the ``paper``
+    scenario, ``docs/decisions-control.md``):
+
+    - ``R_v[r] = 5`` (paper 0.1): with the paper's value the 4-step (0.2 s) kinematic horizon acts
+      as a high-gain yaw controller; it commands ``r_d`` from bound to bound (±0.08 rad/s) every few
+      steps, far faster than REMUS can yaw (≈ 0.26 rad/s² at full rudder), and the rudder
+      chatters ±20° (yaw deviation 1.2–1.6° instead of 0.05°).
+    - ``Q_us = P_us = 5`` (paper 25.5): with 25.5 on the surge-speed error against 4.4 on the
+      along-track error the LMPC holds the speed at ``u_sr`` and removes the start-up lag slowly
+      (0.8 m at 10 s → tracking-phase maximum 0.82 m); with 5 it is 0.39 m.
     """
 
     ORDERED_PAIRS = (("speed_min", "speed_max"),)
@@ -32,10 +43,10 @@ class GuidanceConfig:
     P_eta: tuple[float, ...] = field(
         default=(4.4, 19.2, 5.2, 20.5, 25.5), metadata={"length": 5, "nonnegative": True}
     )
-    Q_us: float = field(default=25.5, metadata={"nonnegative": True})
-    P_us: float = field(default=25.5, metadata={"nonnegative": True})
+    Q_us: float = field(default=5.0, metadata={"nonnegative": True})
+    P_us: float = field(default=5.0, metadata={"nonnegative": True})
     R_v: tuple[float, ...] = field(
-        default=(2.0, 0.3, 5.0, 2.0, 0.1), metadata={"length": 5, "positive": True}
+        default=(2.0, 0.3, 5.0, 2.0, 5.0), metadata={"length": 5, "positive": True}
     )
     increment_max: tuple[float, ...] = field(
         default=(0.2, 0.01, 0.01, 0.03, 0.05), metadata={"length": 5, "positive": True}
@@ -110,7 +121,13 @@ class ControllersConfig:
     ``Q = diag(190.5, 180.5), R = 50`` (N = 9); depth ``Q = diag(2.5, 5.5), R = 5`` (N = 9).
     REMUS defaults (reasons in :class:`ChannelMpcConfig` and ``docs/decisions-control.md``):
     surge ``Q = 200, R = 0.5``; heading ``Q = diag(190.5, 1800), R = 5``; depth
-    ``Q = diag(250, 550), R = 5``.
+    ``Q = diag(250, 550), R = 5``. Measured with the nominal MPC on the ``paper`` scenario (40 s,
+    tuned LMPC): the paper's weights give tracking-phase maxima of 0.67 m / 0.51° pitch / 1.26° yaw
+    with the rudder chattering (std 10.8°) and 0.13 m along-track error left at 20 s; these give
+    0.39 m / 0.014° / 0.047° (rudder std 2.2°) and 0.06 m. The surge ``R = 50.5`` alone doubles the
+    along-track error at 20 s; the heading ``Q_r = 180.5, R = 50`` alone makes the rudder chatter
+    (the yaw-rate error is priced too low against the fin increments to damp the Munk-unstable
+    yaw); the depth ``Q = diag(2.5, 5.5)`` alone gives 0.5° pitch.
 
     ``startup``: what runs below the certified surge-speed range (SPEC 8, start-up) — the nominal
     MPC from the measured state (``nominal``). ``rate_saturation``: also clip the applied input's

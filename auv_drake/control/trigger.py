@@ -1,0 +1,104 @@
+"""Event trigger of the tube MPC (SPEC 8.2, paper section 4.2 / Algorithm 2 line 3) with start-up.
+
+Each step ``k``, with the LMPC's surge command ``u_sd,k``:
+
+- **STARTUP** (0) until the measured surge speed first enters the certified range
+  ``ChannelTube.speed_range`` (``[lo, hi]``, from the heading/depth synthesis): the tube is not
+  certified below it; the controller runs the nominal MPC from the measured state. The mode is
+  latched: once the tube has engaged it stays engaged (leaving the range later is reported by the
+  tube's containment metrics, not by switching back — switching would re-initialise the nominal
+  state and hide tube violations).
+- **RIGID** (1) when ``Δu_s = |u_sd,k − u_sd,k−1| > Δū_s`` (paper: 0.05): offline tightening (14);
+- **ADAPTIVE** (2) when ``Δu_s ≤ Δū_s``: the flexible tube (38).
+
+The step at which the mode first leaves STARTUP is flagged (``engaged_now``); the tube controller
+then sets its nominal state to the measured one (SPEC 8, start-up). ``policy`` selects the
+strategy: ``event`` (``atmpc``), ``rigid`` (``rtmpc``: always RIGID after start-up), ``adaptive``
+(always ADAPTIVE after start-up), ``nominal`` (``mpc``: always STARTUP, i.e. no tube).
+
+Memory: ``[u_sd_prev, has_prev, engaged]`` (:meth:`EventTrigger.get_memory`).
+"""
+
+from __future__ import annotations
+
+from enum import IntEnum
+
+import numpy as np
+
+__all__ = ["TubeMode", "EventTrigger", "POLICIES"]
+
+POLICIES = ("event", "rigid", "adaptive", "nominal")
+
+
+class TubeMode(IntEnum):
+    """The trigger's output (an output port value, logged)."""
+
+    STARTUP = 0
+    RIGID = 1
+    ADAPTIVE = 2
+
+
+class EventTrigger:
+    """SPEC 8.2 event trigger plus the start-up mode.
+
+    Parameters
+    ----------
+    threshold
+        ``Δū_s`` (m/s per step; paper 0.05).
+    speed_range
+        Certified surge-speed range ``(lo, hi)``; the tube engages when ``lo ≤ u ≤ hi``.
+    policy
+        ``event``, ``rigid``, ``adaptive`` or ``nominal`` (see the module docstring).
+    """
+
+    def __init__(self, threshold: float = 0.05, speed_range: tuple[float, float] = (0.9, 1.15),
+                 policy: str = "event") -> None:
+        if policy not in POLICIES:
+            raise ValueError(f"policy must be one of {', '.join(POLICIES)}; got {policy!r}")
+        if threshold <= 0:
+            raise ValueError("threshold must be positive")
+        self.threshold = float(threshold)
+        self.speed_range = (float(speed_range[0]), float(speed_range[1]))
+        self.policy = policy
+        self._u_prev = 0.0
+        self._has_prev = False
+        self._engaged = False
+        self.engaged_now = False
+        self.last_step_change = 0.0
+        self.counts = {m: 0 for m in TubeMode}
+
+    @property
+    def memory_size(self) -> int:
+        return 3
+
+    def get_memory(self) -> np.ndarray:
+        return np.array([self._u_prev, float(self._has_prev), float(self._engaged)])
+
+    def set_memory(self, memory: np.ndarray) -> None:
+        self._u_prev = float(memory[0])
+        self._has_prev = bool(memory[1] > 0.5)
+        self._engaged = bool(memory[2] > 0.5)
+
+    def step(self, surge_command: float, measured_surge: float) -> TubeMode:
+        """Mode at this step from ``u_sd,k`` and the measured surge speed ``u_k``."""
+        u_sd = float(surge_command)
+        change = abs(u_sd - self._u_prev) if self._has_prev else 0.0
+        self.last_step_change = change
+        self._u_prev = u_sd
+        self._has_prev = True
+        self.engaged_now = False
+        if self.policy != "nominal" and not self._engaged:
+            lo, hi = self.speed_range
+            if lo <= measured_surge <= hi:
+                self._engaged = True
+                self.engaged_now = True
+        if not self._engaged:
+            mode = TubeMode.STARTUP
+        elif self.policy == "rigid":
+            mode = TubeMode.RIGID
+        elif self.policy == "adaptive":
+            mode = TubeMode.ADAPTIVE
+        else:
+            mode = TubeMode.ADAPTIVE if change <= self.threshold + 1e-12 else TubeMode.RIGID
+        self.counts[mode] += 1
+        return mode

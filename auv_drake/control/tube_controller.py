@@ -1,0 +1,250 @@
+"""Tube MPC controller core composing the three channel OCPs (SPEC 8.3–8.4, paper Algorithm 2).
+
+One call of :meth:`TubeController.step` per control period, after the LMPC (``v_d``) and the event
+trigger (``mode``) of the *same* step — no sample delay (SPEC 8, timing semantics)::
+
+    for each channel c (surge first, then heading and depth):
+        x_c     = measured channel state            (surge u; heading (v, r); depth (w, q))
+        mode    = STARTUP  → OCP "nominal" from x̄ := x_c       (start-up: no tube)
+                  RIGID    → OCP "rigid"    from x̄              (eq. 14, offline tightening)
+                  ADAPTIVE → OCP "flexible" from x̄              (eq. 38 fast path)
+        τ_c     = sat(ū_0 + K (x_c − x̄))                        (Algorithm 2, line 8)
+        x̄      ← x̄_1 predicted by the QP's own model           (SPEC 8 'details that decide')
+
+``variant = "mpc"`` is the nominal-MPC baseline of SPEC 1: every step is the ``nominal`` OCP from
+the measured state and ``τ = ū_0`` (no tube, no feedback term), whatever ``mode`` says.
+
+When the mode leaves STARTUP the tube engages with the nominal state equal to the measured one
+(``z = 0``), so the flexible tube may start at ``s_0 = 0``; with ``flexible_initial_level =
+"measured"`` it starts at ``sqrt(z'Pz/γ)`` instead.
+
+Scheduling: the heading and depth models at stage ``k`` use the surge channel's predicted nominal
+speed ``x̄_surge,k`` of the same step (SPEC 7.3: propagate with the predicted surge speed). Known
+terms (:func:`~auv_drake.model.channels.channel_known_term`: restoring moment at the measured
+pitch, cross-plane Coriolis, the surge–pitch inertial coupling with the surge force just computed)
+are evaluated from the measurement and held over the horizon.
+
+Memory (explicit, flat; :meth:`TubeController.get_memory`)::
+
+    [last_mode (1),
+     surge:   x̄ (1), ū_prev (1), OCP memory ((N_s+1)·1 + N_s + 1),
+     heading: x̄ (2), ū_prev (1), OCP memory ((N_h+1)·2 + N_h + 1),
+     depth:   x̄ (2), ū_prev (1), OCP memory ((N_d+1)·2 + N_d + 1),
+     tau_prev (3)]
+
+Counters (``qp_failures``, ``fallbacks`` per channel and in total) live on the object and are
+also reported per step in ``info`` so they can be recounted from logs.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+
+import numpy as np
+
+from auv_drake.control.channel_ocp import ChannelOcp, ChannelSolution
+from auv_drake.control.config import ControllersConfig
+from auv_drake.control.trigger import TubeMode
+from auv_drake.model.channels import CHANNEL_ROWS, CHANNELS, channel_known_term
+from auv_drake.model.vehicle import VehicleParameters
+from auv_drake.synthesis.results import ChannelTube
+
+__all__ = ["TubeController", "VARIANTS"]
+
+VARIANTS = ("tube", "mpc")
+_OCP_MODE = {TubeMode.STARTUP: "nominal", TubeMode.RIGID: "rigid", TubeMode.ADAPTIVE: "flexible"}
+
+
+class TubeController:
+    """The tube MPC (``rtmpc``/``atmpc``) or the nominal MPC baseline (``mpc``).
+
+    Parameters
+    ----------
+    vehicle
+        Coefficients (controller model, ``δ_CD = 0``).
+    tubes
+        Per-channel offline data: a mapping ``{"surge": ChannelTube, ...}`` or an object with a
+        ``channel(name)`` method (:class:`~auv_drake.synthesis.results.TubeSynthesis`).
+    config
+        Weights and options of the three channel OCPs.
+    period
+        Control period ``T`` (s).
+    actuator_magnitude, actuator_rate
+        ``|τ| ≤`` and ``|Δτ| ≤`` per step (3, SI), from the scenario's actuator limits.
+    variant
+        ``tube`` or ``mpc``.
+    initial_input
+        ``τ`` assumed applied before the first step (default zeros).
+    """
+
+    def __init__(self, vehicle: VehicleParameters, tubes, config: ControllersConfig, period: float,
+                 actuator_magnitude: np.ndarray, actuator_rate: np.ndarray, variant: str = "tube",
+                 initial_input: np.ndarray | None = None) -> None:
+        if variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {', '.join(VARIANTS)}; got {variant!r}")
+        self.vehicle = vehicle
+        self.variant = variant
+        self.config = config
+        self.period = float(period)
+        self.magnitude = np.asarray(actuator_magnitude, float).reshape(3)
+        self.rate = np.asarray(actuator_rate, float).reshape(3)
+        get = tubes.channel if hasattr(tubes, "channel") else (lambda name: tubes[name])
+        self.tubes: dict[str, ChannelTube] = {name: get(name) for name in CHANNELS}
+        self.ocps: dict[str, ChannelOcp] = {
+            name: ChannelOcp(name, vehicle, self.tubes[name], getattr(config, name), period)
+            for name in CHANNELS}
+        self._K = {name: np.asarray(self.tubes[name].K, float).reshape(-1) for name in CHANNELS}
+        self._P = {name: np.asarray(self.tubes[name].P, float) for name in CHANNELS}
+        self._gamma = {name: float(self.tubes[name].gamma) for name in CHANNELS}
+        tau0 = np.zeros(3) if initial_input is None else np.asarray(initial_input, float).reshape(3)
+        self._x_bar = {name: np.zeros(len(CHANNEL_ROWS[name])) for name in CHANNELS}
+        self._u_prev = {name: float(tau0[i]) for i, name in enumerate(CHANNELS)}
+        self._tau_prev = tau0.copy()
+        self._last_mode = TubeMode.STARTUP
+        self._started = False
+
+    # ------------------------------------------------------------------ memory
+    @property
+    def memory_size(self) -> int:
+        return 1 + sum(len(CHANNEL_ROWS[c]) + 1 + self.ocps[c].memory_size for c in CHANNELS) + 3
+
+    def get_memory(self) -> np.ndarray:
+        """The flat memory vector (layout in the module docstring)."""
+        parts = [np.array([float(self._last_mode) if self._started else -1.0])]
+        for c in CHANNELS:
+            parts += [self._x_bar[c], [self._u_prev[c]], self.ocps[c].get_memory()]
+        parts.append(self._tau_prev)
+        return np.concatenate(parts)
+
+    def set_memory(self, memory: np.ndarray) -> None:
+        m = np.asarray(memory, float)
+        self._started = m[0] >= 0.0
+        self._last_mode = TubeMode(int(m[0])) if self._started else TubeMode.STARTUP
+        i = 1
+        for c in CHANNELS:
+            n = len(CHANNEL_ROWS[c])
+            self._x_bar[c] = m[i:i + n].copy()
+            self._u_prev[c] = float(m[i + n])
+            i += n + 1
+            k = self.ocps[c].memory_size
+            self.ocps[c].set_memory(m[i:i + k])
+            i += k
+        self._tau_prev = m[i:i + 3].copy()
+
+    # ------------------------------------------------------------------ counters
+    @property
+    def qp_failures(self) -> int:
+        return sum(o.qp_failures for o in self.ocps.values())
+
+    @property
+    def fallbacks(self) -> int:
+        return sum(o.fallbacks for o in self.ocps.values())
+
+    # ------------------------------------------------------------------ step
+    def step(self, t: float, measured_state: np.ndarray, v_d: np.ndarray,
+             mode: TubeMode | int = TubeMode.STARTUP) -> tuple[np.ndarray, dict]:
+        """One control step (paper Algorithm 2, lines 3–8).
+
+        Parameters
+        ----------
+        t
+            Time (s), for the record only.
+        measured_state
+            ``(η, ν)`` (10) at this step.
+        v_d
+            LMPC speed command ``(u, v, w, q, r)`` of this step.
+        mode
+            Trigger output of this step (ignored by ``variant = "mpc"``).
+
+        Returns
+        -------
+        tau
+            ``(F_x, δ_r, δ_s)``, saturated to the actuator magnitude (and rate, if
+            ``rate_saturation``).
+        info
+            ``mode``, ``nominal_velocity`` (5, ν layout; measured entries where not a channel
+            state), ``nominal_input`` (3), ``tau_unsaturated`` (3), ``z`` (per channel), ``in_tube``,
+            ``tube_level`` (``sqrt(z'Pz/γ)``), ``s0``, ``success``, ``solver``, ``slack``,
+            ``solve_time_s``/``total_time_s`` (per channel), ``step_time_s``, ``engaged_now``.
+        """
+        t_start = time.perf_counter()
+        state = np.asarray(measured_state, float)
+        pose, nu = state[:5], state[5:]
+        v_d = np.asarray(v_d, float)
+        mode = TubeMode(int(mode)) if self.variant == "tube" else TubeMode.STARTUP
+        engaged_now = self._started and self._last_mode == TubeMode.STARTUP and mode != TubeMode.STARTUP
+        tau = np.zeros(3)
+        tau_raw = np.zeros(3)
+        u_nom = np.zeros(3)
+        nu_bar = nu.copy()
+        info: dict = {"t": t, "mode": int(mode), "engaged_now": engaged_now, "z": {}, "in_tube": {},
+                      "tube_level": {}, "s0": {}, "success": {}, "solver": {}, "slack": {},
+                      "solve_time_s": {}, "total_time_s": {}}
+        speeds = None
+        for i, c in enumerate(CHANNELS):
+            rows = CHANNEL_ROWS[c]
+            x = nu[list(rows)]
+            ocp = self.ocps[c]
+            ocp_mode = _OCP_MODE[mode]
+            if mode == TubeMode.STARTUP or engaged_now or not self._started:
+                self._x_bar[c] = x.copy()
+            x_bar = self._x_bar[c]
+            z = x - x_bar
+            level = float(np.sqrt(max(z @ self._P[c] @ z, 0.0) / self._gamma[c])) if self._gamma[c] > 0 else 0.0
+            s0 = level if (ocp_mode == "flexible" and ocp.config.flexible_initial_level == "measured") else 0.0
+            x_d = v_d[list(rows)]
+            thrust = tau[0] if c == "depth" else 0.0
+            known = channel_known_term(self.vehicle, c, pose, nu, thrust)
+            sched = 1.0 if speeds is None else self._stage_speeds(speeds, ocp.horizon)
+            t0 = time.perf_counter()
+            sol: ChannelSolution = ocp.solve(x_bar, self._u_prev[c], x_d, sched, known, ocp_mode, s0)
+            for _ in range(1, ocp.config.sqp_iterations):
+                sol = ocp.solve(x_bar, self._u_prev[c], x_d, sched, known, ocp_mode, s0, shift=False)
+            t1 = time.perf_counter()
+            if c == "surge":
+                speeds = sol.plan_x[:, 0].copy()
+            u_nom[i] = sol.u0
+            if mode == TubeMode.STARTUP:
+                raw = sol.u0
+            else:
+                raw = sol.u0 + float(self._K[c] @ z)
+            tau_raw[i] = raw
+            tau[i] = float(np.clip(raw, -self.magnitude[i], self.magnitude[i]))
+            if self.config.rate_saturation:
+                lo, hi = self._tau_prev[i] - self.rate[i], self._tau_prev[i] + self.rate[i]
+                tau[i] = float(np.clip(tau[i], lo, hi))
+            # memory update: the QP's own prediction; ū_{k−1} ← ū_0
+            self._x_bar[c] = sol.plan_x[1].copy()
+            self._u_prev[c] = sol.u0
+            nu_bar[list(rows)] = x_bar
+            info["z"][c] = z
+            info["in_tube"][c] = bool(level <= 1.0 + 1e-9)
+            info["tube_level"][c] = level
+            info["s0"][c] = s0
+            info["success"][c] = sol.success
+            info["solver"][c] = sol.solver
+            info["slack"][c] = sol.slack
+            info["solve_time_s"][c] = sol.times.get("solve", 0.0)
+            info["total_time_s"][c] = t1 - t0
+        self._tau_prev = tau.copy()
+        self._last_mode = mode
+        self._started = True
+        info["nominal_velocity"] = nu_bar
+        info["nominal_input"] = u_nom
+        info["tau_unsaturated"] = tau_raw
+        info["step_time_s"] = time.perf_counter() - t_start
+        return tau, info
+
+    @staticmethod
+    def _stage_speeds(surge_plan: np.ndarray, horizon: int) -> np.ndarray:
+        """Scheduled speed per stage: the surge plan, extended by its last value (floored at 0.05)."""
+        out = np.empty(horizon)
+        m = min(horizon, surge_plan.size)
+        out[:m] = surge_plan[:m]
+        out[m:] = surge_plan[-1]
+        return np.maximum(out, 0.05)
+
+    def nominal_states(self) -> Mapping[str, np.ndarray]:
+        """The current nominal channel states ``x̄`` (for the next step)."""
+        return {c: v.copy() for c, v in self._x_bar.items()}

@@ -1,0 +1,149 @@
+"""Tube controller core (SPEC 8.3–8.4) and a short closed loop of LMPC → trigger → tube MPC."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from auv_drake.control.lmpc import LmpcGuidance
+from auv_drake.control.stand_in import stand_in_tube
+from auv_drake.control.trigger import EventTrigger, TubeMode
+from auv_drake.control.tube_controller import TubeController
+from auv_drake.model.disturbance import sinusoidal_disturbance
+from auv_drake.model.dynamics import state_derivative, wrap_angle
+from auv_drake.model.vehicle import load_vehicle
+from auv_drake.scenario import load_scenario, make_path_shape
+
+SCENARIO = load_scenario("paper")
+VEHICLE = load_vehicle()
+T = SCENARIO.simulation.control_period_s
+MAG = SCENARIO.actuators.magnitude()
+RATE = SCENARIO.actuators.rate_per_step()
+FRACTION = {"surge": 0.1, "heading": 0.05, "depth": 0.1}
+
+
+def _tubes(fraction=None):
+    cc = SCENARIO.controllers
+    fr = FRACTION if fraction is None else fraction
+    return {c: stand_in_tube(VEHICLE, c, T, MAG[i], RATE[i], fraction=fr[c], Q=getattr(cc, c).Q,
+                             R=getattr(cc, c).R_increment, rho=0.96, c_w=0.04, c_delta_u=1.0,
+                             a=(0.01, 0.005, 0.001))
+            for i, c in enumerate(("surge", "heading", "depth"))}
+
+
+def _controller(variant="tube", tubes=None):
+    return TubeController(VEHICLE, tubes or _tubes(), SCENARIO.controllers, T, MAG, RATE, variant)
+
+
+def _state(u=1.0, v=0.0, w=0.0, q=0.0, r=0.0):
+    return np.array([0, 0, 0, 0, 0, u, v, w, q, r], dtype=float)
+
+
+def test_feedback_law_and_nominal_advance():
+    ctl = _controller()
+    v_d = np.array([1.0, -0.01, 0.0, 0.0, 0.02])
+    ctl.step(0.0, _state(), v_d, TubeMode.STARTUP)
+    tau0, info0 = ctl.step(T, _state(), v_d, TubeMode.ADAPTIVE)  # engages: x̄ = x
+    assert info0["engaged_now"] and all(info0["success"].values())
+    nominal = ctl.nominal_states()
+    # next step in tube mode from a perturbed measurement: τ = ū_0 + K (x − x̄), x̄ the QP's prediction
+    x = _state(u=1.01, v=0.002, w=-0.001, q=0.001, r=0.003)
+    predicted = {c: o.last.plan_x[1].copy() for c, o in ctl.ocps.items()}
+    for c in nominal:
+        assert np.allclose(nominal[c], predicted[c])
+    tau, info = ctl.step(2 * T, x, v_d, TubeMode.ADAPTIVE)
+    assert not info["engaged_now"]
+    for i, c in enumerate(("surge", "heading", "depth")):
+        rows = {"surge": [5], "heading": [6, 9], "depth": [7, 8]}[c]
+        z = x[rows] - nominal[c]
+        expected = info["nominal_input"][i] + float(np.asarray(ctl.tubes[c].K).reshape(-1) @ z)
+        assert info["tau_unsaturated"][i] == pytest.approx(expected)
+        assert tau[i] == pytest.approx(np.clip(expected, -MAG[i], MAG[i]))
+        assert np.allclose(info["z"][c], z)
+
+
+def test_input_depends_on_the_same_step_measurement():
+    """Direct feedthrough: a different measurement at step k changes τ_k (no sample delay)."""
+    v_d = np.array([1.0, 0.0, 0.0, 0.0, 0.0])
+    outs = []
+    for r in (0.0, 0.02):
+        ctl = _controller("mpc")
+        tau, _ = ctl.step(0.0, _state(r=r), v_d)
+        outs.append(tau)
+    assert abs(outs[0][1] - outs[1][1]) > 1e-4
+
+
+def test_memory_roundtrip_reproduces_the_step():
+    v_d = np.array([1.0, -0.01, 0.0, 0.01, 0.02])
+    a = _controller()
+    a.step(0.0, _state(), v_d, TubeMode.STARTUP)
+    a.step(T, _state(u=1.002), v_d, TubeMode.RIGID)
+    b = _controller()
+    b.set_memory(a.get_memory())
+    assert a.memory_size == a.get_memory().size
+    x = _state(u=1.004, r=0.001)
+    ta, _ = a.step(2 * T, x, v_d, TubeMode.ADAPTIVE)
+    tb, _ = b.step(2 * T, x, v_d, TubeMode.ADAPTIVE)
+    assert np.array_equal(ta, tb)
+
+
+def test_engagement_resets_nominal_to_measurement():
+    ctl = _controller()
+    v_d = np.array([1.0, 0.0, 0.0, 0.0, 0.0])
+    ctl.step(0.0, _state(u=0.8), v_d, TubeMode.STARTUP)
+    x = _state(u=0.95, v=0.01)
+    _, info = ctl.step(T, x, v_d, TubeMode.ADAPTIVE)
+    assert info["engaged_now"]
+    assert all(np.allclose(z, 0.0) for z in info["z"].values())
+
+
+def _simulate(variant, policy, duration, tubes=None):
+    path = make_path_shape(SCENARIO.reference)
+    x = SCENARIO.initial.state()
+    lmpc = LmpcGuidance(SCENARIO.guidance, T, lambda t: (lambda p: (p.pose, p.velocity))(path.evaluate(t)),
+                        initial_speed=x[5:])
+    trig = EventTrigger(SCENARIO.controllers.trigger_surge_step, (0.9, 1.15), policy)
+    ctl = _controller(variant, tubes)
+    d = SCENARIO.disturbance
+    m_inv = np.linalg.inv(VEHICLE.mass_matrix())
+    errors, modes, taus = [], [], []
+    for k in range(int(round(duration / T))):
+        t = k * T
+        v_d = lmpc.step(t, x[:5])
+        mode = trig.step(v_d[0], x[5])
+        tau, info = ctl.step(t, x, v_d, mode)
+        h = T / 4
+        for j in range(4):
+            tt = t + j * h
+
+            def f(tq, xq, tau=tau):
+                tau_d = sinusoidal_disturbance(tq, d.amplitude, d.angular_frequency_rad_s, d.phase_rad, d.bias,
+                                               d.scale)
+                return state_derivative(VEHICLE, xq, tau, tau_d, SCENARIO.vehicle.delta_cd, None, m_inv)
+
+            k1 = f(tt, x)
+            k2 = f(tt + h / 2, x + h / 2 * k1)
+            k3 = f(tt + h / 2, x + h / 2 * k2)
+            k4 = f(tt + h, x + h * k3)
+            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        e = x[:5] - path.evaluate(t + T).pose
+        e[3:] = wrap_angle(e[3:])
+        errors.append(e)
+        modes.append(int(mode))
+        taus.append(tau)
+    return np.array(errors), np.array(modes), np.array(taus), ctl
+
+
+@pytest.mark.parametrize("variant, policy", [("mpc", "nominal"), ("tube", "event")])
+def test_short_closed_loop_tracks_and_never_falls_back(variant, policy):
+    errors, modes, taus, ctl = _simulate(variant, policy, 20.0)
+    assert ctl.fallbacks == 0
+    assert np.all(np.abs(taus) <= MAG + 1e-9)
+    assert np.all(np.abs(np.diff(taus[:, 0])) <= RATE[0] + 1e-6) or variant == "tube"
+    late = slice(int(15.0 / T), None)
+    assert np.max(np.linalg.norm(errors[late, :3], axis=1)) < 0.6
+    assert np.max(np.abs(np.rad2deg(errors[late, 3:]))) < 1.0
+    if variant == "tube":
+        after = modes[np.argmax(modes > 0):]
+        assert np.mean(after == TubeMode.ADAPTIVE) > 0.9  # the adaptive tube is the usual mode
+        assert (modes == TubeMode.STARTUP).sum() > 0

@@ -1,0 +1,46 @@
+"""Event trigger (SPEC 8.2) and start-up mode."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from auv_drake.control.trigger import EventTrigger, TubeMode
+
+
+def test_startup_until_speed_enters_certified_range_then_latched():
+    trig = EventTrigger(0.05, (0.9, 1.15))
+    modes = [trig.step(1.0, u) for u in (0.1, 0.5, 0.89)]
+    assert modes == [TubeMode.STARTUP] * 3
+    assert trig.step(1.0, 0.95) == TubeMode.ADAPTIVE and trig.engaged_now
+    assert trig.step(1.0, 1.2) == TubeMode.ADAPTIVE and not trig.engaged_now  # latched
+    assert trig.step(1.0, 0.5) == TubeMode.ADAPTIVE
+
+
+def test_threshold_switches_between_adaptive_and_rigid():
+    trig = EventTrigger(0.05, (0.0, 2.0))
+    assert trig.step(1.0, 1.0) == TubeMode.ADAPTIVE        # first step: no previous command
+    assert trig.step(1.05, 1.0) == TubeMode.ADAPTIVE       # |Δu_s| = 0.05 ≤ 0.05
+    assert trig.step(1.1001, 1.0) == TubeMode.RIGID        # 0.0501 > 0.05
+    assert trig.last_step_change == pytest.approx(0.0501)
+    assert trig.step(1.11, 1.0) == TubeMode.ADAPTIVE
+
+
+@pytest.mark.parametrize("policy, expected", [("rigid", TubeMode.RIGID), ("adaptive", TubeMode.ADAPTIVE),
+                                              ("nominal", TubeMode.STARTUP)])
+def test_policies(policy, expected):
+    trig = EventTrigger(0.05, (0.9, 1.15), policy)
+    trig.step(1.0, 0.5)
+    assert trig.step(1.3, 1.0) == expected
+
+
+def test_memory_roundtrip_and_bad_policy():
+    a = EventTrigger()
+    a.step(0.3, 0.2)
+    a.step(0.4, 1.0)
+    b = EventTrigger()
+    b.set_memory(a.get_memory())
+    assert np.array_equal(a.get_memory(), b.get_memory())
+    assert a.step(0.5, 1.0) == b.step(0.5, 1.0) == TubeMode.RIGID
+    with pytest.raises(ValueError):
+        EventTrigger(policy="sometimes")
