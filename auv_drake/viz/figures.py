@@ -290,9 +290,13 @@ def plot_inputs(
 
 
 def plot_trigger_mode(logs: Sequence[SimulationLog], scenario: Scenario, path: Path) -> Path:
-    """The event trigger's mode (0 start-up, 1 rigid, 2 adaptive) and the tube levels over time."""
+    """The event trigger over time: mode (0 start-up, 1 rigid, 2 adaptive), the surge command change
+    ``Δu_s = |u_sd,k − u_sd,k−1|`` against the threshold ``Δū_s`` (when ``speed_command`` is logged),
+    and the flexible tube levels (when ``tube_level`` is logged)."""
+    with_command = [log for log in logs if signal(log, "speed_command", 5) is not None]
     with_level = [log for log in logs if signal(log, "tube_level", 3) is not None]
-    figure, axes = _figure(2 if with_level else 1, height=2.4)
+    rows = 1 + bool(with_command) + bool(with_level)
+    figure, axes = _figure(rows, height=2.4)
     ax = axes[0]
     plotted = False
     for index, log in enumerate(logs):
@@ -311,6 +315,21 @@ def plot_trigger_mode(logs: Sequence[SimulationLog], scenario: Scenario, path: P
     if not plotted:
         ax.text(0.5, 0.5, "no controller in these runs logs a mode", ha="center", va="center",
                 transform=ax.transAxes, color="0.4")
+    row = 1
+    if with_command:
+        threshold = float(getattr(scenario.controllers, "trigger_surge_step", 0.05))
+        for index, log in enumerate(logs):
+            command = signal(log, "speed_command", 5)
+            if command is None:
+                continue
+            change = np.abs(np.diff(command[:, 0], prepend=command[0, 0]))
+            color = controller_color(log.controller, index)
+            axes[row].semilogy(log.time[1:], np.maximum(change[1:], 1e-6), color=color, linewidth=0.8,
+                               label=_label(log))
+        axes[row].axhline(threshold, color="k", linestyle="--", linewidth=0.8, label=f"threshold Δū_s = {threshold:g}")
+        axes[row].set_ylabel("Δu_s [m/s per step]")
+        axes[row].grid(alpha=0.3, which="both")
+        row += 1
     if with_level:
         for index, log in enumerate(logs):
             level = signal(log, "tube_level", 3)
@@ -318,10 +337,12 @@ def plot_trigger_mode(logs: Sequence[SimulationLog], scenario: Scenario, path: P
                 continue
             color = controller_color(log.controller, index)
             for j, style in enumerate(("-", "--", ":")):
-                axes[1].plot(log.time, level[:, j], color=color, linestyle=style, linewidth=0.9,
-                             label=f"{_label(log)} {_INPUT_CHANNELS[j]}")
-        axes[1].set_ylabel("tube level s [rigid-tube units]")
-        axes[1].grid(alpha=0.3)
+                axes[row].plot(log.time, level[:, j], color=color, linestyle=style, linewidth=0.9,
+                               label=f"{_label(log)} {_INPUT_CHANNELS[j]}")
+        axes[row].set_ylabel("tube level s [rigid-tube units]")
+        axes[row].grid(alpha=0.3)
+    for ax_ in axes:
+        _mark_tracking_phase(ax_, scenario, logs)
     _figure_legend(figure, axes, columns=4)
     axes[-1].set_xlabel("time [s]")
     ax.set_xlim(left=0.0)
