@@ -402,8 +402,16 @@ class ChannelOcp:
         t4 = time.perf_counter()
         if sol is None:
             self.fallbacks += 1
-            plan_u = np.concatenate([self._plan_u[1:], self._plan_u[-1:]])
-            plan_u = np.clip(plan_u, -self._u_max, self._u_max)
+            # shifted previous plan, projected stage by stage onto the mode's input and rate
+            # bounds (so that repeated fallbacks walk the input back into the feasible set)
+            target = np.concatenate([self._plan_u[1:], self._plan_u[-1:]])
+            plan_u = np.empty(N)
+            last = u_prev
+            for k in range(N):
+                step_max = max(float(du_max[k]), 0.0)
+                lim = max(float(u_max[k]), 0.0)
+                last = float(np.clip(np.clip(target[k], -lim, lim), last - step_max, last + step_max))
+                plan_u[k] = last
             dv = np.diff(np.concatenate([[u_prev], plan_u]))
             slack = np.nan
             success = False

@@ -16,7 +16,12 @@ the measured state and ``τ = ū_0`` (no tube, no feedback term), whatever ``mod
 
 When the mode leaves STARTUP the tube engages with the nominal state equal to the measured one
 (``z = 0``), so the flexible tube may start at ``s_0 = 0``; with ``flexible_initial_level =
-"measured"`` it starts at ``sqrt(z'Pz/γ)`` instead.
+"measured"`` it starts at ``sqrt(z'Pz/γ)`` instead. Engagement is *deferred* (the step runs as
+start-up) while the tube OCP from the measured state is infeasible in some channel — typically
+the previous nominal input lies outside the tightened input set and the tightened rate limit
+cannot bring it back in the first stage (surge at full thrust at the moment the speed enters the
+certified range). ``info["mode"]`` is the mode actually applied; metrics should count it, not the
+trigger's request. Once engaged, an infeasible OCP is a counted fallback (SPEC 8, infeasibility).
 
 Scheduling: the heading and depth models at stage ``k`` use the surge channel's predicted nominal
 speed ``x̄_surge,k`` of the same step (SPEC 7.3: propagate with the predicted surge speed). Known
@@ -172,8 +177,11 @@ class TubeController:
         state = np.asarray(measured_state, float)
         pose, nu = state[:5], state[5:]
         v_d = np.asarray(v_d, float)
-        mode = TubeMode(int(mode)) if self.variant == "tube" else TubeMode.STARTUP
-        engaged_now = self._started and self._last_mode == TubeMode.STARTUP and mode != TubeMode.STARTUP
+        requested = TubeMode(int(mode)) if self.variant == "tube" else TubeMode.STARTUP
+        engaged_now = requested != TubeMode.STARTUP and (not self._started or self._last_mode == TubeMode.STARTUP)
+        if engaged_now and not self._tube_feasible_from(state, v_d, requested):
+            requested, engaged_now = TubeMode.STARTUP, False  # engagement deferred (docstring)
+        mode = requested
         tau = np.zeros(3)
         tau_raw = np.zeros(3)
         u_nom = np.zeros(3)
@@ -235,6 +243,30 @@ class TubeController:
         info["tau_unsaturated"] = tau_raw
         info["step_time_s"] = time.perf_counter() - t_start
         return tau, info
+
+    def _tube_feasible_from(self, state: np.ndarray, v_d: np.ndarray, mode: TubeMode) -> bool:
+        """Whether every channel's tube OCP is feasible with ``x̄ = x`` (trial solve, memory restored)."""
+        saved = self.get_memory()
+        counters = {c: (o.solves, o.qp_failures, o.secondary_solves, o.fallbacks, o.empty_bounds)
+                    for c, o in self.ocps.items()}
+        pose, nu = state[:5], state[5:]
+        ok = True
+        speeds = None
+        for c in CHANNELS:
+            ocp = self.ocps[c]
+            x = nu[list(CHANNEL_ROWS[c])]
+            known = channel_known_term(self.vehicle, c, pose, nu, 0.0)
+            sched = 1.0 if speeds is None else self._stage_speeds(speeds, ocp.horizon)
+            sol = ocp.solve(x, self._u_prev[c], v_d[list(CHANNEL_ROWS[c])], sched, known, _OCP_MODE[mode])
+            if c == "surge":
+                speeds = sol.plan_x[:, 0].copy()
+            if not sol.success:
+                ok = False
+                break
+        self.set_memory(saved)
+        for c, o in self.ocps.items():
+            o.solves, o.qp_failures, o.secondary_solves, o.fallbacks, o.empty_bounds = counters[c]
+        return ok
 
     @staticmethod
     def _stage_speeds(surge_plan: np.ndarray, horizon: int) -> np.ndarray:
