@@ -318,7 +318,7 @@ def record_runs(
         meshcat.Delete(root)
     shape = VehicleShape.from_vehicle(scenario.vehicle.data)
     sample_rate = 1.0 / min(control_period(log) for log in logs)
-    fps = float(frames_per_second or round(sample_rate))
+    fps = float(frames_per_second or np.ceil(sample_rate - 1e-6))
     if fps < sample_rate - 1e-9:
         raise ValueError(f"frames_per_second must be at least one frame per sample ({sample_rate:g})")
 
