@@ -57,7 +57,7 @@ def skip_reasons() -> dict[str, str | None]:
 
 @pytest.mark.parametrize("name", sorted(DURATIONS))
 def test_notebook_is_committed_without_outputs(name: str) -> None:
-    import nbformat
+    nbformat = pytest.importorskip("nbformat")
 
     book = nbformat.read(NOTEBOOKS / f"{name}.ipynb", as_version=4)
     nbformat.validate(book)
