@@ -108,7 +108,13 @@ def test_flexible_tables(result):
         tab, paper = tube.tube_table, tube.paper_tube_table
         assert tab.certified and not paper.certified
         assert tab.s[0] == 0 and np.all(np.diff(tab.s) > 0) and tab.s[-1] < 1
-        assert np.isclose(tab.rho, np.exp(-0.5 * tube.decay * tube.period))
+        c_w = np.sqrt(1 - np.exp(-tube.decay * tube.period))
+        assert np.isclose(tab.c_w, c_w) and np.isclose(tab.rho, 1 - c_w)
+        # the table is an upper bound of the certified level map s ↦ sqrt(e^{−λT} s² + c_w²)
+        exact = np.zeros_like(tab.s)
+        for k in range(len(exact) - 1):
+            exact[k + 1] = np.sqrt(np.exp(-tube.decay * tube.period) * exact[k] ** 2 + c_w ** 2)
+        assert np.all(tab.s >= exact - 1e-12)
         np.testing.assert_allclose(tab.row_tightening[-1], tab.s[-1] * tab.row_coefficients)
         assert paper.rho == 0.5 and np.allclose(paper.a, [0.2, 0.1, 0.05])
 

@@ -4,9 +4,12 @@ Unit of ``s``: rigid-tube units — ``s = 1`` is the rigid tube ``Ω`` (``s = sq
 is tightened by ``c_j s`` with ``c_j`` the rigid tightening of that row (eq. 11).
 
 *Certified* table. With ``V̇ ≤ −λ(V − γ)`` (the RPI certificate, :mod:`auv_drake.synthesis.lmi`),
-an error that starts at ``z = 0`` obeys ``V(kT) ≤ γ (1 − e^{−λkT})``, i.e.
-``s_{k+1}² = ρ² s_k² + c_w²`` with ``ρ = e^{−λT/2}`` and ``c_w = sqrt(1 − ρ²)`` (``s → 1``). In the
-paper's form ``s_{k+1} = ρ s_k + w_k`` this is ``w_k = s_{k+1} − ρ s_k``, tabulated.
+one period maps the level ``s = sqrt(V/γ)`` to at most ``sqrt(ρ² s² + c_w²)`` with
+``ρ = e^{−λT/2}`` and ``c_w = sqrt(1 − ρ²)``. That map is convex in ``s``, so on ``0 ≤ s ≤ 1`` (inside
+the rigid tube) it lies under its chord: ``s_{k+1} ≤ (1 − c_w) s_k + c_w``. The table uses this chord,
+which is the paper's linear form ``s_{k+1} = ρ_f s_k + sqrt(c_δu) c_w + Σ a_i s_k^{i+1}`` with
+``ρ_f = 1 − c_w``, ``c_δu = 1``, ``a = ()`` — so the online recursion of eq. (38) started from any measured
+level ``s_0 ≤ 1`` stays certified, and ``s → 1`` (the rigid tube).
 
 *Paper* table (Tables 2–4): ``s_{k+1} = ρ s_k + sqrt(c_δu) c_w + Σ a_i s_k^i`` with ``ρ = 0.5``,
 ``c_δu = 0.01``, ``a = (0.2, 0.1, 0.05)`` and the same ``c_w`` (one period of the worst additive
@@ -36,10 +39,11 @@ def certified_table(decay: float, period: float, horizon: int, row_coefficients:
     row_coefficients
         ``c_j``: the rigid tightening of each row (state rows..., input, rate).
     """
-    rho = float(np.exp(-0.5 * decay * period))
-    c_w = float(np.sqrt(1.0 - rho * rho))
-    k = np.arange(horizon + 1)
-    s = np.sqrt(1.0 - rho ** (2 * k))
+    c_w = float(np.sqrt(1.0 - np.exp(-decay * period)))
+    rho = 1.0 - c_w
+    s = np.zeros(horizon + 1)
+    for k in range(horizon):
+        s[k + 1] = rho * s[k] + c_w
     return TubeTable(rho, c_w, 1.0, np.zeros(0), s, np.asarray(row_coefficients, float),
                      np.outer(s, row_coefficients), True)
 
