@@ -469,3 +469,40 @@ def test_add_campaign_parser_registers_handler() -> None:
     add_campaign_parser(parser.add_subparsers(dest="command"))
     args = parser.parse_args(["campaign", "--runs", "4"])
     assert args.handler.__name__ == "run_campaign_command" and args.runs == "4"
+
+
+# --- closed loop (runs once the tube controllers are registered) --------------------------------------
+
+
+def _tube_controllers_available() -> bool:
+    try:
+        from auv_drake.systems.controllers import make_path_tracking_controller  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not _tube_controllers_available(), reason="tube controllers not written yet")
+def test_tube_controllers_campaign_at_scale_1_then_2_and_3(tmp_path: Path, client) -> None:
+    """Issue 7: at --scale 1, rtmpc and atmpc over 20 runs: no constraint violation and tube
+    containment >= 99.9 % of tube-mode steps; at scales 2 and 3 the campaign completes without a
+    crashed run and reports its degradation."""
+    controllers = ("rtmpc", "atmpc")
+    config = _config(tmp_path, runs=20, controllers=controllers, duration_s=40.0, bound="auto")
+    table = run_campaign(config, client=client).table
+    _assert_complete(table, 20, controllers)
+    assert (table["status"] == "ok").all(), table.loc[table["status"] != "ok", ["run_id", "controller", "error"]]
+    violations = [c for c in table if c.startswith("constraint_violations_")]
+    assert violations and (table[violations].fillna(0).to_numpy() == 0).all()
+    containment = [c for c in table if c.startswith("tube_containment_")]
+    assert containment and (table.groupby("controller")[containment].mean() >= 0.999).all().all()
+    for scale in (2.0, 3.0):
+        rows = run_campaign(
+            _config(tmp_path, runs=4, controllers=controllers, duration_s=40.0, bound="auto", scale=scale),
+            client=client,
+        ).table
+        rows = rows[rows["scale"] == scale]
+        assert len(rows) == 8 and not (rows["status"] == "failed").any(), rows[["run_id", "controller", "error"]]
+    summary = (tmp_path / "summary.md").read_text()
+    assert "| rtmpc | 3 |" in summary and "constraint_violations_state" in summary
