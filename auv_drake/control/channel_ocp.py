@@ -169,6 +169,16 @@ class ChannelOcp:
         self._du_max, self._du_max_t = float(tt.rate_max), float(tt.rate_max_tightened)
         self._table = tube.tube_table
         self.base_bounds = (self._x_lo, self._x_hi, self._u_max, self._du_max)
+        N_ = config.horizon
+        self._fixed_bounds = {
+            "nominal": (np.tile(self._x_lo, (N_ + 1, 1)), np.tile(self._x_hi, (N_ + 1, 1)),
+                        np.full(N_, self._u_max), np.full(N_, self._du_max)),
+            "rigid": (np.tile(self._x_lo_t, (N_ + 1, 1)), np.tile(self._x_hi_t, (N_ + 1, 1)),
+                      np.full(N_, self._u_max_t), np.full(N_, self._du_max_t)),
+        }
+        for arrays in self._fixed_bounds.values():
+            for a in arrays:
+                a.setflags(write=False)
         # constant matrices
         self._C = np.tril(np.ones((N, N)))
         self._eye_n = np.eye(n)
@@ -271,14 +281,20 @@ class ChannelOcp:
         """Steady state ``x_s`` of the terminal-stage discrete model nearest ``x_d`` (Q metric)."""
         A, b, c = model.A[-1], model.B[-1], model.c[-1]
         I_A = self._eye_n - A
-        try:
-            d = np.linalg.solve(I_A, b)
-            e = np.linalg.solve(I_A, c)
-        except np.linalg.LinAlgError:
-            return x_d.copy()
+        if self.n == 1:
+            det = float(I_A[0, 0])
+            if abs(det) < 1e-12:
+                return x_d.copy()
+            d, e = b / det, c / det
+        else:
+            det = float(I_A[0, 0] * I_A[1, 1] - I_A[0, 1] * I_A[1, 0])
+            if abs(det) < 1e-12:
+                return x_d.copy()
+            inv = np.array([[I_A[1, 1], -I_A[0, 1]], [-I_A[1, 0], I_A[0, 0]]]) / det
+            d, e = inv @ b, inv @ c
         dq = d * self._Q
         denom = float(dq @ d)
-        if not np.isfinite(denom) or denom < 1e-14 or abs(np.linalg.det(I_A)) < 1e-12:
+        if not np.isfinite(denom) or denom < 1e-14:
             return x_d.copy()
         u = float(np.clip(dq @ (x_d - e) / denom, -u_lim, u_lim))
         return d * u + e
@@ -289,11 +305,9 @@ class ChannelOcp:
         N, n = self.horizon, self.n
         s = np.zeros(N + 1)
         if mode == "nominal":
-            x_lo, x_hi = np.tile(self._x_lo, (N + 1, 1)), np.tile(self._x_hi, (N + 1, 1))
-            u_max, du_max = np.full(N, self._u_max), np.full(N, self._du_max)
+            x_lo, x_hi, u_max, du_max = self._fixed_bounds["nominal"]
         elif mode == "rigid":
-            x_lo, x_hi = np.tile(self._x_lo_t, (N + 1, 1)), np.tile(self._x_hi_t, (N + 1, 1))
-            u_max, du_max = np.full(N, self._u_max_t), np.full(N, self._du_max_t)
+            x_lo, x_hi, u_max, du_max = self._fixed_bounds["rigid"]
             s[:] = 1.0
         elif mode == "flexible":
             table = self._table

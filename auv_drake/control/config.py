@@ -19,8 +19,9 @@ class GuidanceConfig:
     same ``J(η_k)`` on every stage) or ``previous_plan`` (``J`` along the previous predicted pose
     sequence, shifted by one step). ``pose_feedback``: ``measured`` (SPEC 8.1 default, the LMPC
     starts from the measured pose) or ``nominal`` (the paper's literal reading: the pose is
-    integrated open loop from the nominal speeds). ``solver``: ``osqp`` or ``clarabel`` (the
-    other is the fallback).
+    integrated open loop from the nominal speeds). ``solver``: ``clarabel`` (default: measured
+    median 0.38 ms, max 8.6 ms per step) or ``osqp`` (0.42 ms median, 76 ms max); the other is the
+    fallback.
 
     Defaults are Table 1 except two REMUS changes (measured in closed loop on the ``paper``
     scenario, ``docs/decisions-control.md``):
@@ -55,7 +56,7 @@ class GuidanceConfig:
     speed_max: tuple[float, ...] = field(default=(1.2, 0.06, 0.01, 0.03, 0.08), metadata={"length": 5})
     jacobian: str = field(default="current_pose", metadata={"choices": ("current_pose", "previous_plan")})
     pose_feedback: str = field(default="measured", metadata={"choices": ("measured", "nominal")})
-    solver: str = field(default="osqp", metadata={"choices": ("osqp", "clarabel")})
+    solver: str = field(default="clarabel", metadata={"choices": ("osqp", "clarabel")})
 
 
 @dataclass(frozen=True)
