@@ -209,6 +209,24 @@ def test_divergence_and_sanity_bound_give_status_diverged(tmp_path: Path) -> Non
     assert np.isfinite(row["max_position_deviation_m"])
 
 
+def test_design_synthesis_is_passed_to_model_based_controllers(tmp_path: Path, monkeypatch) -> None:
+    import auv_drake.simulation
+
+    seen: dict[str, dict] = {}
+
+    def fake_simulate(scenario, controller, duration_s=None, **options):
+        seen[controller] = options
+        raise RuntimeError("stop here")
+
+    monkeypatch.setattr(auv_drake.simulation, "simulate", fake_simulate)
+    design = object()
+    for controller in ("open-loop", "mpc", "atmpc"):
+        (task,), _, _ = make_tasks(_config(tmp_path, runs=1, controllers=(controller,)))
+        row = run_task(task, design)
+        assert row["status"] == "failed" and row["error"] == "RuntimeError: stop here"
+    assert seen["open-loop"] == {} and seen["mpc"]["synthesis"] is design and seen["atmpc"]["synthesis"] is design
+
+
 # --- campaigns on Dask -------------------------------------------------------------------------------
 
 

@@ -73,8 +73,10 @@ __all__ = [
 
 _DIVERGENCE_MESSAGES = ("step smaller than minimum allowed",)
 
-#: Controllers that receive the campaign's shared design synthesis (``synthesis=`` option).
-TUBE_CONTROLLERS = ("rtmpc", "atmpc")
+#: Controllers that receive the campaign's shared design synthesis (``synthesis=`` option of
+#: :func:`~auv_drake.simulation.simulate`, as ``auv_drake.compare`` passes it): one design for the
+#: whole campaign, and no per-run synthesis (each run's sampled scenario would miss the cache).
+SYNTHESIS_CONTROLLERS = ("mpc", "rtmpc", "atmpc")
 
 
 @dataclass(frozen=True)
@@ -263,7 +265,7 @@ def run_task(task: RunTask, synthesis: Any = None) -> dict[str, Any]:
     task
         The run.
     synthesis
-        The campaign's design ``TubeSynthesis``, passed to tube controllers as ``synthesis=``.
+        The campaign's design ``TubeSynthesis``, passed to ``mpc``/``rtmpc``/``atmpc`` as ``synthesis=``.
     """
     row = task.base_row()
     start, cpu_start = time.perf_counter(), time.process_time()
@@ -277,7 +279,7 @@ def run_task(task: RunTask, synthesis: Any = None) -> dict[str, Any]:
         for key, value in task.overrides.items():
             data[key] = {**data.get(key, {}), **value} if isinstance(value, Mapping) else value
         scenario = load_dataclass(Scenario, data)
-        options = {"synthesis": synthesis} if synthesis is not None and task.controller in TUBE_CONTROLLERS else {}
+        options = {"synthesis": synthesis} if synthesis is not None and task.controller in SYNTHESIS_CONTROLLERS else {}
         log = simulate(scenario, task.controller, task.duration_s, **options)
         metrics = compute_metrics(log, scenario)
         row.update(flatten_metrics(metrics))
