@@ -405,3 +405,12 @@ def test_other_scenario_changes_key(scenario):
 
     other = scenario.replace(disturbance=dataclasses.replace(scenario.disturbance, scale=0.5))
     assert cache_key(other) != cache_key(scenario)
+
+
+def test_no_certificate_names_channel(scenario):
+    """The Lipschitz form alone certifies no heading tube on REMUS (SPEC 7.2): a clear error."""
+    only_lip = scenario.replace(synthesis=dataclasses.replace(scenario.synthesis, forms=("lipschitz",)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with pytest.raises(SynthesisError, match=r"^heading: no RPI certificate at any λ"):
+            synthesize(only_lip, use_cache=False)
