@@ -263,11 +263,13 @@ def test_terminal_invariance_by_simulation(result, scenario, name):
 
 def _full_plant_run(result, scenario, delta, rng, duration=20.0, substeps=4):
     """All five DOF of the true plant, every channel under its tube feedback around a nominal that
-    follows its own channel model (known terms from measurements); ``τ_d`` scaled by the smallest
-    certified fraction. Returns the worst ``zᵀPz/γ`` per channel and the surge-speed range seen."""
+    follows its own channel model (known terms from measurements); the rows of ``τ_d`` scaled by
+    their channel's certified fraction (surge and depth 1: the paper's whole disturbance).
+    Returns the worst ``zᵀPz/γ`` per channel and the surge-speed range seen."""
     T = scenario.simulation.control_period_s
-    beta = result.certified_fraction
-    amp = beta * np.array(scenario.disturbance.amplitude)
+    amp = np.array(scenario.disturbance.amplitude, dtype=float)
+    for n in CHANNELS:  # each channel's rows of τ_d at that channel's certified fraction
+        amp[list(CHANNEL_ROWS[n])] *= result.channel(n).certified_fraction
     phase = rng.uniform(0, 2 * np.pi, 5)
     m_inv = np.linalg.inv(VEHICLE.mass_matrix())
     limits = scenario.actuators.magnitude()
