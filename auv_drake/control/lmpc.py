@@ -228,6 +228,7 @@ class LmpcGuidance:
         pose: np.ndarray,
         reference_poses: np.ndarray | None = None,
         reference_surge: np.ndarray | None = None,
+        previous_speed: np.ndarray | None = None,
     ) -> np.ndarray:
         """One LMPC step (paper Algorithm 2, line 2); returns ``v_d`` (5) and updates the memory.
 
@@ -241,6 +242,11 @@ class LmpcGuidance:
         reference_poses, reference_surge
             ``η_r`` at ``t, t+T, …, t+NT`` (N+1, 5) and ``u_sr`` (N+1); taken from the callable
             reference when omitted.
+        previous_speed
+            Overrides ``v̄_{t−1}`` (the stored previous command) for this step — e.g. the measured
+            body velocity ``ν_k`` for the ``mpc`` baseline, which SPEC 8.1 runs "from the measured
+            state" (clipped into the speed box V). Omitted: the nominal speed (the last command),
+            SPEC 8.1 for the tube variants.
         """
         t0 = time.perf_counter()
         pose = np.asarray(pose, float)
@@ -253,6 +259,8 @@ class LmpcGuidance:
             reference_poses, reference_surge = self.reference_arrays(t)
         reference_poses = np.asarray(reference_poses, float)
         reference_surge = np.asarray(reference_surge, float)
+        if previous_speed is not None:  # clipped into V so that (27)–(28) stay feasible
+            self._v_prev = np.clip(np.asarray(previous_speed, float), self._v_min, self._v_max)
         jacobians = self._jacobians(pose)
         H, b, M, c = self.condensed(pose, self._v_prev, reference_poses, reference_surge, jacobians)
         self._cost.evaluator().UpdateCoefficients(H, b)

@@ -23,8 +23,11 @@ cannot bring it back in the first stage (surge at full thrust at the moment the 
 certified range). ``info["mode"]`` is the mode actually applied; metrics should count it, not the
 trigger's request. Once engaged, an infeasible OCP is a counted fallback (SPEC 8, infeasibility).
 
-Scheduling: the heading and depth models at stage ``k`` use the surge channel's predicted nominal
-speed ``x̄_surge,k`` of the same step (SPEC 7.3: propagate with the predicted surge speed). Known
+Scheduling: the heading and depth models at stage ``k`` use the *measured* surge speed propagated
+with the change the surge channel's nominal plan of the same step predicts,
+``ū_k = u_meas + (x̄_surge,k − x̄_surge,0)`` (SPEC 7.3: propagate with the predicted surge speed;
+the synthesis' ``speed_hold = "predicted"`` bound and its ``speed_range`` refer to the measured
+speed, ``docs/decisions-synthesis.md``). Known
 terms (:func:`~auv_drake.model.channels.channel_known_term`: restoring moment at the measured
 pitch, cross-plane Coriolis, the surge–pitch inertial coupling with the surge force just computed)
 are evaluated from the measurement and held over the horizon.
@@ -210,8 +213,8 @@ class TubeController:
             for _ in range(1, ocp.config.sqp_iterations):
                 sol = ocp.solve(x_bar, self._u_prev[c], x_d, sched, known, ocp_mode, s0, shift=False)
             t1 = time.perf_counter()
-            if c == "surge":
-                speeds = sol.plan_x[:, 0].copy()
+            if c == "surge":  # measured speed, propagated with the nominal plan's predicted change
+                speeds = nu[0] + (sol.plan_x[:, 0] - sol.plan_x[0, 0])
             u_nom[i] = sol.u0
             if mode == TubeMode.STARTUP:
                 raw = sol.u0
@@ -259,7 +262,7 @@ class TubeController:
             sched = 1.0 if speeds is None else self._stage_speeds(speeds, ocp.horizon)
             sol = ocp.solve(x, self._u_prev[c], v_d[list(CHANNEL_ROWS[c])], sched, known, _OCP_MODE[mode])
             if c == "surge":
-                speeds = sol.plan_x[:, 0].copy()
+                speeds = nu[0] + (sol.plan_x[:, 0] - sol.plan_x[0, 0])
             if not sol.success:
                 ok = False
                 break
