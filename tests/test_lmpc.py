@@ -20,10 +20,20 @@ the angles move by at most ``jT ω`` (``ω = q̄ + r̄/cos θ̄``) after ``j`` s
 ``‖J(η_j) − J(η_0)‖ ≤ jT ω ℓ_J`` and ``‖ε_k‖ ≤ T² ω ℓ_J V k(k−1)/2`` — second order in ``T``
 (≈ 2·10⁻³ m at ``k = N = 4`` with Table 1's bounds); ``G^N − G^Q`` is also ``O(T² N²)`` and
 multiplies the tracking error ``η^Q − η_r``, so the tolerance grows with the state's error —
-larger initial errors get a larger tolerance. The test evaluates (★) at each sampled state with
-``e`` computed from the exact kinematics at ``Δ^N`` (central differences of the nonlinear cost),
-adds the solvers' tolerance (1e-6), and asserts the QP's ``v_d`` is within it, component-wise.
-The bound is tight enough to fail: a QP whose ``J`` is evaluated 0.15 rad off in yaw violates it.
+larger initial errors get a larger tolerance.
+
+The test evaluates (★) at each sampled state with ``e`` computed from the exact kinematics at
+``Δ^N`` (central differences of the nonlinear cost) and ``H`` from an independent test-side
+assembly of the QP. When both solutions have the same active rows of (27)–(28), ``Δ^Q − Δ^N`` lies
+in their null space ``Z`` and (★) sharpens to ``‖Δ^Q − Δ^N‖_H ≤ ‖Z'e‖_{(Z'HZ)⁻¹}``. It adds the
+solvers' tolerance (``1e-7`` per component in the ``H`` metric) and asserts the ``H``-distance
+and, component-wise, ``v_d``. The bound can fail: a QP whose frozen ``J`` is 0.1 rad off in yaw
+violates it on most sampled states (``test_tolerance_detects_a_wrong_jacobian``).
+
+Measured (24 states, errors σ = 0.3 m / 0.1 rad): the pose mismatch ``max‖ε_k‖`` is 1.4e-3 m
+(a priori bound 3.9e-3); ``max |v_d^QP − v_d^NLP|`` is 3.8e-2 (yaw rate: the frozen ``J`` cannot
+turn to remove a lateral error inside the 0.2 s horizon), 2.9e-2 with ``J`` along the previous
+plan, and 1.5e-4 with the full linearisation (``jacobian = "linearised"``).
 """
 
 from __future__ import annotations
@@ -116,9 +126,13 @@ def _random_case(rng, path):
     return t, pose, v_prev, ref, usr
 
 
-def _reference_qp(cfg, pose, v_prev, ref_u, usr, jacobians):
-    """The LMPC QP built independently of the code under test: ``(H, b)`` of ``½Δ'HΔ + b'Δ``."""
+def _reference_qp(cfg, pose, v_prev, ref_u, usr, jacobians, affine=None):
+    """The LMPC QP built independently of the code under test: ``(H, b)`` of ``½Δ'HΔ + b'Δ``.
+
+    Model ``η_{k+1} = A_k η_k + T J_k v_k + c_k`` (``affine = (A, c)``; default ``A = I, c = 0``).
+    """
     n = cfg.horizon
+    A_list, c_list = affine if affine is not None else ([np.eye(5)] * n, [np.zeros(5)] * n)
     nd = 5 * n
     H = np.zeros((nd, nd))
     b = np.zeros(nd)
@@ -129,8 +143,8 @@ def _reference_qp(cfg, pose, v_prev, ref_u, usr, jacobians):
         Sk = np.zeros((5, nd))
         for i in range(k + 1):
             Sk[:, 5 * i:5 * i + 5] = np.eye(5)
-        a = a + T * jacobians[k] @ v_prev
-        G = G + T * jacobians[k] @ Sk
+        a = A_list[k] @ a + T * jacobians[k] @ v_prev + c_list[k]
+        G = A_list[k] @ G + T * jacobians[k] @ Sk
         w = np.asarray(cfg.P_eta if k + 1 == n else cfg.Q_eta)
         H += 2 * G.T @ (w[:, None] * G)
         b += 2 * G.T @ (w * (a - ref_u[k + 1]))
@@ -144,10 +158,10 @@ def _reference_qp(cfg, pose, v_prev, ref_u, usr, jacobians):
     return H, b
 
 
-def _tolerance(cfg, pose, v_prev, ref, usr, dv_nlp, jacobians):
+def _tolerance(cfg, pose, v_prev, ref, usr, dv_nlp, jacobians, affine=None):
     """(★): ``‖e‖_{H⁻¹}`` and the per-component bound, ``e`` the gradient linearisation error."""
     ref_u = unwrap_reference(pose, ref)
-    H, b = _reference_qp(cfg, pose, v_prev, ref_u, usr, jacobians)
+    H, b = _reference_qp(cfg, pose, v_prev, ref_u, usr, jacobians, affine)
     h = 1e-6
     grad_n = np.array([
         (_nonlinear_cost(cfg, pose, v_prev, ref_u, usr, dv_nlp + h * e)
@@ -203,21 +217,24 @@ def _pose_mismatch_bound(cfg):
     return T**2 * omega * lip * v_lin * n * (n - 1) / 2
 
 
-def _lmpc_solution(lmpc, pose, v_prev, ref, usr, plan=None):
+def _lmpc_solution(lmpc, pose, v_prev, ref, usr, plan=None, speeds=None):
     memory = lmpc.get_memory()
     memory[:5] = v_prev
     memory[-1] = 1.0
     if plan is not None:
         memory[5:5 + plan.size] = plan.reshape(-1)
+    if speeds is not None:
+        i = 5 + 5 * (lmpc.horizon + 1)
+        memory[i:i + speeds.size] = speeds.reshape(-1)
     lmpc.set_memory(memory)
     lmpc.step(0.0, pose, ref, usr)
     assert lmpc.last_result.success
     return lmpc.last_result
 
 
-@pytest.mark.parametrize("jacobian", ["current_pose", "previous_plan"])
+@pytest.mark.parametrize("jacobian", ["current_pose", "previous_plan", "linearised"])
 def test_lmpc_qp_matches_nonlinear_eq29(jacobian):
-    rng = np.random.default_rng(4 if jacobian == "current_pose" else 5)
+    rng = np.random.default_rng({"current_pose": 4, "previous_plan": 5, "linearised": 6}[jacobian])
     cfg = GuidanceConfig(jacobian=jacobian)
     lmpc = LmpcGuidance(cfg, T)
     base = LmpcGuidance(GuidanceConfig(), T)
@@ -225,30 +242,36 @@ def test_lmpc_qp_matches_nonlinear_eq29(jacobian):
     worst_ratio = 0.0
     worst_eps = 0.0
     worst_vd = 0.0
-    cases = 24 if jacobian == "current_pose" else 8
+    cases = 24 if jacobian == "current_pose" else 10
     for _ in range(cases):
         _, pose, v_prev, ref, usr = _random_case(rng, path)
         jacobians = [kinematics_matrix(pose)] * cfg.horizon
-        plan = None
-        if jacobian == "previous_plan":  # one re-linearisation along the current-pose prediction
+        plan = speeds = affine = None
+        if jacobian != "current_pose":  # one re-linearisation along the current-pose prediction
             first = _lmpc_solution(base, pose, v_prev, ref, usr)
             plan = np.vstack([pose, first.predicted_poses[:-1]])
+            speeds = np.vstack([first.predicted_speeds[:1], first.predicted_speeds[:-1]])
             jacobians = [kinematics_matrix(pose)] + [kinematics_matrix(first.predicted_poses[k])
                                                      for k in range(1, cfg.horizon)]
-        res = _lmpc_solution(lmpc, pose, v_prev, ref, usr, plan)
+            if jacobian == "linearised":
+                jacobians, affine = _test_side_linearisation(
+                    [pose] + [first.predicted_poses[k] for k in range(1, cfg.horizon)],
+                    [speeds[min(k + 1, cfg.horizon - 1)] for k in range(cfg.horizon)])
+        res = _lmpc_solution(lmpc, pose, v_prev, ref, usr, plan, speeds)
         dv_q = res.increments.reshape(-1)
         dv_n = _solve_nlp(cfg, pose, v_prev, unwrap_reference(pose, ref), usr, dv_q)
-        H, e_norm, tol, e = _tolerance(cfg, pose, v_prev, ref, usr, dv_n, jacobians)
+        H, e_norm, tol, e = _tolerance(cfg, pose, v_prev, ref, usr, dv_n, jacobians, affine)
         d = dv_q - dv_n
         dist = float(np.sqrt(d @ H @ d))
         bound = _bound(cfg, v_prev, dv_q, dv_n, H, e, e_norm)
-        assert dist <= bound * (1 + 1e-3) + 1e-6, (dist, bound)
+        solver_slack = 1e-7 * np.sqrt(np.max(np.diag(H))) * np.sqrt(d.size)  # solvers' tolerances
+        assert dist <= bound * (1 + 1e-3) + solver_slack, (dist, bound)
         assert np.all(np.abs(d[:5]) <= tol[:5]), (d[:5], tol[:5])
         assert np.allclose(res.v_d, v_prev + dv_q[:5])
         worst_ratio = max(worst_ratio, dist / bound) if bound > 1e-5 else worst_ratio
         worst_vd = max(worst_vd, float(np.max(np.abs(d[:5]))))
         eps = np.abs(_nonlinear_poses(pose, v_prev, dv_n, cfg.horizon)[1:]
-                     - _linear_poses(pose, v_prev, dv_n, jacobians))
+                     - _linear_poses(pose, v_prev, dv_n, jacobians, affine))
         worst_eps = max(worst_eps, float(np.max(np.linalg.norm(eps, axis=1))))
     assert worst_eps <= _pose_mismatch_bound(cfg)
     print(f"{jacobian}: worst ‖Δ^QP − Δ^NLP‖_H / ‖e‖_H⁻¹ = {worst_ratio:.3f}; "
@@ -256,15 +279,32 @@ def test_lmpc_qp_matches_nonlinear_eq29(jacobian):
           f"max |v_d^QP − v_d^NLP| = {worst_vd:.2e}")
 
 
-def _linear_poses(pose, v_prev, dv, jacobians):
+def _linear_poses(pose, v_prev, dv, jacobians, affine=None):
+    n = len(jacobians)
+    A_list, c_list = affine if affine is not None else ([np.eye(5)] * n, [np.zeros(5)] * n)
     out = []
     eta = np.asarray(pose, float).copy()
     v = np.asarray(v_prev, float).copy()
     for k, jac in enumerate(jacobians):
         v = v + dv[5 * k:5 * k + 5]
-        eta = eta + T * jac @ v
+        eta = A_list[k] @ eta + T * jac @ v + c_list[k]
         out.append(eta.copy())
     return np.array(out)
+
+
+def _test_side_linearisation(poses, speeds):
+    """``(J_k, (A_k, c_k))`` of the full first-order model, by central differences of ``J(η)v``."""
+    jacs, a_list, c_list = [], [], []
+    for eta, v in zip(poses, speeds):
+        D = np.zeros((5, 5))
+        for i in range(5):
+            e = np.zeros(5)
+            e[i] = 1e-6
+            D[:, i] = (kinematics_matrix(eta + e) @ v - kinematics_matrix(eta - e) @ v) / 2e-6
+        jacs.append(kinematics_matrix(eta))
+        a_list.append(np.eye(5) + T * D)
+        c_list.append(-T * D @ eta)
+    return jacs, (a_list, c_list)
 
 
 def test_tolerance_detects_a_wrong_jacobian():

@@ -16,8 +16,9 @@ class GuidanceConfig:
     """Kinematic LMPC (SPEC 5, paper eqs. 24–30, Table 1).
 
     ``jacobian``: where ``J(η)`` of eq. (24) is evaluated — ``current_pose`` (the default: the
-    same ``J(η_k)`` on every stage) or ``previous_plan`` (``J`` along the previous predicted pose
-    sequence, shifted by one step). ``pose_feedback``: ``measured`` (SPEC 8.1 default, the LMPC
+    same ``J(η_k)`` on every stage), ``previous_plan`` (``J`` along the previous predicted pose
+    sequence, shifted by one step) or ``linearised`` (the full first-order expansion of eq. (24)
+    in pose and speed along the shifted previous plan). ``pose_feedback``: ``measured`` (SPEC 8.1 default, the LMPC
     starts from the measured pose) or ``nominal`` (the paper's literal reading: the pose is
     integrated open loop from the nominal speeds). ``solver``: ``clarabel`` (default: measured
     median 0.38 ms, max 8.6 ms per step) or ``osqp`` (0.42 ms median, 76 ms max); the other is the
@@ -54,7 +55,9 @@ class GuidanceConfig:
     )
     speed_min: tuple[float, ...] = field(default=(0.0, -0.06, -0.01, -0.03, -0.08), metadata={"length": 5})
     speed_max: tuple[float, ...] = field(default=(1.2, 0.06, 0.01, 0.03, 0.08), metadata={"length": 5})
-    jacobian: str = field(default="current_pose", metadata={"choices": ("current_pose", "previous_plan")})
+    jacobian: str = field(
+        default="current_pose", metadata={"choices": ("current_pose", "previous_plan", "linearised")}
+    )
     pose_feedback: str = field(default="measured", metadata={"choices": ("measured", "nominal")})
     solver: str = field(default="clarabel", metadata={"choices": ("osqp", "clarabel")})
 

@@ -5,7 +5,10 @@ Prediction model (eq. 24, with ``J`` frozen so the problem is a QP)::
     η̄_{k+1} = η̄_k + T J_k v̄_k,    v̄_k = v̄_{t−1} + Σ_{j≤k} Δv̄_j,    k = 0 … N−1
 
 with ``J_k = J(η_t)`` (``jacobian = "current_pose"``) or ``J_k = J(η̂_k)`` along the previous
-predicted pose sequence shifted by one step (``"previous_plan"``). ``v̄_{t−1}`` is the speed the
+predicted pose sequence shifted by one step (``"previous_plan"``), or — ``"linearised"`` — the
+full first-order expansion of eq. (24) in ``(η, v)`` along the shifted previous plan (an LTV
+model whose heading columns let the QP correct a lateral error by turning; see
+:meth:`LmpcGuidance.linearisation`). ``v̄_{t−1}`` is the speed the
 LMPC commanded at the previous step (the paper's ``v̄_t``, eq. 29). Cost (eq. 26)::
 
     Σ_{k=1}^{N−1} ‖η̄_k − η_r,k‖²_{Q_η} + ‖η̄_N − η_r,N‖²_{P_η}
@@ -23,8 +26,9 @@ written into the program in place (``UpdateCoefficients``/``set_bounds``); the
 ``MathematicalProgram`` is built once.
 
 Memory (explicit, for a Drake discrete state): :meth:`LmpcGuidance.get_memory` returns the flat
-vector ``[v_prev (5), plan (5(N+1)), nominal_pose (5), initialised (1)]`` where ``plan`` is the
-last predicted pose sequence ``η̄_0 … η̄_N`` and ``nominal_pose`` the open-loop nominal pose of the
+vector ``[v_prev (5), plan (5(N+1)), speeds (5N), nominal_pose (5), initialised (1)]`` where
+``plan`` is the last predicted pose sequence ``η̄_0 … η̄_N``, ``speeds`` the last
+``v̄_0 … v̄_{N−1}``, and ``nominal_pose`` the open-loop nominal pose of the
 ``pose_feedback = "nominal"`` option. The object is otherwise stateless and deterministic.
 """
 
@@ -143,6 +147,7 @@ class LmpcGuidance:
         self._clarabel_options = SolverOptions()
         self._v_prev = np.zeros(nv) if initial_speed is None else np.asarray(initial_speed, float).copy()
         self._plan = np.zeros((n + 1, 5))
+        self._speeds = np.zeros((n, 5))
         self._nominal_pose = np.zeros(5)
         self._initialised = False
         self.qp_failures = 0
@@ -152,20 +157,22 @@ class LmpcGuidance:
     # ------------------------------------------------------------------ memory
     @property
     def memory_size(self) -> int:
-        return 5 + 5 * (self.horizon + 1) + 5 + 1
+        return 5 + 5 * (self.horizon + 1) + 5 * self.horizon + 5 + 1
 
     def get_memory(self) -> np.ndarray:
-        """Flat memory ``[v_prev (5), plan (5(N+1)), nominal_pose (5), initialised (1)]``."""
-        return np.concatenate([self._v_prev, self._plan.reshape(-1), self._nominal_pose,
-                               [1.0 if self._initialised else 0.0]])
+        """Flat memory ``[v_prev (5), plan (5(N+1)), speeds (5N), nominal_pose (5), initialised (1)]``."""
+        return np.concatenate([self._v_prev, self._plan.reshape(-1), self._speeds.reshape(-1),
+                               self._nominal_pose, [1.0 if self._initialised else 0.0]])
 
     def set_memory(self, memory: np.ndarray) -> None:
         """Restore the memory written by :meth:`get_memory`."""
         m = np.asarray(memory, float)
         n = self.horizon
         self._v_prev = m[:5].copy()
-        self._plan = m[5:5 + 5 * (n + 1)].reshape(n + 1, 5).copy()
-        self._nominal_pose = m[5 + 5 * (n + 1):10 + 5 * (n + 1)].copy()
+        i = 5 + 5 * (n + 1)
+        self._plan = m[5:i].reshape(n + 1, 5).copy()
+        self._speeds = m[i:i + 5 * n].reshape(n, 5).copy()
+        self._nominal_pose = m[i + 5 * n:i + 5 * n + 5].copy()
         self._initialised = bool(m[-1] > 0.5)
 
     def reset(self, pose: np.ndarray, speed: np.ndarray) -> None:
@@ -173,6 +180,7 @@ class LmpcGuidance:
         self._v_prev = np.asarray(speed, float).copy()
         self._nominal_pose = np.asarray(pose, float).copy()
         self._plan = np.tile(self._nominal_pose, (self.horizon + 1, 1))
+        self._speeds = np.tile(self._v_prev, (self.horizon, 1))
         self._initialised = True
 
     # ------------------------------------------------------------------ helpers
@@ -197,20 +205,69 @@ class LmpcGuidance:
         plan = self._plan + (pose - self._plan[1])
         return [kinematics_matrix(pose)] + [kinematics_matrix(plan[k + 1]) for k in range(1, self.horizon)]
 
-    def condensed(self, pose: np.ndarray, v_prev: np.ndarray, ref_poses: np.ndarray,
-                  ref_surge: np.ndarray, jacobians: list[np.ndarray]
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Condensed QP data ``(H, b, M, c)``: cost ``½Δ'HΔ + b'Δ``, poses ``η_{1..N} = c + MΔ``."""
+    def linearisation(self, pose: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
+        """Full first-order model along the shifted previous plan (``jacobian = "linearised"``).
+
+        ``η_{k+1} ≈ A_k η_k + T J(η̂_k) v_k + c_k`` with ``A_k = I + T D_k``, ``c_k = −T D_k η̂_k``,
+        ``D_k = ∂(J(η) v̂_k)/∂η`` at ``(η̂_k, v̂_k)`` (only the θ, ψ columns are nonzero). Returns
+        ``(J_k, A_k, c_k)`` lists. Unlike the frozen-``J`` forms it lets the QP turn to remove a
+        lateral error within the horizon.
+        """
         n, T = self.horizon, self.period
-        # L maps stacked v_0..v_{N−1} to stacked η_1..η_N: block (k−1, j) = T J_j for j < k
-        L = np.zeros((5 * n, 5 * n))
-        for j in range(n):
-            tj = T * jacobians[j]
-            for k in range(j + 1, n + 1):
-                L[5 * (k - 1):5 * k, 5 * j:5 * j + 5] = tj
+        if self._initialised:
+            plan = self._plan + (pose - self._plan[1])
+            poses = [pose] + [plan[k + 1] for k in range(1, n)]
+            speeds = [self._speeds[min(k + 1, n - 1)] for k in range(n)]
+        else:
+            poses, speeds = [pose] * n, [self._v_prev] * n
+        jacs, a_list, c_list = [], [], []
+        for eta, v in zip(poses, speeds):
+            th, ps = eta[3], eta[4]
+            ct, st, cp, sp = np.cos(th), np.sin(th), np.cos(ps), np.sin(ps)
+            u, vv, w, _, r = v
+            D = np.zeros((5, 5))
+            D[0, 3], D[0, 4] = -cp * st * u + cp * ct * w, -sp * ct * u - cp * vv - sp * st * w
+            D[1, 3], D[1, 4] = -sp * st * u + sp * ct * w, cp * ct * u - sp * vv + cp * st * w
+            D[2, 3] = -ct * u - st * w
+            D[4, 3] = r * st / ct**2
+            jacs.append(kinematics_matrix(eta))
+            a_list.append(np.eye(5) + T * D)
+            c_list.append(-T * D @ eta)
+        return jacs, a_list, c_list
+
+    def condensed(self, pose: np.ndarray, v_prev: np.ndarray, ref_poses: np.ndarray,
+                  ref_surge: np.ndarray, jacobians: list[np.ndarray],
+                  affine: tuple[list[np.ndarray], list[np.ndarray]] | None = None,
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Condensed QP data ``(H, b, M, c)``: cost ``½Δ'HΔ + b'Δ``, poses ``η_{1..N} = c + MΔ``.
+
+        ``affine = (A_k, c_k)`` for the model ``η_{k+1} = A_k η_k + T J_k v_k + c_k``; omitted:
+        ``A_k = I, c_k = 0`` (eq. 24 with ``J`` frozen).
+        """
+        n, T = self.horizon, self.period
         v0 = np.tile(v_prev, n)
-        c = np.tile(pose, n) + L @ v0
-        M = L @ self._C
+        if affine is None:
+            # L maps stacked v_0..v_{N−1} to stacked η_1..η_N: block (k−1, j) = T J_j for j < k
+            L = np.zeros((5 * n, 5 * n))
+            for j in range(n):
+                tj = T * jacobians[j]
+                for k in range(j + 1, n + 1):
+                    L[5 * (k - 1):5 * k, 5 * j:5 * j + 5] = tj
+            c = np.tile(pose, n) + L @ v0
+            M = L @ self._C
+        else:
+            a_list, c_list = affine
+            c = np.empty(5 * n)
+            M = np.zeros((5 * n, 5 * n))
+            a = np.asarray(pose, float)
+            G = np.zeros((5, 5 * n))
+            for k in range(n):
+                B = T * jacobians[k]
+                a = a_list[k] @ a + B @ v_prev + c_list[k]
+                G = a_list[k] @ G
+                G[:, :5 * (k + 1)] += np.tile(B, (1, k + 1))
+                c[5 * k:5 * k + 5] = a
+                M[5 * k:5 * k + 5] = G
         ref = unwrap_reference(pose, ref_poses)[1:].reshape(-1)
         vr = np.zeros((n, 5))
         vr[:, 0] = self.config.Q_us * ref_surge[:n]
@@ -261,8 +318,12 @@ class LmpcGuidance:
         reference_surge = np.asarray(reference_surge, float)
         if previous_speed is not None:  # clipped into V so that (27)–(28) stay feasible
             self._v_prev = np.clip(np.asarray(previous_speed, float), self._v_min, self._v_max)
-        jacobians = self._jacobians(pose)
-        H, b, M, c = self.condensed(pose, self._v_prev, reference_poses, reference_surge, jacobians)
+        if self.config.jacobian == "linearised":
+            jacobians, a_list, c_list = self.linearisation(pose)
+            affine = (a_list, c_list)
+        else:
+            jacobians, affine = self._jacobians(pose), None
+        H, b, M, c = self.condensed(pose, self._v_prev, reference_poses, reference_surge, jacobians, affine)
         self._cost.evaluator().UpdateCoefficients(H, b)
         v0 = np.tile(self._v_prev, self.horizon)
         self._speed.evaluator().set_bounds(np.tile(self._v_min, self.horizon) - v0,
@@ -290,6 +351,7 @@ class LmpcGuidance:
         v_d = speeds[0].copy()
         # memory update
         self._plan = poses
+        self._speeds = speeds.copy()
         if self.config.pose_feedback == "nominal":
             self._nominal_pose = poses[1].copy()
         self._v_prev = v_d.copy()
