@@ -192,3 +192,40 @@ def test_prediction_model_matches_nonlinear_channel_over_one_step():
         # against the nonlinear model: exact up to the curvature of g over one step,
         # ≈ T²/2 ‖∂²g‖ |ẋ| |Δx| with |ẋ| ≲ 0.3, |Δx| ≲ T|ẋ|, ‖∂²g‖ ≲ 2|Y_vv|/m_y ≈ 4
         assert np.allclose(pred, y, atol=T**2 / 2 * 4 * 0.3 * T * 0.3, rtol=0), (pred - y)
+
+
+@pytest.fixture(scope="module")
+def synthesised():
+    import warnings
+
+    from auv_drake.scenario import load_scenario
+    from auv_drake.synthesis.synthesize import synthesize
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return synthesize(load_scenario("paper"), use_cache=False)  # fresh: no stale cache entry
+
+
+@pytest.mark.parametrize("name", ["surge", "heading", "depth"])
+def test_fast_flexible_qp_equals_eq38_on_synthesised_tubes(name, synthesised):
+    """The same equivalence on the tubes of the synthesis of the paper scenario (certified table)."""
+    tube = synthesised.channel(name)
+    assert np.allclose(flexible_levels(tube.tube_table, 0.0, len(tube.tube_table.s) - 1), tube.tube_table.s)
+    ocp = _ocp(name, tube=tube)
+    nlp = FlexibleTubeNlp(ocp)
+    rng = np.random.default_rng(17)
+    feasible = tried = 0
+    while feasible < 40:
+        tried += 1
+        assert tried < 300
+        s0 = 0.0 if tried % 2 else float(rng.uniform(0.0, 1.0))
+        x0, u_prev, x_d, speed, known = _random_problem(rng, name, ocp, s0)
+        ocp.reset(x0, u_prev)
+        qp = ocp.solve(x0, u_prev, x_d, speed, known, mode="flexible", s0=s0)
+        if not qp.success:
+            continue
+        feasible += 1
+        ref = nlp.solve(s0)
+        assert ref["success"]
+        assert abs(ref["u0"] - qp.u0) <= 1e-5 * max(1.0, LIMITS[name][0])
+        assert np.allclose(ref["s"], qp.s, atol=1e-5)
