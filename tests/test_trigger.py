@@ -44,3 +44,11 @@ def test_memory_roundtrip_and_bad_policy():
     assert a.step(0.5, 1.0) == b.step(0.5, 1.0) == TubeMode.RIGID
     with pytest.raises(ValueError):
         EventTrigger(policy="sometimes")
+
+
+def test_range_from_tubes_is_the_intersection():
+    from types import SimpleNamespace
+
+    tubes = {"surge": SimpleNamespace(speed_range=(0.0, 1.2)), "heading": SimpleNamespace(speed_range=(0.96, 1.16)),
+             "depth": SimpleNamespace(speed_range=(0.9, 1.15))}
+    assert EventTrigger.from_tubes(tubes).speed_range == (0.96, 1.15)

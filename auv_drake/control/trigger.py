@@ -67,6 +67,19 @@ class EventTrigger:
         self.last_step_change = 0.0
         self.counts = {m: 0 for m in TubeMode}
 
+    @classmethod
+    def from_tubes(cls, tubes, threshold: float = 0.05, policy: str = "event") -> EventTrigger:
+        """Trigger whose certified range is the intersection of the channels' ``speed_range``.
+
+        ``tubes``: a mapping ``{"surge": ChannelTube, ...}`` or a ``TubeSynthesis``.
+        """
+        get = tubes.channel if hasattr(tubes, "channel") else (lambda name: tubes[name])
+        ranges = [get(name).speed_range for name in ("surge", "heading", "depth")]
+        lo, hi = max(r[0] for r in ranges), min(r[1] for r in ranges)
+        if lo > hi:
+            raise ValueError(f"the channels' certified speed ranges do not overlap: {ranges}")
+        return cls(threshold, (lo, hi), policy)
+
     @property
     def memory_size(self) -> int:
         return 3
