@@ -181,11 +181,16 @@ class ChannelOcp:
                 a.setflags(write=False)
         # constant matrices
         self._C = np.tril(np.ones((N, N)))
+        self._diag = np.arange(N)
         self._eye_n = np.eye(n)
         self._mass_inv = self.model.mass_inverse
         self._lin_per_speed = self.model.linear_per_speed
         self._b_per_speed2 = self.model.B_per_speed2[:, 0]
         self._b_surge = self.model.B[:, 0]
+        self._quad = tuple(float(v) for v in self.model._quad)
+        if name != "surge":  # q(x) = C [x0|x0|, x1|x1|] (+ depth's m z_g terms)
+            qv = self._quad
+            self._quad_matrix = np.array([[qv[0], qv[1]], [qv[2], qv[3]]])
         # --- the program, built once: variables (Δ_0 … Δ_{N−1}, σ)
         prog = MathematicalProgram()
         self._vars = prog.NewContinuousVariables(N + 1, f"{name}_du")
@@ -254,18 +259,32 @@ class ChannelOcp:
                   known: np.ndarray) -> LinearisedModel:
         """Batched affine ZOH model of every stage about ``(x̂_k, û_k)`` at speeds ``ū_k``."""
         N, n, T = self.horizon, self.n, self.period
+        # the channel's own quadratic terms q(x) and ∂q/∂x (auv_drake.model.channels), vectorised
+        a = np.abs(x_hat)
+        xa = x_hat * a
         if self.name == "surge":
-            jac = self.model.g_jacobian(x_hat)  # (N, 1, 1)
+            (x_uu,) = self._quad
+            jac = (2.0 * x_uu * self._mass_inv[0, 0]) * a[:, :, None]  # (N, 1, 1)
+            g = (x_uu * self._mass_inv[0, 0]) * xa
             bvec = np.broadcast_to(self._b_surge, (N, n))
+            f = g + bvec * u_hat[:, None] + known
         else:
-            jac = speeds[:, None, None] * self._lin_per_speed + self.model.g_jacobian(x_hat)
+            dq = self._quad_matrix[None, :, :] * (2.0 * a)[:, None, :]
+            q = xa @ self._quad_matrix.T
+            if self.name == "depth":  # own-channel Coriolis m z_g (q², −w q)
+                mzg = self._quad[4]
+                w, qq = x_hat[:, 0], x_hat[:, 1]
+                q = q + mzg * np.stack([qq * qq, -w * qq], axis=1)
+                dq[:, 0, 1] += 2.0 * mzg * qq
+                dq[:, 1, 0] -= mzg * qq
+                dq[:, 1, 1] -= mzg * w
+            lin = speeds[:, None, None] * self._lin_per_speed
+            jac = lin + self._mass_inv @ dq
             bvec = (speeds * speeds)[:, None] * self._b_per_speed2
-        fx = np.einsum("kij,kj->ki", jac, x_hat)
-        # f(x̂, û) = A(ū) x̂ + g(x̂) + B û + d ;  c = f − J x̂ − B û
-        f = self.model.g(x_hat) + bvec * u_hat[:, None] + known
-        if self.name != "surge":
-            f = f + np.einsum("kij,kj->ki", speeds[:, None, None] * self._lin_per_speed, x_hat)
-        c = f - fx - bvec * u_hat[:, None]
+            # f(x̂, û) = A(ū) x̂ + g(x̂) + B û + d
+            f = (lin @ x_hat[:, :, None])[:, :, 0] + q @ self._mass_inv.T + bvec * u_hat[:, None] + known
+        fx = (jac @ x_hat[:, :, None])[:, :, 0]
+        c = f - fx - bvec * u_hat[:, None]  # c = f − J x̂ − B û
         # augmented M = [[J, b, c], 0]; Φ = Σ_{i≤5} (MT)^i / i!, top block row
         m = np.zeros((N, n + 2, n + 2))
         m[:, :n, :n] = jac * T
@@ -385,11 +404,11 @@ class ChannelOcp:
         b = self._b
         GN = G[N]
         PG = self._P @ GN
-        H[:N, :N] = 2.0 * (np.einsum("kin,ki,kim->nm", Gs, np.broadcast_to(self._Q, ex.shape), Gs)
-                           + GN.T @ PG)
-        H[np.arange(N), np.arange(N)] += 2.0 * self._R
+        QG = Gs * self._Q[None, :, None]
+        H[:N, :N] = 2.0 * (np.tensordot(Gs, QG, axes=([0, 1], [0, 1])) + GN.T @ PG)
+        H[self._diag, self._diag] += 2.0 * self._R
         H[N, N] = 1e-8
-        b[:N] = 2.0 * (np.einsum("kin,ki->n", Gs, ex * self._Q) + PG.T @ (xf[N] - x_s))
+        b[:N] = 2.0 * (np.tensordot(QG, ex, axes=([0, 1], [0, 1])) + PG.T @ (xf[N] - x_s))
         b[N] = self.config.terminal_penalty
         # rows: states k = 1..N, terminal facets
         A_rows = self._A_rows
