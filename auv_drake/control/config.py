@@ -101,9 +101,11 @@ class ChannelMpcConfig:
     ``docs/decisions-control.md``).
 
     ``sqp_iterations``: number of re-linearisations per step (1 = real-time iteration, SPEC 8.3).
-    ``flexible_initial_level``: the flexible tube's ``s_0`` — ``zero`` (eq. 38 literally,
-    ``s_{0|t} = 0``) or ``measured`` (``s_0 = sqrt(z'Pz/γ)``, the measured error level in
-    rigid-tube units, SPEC 8 'details that decide').
+    ``flexible_initial_level``: the flexible tube's ``s_0`` — ``measured`` (default:
+    ``s_0 = sqrt(z'Pz/γ)``, the measured error level in rigid-tube units, SPEC 8 'details that
+    decide'; the certified recursion bounds the error only when started from the actual level)
+    or ``zero`` (eq. 38 literally, ``s_{0|t} = 0`` at every step, which under-tightens the first
+    stages whenever ``z ≠ 0``; closed-loop figures are the same to 1 cm / 0.01°).
     """
 
     horizon: int = field(default=9, metadata={"positive": True})
@@ -113,7 +115,7 @@ class ChannelMpcConfig:
     terminal_weight_scale: float = field(default=1.0, metadata={"nonnegative": True})
     terminal_facets: int = field(default=8, metadata={"positive": True})
     sqp_iterations: int = field(default=1, metadata={"positive": True})
-    flexible_initial_level: str = field(default="zero", metadata={"choices": ("zero", "measured")})
+    flexible_initial_level: str = field(default="measured", metadata={"choices": ("zero", "measured")})
     solver: SolverConfig = SolverConfig()
 
 

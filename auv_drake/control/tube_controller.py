@@ -14,14 +14,15 @@ trigger (``mode``) of the *same* step — no sample delay (SPEC 8, timing semant
 ``variant = "mpc"`` is the nominal-MPC baseline of SPEC 1: every step is the ``nominal`` OCP from
 the measured state and ``τ = ū_0`` (no tube, no feedback term), whatever ``mode`` says.
 
-When the mode leaves STARTUP the tube engages with the nominal state equal to the measured one
-(``z = 0``), so the flexible tube may start at ``s_0 = 0``; with ``flexible_initial_level =
-"measured"`` it starts at ``sqrt(z'Pz/γ)`` instead. Engagement is *deferred* (the step runs as
-start-up) while the tube OCP from the measured state is infeasible in some channel — typically
-the previous nominal input lies outside the tightened input set and the tightened rate limit
-cannot bring it back in the first stage (surge at full thrust at the moment the speed enters the
-certified range). ``info["mode"]`` is the mode actually applied; metrics should count it, not the
-trigger's request. Once engaged, an infeasible OCP is a counted fallback (SPEC 8, infeasibility).
+When the mode leaves STARTUP the tube engages with the nominal state equal to the measured one (``z
+= 0``). In flexible mode the tube starts each step at the measured level ``s_0 = sqrt(z'Pz/γ)``
+(``flexible_initial_level = "measured"``, default) or at 0 (``"zero"``). Engagement is *deferred*
+(the step runs as start-up) while the tube OCP from the measured state is infeasible in some channel
+— typically the previous nominal input lies outside the tightened input set and the tightened rate
+limit cannot bring it back in the first stage (surge at full thrust at the moment the speed enters
+the certified range). ``info["mode"]`` is the mode actually applied; metrics should count it, not
+the trigger's request. Once engaged, an infeasible OCP is a counted fallback (SPEC 8,
+infeasibility).
 
 Scheduling: the heading and depth models at stage ``k`` use the *measured* surge speed propagated
 with the change the surge channel's nominal plan of the same step predicts,
