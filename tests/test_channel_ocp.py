@@ -229,3 +229,24 @@ def test_fast_flexible_qp_equals_eq38_on_synthesised_tubes(name, synthesised):
         assert ref["success"]
         assert abs(ref["u0"] - qp.u0) <= 1e-5 * max(1.0, LIMITS[name][0])
         assert np.allclose(ref["s"], qp.s, atol=1e-5)
+
+
+@pytest.mark.parametrize("name", ["surge", "heading", "depth"])
+def test_eq38_polynomial_form_with_ipopt_agrees(name):
+    """Eq. (39) as the literal polynomial inequality (IPOPT) on 20 states per channel."""
+    rng = np.random.default_rng(5)
+    ocp = _ocp(name)
+    nlp = FlexibleTubeNlp(ocp, method="ipopt")
+    done = 0
+    while done < 20:
+        s0 = float(rng.uniform(0.0, 1.0))
+        x0, u_prev, x_d, speed, known = _random_problem(rng, name, ocp, s0)
+        ocp.reset(x0, u_prev)
+        qp = ocp.solve(x0, u_prev, x_d, speed, known, mode="flexible", s0=s0)
+        if not qp.success:
+            continue
+        done += 1
+        ref = nlp.solve(s0)
+        assert ref["success"]
+        assert abs(ref["u0"] - qp.u0) <= 1e-5 * max(1.0, LIMITS[name][0])
+        assert np.allclose(ref["s"], qp.s, atol=1e-5)

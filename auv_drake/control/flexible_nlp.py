@@ -45,8 +45,8 @@ class FlexibleTubeNlp:
         ``s̄ = w̄`` of eq. (38) (rigid-tube units); generous by default, so inactive.
     method
         ``conic`` (default): (39) in its exact second-order-cone form for ``s ≥ 0`` (degree ≤ 3),
-        solved by Clarabel; ``ipopt``: (39) as the polynomial inequality, solved by IPOPT (slower,
-        and it stalls on some instances of the exact-penalty problem).
+        solved by Clarabel; ``ipopt``: (39) as the polynomial inequality, solved by IPOPT (slower;
+        it needs the bounds ``s̄, w̄`` and a neutral interior start, without which it stalled).
     """
 
     def __init__(self, ocp: ChannelOcp, epsilon: float = 1e-2, s_max: float = 50.0,
