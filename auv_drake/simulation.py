@@ -45,6 +45,7 @@ _CONTROLLER_SIGNALS = {
     "nominal_actuation": "nominal_actuation",
     "mode": "mode",
     "tube_level": "tube_level",
+    "unsaturated_actuation": "unsaturated_actuation",
 }
 
 
@@ -151,7 +152,11 @@ def build_diagram(scenario: Scenario, controller: str = "open-loop", **options: 
         AuvPlant(vehicle, scenario.vehicle.delta_cd, scenario.actuators.magnitude(), scenario.initial.state())
     )
     plant.set_name("auv_plant")
-    reference = builder.AddSystem(ReferencePath(make_path_shape(scenario.reference)))
+    reference = builder.AddSystem(
+        ReferencePath(
+            make_path_shape(scenario.reference), scenario.guidance.horizon, scenario.simulation.control_period_s
+        )
+    )
     reference.set_name("reference_path")
     disturbance = builder.AddSystem(CurrentDisturbance(scenario.disturbance))
     disturbance.set_name("current_disturbance")
@@ -163,6 +168,7 @@ def build_diagram(scenario: Scenario, controller: str = "open-loop", **options: 
         ("state", plant.GetOutputPort("state")),
         ("reference_pose", reference.GetOutputPort("pose")),
         ("reference_velocity", reference.GetOutputPort("velocity")),
+        ("reference_preview", reference.GetOutputPort("preview")),
     ):
         if control.HasInputPort(port_name):
             builder.Connect(source, control.GetInputPort(port_name))
