@@ -34,16 +34,22 @@ class GuidanceConfig:
     - ``Q_us = P_us = 5`` (paper 25.5): with 25.5 on the surge-speed error against 4.4 on the
       along-track error the LMPC holds the speed at ``u_sr`` and removes the start-up lag slowly
       (0.8 m at 10 s → tracking-phase maximum 0.82 m); with 5 it is 0.39 m.
+    - ``Q_η[x] = P_η[x] = 10`` (paper 4.4): 100 s nominal MPC, disturbance × 0.8, position maximum
+      over t ≥ 10 s 0.40 → 0.34 m, over t ≥ 30 s 0.37 → 0.31 m (rtmpc/atmpc 0.42 → 0.28 m), attitude
+      unchanged (yaw 0.04 → 0.06°). The remaining ≈ 0.2 m lateral error is structural: the frozen-J
+      QP cannot turn to correct it inside its 0.2 s horizon, and the sway it commands is not
+      realisable (a turning REMUS side-slips); ``jacobian = "linearised"`` removes part of it
+      (0.24 m) at the cost of 0.5° of yaw deviation.
     """
 
     ORDERED_PAIRS = (("speed_min", "speed_max"),)
 
     horizon: int = field(default=4, metadata={"positive": True})
     Q_eta: tuple[float, ...] = field(
-        default=(4.4, 19.2, 5.2, 20.5, 25.5), metadata={"length": 5, "nonnegative": True}
+        default=(10.0, 19.2, 5.2, 20.5, 25.5), metadata={"length": 5, "nonnegative": True}
     )
     P_eta: tuple[float, ...] = field(
-        default=(4.4, 19.2, 5.2, 20.5, 25.5), metadata={"length": 5, "nonnegative": True}
+        default=(10.0, 19.2, 5.2, 20.5, 25.5), metadata={"length": 5, "nonnegative": True}
     )
     Q_us: float = field(default=5.0, metadata={"nonnegative": True})
     P_us: float = field(default=5.0, metadata={"nonnegative": True})
