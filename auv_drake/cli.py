@@ -150,7 +150,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
     total = duration * len(args.controllers)
     done: dict[str, float] = {}
-    with tqdm(total=total, desc="compare", unit="sim s", file=sys.stderr, leave=False,
+    with tqdm(total=total, desc="compare", unit="sim s", file=sys.stderr, leave=False, mininterval=0.5,
               bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} sim s [{elapsed}<{remaining}]") as bar:
 
         def progress(name: str, t: float) -> None:

@@ -159,6 +159,17 @@ def summary_markdown(scenario: Scenario, metrics: dict[str, dict[str, Any]], not
     return "\n".join(lines) + "\n"
 
 
+def resolve_synthesis(scenario: Scenario) -> tuple[Scenario, Any]:
+    """The scenario as run (certified disturbance scale resolved) and its offline synthesis."""
+    if scenario.disturbance.scale_to_certified:
+        from auv_drake.synthesis.certified_scenario import certify_disturbance
+
+        return certify_disturbance(scenario)
+    from auv_drake.synthesis.synthesize import synthesize
+
+    return scenario, synthesize(scenario)
+
+
 def run_comparison(
     scenario: Scenario,
     out_dir: Path,
@@ -173,6 +184,8 @@ def run_comparison(
     start = time.perf_counter()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    if "synthesis" not in options:
+        scenario, options["synthesis"] = resolve_synthesis(scenario)
     logs: list[SimulationLog] = []
     metrics: dict[str, dict[str, Any]] = {}
     for name in controllers:

@@ -10,7 +10,17 @@ from auv_drake.model.dynamics import wrap_angle
 from auv_drake.scenario import Scenario
 from auv_drake.simulation import SimulationLog
 
-__all__ = ["tracking_errors", "deviation_figures", "integral_deviation", "compute_metrics"]
+__all__ = [
+    "tracking_errors",
+    "deviation_figures",
+    "integral_deviation",
+    "constraint_figures",
+    "compute_metrics",
+]
+
+_CHANNEL_ROWS = {"surge": (0,), "heading": (1, 4), "depth": (2, 3)}  # indices into ν = (u, v, w, q, r)
+_CHANNEL_INPUT = {"surge": 0, "heading": 1, "depth": 2}
+_TOLERANCE = 1e-9
 
 _AXES = ("x", "y", "z", "theta", "psi")
 
@@ -41,7 +51,73 @@ def integral_deviation(time: np.ndarray, errors: np.ndarray) -> np.ndarray:
     return np.vstack([np.zeros((1, errors.shape[1])), np.cumsum(increments, axis=0)])
 
 
-def compute_metrics(log: SimulationLog, scenario: Scenario) -> dict[str, Any]:
+def constraint_figures(log: SimulationLog, scenario: Scenario, synthesis: Any) -> dict[str, Any]:
+    """Constraint violations of the actual system, tube containment and trigger counts.
+
+    Steps counted (``controlled`` steps): for ``rtmpc``/``atmpc`` the tube-mode steps (the applied
+    ``mode`` signal is rigid or adaptive); for ``mpc``, which has no tube, every step from the first
+    time the measured surge speed enters the certified speed range, so the three controllers are
+    counted over comparable phases. A step violates
+
+    - *state* when any channel state of the plant leaves its original box (SPEC 6),
+    - *input* when the commanded (unsaturated) ``τ`` exceeds the actuator magnitude limits,
+    - *rate* when the applied ``τ`` changed by more than the per-step rate limit since the previous step,
+
+    each with a tolerance of 1e-9. Containment per channel is the fraction of tube-mode steps with
+    ``z'Pz ≤ γ (1 + 1e-6)`` (the ``tube_level`` signal ``sqrt(z'Pz/γ) ≤ 1``).
+    """
+    signals = log.signals
+    steps = len(log.time)
+    mode = signals.get("mode", np.zeros((steps, 1)))[:, 0].round().astype(int)
+    velocity = log.velocity
+    if log.controller == "mpc" or not np.any(mode > 0):
+        low, high = (max(synthesis.channel(c).speed_range[0] for c in _CHANNEL_ROWS),
+                     min(synthesis.channel(c).speed_range[1] for c in _CHANNEL_ROWS))
+        inside = (velocity[:, 0] >= low) & (velocity[:, 0] <= high)
+        first = int(np.argmax(inside)) if inside.any() else steps
+        controlled = np.arange(steps) >= first
+    else:
+        controlled = mode > 0
+    state_bad = np.zeros(steps, bool)
+    for name, rows in _CHANNEL_ROWS.items():
+        tightening = synthesis.channel(name).tightening
+        values = velocity[:, list(rows)]
+        state_bad |= np.any(values < np.asarray(tightening.state_lower) - _TOLERANCE, axis=1)
+        state_bad |= np.any(values > np.asarray(tightening.state_upper) + _TOLERANCE, axis=1)
+    command = signals.get("unsaturated_actuation", log.actuation)
+    input_bad = np.any(np.abs(command) > scenario.actuators.magnitude() + _TOLERANCE, axis=1)
+    rate = np.vstack([np.zeros((1, 3)), np.abs(np.diff(log.actuation, axis=0))])
+    rate_bad = np.any(rate > scenario.actuators.rate_per_step() + _TOLERANCE, axis=1)
+    tube_steps = mode > 0
+    containment: dict[str, float | None] = {}
+    if "tube_level" in signals and tube_steps.any():
+        levels = signals["tube_level"][tube_steps]
+        for j, name in enumerate(_CHANNEL_ROWS):
+            containment[name] = float(np.mean(levels[:, j] <= 1.0 + 1e-6))
+    else:
+        containment = {name: None for name in _CHANNEL_ROWS}
+
+    def counts(mask: np.ndarray) -> dict[str, int]:
+        return {
+            "state": int(np.sum(state_bad & mask)),
+            "input": int(np.sum(input_bad & mask)),
+            "rate": int(np.sum(rate_bad & mask)),
+        }
+
+    return {
+        "constraint_violations": counts(controlled),
+        "constraint_violations_all_steps": counts(np.ones(steps, bool)),
+        "controlled_steps": int(controlled.sum()),
+        "tube_containment": containment,
+        "trigger": {
+            "startup_steps": int(np.sum(mode == 0)),
+            "rigid_steps": int(np.sum(mode == 1)),
+            "adaptive_steps": int(np.sum(mode == 2)),
+        },
+    }
+
+
+def compute_metrics(log: SimulationLog, scenario: Scenario, synthesis: Any = None) -> dict[str, Any]:
     """Every SPEC 9 key that applies to this run.
 
     Controller-specific entries (step times, violations, containment, trigger counts, fallbacks)
@@ -56,6 +132,8 @@ def compute_metrics(log: SimulationLog, scenario: Scenario) -> dict[str, Any]:
         "controller": log.controller,
         "scenario": log.scenario,
         "duration_s": duration,
+        "disturbance_scale": float(log.disturbance_scale),
+        "delta_cd": scenario.vehicle.delta_cd,
         **deviation_figures(errors),
         "integral_deviation": {a: float(integral[-1, i]) for i, a in enumerate(_AXES)},
         "wall_time_s": float(log.wall_time_s),
@@ -68,4 +146,7 @@ def compute_metrics(log: SimulationLog, scenario: Scenario) -> dict[str, Any]:
         "diverged": bool(not finite.all()),
     }
     metrics.update(log.controller_stats)
+    synthesis = synthesis if synthesis is not None else log.synthesis
+    if synthesis is not None and log.controller in ("mpc", "rtmpc", "atmpc"):
+        metrics.update(constraint_figures(log, scenario, synthesis))
     return metrics

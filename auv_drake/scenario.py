@@ -102,7 +102,12 @@ class ReferenceConfig:
 
 @dataclass(frozen=True)
 class DisturbanceConfig:
-    """``τ_d(t) = scale · a ⊙ sin(ω t + φ) + bias`` and an earth-frame current (SPEC 3)."""
+    """``τ_d(t) = scale · a ⊙ sin(ω t + φ) + bias`` and an earth-frame current (SPEC 3).
+
+    ``scale_to_certified``: replace ``scale`` by the largest fraction of it for which the offline
+    synthesis certifies the whole mismatch bound in every channel (the ``paper-certified`` scenario;
+    :func:`auv_drake.synthesis.certified_scenario.certify_disturbance`).
+    """
 
     amplitude: tuple[float, ...] = field(default=(1.25, 0.785, 0.485, 0.0325, 0.325), metadata={"length": 5})
     angular_frequency_rad_s: tuple[float, ...] = field(
@@ -111,6 +116,7 @@ class DisturbanceConfig:
     phase_rad: tuple[float, ...] = field(default=(0.0, 0.0, 0.0, 0.0, 0.0), metadata={"length": 5})
     bias: tuple[float, ...] = field(default=(0.0, 0.0, 0.0, 0.0, 0.0), metadata={"length": 5})
     scale: float = field(default=1.0, metadata={"nonnegative": True})
+    scale_to_certified: bool = False
     current_velocity_m_s: tuple[float, ...] = field(default=(0.0, 0.0, 0.0), metadata={"length": 3})
 
 

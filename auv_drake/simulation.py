@@ -78,6 +78,8 @@ class SimulationLog:
     signals: dict[str, np.ndarray] = field(default_factory=dict)
     wall_time_s: float = 0.0
     controller_stats: dict[str, object] = field(default_factory=dict)
+    synthesis: object | None = None
+    disturbance_scale: float = 1.0
 
     @property
     def pose(self) -> np.ndarray:
@@ -146,6 +148,12 @@ def build_diagram(scenario: Scenario, controller: str = "open-loop", **options: 
     **options
         Passed to the controller factory (e.g. a precomputed ``synthesis``).
     """
+    if scenario.disturbance.scale_to_certified:
+        from auv_drake.synthesis.certified_scenario import certify_disturbance
+
+        scenario, synthesis = certify_disturbance(scenario)
+        if controller != "open-loop":
+            options.setdefault("synthesis", synthesis)
     builder = DiagramBuilder()
     vehicle = load_vehicle(scenario.vehicle.data)
     plant = builder.AddSystem(
@@ -268,4 +276,6 @@ def simulate(
         signals=signals,
         wall_time_s=wall,
         controller_stats=stats(context) if callable(stats) else {},
+        synthesis=getattr(built.controller, "synthesis", None),
+        disturbance_scale=built.scenario.disturbance.scale,
     )
