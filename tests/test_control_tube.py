@@ -97,12 +97,12 @@ def test_engagement_resets_nominal_to_measurement():
     assert all(np.allclose(z, 0.0) for z in info["z"].values())
 
 
-def _simulate(variant, policy, duration, tubes=None):
+def _simulate(variant, policy, duration, tubes=None, scale=1.0, trigger=None, log_info=None):
     path = make_path_shape(SCENARIO.reference)
     x = SCENARIO.initial.state()
     lmpc = LmpcGuidance(SCENARIO.guidance, T, lambda t: (lambda p: (p.pose, p.velocity))(path.evaluate(t)),
                         initial_speed=x[5:])
-    trig = EventTrigger(SCENARIO.controllers.trigger_surge_step, (0.9, 1.15), policy)
+    trig = trigger or EventTrigger(SCENARIO.controllers.trigger_surge_step, (0.9, 1.15), policy)
     ctl = _controller(variant, tubes)
     d = SCENARIO.disturbance
     m_inv = np.linalg.inv(VEHICLE.mass_matrix())
@@ -112,13 +112,15 @@ def _simulate(variant, policy, duration, tubes=None):
         v_d = lmpc.step(t, x[:5])
         mode = trig.step(v_d[0], x[5])
         tau, info = ctl.step(t, x, v_d, mode)
+        if log_info is not None:
+            log_info.append((info, x.copy()))
         h = T / 4
         for j in range(4):
             tt = t + j * h
 
             def f(tq, xq, tau=tau):
-                tau_d = sinusoidal_disturbance(tq, d.amplitude, d.angular_frequency_rad_s, d.phase_rad, d.bias,
-                                               d.scale)
+                tau_d = scale * sinusoidal_disturbance(tq, d.amplitude, d.angular_frequency_rad_s, d.phase_rad,
+                                                       d.bias, d.scale)
                 return state_derivative(VEHICLE, xq, tau, tau_d, SCENARIO.vehicle.delta_cd, None, m_inv)
 
             k1 = f(tt, x)
@@ -147,3 +149,47 @@ def test_short_closed_loop_tracks_and_never_falls_back(variant, policy):
         after = modes[np.argmax(modes > 0):]
         assert np.mean(after == TubeMode.ADAPTIVE) > 0.9  # the adaptive tube is the usual mode
         assert (modes == TubeMode.STARTUP).sum() > 0
+
+
+def test_tube_on_synthesised_tubes_at_the_certified_fraction():
+    """atmpc on the synthesis of the paper scenario, disturbance scaled to the certified fraction, 30 s:
+    no fallback, the error stays in Ω in every tube-mode step, no state/input/rate violation of the
+    actual system in tube mode, the adaptive tube is the usual mode."""
+    import warnings
+
+    from auv_drake.synthesis.synthesize import synthesize
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        synthesis = synthesize(SCENARIO, use_cache=False)
+    trigger = EventTrigger.from_tubes(synthesis, SCENARIO.controllers.trigger_surge_step, "event")
+    records = []
+    errors, modes, taus, ctl = _simulate("tube", "event", 30.0, tubes=synthesis, scale=synthesis.certified_fraction,
+                                         trigger=trigger, log_info=records)
+    assert ctl.fallbacks == 0
+    applied = np.array([r[0]["mode"] for r in records])
+    tube = applied > 0
+    assert tube.sum() > 0.9 * len(applied)
+    assert np.mean(applied[tube] == TubeMode.ADAPTIVE) > 0.9
+    for c in ("surge", "heading", "depth"):
+        assert all(r[0]["in_tube"][c] for r, m in zip(records, tube) if m)
+    nu = np.array([r[1][5:] for r in records])[tube]
+    assert np.all(nu[:, 0] >= 0.0) and np.all(nu[:, 0] <= 1.2)
+    assert np.all(np.abs(nu[:, 1:]) <= np.array([0.06, 0.02, 0.07, 0.11]))
+    assert np.all(np.abs(taus[tube]) <= MAG + 1e-12)
+    both = tube[1:] & tube[:-1]
+    assert np.all(np.abs(np.diff(taus, axis=0))[both] <= RATE * (1 + 1e-9))
+
+
+def test_nominal_velocity_for_the_lmpc():
+    ctl = _controller()
+    v_d = np.array([1.0, 0.0, 0.0, 0.0, 0.01])
+    x = _state(u=1.0, r=0.002)
+    assert np.array_equal(ctl.nominal_velocity(x[5:]), x[5:])  # before the first step: measured
+    ctl.step(0.0, x, v_d, TubeMode.STARTUP)
+    assert np.array_equal(ctl.nominal_velocity(x[5:]), x[5:])  # start-up: measured
+    ctl.step(T, x, v_d, TubeMode.ADAPTIVE)
+    nominal = ctl.nominal_states()
+    nu_bar = ctl.nominal_velocity(x[5:])
+    assert nu_bar[0] == nominal["surge"][0] and np.allclose(nu_bar[[1, 4]], nominal["heading"])
+    assert np.allclose(nu_bar[[2, 3]], nominal["depth"])

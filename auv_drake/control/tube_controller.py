@@ -9,6 +9,8 @@ trigger (``mode``) of the *same* step — no sample delay (SPEC 8, timing semant
                   RIGID    → OCP "rigid"    from x̄              (eq. 14, offline tightening)
                   ADAPTIVE → OCP "flexible" from x̄              (eq. 38 fast path)
         τ_c     = sat(ū_0 + K (x_c − x̄))                        (Algorithm 2, line 8)
+                  (stage-0 input/rate rows of the OCP imposed exactly on this τ_c, see
+                  ChannelOcp.solve(feedback, applied_prev))
         x̄      ← x̄_1 predicted by the QP's own model           (SPEC 8 'details that decide')
 
 ``variant = "mpc"`` is the nominal-MPC baseline of SPEC 1: every step is the ``nominal`` OCP from
@@ -209,10 +211,14 @@ class TubeController:
             thrust = tau[0] if c == "depth" else 0.0
             known = channel_known_term(self.vehicle, c, pose, nu, thrust)
             sched = 1.0 if speeds is None else self._stage_speeds(speeds, ocp.horizon)
+            fb = 0.0 if mode == TubeMode.STARTUP else float(self._K[c] @ z)
+            prev = float(self._tau_prev[i])
             t0 = time.perf_counter()
-            sol: ChannelSolution = ocp.solve(x_bar, self._u_prev[c], x_d, sched, known, ocp_mode, s0)
+            sol: ChannelSolution = ocp.solve(x_bar, self._u_prev[c], x_d, sched, known, ocp_mode, s0,
+                                             feedback=fb, applied_prev=prev)
             for _ in range(1, ocp.config.sqp_iterations):
-                sol = ocp.solve(x_bar, self._u_prev[c], x_d, sched, known, ocp_mode, s0, shift=False)
+                sol = ocp.solve(x_bar, self._u_prev[c], x_d, sched, known, ocp_mode, s0, shift=False,
+                                feedback=fb, applied_prev=prev)
             t1 = time.perf_counter()
             if c == "surge":  # measured speed, propagated with the nominal plan's predicted change
                 speeds = nu[0] + (sol.plan_x[:, 0] - sol.plan_x[0, 0])
@@ -261,7 +267,8 @@ class TubeController:
             x = nu[list(CHANNEL_ROWS[c])]
             known = channel_known_term(self.vehicle, c, pose, nu, 0.0)
             sched = 1.0 if speeds is None else self._stage_speeds(speeds, ocp.horizon)
-            sol = ocp.solve(x, self._u_prev[c], v_d[list(CHANNEL_ROWS[c])], sched, known, _OCP_MODE[mode])
+            sol = ocp.solve(x, self._u_prev[c], v_d[list(CHANNEL_ROWS[c])], sched, known, _OCP_MODE[mode],
+                            applied_prev=float(self._tau_prev[CHANNELS.index(c)]))
             if c == "surge":
                 speeds = nu[0] + (sol.plan_x[:, 0] - sol.plan_x[0, 0])
             if not sol.success:
@@ -280,6 +287,20 @@ class TubeController:
         out[:m] = surge_plan[:m]
         out[m:] = surge_plan[-1]
         return np.maximum(out, 0.05)
+
+    def nominal_velocity(self, measured_velocity: np.ndarray) -> np.ndarray:
+        """``ν̄_k`` (5, ν layout) the next :meth:`step` will start from, given the measured ``ν_k``.
+
+        Channel entries are the nominal states; before the tube engages (and for ``mpc``) they are
+        the measured ones. Use it as ``LmpcGuidance.step(previous_speed=…)`` for the paper's
+        reading of eq. (29) (``v̄_{0|t}`` = the nominal speed of the tube).
+        """
+        nu = np.asarray(measured_velocity, float).copy()
+        if self.variant == "mpc" or not self._started or self._last_mode == TubeMode.STARTUP:
+            return nu
+        for c in CHANNELS:
+            nu[list(CHANNEL_ROWS[c])] = self._x_bar[c]
+        return nu
 
     def nominal_states(self) -> Mapping[str, np.ndarray]:
         """The current nominal channel states ``x̄`` (for the next step)."""
