@@ -150,8 +150,15 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
     total = duration * len(args.controllers)
     done: dict[str, float] = {}
-    with tqdm(total=total, desc="compare", unit="sim s", file=sys.stderr, leave=False, mininterval=0.5,
-              bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} sim s [{elapsed}<{remaining}]") as bar:
+    with tqdm(
+        total=total,
+        desc="compare",
+        unit="sim s",
+        file=sys.stderr,
+        leave=False,
+        mininterval=0.5,
+        bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} sim s [{elapsed}<{remaining}]",
+    ) as bar:
 
         def progress(name: str, t: float) -> None:
             bar.set_description(f"compare ({name})")
@@ -160,8 +167,10 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
         summary = run_comparison(scenario, out, args.controllers, duration, progress=progress)
     print((out / "summary.md").read_text())
-    print(f"wrote {out}/summary.json, summary.md, */metrics.json, figures and recording.html "
-          f"in {summary['wall_time_s']:.1f} s")
+    print(
+        f"wrote {out}/summary.json, summary.md, */metrics.json, figures and recording.html "
+        f"in {summary['wall_time_s']:.1f} s"
+    )
     return EXIT_OK
 
 
@@ -195,16 +204,23 @@ def build_parser() -> argparse.ArgumentParser:
     compare.add_argument("--scenario", default="paper", help="scenario name in diagrams/ or a YAML path")
     compare.add_argument("--out", help="output folder (default results/SCENARIO)")
     compare.add_argument("--duration", type=_positive_float("--duration"), help="simulated seconds")
-    compare.add_argument("--controllers", type=_controller_list, default=["mpc", "rtmpc", "atmpc"],
-                         help="comma-separated, default mpc,rtmpc,atmpc")
+    compare.add_argument(
+        "--controllers",
+        type=_controller_list,
+        default=["mpc", "rtmpc", "atmpc"],
+        help="comma-separated, default mpc,rtmpc,atmpc",
+    )
     compare.set_defaults(handler=_cmd_compare)
 
     synth = commands.add_parser("synthesize", help="offline tube synthesis; prints a table, writes JSON")
     synth.add_argument("--scenario", default="paper", help="scenario name in diagrams/ or a YAML path")
     synth.add_argument("--out", help="JSON file to write")
     synth.add_argument("--strict", action="store_true", help="fail instead of certifying a fraction")
-    synth.add_argument("--bound-scale", type=_positive_float("--bound-scale"),
-                       help="certify exactly this multiple of the computed mismatch bound (or fail)")
+    synth.add_argument(
+        "--bound-scale",
+        type=_positive_float("--bound-scale"),
+        help="certify exactly this multiple of the computed mismatch bound (or fail)",
+    )
     synth.add_argument("--no-cache", action="store_true", help="recompute even if cached")
     synth.set_defaults(handler=_cmd_synthesize)
 

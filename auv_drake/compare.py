@@ -141,8 +141,11 @@ def summary_markdown(scenario: Scenario, metrics: dict[str, dict[str, Any]], not
         )
     cert = next(iter(metrics.values())).get("certified_fraction")
     if cert:
-        lines += ["", "Certified fraction of the computed mismatch bound per channel: "
-                  + ", ".join(f"{k} {v:.3f}" for k, v in cert.items())]
+        lines += [
+            "",
+            "Certified fraction of the computed mismatch bound per channel: "
+            + ", ".join(f"{k} {v:.3f}" for k, v in cert.items()),
+        ]
     lines += [
         "",
         "## The paper's claim",

@@ -71,8 +71,10 @@ def constraint_figures(log: SimulationLog, scenario: Scenario, synthesis: Any) -
     mode = signals.get("mode", np.zeros((steps, 1)))[:, 0].round().astype(int)
     velocity = log.velocity
     if log.controller == "mpc" or not np.any(mode > 0):
-        low, high = (max(synthesis.channel(c).speed_range[0] for c in _CHANNEL_ROWS),
-                     min(synthesis.channel(c).speed_range[1] for c in _CHANNEL_ROWS))
+        low, high = (
+            max(synthesis.channel(c).speed_range[0] for c in _CHANNEL_ROWS),
+            min(synthesis.channel(c).speed_range[1] for c in _CHANNEL_ROWS),
+        )
         inside = (velocity[:, 0] >= low) & (velocity[:, 0] <= high)
         first = int(np.argmax(inside)) if inside.any() else steps
         controlled = np.arange(steps) >= first

@@ -122,9 +122,7 @@ class SimulationLog:
         np.savetxt(path, table, delimiter=",", header=",".join(columns), comments="", fmt="%.9g")
 
 
-def _make_controller(
-    scenario: Scenario, controller: str, builder: DiagramBuilder, **options: object
-) -> LeafSystem:
+def _make_controller(scenario: Scenario, controller: str, builder: DiagramBuilder, **options: object) -> LeafSystem:
     if controller == "open-loop":
         source = ConstantVectorSource(scenario.open_loop.actuation())
         source.set_name("open_loop_actuation")
@@ -180,9 +178,7 @@ def build_diagram(scenario: Scenario, controller: str = "open-loop", **options: 
     ):
         if control.HasInputPort(port_name):
             builder.Connect(source, control.GetInputPort(port_name))
-    actuation_port = (
-        control.get_output_port(0) if controller == "open-loop" else control.GetOutputPort("actuation")
-    )
+    actuation_port = control.get_output_port(0) if controller == "open-loop" else control.GetOutputPort("actuation")
     builder.Connect(actuation_port, plant.GetInputPort("actuation"))
 
     period = scenario.simulation.log_period_s

@@ -67,12 +67,19 @@ class LmpcGuidanceSystem(LeafSystem):
         self._state_port = self.DeclareVectorInputPort("state", 10)
         self._preview_port = self.DeclareVectorInputPort("reference_preview", 6 * (n + 1))
         self._result_port = self.DeclareVectorOutputPort(
-            "step_result", 5 + self._memory_size, self._calc_step,
-            prerequisites_of_calc={self.all_input_ports_ticket(), self.discrete_state_ticket(self._memory_index),
-                                   self.time_ticket()},
+            "step_result",
+            5 + self._memory_size,
+            self._calc_step,
+            prerequisites_of_calc={
+                self.all_input_ports_ticket(),
+                self.discrete_state_ticket(self._memory_index),
+                self.time_ticket(),
+            },
         )
         self.DeclareVectorOutputPort(
-            "speed_command", 5, self._calc_command,
+            "speed_command",
+            5,
+            self._calc_command,
             prerequisites_of_calc={self.cache_entry_ticket(self._result_port.cache_entry().cache_index())},
         )
         self.DeclarePeriodicDiscreteUpdateEvent(guidance.period, 0.0, self._update)
@@ -254,9 +261,7 @@ class TubeMpcSystem(LeafSystem):
         """Counted QP failures, fallbacks and solves per channel (from this system's context)."""
         values = context.get_discrete_state(self._counter_index).get_value()
         n = len(CHANNELS)
-        return {
-            name: {c: int(values[i * n + j]) for j, c in enumerate(CHANNELS)} for i, name in enumerate(_COUNTERS)
-        }
+        return {name: {c: int(values[i * n + j]) for j, c in enumerate(CHANNELS)} for i, name in enumerate(_COUNTERS)}
 
 
 class PathTrackingController(Diagram):

@@ -76,12 +76,8 @@ class AuvPlant(LeafSystem):
         self._current_port = self.DeclareVectorInputPort("current_velocity", 3)
         state_ticket = {self.all_state_ticket()}
         self.DeclareVectorOutputPort("pose", POSE_SIZE, self._calc_pose, prerequisites_of_calc=state_ticket)
-        self.DeclareVectorOutputPort(
-            "velocity", VELOCITY_SIZE, self._calc_velocity, prerequisites_of_calc=state_ticket
-        )
-        self.DeclareVectorOutputPort(
-            "state", STATE_SIZE, self._calc_state, prerequisites_of_calc=state_ticket
-        )
+        self.DeclareVectorOutputPort("velocity", VELOCITY_SIZE, self._calc_velocity, prerequisites_of_calc=state_ticket)
+        self.DeclareVectorOutputPort("state", STATE_SIZE, self._calc_state, prerequisites_of_calc=state_ticket)
 
     @property
     def vehicle(self) -> VehicleParameters:

@@ -36,18 +36,14 @@ class CurrentDisturbance(LeafSystem):
         self._scale = float(config.scale)
         self._current = np.asarray(config.current_velocity_m_s, float)
         time_only = {self.time_ticket()}
-        self.DeclareVectorOutputPort(
-            "generalized_force", 5, self._calc_force, prerequisites_of_calc=time_only
-        )
+        self.DeclareVectorOutputPort("generalized_force", 5, self._calc_force, prerequisites_of_calc=time_only)
         self.DeclareVectorOutputPort(
             "current_velocity", 3, self._calc_current, prerequisites_of_calc={self.nothing_ticket()}
         )
 
     def force(self, t: float) -> np.ndarray:
         """``τ_d(t)`` without a context (for analysis and tests)."""
-        return sinusoidal_disturbance(
-            t, self._amplitude, self._frequency, self._phase, self._bias, self._scale
-        )
+        return sinusoidal_disturbance(t, self._amplitude, self._frequency, self._phase, self._bias, self._scale)
 
     def _calc_force(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self.force(context.get_time()))
