@@ -348,7 +348,8 @@ class ChannelOcp:
     # ------------------------------------------------------------------ step
     def solve(self, x0: np.ndarray, u_prev: float, x_d: np.ndarray, speeds: np.ndarray | float,
               known: np.ndarray | None = None, mode: str = "nominal", s0: float = 0.0,
-              shift: bool = True) -> ChannelSolution:
+              shift: bool = True, feedback: float = 0.0, applied_prev: float | None = None
+              ) -> ChannelSolution:
         """Solve the channel OCP from ``x̄_0 = x0`` and update the plan (memory).
 
         Parameters
@@ -370,6 +371,14 @@ class ChannelOcp:
         shift
             Linearise along the *shifted* previous plan (a new step) or along the plan itself (an
             SQP re-iteration within the step).
+        feedback, applied_prev
+            With ``applied_prev`` (the input actually applied at the previous step, ``τ_{k−1}``)
+            the stage-0 input and rate rows are imposed *exactly on the actual input*
+            ``τ_k = ū_0 + feedback`` (``feedback = K z_k``, known at this step):
+            ``|τ_k| ≤ u_max`` and ``|τ_k − τ_{k−1}| ≤ Δu_max`` (original bounds), instead of the
+            tightened nominal rows — the actual input then never violates them when the QP is
+            feasible. The shifted candidate of the previous solution still satisfies these rows
+            whenever ``z_k`` is in the tube and ``|KΔz| ≤ ē``, so recursive feasibility is kept.
         """
         t0 = time.perf_counter()
         N, n = self.horizon, self.n
@@ -396,6 +405,12 @@ class ChannelOcp:
             G[k + 1] = model.A[k] @ G[k]
             G[k + 1, :, :k + 1] += model.B[k][:, None]
         x_lo, x_hi, u_max, du_max, s = self.bounds(mode, s0)
+        u_lo, u_hi, d_lo, d_hi = -u_max, u_max.copy(), -du_max, du_max.copy()
+        if applied_prev is not None:  # exact stage-0 rows on the actual input τ_k = ū_0 + feedback
+            fb = float(feedback)
+            u_lo[0], u_hi[0] = -self._u_max - fb, self._u_max - fb
+            d_lo[0] = applied_prev - self._du_max - fb - u_prev
+            d_hi[0] = applied_prev + self._du_max - fb - u_prev
         x_s = self.steady_state(x_d, model, float(u_max[-1]))
         # cost
         Gs = G[1:N]
@@ -421,17 +436,16 @@ class ChannelOcp:
         t2 = time.perf_counter()
         self._cost.evaluator().UpdateCoefficients(H, b)
         self._rows.evaluator().UpdateCoefficients(A_rows, self._lb_rows, self._ub_rows)
-        self._inputs.evaluator().set_bounds(-u_max - u_prev, u_max - u_prev)
-        self._box.evaluator().set_bounds(np.concatenate([-du_max, [0.0]]),
-                                         np.concatenate([du_max, [np.inf]]))
+        self._inputs.evaluator().set_bounds(u_lo - u_prev, u_hi - u_prev)
+        self._box.evaluator().set_bounds(np.concatenate([d_lo, [0.0]]), np.concatenate([d_hi, [np.inf]]))
         t3 = time.perf_counter()
         self.solves += 1
-        if np.any(x_lo > x_hi) or np.any(u_max < 0.0) or np.any(du_max < 0.0):
+        if np.any(x_lo > x_hi) or np.any(u_lo > u_hi) or np.any(d_lo > d_hi):
             self.qp_failures += 1  # the tightened set is empty: infeasible without asking a solver
             self.empty_bounds += 1
             sol, solver = None, "none"
         else:
-            sol, solver = self._run_solvers(u_prev, u_max, du_max)
+            sol, solver = self._run_solvers(u_prev, (u_lo, u_hi, d_lo, d_hi))
         t4 = time.perf_counter()
         if sol is None:
             self.fallbacks += 1
@@ -441,9 +455,11 @@ class ChannelOcp:
             plan_u = np.empty(N)
             last = u_prev
             for k in range(N):
-                step_max = max(float(du_max[k]), 0.0)
-                lim = max(float(u_max[k]), 0.0)
-                last = float(np.clip(np.clip(target[k], -lim, lim), last - step_max, last + step_max))
+                lo_k, hi_k = float(u_lo[k]), float(u_hi[k])
+                step_lo, step_hi = float(d_lo[k]), float(d_hi[k])
+                value = min(max(target[k], lo_k), hi_k) if lo_k <= hi_k else 0.5 * (lo_k + hi_k)
+                value = min(max(value, last + step_lo), last + step_hi) if step_lo <= step_hi else last
+                last = value
                 plan_u[k] = last
             dv = np.diff(np.concatenate([[u_prev], plan_u]))
             slack = np.nan
@@ -466,7 +482,7 @@ class ChannelOcp:
         self.last = result
         return result
 
-    def _check(self, z: np.ndarray, u_prev: float, u_max: np.ndarray, du_max: np.ndarray) -> bool:
+    def _check(self, z: np.ndarray, u_prev: float, limits: tuple) -> bool:
         if not np.all(np.isfinite(z)):
             return False
         N = self.horizon
@@ -474,11 +490,12 @@ class ChannelOcp:
         viol = np.maximum(np.maximum(self._lb_rows - r, r - self._ub_rows), 0.0) / self._row_scale
         u = u_prev + np.cumsum(z[:N])
         tol = 1e-5
-        return bool(np.max(viol) <= tol and np.all(np.abs(u) <= u_max + tol * self._u_max)
-                    and np.all(np.abs(z[:N]) <= du_max + tol * self._du_max) and z[N] >= -tol)
+        u_lo, u_hi, d_lo, d_hi = limits
+        tu, td = tol * self._u_max, tol * self._du_max
+        return bool(np.max(viol) <= tol and np.all(u >= u_lo - tu) and np.all(u <= u_hi + tu)
+                    and np.all(z[:N] >= d_lo - td) and np.all(z[:N] <= d_hi + td) and z[N] >= -tol)
 
-    def _run_solvers(self, u_prev: float, u_max: np.ndarray, du_max: np.ndarray
-                     ) -> tuple[np.ndarray | None, str]:
+    def _run_solvers(self, u_prev: float, limits: tuple) -> tuple[np.ndarray | None, str]:
         sc = self.config.solver
         order = [sc.primary] + ([sc.fallback] if sc.fallback not in ("none", sc.primary) else [])
         for i, name in enumerate(order):
@@ -488,7 +505,7 @@ class ChannelOcp:
                 res = self._clarabel.Solve(self.prog, None, self._clarabel_options)
             if res.is_success():
                 z = res.GetSolution(self._vars)
-                if self._check(z, u_prev, u_max, du_max):
+                if self._check(z, u_prev, limits):
                     if i > 0:
                         self.secondary_solves += 1
                     return z, name
