@@ -8,7 +8,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-__all__ = ["GuidanceConfig", "ChannelMpcConfig", "ControllersConfig", "SolverConfig"]
+__all__ = [
+    "GuidanceConfig",
+    "ChannelMpcConfig",
+    "SurgeMpcConfig",
+    "HeadingMpcConfig",
+    "DepthMpcConfig",
+    "ControllersConfig",
+    "SolverConfig",
+]
 
 
 @dataclass(frozen=True)
@@ -126,6 +134,34 @@ class ChannelMpcConfig:
 
 
 @dataclass(frozen=True)
+class SurgeMpcConfig(ChannelMpcConfig):
+    """Surge channel (state ``u``, input ``F_x``): its own defaults, so that a scenario YAML that
+    overrides one field keeps the others (the loader builds a nested section from its class)."""
+
+    horizon: int = field(default=5, metadata={"positive": True})
+    Q: tuple[float, ...] = field(default=(200.0,), metadata={"nonnegative": True, "length": 1})
+    R_increment: float = field(default=0.5, metadata={"positive": True})
+
+
+@dataclass(frozen=True)
+class HeadingMpcConfig(ChannelMpcConfig):
+    """Heading channel (state ``(v, r)``, input ``δ_r``)."""
+
+    horizon: int = field(default=9, metadata={"positive": True})
+    Q: tuple[float, ...] = field(default=(190.5, 1800.0), metadata={"nonnegative": True, "length": 2})
+    R_increment: float = field(default=5.0, metadata={"positive": True})
+
+
+@dataclass(frozen=True)
+class DepthMpcConfig(ChannelMpcConfig):
+    """Depth channel (state ``(w, q)``, input ``δ_s``)."""
+
+    horizon: int = field(default=9, metadata={"positive": True})
+    Q: tuple[float, ...] = field(default=(250.0, 550.0), metadata={"nonnegative": True, "length": 2})
+    R_increment: float = field(default=5.0, metadata={"positive": True})
+
+
+@dataclass(frozen=True)
 class ControllersConfig:
     """The three channels' OCP weights and the event trigger threshold (SPEC 8).
 
@@ -147,9 +183,9 @@ class ControllersConfig:
     rate violations of the tube law stay visible in the metrics).
     """
 
-    surge: ChannelMpcConfig = ChannelMpcConfig(horizon=5, Q=(200.0,), R_increment=0.5)
-    heading: ChannelMpcConfig = ChannelMpcConfig(horizon=9, Q=(190.5, 1800.0), R_increment=5.0)
-    depth: ChannelMpcConfig = ChannelMpcConfig(horizon=9, Q=(250.0, 550.0), R_increment=5.0)
+    surge: SurgeMpcConfig = SurgeMpcConfig()
+    heading: HeadingMpcConfig = HeadingMpcConfig()
+    depth: DepthMpcConfig = DepthMpcConfig()
     trigger_surge_step: float = field(default=0.05, metadata={"positive": True})
     startup: str = field(default="nominal", metadata={"choices": ("nominal",)})
     rate_saturation: bool = False
