@@ -1,13 +1,17 @@
 """Per-scenario cache of synthesis results (JSON files).
 
 Key: a hash of the scenario sections the synthesis depends on (``vehicle``, ``actuators``,
-``disturbance``, ``synthesis``, ``controllers``, ``simulation``) and :data:`SYNTHESIS_VERSION`.
+``disturbance``, ``synthesis``, ``controllers``, ``simulation``), :data:`SYNTHESIS_VERSION`, and a
+fingerprint of what else decides the result: the source of ``auv_drake/synthesis`` and
+``auv_drake/model`` and the package's vehicle data files — so an edited algorithm or coefficient
+never returns a stale cached table.
 Directory: ``$AUV_DRAKE_CACHE_DIR`` if set, else ``~/.cache/auv_drake``. A corrupt or unreadable
 file is ignored (recomputed); write failures are ignored too (the cache is an optimisation).
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -27,11 +31,23 @@ def cache_dir() -> Path:
     return Path(env) if env else Path.home() / ".cache" / "auv_drake"
 
 
+@functools.lru_cache(maxsize=1)
+def code_fingerprint() -> str:
+    """Hash of the synthesis and model sources and the vehicle data files (read once per process)."""
+    package = Path(__file__).resolve().parent.parent
+    digest = hashlib.sha256()
+    for folder, pattern in (("synthesis", "*.py"), ("model", "*.py"), ("data", "*.yaml")):
+        for path in sorted((package / folder).glob(pattern)):
+            digest.update(path.name.encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
 def cache_key(scenario: Scenario) -> str:
     from auv_drake.synthesis.synthesize import SYNTHESIS_VERSION
 
     digest = scenario.digest(*SECTIONS)
-    return hashlib.sha256(f"{digest}-v{SYNTHESIS_VERSION}".encode()).hexdigest()[:16]
+    return hashlib.sha256(f"{digest}-v{SYNTHESIS_VERSION}-{code_fingerprint()}".encode()).hexdigest()[:16]
 
 
 def cache_path(key: str) -> Path:
