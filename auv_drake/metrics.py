@@ -32,13 +32,16 @@ def tracking_errors(log: SimulationLog) -> np.ndarray:
     return errors
 
 
-def deviation_figures(errors: np.ndarray) -> dict[str, Any]:
-    """Paper Table 5 figures: max Euclidean position error, per-axis maxima, pitch and yaw in degrees."""
+def deviation_figures(errors: np.ndarray, time: np.ndarray | None = None) -> dict[str, Any]:
+    """Paper Table 5 figures: max Euclidean position error, per-axis maxima, pitch and yaw in degrees
+    (and the time of the position maximum when ``time`` is given)."""
     if len(errors) == 0:
         return {}
     position = np.linalg.norm(errors[:, :3], axis=1)
+    peak = {} if time is None else {"max_position_deviation_time_s": float(time[int(np.argmax(position))])}
     return {
         "max_position_deviation_m": float(position.max()),
+        **peak,
         "max_axis_deviation_m": {a: float(np.abs(errors[:, i]).max()) for i, a in enumerate("xyz")},
         "max_pitch_deviation_deg": float(np.rad2deg(np.abs(errors[:, 3]).max())),
         "max_yaw_deviation_deg": float(np.rad2deg(np.abs(errors[:, 4]).max())),
@@ -130,19 +133,24 @@ def compute_metrics(log: SimulationLog, scenario: Scenario, synthesis: Any = Non
     integral = integral_deviation(log.time[finite], errors[finite])
     duration = float(log.time[-1] - log.time[0]) if len(log.time) else 0.0
     tracking = log.time >= scenario.simulation.tracking_phase_start_s
+    steady = log.time >= scenario.simulation.steady_phase_start_s
     metrics: dict[str, Any] = {
         "controller": log.controller,
         "scenario": log.scenario,
         "duration_s": duration,
         "disturbance_scale": float(log.disturbance_scale),
         "delta_cd": scenario.vehicle.delta_cd,
-        **deviation_figures(errors),
+        **deviation_figures(errors, log.time),
         "integral_deviation": {a: float(integral[-1, i]) for i, a in enumerate(_AXES)},
         "wall_time_s": float(log.wall_time_s),
         "realtime_factor": float(duration / log.wall_time_s) if log.wall_time_s > 0 else None,
         "tracking_phase": {
             "start_s": scenario.simulation.tracking_phase_start_s,
-            **deviation_figures(errors[tracking]),
+            **deviation_figures(errors[tracking], log.time[tracking]),
+        },
+        "steady_phase": {
+            "start_s": scenario.simulation.steady_phase_start_s,
+            **deviation_figures(errors[steady], log.time[steady]),
         },
         "final_state": log.state[-1].tolist(),
         "diverged": bool(not finite.all()),

@@ -65,9 +65,7 @@ class ActuatorLimits:
 
     def rate_per_step(self) -> np.ndarray:
         """``|Δτ| ≤`` this vector per control period, in SI (N, rad, rad)."""
-        return np.array(
-            [self.surge_force_rate_n, np.deg2rad(self.rudder_rate_deg), np.deg2rad(self.stern_rate_deg)]
-        )
+        return np.array([self.surge_force_rate_n, np.deg2rad(self.rudder_rate_deg), np.deg2rad(self.stern_rate_deg)])
 
 
 @dataclass(frozen=True)
@@ -134,13 +132,19 @@ class OpenLoopConfig:
 
 @dataclass(frozen=True)
 class SimulationConfig:
-    """Timing and integration (SPEC 4: ``T = 0.05 s``, 100 s)."""
+    """Timing and integration (SPEC 4: ``T = 0.05 s``, 100 s).
+
+    Deviation figures are reported over the whole run, over the tracking phase
+    ``t ≥ tracking_phase_start_s`` (SPEC 4: after the start-up lag from 0.1 m/s) and over a steady
+    phase ``t ≥ steady_phase_start_s``, once the start-up lag has decayed for every controller.
+    """
 
     duration_s: float = field(default=100.0, metadata=_POSITIVE)
     control_period_s: float = field(default=0.05, metadata=_POSITIVE)
     log_period_s: float = field(default=0.05, metadata=_POSITIVE)
     integrator_accuracy: float = field(default=1e-6, metadata=_POSITIVE)
     tracking_phase_start_s: float = field(default=10.0, metadata={"nonnegative": True})
+    steady_phase_start_s: float = field(default=30.0, metadata={"nonnegative": True})
 
 
 @dataclass(frozen=True)
