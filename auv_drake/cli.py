@@ -181,7 +181,7 @@ def _cmd_diagram(args: argparse.Namespace) -> int:
 
     scenario = load_scenario(args.scenario)
     built = build_diagram(scenario, args.controller)
-    path = render_diagram_svg(built.diagram, Path(args.out or f"diagrams/{args.controller}.svg"))
+    path = render_diagram_svg(built.diagram, Path(args.out or f"diagrams/{args.controller}.svg"), max_depth=2)
     print(f"wrote {path}")
     return EXIT_OK
 
