@@ -125,7 +125,8 @@ def summary_markdown(scenario: Scenario, metrics: dict[str, dict[str, Any]], not
         "",
         "## Robustness",
         "",
-        "| controller | violations state / input / rate (tube mode) | containment surge / heading / depth |"
+        "| controller | violations state / input / rate (tube-mode steps; mpc: after start-up)"
+        " | containment surge / heading / depth |"
         " fallbacks | QP failures | steps startup / rigid / adaptive |",
         "|---|---|---|---|---|---|",
     ]
