@@ -511,7 +511,7 @@ def test_tube_controllers_campaign_at_scale_1_then_2_and_3(tmp_path: Path, clien
     table = run_campaign(config, client=client).table
     _assert_complete(table, 20, controllers)
     assert (table["status"] == "ok").all(), table.loc[table["status"] != "ok", ["run_id", "controller", "error"]]
-    violations = [c for c in table if c.startswith("constraint_violations_")]
+    violations = [f"constraint_violations_{kind}" for kind in ("state", "input", "rate")]  # tube-mode steps
     assert violations and (table[violations].fillna(0).to_numpy() == 0).all()
     containment = [c for c in table if c.startswith("tube_containment_")]
     assert containment and (table.groupby("controller")[containment].mean() >= 0.999).all().all()
