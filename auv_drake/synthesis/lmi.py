@@ -38,6 +38,22 @@ VERIFY_INFLATION = 1e-5
 """Relative back-off used when re-checking a certificate: ``λ(1 − κ)`` and ``μ(1 + κ)``."""
 
 
+
+def bordered_lmi_terms(basis: list[np.ndarray], n: int) -> list[np.ndarray]:
+    """Coefficient matrices of ``[[c, y'], [y, X]]`` for an LMI in ``(X, y)``: ``X = Σ x_k E_k`` on the
+    lower-right block (one matrix per symmetric ``basis`` element), then ``y`` on the border row and
+    column (one matrix per entry). The corner ``c`` is the caller's (constant or variable)."""
+    terms = []
+    for e in basis:
+        m = np.zeros((n + 1, n + 1))
+        m[1:, 1:] = e
+        terms.append(m)
+    for i in range(n):
+        m = np.zeros((n + 1, n + 1))
+        m[0, 1 + i] = m[1 + i, 0] = 1.0
+        terms.append(m)
+    return terms
+
 def sym_basis(n: int) -> list[np.ndarray]:
     """Basis ``E_k`` of symmetric ``n×n`` matrices (upper-triangle order)."""
     out = []
@@ -161,18 +177,9 @@ def solve_rpi(prob: RpiProblem, lam: float, form: str = "vertex") -> RpiSolution
     for i, k in enumerate(diag_index):
         prog.AddLinearConstraint(np.array([[1.0, -prob.room[i] ** 2]]), -np.inf, 0.0, [xv[k], tv[0]])
     # [[τ ρ_u², Y], [Yᵀ, X]] ⪰ 0
-    fs = [np.zeros((n + 1, n + 1))]
-    for e in basis:
-        m = np.zeros((n + 1, n + 1))
-        m[1:, 1:] = e
-        fs.append(m)
-    for i in range(n):
-        m = np.zeros((n + 1, n + 1))
-        m[0, 1 + i] = m[1 + i, 0] = 1.0
-        fs.append(m)
     m = np.zeros((n + 1, n + 1))
     m[0, 0] = prob.room[n] ** 2
-    fs.append(m)
+    fs = [np.zeros((n + 1, n + 1)), *bordered_lmi_terms(basis, n), m]
     prog.AddLinearMatrixInequalityConstraint(fs, np.concatenate([xv, yv, tv]))
     prog.AddLinearCost(np.array([1.0]), 0.0, tv)
     result = ClarabelSolver().Solve(prog)

@@ -34,7 +34,7 @@ import numpy as np
 from pydrake.solvers import ClarabelSolver, MathematicalProgram
 
 from auv_drake.model.channels import ChannelModel
-from auv_drake.synthesis.lmi import sym_basis
+from auv_drake.synthesis.lmi import bordered_lmi_terms, sym_basis
 from auv_drake.synthesis.results import ChannelTube
 
 __all__ = ["TerminalSolution", "solve_terminal", "verify_terminal", "nearest_steady_state", "terminal_level"]
@@ -179,16 +179,9 @@ def _row_constraints(prog: MathematicalProgram, basis: list[np.ndarray], sv: np.
     diag_index = [k for k, e in enumerate(basis) if np.count_nonzero(e) == 1]
     for k in diag_index:
         prog.AddLinearConstraint(sv[k] <= 1.0)
-    fs = [np.zeros((n + 1, n + 1))]
-    fs[0][0, 0] = room_u ** 2
-    for e in basis:
-        m = np.zeros((n + 1, n + 1))
-        m[1:, 1:] = e
-        fs.append(m)
-    for i in range(n):
-        m = np.zeros((n + 1, n + 1))
-        m[0, 1 + i] = m[1 + i, 0] = 1.0
-        fs.append(m)
+    corner = np.zeros((n + 1, n + 1))
+    corner[0, 0] = room_u**2
+    fs = [corner, *bordered_lmi_terms(basis, n)]
     prog.AddLinearMatrixInequalityConstraint(fs, np.concatenate([sv, zv]))
     prog.AddLinearMatrixInequalityConstraint([-1e-9 * np.eye(n)] + basis, sv)
 
