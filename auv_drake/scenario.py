@@ -31,6 +31,7 @@ __all__ = [
     "DisturbanceConfig",
     "OpenLoopConfig",
     "SimulationConfig",
+    "FaultsConfig",
     "load_scenario",
     "scenario_directory",
     "available_scenarios",
@@ -148,6 +149,22 @@ class SimulationConfig:
 
 
 @dataclass(frozen=True)
+class FaultsConfig:
+    """Injected faults (for robustness tests and campaigns).
+
+    ``nan_measurement_times_s``: at each of these times the controller's measurement reads NaN for
+    ``nan_measurement_duration_s`` (one control period by default); the controller holds its
+    previous command and counts the event.
+    """
+
+    nan_measurement_times_s: tuple[float, ...] = field(default=(), metadata={"nonnegative": True})
+    nan_measurement_duration_s: float = field(default=0.05, metadata=_POSITIVE)
+
+    def windows(self) -> list[tuple[float, float]]:
+        return [(t, t + self.nan_measurement_duration_s) for t in self.nan_measurement_times_s]
+
+
+@dataclass(frozen=True)
 class Scenario:
     """Everything one experiment depends on."""
 
@@ -163,6 +180,7 @@ class Scenario:
     controllers: ControllersConfig = ControllersConfig()
     synthesis: SynthesisConfig = SynthesisConfig()
     open_loop: OpenLoopConfig = OpenLoopConfig()
+    faults: FaultsConfig = FaultsConfig()
 
     def replace(self, **changes: Any) -> Scenario:
         """Copy with top-level sections replaced."""

@@ -25,6 +25,7 @@ from pydrake.systems.primitives import ConstantVectorSource, VectorLogSink
 
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import Scenario, make_path_shape
+from auv_drake.systems.faults import MeasurementFaults
 from auv_drake.systems.plant import AuvPlant
 from auv_drake.systems.sources import CurrentDisturbance, ReferencePath
 
@@ -170,8 +171,14 @@ def build_diagram(scenario: Scenario, controller: str = "open-loop", **options: 
     builder.Connect(disturbance.GetOutputPort("current_velocity"), plant.GetInputPort("current_velocity"))
 
     control = _make_controller(scenario, controller, builder, **options)
+    measured_state = plant.GetOutputPort("state")
+    if scenario.faults.windows():
+        faults = builder.AddSystem(MeasurementFaults(scenario.faults.windows()))
+        faults.set_name("measurement_faults")
+        builder.Connect(plant.GetOutputPort("state"), faults.get_input_port())
+        measured_state = faults.GetOutputPort("measured_state")
     for port_name, source in (
-        ("state", plant.GetOutputPort("state")),
+        ("state", measured_state),
         ("reference_pose", reference.GetOutputPort("pose")),
         ("reference_velocity", reference.GetOutputPort("velocity")),
         ("reference_preview", reference.GetOutputPort("preview")),

@@ -64,11 +64,12 @@ class LmpcGuidanceSystem(LeafSystem):
         memory[:5] = initial_speed
         self._memory_size = memory.size
         self._memory_index = self.DeclareDiscreteState(memory)
+        self._fault_index = self.DeclareDiscreteState(np.zeros(2))
         self._state_port = self.DeclareVectorInputPort("state", 10)
         self._preview_port = self.DeclareVectorInputPort("reference_preview", 6 * (n + 1))
         self._result_port = self.DeclareVectorOutputPort(
             "step_result",
-            5 + self._memory_size,
+            5 + self._memory_size + 2,
             self._calc_step,
             prerequisites_of_calc={
                 self.all_input_ports_ticket(),
@@ -91,21 +92,42 @@ class LmpcGuidanceSystem(LeafSystem):
         return self._guidance
 
     def _calc_step(self, context: Context, output: BasicVector) -> None:
+        """One LMPC step; a non-finite measurement or a solver exception holds the previous command
+        (memory unchanged) and is flagged in the last two entries (counted by the update)."""
         start = time.perf_counter()
         guidance = self._guidance
-        guidance.set_memory(context.get_discrete_state(self._memory_index).get_value())
+        memory = context.get_discrete_state(self._memory_index).get_value()
         preview = self._preview_port.Eval(context).reshape(-1, 6)
         pose = self._state_port.Eval(context)[:5]
-        v_d = guidance.step(context.get_time(), pose, preview[:, :5], preview[:, 5])
-        output.SetFromVector(np.concatenate([v_d, guidance.get_memory()]))
+        flags = np.zeros(2)
+        if not np.all(np.isfinite(pose)):
+            flags[0] = 1.0
+        else:
+            guidance.set_memory(memory)
+            try:
+                v_d = guidance.step(context.get_time(), pose, preview[:, :5], preview[:, 5])
+                memory = guidance.get_memory()
+            except Exception:  # noqa: BLE001 - a failing solver must not stop the run (SPEC 8)
+                flags[1] = 1.0
+        if flags.any():
+            v_d = memory[:5].copy()  # the previous command
+        output.SetFromVector(np.concatenate([v_d, memory, flags]))
         self._last_step_time = time.perf_counter() - start
 
     def _calc_command(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self._result_port.Eval(context)[:5])
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
-        discrete_state.set_value(self._memory_index, self._result_port.Eval(context)[5:])
+        result = self._result_port.Eval(context)
+        discrete_state.set_value(self._memory_index, result[5:-2])
+        faults = context.get_discrete_state(self._fault_index).get_value() + result[-2:]
+        discrete_state.set_value(self._fault_index, faults)
         self.step_times.append(self._last_step_time)
+
+    def faults(self, context: Context) -> dict[str, int]:
+        """Steps with a non-finite pose measurement and with a solver exception (held command)."""
+        values = context.get_discrete_state(self._fault_index).get_value()
+        return {"non_finite_measurements": int(values[0]), "solver_exceptions": int(values[1])}
 
 
 class EventTriggerSystem(LeafSystem):
@@ -211,6 +233,7 @@ class TubeMpcSystem(LeafSystem):
         self._memory_index = self.DeclareDiscreteState(controller.get_memory())
         self._signal_index = self.DeclareDiscreteState(signals)
         self._counter_index = self.DeclareDiscreteState(np.zeros(3 * len(_COUNTERS)))
+        self._fault_index = self.DeclareDiscreteState(np.zeros(2))
         self._state_port = self.DeclareVectorInputPort("state", 10)
         self._command_port = self.DeclareVectorInputPort("speed_command", 5)
         self._mode_port = self.DeclareVectorInputPort("mode", 1)
@@ -236,12 +259,36 @@ class TubeMpcSystem(LeafSystem):
         return np.array([getattr(ocps[c], name) for name in _COUNTERS for c in CHANNELS], dtype=float)
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
+        """One tube-MPC step (Algorithm 2, lines 3–8).
+
+        Faults never stop the run (SPEC 8): with a non-finite measurement or command, or when the
+        controller raises, the previous actuation is held for the period, the controller memory is
+        left as it was, and the event is counted (``faults``; an exception also counts as a
+        fallback). Infeasible or failed QPs are handled inside the controller (shifted plan plus
+        feedback) and counted there.
+        """
         controller = self._controller
-        controller.set_memory(context.get_discrete_state(self._memory_index).get_value())
-        before = self._counter_values()
+        memory = context.get_discrete_state(self._memory_index).get_value()
+        faults = context.get_discrete_state(self._fault_index).get_value().copy()
         state = self._state_port.Eval(context)
+        command = self._command_port.Eval(context)
         mode = self._mode_port.Eval(context)[0] if self._mode_port.HasValue(context) else 0.0
-        tau, info = controller.step(context.get_time(), state, self._command_port.Eval(context), int(mode))
+        start = time.perf_counter()
+        if not (np.all(np.isfinite(state)) and np.all(np.isfinite(command)) and np.isfinite(mode)):
+            faults[0] += 1
+            discrete_state.set_value(self._fault_index, faults)
+            self.step_times.append(time.perf_counter() - start)
+            return
+        controller.set_memory(memory)
+        before = self._counter_values()
+        try:
+            tau, info = controller.step(context.get_time(), state, command, int(mode))
+        except Exception:  # noqa: BLE001 - a failing solver must not stop the run (SPEC 8)
+            controller.set_memory(memory)
+            faults[1] += 1
+            discrete_state.set_value(self._fault_index, faults)
+            self.step_times.append(time.perf_counter() - start)
+            return
         counters = context.get_discrete_state(self._counter_index).get_value() + self._counter_values() - before
         signals = np.zeros(_SIGNAL_SIZE)
         signals[_SIGNALS["actuation"]] = tau
@@ -256,6 +303,11 @@ class TubeMpcSystem(LeafSystem):
         self.step_times.append(info["step_time_s"])
         for c in CHANNELS:
             self.channel_times[c].append(info["total_time_s"][c])
+
+    def faults(self, context: Context) -> dict[str, int]:
+        """Steps held because of a non-finite input or a controller exception."""
+        values = context.get_discrete_state(self._fault_index).get_value()
+        return {"non_finite_measurements": int(values[0]), "solver_exceptions": int(values[1])}
 
     def counters(self, context: Context) -> dict[str, dict[str, int]]:
         """Counted QP failures, fallbacks and solves per channel (from this system's context)."""
@@ -323,6 +375,9 @@ class PathTrackingController(Diagram):
         """Controller figures for ``metrics.json``: step times, QP failures, fallbacks."""
         context = self.tube_mpc.GetMyContextFromRoot(root_context)
         counters = self.tube_mpc.counters(context)
+        tube_faults = self.tube_mpc.faults(context)
+        lmpc_faults = self.guidance.faults(self.guidance.GetMyContextFromRoot(root_context))
+        exceptions = tube_faults["solver_exceptions"] + lmpc_faults["solver_exceptions"]
         guidance = self.guidance.guidance
         step_ms = np.asarray(self.tube_mpc.step_times) * 1e3
         lmpc_ms = np.asarray(self.guidance.step_times[: len(step_ms)]) * 1e3
@@ -335,7 +390,8 @@ class PathTrackingController(Diagram):
                 **{c: _time_summary(np.asarray(v) * 1e3) for c, v in self.tube_mpc.channel_times.items()},
             },
             "qp_failures": sum(counters["qp_failures"].values()) + guidance.qp_failures,
-            "fallbacks": sum(counters["fallbacks"].values()) + guidance.fallbacks,
+            "fallbacks": sum(counters["fallbacks"].values()) + guidance.fallbacks + exceptions,
+            "faults": {"lmpc": lmpc_faults, "tube_mpc": tube_faults},
             "qp_failures_by_channel": {**counters["qp_failures"], "lmpc": guidance.qp_failures},
             "fallbacks_by_channel": {**counters["fallbacks"], "lmpc": guidance.fallbacks},
             "certified_fraction": {c: self.synthesis.channel(c).certified_fraction for c in CHANNELS},
