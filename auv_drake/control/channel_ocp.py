@@ -55,6 +55,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydrake.solvers import ClarabelSolver, MathematicalProgram, OsqpSolver, SolverOptions
 
+from auv_drake.control.active_set import ActiveSetWarmStart
 from auv_drake.control.config import ChannelMpcConfig
 from auv_drake.model.channels import CHANNEL_STATES, channel_model
 from auv_drake.model.vehicle import VehicleParameters
@@ -179,6 +180,7 @@ class ChannelOcp:
         for arrays in self._fixed_bounds.values():
             for a in arrays:
                 a.setflags(write=False)
+        self._s_fixed = {"nominal": np.zeros(N_ + 1), "rigid": np.ones(N_ + 1)}
         # constant matrices
         self._C = np.tril(np.ones((N, N)))
         self._diag = np.arange(N)
@@ -195,18 +197,28 @@ class ChannelOcp:
         prog = MathematicalProgram()
         self._vars = prog.NewContinuousVariables(N + 1, f"{name}_du")
         nv = N + 1
-        self._H = np.zeros((nv, nv))
-        self._b = np.zeros(nv)
+        self._diag_nv = np.arange(nv)
         self._cost = prog.AddQuadraticCost(np.eye(nv), np.zeros(nv), self._vars, is_convex=True)
-        n_rows = n * N + self._F.shape[0]
-        self._A_rows = np.zeros((n_rows, nv))
-        self._lb_rows = np.full(n_rows, -np.inf)
-        self._ub_rows = np.full(n_rows, np.inf)
-        self._A_rows[n * N:, N] = -1.0
-        self._rows = prog.AddLinearConstraint(self._A_rows, self._lb_rows, self._ub_rows, self._vars)
-        a_in = np.zeros((N, nv))
-        a_in[:, :N] = self._C
-        self._inputs = prog.AddLinearConstraint(a_in, -np.ones(N), np.ones(N), self._vars)
+        m_f = self._F.shape[0]
+        n_rows = n * N + m_f
+        self._n_rows = n_rows
+        # every row of the QP, stacked (the active-set test and the fallback solvers read them):
+        # [state rows k = 1..N (n·N) | terminal facets (m_f) | inputs ū_k (N) | box Δ_k, σ (N+1)]
+        m_all = n_rows + N + nv
+        self._m_all = m_all
+        self._A_all = np.zeros((m_all, nv))
+        self._A_all[n * N:n_rows, N] = -1.0
+        self._A_all[n_rows:n_rows + N, :N] = self._C
+        self._A_all[n_rows + N:, :] = np.eye(nv)
+        self._lo_all = np.full(m_all, -np.inf)
+        self._hi_all = np.full(m_all, np.inf)
+        self._hi_all[-1] = np.inf
+        self._lo_all[-1] = 0.0
+        self._A_rows = self._A_all[:n_rows]  # view
+        self._lb_rows = self._lo_all[:n_rows]
+        self._ub_rows = self._hi_all[:n_rows]
+        self._rows = prog.AddLinearConstraint(self._A_all[:n_rows + N], self._lo_all[:n_rows + N],
+                                              self._hi_all[:n_rows + N], self._vars)
         self._box = prog.AddBoundingBoxConstraint(np.zeros(nv), np.zeros(nv), self._vars)
         self.prog = prog
         self._osqp, self._clarabel = OsqpSolver(), ClarabelSolver()
@@ -216,9 +228,36 @@ class ChannelOcp:
                            ("polishing", int(sc.osqp_polishing)), ("verbose", 0)):
             self._osqp_options.SetOption(self._osqp.solver_id(), key, value)
         self._clarabel_options = SolverOptions()
-        # scale used for the feasibility re-check of a returned point
-        self._row_scale = np.concatenate([np.tile(np.maximum(np.abs(self._x_hi), np.abs(self._x_lo)), N),
-                                          np.full(self._F.shape[0], max(dist, 1e-9))])
+        # warm start; default guess "σ = 0 only"; the equality programs get a unit curvature on σ
+        # (irrelevant wherever σ ≥ 0 is active, and rejected by the KKT test elsewhere), because
+        # the cost's 1e-8 makes the KKT system too ill-conditioned for an exact σ = 0 row
+        sigma_only = np.zeros(m_all)
+        sigma_only[-1] = -1.0
+        reg = np.zeros(nv)
+        reg[N] = 1.0
+        self._warm = (ActiveSetWarmStart(self._cost, self._vars, m_all, default_active=sigma_only, regularise=reg)
+                      if sc.active_set else None)
+        # row scales: feasibility tolerances of the re-check (1e-5) and of the KKT test (1e-9)
+        x_scale = np.maximum(np.abs(self._x_hi), np.abs(self._x_lo))
+        self._scale_all = np.concatenate([np.tile(x_scale, N), np.full(m_f, max(dist, 1e-9)),
+                                          np.full(N, max(self._u_max, 1e-9)), np.full(N, max(self._du_max, 1e-9)),
+                                          [1.0]])
+        self._row_scale = self._scale_all[:n_rows]
+        # stage weights of the cost as one stacked least-squares matrix: rows sqrt(Q) x_k (k = 1..N−1)
+        # and L_P' x_N (P = L_P L_P'), so H = 2 (W'W + R I) with W = S G
+        self._sqrt_q = np.sqrt(self._Q)
+        self._q_list = self._Q.tolist()
+        self._row_coeff = np.asarray(self._table.row_coefficients, float)
+        self._table_rows = np.asarray(self._table.row_tightening, float)
+        self._table_s = np.asarray(self._table.s, float)
+        w_p, v_p = np.linalg.eigh(0.5 * (self._P + self._P.T))
+        self._LPt = np.sqrt(np.maximum(w_p, 0.0))[:, None] * v_p.T  # L_P' with L_P L_P' = P
+        # increment mask of the condensing recursion: column j of G gets B_k for j ≤ k
+        self._mask = np.tril(np.ones((N, N)))  # mask[k, j] = 1 if j ≤ k
+        self._fixed_ok = {m: bool(np.all(b[0] <= b[1]) and np.all(b[2] >= 0) and np.all(b[3] >= 0))
+                          for m, b in self._fixed_bounds.items()}
+        self._zeros_n = np.zeros(n)
+        self._zeros_n.setflags(write=False)
         # memory
         self._plan_x = np.zeros((N + 1, n))
         self._plan_u = np.zeros(N)
@@ -229,23 +268,32 @@ class ChannelOcp:
         self.secondary_solves = 0
         self.fallbacks = 0
         self.empty_bounds = 0
+        self.warm_hits = 0
         self.last: ChannelSolution | None = None
         self.last_condensed: tuple | None = None  # (xf, G, x_s, u_prev, x_d) of the last solve
 
     # ------------------------------------------------------------------ memory
     @property
     def memory_size(self) -> int:
-        return (self.horizon + 1) * self.n + self.horizon + 1
+        return (self.horizon + 1) * self.n + self.horizon + self._m_all + 1
 
     def get_memory(self) -> np.ndarray:
-        """``[plan_x ((N+1)·n), plan_u (N), valid]``."""
-        return np.concatenate([self._plan_x.reshape(-1), self._plan_u, [1.0 if self._valid else 0.0]])
+        """``[plan_x ((N+1)·n), plan_u (N), active set (rows of the QP, ±1/0), valid]``.
+
+        The active set of the last solution is the warm start of the next step
+        (:mod:`auv_drake.control.active_set`); keeping it in the memory keeps the step a
+        deterministic function of (memory, inputs).
+        """
+        active = self._warm.get_memory() if self._warm is not None else np.zeros(self._m_all)
+        return np.concatenate([self._plan_x.reshape(-1), self._plan_u, active, [1.0 if self._valid else 0.0]])
 
     def set_memory(self, memory: np.ndarray) -> None:
         m = np.asarray(memory, float)
         k = (self.horizon + 1) * self.n
         self._plan_x = m[:k].reshape(self.horizon + 1, self.n).copy()
         self._plan_u = m[k:k + self.horizon].copy()
+        if self._warm is not None:
+            self._warm.set_memory(m[k + self.horizon:k + self.horizon + self._m_all])
         self._valid = bool(m[-1] > 0.5)
 
     def reset(self, x0: np.ndarray, u_prev: float) -> None:
@@ -298,25 +346,33 @@ class ChannelOcp:
 
     def steady_state(self, x_d: np.ndarray, model: LinearisedModel, u_lim: float) -> np.ndarray:
         """Steady state ``x_s`` of the terminal-stage discrete model nearest ``x_d`` (Q metric)."""
-        A, b, c = model.A[-1], model.B[-1], model.c[-1]
-        I_A = self._eye_n - A
         if self.n == 1:
-            det = float(I_A[0, 0])
-            if abs(det) < 1e-12:
+            a = 1.0 - float(model.A[-1, 0, 0])
+            if abs(a) < 1e-12:
                 return x_d.copy()
-            d, e = b / det, c / det
-        else:
-            det = float(I_A[0, 0] * I_A[1, 1] - I_A[0, 1] * I_A[1, 0])
-            if abs(det) < 1e-12:
+            d0, e0 = float(model.B[-1, 0]) / a, float(model.c[-1, 0]) / a
+            denom = d0 * self._Q[0] * d0
+            if not np.isfinite(denom) or denom < 1e-14:
                 return x_d.copy()
-            inv = np.array([[I_A[1, 1], -I_A[0, 1]], [-I_A[1, 0], I_A[0, 0]]]) / det
-            d, e = inv @ b, inv @ c
-        dq = d * self._Q
-        denom = float(dq @ d)
+            u = min(max(d0 * self._Q[0] * (float(x_d[0]) - e0) / denom, -u_lim), u_lim)
+            return np.array([d0 * u + e0])
+        (a00, a01), (a10, a11) = model.A[-1].tolist()
+        b0, b1 = model.B[-1].tolist()
+        c0, c1 = model.c[-1].tolist()
+        i00, i01, i10, i11 = 1.0 - a00, -a01, -a10, 1.0 - a11
+        det = i00 * i11 - i01 * i10
+        if abs(det) < 1e-12:
+            return x_d.copy()
+        d0, d1 = (i11 * b0 - i01 * b1) / det, (-i10 * b0 + i00 * b1) / det
+        e0, e1 = (i11 * c0 - i01 * c1) / det, (-i10 * c0 + i00 * c1) / det
+        q0, q1 = self._q_list
+        denom = d0 * q0 * d0 + d1 * q1 * d1
         if not np.isfinite(denom) or denom < 1e-14:
             return x_d.copy()
-        u = float(np.clip(dq @ (x_d - e) / denom, -u_lim, u_lim))
-        return d * u + e
+        xd0, xd1 = x_d.tolist()
+        u = (d0 * q0 * (xd0 - e0) + d1 * q1 * (xd1 - e1)) / denom
+        u = min(max(u, -u_lim), u_lim)
+        return np.array([d0 * u + e0, d1 * u + e1])
 
     def bounds(self, mode: str, s0: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
                                                           np.ndarray]:
@@ -329,14 +385,13 @@ class ChannelOcp:
             x_lo, x_hi, u_max, du_max = self._fixed_bounds["rigid"]
             s[:] = 1.0
         elif mode == "flexible":
-            table = self._table
-            rows = np.asarray(table.row_tightening, float)
+            rows = self._table_rows
             if s0 == 0.0 and rows.shape[0] >= N + 1:
                 tight = rows[:N + 1]
-                s = np.asarray(table.s, float)[:N + 1].copy()
+                s = self._table_s[:N + 1].copy()
             else:
-                s = flexible_levels(table, s0, N)
-                tight = s[:, None] * np.asarray(table.row_coefficients, float)[None, :]
+                s = flexible_levels(self._table, s0, N)
+                tight = s[:, None] * self._row_coeff[None, :]
             x_lo = self._x_lo[None, :] + tight[:, :n]
             x_hi = self._x_hi[None, :] - tight[:, :n]
             u_max = self._u_max - tight[:N, n]
@@ -384,68 +439,103 @@ class ChannelOcp:
         N, n = self.horizon, self.n
         x0 = np.asarray(x0, float).reshape(n)
         x_d = np.asarray(x_d, float).reshape(n)
-        speeds = np.broadcast_to(np.asarray(speeds, float), (N,)).astype(float)
-        known = np.zeros(n) if known is None else np.asarray(known, float).reshape(n)
+        if np.ndim(speeds) == 0:
+            speeds = np.full(N, float(speeds))
+        else:
+            speeds = np.asarray(speeds, float).reshape(N)
+        known = self._zeros_n if known is None else np.asarray(known, float).reshape(n)
         if not self._valid:
             self.reset(x0, u_prev)
+        px, pu = self._plan_x, self._plan_u
+        x_hat = np.empty((N, n))
+        x_hat[0] = x0
+        u_hat = np.empty(N)
         if shift:
-            x_hat = np.vstack([x0, self._plan_x[2:], self._plan_x[-1:]])[:N]
-            u_hat = np.concatenate([self._plan_u[1:], self._plan_u[-1:]])
+            x_hat[1:] = px[2:N + 1]
+            u_hat[:N - 1] = pu[1:]
+            u_hat[N - 1] = pu[N - 1]
         else:
-            x_hat = np.vstack([x0, self._plan_x[1:N]])
-            u_hat = self._plan_u.copy()
+            x_hat[1:] = px[1:N]
+            u_hat[:] = pu
         model = self.linearise(x_hat, u_hat, speeds, known)
         t1 = time.perf_counter()
-        # condensing: x_k = xf_k + G_k Δ
-        xf = np.empty((N + 1, n))
-        G = np.zeros((N + 1, n, N))
-        xf[0] = x0
+        # condensing: M_k = [x_free,k | G_k] (n × (1+N)), x_k = x_free,k + G_k Δ, M_0 = [x0 | 0],
+        # M_{k+1} = A_k M_k + [B_k u_prev + c_k | B_k mask_k]
+        A_d, B_d = model.A, model.B
+        add = np.empty((N, n, N + 1))
+        add[:, :, 0] = B_d * u_prev + model.c
+        np.multiply(B_d[:, :, None], self._mask[:, None, :], out=add[:, :, 1:])
+        M = np.empty((N + 1, n, N + 1))
+        M[0] = 0.0
+        M[0, :, 0] = x0
         for k in range(N):
-            xf[k + 1] = model.A[k] @ xf[k] + model.B[k] * u_prev + model.c[k]
-            G[k + 1] = model.A[k] @ G[k]
-            G[k + 1, :, :k + 1] += model.B[k][:, None]
-        x_lo, x_hi, u_max, du_max, s = self.bounds(mode, s0)
-        u_lo, u_hi, d_lo, d_hi = -u_max, u_max.copy(), -du_max, du_max.copy()
-        if applied_prev is not None:  # exact stage-0 rows on the actual input τ_k = ū_0 + feedback
-            fb = float(feedback)
-            u_lo[0], u_hi[0] = -self._u_max - fb, self._u_max - fb
-            d_lo[0] = applied_prev - self._du_max - fb - u_prev
-            d_hi[0] = applied_prev + self._du_max - fb - u_prev
-        x_s = self.steady_state(x_d, model, float(u_max[-1]))
-        # cost
-        Gs = G[1:N]
-        ex = xf[1:N] - x_d
-        H = self._H
-        b = self._b
-        GN = G[N]
-        PG = self._P @ GN
-        QG = Gs * self._Q[None, :, None]
-        H[:N, :N] = 2.0 * (np.tensordot(Gs, QG, axes=([0, 1], [0, 1])) + GN.T @ PG)
+            np.matmul(A_d[k], M[k], out=M[k + 1])
+            M[k + 1] += add[k]
+        xf = M[:, :, 0]
+        G = M[:, :, 1:]
+        if mode == "nominal" or mode == "rigid":
+            x_lo, x_hi, u_max, du_max = self._fixed_bounds[mode]
+            s = self._s_fixed[mode]
+            ok = self._fixed_ok[mode]
+        else:
+            x_lo, x_hi, u_max, du_max, s = self.bounds(mode, s0)
+            ok = bool((x_lo <= x_hi).all() and u_max.min() >= 0.0 and du_max.min() >= 0.0)
+        u_m0 = float(u_max[-1])
+        x_s = self.steady_state(x_d, model, u_m0)
+        # cost: W = [sqrt(Q) G_1; …; sqrt(Q) G_{N−1}; L_P' G_N], residual e likewise
+        W = np.empty((n * N, N))
+        e = np.empty(n * N)
+        sq = self._sqrt_q
+        W[:n * (N - 1)] = (G[1:N] * sq[None, :, None]).reshape(n * (N - 1), N)
+        e[:n * (N - 1)] = ((xf[1:N] - x_d) * sq).reshape(-1)
+        W[n * (N - 1):] = self._LPt @ G[N]
+        e[n * (N - 1):] = self._LPt @ (xf[N] - x_s)
+        nv = N + 1
+        H = np.zeros((nv, nv))
+        H[:N, :N] = W.T @ W
+        H[:N, :N] *= 2.0
         H[self._diag, self._diag] += 2.0 * self._R
         H[N, N] = 1e-8
-        b[:N] = 2.0 * (np.tensordot(QG, ex, axes=([0, 1], [0, 1])) + PG.T @ (xf[N] - x_s))
+        b = np.empty(nv)
+        b[:N] = 2.0 * (W.T @ e)
         b[N] = self.config.terminal_penalty
-        # rows: states k = 1..N, terminal facets
-        A_rows = self._A_rows
-        A_rows[:n * N, :N] = G[1:].reshape(n * N, N)
-        self._lb_rows[:n * N] = (x_lo[1:] - xf[1:]).reshape(-1)
-        self._ub_rows[:n * N] = (x_hi[1:] - xf[1:]).reshape(-1)
-        A_rows[n * N:, :N] = self._F @ GN
-        self._ub_rows[n * N:] = self._f - self._F @ (xf[N] - x_s)
-        self.last_condensed = (xf.copy(), G.copy(), x_s, u_prev, x_d)
+        # rows (one stacked array): states k = 1..N, terminal facets, inputs, box
+        A_all, lo, hi = self._A_all, self._lo_all, self._hi_all
+        nN = n * N
+        A_all[:nN, :N] = G[1:].reshape(nN, N)
+        A_all[nN:self._n_rows, :N] = self._F @ G[N]
+        lo[:nN] = (x_lo[1:] - xf[1:]).reshape(-1)
+        hi[:nN] = (x_hi[1:] - xf[1:]).reshape(-1)
+        hi[nN:self._n_rows] = self._f - self._F @ (xf[N] - x_s)
+        r0 = self._n_rows
+        lo[r0:r0 + N] = -u_max - u_prev
+        hi[r0:r0 + N] = u_max - u_prev
+        lo[r0 + N:r0 + 2 * N] = -du_max
+        hi[r0 + N:r0 + 2 * N] = du_max
+        if applied_prev is not None:  # exact stage-0 rows on the actual input τ_k = ū_0 + feedback
+            fb = float(feedback)
+            lo[r0] = -self._u_max - fb - u_prev
+            hi[r0] = self._u_max - fb - u_prev
+            lo[r0 + N] = applied_prev - self._du_max - fb - u_prev
+            hi[r0 + N] = applied_prev + self._du_max - fb - u_prev
+            ok = ok and lo[r0] <= hi[r0] and lo[r0 + N] <= hi[r0 + N]
+        self.last_condensed = (xf, G, x_s, u_prev, x_d)
         t2 = time.perf_counter()
         self._cost.evaluator().UpdateCoefficients(H, b)
-        self._rows.evaluator().UpdateCoefficients(A_rows, self._lb_rows, self._ub_rows)
-        self._inputs.evaluator().set_bounds(u_lo - u_prev, u_hi - u_prev)
-        self._box.evaluator().set_bounds(np.concatenate([d_lo, [0.0]]), np.concatenate([d_hi, [np.inf]]))
         t3 = time.perf_counter()
         self.solves += 1
-        if np.any(x_lo > x_hi) or np.any(u_lo > u_hi) or np.any(d_lo > d_hi):
+        sol, solver = None, "none"
+        if not ok:
             self.qp_failures += 1  # the tightened set is empty: infeasible without asking a solver
             self.empty_bounds += 1
-            sol, solver = None, "none"
         else:
-            sol, solver = self._run_solvers(u_prev, (u_lo, u_hi, d_lo, d_hi))
+            if self._warm is not None:
+                sol = self._warm.solve(H, b, A_all, lo, hi, self._scale_all)
+                if sol is not None:
+                    solver = "active_set"
+                    self.warm_hits += 1
+            if sol is None:
+                sol, solver = self._run_solvers(H, b)
         t4 = time.perf_counter()
         if sol is None:
             self.fallbacks += 1
@@ -455,8 +545,8 @@ class ChannelOcp:
             plan_u = np.empty(N)
             last = u_prev
             for k in range(N):
-                lo_k, hi_k = float(u_lo[k]), float(u_hi[k])
-                step_lo, step_hi = float(d_lo[k]), float(d_hi[k])
+                lo_k, hi_k = float(lo[r0 + k] + u_prev), float(hi[r0 + k] + u_prev)
+                step_lo, step_hi = float(lo[r0 + N + k]), float(hi[r0 + N + k])
                 value = min(max(target[k], lo_k), hi_k) if lo_k <= hi_k else 0.5 * (lo_k + hi_k)
                 value = min(max(value, last + step_lo), last + step_hi) if step_lo <= step_hi else last
                 last = value
@@ -482,20 +572,19 @@ class ChannelOcp:
         self.last = result
         return result
 
-    def _check(self, z: np.ndarray, u_prev: float, limits: tuple) -> bool:
+    def _check(self, z: np.ndarray) -> bool:
+        """A returned point satisfies every hard row to 1e-5 (scaled by the row's size)."""
         if not np.all(np.isfinite(z)):
             return False
-        N = self.horizon
-        r = self._A_rows @ z
-        viol = np.maximum(np.maximum(self._lb_rows - r, r - self._ub_rows), 0.0) / self._row_scale
-        u = u_prev + np.cumsum(z[:N])
-        tol = 1e-5
-        u_lo, u_hi, d_lo, d_hi = limits
-        tu, td = tol * self._u_max, tol * self._du_max
-        return bool(np.max(viol) <= tol and np.all(u >= u_lo - tu) and np.all(u <= u_hi + tu)
-                    and np.all(z[:N] >= d_lo - td) and np.all(z[:N] <= d_hi + td) and z[N] >= -tol)
+        r = self._A_all @ z
+        viol = np.maximum(self._lo_all - r, r - self._hi_all) / self._scale_all
+        return bool(np.max(viol) <= 1e-5)
 
-    def _run_solvers(self, u_prev: float, limits: tuple) -> tuple[np.ndarray | None, str]:
+    def _run_solvers(self, H: np.ndarray, b: np.ndarray) -> tuple[np.ndarray | None, str]:
+        """The regular solvers (the warm start missed): write the rows into the program, solve."""
+        m = self._n_rows + self.horizon
+        self._rows.evaluator().UpdateCoefficients(self._A_all[:m], self._lo_all[:m], self._hi_all[:m])
+        self._box.evaluator().set_bounds(self._lo_all[m:], self._hi_all[m:])
         sc = self.config.solver
         order = [sc.primary] + ([sc.fallback] if sc.fallback not in ("none", sc.primary) else [])
         for i, name in enumerate(order):
@@ -504,10 +593,13 @@ class ChannelOcp:
             else:
                 res = self._clarabel.Solve(self.prog, None, self._clarabel_options)
             if res.is_success():
-                z = res.GetSolution(self._vars)
-                if self._check(z, u_prev, limits):
+                z = res.get_x_val()
+                if self._check(z):
                     if i > 0:
                         self.secondary_solves += 1
+                    if self._warm is not None:  # remember its active set; exact polish if KKT holds
+                        z = self._warm.observe(z, H, b, self._A_all, self._lo_all, self._hi_all,
+                                               self._scale_all)
                     return z, name
             if i == 0:
                 self.qp_failures += 1

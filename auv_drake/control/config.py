@@ -74,6 +74,7 @@ class GuidanceConfig:
     )
     pose_feedback: str = field(default="measured", metadata={"choices": ("measured", "nominal")})
     solver: str = field(default="clarabel", metadata={"choices": ("osqp", "clarabel")})
+    active_set: bool = True
 
 
 @dataclass(frozen=True)
@@ -86,10 +87,16 @@ class SolverConfig:
     measured on the channel QPs (``docs/decisions-control.md``): with the exact-penalty slack OSQP
     needs 300–3600 ADMM iterations (median ≈ 400, so it hits any modest cap) while Clarabel
     converges in ≈ 13 interior-point iterations at a similar or lower wall time.
+
+    ``active_set`` (default on, issue 6): before the primary solver, try the previous step's
+    active set with Drake's equality-constrained QP solver and accept the point only if it passes
+    the KKT test of the full QP (:mod:`auv_drake.control.active_set`) — exact, and ≈ 10× cheaper;
+    it hits on 96–99 % of the closed-loop steps (``docs/performance.md``).
     """
 
     primary: str = field(default="clarabel", metadata={"choices": ("osqp", "clarabel")})
     fallback: str = field(default="osqp", metadata={"choices": ("clarabel", "osqp", "none")})
+    active_set: bool = True
     osqp_max_iter: int = field(default=400, metadata={"positive": True})
     osqp_eps: float = field(default=1.0e-6, metadata={"positive": True})
     osqp_polishing: bool = True

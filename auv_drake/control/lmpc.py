@@ -46,6 +46,7 @@ from pydrake.solvers import (
     SolverOptions,
 )
 
+from auv_drake.control.active_set import ActiveSetWarmStart
 from auv_drake.control.config import GuidanceConfig
 from auv_drake.model.dynamics import kinematics_matrix, wrap_angle
 
@@ -128,6 +129,23 @@ class LmpcGuidance:
         wv[-1, 0] += config.P_us
         self._Wv = wv.reshape(-1)
         self._R = np.tile(self._r_v, n)
+        # constant part of the Hessian and the fast condensing of jacobian = "current_pose":
+        # η_k = η_0 + T J Σ_{j<k} v_j and v = 1⊗v̄_{t−1} + CΔ give poses = c + T·(S ⊗ J)Δ with
+        # S[k, j] = k − j + 1 (j ≤ k), the square of the lower-triangular ones
+        self._H_const = 2.0 * ((self._C.T * self._Wv) @ self._C + np.diag(self._R))
+        tri = np.tril(np.ones((n, n)))
+        self._S = tri @ tri
+        self._k_col = np.arange(1, n + 1, dtype=float)[:, None]
+        self._rows_all = np.vstack([self._C, np.eye(self._n_dec)])
+        self._lo_all = np.empty(2 * self._n_dec)
+        self._hi_all = np.empty(2 * self._n_dec)
+        lim_all = np.tile(self._dv_max, n)
+        self._lo_all[self._n_dec:] = -lim_all
+        self._hi_all[self._n_dec:] = lim_all
+        self._v_lo_all = np.tile(self._v_min, n)
+        self._v_hi_all = np.tile(self._v_max, n)
+        self._scale_all = np.concatenate([np.maximum(np.maximum(np.abs(self._v_lo_all), np.abs(self._v_hi_all)), 1e-3),
+                                          lim_all])
         # --- program, built once
         prog = MathematicalProgram()
         self._x = prog.NewContinuousVariables(self._n_dec, "dv")
@@ -145,6 +163,7 @@ class LmpcGuidance:
                            ("polishing", 1), ("verbose", 0)):
             self._osqp_options.SetOption(self._osqp.solver_id(), key, value)
         self._clarabel_options = SolverOptions()
+        self._warm = (ActiveSetWarmStart(self._cost, self._x, 2 * self._n_dec) if config.active_set else None)
         self._v_prev = np.zeros(nv) if initial_speed is None else np.asarray(initial_speed, float).copy()
         self._plan = np.zeros((n + 1, 5))
         self._speeds = np.zeros((n, 5))
@@ -157,12 +176,15 @@ class LmpcGuidance:
     # ------------------------------------------------------------------ memory
     @property
     def memory_size(self) -> int:
-        return 5 + 5 * (self.horizon + 1) + 5 * self.horizon + 5 + 1
+        return 5 + 5 * (self.horizon + 1) + 5 * self.horizon + 5 + 2 * self._n_dec + 1
 
     def get_memory(self) -> np.ndarray:
-        """Flat memory ``[v_prev (5), plan (5(N+1)), speeds (5N), nominal_pose (5), initialised (1)]``."""
+        """Flat memory ``[v_prev (5), plan (5(N+1)), speeds (5N), nominal_pose (5), active set (10N),
+        initialised (1)]``; the active set (±1/0 per speed row and increment bound) is the warm start
+        of the next QP (:mod:`auv_drake.control.active_set`)."""
+        active = self._warm.get_memory() if self._warm is not None else np.zeros(2 * self._n_dec)
         return np.concatenate([self._v_prev, self._plan.reshape(-1), self._speeds.reshape(-1),
-                               self._nominal_pose, [1.0 if self._initialised else 0.0]])
+                               self._nominal_pose, active, [1.0 if self._initialised else 0.0]])
 
     def set_memory(self, memory: np.ndarray) -> None:
         """Restore the memory written by :meth:`get_memory`."""
@@ -173,6 +195,8 @@ class LmpcGuidance:
         self._plan = m[5:i].reshape(n + 1, 5).copy()
         self._speeds = m[i:i + 5 * n].reshape(n, 5).copy()
         self._nominal_pose = m[i + 5 * n:i + 5 * n + 5].copy()
+        if self._warm is not None:
+            self._warm.set_memory(m[i + 5 * n + 5:i + 5 * n + 5 + 2 * self._n_dec])
         self._initialised = bool(m[-1] > 0.5)
 
     def reset(self, pose: np.ndarray, speed: np.ndarray) -> None:
@@ -278,6 +302,24 @@ class LmpcGuidance:
         b = 2.0 * (MW @ (c - ref) + self._C.T @ (self._Wv * v0 - vr.reshape(-1)))
         return H, b, M, c
 
+    def _condensed_current_pose(self, pose: np.ndarray, v_prev: np.ndarray, ref_poses: np.ndarray,
+                                ref_surge: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`condensed` for ``jacobian = "current_pose"`` without loops (the same numbers)."""
+        n, T = self.horizon, self.period
+        jac = self._jacobians(pose)[0]  # the same J on every stage
+        M = (T * self._S[:, None, :, None] * jac[None, :, None, :]).reshape(5 * n, 5 * n)
+        c = (pose[None, :] + (T * self._k_col) * (jac @ v_prev)[None, :]).reshape(-1)
+        ref = ref_poses[1:].copy()
+        for i in _ANGLES:  # unwrap next to the current pose: η − η_r wrapped to (−π, π]
+            ref[:, i] = pose[i] - (np.mod(pose[i] - ref[:, i] + np.pi, 2.0 * np.pi) - np.pi)
+        vr = np.zeros((n, 5))
+        vr[:, 0] = self.config.Q_us * ref_surge[:n]
+        vr[-1, 0] += self.config.P_us * ref_surge[n]
+        MW = M.T * self._W
+        H = 2.0 * (MW @ M) + self._H_const
+        b = 2.0 * (MW @ (c - ref.reshape(-1)) + self._C.T @ (self._Wv * np.tile(v_prev, n) - vr.reshape(-1)))
+        return H, b, M, c
+
     # ------------------------------------------------------------------ step
     def step(
         self,
@@ -318,28 +360,45 @@ class LmpcGuidance:
         reference_surge = np.asarray(reference_surge, float)
         if previous_speed is not None:  # clipped into V so that (27)–(28) stay feasible
             self._v_prev = np.clip(np.asarray(previous_speed, float), self._v_min, self._v_max)
-        if self.config.jacobian == "linearised":
-            jacobians, a_list, c_list = self.linearisation(pose)
-            affine = (a_list, c_list)
+        v_prev = self._v_prev
+        if self.config.jacobian == "current_pose":
+            H, b, M, c = self._condensed_current_pose(pose, v_prev, reference_poses, reference_surge)
         else:
-            jacobians, affine = self._jacobians(pose), None
-        H, b, M, c = self.condensed(pose, self._v_prev, reference_poses, reference_surge, jacobians, affine)
+            if self.config.jacobian == "linearised":
+                jacobians, a_list, c_list = self.linearisation(pose)
+                affine = (a_list, c_list)
+            else:
+                jacobians, affine = self._jacobians(pose), None
+            H, b, M, c = self.condensed(pose, v_prev, reference_poses, reference_surge, jacobians, affine)
         self._cost.evaluator().UpdateCoefficients(H, b)
-        v0 = np.tile(self._v_prev, self.horizon)
-        self._speed.evaluator().set_bounds(np.tile(self._v_min, self.horizon) - v0,
-                                           np.tile(self._v_max, self.horizon) - v0)
+        v0 = np.tile(v_prev, self.horizon)
+        nd = self._n_dec
+        lo, hi = self._lo_all, self._hi_all
+        np.subtract(self._v_lo_all, v0, out=lo[:nd])
+        np.subtract(self._v_hi_all, v0, out=hi[:nd])
         t1 = time.perf_counter()
-        primary, secondary = ((self._osqp, self._clarabel) if self.config.solver == "osqp"
-                              else (self._clarabel, self._osqp))
-        result = self._solve(primary)
-        name = "osqp" if primary is self._osqp else "clarabel"
-        if not result.is_success():
-            self.qp_failures += 1
-            result = self._solve(secondary)
-            name = "clarabel" if name == "osqp" else "osqp"
+        dv = None
+        name = "none"
+        if self._warm is not None:
+            dv = self._warm.solve(H, b, self._rows_all, lo, hi, self._scale_all)
+            if dv is not None:
+                name = "active_set"
+        if dv is None:
+            self._speed.evaluator().set_bounds(lo[:nd], hi[:nd])
+            primary, secondary = ((self._osqp, self._clarabel) if self.config.solver == "osqp"
+                                  else (self._clarabel, self._osqp))
+            result = self._solve(primary)
+            name = "osqp" if primary is self._osqp else "clarabel"
+            if not result.is_success():
+                self.qp_failures += 1
+                result = self._solve(secondary)
+                name = "clarabel" if name == "osqp" else "osqp"
+            if result.is_success():
+                dv = result.get_x_val()
+                if self._warm is not None:
+                    dv = self._warm.observe(dv, H, b, self._rows_all, lo, hi, self._scale_all)
         t2 = time.perf_counter()
-        if result.is_success():
-            dv = result.GetSolution(self._x)
+        if dv is not None:
             success = True
         else:  # hold the previous command (the shifted plan's first speed is v_prev)
             self.fallbacks += 1
