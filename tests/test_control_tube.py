@@ -193,3 +193,21 @@ def test_nominal_velocity_for_the_lmpc():
     nu_bar = ctl.nominal_velocity(x[5:])
     assert nu_bar[0] == nominal["surge"][0] and np.allclose(nu_bar[[1, 4]], nominal["heading"])
     assert np.allclose(nu_bar[[2, 3]], nominal["depth"])
+
+
+def test_known_terms_match_the_model_library():
+    """The controller's precomputed known terms equal ``channel_known_term`` (issue 6 fast path)."""
+    from auv_drake.control.tube_controller import KnownTerms
+    from auv_drake.model.channels import channel_known_term
+    from auv_drake.model.vehicle import load_vehicle
+
+    vehicle = load_vehicle()
+    known = KnownTerms(vehicle)
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        pose = rng.normal(0.0, 0.3, size=5)
+        nu = rng.normal(0.0, 0.1, size=5) + np.array([1.0, 0, 0, 0, 0])
+        thrust = float(rng.uniform(-15, 15))
+        for c in ("surge", "heading", "depth"):
+            np.testing.assert_allclose(known.term(c, pose, nu, thrust),
+                                       channel_known_term(vehicle, c, pose, nu, thrust), rtol=1e-12, atol=1e-15)

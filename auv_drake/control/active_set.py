@@ -51,10 +51,12 @@ class ActiveSetWarmStart:
     """
 
     def __init__(self, cost_binding, variables, n_rows: int, detect_tol: float = 1e-7,
-                 default_active: np.ndarray | None = None, regularise: np.ndarray | None = None) -> None:
+                 default_active: np.ndarray | None = None, regularise: np.ndarray | None = None,
+                 repair: int = 3) -> None:
         n = len(variables)
         self.n = n
         self.n_rows = int(n_rows)
+        self.repair = int(repair)
         # two programs sharing the cost: unconstrained, and with the active rows as equalities
         # (an equality constraint added with zero rows is never seen by the solver, so the
         # empty active set has its own program)
@@ -135,46 +137,85 @@ class ActiveSetWarmStart:
         k = idx.size
         if k == 0:
             return True
-        if (v[idx] < -tol[idx]).any():
-            return False  # an active row is not at its bound: the equality solve lost accuracy
         g = H @ z
         g += b
-        if k == 1:
-            a = A[idx[0]]
-            lam = np.array([-float(a @ g) / float(a @ a)])
-            res = g + lam[0] * a
-        else:
-            Aa = A[idx]
-            try:
-                lam = np.linalg.solve(Aa @ Aa.T, -(Aa @ g))
-            except np.linalg.LinAlgError:
-                return False
-            res = g + Aa.T @ lam
         gmax = float(np.abs(g).max())
-        if float(np.abs(res).max()) > 1e-7 * (1.0 + gmax):
+        if k == 1:  # the common case (e.g. only σ ≥ 0 active): scalars
+            i = int(idx[0])
+            if float(v[i]) < -float(tol[i]):
+                return False  # the active row is not at its bound: the equality solve lost accuracy
+            a = A[i]
+            lam = -float(a @ g) / float(a @ a)
+            if float(np.abs(g + lam * a).max()) > 1e-7 * (1.0 + gmax):
+                return False
+            signed = lam if upper[0] else -lam
+            return signed >= -1e-9 * (1.0 + gmax + abs(lam))
+        if (v[idx] < -tol[idx]).any():
+            return False  # an active row is not at its bound: the equality solve lost accuracy
+        Aa = A[idx]
+        try:
+            lam = np.linalg.solve(Aa @ Aa.T, -(Aa @ g))
+        except np.linalg.LinAlgError:
+            return False
+        if float(np.abs(g + Aa.T @ lam).max()) > 1e-7 * (1.0 + gmax):
             return False  # dependent rows: the multipliers are not determined this way
         signed = np.where(upper, lam, -lam)
         return float(signed.min()) >= -1e-9 * (1.0 + gmax + float(np.abs(lam).max()))
 
     def solve(self, H: np.ndarray, b: np.ndarray, A: np.ndarray, lo: np.ndarray, hi: np.ndarray,
               scale: np.ndarray) -> np.ndarray | None:
-        """The exact optimum if the remembered (or the empty) active set is optimal, else ``None``.
+        """The exact optimum if found from the remembered active set, else ``None``.
 
-        ``H, b`` must already be in the shared cost (they are used only for the KKT test).
-        ``scale`` (per row, > 0) sets the feasibility tolerance ``1e-9·scale``.
+        Tries the remembered set; when its candidate fails the KKT test, up to ``repair``
+        primal–dual updates of the set (add the violated rows at the violated side, drop the rows
+        whose multiplier has the wrong sign), then the default set. ``H, b`` must already be in the
+        shared cost (they are used only for the KKT test). ``scale`` (per row, > 0) sets the
+        feasibility tolerance ``1e-9·scale``.
         """
         tol = self._tolerance(scale)
-        guesses = [(self._idx, self._upper)]
-        if self._idx is not self._idx0:
-            guesses.append((self._idx0, self._upper0))
-        for idx, upper in guesses:
+        idx, upper = self._idx, self._upper
+        tried_default = False
+        for attempt in range(self.repair + 2):
             z = self._solve_eq(A, lo, hi, idx, upper)
             if z is not None and self._kkt(z, H, b, A, lo, hi, tol, idx, upper):
                 self._idx, self._upper = idx, upper
                 self.hits += 1
                 return z
+            tried_default = tried_default or idx is self._idx0
+            nxt = None if z is None or attempt >= self.repair else self._repaired(z, H, b, A, lo, hi, tol, idx, upper)
+            if nxt is None:
+                if tried_default:
+                    break
+                idx, upper, tried_default = self._idx0, self._upper0, True
+            else:
+                idx, upper = nxt
         self.misses += 1
         return None
+
+    def _repaired(self, z, H, b, A, lo, hi, tol, idx, upper):
+        """One primal–dual update of the active set, or ``None`` if it would not change."""
+        r = A @ z
+        over, under = r - hi > tol, lo - r > tol
+        keep = np.ones(idx.size, dtype=bool)
+        if idx.size:
+            g = H @ z + b
+            Aa = A[idx]
+            try:
+                lam = np.linalg.lstsq(Aa.T, -g, rcond=None)[0]
+            except np.linalg.LinAlgError:
+                return None
+            signed = np.where(upper, lam, -lam)
+            keep = signed >= -1e-9 * (1.0 + float(np.abs(lam).max()))
+        add = np.flatnonzero(over | under)
+        add = add[~np.isin(add, idx)]
+        if add.size == 0 and keep.all():
+            return None
+        new_idx = np.concatenate([idx[keep], add])
+        new_upper = np.concatenate([upper[keep], over[add]])
+        if new_idx.size > self.n:
+            return None
+        order = np.argsort(new_idx, kind="stable")
+        return new_idx[order], new_upper[order]
 
     def observe(self, z: np.ndarray, H: np.ndarray, b: np.ndarray, A: np.ndarray, lo: np.ndarray,
                 hi: np.ndarray, scale: np.ndarray) -> np.ndarray:

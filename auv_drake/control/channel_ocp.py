@@ -190,6 +190,9 @@ class ChannelOcp:
         self._b_per_speed2 = self.model.B_per_speed2[:, 0]
         self._b_surge = self.model.B[:, 0]
         self._quad = tuple(float(v) for v in self.model._quad)
+        self._lin_per_speed_T = self._lin_per_speed * self.period
+        self._mass_inv_T = self._mass_inv * self.period
+        self._b_per_speed2_T = self._b_per_speed2 * self.period
         if name != "surge":  # q(x) = C [x0|x0|, x1|x1|] (+ depth's m z_g terms)
             qv = self._quad
             self._quad_matrix = np.array([[qv[0], qv[1]], [qv[2], qv[3]]])
@@ -247,9 +250,13 @@ class ChannelOcp:
         # and L_P' x_N (P = L_P L_P'), so H = 2 (W'W + R I) with W = S G
         self._sqrt_q = np.sqrt(self._Q)
         self._q_list = self._Q.tolist()
+        self._sqrt_q_col = self._sqrt_q[None, :, None]
+        self._two_r = 2.0 * self._R
         self._row_coeff = np.asarray(self._table.row_coefficients, float)
         self._table_rows = np.asarray(self._table.row_tightening, float)
         self._table_s = np.asarray(self._table.s, float)
+        self._flex = (float(self._table.rho), float(np.sqrt(self._table.c_delta_u) * self._table.c_w),
+                      tuple(float(v) for v in np.asarray(self._table.a, float)))
         w_p, v_p = np.linalg.eigh(0.5 * (self._P + self._P.T))
         self._LPt = np.sqrt(np.maximum(w_p, 0.0))[:, None] * v_p.T  # L_P' with L_P L_P' = P
         # increment mask of the condensing recursion: column j of G gets B_k for j ≤ k
@@ -305,44 +312,50 @@ class ChannelOcp:
     # ------------------------------------------------------------------ model
     def linearise(self, x_hat: np.ndarray, u_hat: np.ndarray, speeds: np.ndarray,
                   known: np.ndarray) -> LinearisedModel:
-        """Batched affine ZOH model of every stage about ``(x̂_k, û_k)`` at speeds ``ū_k``."""
+        """Batched affine ZOH model of every stage about ``(x̂_k, û_k)`` at speeds ``ū_k``.
+
+        With ``J = A(ū) + ∂g/∂x`` and ``g`` homogeneous quadratic (``∂g/∂x·x = 2g``), the affine
+        term ``c = f(x̂, û) − J x̂ − B û`` is ``known − g(x̂)``. ``[A_d, B_d, c_d]`` is the top block
+        row of ``exp([[J, B, c], 0] T)`` to fifth order: with ``X = JT``, ``Γ = Σ_{i≤4} X^i/(i+1)!``
+        (Horner), ``A_d = I + XΓ`` and ``[B_d, c_d] = Γ [B, c] T``.
+        """
         N, n, T = self.horizon, self.n, self.period
-        # the channel's own quadratic terms q(x) and ∂q/∂x (auv_drake.model.channels), vectorised
         a = np.abs(x_hat)
-        xa = x_hat * a
         if self.name == "surge":
             (x_uu,) = self._quad
-            jac = (2.0 * x_uu * self._mass_inv[0, 0]) * a[:, :, None]  # (N, 1, 1)
-            g = (x_uu * self._mass_inv[0, 0]) * xa
-            bvec = np.broadcast_to(self._b_surge, (N, n))
-            f = g + bvec * u_hat[:, None] + known
-        else:
-            dq = self._quad_matrix[None, :, :] * (2.0 * a)[:, None, :]
-            q = xa @ self._quad_matrix.T
-            if self.name == "depth":  # own-channel Coriolis m z_g (q², −w q)
-                mzg = self._quad[4]
-                w, qq = x_hat[:, 0], x_hat[:, 1]
-                q = q + mzg * np.stack([qq * qq, -w * qq], axis=1)
-                dq[:, 0, 1] += 2.0 * mzg * qq
-                dq[:, 1, 0] -= mzg * qq
-                dq[:, 1, 1] -= mzg * w
-            lin = speeds[:, None, None] * self._lin_per_speed
-            jac = lin + self._mass_inv @ dq
-            bvec = (speeds * speeds)[:, None] * self._b_per_speed2
-            # f(x̂, û) = A(ū) x̂ + g(x̂) + B û + d
-            f = (lin @ x_hat[:, :, None])[:, :, 0] + q @ self._mass_inv.T + bvec * u_hat[:, None] + known
-        fx = (jac @ x_hat[:, :, None])[:, :, 0]
-        c = f - fx - bvec * u_hat[:, None]  # c = f − J x̂ − B û
-        # augmented M = [[J, b, c], 0]; Φ = Σ_{i≤5} (MT)^i / i!, top block row
-        m = np.zeros((N, n + 2, n + 2))
-        m[:, :n, :n] = jac * T
-        m[:, :n, n] = bvec * T
-        m[:, :n, n + 1] = c * T
-        m2 = m @ m
-        m3 = m2 @ m
-        phi = m + m2 / 2.0 + m3 / 6.0 + (m3 @ m) / 24.0 + (m3 @ m2) / 120.0
-        A = phi[:, :n, :n] + self._eye_n
-        return LinearisedModel(A=A, B=phi[:, :n, n].copy(), c=phi[:, :n, n + 1].copy())
+            k = x_uu * self._mass_inv[0, 0]
+            X = ((2.0 * k * T) * a)[:, :, None]  # (N, 1, 1)
+            y = np.empty((N, 1, 2))
+            y[:, 0, 0] = self._b_surge[0] * T
+            y[:, 0, 1] = (known[0] - k * (x_hat[:, 0] * a[:, 0])) * T
+            # scalar series, elementwise
+            G1 = 1.0 + X * (1.0 / 2.0 + X * (1.0 / 6.0 + X * (1.0 / 24.0 + X * (1.0 / 120.0))))
+            A = 1.0 + X * G1
+            By = G1 * y
+            return LinearisedModel(A=A, B=By[:, :, 0], c=By[:, :, 1])
+        dq = self._quad_matrix[None, :, :] * (2.0 * a)[:, None, :]
+        q = (x_hat * a) @ self._quad_matrix.T
+        if self.name == "depth":  # own-channel Coriolis m z_g (q², −w q)
+            mzg = self._quad[4]
+            w, qq = x_hat[:, 0], x_hat[:, 1]
+            q[:, 0] += mzg * qq * qq
+            q[:, 1] -= mzg * w * qq
+            dq[:, 0, 1] += 2.0 * mzg * qq
+            dq[:, 1, 0] -= mzg * qq
+            dq[:, 1, 1] -= mzg * w
+        X = speeds[:, None, None] * self._lin_per_speed_T + self._mass_inv_T @ dq  # J T
+        y = np.empty((N, n, 2))
+        y[:, :, 0] = (speeds * speeds)[:, None] * self._b_per_speed2_T
+        y[:, :, 1] = known * T - q @ self._mass_inv_T.T
+        eye = self._eye_n
+        P = eye + X * (1.0 / 5.0)
+        P = eye + (X @ P) * (1.0 / 4.0)
+        P = eye + (X @ P) * (1.0 / 3.0)
+        P = eye + (X @ P) * (1.0 / 2.0)
+        A = X @ P
+        A += eye
+        By = P @ y
+        return LinearisedModel(A=A, B=By[:, :, 0], c=By[:, :, 1])
 
     def steady_state(self, x_d: np.ndarray, model: LinearisedModel, u_lim: float) -> np.ndarray:
         """Steady state ``x_s`` of the terminal-stage discrete model nearest ``x_d`` (Q metric)."""
@@ -374,6 +387,21 @@ class ChannelOcp:
         u = min(max(u, -u_lim), u_lim)
         return np.array([d0 * u + e0, d1 * u + e1])
 
+    def _flexible_levels(self, s0: float) -> np.ndarray:
+        """:func:`flexible_levels` of this channel's table with plain floats (same numbers)."""
+        rho, const, coeffs = self._flex
+        out = [0.0] * (self.horizon + 1)
+        s = float(s0)
+        for k in range(self.horizon + 1):
+            out[k] = s
+            alpha = 0.0
+            power = s
+            for coeff in coeffs:
+                alpha += coeff * power
+                power *= s
+            s = rho * s + const + alpha
+        return np.array(out)
+
     def bounds(self, mode: str, s0: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
                                                           np.ndarray]:
         """Per-stage ``(x_lo (N+1, n), x_hi, u_max (N), du_max (N), s (N+1))`` of ``mode``."""
@@ -390,7 +418,7 @@ class ChannelOcp:
                 tight = rows[:N + 1]
                 s = self._table_s[:N + 1].copy()
             else:
-                s = flexible_levels(self._table, s0, N)
+                s = self._flexible_levels(s0)
                 tight = s[:, None] * self._row_coeff[None, :]
             x_lo = self._x_lo[None, :] + tight[:, :n]
             x_hi = self._x_hi[None, :] - tight[:, :n]
@@ -482,22 +510,23 @@ class ChannelOcp:
             ok = bool((x_lo <= x_hi).all() and u_max.min() >= 0.0 and du_max.min() >= 0.0)
         u_m0 = float(u_max[-1])
         x_s = self.steady_state(x_d, model, u_m0)
-        # cost: W = [sqrt(Q) G_1; …; sqrt(Q) G_{N−1}; L_P' G_N], residual e likewise
-        W = np.empty((n * N, N))
-        e = np.empty(n * N)
-        sq = self._sqrt_q
-        W[:n * (N - 1)] = (G[1:N] * sq[None, :, None]).reshape(n * (N - 1), N)
-        e[:n * (N - 1)] = ((xf[1:N] - x_d) * sq).reshape(-1)
-        W[n * (N - 1):] = self._LPt @ G[N]
-        e[n * (N - 1):] = self._LPt @ (xf[N] - x_s)
+        # cost: stacked weighted rows K = [sqrt(Q) M_1; …; sqrt(Q) M_{N−1}; L_P' M_N] whose first
+        # column, minus the weighted targets, is the residual e and whose other columns are W;
+        # then K'K = [[e'e, e'W], [W'e, W'W]], H = 2 (W'W + R I), b = 2 W'e
+        K = np.empty((n * N, N + 1))
+        Mw = M[1:N] * self._sqrt_q_col
+        Mw[:, :, 0] -= self._sqrt_q * x_d
+        K[:n * (N - 1)] = Mw.reshape(n * (N - 1), N + 1)
+        np.matmul(self._LPt, M[N], out=K[n * (N - 1):])
+        K[n * (N - 1):, 0] -= self._LPt @ x_s
+        gram = K.T @ K
         nv = N + 1
         H = np.zeros((nv, nv))
-        H[:N, :N] = W.T @ W
-        H[:N, :N] *= 2.0
-        H[self._diag, self._diag] += 2.0 * self._R
+        np.multiply(gram[1:, 1:], 2.0, out=H[:N, :N])
+        H[self._diag, self._diag] += self._two_r
         H[N, N] = 1e-8
         b = np.empty(nv)
-        b[:N] = 2.0 * (W.T @ e)
+        np.multiply(gram[1:, 0], 2.0, out=b[:N])
         b[N] = self.config.terminal_penalty
         # rows (one stacked array): states k = 1..N, terminal facets, inputs, box
         A_all, lo, hi = self._A_all, self._lo_all, self._hi_all

@@ -49,6 +49,7 @@ also reported per step in ``info`` so they can be recounted from logs.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Mapping
 
@@ -57,11 +58,11 @@ import numpy as np
 from auv_drake.control.channel_ocp import ChannelOcp, ChannelSolution
 from auv_drake.control.config import ControllersConfig
 from auv_drake.control.trigger import TubeMode
-from auv_drake.model.channels import CHANNEL_ROWS, CHANNELS, channel_known_term
+from auv_drake.model.channels import CHANNEL_ROWS, CHANNELS
 from auv_drake.model.vehicle import VehicleParameters
 from auv_drake.synthesis.results import ChannelTube
 
-__all__ = ["TubeController", "VARIANTS"]
+__all__ = ["TubeController", "VARIANTS", "KnownTerms"]
 
 VARIANTS = ("tube", "mpc")
 _OCP_MODE = {TubeMode.STARTUP: "nominal", TubeMode.RIGID: "rigid", TubeMode.ADAPTIVE: "flexible"}
@@ -114,6 +115,10 @@ class TubeController:
         self._tau_prev = tau0.copy()
         self._last_mode = TubeMode.STARTUP
         self._started = False
+        self._rows_idx = {c: np.array(CHANNEL_ROWS[c], dtype=np.intp) for c in CHANNELS}
+        self._magnitude = self.magnitude.tolist()
+        self._rate = self.rate.tolist()
+        self._known = KnownTerms(vehicle)
 
     # ------------------------------------------------------------------ memory
     @property
@@ -196,22 +201,25 @@ class TubeController:
                       "tube_level": {}, "s0": {}, "success": {}, "solver": {}, "slack": {},
                       "solve_time_s": {}, "total_time_s": {}}
         speeds = None
+        startup = mode == TubeMode.STARTUP
+        reinit = startup or engaged_now or not self._started
+        ocp_mode = _OCP_MODE[mode]
+        known_terms = self._known
         for i, c in enumerate(CHANNELS):
-            rows = CHANNEL_ROWS[c]
-            x = nu[list(rows)]
+            rows = self._rows_idx[c]
+            x = nu[rows]
             ocp = self.ocps[c]
-            ocp_mode = _OCP_MODE[mode]
-            if mode == TubeMode.STARTUP or engaged_now or not self._started:
+            if reinit:
                 self._x_bar[c] = x.copy()
             x_bar = self._x_bar[c]
             z = x - x_bar
-            level = float(np.sqrt(max(z @ self._P[c] @ z, 0.0) / self._gamma[c])) if self._gamma[c] > 0 else 0.0
+            gamma = self._gamma[c]
+            level = float(np.sqrt(max(float(z @ self._P[c] @ z), 0.0) / gamma)) if gamma > 0 else 0.0
             s0 = level if (ocp_mode == "flexible" and ocp.config.flexible_initial_level == "measured") else 0.0
-            x_d = v_d[list(rows)]
-            thrust = tau[0] if c == "depth" else 0.0
-            known = channel_known_term(self.vehicle, c, pose, nu, thrust)
+            x_d = v_d[rows]
+            known = known_terms.term(c, pose, nu, tau[0] if c == "depth" else 0.0)
             sched = 1.0 if speeds is None else self._stage_speeds(speeds, ocp.horizon)
-            fb = 0.0 if mode == TubeMode.STARTUP else float(self._K[c] @ z)
+            fb = 0.0 if startup else float(self._K[c] @ z)
             prev = float(self._tau_prev[i])
             t0 = time.perf_counter()
             sol: ChannelSolution = ocp.solve(x_bar, self._u_prev[c], x_d, sched, known, ocp_mode, s0,
@@ -222,22 +230,21 @@ class TubeController:
             t1 = time.perf_counter()
             if c == "surge":  # measured speed, propagated with the nominal plan's predicted change
                 speeds = nu[0] + (sol.plan_x[:, 0] - sol.plan_x[0, 0])
-            u_nom[i] = sol.u0
-            if mode == TubeMode.STARTUP:
-                raw = sol.u0
-            else:
-                raw = sol.u0 + float(self._K[c] @ z)
+            u0 = sol.u0
+            u_nom[i] = u0
+            raw = u0 if startup else u0 + fb
             tau_raw[i] = raw
-            tau[i] = float(np.clip(raw, -self.magnitude[i], self.magnitude[i]))
+            mag = self._magnitude[i]
+            value = min(max(raw, -mag), mag)
             if self.config.rate_saturation:
-                lo, hi = self._tau_prev[i] - self.rate[i], self._tau_prev[i] + self.rate[i]
-                tau[i] = float(np.clip(tau[i], lo, hi))
+                value = min(max(value, prev - self._rate[i]), prev + self._rate[i])
+            tau[i] = value
             # memory update: the QP's own prediction; ū_{k−1} ← ū_0
             self._x_bar[c] = sol.plan_x[1].copy()
-            self._u_prev[c] = sol.u0
-            nu_bar[list(rows)] = x_bar
+            self._u_prev[c] = u0
+            nu_bar[rows] = x_bar
             info["z"][c] = z
-            info["in_tube"][c] = bool(level <= 1.0 + 1e-9)
+            info["in_tube"][c] = level <= 1.0 + 1e-9
             info["tube_level"][c] = level
             info["s0"][c] = s0
             info["success"][c] = sol.success
@@ -265,7 +272,7 @@ class TubeController:
         for c in CHANNELS:
             ocp = self.ocps[c]
             x = nu[list(CHANNEL_ROWS[c])]
-            known = channel_known_term(self.vehicle, c, pose, nu, 0.0)
+            known = self._known.term(c, pose, nu, 0.0)
             sched = 1.0 if speeds is None else self._stage_speeds(speeds, ocp.horizon)
             sol = ocp.solve(x, self._u_prev[c], v_d[list(CHANNEL_ROWS[c])], sched, known, _OCP_MODE[mode],
                             applied_prev=float(self._tau_prev[CHANNELS.index(c)]))
@@ -305,3 +312,32 @@ class TubeController:
     def nominal_states(self) -> Mapping[str, np.ndarray]:
         """The current nominal channel states ``x̄`` (for the next step)."""
         return {c: v.copy() for c, v in self._x_bar.items()}
+
+
+class KnownTerms:
+    """:func:`~auv_drake.model.channels.channel_known_term` with the constants precomputed.
+
+    The same formulas (tested equal), evaluated with plain floats and a cached ``M_c⁻¹``: the library
+    function rebuilds the inertia matrix and solves with it on every call (≈ 30 µs each).
+    """
+
+    def __init__(self, vehicle: VehicleParameters) -> None:
+        p, m = vehicle, vehicle.mass
+        self._c = (p.X_wq - m, p.X_qq, p.X_vr + m, p.X_rr, p.weight - p.buoyancy, m * p.z_g,
+                   p.z_g * p.weight, p.X_uu, m - p.X_udot)
+        mass = vehicle.mass_matrix()
+        self._minv = {c: np.linalg.inv(mass[np.ix_(CHANNEL_ROWS[c], CHANNEL_ROWS[c])]) for c in CHANNELS}
+
+    def term(self, name: str, pose: np.ndarray, velocity: np.ndarray, thrust: float = 0.0) -> np.ndarray:
+        """``M_c⁻¹ d`` of channel ``name`` (as ``channel_known_term``)."""
+        xwq, xqq, xvr, xrr, wmb, mzg, zgw, xuu, mx = self._c
+        u, v, w, q, r = velocity.tolist()
+        theta = float(pose[3])
+        if name == "heading":
+            return self._minv[name][:, 0] * (-mzg * q * r)
+        surge_force = xwq * w * q + xqq * q * q + xvr * v * r + xrr * r * r - wmb * math.sin(theta)
+        if name == "surge":
+            return self._minv[name][:, 0] * surge_force
+        a_x = (xuu * u * abs(u) + surge_force + thrust) / mx
+        force = np.array([wmb * math.cos(theta), -zgw * math.sin(theta) + mzg * v * r - mzg * a_x])
+        return self._minv[name] @ force
