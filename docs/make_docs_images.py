@@ -23,7 +23,8 @@ from auv_drake.viz.recording import display_pose, record_runs
 SNAPSHOT_S = 50.0
 
 
-def main(docs: Path = Path(__file__).resolve().parent) -> None:
+def main(docs: Path | None = None) -> None:
+    docs = docs or Path(__file__).resolve().parent
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         scenario, synthesis = resolve_synthesis(load_scenario("paper"))
