@@ -548,7 +548,7 @@ class ChannelOcp:
             lo[r0 + N] = applied_prev - self._du_max - fb - u_prev
             hi[r0 + N] = applied_prev + self._du_max - fb - u_prev
             ok = ok and lo[r0] <= hi[r0] and lo[r0 + N] <= hi[r0 + N]
-        self.last_condensed = (xf, G, x_s, u_prev, x_d)
+        self.last_condensed = (np.ascontiguousarray(xf), np.ascontiguousarray(G), x_s, u_prev, x_d)
         t2 = time.perf_counter()
         self._cost.evaluator().UpdateCoefficients(H, b)
         t3 = time.perf_counter()

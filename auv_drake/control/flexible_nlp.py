@@ -199,6 +199,8 @@ class FlexibleTubeNlp:
         self.prog.SetDecisionVariableValueInVector(self.w, np.full(N, 0.5), guess)
         self.prog.SetDecisionVariableValueInVector(self.sigma, np.ones(1), guess)
         res = self._solver.Solve(self.prog, guess, self._options)
+        if not res.is_success():  # IPOPT is start-sensitive on near-degenerate instances: a second neutral start
+            res = self._solver.Solve(self.prog, np.zeros(self.prog.num_vars()), self._options)
         du = res.GetSolution(self.du)
         s = np.concatenate([[s0], res.GetSolution(self.s)])
         return {"success": res.is_success(), "u0": float(u_prev + du[0]), "du": du, "s": s,

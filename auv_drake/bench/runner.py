@@ -1,0 +1,372 @@
+"""``auv-drake bench``: controller timing on the closed-loop paper scenario (issue 6).
+
+For each controller the scenario runs through :func:`auv_drake.simulation.simulate` with the
+synthesis of :func:`auv_drake.compare.resolve_synthesis`; the controller objects of the built
+diagram are instrumented (their ``step``/``solve`` wrapped on the instance) to time each part and
+to record every OCP call with the memory it started from. Reported per control step:
+
+- ``step_time_ms``: the project's figure (``PathTrackingController.statistics``: the LMPC system's
+  step including its port evaluation and memory, plus ``TubeController.step``) — median/p99/max;
+- ``breakdown_ms``: LMPC (object), LMPC system overhead, trigger, per channel the OCP update
+  (linearise + condense + cost/rows) and solve, the tube glue, and the mean Drake framework
+  overhead per step (wall time less the open-loop plant run less the controller);
+- ``realtime_factor``: simulated time / wall time of the whole run;
+- ``cvxpy_ratio``: median per-step time of the cvxpy reference (:mod:`.cvxpy_reference`) over
+  ours, both replaying the same recorded calls from the same memories, in the same run.
+
+Plus a scaling table: step time against the channel horizon (N = 5, 9, 20, 40) and against the
+number of control steps (1 000, 10 000).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import platform
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["PAPER_TABLE_6", "instrument", "replay_against_cvxpy", "run_bench", "machine_info", "format_report"]
+
+PAPER_TABLE_6 = {"mpc": (7.27, 7.25), "rtmpc": (7.34, 7.88), "atmpc": (10.25, 11.35)}  # mean, max (ms)
+
+
+def _stats(values_s) -> dict[str, float | None]:
+    v = np.asarray(values_s, float) * 1e3
+    if v.size == 0:
+        return {"mean": None, "median": None, "p99": None, "max": None}
+    return {"mean": float(v.mean()), "median": float(np.median(v)), "p99": float(np.percentile(v, 99)),
+            "max": float(v.max())}
+
+
+def machine_info() -> dict[str, Any]:
+    """CPU model, cores, load, Python, Drake and numpy versions."""
+    cpu = platform.processor() or ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import pydrake
+
+    try:
+        load = os.getloadavg()
+    except OSError:
+        load = None
+    try:
+        import cvxpy
+
+        cvx = cvxpy.__version__
+    except ImportError:
+        cvx = None
+    return {"cpu": cpu, "cores": os.cpu_count(), "load_average": load, "python": platform.python_version(),
+            "drake": _drake_version(pydrake), "numpy": np.__version__, "cvxpy": cvx,
+            "platform": platform.platform()}
+
+
+def _drake_version(pydrake) -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("drake")
+    except Exception:  # noqa: BLE001 - a source build has no distribution metadata
+        return getattr(pydrake, "__version__", "unknown")
+
+
+# ---------------------------------------------------------------------------- instrumentation
+class Recorder:
+    """Wraps the controller objects of one built diagram; keeps per-call times and OCP calls."""
+
+    def __init__(self, built, record: bool = True) -> None:
+        ctrl = built.controller
+        self.guidance = ctrl.guidance.guidance
+        self.tube = ctrl.tube_mpc.controller
+        self.trigger = ctrl.trigger._trigger if ctrl.trigger is not None else None
+        self.record = record
+        self.times: dict[str, list[float]] = {"lmpc": [], "trigger": [], "tube": []}
+        self.channel_times: dict[str, dict[str, list[float]]] = {
+            c: {"update": [], "solve": [], "total": []} for c in self.tube.ocps}
+        self.calls: list[dict[str, list]] = []  # per control step: {"lmpc": [...], "surge": [...], ...}
+        self._wrap()
+
+    def _current(self) -> dict[str, list]:
+        if not self.calls:
+            self.calls.append({})
+        return self.calls[-1]
+
+    def _wrap(self) -> None:
+        g, tube, trig = self.guidance, self.tube, self.trigger
+        g_step, t_step = g.step, tube.step
+
+        def lmpc_step(*a, **k):
+            self.calls.append({})
+            mem = g.get_memory() if self.record else None
+            t0 = time.perf_counter()
+            out = g_step(*a, **k)
+            self.times["lmpc"].append(time.perf_counter() - t0)
+            if self.record:
+                self._current().setdefault("lmpc", []).append((mem, a, k, out.copy()))
+            return out
+
+        def tube_step(*a, **k):
+            t0 = time.perf_counter()
+            out = t_step(*a, **k)
+            self.times["tube"].append(time.perf_counter() - t0)
+            return out
+
+        g.step, tube.step = lmpc_step, tube_step
+        if trig is not None:
+            tr_step = trig.step
+
+            def trigger_step(*a, **k):
+                t0 = time.perf_counter()
+                out = tr_step(*a, **k)
+                self.times["trigger"].append(time.perf_counter() - t0)
+                return out
+
+            trig.step = trigger_step
+        for name, ocp in tube.ocps.items():
+            self._wrap_ocp(name, ocp)
+
+    def _wrap_ocp(self, name: str, ocp) -> None:
+        solve = ocp.solve
+        times = self.channel_times[name]
+
+        def ocp_solve(*a, **k):
+            mem = ocp.get_memory() if self.record else None
+            sol = solve(*a, **k)
+            tt = sol.times
+            times["update"].append(tt["linearise"] + tt["condense"] + tt["update"])
+            times["solve"].append(tt["solve"])
+            times["total"].append(tt["total"])
+            if self.record:
+                self._current().setdefault(name, []).append((mem, a, k, sol.u0))
+            return sol
+
+        ocp.solve = ocp_solve
+
+
+def instrument(built, record: bool = True) -> Recorder:
+    """Instrument the controller objects of ``built`` (a :class:`~auv_drake.simulation.BuiltDiagram`)."""
+    return Recorder(built, record)
+
+
+# ---------------------------------------------------------------------------- cvxpy replay
+def replay_against_cvxpy(recorder: Recorder, scenario, synthesis, max_steps: int = 200,
+                         solver: str = "CLARABEL") -> dict[str, Any]:
+    """Replay recorded control steps through fresh fast objects and their cvxpy twins.
+
+    Each recorded call is run from its recorded memory by our object and by the cvxpy reference
+    (interleaved, same process); a step's time is the sum over its LMPC and channel calls.
+    Returns medians, the ratio and the largest first-input difference.
+    """
+    from auv_drake.bench.cvxpy_reference import CvxpyChannelOcp, CvxpyLmpc
+    from auv_drake.control.channel_ocp import ChannelOcp
+    from auv_drake.control.lmpc import LmpcGuidance
+    from auv_drake.model.vehicle import load_vehicle
+
+    period = scenario.simulation.control_period_s
+    vehicle = load_vehicle(scenario.vehicle.data)
+    fast = {"lmpc": LmpcGuidance(scenario.guidance, period)}
+    for c in recorder.tube.ocps:
+        fast[c] = ChannelOcp(c, vehicle, synthesis.channel(c), getattr(scenario.controllers, c), period)
+    ref = {"lmpc": CvxpyLmpc(fast["lmpc"], solver)}
+    for c in recorder.tube.ocps:
+        ref[c] = CvxpyChannelOcp(fast[c], solver)
+    steps = [s for s in recorder.calls if s]
+    stride = max(1, len(steps) // max_steps)
+    chosen = steps[::stride][:max_steps]
+    ours, theirs, worst = [], [], {k: 0.0 for k in fast}
+    skipped = 0  # calls our OCP declared infeasible (e.g. deferred-engagement trials): not compared
+    warm = True
+    for step in ([chosen[0]] if warm else []) + chosen:  # the first step twice: cvxpy compiles once
+        t_ours = t_ref = 0.0
+        for name, calls in step.items():
+            obj, twin = fast[name], ref[name]
+            for mem, a, k, _recorded in calls:
+                obj.set_memory(mem)
+                t0 = time.perf_counter()
+                if name == "lmpc":
+                    mine, ok = obj.step(*a, **k), obj.last_result.success
+                else:
+                    sol = obj.solve(*a, **k)
+                    mine, ok = sol.u0, sol.success
+                t_ours += time.perf_counter() - t0
+                obj.set_memory(mem)
+                t0 = time.perf_counter()
+                other = twin.step(*a, **k) if name == "lmpc" else twin.solve(*a, **k)[0]
+                t_ref += time.perf_counter() - t0
+                diff = float(np.max(np.abs(np.asarray(mine) - np.asarray(other))))
+                if not ok:
+                    skipped += 1
+                elif np.isfinite(diff):
+                    worst[name] = max(worst[name], diff)
+        if warm:
+            warm = False
+            continue
+        ours.append(t_ours)
+        theirs.append(t_ref)
+    med_o, med_r = float(np.median(ours)), float(np.median(theirs))
+    return {"steps": len(ours), "ours_median_ms": med_o * 1e3, "cvxpy_median_ms": med_r * 1e3,
+            "ours_p99_ms": float(np.percentile(ours, 99)) * 1e3, "cvxpy_p99_ms": float(np.percentile(theirs, 99)) * 1e3,
+            "ratio": med_r / med_o, "solver": solver, "max_first_input_difference": worst,
+            "not_compared_infeasible_calls": skipped}
+
+
+# ---------------------------------------------------------------------------- runs
+def _run_one(scenario, synthesis, controller: str, steps: int, record: bool) -> tuple[dict, Recorder]:
+    from auv_drake.simulation import build_diagram, simulate
+
+    built = build_diagram(scenario, controller, synthesis=synthesis)
+    rec = instrument(built, record)
+    duration = steps * scenario.simulation.control_period_s
+    log = simulate(scenario, controller, duration, built=built)
+    stats = log.controller_stats
+    lmpc_sys = np.asarray(built.controller.guidance.step_times, float)
+    n = min(len(lmpc_sys), len(rec.times["lmpc"]))
+    tube_total = np.asarray(rec.times["tube"], float)
+    ch_total = sum(np.asarray(v["total"], float)[:tube_total.size] for v in rec.channel_times.values()
+                   if len(v["total"]) >= tube_total.size) if tube_total.size else np.zeros(0)
+    breakdown = {
+        "lmpc": _stats(rec.times["lmpc"]),
+        "lmpc_system_overhead": _stats(lmpc_sys[:n] - np.asarray(rec.times["lmpc"][:n])),
+        "trigger": _stats(rec.times["trigger"]),
+        "tube_step": _stats(tube_total),
+        **{c: {part: _stats(v) for part, v in parts.items()} for c, parts in rec.channel_times.items()},
+    }
+    if np.size(ch_total) == tube_total.size and tube_total.size:
+        breakdown["tube_glue"] = _stats(tube_total - ch_total)
+    warm = {c: (o.warm_hits / o.solves if o.solves else None) for c, o in rec.tube.ocps.items()}
+    g = rec.guidance
+    warm["lmpc"] = (g._warm.hits / max(1, g._warm.hits + g._warm.misses)) if g._warm is not None else None
+    result = {
+        "step_time_ms": stats["step_time_ms"],
+        "controller_objects_ms": _stats(np.asarray(rec.times["lmpc"][:n]) + np.asarray(rec.times["tube"][:n])
+                                        + (np.asarray(rec.times["trigger"][:n]) if len(rec.times["trigger"]) >= n
+                                           else 0.0)),
+        "realtime_factor": duration / log.wall_time_s,
+        "wall_time_s": log.wall_time_s,
+        "control_steps": int(tube_total.size),
+        "breakdown_ms": breakdown,
+        "warm_start_hit_rate": warm,
+        "qp_failures": stats["qp_failures"],
+        "fallbacks": stats["fallbacks"],
+    }
+    return result, rec
+
+
+def _open_loop_wall(scenario, steps: int) -> float:
+    from auv_drake.simulation import simulate
+
+    return simulate(scenario, "open-loop", steps * scenario.simulation.control_period_s).wall_time_s
+
+
+def run_bench(scenario_name: str = "paper", steps: int = 2000, controllers=("mpc", "rtmpc", "atmpc"),
+              cvxpy: bool = True, cvxpy_steps: int = 200, scaling: bool = True, scaling_steps: int = 400,
+              long_steps=(1000, 10000), horizons=(5, 9, 20, 40), progress=print) -> dict[str, Any]:
+    """Run the benchmark; returns the JSON-ready report (see the module docstring)."""
+    import warnings
+
+    from auv_drake.compare import resolve_synthesis
+    from auv_drake.scenario import load_scenario
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        scenario, synthesis = resolve_synthesis(load_scenario(scenario_name))
+    report: dict[str, Any] = {"scenario": scenario.name, "steps": steps, "machine": machine_info(),
+                              "controllers": {}, "cvxpy_ratio": {}, "cvxpy": {},
+                              "paper_table6_ms": {k: {"mean": v[0], "max": v[1]} for k, v in PAPER_TABLE_6.items()}}
+    open_wall = _open_loop_wall(scenario, steps)
+    report["open_loop_wall_time_s"] = open_wall
+    for name in controllers:
+        progress(f"bench: {name}, {steps} control steps")
+        result, rec = _run_one(scenario, synthesis, name, steps, record=cvxpy)
+        per_step_framework = (result["wall_time_s"] - open_wall) / max(1, result["control_steps"]) \
+            - result["step_time_ms"]["mean"] * 1e-3
+        result["breakdown_ms"]["drake_framework_mean"] = per_step_framework * 1e3
+        report["controllers"][name] = result
+        if cvxpy:
+            progress(f"bench: {name}, cvxpy replay of {cvxpy_steps} recorded steps")
+            cv = replay_against_cvxpy(rec, scenario, synthesis, cvxpy_steps)
+            report["cvxpy"][name] = cv
+            report["cvxpy_ratio"][name] = cv["ratio"]
+    if scaling:
+        rows = []
+        for N in horizons:
+            progress(f"bench: scaling, channel horizon N = {N}")
+            ctl = scenario.controllers
+            cfg = dataclasses.replace(ctl, surge=dataclasses.replace(ctl.surge, horizon=N),
+                                      heading=dataclasses.replace(ctl.heading, horizon=N),
+                                      depth=dataclasses.replace(ctl.depth, horizon=N))
+            sc_n = dataclasses.replace(scenario, controllers=cfg)
+            r, _ = _run_one(sc_n, synthesis, "atmpc", scaling_steps, record=False)
+            rows.append({"horizon": N, **{k: r["step_time_ms"][k] for k in ("median", "p99", "max")},
+                         "fallbacks": r["fallbacks"], "realtime_factor": r["realtime_factor"]})
+        long_rows = []
+        for n_steps in long_steps:
+            progress(f"bench: scaling, {n_steps} control steps")
+            r, _ = _run_one(scenario, synthesis, "atmpc", n_steps, record=False)
+            long_rows.append({"control_steps": n_steps, **{k: r["step_time_ms"][k] for k in ("median", "p99", "max")},
+                              "wall_per_step_ms": r["wall_time_s"] / n_steps * 1e3,
+                              "realtime_factor": r["realtime_factor"]})
+        report["scaling"] = {"controller": "atmpc", "horizon": rows, "control_steps": long_rows}
+    return report
+
+
+def _f(v, d=3) -> str:
+    return "–" if v is None else f"{v:.{d}f}"
+
+
+def format_report(report: dict[str, Any]) -> str:
+    """The printed tables (Table 6 analogue beside the paper's, breakdown, cvxpy, scaling)."""
+    m = report["machine"]
+    lines = [f"auv-drake bench — scenario {report['scenario']}, {report['steps']} control steps per controller",
+             f"machine: {m['cpu']}, {m['cores']} cores, load {m['load_average']}, Python {m['python']}, "
+             f"Drake {m['drake']}", "",
+             "controller | median ms | p99 ms | max ms | mean ms | paper mean | paper max | real-time × | "
+             "cvxpy median ms | cvxpy/ours",
+             "---|---|---|---|---|---|---|---|---|---"]
+    for name, r in report["controllers"].items():
+        st = r["step_time_ms"]
+        paper = PAPER_TABLE_6.get(name, (None, None))
+        cv = report["cvxpy"].get(name, {})
+        lines.append(f"{name} | {_f(st['median'])} | {_f(st['p99'])} | {_f(st['max'])} | {_f(st['mean'])} | "
+                     f"{_f(paper[0], 2)} | {_f(paper[1], 2)} | {_f(r['realtime_factor'], 1)} | "
+                     f"{_f(cv.get('cvxpy_median_ms'))} | {_f(cv.get('ratio'), 1)}")
+    lines += ["", "breakdown (medians, ms): lmpc | lmpc system | trigger | surge upd/solve | heading upd/solve | "
+              "depth upd/solve | tube glue | framework mean | warm-start hits (lmpc/surge/heading/depth)"]
+    for name, r in report["controllers"].items():
+        b = r["breakdown_ms"]
+        ch = " | ".join(f"{_f(b[c]['update']['median'])}/{_f(b[c]['solve']['median'])}"
+                        for c in ("surge", "heading", "depth"))
+        w = r["warm_start_hit_rate"]
+        lines.append(f"{name}: {_f(b['lmpc']['median'])} | {_f(b['lmpc_system_overhead']['median'])} | "
+                     f"{_f(b['trigger']['median'])} | {ch} | {_f(b.get('tube_glue', {}).get('median'))} | "
+                     f"{_f(b['drake_framework_mean'])} | "
+                     + "/".join(_f(w.get(k), 3) for k in ("lmpc", "surge", "heading", "depth")))
+    if "scaling" in report:
+        lines += ["", "scaling (atmpc): channel horizon N | median | p99 | max | fallbacks"]
+        for row in report["scaling"]["horizon"]:
+            lines.append(f"N = {row['horizon']} | {_f(row['median'])} | {_f(row['p99'])} | {_f(row['max'])} | "
+                         f"{row['fallbacks']}")
+        lines += ["control steps | median | p99 | max | wall per step ms | real-time ×"]
+        for row in report["scaling"]["control_steps"]:
+            lines.append(f"{row['control_steps']} | {_f(row['median'])} | {_f(row['p99'])} | {_f(row['max'])} | "
+                         f"{_f(row['wall_per_step_ms'])} | {_f(row['realtime_factor'], 1)}")
+    return "\n".join(lines) + "\n"
+
+
+def write_report(report: dict[str, Any], path: str | Path) -> None:
+    from auv_drake.compare import write_json
+
+    write_json(Path(path), report)
+
+
+def _json_ready(report):  # pragma: no cover - convenience for notebooks
+    return json.loads(json.dumps(report, default=float))
