@@ -286,13 +286,14 @@ def run_bench(scenario_name: str = "paper", steps: int = 2000, controllers=("mpc
     report["open_loop_wall_time_s"] = open_wall
     for name in controllers:
         progress(f"bench: {name}, {steps} control steps")
-        result, rec = _run_one(scenario, synthesis, name, steps, record=cvxpy)
+        result, _ = _run_one(scenario, synthesis, name, steps, record=False)  # timing run: no recording
         per_step_framework = (result["wall_time_s"] - open_wall) / max(1, result["control_steps"]) \
             - result["step_time_ms"]["mean"] * 1e-3
         result["breakdown_ms"]["drake_framework_mean"] = per_step_framework * 1e3
         report["controllers"][name] = result
-        if cvxpy:
+        if cvxpy:  # a second run records every OCP call with its memory, then both replay them
             progress(f"bench: {name}, cvxpy replay of {cvxpy_steps} recorded steps")
+            _, rec = _run_one(scenario, synthesis, name, steps, record=True)
             cv = replay_against_cvxpy(rec, scenario, synthesis, cvxpy_steps)
             report["cvxpy"][name] = cv
             report["cvxpy_ratio"][name] = cv["ratio"]

@@ -35,6 +35,18 @@ from pydrake.solvers import ChooseBestSolver, MakeSolver, MathematicalProgram
 
 __all__ = ["ActiveSetWarmStart"]
 
+try:  # numpy's LAPACK gufunc without the Python-level checks of np.linalg.solve (≈ 5 µs less)
+    from numpy.linalg import _umath_linalg
+
+    def _solve_small(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return _umath_linalg.solve1(a, b, signature="dd->d")
+except (ImportError, AttributeError):  # pragma: no cover - other numpy layouts
+    def _solve_small(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        try:
+            return np.linalg.solve(a, b)
+        except np.linalg.LinAlgError:
+            return np.full(b.shape, np.nan)
+
 
 class ActiveSetWarmStart:
     """Guess-and-verify active-set solve of ``min ½z'Hz + b'z, lo ≤ Az ≤ hi`` (see module docstring).
@@ -74,8 +86,12 @@ class ActiveSetWarmStart:
         signs = np.zeros(self.n_rows) if default_active is None else np.asarray(default_active, float)
         self._idx0 = np.flatnonzero(signs)
         self._upper0 = signs[self._idx0] > 0.0
+        # the default set gets its own program with its rows added once (they must be rows whose
+        # coefficients and bound never change, e.g. σ ≥ 0: ``default_rows = (A0, b0)``)
+        self._default_prog = None
         self.prog, self.free_prog = prog, free
         self._eq_eval = self._eq.evaluator()
+        self._variables, self._cost_binding, self._regularise = variables, cost_binding, regularise
         self._tol_key, self._tol = None, None
         self._solver = MakeSolver(ChooseBestSolver(prog))
         self.solver_name = self._solver.solver_id().name()
@@ -83,6 +99,17 @@ class ActiveSetWarmStart:
         self._idx, self._upper = self._idx0, self._upper0
         self.hits = 0
         self.misses = 0
+
+    def set_constant_default(self, A0: np.ndarray, b0: np.ndarray) -> None:
+        """Declare the default set's rows constant (``A0 z = b0``): its solve needs no update."""
+        prog = MathematicalProgram()
+        prog.AddDecisionVariables(self._variables)
+        prog.AddCost(self._cost_binding)
+        prog.AddLinearEqualityConstraint(np.atleast_2d(A0), np.atleast_1d(b0), self._variables)
+        if self._regularise is not None:
+            prog.AddQuadraticCost(np.diag(np.asarray(self._regularise, float)), np.zeros(self.n), self._variables,
+                                  is_convex=True)
+        self._default_prog = prog
 
     # ------------------------------------------------------------------ state
     def forget(self) -> None:
@@ -114,7 +141,9 @@ class ActiveSetWarmStart:
         k = idx.size
         if k > self.n:
             return None
-        if k:
+        if idx is self._idx0 and self._default_prog is not None:
+            res = self._solver.Solve(self._default_prog, None, None)
+        elif k:
             self._eq_eval.UpdateCoefficients(A[idx], np.where(upper, hi[idx], lo[idx]))
             res = self._solver.Solve(self.prog, None, None)
         else:
@@ -146,19 +175,17 @@ class ActiveSetWarmStart:
                 return False  # the active row is not at its bound: the equality solve lost accuracy
             a = A[i]
             lam = -float(a @ g) / float(a @ a)
-            if float(np.abs(g + lam * a).max()) > 1e-7 * (1.0 + gmax):
+            if not float(np.abs(g + lam * a).max()) <= 1e-7 * (1.0 + gmax):
                 return False
             signed = lam if upper[0] else -lam
             return signed >= -1e-9 * (1.0 + gmax + abs(lam))
         if (v[idx] < -tol[idx]).any():
             return False  # an active row is not at its bound: the equality solve lost accuracy
         Aa = A[idx]
-        try:
-            lam = np.linalg.solve(Aa @ Aa.T, -(Aa @ g))
-        except np.linalg.LinAlgError:
-            return False
-        if float(np.abs(g + Aa.T @ lam).max()) > 1e-7 * (1.0 + gmax):
-            return False  # dependent rows: the multipliers are not determined this way
+        with np.errstate(all="ignore"):  # a singular system gives non-finite λ: rejected below
+            lam = _solve_small(Aa @ Aa.T, -(Aa @ g))
+        if not float(np.abs(g + Aa.T @ lam).max()) <= 1e-7 * (1.0 + gmax):
+            return False  # dependent rows (or NaN): the multipliers are not determined this way
         signed = np.where(upper, lam, -lam)
         return float(signed.min()) >= -1e-9 * (1.0 + gmax + float(np.abs(lam).max()))
 

@@ -240,6 +240,12 @@ class ChannelOcp:
         reg[N] = 1.0
         self._warm = (ActiveSetWarmStart(self._cost, self._vars, m_all, default_active=sigma_only, regularise=reg)
                       if sc.active_set else None)
+        if self._warm is not None:
+            self._warm.set_constant_default(np.eye(1, nv, N), np.zeros(1))  # σ = 0
+        # condensing buffer: Z_k = [M_k; I] so that M_{k+1} = [A_k | add_k] Z_k is one product
+        self._Z = np.zeros((N + 1, n + N + 1, N + 1))
+        self._Z[:, n:, :] = np.eye(N + 1)
+        self._A_aug = np.empty((N, n, n + N + 1))
         # row scales: feasibility tolerances of the re-check (1e-5) and of the KKT test (1e-9)
         x_scale = np.maximum(np.abs(self._x_hi), np.abs(self._x_lo))
         self._scale_all = np.concatenate([np.tile(x_scale, N), np.full(m_f, max(dist, 1e-9)),
@@ -255,6 +261,14 @@ class ChannelOcp:
         self._row_coeff = np.asarray(self._table.row_coefficients, float)
         self._table_rows = np.asarray(self._table.row_tightening, float)
         self._table_s = np.asarray(self._table.s, float)
+        c_row = self._row_coeff
+        room_x = 0.5 * (self._x_hi - self._x_lo)
+        with np.errstate(divide="ignore"):
+            lim_x = np.where(c_row[:n] > 0, room_x / np.where(c_row[:n] > 0, c_row[:n], 1.0), np.inf)
+            lim_u = [self._u_max / c_row[n] if c_row[n] > 0 else np.inf,
+                     self._du_max / c_row[n + 1] if c_row[n + 1] > 0 else np.inf]
+        # flexible rows stay non-empty iff s_k ≤ these (x over k = 0..N, inputs over k < N)
+        self._s_limit = (float(np.min(lim_x)), float(min(lim_u)))
         self._flex = (float(self._table.rho), float(np.sqrt(self._table.c_delta_u) * self._table.c_w),
                       tuple(float(v) for v in np.asarray(self._table.a, float)))
         w_p, v_p = np.linalg.eigh(0.5 * (self._P + self._P.T))
@@ -490,15 +504,15 @@ class ChannelOcp:
         # condensing: M_k = [x_free,k | G_k] (n × (1+N)), x_k = x_free,k + G_k Δ, M_0 = [x0 | 0],
         # M_{k+1} = A_k M_k + [B_k u_prev + c_k | B_k mask_k]
         A_d, B_d = model.A, model.B
-        add = np.empty((N, n, N + 1))
-        add[:, :, 0] = B_d * u_prev + model.c
-        np.multiply(B_d[:, :, None], self._mask[:, None, :], out=add[:, :, 1:])
-        M = np.empty((N + 1, n, N + 1))
-        M[0] = 0.0
-        M[0, :, 0] = x0
+        A_aug, Z = self._A_aug, self._Z
+        A_aug[:, :, :n] = A_d
+        A_aug[:, :, n] = B_d * u_prev + model.c
+        np.multiply(B_d[:, :, None], self._mask[:, None, :], out=A_aug[:, :, n + 1:])
+        Z[0, :n] = 0.0
+        Z[0, :n, 0] = x0
         for k in range(N):
-            np.matmul(A_d[k], M[k], out=M[k + 1])
-            M[k + 1] += add[k]
+            np.matmul(A_aug[k], Z[k], out=Z[k + 1, :n])
+        M = Z[:, :n, :]
         xf = M[:, :, 0]
         G = M[:, :, 1:]
         if mode == "nominal" or mode == "rigid":
@@ -507,7 +521,7 @@ class ChannelOcp:
             ok = self._fixed_ok[mode]
         else:
             x_lo, x_hi, u_max, du_max, s = self.bounds(mode, s0)
-            ok = bool((x_lo <= x_hi).all() and u_max.min() >= 0.0 and du_max.min() >= 0.0)
+            ok = float(s.max()) <= self._s_limit[0] and float(s[:N].max()) <= self._s_limit[1]
         u_m0 = float(u_max[-1])
         x_s = self.steady_state(x_d, model, u_m0)
         # cost: stacked weighted rows K = [sqrt(Q) M_1; …; sqrt(Q) M_{N−1}; L_P' M_N] whose first
@@ -585,7 +599,8 @@ class ChannelOcp:
             success = False
         else:
             dv = sol[:N]
-            plan_u = u_prev + np.cumsum(dv)
+            plan_u = dv.cumsum()
+            plan_u += u_prev
             slack = float(sol[N])
             success = True
         plan_x = xf + G @ dv

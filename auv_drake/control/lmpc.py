@@ -34,6 +34,7 @@ vector ``[v_prev (5), plan (5(N+1)), speeds (5N), nominal_pose (5), initialised 
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -70,6 +71,16 @@ class LmpcResult:
     solver: str
     solve_time_s: float
     setup_time_s: float
+
+
+def _kinematics(theta: float, psi: float) -> np.ndarray:
+    """``kinematics_matrix`` (SPEC 3) with plain floats (the same entries; tested equal)."""
+    ct, st, cp, sp = math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi)
+    return np.array([[cp * ct, -sp, cp * st, 0.0, 0.0],
+                     [sp * ct, cp, sp * st, 0.0, 0.0],
+                     [-st, 0.0, ct, 0.0, 0.0],
+                     [0.0, 0.0, 0.0, 1.0, 0.0],
+                     [0.0, 0.0, 0.0, 0.0, 1.0 / ct]])
 
 
 def unwrap_reference(pose: np.ndarray, reference_poses: np.ndarray) -> np.ndarray:
@@ -133,6 +144,9 @@ class LmpcGuidance:
         # η_k = η_0 + T J Σ_{j<k} v_j and v = 1⊗v̄_{t−1} + CΔ give poses = c + T·(S ⊗ J)Δ with
         # S[k, j] = k − j + 1 (j ≤ k), the square of the lower-triangular ones
         self._H_const = 2.0 * ((self._C.T * self._Wv) @ self._C + np.diag(self._R))
+        self._E = np.tile(np.eye(nv), (n, 1))  # v0 = 1⊗v̄_{t−1} = E v̄_{t−1}
+        self._CtWvE = (self._C.T * self._Wv) @ self._E
+        self._CtS = self._C.T[:, 0::nv].copy()  # the surge columns: C' vr = CtS (Q_us u_sr + P_us e_N u_sr,N)
         tri = np.tril(np.ones((n, n)))
         self._S = tri @ tri
         self._k_col = np.arange(1, n + 1, dtype=float)[:, None]
@@ -156,6 +170,7 @@ class LmpcGuidance:
         self._speed = prog.AddLinearConstraint(self._C, np.full(self._n_dec, -1.0),
                                                np.full(self._n_dec, 1.0), self._x)
         self.prog = prog
+        self._cost_eval = self._cost.evaluator()
         self._osqp = OsqpSolver()
         self._clarabel = ClarabelSolver()
         self._osqp_options = SolverOptions()
@@ -306,18 +321,24 @@ class LmpcGuidance:
                                 ref_surge: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`condensed` for ``jacobian = "current_pose"`` without loops (the same numbers)."""
         n, T = self.horizon, self.period
-        jac = self._jacobians(pose)[0]  # the same J on every stage
+        if "_jacobians" in self.__dict__:  # replaced on the instance (tests): honour it
+            jac = self._jacobians(pose)[0]
+        else:
+            jac = _kinematics(float(pose[3]), float(pose[4]))
         M = (T * self._S[:, None, :, None] * jac[None, :, None, :]).reshape(5 * n, 5 * n)
         c = (pose[None, :] + (T * self._k_col) * (jac @ v_prev)[None, :]).reshape(-1)
         ref = ref_poses[1:].copy()
-        for i in _ANGLES:  # unwrap next to the current pose: η − η_r wrapped to (−π, π]
-            ref[:, i] = pose[i] - (np.mod(pose[i] - ref[:, i] + np.pi, 2.0 * np.pi) - np.pi)
-        vr = np.zeros((n, 5))
-        vr[:, 0] = self.config.Q_us * ref_surge[:n]
-        vr[-1, 0] += self.config.P_us * ref_surge[n]
+        # unwrap next to the current pose: η − η_r wrapped to (−π, π]
+        ref[:, 3:5] = pose[3:5] - (np.mod(pose[3:5] - ref[:, 3:5] + np.pi, 2.0 * np.pi) - np.pi)
+        w_r = self.config.Q_us * ref_surge[:n]
+        w_r[-1] += self.config.P_us * ref_surge[n]
         MW = M.T * self._W
-        H = 2.0 * (MW @ M) + self._H_const
-        b = 2.0 * (MW @ (c - ref.reshape(-1)) + self._C.T @ (self._Wv * np.tile(v_prev, n) - vr.reshape(-1)))
+        H = 2.0 * (MW @ M)
+        H += self._H_const
+        b = MW @ (c - ref.reshape(-1))
+        b += self._CtWvE @ v_prev
+        b -= self._CtS @ w_r
+        b *= 2.0
         return H, b, M, c
 
     # ------------------------------------------------------------------ step
@@ -370,8 +391,8 @@ class LmpcGuidance:
             else:
                 jacobians, affine = self._jacobians(pose), None
             H, b, M, c = self.condensed(pose, v_prev, reference_poses, reference_surge, jacobians, affine)
-        self._cost.evaluator().UpdateCoefficients(H, b)
-        v0 = np.tile(v_prev, self.horizon)
+        self._cost_eval.UpdateCoefficients(H, b)
+        v0 = self._E @ v_prev
         nd = self._n_dec
         lo, hi = self._lo_all, self._hi_all
         np.subtract(self._v_lo_all, v0, out=lo[:nd])
@@ -405,8 +426,11 @@ class LmpcGuidance:
             dv = np.zeros(self._n_dec)
             success = False
         increments = dv.reshape(self.horizon, 5)
-        speeds = self._v_prev + np.cumsum(increments, axis=0)
-        poses = np.vstack([pose, (c + M @ dv).reshape(self.horizon, 5)])
+        speeds = increments.cumsum(axis=0)
+        speeds += self._v_prev
+        poses = np.empty((self.horizon + 1, 5))
+        poses[0] = pose
+        poses[1:] = (c + M @ dv).reshape(self.horizon, 5)
         v_d = speeds[0].copy()
         # memory update
         self._plan = poses

@@ -205,6 +205,7 @@ class TubeController:
         reinit = startup or engaged_now or not self._started
         ocp_mode = _OCP_MODE[mode]
         known_terms = self._known
+        sched_cache: dict[int, np.ndarray] = {}
         for i, c in enumerate(CHANNELS):
             rows = self._rows_idx[c]
             x = nu[rows]
@@ -218,7 +219,12 @@ class TubeController:
             s0 = level if (ocp_mode == "flexible" and ocp.config.flexible_initial_level == "measured") else 0.0
             x_d = v_d[rows]
             known = known_terms.term(c, pose, nu, tau[0] if c == "depth" else 0.0)
-            sched = 1.0 if speeds is None else self._stage_speeds(speeds, ocp.horizon)
+            if speeds is None:
+                sched = 1.0
+            else:
+                sched = sched_cache.get(ocp.horizon)
+                if sched is None:
+                    sched = sched_cache[ocp.horizon] = self._stage_speeds(speeds, ocp.horizon)
             fb = 0.0 if startup else float(self._K[c] @ z)
             prev = float(self._tau_prev[i])
             t0 = time.perf_counter()
