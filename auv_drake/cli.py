@@ -230,9 +230,11 @@ def build_parser() -> argparse.ArgumentParser:
     diagram.add_argument("--out", help="SVG file (default diagrams/CONTROLLER.svg)")
     diagram.set_defaults(handler=_cmd_diagram)
 
+    from auv_drake.bench import add_bench_parser
     from auv_drake.campaign import add_campaign_parser
 
     add_campaign_parser(commands)
+    add_bench_parser(commands)
     return parser
 
 
