@@ -182,36 +182,45 @@ def replay_against_cvxpy(recorder: Recorder, scenario, synthesis, max_steps: int
     steps = [s for s in recorder.calls if s]
     stride = max(1, len(steps) // max_steps)
     chosen = steps[::stride][:max_steps]
-    ours, theirs, worst = [], [], {k: 0.0 for k in fast}
+    worst = {k: 0.0 for k in fast}
     skipped = 0  # calls our OCP declared infeasible (e.g. deferred-engagement trials): not compared
-    warm = True
-    for step in ([chosen[0]] if warm else []) + chosen:  # the first step twice: cvxpy compiles once
-        t_ours = t_ref = 0.0
-        for name, calls in step.items():
-            obj, twin = fast[name], ref[name]
-            for mem, a, k, _recorded in calls:
-                obj.set_memory(mem)
-                t0 = time.perf_counter()
-                if name == "lmpc":
-                    mine, ok = obj.step(*a, **k), obj.last_result.success
-                else:
-                    sol = obj.solve(*a, **k)
-                    mine, ok = sol.u0, sol.success
-                t_ours += time.perf_counter() - t0
-                obj.set_memory(mem)
-                t0 = time.perf_counter()
-                other = twin.step(*a, **k) if name == "lmpc" else twin.solve(*a, **k)[0]
-                t_ref += time.perf_counter() - t0
-                diff = float(np.max(np.abs(np.asarray(mine) - np.asarray(other))))
-                if not ok:
-                    skipped += 1
-                elif np.isfinite(diff):
-                    worst[name] = max(worst[name], diff)
-        if warm:
-            warm = False
-            continue
-        ours.append(t_ours)
-        theirs.append(t_ref)
+
+    def run(objects, is_ref):
+        """One pass over the chosen steps (the first one twice: cvxpy compiles on its first solve)."""
+        times, outputs = [], []
+        for j, step in enumerate([chosen[0], *chosen]):
+            total, outs = 0.0, []
+            for name, calls in step.items():
+                for mem, a, k, _recorded in calls:
+                    fast[name].set_memory(mem)
+                    obj = objects[name]
+                    t0 = time.perf_counter()
+                    if name == "lmpc":
+                        out = obj.step(*a, **k)
+                        ok = True if is_ref else obj.last_result.success
+                    elif is_ref:
+                        out, ok = obj.solve(*a, **k)
+                    else:
+                        sol = obj.solve(*a, **k)
+                        out, ok = sol.u0, sol.success
+                    total += time.perf_counter() - t0
+                    outs.append((name, np.asarray(out, float), ok))
+            if j:
+                times.append(total)
+                outputs.append(outs)
+        return times, outputs
+
+    # two passes on the same recorded calls, ours then cvxpy (interleaving them per call would
+    # charge each with the other's cache misses)
+    ours, out_o = run(fast, False)
+    theirs, out_r = run(ref, True)
+    for step_o, step_r in zip(out_o, out_r):
+        for (name, mine, ok), (_, other, _) in zip(step_o, step_r):
+            diff = float(np.max(np.abs(mine - other)))
+            if not ok:
+                skipped += 1
+            elif np.isfinite(diff):
+                worst[name] = max(worst[name], diff)
     med_o, med_r = float(np.median(ours)), float(np.median(theirs))
     return {"steps": len(ours), "ours_median_ms": med_o * 1e3, "cvxpy_median_ms": med_r * 1e3,
             "ours_p99_ms": float(np.percentile(ours, 99)) * 1e3, "cvxpy_p99_ms": float(np.percentile(theirs, 99)) * 1e3,
