@@ -91,3 +91,29 @@ def test_lmpc_twin_is_dpp_and_rejects_other_jacobians():
     assert twin.problem.is_dpp()
     with pytest.raises(ValueError):
         CvxpyLmpc(LmpcGuidance(dataclasses.replace(GuidanceConfig(), jacobian="linearised"), T))
+
+
+def test_bench_report_has_the_issue_keys(tmp_path):
+    """``auv-drake bench`` plumbing on a short run (no timing asserted): JSON keys and the table."""
+    import argparse
+    import json
+
+    from auv_drake.bench import add_bench_parser
+
+    parser = argparse.ArgumentParser()
+    add_bench_parser(parser.add_subparsers(dest="command"))
+    out = tmp_path / "bench.json"
+    args = parser.parse_args(["bench", "--steps", "40", "--cvxpy-steps", "5", "--no-scaling",
+                              "--controllers", "mpc,atmpc", "--out", str(out)])
+    assert args.handler(args) == 0
+    report = json.loads(out.read_text())
+    for name in ("mpc", "atmpc"):
+        r = report["controllers"][name]
+        assert set(r["step_time_ms"]) >= {"median", "p99", "max"}
+        assert r["realtime_factor"] > 0
+        assert {"lmpc", "trigger", "surge", "heading", "depth", "drake_framework_mean"} <= set(r["breakdown_ms"])
+        assert set(r["breakdown_ms"]["heading"]) == {"update", "solve", "total"}
+        assert report["cvxpy_ratio"][name] > 0
+    assert {"cpu", "cores", "python", "drake"} <= set(report["machine"])
+    with pytest.raises(SystemExit):
+        parser.parse_args(["bench", "--steps", "0"])

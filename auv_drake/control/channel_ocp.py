@@ -37,14 +37,20 @@ multiplier and keeps the QP feasible when the terminal set is out of reach (e.g.
 ``x_s`` is the steady state of the terminal-stage model nearest to ``x_d`` in the ``Q`` metric
 (SPEC 7.5: the speed command of a one-input channel is generally not an equilibrium).
 
-Solvers: OSQP (iteration cap, polishing) first; on failure — or a returned point violating a hard
-row by more than 1e-5 (scaled) — Clarabel; if both fail the caller gets ``success = False`` and the
-shifted previous plan (the recursive-feasibility candidate) with its predicted state, and the
-``fallbacks`` counter increases. The program is built once; each step updates coefficients and
-bounds in place.
+Solvers (issue 6, ``docs/performance.md``): first the exact active-set warm start
+(:mod:`auv_drake.control.active_set`: the previous step's active set solved as an
+equality-constrained QP by Drake's ``EqConstrainedQP`` and accepted only under the full KKT test;
+it hits on ≈ 99.5 % of the closed-loop steps); then the configured primary (Clarabel) and fallback
+(OSQP, iteration cap); a returned point violating a hard row by more than 1e-5 (scaled) also
+triggers the next solver. If all fail the caller gets ``success = False`` and the shifted previous
+plan (the recursive-feasibility candidate) with its predicted state, and the ``fallbacks`` counter
+increases. The program is built once; each step updates the cost in place (shared with the warm
+start's programs) and writes the rows into the program's constraints only when the regular
+solvers run.
 
-Memory (Drake discrete state): ``[plan_x ((N+1)·n), plan_u (N), valid (1)]``
-(:meth:`ChannelOcp.get_memory`). Everything else is deterministic.
+Memory (Drake discrete state): ``[plan_x ((N+1)·n), plan_u (N), active set (one ±1/0 per QP row:
+n·N states, facets, N inputs, N+1 box), valid (1)]`` (:meth:`ChannelOcp.get_memory`). Everything
+else is deterministic.
 """
 
 from __future__ import annotations

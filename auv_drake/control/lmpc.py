@@ -26,7 +26,8 @@ written into the program in place (``UpdateCoefficients``/``set_bounds``); the
 ``MathematicalProgram`` is built once.
 
 Memory (explicit, for a Drake discrete state): :meth:`LmpcGuidance.get_memory` returns the flat
-vector ``[v_prev (5), plan (5(N+1)), speeds (5N), nominal_pose (5), initialised (1)]`` where
+vector ``[v_prev (5), plan (5(N+1)), speeds (5N), nominal_pose (5), active set (10N: ±1/0 per speed
+row and increment bound, the warm start of :mod:`auv_drake.control.active_set`), initialised (1)]`` where
 ``plan`` is the last predicted pose sequence ``η̄_0 … η̄_N``, ``speeds`` the last
 ``v̄_0 … v̄_{N−1}``, and ``nominal_pose`` the open-loop nominal pose of the
 ``pose_feedback = "nominal"`` option. The object is otherwise stateless and deterministic.

@@ -38,9 +38,9 @@ are evaluated from the measurement and held over the horizon.
 Memory (explicit, flat; :meth:`TubeController.get_memory`)::
 
     [last_mode (1),
-     surge:   x̄ (1), ū_prev (1), OCP memory ((N_s+1)·1 + N_s + 1),
-     heading: x̄ (2), ū_prev (1), OCP memory ((N_h+1)·2 + N_h + 1),
-     depth:   x̄ (2), ū_prev (1), OCP memory ((N_d+1)·2 + N_d + 1),
+     surge:   x̄ (1), ū_prev (1), OCP memory (ChannelOcp.memory_size),
+     heading: x̄ (2), ū_prev (1), OCP memory,
+     depth:   x̄ (2), ū_prev (1), OCP memory,
      tau_prev (3)]
 
 Counters (``qp_failures``, ``fallbacks`` per channel and in total) live on the object and are
