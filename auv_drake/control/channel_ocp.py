@@ -486,6 +486,14 @@ class ChannelOcp:
             whenever ``z_k`` is in the tube and ``|KΔz| ≤ ē``, so recursive feasibility is kept.
         """
         t0 = time.perf_counter()
+        x0, x_d, speeds, known, x_hat, u_hat = self._begin(x0, u_prev, x_d, speeds, known, shift)
+        model = self.linearise(x_hat, u_hat, speeds, known)
+        t1 = time.perf_counter()
+        M = self._condense(model, x0, u_prev, self._A_aug, self._Z)
+        return self._finish(t1 - t0, t1, model, M, x0, u_prev, x_d, mode, s0, feedback, applied_prev)
+
+    def _begin(self, x0, u_prev, x_d, speeds, known, shift):
+        """Normalised inputs and the linearisation point (the shifted plan, or the plan itself)."""
         N, n = self.horizon, self.n
         x0 = np.asarray(x0, float).reshape(n)
         x_d = np.asarray(x_d, float).reshape(n)
@@ -507,20 +515,28 @@ class ChannelOcp:
         else:
             x_hat[1:] = px[1:N]
             u_hat[:] = pu
-        model = self.linearise(x_hat, u_hat, speeds, known)
-        t1 = time.perf_counter()
-        # condensing: M_k = [x_free,k | G_k] (n × (1+N)), x_k = x_free,k + G_k Δ, M_0 = [x0 | 0],
-        # M_{k+1} = A_k M_k + [B_k u_prev + c_k | B_k mask_k]
-        A_d, B_d = model.A, model.B
-        A_aug, Z = self._A_aug, self._Z
-        A_aug[:, :, :n] = A_d
+        return x0, x_d, speeds, known, x_hat, u_hat
+
+    def _condense(self, model: LinearisedModel, x0: np.ndarray, u_prev: float, A_aug: np.ndarray,
+                  Z: np.ndarray) -> np.ndarray:
+        """``M_k = [x_free,k | G_k]`` (N+1, n, 1+N): ``x_k = x_free,k + G_k Δ``, ``M_0 = [x0 | 0]``,
+        ``M_{k+1} = A_k M_k + [B_k u_prev + c_k | B_k mask_k]``, one product per stage on ``[M_k; I]``."""
+        N, n = self.horizon, self.n
+        B_d = model.B
+        A_aug[:, :, :n] = model.A
         A_aug[:, :, n] = B_d * u_prev + model.c
         np.multiply(B_d[:, :, None], self._mask[:, None, :], out=A_aug[:, :, n + 1:])
         Z[0, :n] = 0.0
         Z[0, :n, 0] = x0
         for k in range(N):
             np.matmul(A_aug[k], Z[k], out=Z[k + 1, :n])
-        M = Z[:, :n, :]
+        return Z[:, :n, :]
+
+    def _finish(self, lin_time: float, t1: float, model: LinearisedModel, M: np.ndarray, x0: np.ndarray,
+                u_prev: float, x_d: np.ndarray, mode: str, s0: float, feedback: float,
+                applied_prev: float | None) -> ChannelSolution:
+        """Bounds, cost, rows, solve, plan and memory update from the condensed prediction ``M``."""
+        N, n = self.horizon, self.n
         xf = M[:, :, 0]
         G = M[:, :, 1:]
         if mode == "nominal" or mode == "rigid":
@@ -615,8 +631,8 @@ class ChannelOcp:
         result = ChannelSolution(
             u0=float(plan_u[0]), plan_u=plan_u, plan_x=plan_x, success=success, solver=solver,
             slack=slack, x_s=x_s, s=s,
-            times={"linearise": t1 - t0, "condense": t2 - t1, "update": t3 - t2, "solve": t4 - t3,
-                   "total": t5 - t0})
+            times={"linearise": lin_time, "condense": t2 - t1, "update": t3 - t2, "solve": t4 - t3,
+                   "total": lin_time + (t5 - t1)})
         self.last = result
         return result
 
@@ -652,3 +668,4 @@ class ChannelOcp:
             if i == 0:
                 self.qp_failures += 1
         return None, "none"
+
