@@ -135,6 +135,20 @@ def test_soft_terminal_keeps_surge_feasible_from_startup():
     assert sol.u0 == pytest.approx(2.0, abs=1e-6)  # full rate: the weights do not hold thrust back
 
 
+def test_nominal_ocp_from_a_measured_state_above_the_box_stays_feasible_and_decelerates():
+    """Campaign finding (seed 7, runs 31/43/59, δ_CD ≈ −0.3): the measured surge speed overshoots
+    the 1.2 m/s box during start-up. With hard box rows the nominal OCP was infeasible, the shifted
+    plan held 2.4 N and the vehicle kept accelerating to 1.4 m/s. The relaxed bounds keep it
+    feasible and the plan brings the speed back down."""
+    ocp = _ocp("surge", tube=_tube("surge", fraction=0.0))
+    sol = ocp.solve(np.array([1.3]), 2.4, np.array([1.1]), 1.0, None, "nominal")
+    assert sol.success and ocp.fallbacks == 0
+    assert sol.u0 < 2.4  # thrust reduced
+    assert sol.plan_x[-1, 0] < 1.3 and np.all(np.diff(sol.plan_x[:, 0]) <= 1e-12)
+    x_lo, x_hi, *_ = ocp.bounds("nominal", 0.0, np.array([1.3]))
+    assert x_hi.max() > 1.3 and np.all(ocp.bounds("nominal", 0.0, np.array([1.0]))[1] == 1.2)  # box back
+
+
 def test_infeasible_problem_falls_back_to_shifted_plan():
     ocp = _ocp("heading")
     x0 = np.zeros(2)

@@ -6,11 +6,12 @@ import warnings
 
 import numpy as np
 import pytest
+from pydrake.solvers import MathematicalProgramResult, SolverInterface
 
 from auv_drake.compare import resolve_synthesis
 from auv_drake.metrics import compute_metrics
 from auv_drake.scenario import load_scenario
-from auv_drake.simulation import simulate
+from auv_drake.simulation import build_diagram, simulate
 
 
 @pytest.fixture(scope="module")
@@ -18,6 +19,68 @@ def certified():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         return resolve_synthesis(load_scenario("paper-certified"))
+
+
+class _FaultySolver:
+    """Wraps a real Drake solver: the next ``budget`` calls fail (or raise), then it solves again."""
+
+    def __init__(self, solver, budget: int, raise_error: bool) -> None:
+        self._solver, self.budget, self._raise = solver, budget, raise_error
+
+    def Solve(self, *args, **kwargs):  # noqa: N802 - Drake's name
+        if self.budget > 0:
+            self.budget -= 1
+            if self._raise:
+                raise RuntimeError("injected solver exception")
+            return MathematicalProgramResult()  # not solved: is_success() is False
+        return self._solver.Solve(*args, **kwargs)
+
+    def __getattr__(self, name):
+        return getattr(self._solver, name)
+
+
+def _inject(objects, budget: int, raise_error: bool) -> int:
+    """Replace every Drake solver held by the given controller objects; return how many."""
+    count = 0
+    for obj in objects:
+        for name, value in list(vars(obj).items()):
+            if isinstance(value, SolverInterface):
+                setattr(obj, name, _FaultySolver(value, budget, raise_error))
+                count += 1
+    return count
+
+
+def _run_with_injection(scenario, synthesis, raise_error: bool, duration: float = 30.0):
+    built = build_diagram(scenario, "atmpc", synthesis=synthesis)
+    tube = built.controller.tube_mpc.controller
+    injected = {"n": 0}
+
+    def progress(t: float) -> None:
+        if t == 15.0:  # in tube mode: every channel's solvers (warm start included) fail 10 calls
+            ocps = list(tube.ocps.values())
+            injected["n"] = _inject(ocps + [o._warm for o in ocps if o._warm is not None], 10, raise_error)
+
+    log = simulate(scenario, "atmpc", duration, progress=progress, built=built)
+    assert injected["n"] >= 3  # at least one solver per channel was replaced
+    return log, compute_metrics(log, scenario)
+
+
+def test_forced_solver_failure_falls_back_and_is_counted(certified) -> None:
+    scenario, synthesis = certified
+    log, metrics = _run_with_injection(scenario, synthesis, raise_error=False)
+    assert metrics["duration_s"] == pytest.approx(30.0)
+    assert np.all(np.isfinite(log.state))
+    assert metrics["qp_failures"] >= 3 and metrics["fallbacks"] >= 3
+    assert metrics["constraint_violations"]["input"] == 0
+
+
+def test_solver_exception_is_survived_and_counted(certified) -> None:
+    scenario, synthesis = certified
+    log, metrics = _run_with_injection(scenario, synthesis, raise_error=True)
+    assert metrics["duration_s"] == pytest.approx(30.0)
+    assert np.all(np.isfinite(log.state))
+    assert metrics["faults"]["tube_mpc"]["solver_exceptions"] >= 1
+    assert metrics["fallbacks"] >= metrics["faults"]["tube_mpc"]["solver_exceptions"]
 
 
 def test_nan_measurement_holds_the_command_and_is_counted(certified) -> None:

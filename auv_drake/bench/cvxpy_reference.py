@@ -94,7 +94,7 @@ class CvxpyChannelOcp:
             x_hat = np.vstack([x0, ocp._plan_x[1:N]])
             u_hat = ocp._plan_u.copy()
         model = ocp.linearise(x_hat, u_hat, speeds, known)
-        x_lo, x_hi, u_max, du_max, _ = ocp.bounds(mode, s0)
+        x_lo, x_hi, u_max, du_max, _ = ocp.bounds(mode, s0, x0)
         x_s = ocp.steady_state(x_d, model, float(u_max[-1]))
         u_lo, u_hi, d_lo, d_hi = -u_max, u_max.copy(), -du_max, du_max.copy()
         if applied_prev is not None:

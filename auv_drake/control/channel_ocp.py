@@ -409,6 +409,23 @@ class ChannelOcp:
         u = min(max(u, -u_lim), u_lim)
         return np.array([d0 * u + e0, d1 * u + e1])
 
+    def _relaxed_state_bounds(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """State bounds of the ``nominal`` OCP when it starts from a measured state outside the box.
+
+        The nominal MPC (the ``mpc`` baseline and the start-up mode) runs from the *measured*
+        state, which disturbances and model error can push outside the state box (e.g. surge above
+        1.2 m/s with 30 % less drag than modelled). Hard box rows are then infeasible at the first
+        stages, and the shifted-plan fallback holds the input — on REMUS the vehicle then kept
+        accelerating (campaign finding). Instead, each violated bound is relaxed to the measured
+        value plus 5 % of the box width, on every stage: the problem stays feasible, the tracking
+        cost pulls the state back, and the bound returns to the box as soon as the measurement does.
+        """
+        margin = 0.05 * (self._x_hi - self._x_lo)
+        x_hi = np.maximum(self._x_hi, x0 + margin)
+        x_lo = np.minimum(self._x_lo, x0 - margin)
+        N = self.horizon
+        return np.tile(x_lo, (N + 1, 1)), np.tile(x_hi, (N + 1, 1))
+
     def _flexible_levels(self, s0: float) -> np.ndarray:
         """:func:`flexible_levels` of this channel's table with plain floats (same numbers)."""
         rho, const, coeffs = self._flex
@@ -424,13 +441,19 @@ class ChannelOcp:
             s = rho * s + const + alpha
         return np.array(out)
 
-    def bounds(self, mode: str, s0: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-                                                          np.ndarray]:
-        """Per-stage ``(x_lo (N+1, n), x_hi, u_max (N), du_max (N), s (N+1))`` of ``mode``."""
+    def bounds(self, mode: str, s0: float = 0.0, x0: np.ndarray | None = None
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per-stage ``(x_lo (N+1, n), x_hi, u_max (N), du_max (N), s (N+1))`` of ``mode``.
+
+        ``x0``: the initial state; in ``nominal`` mode a state outside the box relaxes the
+        violated bounds (:meth:`_relaxed_state_bounds`).
+        """
         N, n = self.horizon, self.n
         s = np.zeros(N + 1)
         if mode == "nominal":
             x_lo, x_hi, u_max, du_max = self._fixed_bounds["nominal"]
+            if x0 is not None and (np.any(x0 > self._x_hi) or np.any(x0 < self._x_lo)):
+                x_lo, x_hi = self._relaxed_state_bounds(np.asarray(x0, float).reshape(n))
         elif mode == "rigid":
             x_lo, x_hi, u_max, du_max = self._fixed_bounds["rigid"]
             s[:] = 1.0
@@ -543,6 +566,8 @@ class ChannelOcp:
             x_lo, x_hi, u_max, du_max = self._fixed_bounds[mode]
             s = self._s_fixed[mode]
             ok = self._fixed_ok[mode]
+            if mode == "nominal" and (np.any(x0 > self._x_hi) or np.any(x0 < self._x_lo)):
+                x_lo, x_hi = self._relaxed_state_bounds(x0)
         else:
             x_lo, x_hi, u_max, du_max, s = self.bounds(mode, s0)
             ok = float(s.max()) <= self._s_limit[0] and float(s[:N].max()) <= self._s_limit[1]
