@@ -10,7 +10,7 @@ class :class:`PathShape` derives the reference attitude from the tangent (``ψ_r
 ``u_sr = 1``.
 
 To add a shape: subclass :class:`PathShape` with a frozen ``Parameters`` dataclass and the three
-derivative methods, and add it to :data:`PATH_SHAPES`.
+derivative methods (vectorised over an array of times), and add it to :data:`PATH_SHAPES`.
 """
 
 from __future__ import annotations
@@ -47,32 +47,42 @@ class PathShape:
         self.parameters = parameters
         self.constant_surge_speed = constant_surge_speed
 
-    def position(self, t: float) -> np.ndarray:  # pragma: no cover - abstract
+    # The three derivatives take an array of times (K,) and return (3, K) arrays (or (3, 1),
+    # broadcast over the times).
+    def position(self, t: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
 
-    def velocity(self, t: float) -> np.ndarray:  # pragma: no cover - abstract
+    def velocity(self, t: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
 
-    def acceleration(self, t: float) -> np.ndarray:  # pragma: no cover - abstract
+    def acceleration(self, t: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
 
     def evaluate(self, t: float) -> ReferencePoint:
         """``η_r(t)`` and ``v_r(t)``."""
-        p = self.position(t)
-        dp = self.velocity(t)
-        ddp = self.acceleration(t)
+        pose, velocity = self.evaluate_many(np.array([float(t)]))
+        return ReferencePoint(pose=pose[0], velocity=velocity[0])
+
+    def evaluate_many(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``η_r`` and ``v_r`` at each of ``times`` (K,), as two (K, 5) arrays (vectorised)."""
+        times = np.asarray(times, float)
+        shape = (3, times.size)
+        p = np.broadcast_to(self.position(times), shape)
+        dp = np.broadcast_to(self.velocity(times), shape)
+        ddp = np.broadcast_to(self.acceleration(times), shape)
         horizontal_sq = dp[0] ** 2 + dp[1] ** 2
         horizontal = np.sqrt(horizontal_sq)
         psi = np.arctan2(dp[1], dp[0])
         theta = -np.arctan2(dp[2], horizontal)
-        speed = float(np.linalg.norm(dp))
+        speed = np.sqrt(horizontal_sq + dp[2] ** 2)
         psi_rate = (dp[0] * ddp[1] - dp[1] * ddp[0]) / horizontal_sq
         horizontal_rate = (dp[0] * ddp[0] + dp[1] * ddp[1]) / horizontal
         theta_rate = -(horizontal * ddp[2] - dp[2] * horizontal_rate) / (speed**2)
-        surge = speed if self.constant_surge_speed is None else self.constant_surge_speed
-        pose = np.array([p[0], p[1], p[2], theta, psi])
-        velocity = np.array([surge, 0.0, 0.0, theta_rate, psi_rate * np.cos(theta)])
-        return ReferencePoint(pose=pose, velocity=velocity)
+        surge = speed if self.constant_surge_speed is None else np.full(times.size, self.constant_surge_speed)
+        zeros = np.zeros(times.size)
+        pose = np.stack([p[0], p[1], p[2], theta, psi], axis=1)
+        velocity = np.stack([surge, zeros, zeros, theta_rate, psi_rate * np.cos(theta)], axis=1)
+        return pose, velocity
 
 
 class PaperSinePath(PathShape):
@@ -98,12 +108,14 @@ class PaperSinePath(PathShape):
     def velocity(self, t: float) -> np.ndarray:
         p = self.parameters
         w = p.angular_frequency_rad_s
-        return np.array([p.forward_speed_m_s, p.amplitude_m * w * np.cos(w * t), p.descent_rate_m_s])
+        one = np.ones_like(t)
+        return np.array([p.forward_speed_m_s * one, p.amplitude_m * w * np.cos(w * t), p.descent_rate_m_s * one])
 
     def acceleration(self, t: float) -> np.ndarray:
         p = self.parameters
         w = p.angular_frequency_rad_s
-        return np.array([0.0, -p.amplitude_m * w * w * np.sin(w * t), 0.0])
+        zero = np.zeros_like(t)
+        return np.array([zero, -p.amplitude_m * w * w * np.sin(w * t), zero])
 
 
 class StraightLinePath(PathShape):
@@ -123,14 +135,15 @@ class StraightLinePath(PathShape):
             raise ValueError("reference.parameters.direction: must have a horizontal component")
         self._unit = direction / norm
 
-    def position(self, t: float) -> np.ndarray:
-        return np.asarray(self.parameters.start_m) + self.parameters.speed_m_s * t * self._unit
+    def position(self, t: np.ndarray) -> np.ndarray:
+        start = np.asarray(self.parameters.start_m, float)[:, None]
+        return start + self.parameters.speed_m_s * self._unit[:, None] * np.asarray(t)[None, :]
 
-    def velocity(self, t: float) -> np.ndarray:
-        return self.parameters.speed_m_s * self._unit
+    def velocity(self, t: np.ndarray) -> np.ndarray:
+        return (self.parameters.speed_m_s * self._unit)[:, None]
 
-    def acceleration(self, t: float) -> np.ndarray:
-        return np.zeros(3)
+    def acceleration(self, t: np.ndarray) -> np.ndarray:
+        return np.zeros((3, 1))
 
 
 class HelixPath(PathShape):
@@ -161,12 +174,12 @@ class HelixPath(PathShape):
     def velocity(self, t: float) -> np.ndarray:
         p = self.parameters
         a, w = self._angle(t), p.angular_rate_rad_s
-        return np.array([-p.radius_m * w * np.sin(a), p.radius_m * w * np.cos(a), p.descent_rate_m_s])
+        return np.array([-p.radius_m * w * np.sin(a), p.radius_m * w * np.cos(a), p.descent_rate_m_s * np.ones_like(a)])
 
     def acceleration(self, t: float) -> np.ndarray:
         p = self.parameters
         a, w = self._angle(t), p.angular_rate_rad_s
-        return np.array([-p.radius_m * w * w * np.cos(a), -p.radius_m * w * w * np.sin(a), 0.0])
+        return np.array([-p.radius_m * w * w * np.cos(a), -p.radius_m * w * w * np.sin(a), np.zeros_like(a)])
 
 
 PATH_SHAPES: dict[str, type[PathShape]] = {

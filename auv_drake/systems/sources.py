@@ -91,11 +91,8 @@ class ReferencePath(LeafSystem):
 
     def preview(self, t: float) -> np.ndarray:
         """The ``preview`` port's value at time ``t`` as an array (steps + 1, 6)."""
-        rows = []
-        for k in range(self._preview_steps + 1):
-            point = self._shape.evaluate(t + k * self._period)
-            rows.append(np.concatenate([point.pose, point.velocity[:1]]))
-        return np.array(rows)
+        pose, velocity = self._shape.evaluate_many(t + self._period * np.arange(self._preview_steps + 1))
+        return np.column_stack([pose, velocity[:, 0]])
 
     def _calc_preview(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self.preview(context.get_time()).reshape(-1))
