@@ -107,8 +107,8 @@ def _markdown(table: pd.DataFrame, summary: dict[tuple[str, float], dict[str, ob
     lines += ["", "## Tube containment (mean fraction of tube-mode steps inside the tube)", ""]
     if any(e["containment"] for e in summary.values()):
         lines += [
-            "| controller | scale | surge | heading | depth | runs fully contained |",
-            "|---|---|---|---|---|---|",
+            "| controller | scale | surge | heading | depth | runs fully contained | lowest run containment |",
+            "|---|---|---|---|---|---|---|",
         ]
         for (c, s), e in summary.items():
             k = e["containment"]
