@@ -208,13 +208,15 @@ def analysis_notes(scenario: Scenario, metrics: dict[str, dict[str, Any]], synth
             "range, so it recovers the start-up lag faster — that is where the tube controllers lose in position."
         )
         rows = dict(zip(("v", "r", "δ_r", "Δδ_r"), heading.tube_share, strict=False))
+        yaw = {n: metrics[n]["tracking_phase"]["max_yaw_deviation_deg"] for n in ("rtmpc", "atmpc") if n in metrics}
+        yaw_text = ", ".join(f"`{n}` {v:.2f}°" for n, v in yaw.items())
         notes.append(
             "- Heading: the rigid tube takes "
             + ", ".join(f"{k} {v:.0%}" for k, v in rows.items())
-            + " of the room left after the nominal's need (synthesis); with the yaw-rate row nearly used up "
-            f"(|r̄| ≤ {heading.tightening.state_upper_tightened[1]:.3f} rad/s against a path that needs up to "
-            "≈ 0.05 rad/s) the nominal saturates at the path's tightest turns, which shows as yaw-error bumps "
-            "of the rigid tube; the adaptive tube shrinks with the measured error and avoids most of them."
+            + " of the room left after the nominal's need (synthesis), so the nominal yaw rate is held to "
+            f"|r̄| ≤ {heading.tightening.state_upper_tightened[1]:.3f} rad/s against a path that needs up to "
+            f"≈ 0.05 rad/s: at the tightest turns the nominal runs on that bound. Tracking-phase yaw maxima: "
+            f"{yaw_text} (the adaptive tube, shrinking with the measured error, leaves the nominal more room)."
         )
         notes.append(
             "- Certified fraction per channel: "
