@@ -77,18 +77,23 @@ def flexible_levels(table: TubeTable, s0: float, steps: int) -> np.ndarray:
 
     ``w̃(s) = sqrt(c_δu) c_w + Σ_i a_i s^{i+1}`` (``a`` as stored in the table, ``a_i ≥ 0``).
     """
-    out = np.empty(steps + 1)
-    s = float(s0)
-    const = np.sqrt(table.c_delta_u) * table.c_w
-    a = np.asarray(table.a, float)
+    const = float(np.sqrt(table.c_delta_u) * table.c_w)
+    coeffs = tuple(float(v) for v in np.asarray(table.a, float))
+    return np.array(_tube_recursion(float(table.rho), const, coeffs, float(s0), steps))
+
+
+def _tube_recursion(rho: float, const: float, coeffs: tuple[float, ...], s0: float, steps: int) -> list[float]:
+    """``s_0 … s_steps`` of ``s_{k+1} = ρ s_k + const + Σ_i a_i s_k^{i+1}`` (eq. 39), plain floats."""
+    out = [0.0] * (steps + 1)
+    s = s0
     for k in range(steps + 1):
         out[k] = s
         alpha = 0.0
         power = s
-        for coeff in a:
+        for coeff in coeffs:
             alpha += coeff * power
             power *= s
-        s = table.rho * s + const + alpha
+        s = rho * s + const + alpha
     return out
 
 
@@ -429,17 +434,7 @@ class ChannelOcp:
     def _flexible_levels(self, s0: float) -> np.ndarray:
         """:func:`flexible_levels` of this channel's table with plain floats (same numbers)."""
         rho, const, coeffs = self._flex
-        out = [0.0] * (self.horizon + 1)
-        s = float(s0)
-        for k in range(self.horizon + 1):
-            out[k] = s
-            alpha = 0.0
-            power = s
-            for coeff in coeffs:
-                alpha += coeff * power
-                power *= s
-            s = rho * s + const + alpha
-        return np.array(out)
+        return np.array(_tube_recursion(rho, const, coeffs, float(s0), self.horizon))
 
     def bounds(self, mode: str, s0: float = 0.0, x0: np.ndarray | None = None
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
