@@ -55,6 +55,27 @@ def _random_problem(rng, name, ocp, s0):
     return x0, u_prev, x_d, speed, known
 
 
+def _assert_flexible_equivalence(name, ocp, nlp, rng, count, max_tries, alternate_zero):
+    """Fast flexible QP vs eq. (38) as written on ``count`` feasible random states: same first input
+    (1e-5 of the input range) and same tube (1e-5)."""
+    feasible = tried = 0
+    while feasible < count:
+        tried += 1
+        if max_tries is not None:
+            assert tried < max_tries
+        s0 = 0.0 if alternate_zero and tried % 2 else float(rng.uniform(0.0, 1.0))
+        x0, u_prev, x_d, speed, known = _random_problem(rng, name, ocp, s0)
+        ocp.reset(x0, u_prev)
+        qp = ocp.solve(x0, u_prev, x_d, speed, known, mode="flexible", s0=s0)
+        if not qp.success:
+            continue
+        feasible += 1
+        ref = nlp.solve(s0)
+        assert ref["success"]
+        assert abs(ref["u0"] - qp.u0) <= 1e-5 * max(1.0, LIMITS[name][0])
+        assert np.allclose(ref["s"], qp.s, atol=1e-5)
+
+
 @pytest.mark.parametrize("name", ["surge", "heading", "depth"])
 def test_fast_flexible_qp_equals_eq38(name):
     """SPEC 8 'Flexible tube as a QP': same first input (1e-5) and tube on ≥ 100 feasible states."""
@@ -227,40 +248,14 @@ def test_fast_flexible_qp_equals_eq38_on_synthesised_tubes(name, synthesised):
     assert np.allclose(flexible_levels(tube.tube_table, 0.0, len(tube.tube_table.s) - 1), tube.tube_table.s)
     ocp = _ocp(name, tube=tube)
     nlp = FlexibleTubeNlp(ocp)
-    rng = np.random.default_rng(17)
-    feasible = tried = 0
-    while feasible < 40:
-        tried += 1
-        assert tried < 300
-        s0 = 0.0 if tried % 2 else float(rng.uniform(0.0, 1.0))
-        x0, u_prev, x_d, speed, known = _random_problem(rng, name, ocp, s0)
-        ocp.reset(x0, u_prev)
-        qp = ocp.solve(x0, u_prev, x_d, speed, known, mode="flexible", s0=s0)
-        if not qp.success:
-            continue
-        feasible += 1
-        ref = nlp.solve(s0)
-        assert ref["success"]
-        assert abs(ref["u0"] - qp.u0) <= 1e-5 * max(1.0, LIMITS[name][0])
-        assert np.allclose(ref["s"], qp.s, atol=1e-5)
+    _assert_flexible_equivalence(name, ocp, nlp, np.random.default_rng(17), count=40, max_tries=300,
+                                 alternate_zero=True)
 
 
 @pytest.mark.parametrize("name", ["surge", "heading", "depth"])
 def test_eq38_polynomial_form_with_ipopt_agrees(name):
     """Eq. (39) as the literal polynomial inequality (IPOPT) on 20 states per channel."""
-    rng = np.random.default_rng(5)
     ocp = _ocp(name)
     nlp = FlexibleTubeNlp(ocp, method="ipopt")
-    done = 0
-    while done < 20:
-        s0 = float(rng.uniform(0.0, 1.0))
-        x0, u_prev, x_d, speed, known = _random_problem(rng, name, ocp, s0)
-        ocp.reset(x0, u_prev)
-        qp = ocp.solve(x0, u_prev, x_d, speed, known, mode="flexible", s0=s0)
-        if not qp.success:
-            continue
-        done += 1
-        ref = nlp.solve(s0)
-        assert ref["success"]
-        assert abs(ref["u0"] - qp.u0) <= 1e-5 * max(1.0, LIMITS[name][0])
-        assert np.allclose(ref["s"], qp.s, atol=1e-5)
+    _assert_flexible_equivalence(name, ocp, nlp, np.random.default_rng(5), count=20, max_tries=None,
+                                 alternate_zero=False)
