@@ -194,14 +194,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     simulate = commands.add_parser("simulate", help="run one controller on one scenario")
     simulate.add_argument("--controller", default="open-loop", choices=CONTROLLERS)
-    simulate.add_argument("--scenario", default="paper", help="scenario name in diagrams/ or a YAML path")
+    simulate.add_argument("--scenario", default="paper", help="scenario name (auv_drake/scenarios/) or a YAML path")
     simulate.add_argument("--duration", type=_positive_float("--duration"), help="simulated seconds")
     simulate.add_argument("--out", help="output folder (default results/SCENARIO/CONTROLLER)")
     simulate.add_argument("--record", action="store_true", help="also write a Meshcat recording.html")
     simulate.set_defaults(handler=_cmd_simulate)
 
     compare = commands.add_parser("compare", help="the paper comparison: mpc, rtmpc, atmpc (the main job)")
-    compare.add_argument("--scenario", default="paper", help="scenario name in diagrams/ or a YAML path")
+    compare.add_argument("--scenario", default="paper", help="scenario name (auv_drake/scenarios/) or a YAML path")
     compare.add_argument("--out", help="output folder (default results/SCENARIO)")
     compare.add_argument("--duration", type=_positive_float("--duration"), help="simulated seconds")
     compare.add_argument(
@@ -213,7 +213,7 @@ def build_parser() -> argparse.ArgumentParser:
     compare.set_defaults(handler=_cmd_compare)
 
     synth = commands.add_parser("synthesize", help="offline tube synthesis; prints a table, writes JSON")
-    synth.add_argument("--scenario", default="paper", help="scenario name in diagrams/ or a YAML path")
+    synth.add_argument("--scenario", default="paper", help="scenario name (auv_drake/scenarios/) or a YAML path")
     synth.add_argument("--out", help="JSON file to write")
     synth.add_argument("--strict", action="store_true", help="fail instead of certifying a fraction")
     synth.add_argument(

@@ -1,6 +1,6 @@
 """Scenarios: the typed description of one simulated experiment (SPEC 4, 9).
 
-A scenario is a YAML file in ``diagrams/`` (``diagrams/paper.yaml`` is the paper's experiment)
+A scenario is a YAML file in ``auv_drake/scenarios/`` (``paper.yaml`` is the paper's experiment)
 loaded into the nested frozen dataclass :class:`Scenario`. Every field has a default here (or in
 the component's own config dataclass), so a scenario file lists only what differs. Bad input raises
 :class:`auv_drake.config.ConfigError` with the dotted name of the field.
@@ -197,12 +197,8 @@ class Scenario:
 
 
 def scenario_directory() -> Path:
-    """The ``diagrams/`` folder with the named scenarios (repository checkout or installed copy)."""
-    here = Path(__file__).resolve().parent
-    for candidate in (here.parent / "diagrams", here / "scenarios"):
-        if candidate.is_dir():
-            return candidate
-    return here.parent / "diagrams"
+    """The folder of the named scenarios, ``auv_drake/scenarios/`` (shipped as package data)."""
+    return Path(__file__).resolve().parent / "scenarios"
 
 
 def available_scenarios() -> list[str]:
@@ -221,7 +217,7 @@ def make_path_shape(reference: ReferenceConfig) -> PathShape:
 
 
 def load_scenario(name_or_path: str | Path = "paper", overrides: dict[str, Any] | None = None) -> Scenario:
-    """Load a scenario by name (``diagrams/NAME.yaml``) or path, and check it.
+    """Load a scenario by name (``auv_drake/scenarios/NAME.yaml``) or path, and check it.
 
     Parameters
     ----------

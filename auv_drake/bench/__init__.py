@@ -40,7 +40,7 @@ def _controllers(text: str) -> list[str]:
 def add_bench_parser(subparsers) -> argparse.ArgumentParser:
     """Add the ``bench`` sub-command to an ``argparse`` sub-parsers object; returns its parser."""
     bench = subparsers.add_parser("bench", help="controller timing per control step (issue 6), cvxpy ratio, scaling")
-    bench.add_argument("--scenario", default="paper", help="scenario name in diagrams/ or a YAML path")
+    bench.add_argument("--scenario", default="paper", help="scenario name (auv_drake/scenarios/) or a YAML path")
     bench.add_argument("--steps", type=_positive_int("--steps"), default=2000,
                        help="control steps per controller run (default 2000 = 100 s)")
     bench.add_argument("--out", help="JSON report to write")

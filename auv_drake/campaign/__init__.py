@@ -49,7 +49,7 @@ def add_campaign_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--seed", default="0", help="campaign seed (default 0)")
     parser.add_argument("--out", default=None, help="campaign folder (default results/campaign/SCENARIO)")
     parser.add_argument("--scale", default="1", help="disturbance budget multiplier (default 1)")
-    parser.add_argument("--scenario", default="paper", help="scenario name in diagrams/ or a YAML path")
+    parser.add_argument("--scenario", default="paper", help="scenario name (auv_drake/scenarios/) or a YAML path")
     parser.add_argument("--duration", default=None, help="simulated seconds per run (default: scenario's)")
     parser.add_argument(
         "--retry", default="crashed", help="failed rows a resumed campaign reruns: crashed (default), all, none"

@@ -1,0 +1,111 @@
+"""The guidance law as a Drake ``LeafSystem`` (paper eqs. 24–30 and the underactuated variant).
+
+The system computes its output with direct feedthrough from the step-``k`` measurement and its
+(pre-update) memory; the step's result, including the new memory, is one cached output that both
+the public ``speed_command`` port and the periodic discrete update read, so the QP is solved once
+per period and the chain guidance → trigger → tube MPC adds no sample delay.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
+
+from auv_drake.control.lmpc import LmpcGuidance
+
+__all__ = ["LmpcGuidanceSystem"]
+
+
+class LmpcGuidanceSystem(LeafSystem):
+    """Kinematic LMPC guidance (SPEC 5, paper eqs. 24–30).
+
+    .. pydrake_system::
+
+        name: LmpcGuidanceSystem
+        input_ports:
+        - state
+        - reference_preview
+        output_ports:
+        - speed_command
+        - step_result
+
+    ``state`` is the measured plant state (10; the pose is used); ``reference_preview`` the
+    :class:`~auv_drake.systems.sources.ReferencePath` ``preview`` port (η_r and u_sr at
+    ``t + kT``, ``k = 0 … N``). ``speed_command`` is ``v_d`` (eq. 30).
+    """
+
+    def __init__(self, guidance: LmpcGuidance, initial_speed: np.ndarray) -> None:
+        super().__init__()
+        self._guidance = guidance
+        n = guidance.horizon
+        guidance.set_memory(np.zeros(guidance.memory_size))
+        memory = guidance.get_memory()
+        memory[:5] = initial_speed
+        self._memory_size = memory.size
+        self._memory_index = self.DeclareDiscreteState(memory)
+        self._fault_index = self.DeclareDiscreteState(np.zeros(2))
+        self._state_port = self.DeclareVectorInputPort("state", 10)
+        self._preview_port = self.DeclareVectorInputPort("reference_preview", 6 * (n + 1))
+        self._result_port = self.DeclareVectorOutputPort(
+            "step_result",
+            5 + self._memory_size + 2,
+            self._calc_step,
+            prerequisites_of_calc={
+                self.all_input_ports_ticket(),
+                self.discrete_state_ticket(self._memory_index),
+                self.time_ticket(),
+            },
+        )
+        self.DeclareVectorOutputPort(
+            "speed_command",
+            5,
+            self._calc_command,
+            prerequisites_of_calc={self.cache_entry_ticket(self._result_port.cache_entry().cache_index())},
+        )
+        self.DeclarePeriodicDiscreteUpdateEvent(guidance.period, 0.0, self._update)
+        self.step_times: list[float] = []  # wall time of each period's LMPC step (diagnostics)
+        self._last_step_time = 0.0
+
+    @property
+    def guidance(self) -> LmpcGuidance:
+        return self._guidance
+
+    def _calc_step(self, context: Context, output: BasicVector) -> None:
+        """One LMPC step; a non-finite measurement or a solver exception holds the previous command
+        (memory unchanged) and is flagged in the last two entries (counted by the update)."""
+        start = time.perf_counter()
+        guidance = self._guidance
+        memory = context.get_discrete_state(self._memory_index).get_value()
+        preview = self._preview_port.Eval(context).reshape(-1, 6)
+        pose = self._state_port.Eval(context)[:5]
+        flags = np.zeros(2)
+        if not np.all(np.isfinite(pose)):
+            flags[0] = 1.0
+        else:
+            guidance.set_memory(memory)
+            try:
+                v_d = guidance.step(context.get_time(), pose, preview[:, :5], preview[:, 5])
+                memory = guidance.get_memory()
+            except Exception:  # noqa: BLE001 - a failing solver must not stop the run (SPEC 8)
+                flags[1] = 1.0
+        if flags.any():
+            v_d = memory[:5].copy()  # the previous command
+        output.SetFromVector(np.concatenate([v_d, memory, flags]))
+        self._last_step_time = time.perf_counter() - start
+
+    def _calc_command(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(self._result_port.Eval(context)[:5])
+
+    def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
+        result = self._result_port.Eval(context)
+        discrete_state.set_value(self._memory_index, result[5:-2])
+        faults = context.get_discrete_state(self._fault_index).get_value() + result[-2:]
+        discrete_state.set_value(self._fault_index, faults)
+        self.step_times.append(self._last_step_time)
+
+    def faults(self, context: Context) -> dict[str, int]:
+        """Steps with a non-finite pose measurement and with a solver exception (held command)."""
+        values = context.get_discrete_state(self._fault_index).get_value()
+        return {"non_finite_measurements": int(values[0]), "solver_exceptions": int(values[1])}
