@@ -9,13 +9,18 @@ per period and the chain guidance → trigger → tube MPC adds no sample delay.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass, field
 
 import numpy as np
+from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
 from auv_drake.control.lmpc import LmpcGuidance
+from auv_drake.control.path_guidance import UnderactuatedGuidance
+from auv_drake.model.vehicle import load_vehicle
+from auv_drake.scenario import Scenario
 
-__all__ = ["LmpcGuidanceSystem"]
+__all__ = ["LmpcGuidanceSystem", "UnderactuatedGuidanceSystem", "make_guidance_system"]
 
 
 class LmpcGuidanceSystem(LeafSystem):
@@ -109,3 +114,117 @@ class LmpcGuidanceSystem(LeafSystem):
         """Steps with a non-finite pose measurement and with a solver exception (held command)."""
         values = context.get_discrete_state(self._fault_index).get_value()
         return {"non_finite_measurements": int(values[0]), "solver_exceptions": int(values[1])}
+
+
+@dataclass
+class _GuidanceStepResult:
+    """What one period's guidance step produced: the command, the new memory, the fault flags."""
+
+    command: np.ndarray = field(default_factory=lambda: np.zeros(5))
+    memory: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    non_finite_measurement: bool = False
+    solver_exception: bool = False
+
+
+class UnderactuatedGuidanceSystem(LeafSystem):
+    """Path-following LMPC for an underactuated vehicle (:mod:`auv_drake.control.path_guidance`).
+
+    .. pydrake_system::
+
+        name: UnderactuatedGuidanceSystem
+        input_ports:
+        - state
+        - reference_preview
+        - current_estimate (optional)
+        output_ports:
+        - speed_command
+        - step_result
+
+    ``state`` is the measured plant state (10); ``reference_preview`` the
+    :class:`~auv_drake.systems.sources.ReferencePath` ``preview`` on the guidance grid (η_r and u_sr
+    at ``t + kh``); ``current_estimate`` the earth-frame current estimate (zero when unconnected).
+    ``speed_command`` is ``v_d``, computed with direct feedthrough; ``step_result`` is the step as
+    a Python object (the command, the new memory, fault flags), read by the periodic update. The
+    guidance memory and the fault counters are two named discrete-state groups.
+    """
+
+    def __init__(self, guidance: UnderactuatedGuidance, initial_speed: np.ndarray) -> None:
+        super().__init__()
+        self._guidance = guidance
+        self._memory_index = self.DeclareDiscreteState(guidance.initial_memory(initial_speed))
+        self._fault_index = self.DeclareDiscreteState(np.zeros(2))  # non-finite, solver exception
+        self._state_port = self.DeclareVectorInputPort("state", 10)
+        self._preview_port = self.DeclareVectorInputPort("reference_preview", 6 * (guidance.horizon + 1))
+        self._current_port = self.DeclareVectorInputPort("current_estimate", 3)
+        self._result_port = self.DeclareAbstractOutputPort(
+            "step_result",
+            lambda: AbstractValue.Make(_GuidanceStepResult()),
+            self._calc_step,
+            prerequisites_of_calc={
+                self.all_input_ports_ticket(),
+                self.discrete_state_ticket(self._memory_index),
+            },
+        )
+        self.DeclareVectorOutputPort(
+            "speed_command",
+            5,
+            lambda context, output: output.SetFromVector(self._result_port.Eval(context).command),
+            prerequisites_of_calc={self.cache_entry_ticket(self._result_port.cache_entry().cache_index())},
+        )
+        self.DeclarePeriodicDiscreteUpdateEvent(guidance.period, 0.0, self._update)
+        self.step_times: list[float] = []  # wall time of each period's guidance step (diagnostics)
+        self._last_step_time = 0.0
+
+    @property
+    def guidance(self) -> UnderactuatedGuidance:
+        return self._guidance
+
+    def _calc_step(self, context: Context, output: AbstractValue) -> None:
+        """One guidance step; a non-finite measurement or a solver exception holds the previous
+        command (memory unchanged) and is flagged (counted by the update)."""
+        start = time.perf_counter()
+        guidance = self._guidance
+        memory = context.get_discrete_state(self._memory_index).get_value().copy()
+        state = self._state_port.Eval(context)
+        preview = self._preview_port.Eval(context)
+        current = self._current_port.Eval(context) if self._current_port.HasValue(context) else np.zeros(3)
+        result = _GuidanceStepResult(memory=memory)
+        if not (np.all(np.isfinite(state)) and np.all(np.isfinite(current))):
+            result.non_finite_measurement = True
+        else:
+            guidance.set_memory(memory)
+            try:
+                result.command = guidance.step(state, preview, current)
+                result.memory = guidance.get_memory()
+            except Exception:  # noqa: BLE001 - a failing solver must not stop the run
+                result.solver_exception = True
+        if result.non_finite_measurement or result.solver_exception:
+            guidance.set_memory(memory)
+            result.command = guidance.held_command(state)
+        output.set_value(result)
+        self._last_step_time = time.perf_counter() - start
+
+    def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
+        result = self._result_port.Eval(context)
+        discrete_state.set_value(self._memory_index, result.memory)
+        faults = context.get_discrete_state(self._fault_index).get_value().copy()
+        faults += [float(result.non_finite_measurement), float(result.solver_exception)]
+        discrete_state.set_value(self._fault_index, faults)
+        self.step_times.append(self._last_step_time)
+
+    def faults(self, context: Context) -> dict[str, int]:
+        """Steps with a non-finite measurement and with a solver exception (held command)."""
+        values = context.get_discrete_state(self._fault_index).get_value()
+        return {"non_finite_measurements": int(values[0]), "solver_exceptions": int(values[1])}
+
+
+def make_guidance_system(scenario: Scenario) -> LmpcGuidanceSystem | UnderactuatedGuidanceSystem:
+    """The guidance of ``scenario.guidance.model``: ``underactuated`` (default) or ``paper`` (eqs. 24–30)."""
+    period = scenario.simulation.control_period_s
+    initial_speed = scenario.initial.state()[5:]
+    if scenario.guidance.model == "paper":
+        return LmpcGuidanceSystem(LmpcGuidance(scenario.guidance, period, initial_speed=initial_speed), initial_speed)
+    vehicle = load_vehicle(scenario.vehicle.data)
+    return UnderactuatedGuidanceSystem(
+        UnderactuatedGuidance(scenario.guidance, vehicle, period, initial_speed=initial_speed), initial_speed
+    )

@@ -1,0 +1,371 @@
+"""Path-following LMPC guidance for an underactuated AUV (the default ``guidance.model``).
+
+The paper's kinematic LMPC (eqs. 24–30, :mod:`auv_drake.control.lmpc`) commands all five body
+speeds, sway ``v`` and heave ``w`` included. REMUS cannot produce them: they follow from the turn
+and the pitch (sideslip in a turn, heave under pitch) and from the current. A commanded ``v_d`` is
+never realised, so the lateral and vertical errors it was meant to remove stay and integrate, and a
+0.2 s horizon cannot turn the vehicle to correct them (``docs/design.md``, "Guidance for an
+underactuated vehicle"). This LMPC keeps the paper's structure (a linear prediction model of the
+kinematics, a quadratic cost on the tracking error and on the command changes, box constraints on
+the commands, a QP solved once per control period, output ``v_d`` as in eq. 30), with a prediction
+model for an underactuated vehicle:
+
+* **Decisions** are the three realisable commands ``a = (u, q, r)`` (surge, pitch rate, yaw rate),
+  piecewise constant over ``move_blocks`` of a coarse guidance grid of period ``h`` (move blocking:
+  a horizon of several seconds with a handful of decision variables).
+* **Sway and heave are predicted, not decided**: from the measurement, the steady sideslip of the
+  heading channel in a turn and the rotation of the (estimated) current with the heading::
+
+      v_k = v_m + k_v (r_k − r_m) − u_c (ψ_k − ψ_m),      w_k = w_m + k_w (q_k − q_m)
+
+  where ``k_v = v/r`` (``k_w = w/q``) is the steady state of the heading (depth) channel model of
+  eqs. (19)–(23), a speed-independent ratio, and ``u_c`` the body-frame surge component of the
+  current estimate.
+* **Errors in the path frame of the timed reference** ``η_r(t + kh)`` (rotation
+  ``R_r = R(θ_r, ψ_r)``), ``e = (R_rᵀ(p − p_r), θ − θ_r, ψ − ψ_r)``, linearised about the
+  reference (first order in the angle errors, ``R_rᵀ R(θ, ψ) ≈ R_z(e_ψ) R_y(e_θ)``)::
+
+      ė_x = u − U_r − v̄ e_ψ + w̄ e_θ + r_r e_y − q_r e_z
+      ė_y = v + ū e_ψ − r_r e_x
+      ė_z = w − ū e_θ + q_r e_x
+      ė_θ = q − q_r,      ė_ψ = r / cos θ_r − ψ̇_r
+
+  with ``U_r, q_r, r_r`` the reference path's speed and rates, ``ū, v̄, w̄`` the linearisation speeds
+  (the previous plan's surge, the measured sway and heave) and an explicit Euler step ``h``.
+* **Course, not heading**: the attitude terms of the cost are the course error ``e_ψ + v/ū`` and the
+  flight-path error ``e_θ − w/ū``; under a current the vehicle crabs, and its heading differs from
+  the path tangent by the crab angle, which a heading cost would fight.
+* **Offset-free**: integral states ``σ`` of the measured path-frame position error (the integral
+  line-of-sight idea of Børhaug, Pavlov & Pettersen 2008, eq. 9) enter the position terms as
+  ``e + κσ``; at a closed-loop steady state ``σ`` is constant, so the measured error is zero whatever
+  the constant current, bias or inner-loop offset. The integration is conditional (only while the
+  error is below ``integral_error_limit_m``, so the start-up lag does not wind it up) and
+  ``|κσ|`` is clipped to ``integral_limit_m``.
+
+Cost (``k`` over the stages of the horizon; ``N`` stages of ``h``)::
+
+    Σ_{k=1}^{N} ‖(e_{p,k} + κσ, e_θ,k − w_k/ū_k, e_ψ,k + v_k/ū_k)‖²_{W_k}
+      + Σ_{k=0}^{N−1} ‖a_k − a_r,k‖²_{R_a} + Σ_j ‖z_j − z_{j−1}‖²_{R_Δ}
+
+with ``W_N = terminal_weight · W``, ``a_r = (U_r, q_r, ψ̇_r cos θ_r)`` the path's own speed and
+rates (feed-forward) and ``z_{−1}`` the previous command; constraints: the command box of
+``GuidanceConfig.speed_min``/``speed_max`` (entries u, q, r). The applied command ramps to the
+QP's first move under the per-step increment limit of ``GuidanceConfig.increment_max``.
+
+Output ``v_d = (u_0, k_v r_0 + v_c, k_w q_0 + w_c, q_0, r_0)``: the sway and heave a channel tracker
+should expect at the commanded rates (the channel models' steady states plus the body-frame
+current), so that the heading and depth OCPs are not asked for a ``v`` or ``w`` they cannot hold.
+
+Memory (flat, for a Drake discrete state; :meth:`UnderactuatedGuidance.get_memory`)::
+
+    [a_prev (3), σ (3), plan surge (N), active set (n_z), initialised (1)]
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.solvers import ClarabelSolver, MathematicalProgram, SolverOptions
+
+from auv_drake.control.active_set import ActiveSetWarmStart
+from auv_drake.control.config import GuidanceConfig
+from auv_drake.model.channels import channel_model
+from auv_drake.model.dynamics import wrap_angle
+from auv_drake.model.vehicle import VehicleParameters
+
+__all__ = ["UnderactuatedGuidance", "GuidanceStep", "steady_sideslip_ratios"]
+
+_COMMANDED = (0, 3, 4)  # indices of (u, q, r) in the body velocity ν = (u, v, w, q, r)
+_MIN_LINEARISATION_SPEED = 0.3  # m/s: floor of ū in v/ū, w/ū and ū e_ψ (start-up from rest)
+
+
+def steady_sideslip_ratios(vehicle: VehicleParameters, speed: float = 1.0) -> tuple[float, float]:
+    """``(k_v, k_w)``: steady sway per yaw rate and heave per pitch rate of the channel models.
+
+    For the heading channel ``A (v, r) + B δ_r = 0`` (eqs. 19–23 at ``ū``) eliminates ``δ_r`` to
+    ``v = k_v r``; likewise ``w = k_w q`` for depth (restoring moment left out). ``A`` scales with
+    ``ū`` and ``B`` with ``ū²``, so the ratios do not depend on the speed.
+    """
+    ratios = []
+    for name in ("heading", "depth"):
+        model = channel_model(vehicle, name, speed)
+        a, b = model.A, model.B[:, 0]
+        c = b[0] / b[1]
+        ratios.append(float(-(a[0, 1] - c * a[1, 1]) / (a[0, 0] - c * a[1, 0])))
+    return ratios[0], ratios[1]
+
+
+@dataclass
+class GuidanceStep:
+    """One guidance step: the command and what the QP predicted (diagnostics and tests)."""
+
+    v_d: np.ndarray
+    moves: np.ndarray
+    predicted_errors: np.ndarray
+    integral: np.ndarray
+    success: bool
+    solver: str
+
+
+class UnderactuatedGuidance:
+    """The path-following LMPC of the module docstring; one QP built at construction.
+
+    Parameters
+    ----------
+    config
+        The guidance section; ``config.underactuated`` holds this law's weights and grid, the
+        command box and per-step increment limits are the entries (u, q, r) of ``speed_min``,
+        ``speed_max`` and ``increment_max``.
+    vehicle
+        Coefficients of the controller model (for ``k_v``, ``k_w``).
+    period
+        Control period ``T`` (s): how often :meth:`step` is called.
+    initial_speed
+        The body velocity ``ν_0`` (5): the command assumed applied before the first step.
+    """
+
+    def __init__(self, config: GuidanceConfig, vehicle: VehicleParameters, period: float,
+                 initial_speed: np.ndarray | None = None) -> None:
+        self.config = config
+        law = config.underactuated
+        self.period = float(period)
+        self.step_length = float(law.prediction_period_s)
+        self.blocks = tuple(int(b) for b in law.move_blocks)
+        self.horizon = sum(self.blocks)  # N stages of h
+        self.n_moves = len(self.blocks)
+        self.k_v, self.k_w = steady_sideslip_ratios(vehicle)
+        self._lag = 1.0 - np.exp(-self.step_length / np.asarray(law.response_time_s, float))
+        n, m = self.horizon, self.n_moves
+        self._nz = 3 * m
+        # a_k = (Bl z)_k: stage k uses move j(k)
+        stage_move = np.repeat(np.arange(m), self.blocks)
+        self._stage_move = stage_move
+        self._blocking = np.zeros((3 * n, self._nz))
+        for k, j in enumerate(stage_move):
+            self._blocking[3 * k:3 * k + 3, 3 * j:3 * j + 3] = np.eye(3)
+        idx = np.asarray(_COMMANDED)
+        self._a_min = np.asarray(config.speed_min, float)[idx]
+        self._a_max = np.asarray(config.speed_max, float)[idx]
+        self._a_step = np.asarray(config.increment_max, float)[idx]
+        w_stage = np.concatenate([np.asarray(law.Q_position, float), np.asarray(law.Q_attitude, float)])
+        self._W = np.tile(w_stage, (n, 1))
+        self._W[-1] *= law.terminal_weight
+        self._W = self._W.reshape(-1)
+        self._Ra = np.tile(np.asarray(law.R_command, float), n)
+        # move differences D z − d0 (d0 carries the previous command into the first difference)
+        D = np.eye(self._nz) - np.eye(self._nz, k=-3)
+        self._D = D
+        self._Rd = np.tile(np.asarray(law.R_move, float), m)
+        self._H_moves = 2.0 * ((self._blocking.T * self._Ra) @ self._blocking + (D.T * self._Rd) @ D)
+        self._kappa = float(law.integral_gain)
+        self._sigma_limit = float(law.integral_limit_m)
+        self._sigma_error_limit = float(law.integral_error_limit_m)
+        # --- program, built once: min ½ z'Hz + b'z, box on z
+        prog = MathematicalProgram()
+        self._z = prog.NewContinuousVariables(self._nz, "a")
+        self._cost = prog.AddQuadraticCost(np.eye(self._nz), np.zeros(self._nz), self._z, is_convex=True)
+        self._lo = np.tile(self._a_min, m)
+        self._hi = np.tile(self._a_max, m)
+        self._box = prog.AddBoundingBoxConstraint(self._lo, self._hi, self._z)
+        self.prog = prog
+        self._cost_eval = self._cost.evaluator()
+        self._clarabel = ClarabelSolver()
+        self._options = SolverOptions()
+        self._rows = np.eye(self._nz)
+        self._scale = np.maximum(np.maximum(np.abs(self._lo), np.abs(self._hi)), 1e-3)
+        self._warm = ActiveSetWarmStart(self._cost, self._z, self._nz) if config.active_set else None
+        nu0 = np.zeros(5) if initial_speed is None else np.asarray(initial_speed, float)
+        self._a_prev = nu0[idx].copy()
+        self._sigma = np.zeros(3)
+        self._plan_u = np.full(n, max(nu0[0], _MIN_LINEARISATION_SPEED))
+        self._initialised = False
+        self.qp_failures = 0
+        self.fallbacks = 0
+        self.last_step: GuidanceStep | None = None
+
+    # ------------------------------------------------------------------ memory
+    @property
+    def memory_size(self) -> int:
+        return 3 + 3 + self.horizon + self._nz + 1
+
+    def get_memory(self) -> np.ndarray:
+        """Flat memory ``[a_prev (3), σ (3), plan surge (N), active set (n_z), initialised (1)]``."""
+        active = self._warm.get_memory() if self._warm is not None else np.zeros(self._nz)
+        return np.concatenate([self._a_prev, self._sigma, self._plan_u, active,
+                               [1.0 if self._initialised else 0.0]])
+
+    def set_memory(self, memory: np.ndarray) -> None:
+        """Restore the memory written by :meth:`get_memory`."""
+        m = np.asarray(memory, float)
+        n = self.horizon
+        self._a_prev = m[0:3].copy()
+        self._sigma = m[3:6].copy()
+        self._plan_u = m[6:6 + n].copy()
+        if self._warm is not None:
+            self._warm.set_memory(m[6 + n:6 + n + self._nz])
+        self._initialised = bool(m[-1] > 0.5)
+
+    def initial_memory(self, initial_speed: np.ndarray) -> np.ndarray:
+        """The memory of a guidance that has not run yet, with ``ν_0 = initial_speed``."""
+        nu0 = np.asarray(initial_speed, float)
+        a = nu0[list(_COMMANDED)]
+        plan = np.full(self.horizon, max(float(nu0[0]), _MIN_LINEARISATION_SPEED))
+        return np.concatenate([a, np.zeros(3), plan, np.zeros(self._nz), [0.0]])
+
+    # ------------------------------------------------------------------ model
+    def reference_frame_errors(self, state: np.ndarray, reference_pose: np.ndarray) -> np.ndarray:
+        """``e = (R_rᵀ(p − p_r), θ − θ_r, ψ − ψ_r)`` with the angle errors wrapped to (−π, π]."""
+        th, ps = reference_pose[3], reference_pose[4]
+        ct, st, cp, sp = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
+        rot = np.array([[cp * ct, -sp, cp * st], [sp * ct, cp, sp * st], [-st, 0.0, ct]])
+        e = np.empty(5)
+        e[:3] = rot.T @ (state[:3] - reference_pose[:3])
+        e[3] = wrap_angle(state[3] - th)
+        e[4] = wrap_angle(state[4] - ps)
+        return e
+
+    def prediction(self, state: np.ndarray, preview: np.ndarray, current: np.ndarray,
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Condensed prediction of the cost outputs ``y_k`` (k = 1 … N) in the moves ``z``.
+
+        Returns ``(Y, y0, a_ref, e0)``: stacked outputs ``y = y0 + Y z`` (5N; per stage the
+        position errors and the flight-path and course errors, without the integral term), the
+        feed-forward commands ``a_r`` (3N) and the measured error ``e_0``.
+        """
+        n, h = self.horizon, self.step_length
+        ref = preview[:, :5]
+        speed_ref = preview[:, 5]
+        e = self.reference_frame_errors(state, ref[0])
+        # reference rates and path speed on the guidance grid (forward differences)
+        dpos = np.diff(ref[:, :3], axis=0)
+        path_speed = np.sqrt(np.sum(dpos * dpos, axis=1)) / h
+        path_speed = np.where(path_speed > 1e-6, path_speed, speed_ref[:n])
+        pitch_rate = np.diff(ref[:, 3]) / h
+        yaw_rate = wrap_angle(np.diff(ref[:, 4])) / h
+        cos_theta = np.cos(ref[:n, 3])
+        u_m, v_m, w_m, q_m, r_m = state[5:10]
+        psi_m = state[4]
+        cp, sp = math.cos(psi_m), math.sin(psi_m)
+        u_c = cp * current[0] + sp * current[1]  # body-frame surge component of the current
+        a_ref = np.column_stack([path_speed, pitch_rate, yaw_rate * cos_theta]).reshape(-1)
+        k_v, k_w = self.k_v, self.k_w
+        # x = (e (5), realised (u, q, r) (3)); e_{k+1} = e_k + h (A_k x_k + c_k) (Euler), and the
+        # realised rates follow the commands through first-order lags: ρ_{k+1} = ρ_k + α (a_k − ρ_k)
+        nz = self._nz
+        alpha = self._lag
+        Y = np.zeros((5 * n, nz))
+        y0 = np.empty(5 * n)
+        G = np.zeros((8, nz))  # ∂x_k/∂z
+        xk = np.concatenate([e, [u_m, q_m, r_m]])  # affine part of x_k
+        blocking = self._blocking
+        A = np.zeros((5, 8))
+        A[0, 5] = 1.0
+        A[3, 6] = 1.0
+        A[1, 7] = k_v
+        A[2, 6] = k_w
+        c = np.empty(5)
+        for k in range(n):
+            ub = max(float(self._plan_u[k]), _MIN_LINEARISATION_SPEED)
+            qr, rr = pitch_rate[k], yaw_rate[k] * cos_theta[k]
+            A[0, 1], A[0, 2], A[0, 3], A[0, 4] = rr, -qr, w_m, -v_m
+            A[1, 0], A[1, 4] = -rr, ub - u_c
+            A[2, 0], A[2, 3] = qr, -ub
+            A[4, 7] = 1.0 / cos_theta[k]
+            # v_k = v_m + k_v (r_k − r_m) − u_c (e_ψ,k + ψ_r,k − ψ_m): the −u_c e_ψ part is in A
+            v_aff = v_m - k_v * r_m - u_c * wrap_angle(ref[k, 4] - psi_m)
+            w_aff = w_m - k_w * q_m
+            c[:] = (-path_speed[k], v_aff, w_aff, -pitch_rate[k], -yaw_rate[k])
+            g_next = np.empty_like(G)
+            g_next[:5] = G[:5] + h * (A @ G)
+            g_next[5:] = (1.0 - alpha)[:, None] * G[5:] + alpha[:, None] * blocking[3 * k:3 * k + 3]
+            x_next = np.empty(8)
+            x_next[:5] = xk[:5] + h * (A @ xk + c)
+            x_next[5:] = (1.0 - alpha) * xk[5:]
+            G, xk = g_next, x_next
+            inv_u = 1.0 / ub
+            row = 5 * k
+            Y[row:row + 3] = G[:3]
+            y0[row:row + 3] = xk[:3]
+            # flight-path error e_θ − w/ū with w = w_aff + k_w q (realised q)
+            Y[row + 3] = G[3] - inv_u * k_w * G[6]
+            y0[row + 3] = xk[3] - inv_u * (w_aff + k_w * xk[6])
+            # course error e_ψ + v/ū with v = v_aff + k_v r − u_c e_ψ (realised r)
+            Y[row + 4] = G[4] * (1.0 - inv_u * u_c) + inv_u * k_v * G[7]
+            y0[row + 4] = xk[4] * (1.0 - inv_u * u_c) + inv_u * (v_aff + k_v * xk[7])
+        return Y, y0, a_ref, e
+
+    # ------------------------------------------------------------------ step
+    def step(self, state: np.ndarray, preview: np.ndarray, current: np.ndarray | None = None) -> np.ndarray:
+        """One guidance step; returns ``v_d`` (5) and updates the memory.
+
+        Parameters
+        ----------
+        state
+            Measured plant state ``(η, ν)`` (10); ``ν`` is the over-ground body velocity.
+        preview
+            ``(η_r, u_sr)`` at ``t + kh``, ``k = 0 … N`` (N+1, 6), ``h`` = ``prediction_period_s``.
+        current
+            Earth-frame current estimate (3, m/s); zero when omitted.
+        """
+        state = np.asarray(state, float)
+        preview = np.asarray(preview, float).reshape(-1, 6)
+        if preview.shape[0] != self.horizon + 1:
+            raise ValueError(f"preview: expected {self.horizon + 1} samples, got {preview.shape[0]}")
+        current = np.zeros(3) if current is None else np.asarray(current, float)
+        if not self._initialised:
+            self._plan_u[:] = max(float(state[5]), _MIN_LINEARISATION_SPEED)
+        Y, y0, a_ref, e0 = self.prediction(state, preview, current)
+        # integral states: σ̇ = e_p (conditional integration, clipped)
+        if np.all(np.abs(e0[:3]) < self._sigma_error_limit) and self._kappa > 0.0:
+            self._sigma = self._sigma + self.period * e0[:3]
+            limit = self._sigma_limit / self._kappa
+            np.clip(self._sigma, -limit, limit, out=self._sigma)
+        offset = np.zeros(5)
+        offset[:3] = self._kappa * self._sigma
+        target = y0 + np.tile(offset, self.horizon)
+        YW = Y.T * self._W
+        H = 2.0 * (YW @ Y) + self._H_moves
+        d0 = np.zeros(self._nz)
+        d0[:3] = self._a_prev
+        b = 2.0 * (YW @ target - (self._blocking.T * self._Ra) @ a_ref - (self._D.T * self._Rd) @ d0)
+        self._cost_eval.UpdateCoefficients(H, b)
+        z = None
+        solver = "none"
+        if self._warm is not None:
+            z = self._warm.solve(H, b, self._rows, self._lo, self._hi, self._scale)
+            if z is not None:
+                solver = "active_set"
+        if z is None:
+            result = self._clarabel.Solve(self.prog, None, self._options)
+            solver = "clarabel"
+            if result.is_success():
+                z = result.get_x_val()
+                if self._warm is not None:
+                    z = self._warm.observe(z, H, b, self._rows, self._lo, self._hi, self._scale)
+            else:
+                self.qp_failures += 1
+        success = z is not None
+        if not success:  # hold the previous command
+            self.fallbacks += 1
+            z = np.tile(self._a_prev, self.n_moves)
+        moves = z.reshape(self.n_moves, 3)
+        a = self._a_prev + np.clip(moves[0] - self._a_prev, -self._a_step, self._a_step)
+        self._plan_u = np.maximum(moves[self._stage_move, 0], _MIN_LINEARISATION_SPEED)
+        self._a_prev = a
+        self._initialised = True
+        psi = state[4]
+        theta = state[3]
+        cp, sp, ct, st = math.cos(psi), math.sin(psi), math.cos(theta), math.sin(theta)
+        v_c = -sp * current[0] + cp * current[1]
+        w_c = st * (cp * current[0] + sp * current[1]) + ct * current[2]
+        v_d = np.array([a[0], self.k_v * a[2] + v_c, self.k_w * a[1] + w_c, a[1], a[2]])
+        self.last_step = GuidanceStep(v_d=v_d, moves=moves, predicted_errors=(y0 + Y @ z).reshape(-1, 5),
+                                      integral=self._sigma.copy(), success=success, solver=solver)
+        return v_d
+
+    def held_command(self, state: np.ndarray) -> np.ndarray:
+        """``v_d`` of the previous command (held on a fault), sway and heave as in :meth:`step`."""
+        a = self._a_prev
+        return np.array([a[0], self.k_v * a[2], self.k_w * a[1], a[1], a[2]])
