@@ -1,4 +1,4 @@
-"""The ``auv-drake`` command line (SPEC 9).
+"""The ``auv-drake`` command line.
 
 Exit codes: 0 success; 2 bad input (a one-line message naming the field or file, no traceback);
 1 internal failure.
@@ -130,7 +130,7 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
 
 def _controller_list(text: str) -> list[str]:
     names = [n.strip() for n in text.split(",") if n.strip()]
-    allowed = ("mpc", "rtmpc", "atmpc", "open-loop")
+    allowed = ("mpc", "rtmpc", "atmpc", "ilos-pid", "open-loop")
     bad = [n for n in names if n not in allowed]
     if bad or not names:
         raise argparse.ArgumentTypeError(
@@ -139,10 +139,36 @@ def _controller_list(text: str) -> list[str]:
     return names
 
 
+def _cmd_suite(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from auv_drake.suite import load_suite, run_suite
+
+    suite = load_suite(args.suite)
+    duration = args.duration or suite.duration_s
+    out = Path(args.out or f"results/suite-{suite.name}")
+    done: dict[tuple[str, str], float] = {}
+    with tqdm(total=duration * len(args.controllers) * len(suite.scenarios), desc="suite", unit="sim s",
+              file=sys.stderr, leave=False, mininterval=0.5,
+              bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} sim s [{elapsed}<{remaining}]") as bar:
+
+        def progress(scenario: str, name: str, t: float) -> None:
+            bar.set_description(f"suite ({scenario}, {name})")
+            bar.update(t - done.get((scenario, name), 0.0))
+            done[(scenario, name)] = t
+
+        run_suite(suite, out, args.controllers, duration, progress=progress)
+    print((out / "suite.md").read_text())
+    print(f"wrote {out}/suite.md, suite.json, suite.png and one folder per scenario")
+    return EXIT_OK
+
+
 def _cmd_compare(args: argparse.Namespace) -> int:
     from auv_drake.compare import run_comparison
     from auv_drake.scenario import load_scenario
 
+    if args.suite is not None:
+        return _cmd_suite(args)
     scenario = load_scenario(args.scenario)
     duration = args.duration or scenario.simulation.duration_s
     out = Path(args.out or f"results/{scenario.name}")
@@ -181,7 +207,8 @@ def _cmd_diagram(args: argparse.Namespace) -> int:
 
     scenario = load_scenario(args.scenario)
     built = build_diagram(scenario, args.controller)
-    path = render_diagram_svg(built.diagram, Path(args.out or f"diagrams/{args.controller}.svg"), max_depth=2)
+    default = f"diagrams/{args.controller.replace('-', '_')}.svg"  # the name of the example script
+    path = render_diagram_svg(built.diagram, Path(args.out or default), max_depth=2)
     print(f"wrote {path}")
     return EXIT_OK
 
@@ -200,15 +227,24 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--record", action="store_true", help="also write a Meshcat recording.html")
     simulate.set_defaults(handler=_cmd_simulate)
 
-    compare = commands.add_parser("compare", help="the paper comparison: mpc, rtmpc, atmpc (the main job)")
+    compare = commands.add_parser(
+        "compare", help="the paper comparison: mpc, rtmpc, atmpc and the ilos-pid baseline (the main job)"
+    )
     compare.add_argument("--scenario", default="paper", help="scenario name (auv_drake/scenarios/) or a YAML path")
     compare.add_argument("--out", help="output folder (default results/SCENARIO)")
     compare.add_argument("--duration", type=_positive_float("--duration"), help="simulated seconds")
     compare.add_argument(
         "--controllers",
         type=_controller_list,
-        default=["mpc", "rtmpc", "atmpc"],
-        help="comma-separated, default mpc,rtmpc,atmpc",
+        default=["mpc", "rtmpc", "atmpc", "ilos-pid"],
+        help="comma-separated, default mpc,rtmpc,atmpc,ilos-pid",
+    )
+    compare.add_argument(
+        "--suite",
+        nargs="?",
+        const="default",
+        help="run every scenario of a suite (name in auv_drake/scenarios/suites/ or a YAML path; default"
+        " 'default') with every controller and write suite.md, suite.json, suite.png",
     )
     compare.set_defaults(handler=_cmd_compare)
 
@@ -227,7 +263,7 @@ def build_parser() -> argparse.ArgumentParser:
     diagram = commands.add_parser("diagram", help="render the system diagram of a controller to SVG")
     diagram.add_argument("--controller", default="atmpc", choices=CONTROLLERS)
     diagram.add_argument("--scenario", default="paper")
-    diagram.add_argument("--out", help="SVG file (default diagrams/CONTROLLER.svg)")
+    diagram.add_argument("--out", help="SVG file (default diagrams/CONTROLLER.svg, with _ for -: open_loop.svg)")
     diagram.set_defaults(handler=_cmd_diagram)
 
     from auv_drake.bench import add_bench_parser

@@ -1,4 +1,4 @@
-"""Figures of merit of one run (SPEC 9 ``metrics.json``) computed from a :class:`SimulationLog`."""
+"""Figures of merit of one run (``metrics.json``) computed from a :class:`SimulationLog`."""
 
 from __future__ import annotations
 
@@ -6,15 +6,21 @@ from typing import Any
 
 import numpy as np
 
-from auv_drake.model.dynamics import wrap_angle
+from auv_drake.model.dynamics import body_current_velocity, pose_derivative, wrap_angle
 from auv_drake.scenario import Scenario
 from auv_drake.simulation import SimulationLog
 
 __all__ = [
     "tracking_errors",
+    "course_errors",
+    "growth_ratio",
+    "water_relative_velocity",
     "deviation_figures",
     "integral_deviation",
     "constraint_figures",
+    "mode_switches",
+    "certificate_figures",
+    "reference_figures",
     "compute_metrics",
 ]
 
@@ -32,20 +38,58 @@ def tracking_errors(log: SimulationLog) -> np.ndarray:
     return errors
 
 
-def deviation_figures(errors: np.ndarray, time: np.ndarray | None = None) -> dict[str, Any]:
+def course_errors(log: SimulationLog) -> np.ndarray:
+    """Course deviation ``χ − ψ_r`` per row (rad, wrapped): ``χ = atan2(ẏ, ẋ)`` is the direction of
+    the over-ground velocity ``ṗ = R(θ, ψ)(u, v, w)``. Under a current a path follower crabs: its
+    yaw differs from the path tangent by the crab angle while its course follows the tangent."""
+    rates = np.array([pose_derivative(s[:5], s[5:]) for s in log.state]) if len(log.state) else np.zeros((0, 5))
+    course = np.arctan2(rates[:, 1], rates[:, 0])
+    return wrap_angle(course - log.reference_pose[:, 4])
+
+
+def growth_ratio(time: np.ndarray, position_error: np.ndarray) -> float | None:
+    """Maximum position error over the last third of the run divided by that over the middle third
+    (≤ 1.1: no drift)."""
+    if len(time) < 3:
+        return None
+    t0, t1 = time[0], time[-1]
+    third = (t1 - t0) / 3.0
+    middle = position_error[(time >= t0 + third) & (time < t0 + 2.0 * third)]
+    last = position_error[time >= t0 + 2.0 * third]
+    if middle.size == 0 or last.size == 0 or middle.max() <= 0.0:
+        return None
+    return float(last.max() / middle.max())
+
+
+def water_relative_velocity(log: SimulationLog, scenario: Scenario) -> np.ndarray:
+    """The plant's body velocity relative to the water, ``ν − (R(η)ᵀ V_c, 0, 0)``, with the scenario's
+    true current ``V_c``: the velocity the channel state boxes constrain (hydrodynamic sideslip and
+    heave, not the drift over ground)."""
+    current = np.asarray(scenario.disturbance.current_velocity_m_s, float)
+    if not np.any(current):
+        return log.velocity
+    return np.array([s[5:] - body_current_velocity(s[:5], current) for s in log.state])
+
+
+def deviation_figures(errors: np.ndarray, time: np.ndarray | None = None,
+                      course: np.ndarray | None = None) -> dict[str, Any]:
     """Paper Table 5 figures: max Euclidean position error, per-axis maxima, pitch and yaw in degrees
-    (and the time of the position maximum when ``time`` is given)."""
+    (and the time of the position maximum when ``time`` is given, the course deviation when
+    ``course`` is)."""
     if len(errors) == 0:
         return {}
     position = np.linalg.norm(errors[:, :3], axis=1)
     peak = {} if time is None else {"max_position_deviation_time_s": float(time[int(np.argmax(position))])}
-    return {
+    figures = {
         "max_position_deviation_m": float(position.max()),
         **peak,
         "max_axis_deviation_m": {a: float(np.abs(errors[:, i]).max()) for i, a in enumerate("xyz")},
         "max_pitch_deviation_deg": float(np.rad2deg(np.abs(errors[:, 3]).max())),
         "max_yaw_deviation_deg": float(np.rad2deg(np.abs(errors[:, 4]).max())),
     }
+    if course is not None:
+        figures["max_course_deviation_deg"] = float(np.rad2deg(np.abs(course).max()))
+    return figures
 
 
 def integral_deviation(time: np.ndarray, errors: np.ndarray) -> np.ndarray:
@@ -62,17 +106,39 @@ def constraint_figures(log: SimulationLog, scenario: Scenario, synthesis: Any) -
     time the measured surge speed enters the certified speed range, so the three controllers are
     counted over comparable phases. A step violates
 
-    - *state* when any channel state of the plant leaves its original box (SPEC 6),
+    - *state* when any channel state of the plant leaves its original box (``docs/design.md`` §4),
     - *input* when the commanded (unsaturated) ``τ`` exceeds the actuator magnitude limits,
     - *rate* when the applied ``τ`` changed by more than the per-step rate limit since the previous step,
 
     each with a tolerance of 1e-9. Containment per channel is the fraction of tube-mode steps with
     ``z'Pz ≤ γ (1 + 1e-6)`` (the ``tube_level`` signal ``sqrt(z'Pz/γ) ≤ 1``).
+
+    ``trigger`` also counts the mode changes between rigid (1) and adaptive (2) after start-up:
+    ``switches_to_adaptive`` (1 → 2 between consecutive steps), ``switches_to_rigid`` (2 → 1) and
+    their sum ``switches``; a change from or to start-up (0) is not a switch.
+
+    ``certificate`` (see :func:`certificate_figures`) reports, per precondition of the tube
+    certificate (``docs/design.md`` §11), the fraction of tube-mode steps on which it held.
+
+    Parameters
+    ----------
+    log
+        The run.
+    scenario
+        The scenario it ran (actuator limits, the true current for the water-relative velocity).
+    synthesis
+        The offline synthesis the controller used (``TubeSynthesis``).
+
+    Returns
+    -------
+    dict
+        ``constraint_violations``, ``constraint_violations_all_steps``, ``controlled_steps``,
+        ``tube_containment``, ``trigger``, ``certificate``.
     """
     signals = log.signals
     steps = len(log.time)
     mode = signals.get("mode", np.zeros((steps, 1)))[:, 0].round().astype(int)
-    velocity = log.velocity
+    velocity = water_relative_velocity(log, scenario)
     if log.controller == "mpc" or not np.any(mode > 0):
         low, high = (
             max(synthesis.channel(c).speed_range[0] for c in _CHANNEL_ROWS),
@@ -118,18 +184,171 @@ def constraint_figures(log: SimulationLog, scenario: Scenario, synthesis: Any) -
             "startup_steps": int(np.sum(mode == 0)),
             "rigid_steps": int(np.sum(mode == 1)),
             "adaptive_steps": int(np.sum(mode == 2)),
+            **mode_switches(mode),
         },
+        "certificate": certificate_figures(log, scenario, synthesis, mode, velocity),
+    }
+
+
+def mode_switches(mode: np.ndarray) -> dict[str, int]:
+    """Mode changes between rigid (1) and adaptive (2) on consecutive steps.
+
+    Parameters
+    ----------
+    mode
+        The applied mode per step (0 start-up, 1 rigid, 2 adaptive), as integers.
+
+    Returns
+    -------
+    dict
+        ``switches_to_adaptive`` (1 → 2), ``switches_to_rigid`` (2 → 1) and their sum ``switches``.
+        A change from or to start-up (0) is not counted.
+    """
+    mode = np.asarray(mode).astype(int).ravel()
+    before, after = mode[:-1], mode[1:]
+    to_adaptive = int(np.sum((before == 1) & (after == 2)))
+    to_rigid = int(np.sum((before == 2) & (after == 1)))
+    return {"switches": to_adaptive + to_rigid, "switches_to_rigid": to_rigid, "switches_to_adaptive": to_adaptive}
+
+
+HOLD_ERROR_NOTE = (
+    "not computable from the logs: the hold error |K (z(t) - z(t_k))| lives inside the period, the logs "
+    "hold only the samples t_k; the sampled-data argument is by simulation "
+    "(tests/test_synthesis.py::test_rpi_invariance_by_simulation, docs/design.md section 11)"
+)
+
+
+def certificate_figures(log: SimulationLog, scenario: Scenario, synthesis: Any, mode: np.ndarray | None = None,
+                        velocity: np.ndarray | None = None) -> dict[str, Any]:
+    """How often the preconditions of the tube certificate (``docs/design.md`` §11) held in tube mode.
+
+    Each fraction is over the tube-mode steps (applied ``mode`` rigid or adaptive); ``None`` when the
+    run has none (``mpc``, a run that never leaves start-up) or lacks the signal. Preconditions:
+
+    - ``speed_range``: the measured surge speed relative to the water (:func:`water_relative_velocity`,
+      row ``u``) lies inside the intersection of the heading and depth channels' certified
+      ``speed_range``, over which their LDI vertices (eqs. 33–34) and mismatch bounds were computed.
+    - ``nominal_box`` (per channel): the logged ``nominal_velocity`` rows of the channel lie inside
+      the box over which :func:`auv_drake.synthesis.mismatch.additive_bound` bounded the
+      ``δ_CD h_c(x̄)`` part: the rigid tightened box of eq. (11)
+      (``tightening.state_lower_tightened … state_upper_tightened``; the synthesis's fixed point computes the
+      bound over a box that contains it, so the check is on the safe side). In adaptive mode the
+      flexible rows (eq. 38) allow the nominal outside this box, where the bound was not computed.
+    - ``nominal_input`` (per channel): the logged ``nominal_actuation`` satisfies
+      ``|ū| ≤ input_max_tightened``, the nominal input bound of the same computation (``speed_hold`` part).
+    - ``hold_error``: ``None``; ``note`` says why (the sampled-data argument is by simulation).
+
+    A tolerance of 1e-9 is applied to every bound.
+
+    Parameters
+    ----------
+    log
+        The run.
+    scenario
+        The scenario it ran (the true current, for the water-relative velocity).
+    synthesis
+        The offline synthesis the controller used.
+    mode
+        The applied mode per step; read from ``log.signals["mode"]`` when omitted.
+    velocity
+        The water-relative body velocity per step; computed when omitted.
+
+    Returns
+    -------
+    dict
+        ``tube_steps``; ``speed_range_m_s`` (the range checked); ``preconditions`` with ``speed_range``,
+        ``nominal_box``, ``nominal_input``, ``hold_error`` and ``note``; ``nominal_max_abs`` (per channel,
+        the largest ``|x̄|`` per state row and ``|ū|`` over the tube-mode steps, ``None`` without them).
+    """
+    signals = log.signals
+    steps = len(log.time)
+    if mode is None:
+        mode = signals.get("mode", np.zeros((steps, 1)))[:, 0].round().astype(int)
+    if velocity is None:
+        velocity = water_relative_velocity(log, scenario)
+    tube = np.asarray(mode) > 0
+    n_tube = int(tube.sum())
+    low = max(synthesis.channel(c).speed_range[0] for c in ("heading", "depth"))
+    high = min(synthesis.channel(c).speed_range[1] for c in ("heading", "depth"))
+
+    def fraction(held: np.ndarray) -> float | None:
+        return float(np.mean(held[tube])) if n_tube else None
+
+    speed = velocity[:, 0]
+    speed_ok = fraction((speed >= low - _TOLERANCE) & (speed <= high + _TOLERANCE))
+    nominal = signals.get("nominal_velocity")
+    nominal_input = signals.get("nominal_actuation")
+    box: dict[str, float | None] = {}
+    inputs: dict[str, float | None] = {}
+    peaks: dict[str, dict[str, Any] | None] = {}
+    for name, rows in _CHANNEL_ROWS.items():
+        tightening = synthesis.channel(name).tightening
+        if nominal is None or not n_tube:
+            box[name] = None
+            peaks[name] = None
+        else:
+            values = nominal[:, list(rows)]
+            inside = np.all(values >= np.asarray(tightening.state_lower_tightened) - _TOLERANCE, axis=1)
+            inside &= np.all(values <= np.asarray(tightening.state_upper_tightened) + _TOLERANCE, axis=1)
+            box[name] = fraction(inside)
+            peaks[name] = {"state": np.abs(values[tube]).max(axis=0).tolist()}
+        if nominal_input is None or not n_tube:
+            inputs[name] = None
+        else:
+            applied = np.abs(nominal_input[:, _CHANNEL_INPUT[name]])
+            inputs[name] = fraction(applied <= tightening.input_max_tightened + _TOLERANCE)
+            if peaks[name] is not None:
+                peaks[name]["input"] = float(applied[tube].max())
+    return {
+        "tube_steps": n_tube,
+        "speed_range_m_s": [float(low), float(high)],
+        "preconditions": {
+            "speed_range": speed_ok,
+            "nominal_box": box,
+            "nominal_input": inputs,
+            "hold_error": None,
+            "note": f"hold_error: {HOLD_ERROR_NOTE}",
+        },
+        "nominal_max_abs": peaks,
+    }
+
+
+def reference_figures(log: SimulationLog) -> dict[str, float | None]:
+    """What the reference asks of the vehicle, from the logged ``reference_velocity``
+    ``v_r = (u_sr, 0, 0, q_r, r_r)``.
+
+    Parameters
+    ----------
+    log
+        The run.
+
+    Returns
+    -------
+    dict
+        ``max_yaw_rate_rad_s`` (``max |r_r|``), ``max_pitch_rate_rad_s`` (``max |q_r|``),
+        ``min_surge_speed_m_s`` and ``max_surge_speed_m_s`` (``u_sr``); ``None`` for an empty log.
+    """
+    velocity = np.asarray(log.reference_velocity, float)
+    if velocity.size == 0:
+        return {"max_yaw_rate_rad_s": None, "max_pitch_rate_rad_s": None, "min_surge_speed_m_s": None,
+                "max_surge_speed_m_s": None}
+    return {
+        "max_yaw_rate_rad_s": float(np.abs(velocity[:, 4]).max()),
+        "max_pitch_rate_rad_s": float(np.abs(velocity[:, 3]).max()),
+        "min_surge_speed_m_s": float(velocity[:, 0].min()),
+        "max_surge_speed_m_s": float(velocity[:, 0].max()),
     }
 
 
 def compute_metrics(log: SimulationLog, scenario: Scenario, synthesis: Any = None) -> dict[str, Any]:
-    """Every SPEC 9 key that applies to this run.
+    """Every ``metrics.json`` key that applies to this run.
 
     Controller-specific entries (step times, violations, containment, trigger counts, fallbacks)
     come from ``log.controller_stats`` when the controller provides them.
     """
     errors = tracking_errors(log)
     finite = np.all(np.isfinite(log.state), axis=1)
+    course = course_errors(log)
     integral = integral_deviation(log.time[finite], errors[finite])
     duration = float(log.time[-1] - log.time[0]) if len(log.time) else 0.0
     tracking = log.time >= scenario.simulation.tracking_phase_start_s
@@ -140,18 +359,20 @@ def compute_metrics(log: SimulationLog, scenario: Scenario, synthesis: Any = Non
         "duration_s": duration,
         "disturbance_scale": float(log.disturbance_scale),
         "delta_cd": scenario.vehicle.delta_cd,
-        **deviation_figures(errors, log.time),
+        **deviation_figures(errors, log.time, course),
+        "position_deviation_growth": growth_ratio(log.time, np.linalg.norm(errors[:, :3], axis=1)),
         "integral_deviation": {a: float(integral[-1, i]) for i, a in enumerate(_AXES)},
         "wall_time_s": float(log.wall_time_s),
         "realtime_factor": float(duration / log.wall_time_s) if log.wall_time_s > 0 else None,
         "tracking_phase": {
             "start_s": scenario.simulation.tracking_phase_start_s,
-            **deviation_figures(errors[tracking], log.time[tracking]),
+            **deviation_figures(errors[tracking], log.time[tracking], course[tracking]),
         },
         "steady_phase": {
             "start_s": scenario.simulation.steady_phase_start_s,
-            **deviation_figures(errors[steady], log.time[steady]),
+            **deviation_figures(errors[steady], log.time[steady], course[steady]),
         },
+        "reference": reference_figures(log),
         "final_state": log.state[-1].tolist(),
         "diverged": bool(not finite.all()),
     }

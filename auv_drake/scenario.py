@@ -1,4 +1,4 @@
-"""Scenarios: the typed description of one simulated experiment (SPEC 4, 9).
+"""Scenarios: the typed description of one simulated experiment (``docs/design.md`` §3).
 
 A scenario is a YAML file in ``auv_drake/scenarios/`` (``paper.yaml`` is the paper's experiment)
 loaded into the nested frozen dataclass :class:`Scenario`. Every field has a default here (or in
@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from auv_drake.config import ConfigError, dataclass_to_dict, load_dataclass, load_yaml_file
-from auv_drake.control.config import ControllersConfig, GuidanceConfig
+from auv_drake.control.config import ControllersConfig, EstimatorConfig, GuidanceConfig, IlosPidConfig
 from auv_drake.model.reference import PATH_SHAPES, PathShape
 from auv_drake.synthesis.config import SynthesisConfig
 
@@ -43,7 +43,7 @@ _POSITIVE = {"positive": True}
 
 @dataclass(frozen=True)
 class VehicleConfig:
-    """Which vehicle data file, and the true plant's parametric uncertainty (SPEC 3)."""
+    """Which vehicle data file, and the true plant's parametric uncertainty (``docs/design.md`` §2.5)."""
 
     data: str = "remus100"
     delta_cd: float = 0.2
@@ -71,7 +71,7 @@ class ActuatorLimits:
 
 @dataclass(frozen=True)
 class InitialState:
-    """``η0 = (x, y, z, θ, ψ)`` (angles in degrees here) and ``ν0`` (SPEC 4)."""
+    """``η0 = (x, y, z, θ, ψ)`` (angles in degrees here) and ``ν0`` (paper section 5)."""
 
     position_m: tuple[float, ...] = field(default=(0.0, 0.0, 0.0), metadata={"length": 3})
     pitch_deg: float = 0.0
@@ -88,7 +88,7 @@ class InitialState:
 class ReferenceConfig:
     """The reference path: a shape from :data:`~auv_drake.model.reference.PATH_SHAPES`.
 
-    ``surge_speed`` is ``"path"`` (the path's own speed, SPEC 4 default) or ``"constant"`` (the
+    ``surge_speed`` is ``"path"`` (the path's own speed, the default, ``docs/design.md`` §3) or ``"constant"`` (the
     paper's literal ``u_sr = constant_surge_speed``). ``parameters`` are checked against the
     shape's own ``Parameters`` dataclass.
     """
@@ -101,7 +101,7 @@ class ReferenceConfig:
 
 @dataclass(frozen=True)
 class DisturbanceConfig:
-    """``τ_d(t) = scale · a ⊙ sin(ω t + φ) + bias`` and an earth-frame current (SPEC 3).
+    """``τ_d(t) = scale · a ⊙ sin(ω t + φ) + bias`` and an earth-frame current (``docs/design.md`` §2.4).
 
     ``scale_to_certified``: replace ``scale`` by the largest fraction of it for which the offline
     synthesis certifies the whole mismatch bound in every channel (the ``paper-certified`` scenario;
@@ -133,10 +133,10 @@ class OpenLoopConfig:
 
 @dataclass(frozen=True)
 class SimulationConfig:
-    """Timing and integration (SPEC 4: ``T = 0.05 s``, 100 s).
+    """Timing and integration (paper section 5: ``T = 0.05 s``, 100 s).
 
     Deviation figures are reported over the whole run, over the tracking phase
-    ``t ≥ tracking_phase_start_s`` (SPEC 4: after the start-up lag from 0.1 m/s) and over a steady
+    ``t ≥ tracking_phase_start_s`` (after the start-up lag from 0.1 m/s) and over a steady
     phase ``t ≥ steady_phase_start_s``, once the start-up lag has decayed for every controller.
     """
 
@@ -181,6 +181,8 @@ class Scenario:
     synthesis: SynthesisConfig = SynthesisConfig()
     open_loop: OpenLoopConfig = OpenLoopConfig()
     faults: FaultsConfig = FaultsConfig()
+    ilos_pid: IlosPidConfig = IlosPidConfig()
+    estimator: EstimatorConfig = EstimatorConfig()
 
     def replace(self, **changes: Any) -> Scenario:
         """Copy with top-level sections replaced."""

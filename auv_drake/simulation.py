@@ -10,6 +10,13 @@ controller holds (its command, nominal states, mode) are logged by the same sink
 at the end of a simulator step, before the discrete update at ``t_k`` fires; so the raw sample at
 ``t_k`` is the value applied on ``[t_{k−1}, t_k)``. :func:`simulate` shifts those rows by one so that
 row ``k`` of every array is "the state at ``t_k`` and the command applied on ``[t_k, t_{k+1})``".
+The guidance's ``speed_command`` is computed with direct feedthrough from the measurement at
+``t_k`` when the sink samples it, so its raw row ``k`` already is the step-``k`` command and is not
+shifted.
+The ocean-current estimate (``signals["current_estimate"]``, present when ``estimator.enabled`` and
+the controller is not ``open-loop``) is discrete state of ``current_estimator`` and is shifted the
+same way: row ``k`` is the estimate available at ``t_k``, i.e. given the measurements up to and
+including ``t_k`` (a controller reading the port sees it from ``t_{k+1}`` on).
 """
 
 from __future__ import annotations
@@ -25,6 +32,7 @@ from pydrake.systems.primitives import ConstantVectorSource, VectorLogSink
 
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import Scenario, make_path_shape
+from auv_drake.systems.estimator import CurrentEstimatorSystem
 from auv_drake.systems.faults import MeasurementFaults
 from auv_drake.systems.plant import AuvPlant
 from auv_drake.systems.sources import CurrentDisturbance, ReferencePath
@@ -37,7 +45,10 @@ __all__ = [
     "simulate",
 ]
 
-CONTROLLERS = ("open-loop", "mpc", "rtmpc", "atmpc")
+CONTROLLERS = ("open-loop", "mpc", "rtmpc", "atmpc", "ilos-pid")
+
+# Controller signals computed with direct feedthrough (sampled at t_k as the step-k value: not shifted)
+_FEEDTHROUGH_SIGNALS = frozenset({"signal:speed_command"})
 
 # Signals a controller may expose (output port name -> log key); sizes come from the ports.
 _CONTROLLER_SIGNALS = {
@@ -62,6 +73,7 @@ class BuiltDiagram:
     loggers: dict[str, VectorLogSink]
     scenario: Scenario
     controller_name: str
+    estimator: CurrentEstimatorSystem | None = None
 
 
 @dataclass
@@ -132,6 +144,10 @@ def _make_controller(scenario: Scenario, controller: str, builder: DiagramBuilde
         from auv_drake.systems.controllers import make_path_tracking_controller
 
         return builder.AddSystem(make_path_tracking_controller(scenario, controller, **options))
+    if controller == "ilos-pid":
+        from auv_drake.systems.ilos_pid import make_ilos_pid_controller
+
+        return builder.AddSystem(make_ilos_pid_controller(scenario))
     raise ValueError(f"controller: unknown {controller!r} (choose from {', '.join(CONTROLLERS)})")
 
 
@@ -161,7 +177,7 @@ def build_diagram(scenario: Scenario, controller: str = "open-loop", **options: 
     plant.set_name("auv_plant")
     reference = builder.AddSystem(
         ReferencePath(
-            make_path_shape(scenario.reference), scenario.guidance.horizon, scenario.simulation.control_period_s
+            make_path_shape(scenario.reference), *scenario.guidance.preview_grid(scenario.simulation.control_period_s)
         )
     )
     reference.set_name("reference_path")
@@ -187,6 +203,22 @@ def build_diagram(scenario: Scenario, controller: str = "open-loop", **options: 
             builder.Connect(source, control.GetInputPort(port_name))
     actuation_port = control.get_output_port(0) if controller == "open-loop" else control.GetOutputPort("actuation")
     builder.Connect(actuation_port, plant.GetInputPort("actuation"))
+    estimator = None
+    if scenario.estimator.enabled and controller != "open-loop":
+        from auv_drake.control.current_estimator import CurrentEstimator
+
+        estimator = builder.AddSystem(
+            CurrentEstimatorSystem(
+                CurrentEstimator(
+                    vehicle, scenario.estimator, scenario.simulation.control_period_s, scenario.actuators.magnitude()
+                )
+            )
+        )
+        estimator.set_name("current_estimator")
+        builder.Connect(measured_state, estimator.GetInputPort("state"))
+        builder.Connect(actuation_port, estimator.GetInputPort("actuation"))
+        if control.HasInputPort("current_estimate"):
+            builder.Connect(estimator.GetOutputPort("current_estimate"), control.GetInputPort("current_estimate"))
 
     period = scenario.simulation.log_period_s
     loggers: dict[str, VectorLogSink] = {}
@@ -205,9 +237,11 @@ def build_diagram(scenario: Scenario, controller: str = "open-loop", **options: 
     for port_name, key in _CONTROLLER_SIGNALS.items():
         if control.HasOutputPort(port_name):
             log(f"signal:{key}", control.GetOutputPort(port_name))
+    if estimator is not None:  # held like the controller signals: row k = estimate given data up to t_k
+        log("signal:current_estimate", estimator.GetOutputPort("current_estimate"))
     diagram = builder.Build()
     diagram.set_name(f"auv_{controller}")
-    return BuiltDiagram(diagram, plant, reference, disturbance, control, loggers, scenario, controller)
+    return BuiltDiagram(diagram, plant, reference, disturbance, control, loggers, scenario, controller, estimator)
 
 
 def simulate(
@@ -261,7 +295,8 @@ def simulate(
             held[name] = read(name)
     if controller != "open-loop":
         for name, data in held.items():  # row k: value applied on [t_k, t_{k+1})
-            held[name] = np.vstack([data[1:], data[-1:]])
+            if name not in _FEEDTHROUGH_SIGNALS:
+                held[name] = np.vstack([data[1:], data[-1:]])
     for name, data in held.items():
         if name.startswith("signal:"):
             signals[name.removeprefix("signal:")] = data

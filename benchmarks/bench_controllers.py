@@ -1,4 +1,4 @@
-"""Controller timing (issue 6): the same code as ``auv-drake bench``.
+"""Controller timing (``docs/performance.md``): the same code as ``auv-drake bench``.
 
 Run: ``python benchmarks/bench_controllers.py [--steps N] [--out FILE] [--no-cvxpy] [--no-scaling]``.
 Prints the Table 6 analogue beside the paper's numbers, the breakdown, the cvxpy ratio and the

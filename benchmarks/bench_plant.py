@@ -1,4 +1,4 @@
-"""Plant speed figures (issue 2): wall time of a 100 s open-loop run, derivative evaluations per second.
+"""Plant speed figures: wall time of a 100 s open-loop run, derivative evaluations per second.
 
 Run: ``python benchmarks/bench_plant.py`` (medians of repeated runs).
 """

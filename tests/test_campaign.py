@@ -1,4 +1,4 @@
-"""Tests of the Monte Carlo campaign (issue 7): complete unique rows, seeded sampling, resumption,
+"""Tests of the Monte Carlo campaign (docs/campaign.md): complete unique rows, seeded sampling, resumption,
 worker death, failing runs as rows, divergence, and bad CLI input (exit 2 naming the flag/file).
 
 Open-loop runs of 2–5 s keep these fast; closed-loop campaigns run the same code.
@@ -15,6 +15,7 @@ import textwrap
 import time
 from pathlib import Path
 
+import distributed
 import numpy as np
 import pandas as pd
 import pytest
@@ -24,8 +25,6 @@ from auv_drake.campaign.runner import SanityBounds, flatten_metrics, make_tasks,
 from auv_drake.campaign.sampling import COMPONENT_CHANNELS, disturbance_budget, sample_run
 from auv_drake.config import ConfigError
 from auv_drake.scenario import load_scenario
-
-distributed = pytest.importorskip("distributed")
 
 KEY = ["run_id", "controller", "scale"]
 
@@ -492,18 +491,9 @@ def test_add_campaign_parser_registers_handler() -> None:
 # --- closed loop (runs once the tube controllers are registered) --------------------------------------
 
 
-def _tube_controllers_available() -> bool:
-    try:
-        from auv_drake.systems.controllers import make_path_tracking_controller  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
 @pytest.mark.slow
-@pytest.mark.skipif(not _tube_controllers_available(), reason="tube controllers not written yet")
 def test_tube_controllers_campaign_at_scale_1_then_2_and_3(tmp_path: Path, client) -> None:
-    """Issue 7: at --scale 1, rtmpc and atmpc over 20 runs: no constraint violation and tube
+    """At --scale 1, rtmpc and atmpc over 20 runs: no constraint violation and tube
     containment >= 99.9 % of tube-mode steps; at scales 2 and 3 the campaign completes without a
     crashed run and reports its degradation."""
     controllers = ("rtmpc", "atmpc")

@@ -1,4 +1,4 @@
-"""Channel OCPs (SPEC 8.3): the fast flexible-tube QP against eq. (38), modes, fallback, solvers."""
+"""Channel OCPs (paper eqs. 14 and 38): the fast flexible-tube QP against eq. (38), modes, fallback, solvers."""
 
 from __future__ import annotations
 
@@ -6,11 +6,13 @@ import dataclasses
 
 import numpy as np
 import pytest
+from pydrake.solvers import OsqpSolver
 
 from auv_drake.control.channel_ocp import ChannelOcp, flexible_levels
 from auv_drake.control.config import ControllersConfig, SolverConfig
 from auv_drake.control.flexible_nlp import FlexibleTubeNlp
-from auv_drake.control.stand_in import SPEC6_BOXES, stand_in_tube
+from auv_drake.control.ocp.bounds import NominalBox
+from auv_drake.control.stand_in import CHANNEL_BOXES, stand_in_tube
 from auv_drake.model.vehicle import load_vehicle
 
 T = 0.05
@@ -31,14 +33,17 @@ def _tube(name, fraction=None, **kw):
                          R=cfg.R_increment, **table)
 
 
-def _ocp(name, tube=None, primary="clarabel", fallback="osqp"):
+def _ocp(name, tube=None, primary="clarabel", fallback="osqp", paper_rows=False):
+    """The channel OCP; ``paper_rows``: eq. (38) as the paper writes it (no nominal box, no ``ē₀``),
+    the form :class:`FlexibleTubeNlp` states."""
     cfg = getattr(ControllersConfig(), name)
     cfg = dataclasses.replace(cfg, solver=SolverConfig(primary=primary, fallback=fallback))
-    return ChannelOcp(name, VEHICLE, tube or _tube(name), cfg, T)
+    extra = {"nominal_box": NominalBox.unbounded(len(CHANNEL_BOXES[name][0])), "rate_floor": 0.0} if paper_rows else {}
+    return ChannelOcp(name, VEHICLE, tube or _tube(name), cfg, T, **extra)
 
 
 def _random_problem(rng, name, ocp, s0):
-    lo, hi = (np.array(b) for b in SPEC6_BOXES[name])
+    lo, hi = (np.array(b) for b in CHANNEL_BOXES[name])
     c = np.asarray(ocp.tube.tube_table.row_coefficients)
     n = lo.size
     margin = c[:n] * s0
@@ -78,9 +83,9 @@ def _assert_flexible_equivalence(name, ocp, nlp, rng, count, max_tries, alternat
 
 @pytest.mark.parametrize("name", ["surge", "heading", "depth"])
 def test_fast_flexible_qp_equals_eq38(name):
-    """SPEC 8 'Flexible tube as a QP': same first input (1e-5) and tube on ≥ 100 feasible states."""
+    """The flexible tube as a QP: same first input (1e-5) and tube on ≥ 100 feasible states."""
     rng = np.random.default_rng({"surge": 1, "heading": 2, "depth": 3}[name])
-    ocp = _ocp(name)
+    ocp = _ocp(name, paper_rows=True)
     nlp = FlexibleTubeNlp(ocp)
     table = ocp.tube.tube_table
     feasible = tried = active = 0
@@ -120,8 +125,8 @@ def test_modes_respect_their_bounds_and_solvers_agree(name):
     rng = np.random.default_rng(7)
     ocp_c = _ocp(name, primary="clarabel", fallback="none")
     ocp_o = _ocp(name, primary="osqp", fallback="none")
-    ocp_o._osqp_options.SetOption(ocp_o._osqp.solver_id(), "max_iter", 20000)
-    for mode in ("nominal", "rigid", "flexible"):
+    ocp_o.solvers.osqp_options.SetOption(OsqpSolver().solver_id(), "max_iter", 20000)
+    for mode in ("startup", "rigid", "flexible"):
         for _ in range(5):
             x0, u_prev, x_d, speed, known = _random_problem(rng, name, ocp_c, 1.0)
             ocp_c.reset(x0, u_prev)
@@ -141,17 +146,23 @@ def test_modes_respect_their_bounds_and_solvers_agree(name):
 
 def test_rigid_is_tighter_than_nominal_and_flexible_between():
     ocp = _ocp("heading")
-    nom, rig, flex = (ocp.bounds(m) for m in ("nominal", "rigid", "flexible"))
+    nom, rig, flex = (ocp.bounds(m) for m in ("startup", "rigid", "flexible"))
     assert np.all(rig[1] <= nom[1]) and np.all(rig[2] < nom[2])
     assert np.all(flex[1] <= nom[1] + 1e-15) and np.all(flex[2] <= nom[2])
-    assert np.all(flex[1][0] == nom[1][0])  # s_0 = 0: the first stage is not tightened
+    # the nominal box the mismatch bound covers (here the rigid box) bounds the flexible rows too
+    assert np.all(flex[1][1:] <= rig[1][1:] + 1e-15) and np.all(flex[0][1:] >= rig[0][1:] - 1e-15)
+    assert np.all(flex[2] <= rig[2] + 1e-15)
+    paper = _ocp("heading", paper_rows=True)
+    p_flex = paper.bounds("flexible")
+    assert np.all(p_flex[1][0] == nom[1][0])  # eq. (38) as written, s_0 = 0: stage 0 not tightened
+    assert np.any(p_flex[1][1:] > rig[1][1:])  # … and its state rows leave the covered box
 
 
 def test_soft_terminal_keeps_surge_feasible_from_startup():
     """From 0.1 m/s towards 1.1 m/s the terminal set is out of reach: the slack takes it."""
     ocp = _ocp("surge", tube=_tube("surge", fraction=0.0))
     x, u = np.array([0.1]), 0.0
-    sol = ocp.solve(x, u, np.array([1.1]), 1.0, None, "nominal")
+    sol = ocp.solve(x, u, np.array([1.1]), 1.0, None, "startup")
     assert sol.success and sol.slack > 0.0
     assert sol.u0 == pytest.approx(2.0, abs=1e-6)  # full rate: the weights do not hold thrust back
 
@@ -162,12 +173,12 @@ def test_nominal_ocp_from_a_measured_state_above_the_box_stays_feasible_and_dece
     plan held 2.4 N and the vehicle kept accelerating to 1.4 m/s. The relaxed bounds keep it
     feasible and the plan brings the speed back down."""
     ocp = _ocp("surge", tube=_tube("surge", fraction=0.0))
-    sol = ocp.solve(np.array([1.3]), 2.4, np.array([1.1]), 1.0, None, "nominal")
+    sol = ocp.solve(np.array([1.3]), 2.4, np.array([1.1]), 1.0, None, "startup")
     assert sol.success and ocp.fallbacks == 0
     assert sol.u0 < 2.4  # thrust reduced
     assert sol.plan_x[-1, 0] < 1.3 and np.all(np.diff(sol.plan_x[:, 0]) <= 1e-12)
-    x_lo, x_hi, *_ = ocp.bounds("nominal", 0.0, np.array([1.3]))
-    assert x_hi.max() > 1.3 and np.all(ocp.bounds("nominal", 0.0, np.array([1.0]))[1] == 1.2)  # box back
+    x_lo, x_hi, *_ = ocp.bounds("startup", 0.0, np.array([1.3]))
+    assert x_hi.max() > 1.3 and np.all(ocp.bounds("startup", 0.0, np.array([1.0]))[1] == 1.2)  # box back
 
 
 def test_infeasible_problem_falls_back_to_shifted_plan():
@@ -246,7 +257,7 @@ def test_fast_flexible_qp_equals_eq38_on_synthesised_tubes(name, synthesised):
     """The same equivalence on the tubes of the synthesis of the paper scenario (certified table)."""
     tube = synthesised.channel(name)
     assert np.allclose(flexible_levels(tube.tube_table, 0.0, len(tube.tube_table.s) - 1), tube.tube_table.s)
-    ocp = _ocp(name, tube=tube)
+    ocp = _ocp(name, tube=tube, paper_rows=True)
     nlp = FlexibleTubeNlp(ocp)
     _assert_flexible_equivalence(name, ocp, nlp, np.random.default_rng(17), count=40, max_tries=300,
                                  alternate_zero=True)
@@ -255,7 +266,7 @@ def test_fast_flexible_qp_equals_eq38_on_synthesised_tubes(name, synthesised):
 @pytest.mark.parametrize("name", ["surge", "heading", "depth"])
 def test_eq38_polynomial_form_with_ipopt_agrees(name):
     """Eq. (39) as the literal polynomial inequality (IPOPT) on 20 states per channel."""
-    ocp = _ocp(name)
+    ocp = _ocp(name, paper_rows=True)
     nlp = FlexibleTubeNlp(ocp, method="ipopt")
     _assert_flexible_equivalence(name, ocp, nlp, np.random.default_rng(5), count=20, max_tries=None,
                                  alternate_zero=False)

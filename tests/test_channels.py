@@ -1,4 +1,4 @@
-"""The decoupled channel models (SPEC 6) against the full 5-DOF plant (SPEC 3)."""
+"""The decoupled channel models (eqs. 19–23, corrected) against the full 5-DOF plant (eqs. 17–18)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Tests of ``auv_drake.cli`` and scenario validation: bad input exits 2 naming the field (issue 2)."""
+"""Tests of ``auv_drake.cli`` and scenario validation: bad input exits 2 naming the field."""
 
 from __future__ import annotations
 

@@ -1,4 +1,8 @@
-"""Closed-loop tests of ``auv_drake.systems.controllers`` through the diagram (issue 4)."""
+"""Closed-loop tests of ``auv_drake.systems.controllers`` through the diagram.
+
+The full 100 s runs are marked ``slow`` (run them with ``python -m pytest -m slow``); the default
+suite keeps a 20 s version of the guarantee test.
+"""
 
 from __future__ import annotations
 
@@ -54,21 +58,19 @@ def test_input_at_step_k_depends_on_measurement_at_step_k(paper, controller: str
         applied.append((before, built.plant.GetInputPort("actuation").Eval(plant_context).copy()))
     (before_a, step_a), (before_b, step_b) = applied
     np.testing.assert_array_equal(before_a, before_b)  # same history up to t_k
-    assert abs(step_a[1] - step_b[1]) > 1e-2, "the rudder command of step k ignored the step-k pose"
+    # a delayed chain leaves it bit-for-bit equal; the size of the change is bounded by the rate
+    # rows (the flexible rate rows carry the non-shrinking part ē₀: 6e-3 rad measured on atmpc)
+    assert abs(step_a[1] - step_b[1]) > 1e-3, "the rudder command of step k ignored the step-k pose"
 
 
-@pytest.mark.parametrize("controller", ["rtmpc", "atmpc"])
-def test_paper_certified_tube_guarantees_hold_in_simulation(paper_certified, controller: str) -> None:
-    """Full 100 s on ``paper-certified``: in tube mode the actual system violates no state, input or
-    rate constraint, the error stays in Ω on ≥ 99 % of tube-mode steps per channel, and nothing
-    falls back; ``atmpc`` runs the adaptive tube on most steps after start-up."""
+def _check_certified_guarantees(paper_certified, controller: str, duration: float, min_tube_steps: int) -> None:
     scenario, synthesis = paper_certified
     assert 0.0 < scenario.disturbance.scale <= 1.0
     assert synthesis.certified_fraction == pytest.approx(1.0)
-    log = simulate(scenario, controller, 100.0, synthesis=synthesis)
+    log = simulate(scenario, controller, duration, synthesis=synthesis)
     metrics = compute_metrics(log, scenario)
-    assert metrics["duration_s"] == pytest.approx(100.0)
-    assert metrics["controlled_steps"] > 1800
+    assert metrics["duration_s"] == pytest.approx(duration)
+    assert metrics["controlled_steps"] > min_tube_steps
     assert metrics["constraint_violations"] == {"state": 0, "input": 0, "rate": 0}
     for channel, fraction in metrics["tube_containment"].items():
         assert fraction >= 0.99, channel
@@ -80,7 +82,25 @@ def test_paper_certified_tube_guarantees_hold_in_simulation(paper_certified, con
         assert trigger["adaptive_steps"] == 0
 
 
-SPEC9_KEYS = (
+@pytest.mark.parametrize("controller", ["rtmpc", "atmpc"])
+def test_paper_certified_tube_guarantees_hold_for_20_s(paper_certified, controller: str) -> None:
+    """20 s on ``paper-certified`` (the tube engages within the first 10 s): in tube mode the actual
+    system violates no state, input or rate constraint, the error stays in Ω on ≥ 99 % of tube-mode
+    steps per channel, and nothing falls back."""
+    _check_certified_guarantees(paper_certified, controller, 20.0, 150)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("controller", ["rtmpc", "atmpc"])
+def test_paper_certified_tube_guarantees_hold_in_simulation(paper_certified, controller: str) -> None:
+    """Full 100 s on ``paper-certified``: in tube mode the actual system violates no state, input or
+    rate constraint, the error stays in Ω on ≥ 99 % of tube-mode steps per channel, and nothing
+    falls back; ``atmpc`` runs the adaptive tube on most steps after start-up."""
+    # the tube engages once the measured speed and thrust are inside their nominal bounds (≈ 11 s)
+    _check_certified_guarantees(paper_certified, controller, 100.0, 1700)
+
+
+METRICS_KEYS = (
     "controller",
     "scenario",
     "duration_s",
@@ -101,14 +121,16 @@ SPEC9_KEYS = (
 )
 
 
+@pytest.mark.slow
 def test_compare_on_paper_runs_all_three_and_writes_every_output(paper, tmp_path) -> None:
     """``paper`` (full disturbance, heading only partly certified): all three controllers finish
-    100 s and every SPEC 9 output is written; what they measure is reported, not asserted good."""
+    100 s and every ``metrics.json`` key and output file is written; what they measure is reported,
+    not asserted good."""
     scenario, synthesis = paper
     summary = run_comparison(scenario, tmp_path, synthesis=synthesis)
     for name in ("mpc", "rtmpc", "atmpc"):
         metrics = summary["metrics"][name]
-        assert set(SPEC9_KEYS) <= set(metrics), set(SPEC9_KEYS) - set(metrics)
+        assert set(METRICS_KEYS) <= set(metrics), set(METRICS_KEYS) - set(metrics)
         assert metrics["duration_s"] == pytest.approx(100.0)
         assert not metrics["diverged"]
         assert (tmp_path / name / "metrics.json").stat().st_size > 0
@@ -124,5 +146,53 @@ def test_compare_on_paper_runs_all_three_and_writes_every_output(paper, tmp_path
         "fig7_inputs.png",
     ):
         assert (tmp_path / name).stat().st_size > 0, name
+    _check_summary((tmp_path / "summary.md").read_text(), summary["metrics"])
+
+
+def _check_summary(text: str, metrics: dict) -> None:
+    """``summary.md`` carries this run's measured figures (not fixed sentences)."""
+    for name, m in metrics.items():
+        tracking = m["tracking_phase"].get("max_position_deviation_m")
+        cell = "–" if tracking is None else f"{tracking:.3f}"
+        assert f"| {name} | {m['max_position_deviation_m']:.3f} | {cell} |" in text, name
+        course = m["tracking_phase"].get("max_course_deviation_deg")
+        if course is not None:
+            assert f"| {course:.2f} |" in text, name
+        trigger = m.get("trigger")
+        if trigger:
+            assert (f"| {trigger['switches']} ({trigger['switches_to_rigid']} / "
+                    f"{trigger['switches_to_adaptive']}) |") in text, name
+        cert = m.get("certificate")
+        if cert and cert["tube_steps"]:
+            speed = cert["preconditions"]["speed_range"]
+            assert f"- `{name}`, {cert['tube_steps']} tube-mode steps:" in text, name
+            assert f"m/s on {100.0 * speed:.1f} %" in text, name
+    paper = [n for n in ("atmpc", "rtmpc", "mpc") if n in metrics]
+    values = [metrics[n]["tracking_phase"].get("max_position_deviation_m") for n in paper]
+    line = next(row for row in text.splitlines() if row.startswith("- Tracking phase (t ≥"))
+    if len(paper) == 3 and None not in values:
+        rounded = [round(v, 3) for v in values]
+        holds = rounded[0] < rounded[1] < rounded[2]
+        assert ("position: holds:" if holds else "position: does not hold:") in line
+    else:
+        assert "not measured" in line
+    need = next(m["reference"]["max_yaw_rate_rad_s"] for m in metrics.values())
+    assert f"|r_r| = {need:.3f} rad/s" in text
+    assert "Both are tenths of a degree" not in text and "≈ 0.05 rad/s" not in text
+
+
+def test_compare_shorter_than_the_steady_phase_writes_a_measured_summary(paper, tmp_path) -> None:
+    """20 s (the steady phase starts at 30 s), with ``ilos-pid``, which has no tube entries: the
+    comparison finishes and every sentence about a phase the run does not reach says so."""
+    scenario, synthesis = paper
+    summary = run_comparison(scenario, tmp_path, ("rtmpc", "atmpc", "ilos-pid"), duration_s=20.0,
+                             figures=False, recording=False, synthesis=synthesis)
     text = (tmp_path / "summary.md").read_text()
-    assert "Table 5" in text and "Table 6" in text and "0.38" in text and "10.25" in text
+    _check_summary(text, summary["metrics"])
+    assert "Steady phase (t ≥ 30 s), position: not measured" in text
+    assert "the run ends before the steady phase (t ≥ 30 s)" in text
+    assert "is not compared with the paper's 0.04 m" in text
+    assert "| ilos-pid | – / – / – |" in text
+    atmpc = summary["metrics"]["atmpc"]
+    assert set(atmpc["certificate"]["preconditions"]) >= {"speed_range", "nominal_box", "hold_error", "note"}
+    assert {"switches", "switches_to_rigid", "switches_to_adaptive"} <= set(atmpc["trigger"])

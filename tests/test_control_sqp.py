@@ -1,4 +1,4 @@
-"""SQP iterations of the channel OCP (SPEC 8.3 option) against an NLP with the nonlinear model.
+"""SQP iterations of the channel OCP (the sqp_iterations option) against an NLP with the nonlinear model.
 
 The QP's prediction, linearised about ``(x̂_k, û_k)`` and discretised exactly (ZOH of the affine
 model), evaluated *at* the linearisation point is ``x̂_k + Γ(J(x̂_k)) f(x̂_k, û_k)`` with
@@ -39,18 +39,7 @@ def _exp_euler(model, speed, known, x, u):
     mi = model.mass_inverse
     lin = speed * model.linear_per_speed
     b = speed * speed * model.B_per_speed2[:, 0]
-    quad = model._quad
-    x0, x1 = x[0], x[1]
-    if model.name == "heading":
-        y_vv, y_rr, n_vv, n_rr = quad
-        q = np.array([y_vv * x0 * abs(x0) + y_rr * x1 * abs(x1), n_vv * x0 * abs(x0) + n_rr * x1 * abs(x1)])
-        dq = np.array([[2 * y_vv * abs(x0), 2 * y_rr * abs(x1)], [2 * n_vv * abs(x0), 2 * n_rr * abs(x1)]])
-    else:
-        z_ww, z_qq, m_ww, m_qq, mzg = quad
-        q = np.array([z_ww * x0 * abs(x0) + z_qq * x1 * abs(x1) + mzg * x1 * x1,
-                      m_ww * x0 * abs(x0) + m_qq * x1 * abs(x1) - mzg * x0 * x1])
-        dq = np.array([[2 * z_ww * abs(x0), 2 * z_qq * abs(x1) + 2 * mzg * x1],
-                       [2 * m_ww * abs(x0) - mzg * x1, 2 * m_qq * abs(x1) - mzg * x0]])
+    q, dq = model.quadratic_terms(x)
     f = lin @ x + mi @ q + b * u + known
     J = lin + mi @ dq
     term = np.eye(2) * T
@@ -86,10 +75,10 @@ def _nlp(ocp, model, x0, u_prev, x_d, speed, known, x_s):
         return np.array(res)
 
     prog.AddConstraint(dynamics, np.zeros(N * n), np.zeros(N * n), np.concatenate([du, X.reshape(-1)]))
-    F, f = ocp._F, ocp._f
+    F, f = ocp.layout.F, ocp.layout.f
     prog.AddLinearConstraint(np.hstack([F, -np.ones((F.shape[0], 1))]), np.full(F.shape[0], -np.inf),
                              f + F @ x_s, np.concatenate([X[N - 1], sigma]))
-    Q, R, P = ocp._Q, ocp._R, ocp._P
+    Q, R, P = ocp.cost.Q, ocp.cost.R, ocp.cost.P
     for k in range(N - 1):
         prog.AddQuadraticErrorCost(np.diag(Q), x_d, X[k])
     prog.AddQuadraticErrorCost(P, x_s, X[N - 1])
@@ -120,10 +109,10 @@ def test_converged_sqp_matches_nonlinear_ocp(name):
         u_prev = float(rng.uniform(-0.05, 0.05))
         known = rng.normal(0, 0.002, 2)
         ocp.reset(x0, u_prev)
-        rti = ocp.solve(x0, u_prev, x_d, speed, known, "nominal")
+        rti = ocp.solve(x0, u_prev, x_d, speed, known, "startup")
         plan = rti.plan_u
         for _ in range(40):
-            sol = ocp.solve(x0, u_prev, x_d, speed, known, "nominal", shift=False)
+            sol = ocp.solve(x0, u_prev, x_d, speed, known, "startup", shift=False)
             if np.max(np.abs(sol.plan_u - plan)) < 1e-12:
                 break
             plan = sol.plan_u

@@ -1,4 +1,4 @@
-"""Tube controller core (SPEC 8.3–8.4) and a short closed loop of LMPC → trigger → tube MPC."""
+"""Tube controller core (paper Algorithm 2) and a short closed loop of LMPC → trigger → tube MPC."""
 
 from __future__ import annotations
 
@@ -20,6 +20,9 @@ T = SCENARIO.simulation.control_period_s
 MAG = SCENARIO.actuators.magnitude()
 RATE = SCENARIO.actuators.rate_per_step()
 FRACTION = {"surge": 0.1, "heading": 0.05, "depth": 0.1}
+# made-up certified speed range: wide enough that the surge window (range minus the surge tube,
+# 0.06 m/s here) lets the vehicle catch up the start-up lag on the paper path (speed up to 1.118 m/s)
+SPEED_RANGE = (0.9, 1.25)
 
 
 def _tubes(fraction=None):
@@ -27,7 +30,7 @@ def _tubes(fraction=None):
     fr = FRACTION if fraction is None else fraction
     return {c: stand_in_tube(VEHICLE, c, T, MAG[i], RATE[i], fraction=fr[c], Q=getattr(cc, c).Q,
                              R=getattr(cc, c).R_increment, rho=0.96, c_w=0.04, c_delta_u=1.0,
-                             a=(0.01, 0.005, 0.001))
+                             a=(0.01, 0.005, 0.001), speed_range=SPEED_RANGE)
             for i, c in enumerate(("surge", "heading", "depth"))}
 
 
@@ -43,7 +46,7 @@ def test_feedback_law_and_nominal_advance():
     ctl = _controller()
     v_d = np.array([1.0, -0.01, 0.0, 0.0, 0.02])
     ctl.step(0.0, _state(), v_d, TubeMode.STARTUP)
-    tau0, info0 = ctl.step(T, _state(), v_d, TubeMode.ADAPTIVE)  # engages: x̄ = x
+    tau0, info0 = ctl.step(T, _state(), v_d, TubeMode.FLEXIBLE)  # engages: x̄ = x
     assert info0["engaged_now"] and all(info0["success"].values())
     nominal = ctl.nominal_states()
     # next step in tube mode from a perturbed measurement: τ = ū_0 + K (x − x̄), x̄ the QP's prediction
@@ -51,7 +54,7 @@ def test_feedback_law_and_nominal_advance():
     predicted = {c: o.last.plan_x[1].copy() for c, o in ctl.ocps.items()}
     for c in nominal:
         assert np.allclose(nominal[c], predicted[c])
-    tau, info = ctl.step(2 * T, x, v_d, TubeMode.ADAPTIVE)
+    tau, info = ctl.step(2 * T, x, v_d, TubeMode.FLEXIBLE)
     assert not info["engaged_now"]
     for i, c in enumerate(("surge", "heading", "depth")):
         rows = {"surge": [5], "heading": [6, 9], "depth": [7, 8]}[c]
@@ -82,19 +85,38 @@ def test_memory_roundtrip_reproduces_the_step():
     b.set_memory(a.get_memory())
     assert a.memory_size == a.get_memory().size
     x = _state(u=1.004, r=0.001)
-    ta, _ = a.step(2 * T, x, v_d, TubeMode.ADAPTIVE)
-    tb, _ = b.step(2 * T, x, v_d, TubeMode.ADAPTIVE)
+    ta, _ = a.step(2 * T, x, v_d, TubeMode.FLEXIBLE)
+    tb, _ = b.step(2 * T, x, v_d, TubeMode.FLEXIBLE)
     assert np.array_equal(ta, tb)
 
 
 def test_engagement_resets_nominal_to_measurement():
     ctl = _controller()
     v_d = np.array([1.0, 0.0, 0.0, 0.0, 0.0])
-    ctl.step(0.0, _state(u=0.8), v_d, TubeMode.STARTUP)
-    x = _state(u=0.95, v=0.01)
-    _, info = ctl.step(T, x, v_d, TubeMode.ADAPTIVE)
+    ctl.step(0.0, _state(u=0.9), v_d, TubeMode.STARTUP)
+    x = _state(u=1.0, v=0.01)
+    _, info = ctl.step(T, x, v_d, TubeMode.FLEXIBLE)
     assert info["engaged_now"]
     assert all(np.allclose(z, 0.0) for z in info["z"].values())
+
+
+def test_engagement_deferred_while_the_surge_window_is_out_of_reach():
+    """At 0.95 m/s with no thrust the surge nominal cannot reach the speed window (the range
+    0.9–1.25 m/s shrunk by the surge tube's 0.06 m/s) at stage 1: the tube does not engage; without
+    the speed hold it does."""
+    import dataclasses
+
+    v_d = np.array([1.0, 0.0, 0.0, 0.0, 0.0])
+    ctl = _controller()
+    assert ctl.speed_window == pytest.approx((0.96, 1.19))
+    ctl.step(0.0, _state(u=0.8), v_d, TubeMode.STARTUP)
+    _, info = ctl.step(T, _state(u=0.95, v=0.01), v_d, TubeMode.FLEXIBLE)
+    assert not info["engaged_now"] and info["mode"] == TubeMode.STARTUP
+    free = TubeController(VEHICLE, _tubes(), dataclasses.replace(SCENARIO.controllers, hold_speed_range=False), T,
+                          MAG, RATE, "tube")
+    free.step(0.0, _state(u=0.8), v_d, TubeMode.STARTUP)
+    _, info = free.step(T, _state(u=0.95, v=0.01), v_d, TubeMode.FLEXIBLE)
+    assert info["engaged_now"]
 
 
 def _simulate(variant, policy, duration, tubes=None, scale=1.0, trigger=None, log_info=None):
@@ -136,18 +158,19 @@ def _simulate(variant, policy, duration, tubes=None, scale=1.0, trigger=None, lo
     return np.array(errors), np.array(modes), np.array(taus), ctl
 
 
-@pytest.mark.parametrize("variant, policy", [("mpc", "nominal"), ("tube", "event")])
+@pytest.mark.parametrize("variant, policy", [("mpc", "startup"), ("tube", "event")])
 def test_short_closed_loop_tracks_and_never_falls_back(variant, policy):
     errors, modes, taus, ctl = _simulate(variant, policy, 20.0)
     assert ctl.fallbacks == 0
     assert np.all(np.abs(taus) <= MAG + 1e-9)
-    assert np.all(np.abs(np.diff(taus[:, 0])) <= RATE[0] + 1e-6) or variant == "tube"
+    # the stage-0 rows hold the *applied* thrust to its rate limit in every mode (tube: ū_0 + K z)
+    assert np.all(np.abs(np.diff(taus[:, 0])) <= RATE[0] + 1e-6)
     late = slice(int(15.0 / T), None)
     assert np.max(np.linalg.norm(errors[late, :3], axis=1)) < 0.6
     assert np.max(np.abs(np.rad2deg(errors[late, 3:]))) < 1.0
     if variant == "tube":
         after = modes[np.argmax(modes > 0):]
-        assert np.mean(after == TubeMode.ADAPTIVE) > 0.9  # the adaptive tube is the usual mode
+        assert np.mean(after == TubeMode.FLEXIBLE) > 0.9  # the flexible tube is the usual mode
         assert (modes == TubeMode.STARTUP).sum() > 0
 
 
@@ -169,8 +192,10 @@ def test_tube_on_synthesised_tubes_at_the_certified_fraction():
     assert ctl.fallbacks == 0
     applied = np.array([r[0]["mode"] for r in records])
     tube = applied > 0
-    assert tube.sum() > 0.9 * len(applied)
-    assert np.mean(applied[tube] == TubeMode.ADAPTIVE) > 0.9
+    # engagement waits for the thrust to come inside its nominal bound and the speed into the surge
+    # window (docs/design.md §9): ≈ 11 s of start-up on this path
+    assert tube.sum() > 0.6 * len(applied)
+    assert np.mean(applied[tube] == TubeMode.FLEXIBLE) > 0.9
     for c in ("surge", "heading", "depth"):
         assert all(r[0]["in_tube"][c] for r, m in zip(records, tube) if m)
     nu = np.array([r[1][5:] for r in records])[tube]
@@ -188,7 +213,7 @@ def test_nominal_velocity_for_the_lmpc():
     assert np.array_equal(ctl.nominal_velocity(x[5:]), x[5:])  # before the first step: measured
     ctl.step(0.0, x, v_d, TubeMode.STARTUP)
     assert np.array_equal(ctl.nominal_velocity(x[5:]), x[5:])  # start-up: measured
-    ctl.step(T, x, v_d, TubeMode.ADAPTIVE)
+    ctl.step(T, x, v_d, TubeMode.FLEXIBLE)
     nominal = ctl.nominal_states()
     nu_bar = ctl.nominal_velocity(x[5:])
     assert nu_bar[0] == nominal["surge"][0] and np.allclose(nu_bar[[1, 4]], nominal["heading"])
@@ -196,7 +221,7 @@ def test_nominal_velocity_for_the_lmpc():
 
 
 def test_known_terms_match_the_model_library():
-    """The controller's precomputed known terms equal ``channel_known_term`` (issue 6 fast path)."""
+    """The controller's precomputed known terms equal ``channel_known_term`` (the fast path)."""
     from auv_drake.control.tube_controller import KnownTerms
     from auv_drake.model.channels import channel_known_term
     from auv_drake.model.vehicle import load_vehicle

@@ -1,4 +1,4 @@
-"""The cvxpy reference of the online OCPs (issue 6) solves the same problems as the fast path."""
+"""The cvxpy reference of the online OCPs (docs/performance.md) solves the same problems as the fast path."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from auv_drake.bench.cvxpy_reference import CvxpyChannelOcp, CvxpyLmpc
 from auv_drake.bench.runner import instrument, replay_against_cvxpy
 from auv_drake.control.channel_ocp import ChannelOcp
 from auv_drake.control.config import ControllersConfig
-from auv_drake.control.stand_in import SPEC6_BOXES, stand_in_tube
+from auv_drake.control.stand_in import CHANNEL_BOXES, stand_in_tube
 from auv_drake.model.vehicle import load_vehicle
 
 T = 0.05
@@ -40,7 +40,7 @@ def test_same_first_inputs_on_a_recorded_closed_loop_sequence(paper, controller,
     scenario, synthesis = paper
     built = build_diagram(scenario, controller, synthesis=synthesis)
     rec = instrument(built)
-    simulate(scenario, controller, seconds, built=built)
+    rec.collect(simulate(scenario, controller, seconds, built=built))
     steps = [s for s in rec.calls if s]
     assert len(steps) >= int(seconds / T) - 1
     result = replay_against_cvxpy(rec, scenario, synthesis, max_steps=45)
@@ -50,7 +50,7 @@ def test_same_first_inputs_on_a_recorded_closed_loop_sequence(paper, controller,
 
 
 def _problem(rng, name):
-    lo, hi = (np.array(b) for b in SPEC6_BOXES[name])
+    lo, hi = (np.array(b) for b in CHANNEL_BOXES[name])
     if name == "surge":
         return rng.uniform(0.85, 1.1, 1), rng.uniform(-2.0, 5.0), rng.uniform(0.8, 1.15, 1)
     return rng.uniform(lo, hi) * 0.5, rng.uniform(-0.1, 0.1), rng.uniform(lo, hi) * 0.8
@@ -66,7 +66,7 @@ def test_channel_twin_agrees_in_every_mode_with_stage0_rows(name):
     twin = CvxpyChannelOcp(ChannelOcp(name, vehicle, tube, cfg, T))
     rng = np.random.default_rng(8)
     compared = 0
-    for mode in ("nominal", "rigid", "flexible"):
+    for mode in ("startup", "rigid", "flexible"):
         for _ in range(8):
             x0, u_prev, x_d = _problem(rng, name)
             speed = rng.uniform(0.9, 1.15)
@@ -93,7 +93,7 @@ def test_lmpc_twin_is_dpp_and_rejects_other_jacobians():
         CvxpyLmpc(LmpcGuidance(dataclasses.replace(GuidanceConfig(), jacobian="linearised"), T))
 
 
-def test_bench_report_has_the_issue_keys(tmp_path):
+def test_bench_report_has_the_documented_keys(tmp_path):
     """``auv-drake bench`` plumbing on a short run (no timing asserted): JSON keys and the table."""
     import argparse
     import json

@@ -1,4 +1,4 @@
-"""Fault handling in the control loop (issue 7): injected faults are survived and counted."""
+"""Fault handling in the control loop: injected faults are survived and counted."""
 
 from __future__ import annotations
 
@@ -50,6 +50,20 @@ def _inject(objects, budget: int, raise_error: bool) -> int:
     return count
 
 
+def _miss_warm_start(warm, budget: int) -> None:
+    """Make the active-set warm start report a miss for ``budget`` calls (so the solvers run)."""
+    solve = warm.solve
+    left = {"n": budget}
+
+    def missing(*args, **kwargs):
+        if left["n"] > 0:
+            left["n"] -= 1
+            return None
+        return solve(*args, **kwargs)
+
+    warm.solve = missing
+
+
 def _run_with_injection(scenario, synthesis, raise_error: bool, duration: float = 30.0):
     built = build_diagram(scenario, "atmpc", synthesis=synthesis)
     tube = built.controller.tube_mpc.controller
@@ -57,8 +71,11 @@ def _run_with_injection(scenario, synthesis, raise_error: bool, duration: float 
 
     def progress(t: float) -> None:
         if t == 15.0:  # in tube mode: every channel's solvers (warm start included) fail 10 calls
-            ocps = list(tube.ocps.values())
-            injected["n"] = _inject(ocps + [o._warm for o in ocps if o._warm is not None], 10, raise_error)
+            chains = [ocp.solvers for ocp in tube.ocps.values()]
+            injected["n"] = _inject(chains, 10, raise_error)
+            for chain in chains:  # the active-set warm start (LAPACK, no Drake solver) misses too
+                if chain.warm is not None:
+                    _miss_warm_start(chain.warm, 10)
 
     log = simulate(scenario, "atmpc", duration, progress=progress, built=built)
     assert injected["n"] >= 3  # at least one solver per channel was replaced

@@ -1,4 +1,4 @@
-"""LMPC guidance (SPEC 5, paper eqs. 24–30): the QP against a nonlinear solve of eq. (29).
+"""LMPC guidance (paper eqs. 24–30): the QP against a nonlinear solve of eq. (29).
 
 Tolerance derivation
 --------------------

@@ -1,4 +1,4 @@
-"""Tests of ``auv_drake.systems.plant`` through Drake diagrams (issue 2)."""
+"""Tests of ``auv_drake.systems.plant`` through Drake diagrams (model: ``docs/design.md`` §2)."""
 
 from __future__ import annotations
 
@@ -81,7 +81,7 @@ def test_straight_run_moves_along_rotated_body_axis(
 
 
 def _analytic_linearisation(p: VehicleParameters, u: float) -> tuple[np.ndarray, np.ndarray]:
-    """A, B of SPEC 3 at (η = 0, ν = (u, 0, 0, 0, 0)), derived by hand from the equations."""
+    """A, B of the model (eqs. 17–18, ``docs/design.md`` §2) at (η = 0, ν = (u, 0, 0, 0, 0)), derived by hand."""
     m, zg = p.mass, p.z_g
     mass = np.array(
         [
@@ -117,7 +117,7 @@ def _analytic_linearisation(p: VehicleParameters, u: float) -> tuple[np.ndarray,
 
 
 def test_linearisation_at_cruise_matches_analytic_model(vehicle: VehicleParameters) -> None:
-    """Numerical Jacobian of the diagram's derivatives at steady u = 1 m/s vs SPEC 3 by hand."""
+    """Numerical Jacobian of the diagram's derivatives at steady u = 1 m/s vs the model by hand."""
     u = 1.0
     trim_force = -vehicle.X_uu * u * u
     builder = DiagramBuilder()
@@ -158,13 +158,92 @@ def test_linearisation_at_cruise_matches_analytic_model(vehicle: VehicleParamete
     np.testing.assert_allclose(a_num, a_ref, atol=1e-6)
     np.testing.assert_allclose(b_num, b_ref, atol=1e-6)
 
-    lateral = np.linalg.eigvals(a_num[np.ix_([6, 9], [6, 9])])
-    np.testing.assert_allclose(np.sort(lateral.real), [-1.52, 0.66], atol=0.01)
-    vertical = np.linalg.eigvals(a_num[np.ix_([7, 8, 3], [7, 8, 3])])
-    vertical = vertical[np.argsort(vertical.real)]
-    assert vertical[0].real == pytest.approx(-1.27, abs=0.01)
-    assert vertical[1].real == pytest.approx(0.21, abs=0.01)
-    assert abs(vertical[1].imag) == pytest.approx(0.44, abs=0.01)
+
+
+def _lateral_poles(p: VehicleParameters, u: float) -> np.ndarray:
+    """Poles of the linearised (v, r) dynamics at surge speed ``u``, from the coefficients alone.
+
+    ``M_y (v̇, ṙ) = u [[Y_uv, Y_ur − m], [N_uv, N_ur]] (v, r)`` (the heading model of eqs. 20–21,
+    corrected): with ``A = M_y⁻¹ L`` the poles are ``tr/2 ± sqrt(tr²/4 − det)``, written out with
+    ``det(M_y⁻¹ L) = det L / det M_y`` so that no matrix inverse or eigen-solver is involved.
+    """
+    m = p.mass
+    m11, m12, m21, m22 = m - p.Y_vdot, -p.Y_rdot, -p.N_vdot, p.Izz - p.N_rdot
+    l11, l12, l21, l22 = p.Y_uv * u, (p.Y_ur - m) * u, p.N_uv * u, p.N_ur * u
+    det_m = m11 * m22 - m12 * m21
+    trace = (m22 * l11 - m12 * l21 + m11 * l22 - m21 * l12) / det_m  # tr(adj(M) L) / det M
+    det = (l11 * l22 - l12 * l21) / det_m
+    root = np.sqrt(complex(trace * trace / 4 - det))
+    return np.sort_complex(np.array([trace / 2 - root, trace / 2 + root]))
+
+
+def _vertical_poles(p: VehicleParameters, u: float) -> np.ndarray:
+    """Poles of the linearised (w, q, θ) dynamics at surge speed ``u`` with u held, from the coefficients.
+
+    Heave and pitch forces ``Z_uw u w + (Z_uq + m) u q``, ``M_uw u w + M_uq u q − z_g W θ``, the surge
+    row's ``−(W − B) θ``, through the (u, w, q) block of the inertia matrix (the surge–pitch coupling
+    ``m z_g`` included), and ``θ̇ = q``; the characteristic polynomial is solved by ``np.roots``.
+    """
+    m, zg = p.mass, p.z_g
+    inertia = np.array(  # rows and columns (u, w, q)
+        [[m - p.X_udot, 0.0, m * zg], [0.0, m - p.Z_wdot, -p.Z_qdot], [m * zg, -p.M_wdot, p.Iyy - p.M_qdot]]
+    )
+    forces = np.array(  # rows (X, Z, M), columns (w, q, θ)
+        [
+            [0.0, 0.0, -(p.weight - p.buoyancy)],
+            [p.Z_uw * u, (p.Z_uq + m) * u, 0.0],
+            [p.M_uw * u, p.M_uq * u, -zg * p.weight],
+        ]
+    )
+    accelerations = np.linalg.solve(inertia, forces)[1:]  # (ẇ, q̇) rows
+    c = accelerations
+    # det(sI − A) for A = [[c00, c01, c02], [c10, c11, c12], [0, 1, 0]], expanded by hand
+    polynomial = [
+        1.0,
+        -(c[0, 0] + c[1, 1]),
+        c[0, 0] * c[1, 1] - c[0, 1] * c[1, 0] - c[1, 2],
+        c[0, 0] * c[1, 2] - c[0, 2] * c[1, 0],
+    ]
+    return np.sort_complex(np.roots(polynomial))
+
+
+def test_cruise_poles_match_the_coefficients(vehicle: VehicleParameters) -> None:
+    """The plant's linearised poles at 1 m/s equal those computed from the REMUS 100 coefficients.
+
+    The lateral (v, r) and vertical (w, q, θ) blocks of the diagram's numerical Jacobian are compared
+    with closed-form poles built from the vehicle data (``_lateral_poles``, ``_vertical_poles``). With
+    Prestero's coefficients (``auv_drake/data/remus100.yaml``) both planes are open-loop unstable at
+    cruise (the Munk moment): one unstable real lateral pole (≈ +0.66 1/s, the other ≈ −1.52), and an
+    unstable oscillatory vertical pair (≈ 0.21 ± 0.44i, the third pole ≈ −1.27).
+    """
+    u = 1.0
+    builder = DiagramBuilder()
+    plant = builder.AddSystem(AuvPlant(vehicle, 0.0, np.array([15.0, 0.35, 0.25])))
+    builder.ExportInput(plant.GetInputPort("actuation"), "actuation")
+    builder.ExportInput(plant.GetInputPort("disturbance"), "disturbance")
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    trim = np.zeros(10)
+    trim[5] = u
+    diagram.get_input_port(0).FixValue(context, np.array([-vehicle.X_uu * u * u, 0.0, 0.0]))
+    diagram.get_input_port(1).FixValue(context, np.zeros(5))
+
+    def derivatives(state: np.ndarray) -> np.ndarray:
+        context.SetContinuousState(state)
+        return diagram.EvalTimeDerivatives(context).CopyToVector()
+
+    step = 1e-8
+    jacobian = np.column_stack(
+        [(derivatives(trim + step * e) - derivatives(trim - step * e)) / (2 * step) for e in np.eye(10)]
+    )
+    lateral = np.sort_complex(np.linalg.eigvals(jacobian[np.ix_([6, 9], [6, 9])]))
+    np.testing.assert_allclose(lateral, _lateral_poles(vehicle, u), atol=1e-6)
+    vertical = np.sort_complex(np.linalg.eigvals(jacobian[np.ix_([7, 8, 3], [7, 8, 3])]))
+    np.testing.assert_allclose(vertical, _vertical_poles(vehicle, u), atol=1e-6)
+    # the physics the data file states: unstable in both planes at cruise
+    assert np.all(np.abs(lateral.imag) < 1e-12) and lateral.real.min() < 0 < lateral.real.max()
+    unstable = vertical[vertical.real > 0]
+    assert len(unstable) == 2 and np.all(np.abs(unstable.imag) > 0)
 
 
 def test_plant_saturates_actuation(vehicle: VehicleParameters) -> None:

@@ -1,4 +1,4 @@
-"""Tests of ``auv_drake.systems.sources`` (disturbance and reference ports) — issue 2."""
+"""Tests of ``auv_drake.systems.sources`` (disturbance and reference ports)."""
 
 from __future__ import annotations
 
@@ -47,7 +47,7 @@ def test_configured_disturbance_port_equals_its_formula() -> None:
 
 
 def test_paper_reference_equals_eq41_with_corrected_pitch() -> None:
-    """Eq. (41) with 0.25 cos² in θ_r (SPEC 4), and u_sr the path speed (default) or 1 (paper)."""
+    """Eq. (41) with 0.25 cos² in θ_r (docs/design.md §3), and u_sr the path speed (default) or 1 (paper)."""
     system = ReferencePath(make_path_shape(ReferenceConfig()))
     paper = ReferencePath(make_path_shape(ReferenceConfig(surge_speed="constant")))
     for t in TIMES:

@@ -1,4 +1,5 @@
-"""Offline tube synthesis (SPEC 7): certificates re-checked, invariance by simulation, errors, cache.
+"""Offline tube synthesis (Algorithm 1, docs/design.md §8): certificates re-checked, invariance by simulation,
+errors, cache.
 
 The invariance simulations integrate the *true* nonlinear channel error dynamics (δ_CD at its
 extremes, the scheduled speed anywhere in its range, the nominal anywhere in the tightened box) with
@@ -52,11 +53,12 @@ def test_rpi_certificate_rechecked(result, scenario, name):
     tube: ChannelTube = result.channel(name)
     setup = channel_setup(VEHICLE, scenario, name)
     A, B = ldi_vertices(setup, setup.state_lower, setup.state_upper)
-    b_w = setup.model.mass_inverse @ np.diag(tube.disturbance_bound)
+    b_w = setup.model.mass_inverse @ tube.disturbance_matrix()
+    np.testing.assert_allclose(np.sum(np.abs(tube.disturbance_matrix()), axis=1), tube.disturbance_bound, rtol=1e-9)
     if tube.form == "vertex":
         ok, worst = verify_rpi(A, B, b_w, tube.P, tube.K, tube.decay, tube.mu_components, inflation=0.0)
         assert ok, f"{name}: vertex LMI fails a posteriori (largest normalised eigenvalue {worst:.2e})"
-    else:  # Lipschitz form: LMI at the centre, then the corrected level with λ₀ (SPEC 7.2)
+    else:  # Lipschitz form: LMI at the centre, then the corrected level with λ₀ (docs/design.md §8.2)
         a0, b0 = np.mean(A, axis=0), np.mean(B, axis=0)
         ok, _ = verify_rpi([a0], [b0], b_w, tube.P, tube.K, tube.lambda_, tube.mu_components, inflation=0.0)
         assert ok
@@ -94,7 +96,7 @@ def test_terminal_certificate_rechecked(result, scenario, name):
 
 def test_forms_recorded(result):
     """Which LMI form certifies each channel is recorded; on REMUS the Lipschitz form certifies
-    neither heading nor depth (SPEC 7.2)."""
+    neither heading nor depth (docs/design.md §8.2)."""
     for name in ("heading", "depth"):
         tube = result.channel(name)
         assert tube.form == "vertex"
@@ -171,14 +173,20 @@ def _simulate_error(tube: ChannelTube, setup, rng, n_trials=256, duration=20.0, 
     L = np.linalg.cholesky(shape)
     d = rng.normal(size=(n_trials, n))
     z = (d / np.linalg.norm(d, axis=1, keepdims=True)) @ L.T  # on ∂Ω
+    # the certified set {F ω}; δ_CD h(x̄) is produced by the true dynamics, so it leaves the row boxes
     dh_full = tube.bound_parts["delta_h_nominal"] / tube.certified_fraction
-    w_rest = tube.disturbance_bound - dh_full
-    assert np.all(w_rest > 0)
-    Bw = setup.model.mass_inverse @ np.diag(w_rest)
+    F = tube.disturbance_matrix().copy()
+    for j, col in enumerate(tube.disturbance_column_names or [f"row {i}" for i in range(n)]):
+        if col.startswith("row "):
+            i = int(np.flatnonzero(F[:, j])[0]) if np.any(F[:, j]) else 0
+            F[i, j] -= dh_full[i]
+            assert F[i, j] > 0
+    Bw = setup.model.mass_inverse @ F
+    n_w = Bw.shape[1]
     PBw = tube.P @ Bw
     kind = np.arange(n_trials) % 4
-    state = {"bang": rng.choice([-1.0, 1.0], (n_trials, n)), "uniform": None, "last": -1,
-             "corner": rng.choice([-1.0, 1.0], (n_trials, n))}
+    state = {"bang": rng.choice([-1.0, 1.0], (n_trials, n_w)), "uniform": None, "last": -1,
+             "corner": rng.choice([-1.0, 1.0], (n_trials, n_w))}
     K = tube.K[0]
     worst = np.max(np.einsum("ti,ij,tj->t", z, tube.P, z)) / tube.gamma
     steps = int(round(duration / T))
@@ -199,7 +207,7 @@ def _simulate_error(tube: ChannelTube, setup, rng, n_trials=256, duration=20.0, 
         f_nom = _f(base, A, B, xbar, ubar, np.zeros(n_trials))
 
         def rhs(zz, k=k, xbar=xbar, u_in=ubar + feedback, f_nom=f_nom):
-            omega = _disturbance(kind, rng, n_trials, n, zz, PBw, k, state)
+            omega = _disturbance(kind, rng, n_trials, n_w, zz, PBw, k, state)
             return _f(base, A, B, xbar + zz, u_in, delta) - f_nom + omega @ Bw.T
 
         for _ in range(substeps):
@@ -270,7 +278,11 @@ def _full_plant_run(result, scenario, delta, rng, duration=20.0, substeps=4):
     amp = np.array(scenario.disturbance.amplitude, dtype=float)
     for n in CHANNELS:  # each channel's rows of τ_d at that channel's certified fraction
         amp[list(CHANNEL_ROWS[n])] *= result.channel(n).certified_fraction
-    phase = rng.uniform(0, 2 * np.pi, 5)
+    # one phase per channel: the rows of a channel share the waveform the synthesis assumes
+    # (synthesis.disturbance_structure: direction); channels are independent of each other
+    phase = np.zeros(5)
+    for n in CHANNELS:
+        phase[list(CHANNEL_ROWS[n])] = rng.uniform(0, 2 * np.pi)
     m_inv = np.linalg.inv(VEHICLE.mass_matrix())
     limits = scenario.actuators.magnitude()
     tubes = {n: result.channel(n) for n in CHANNELS}
@@ -369,10 +381,10 @@ def test_bound_scale_10_auto_warns_and_returns_fraction(scenario):
 
 
 def test_paper_mode_auto_fraction(result):
-    """The headline figure: surge and depth certify the whole bound; heading a fraction (SPEC 7.3)."""
-    assert result.surge.certified_fraction == 1.0
-    assert result.depth.certified_fraction == 1.0
-    assert 0.5 < result.heading.certified_fraction < 1.0
+    """The headline figure: every channel certifies the whole computed bound (docs/design.md §8.3)."""
+    for name in CHANNELS:
+        assert result.channel(name).certified_fraction == 1.0, name
+    assert result.heading.disturbance_column_names[0] == "tau_d"
 
 
 def test_cache_and_json_round_trip(scenario, tmp_path, monkeypatch):
@@ -410,7 +422,7 @@ def test_other_scenario_changes_key(scenario):
 
 
 def test_no_certificate_names_channel(scenario):
-    """The Lipschitz form alone certifies no heading tube on REMUS (SPEC 7.2): a clear error."""
+    """The Lipschitz form alone certifies no heading tube on REMUS (docs/design.md §8.2): a clear error."""
     only_lip = scenario.replace(synthesis=dataclasses.replace(scenario.synthesis, forms=("lipschitz",)))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

@@ -1,4 +1,4 @@
-"""Event trigger (SPEC 8.2) and start-up mode."""
+"""Event trigger (paper section 4.2) and start-up mode."""
 
 from __future__ import annotations
 
@@ -12,22 +12,22 @@ def test_startup_until_speed_enters_certified_range_then_latched():
     trig = EventTrigger(0.05, (0.9, 1.15))
     modes = [trig.step(1.0, u) for u in (0.1, 0.5, 0.89)]
     assert modes == [TubeMode.STARTUP] * 3
-    assert trig.step(1.0, 0.95) == TubeMode.ADAPTIVE and trig.engaged_now
-    assert trig.step(1.0, 1.2) == TubeMode.ADAPTIVE and not trig.engaged_now  # latched
-    assert trig.step(1.0, 0.5) == TubeMode.ADAPTIVE
+    assert trig.step(1.0, 0.95) == TubeMode.FLEXIBLE and trig.engaged_now
+    assert trig.step(1.0, 1.2) == TubeMode.FLEXIBLE and not trig.engaged_now  # latched
+    assert trig.step(1.0, 0.5) == TubeMode.FLEXIBLE
 
 
-def test_threshold_switches_between_adaptive_and_rigid():
+def test_threshold_switches_between_flexible_and_rigid():
     trig = EventTrigger(0.05, (0.0, 2.0))
-    assert trig.step(1.0, 1.0) == TubeMode.ADAPTIVE        # first step: no previous command
-    assert trig.step(1.05, 1.0) == TubeMode.ADAPTIVE       # |Δu_s| = 0.05 ≤ 0.05
+    assert trig.step(1.0, 1.0) == TubeMode.FLEXIBLE        # first step: no previous command
+    assert trig.step(1.05, 1.0) == TubeMode.FLEXIBLE       # |Δu_s| = 0.05 ≤ 0.05
     assert trig.step(1.1001, 1.0) == TubeMode.RIGID        # 0.0501 > 0.05
     assert trig.last_step_change == pytest.approx(0.0501)
-    assert trig.step(1.11, 1.0) == TubeMode.ADAPTIVE
+    assert trig.step(1.11, 1.0) == TubeMode.FLEXIBLE
 
 
-@pytest.mark.parametrize("policy, expected", [("rigid", TubeMode.RIGID), ("adaptive", TubeMode.ADAPTIVE),
-                                              ("nominal", TubeMode.STARTUP)])
+@pytest.mark.parametrize("policy, expected", [("rigid", TubeMode.RIGID), ("flexible", TubeMode.FLEXIBLE),
+                                              ("startup", TubeMode.STARTUP)])
 def test_policies(policy, expected):
     trig = EventTrigger(0.05, (0.9, 1.15), policy)
     trig.step(1.0, 0.5)

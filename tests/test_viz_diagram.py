@@ -15,7 +15,7 @@ from auv_drake.viz.diagram_graph import GraphvizNotFoundError, find_dot, render_
 @pytest.mark.skipif(shutil.which("dot") is None, reason="Graphviz 'dot' is not installed")
 def test_open_loop_svg(tmp_path: Path, paper_scenario: Scenario) -> None:
     built = build_diagram(paper_scenario, "open-loop")
-    path = render_diagram_svg(built.diagram, tmp_path / "d" / "open-loop.svg")
+    path = render_diagram_svg(built.diagram, tmp_path / "d" / "open_loop.svg")
     text = path.read_text()
     assert "<svg" in text and "</svg>" in text
     for name in ("auv_plant", "reference_path", "current_disturbance", "open_loop_actuation"):
@@ -31,6 +31,6 @@ def test_missing_dot_is_a_clear_error(tmp_path: Path, paper_scenario: Scenario) 
 
 
 def test_committed_svg_is_current() -> None:
-    """``diagrams/open-loop.svg`` is committed (regenerate with render_diagram_svg after changes)."""
-    svg = Path(__file__).resolve().parents[1] / "diagrams" / "open-loop.svg"
+    """``diagrams/open_loop.svg`` is committed (regenerate with ``python diagrams/open_loop.py``)."""
+    svg = Path(__file__).resolve().parents[1] / "diagrams" / "open_loop.svg"
     assert svg.exists() and "auv_plant" in svg.read_text()

@@ -1,4 +1,5 @@
-"""The Meshcat recording: self-contained, animated at ≥ 1 frame per control period, named objects."""
+"""The Meshcat recording: self-contained, animated at ≥ 1 frame per control period, named objects,
+fat lines, lanes, a legend, a camera that frames the vehicles and an optional follow view."""
 
 from __future__ import annotations
 
@@ -10,7 +11,17 @@ import pytest
 
 from auv_drake.scenario import Scenario
 from auv_drake.simulation import SimulationLog, simulate
-from auv_drake.viz.recording import FIN_NAMES, MODE_LAMPS, display_pose, record_runs, recording_commands
+from auv_drake.viz.browser import colour_coverage, hue_deg
+from auv_drake.viz.common import CONTROLLER_COLORS, controller_color
+from auv_drake.viz.recording import (
+    FIN_NAMES,
+    LEGEND_ID,
+    MODE_LAMPS,
+    display_pose,
+    lane_offsets,
+    record_runs,
+    recording_commands,
+)
 from auv_drake.viz.samples import fake_closed_loop
 
 DURATION_S = 6.0
@@ -86,16 +97,26 @@ def test_recording_names_the_expected_objects(recording: Path) -> None:
     assert not any(p.startswith("/auv/open-loop/nominal") for p in objects)  # open loop: no nominal
 
 
-def test_vehicle_hull_has_data_file_dimensions(recording: Path, paper_scenario: Scenario) -> None:
+def _hull(path: Path, controller: str) -> dict:
+    (hull,) = [c for c in recording_commands(path)
+               if c["type"] == "set_object" and c["path"] == f"/auv/{controller}/vehicle/hull"]
+    return hull["object"]["geometries"][0]
+
+
+def test_vehicle_hull_has_data_file_dimensions(recording: Path, tmp_path: Path, paper_scenario: Scenario,
+                                               open_loop_log: SimulationLog) -> None:
     from auv_drake.model.vehicle import load_vehicle
 
     vehicle = load_vehicle(paper_scenario.vehicle.data)
-    (hull,) = [c for c in recording_commands(recording)
-               if c["type"] == "set_object" and c["path"] == "/auv/atmpc/vehicle/hull"]
-    geometry = hull["object"]["geometries"][0]
-    assert geometry["radiusTop"] == pytest.approx(vehicle.diameter / 2)
     nose_tail = vehicle.length * (1 - 0.144 - 0.407)
+    true_size = record_runs([open_loop_log], paper_scenario, tmp_path / "one.html", vehicle_scale=1.0)
+    geometry = _hull(true_size, "open-loop")
+    assert geometry["radiusTop"] == pytest.approx(vehicle.diameter / 2)
     assert geometry["height"] == pytest.approx(nose_tail, rel=1e-6)
+    # by default the body is drawn twice its size, for visibility
+    geometry = _hull(recording, "atmpc")
+    assert geometry["radiusTop"] == pytest.approx(vehicle.diameter)
+    assert geometry["height"] == pytest.approx(2 * nose_tail, rel=1e-6)
 
 
 def test_display_frame_is_z_up() -> None:
@@ -123,6 +144,10 @@ def test_bad_input(tmp_path: Path, paper_scenario: Scenario, open_loop_log: Simu
         record_runs([open_loop_log, open_loop_log], paper_scenario, tmp_path / "x.html")
     with pytest.raises(ValueError, match="camera"):
         record_runs([open_loop_log], paper_scenario, tmp_path / "x.html", camera="nowhere")
+    with pytest.raises(ValueError, match="vehicle_scale"):
+        record_runs([open_loop_log], paper_scenario, tmp_path / "x.html", vehicle_scale=0.0)
+    with pytest.raises(ValueError, match="lane_spacing"):
+        record_runs([open_loop_log], paper_scenario, tmp_path / "x.html", lane_spacing=-1.0)
 
 
 def test_camera_on_load(tmp_path: Path, paper_scenario: Scenario, open_loop_log: SimulationLog) -> None:
@@ -147,3 +172,117 @@ def test_mode_lamps_follow_the_trigger(recording: Path, open_loop_log: Simulatio
         assert np.array_equal(shown[index], mode == value)
     objects = {c["path"] for c in recording_commands(recording) if c["type"] == "set_object"}
     assert not any(p.startswith("/auv/open-loop/vehicle/mode") for p in objects)
+
+
+def _camera_pose(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Camera position and target in the display (z-up) frame, from the three.js (y-up) commands."""
+    commands = recording_commands(path)
+    (position,) = [c["value"] for c in commands if c["type"] == "set_property"
+                   and c["path"] == "/Cameras/default/rotated/<object>" and c["property"] == "position"]
+    (target,) = [c["value"] for c in commands if c["type"] == "set_target"]
+    def to_display(v: list[float]) -> np.ndarray:
+        return np.array([v[0], -v[2], v[1]])
+    return to_display(position), to_display(target)
+
+
+def test_start_camera_frames_the_vehicles(recording: Path, open_loop_log: SimulationLog) -> None:
+    """Default camera: every vehicle (in its lane) at its start is near the view axis, a few metres off."""
+    camera, target = _camera_pose(recording)
+    axis = (target - camera) / np.linalg.norm(target - camera)
+    start = display_pose(open_loop_log.pose[0]).translation()
+    for offset in lane_offsets(3, 2.5 * 2 * 0.191):
+        for y_shift in (0.0, 0.3, 0.6):  # the fake logs are shifted 0.3 and 0.6 m east
+            point = start + np.array([0.0, -y_shift, offset])
+            direction = point - camera
+            angle = np.degrees(np.arccos(direction @ axis / np.linalg.norm(direction)))
+            assert angle < 20.0  # well inside the 75 degree field of view
+            assert 3.0 < np.linalg.norm(direction) < 15.0
+
+
+def test_lines_are_fat_and_the_reference_dashed(recording: Path) -> None:
+    objects = {c["path"]: c["object"] for c in recording_commands(recording) if c["type"] == "set_object"}
+    for path, width, dashed in (("/reference/path", 3.0, True), ("/auv/rtmpc/reference", 3.0, True),
+                                ("/auv/rtmpc/trail/0000", 5.0, False), ("/auv/rtmpc/nominal/0000", 2.0, False)):
+        obj = objects[path]
+        assert obj["object"]["type"] == "Line2", path
+        assert obj["geometries"][0]["type"] == "LineGeometry"
+        (material,) = obj["materials"]
+        assert material["type"] == "LineMaterial"
+        assert material["linewidth"] == pytest.approx(width)
+        assert bool(material.get("dashed")) == dashed
+    trail = objects["/auv/rtmpc/trail/0000"]["materials"][0]["color"]
+    rgb = np.array([(trail >> s) & 0xFF for s in (16, 8, 0)]) / 255
+    assert np.allclose(rgb, controller_color("rtmpc"), atol=1 / 255)
+    # vehicle parts glow in their colour (bright on the shaded side too)
+    hull = objects["/auv/rtmpc/vehicle/hull"]["materials"][0]
+    assert hull["emissive"] > 0
+
+
+def test_lanes_separate_the_controllers(recording: Path) -> None:
+    commands = recording_commands(recording)
+    lifts = {c["path"]: c["matrix"][14] for c in commands
+             if c["type"] == "set_transform" and c["path"] in ("/auv/open-loop", "/auv/rtmpc", "/auv/atmpc")}
+    spacing = 2.5 * 2 * 0.191  # 2.5 diameters of the body as drawn (twice REMUS 100's 0.191 m)
+    assert [lifts[p] for p in ("/auv/open-loop", "/auv/rtmpc", "/auv/atmpc")] == pytest.approx(
+        [spacing, 0.0, -spacing], abs=1e-3)
+    visible = [c["value"] for c in commands if c["type"] == "set_property" and c["path"] == "/reference/path"]
+    assert visible == [False]  # one dashed reference per lane instead
+
+
+def test_true_positions_without_lanes(tmp_path: Path, paper_scenario: Scenario, open_loop_log: SimulationLog) -> None:
+    logs = [open_loop_log, fake_closed_loop(open_loop_log, "rtmpc")]
+    path = record_runs(logs, paper_scenario, tmp_path / "flat.html", lane_spacing=0.0)
+    commands = recording_commands(path)
+    assert all(c["matrix"][14] == 0.0 for c in commands
+               if c["type"] == "set_transform" and c["path"] in ("/auv/open-loop", "/auv/rtmpc"))
+    objects = {c["path"] for c in commands if c["type"] == "set_object"}
+    assert "/auv/rtmpc/reference" not in objects
+    assert [c["value"] for c in commands if c["type"] == "set_property" and c["path"] == "/reference/path"] == [True]
+
+
+def test_legend_names_every_controller(recording: Path) -> None:
+    text = recording.read_text()
+    legend = text.split(f'<div id="{LEGEND_ID}"', 1)[1].split("</body>", 1)[0]
+    for index, name in enumerate(("open-loop", "rtmpc", "atmpc")):
+        rgb = controller_color(name, index)
+        assert "#" + "".join(f"{round(255 * c):02x}" for c in rgb) in legend
+        assert f"{name}</div>" in legend
+    assert "reference path" in legend and "lamp" in legend
+
+
+def test_follow_camera(tmp_path: Path, recording: Path, paper_scenario: Scenario,
+                       open_loop_log: SimulationLog) -> None:
+    assert "camera_follow" not in recording.read_text().split("</script>")[-2]  # off by default
+    assert not any(p.startswith("/camera_follow") for p in _animations(recording))
+    path = record_runs([open_loop_log], paper_scenario, tmp_path / "follow.html", follow_camera=True)
+    tracks = _animations(path)["/camera_follow"]
+    keys = tracks[".position"]["keys"]
+    values = np.array([k["value"] for k in keys])
+    assert np.allclose(values[0], 0.0)  # no jump at load
+    # the path ends where the (smoothed) vehicle went, in display coordinates
+    travelled = (open_loop_log.pose[-1, :3] - open_loop_log.pose[0, :3]) * np.array([1.0, -1.0, -1.0])
+    assert np.linalg.norm(values[-1] - travelled) < 0.1 * np.linalg.norm(travelled) + 0.2
+    assert "viewer.render_callback" in path.read_text()
+
+
+def test_controller_colours_are_saturated_and_distinct() -> None:
+    names = ["mpc", "rtmpc", "atmpc", "open-loop", *(f"other-{i}" for i in range(8))]
+    colours = [np.array(controller_color(name, i)) for i, name in enumerate(names)]
+    assert [tuple(c) for c in colours[:4]] == list(CONTROLLER_COLORS.values())
+    for c in colours:
+        assert c.max() - c.min() > 0.45 and (c.max() - c.min()) / c.max() > 0.6  # saturated
+    hues = hue_deg(np.array(colours))
+    gaps = np.abs(hues[:, None] - hues[None, :])
+    gaps = np.minimum(gaps, 360 - gaps) + 360 * np.eye(len(hues))
+    assert gaps.min() > 10.0
+
+
+def test_colour_coverage_counts_saturated_pixels_of_each_hue() -> None:
+    image = np.full((100, 200, 3), 0.6)  # grey background
+    image[10:20, 10:60] = 0.4 * np.array(controller_color("mpc"))  # shaded red: 500 px
+    image[50:60, 10:30] = np.array(controller_color("rtmpc"))  # 200 px
+    image[70:80, 10:30] = 0.05  # black line: nothing
+    image[0:5, 150:200] = controller_color("atmpc")  # 250 px, in the excluded box
+    colours = {n: controller_color(n) for n in ("mpc", "rtmpc", "atmpc")}
+    coverage = colour_coverage(image, colours, exclude=[(140, 0, 200, 10)])
+    assert coverage == pytest.approx({"mpc": 500 / 20000, "rtmpc": 200 / 20000, "atmpc": 0.0})

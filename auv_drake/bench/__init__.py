@@ -1,4 +1,4 @@
-"""Controller benchmark (issue 6): ``auv-drake bench`` and the cvxpy reference of the online OCPs.
+"""Controller benchmark (``docs/performance.md``): ``auv-drake bench`` and the cvxpy reference of the online OCPs.
 
 The CLI wires it with::
 
@@ -39,7 +39,7 @@ def _controllers(text: str) -> list[str]:
 
 def add_bench_parser(subparsers) -> argparse.ArgumentParser:
     """Add the ``bench`` sub-command to an ``argparse`` sub-parsers object; returns its parser."""
-    bench = subparsers.add_parser("bench", help="controller timing per control step (issue 6), cvxpy ratio, scaling")
+    bench = subparsers.add_parser("bench", help="controller timing per control step, cvxpy ratio, scaling")
     bench.add_argument("--scenario", default="paper", help="scenario name (auv_drake/scenarios/) or a YAML path")
     bench.add_argument("--steps", type=_positive_int("--steps"), default=2000,
                        help="control steps per controller run (default 2000 = 100 s)")

@@ -1,4 +1,4 @@
-"""The online OCPs written a second time, in cvxpy with parameters (issue 6): the benchmark's reference.
+"""The online OCPs written a second time, in cvxpy with parameters (``docs/performance.md``): the benchmark's reference.
 
 Same problems as :class:`~auv_drake.control.lmpc.LmpcGuidance` (``jacobian = "current_pose"``) and
 :class:`~auv_drake.control.channel_ocp.ChannelOcp` (nominal, rigid and flexible modes, soft terminal
@@ -65,18 +65,18 @@ class CvxpyChannelOcp:
             cons.append(self.x[k + 1] == self.A[k] @ self.x[k] + self.B[k] * cum[k] + self.d[k])
         cons += [self.x[1:] >= self.x_lo, self.x[1:] <= self.x_hi, cum >= self.cu_lo, cum <= self.cu_hi,
                  self.du >= self.d_lo, self.du <= self.d_hi, self.sigma >= 0.0,
-                 ocp._F @ (self.x[N] - self.x_s) <= ocp._f + self.sigma]
-        sq = np.sqrt(np.asarray(ocp._Q, float))
+                 ocp.layout.F @ (self.x[N] - self.x_s) <= ocp.layout.f + self.sigma]
+        sq = np.sqrt(np.asarray(ocp.cost.Q, float))
         stage = sum(cp.sum_squares(cp.multiply(sq, self.x[k] - self.x_d)) for k in range(1, N))
-        w, v = np.linalg.eigh(0.5 * (ocp._P + ocp._P.T))
+        w, v = np.linalg.eigh(0.5 * (ocp.cost.P + ocp.cost.P.T))
         L_t = np.sqrt(np.maximum(w, 0.0))[:, None] * v.T  # ‖L'(x_N − x_s)‖² = (x_N − x_s)'P(x_N − x_s)
-        cost = (stage + cp.sum_squares(L_t @ (self.x[N] - self.x_s)) + ocp._R * cp.sum_squares(self.du)
+        cost = (stage + cp.sum_squares(L_t @ (self.x[N] - self.x_s)) + ocp.cost.R * cp.sum_squares(self.du)
                 + ocp.config.terminal_penalty * self.sigma + 0.5e-8 * cp.square(self.sigma))
         self.problem = cp.Problem(cp.Minimize(cost), cons)
         assert self.problem.is_dpp()
         self.solve_times: list[float] = []
 
-    def solve(self, x0, u_prev, x_d, speeds, known=None, mode="nominal", s0=0.0, shift=True, feedback=0.0,
+    def solve(self, x0, u_prev, x_d, speeds, known=None, mode="startup", s0=0.0, shift=True, feedback=0.0,
               applied_prev=None):
         """Same signature and memory effect as :meth:`ChannelOcp.solve`; returns ``(u0, success)``."""
         ocp = self.ocp
@@ -85,14 +85,15 @@ class CvxpyChannelOcp:
         x_d = np.asarray(x_d, float).reshape(n)
         speeds = np.broadcast_to(np.asarray(speeds, float), (N,)).astype(float)
         known = np.zeros(n) if known is None else np.asarray(known, float).reshape(n)
-        if not ocp._valid:
+        if not ocp.plan_valid:
             ocp.reset(x0, u_prev)
+        plan_x, plan_u = ocp.plan
         if shift:
-            x_hat = np.vstack([x0, ocp._plan_x[2:], ocp._plan_x[-1:]])[:N]
-            u_hat = np.concatenate([ocp._plan_u[1:], ocp._plan_u[-1:]])
+            x_hat = np.vstack([x0, plan_x[2:], plan_x[-1:]])[:N]
+            u_hat = np.concatenate([plan_u[1:], plan_u[-1:]])
         else:
-            x_hat = np.vstack([x0, ocp._plan_x[1:N]])
-            u_hat = ocp._plan_u.copy()
+            x_hat = np.vstack([x0, plan_x[1:N]])
+            u_hat = plan_u.copy()
         model = ocp.linearise(x_hat, u_hat, speeds, known)
         x_lo, x_hi, u_max, du_max, _ = ocp.bounds(mode, s0, x0)
         x_s = ocp.steady_state(x_d, model, float(u_max[-1]))
@@ -125,7 +126,7 @@ class CvxpyChannelOcp:
             dv = np.asarray(self.du.value, float)
             plan_u = u_prev + np.cumsum(dv)
             plan_x = np.asarray(self.x.value, float)
-            ocp._plan_x, ocp._plan_u, ocp._valid = plan_x, plan_u, True
+            ocp.plan = (plan_x, plan_u)
             return float(plan_u[0]), True
         return float("nan"), False
 

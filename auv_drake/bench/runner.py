@@ -1,18 +1,24 @@
-"""``auv-drake bench``: controller timing on the closed-loop paper scenario (issue 6).
+"""``auv-drake bench``: controller timing on the closed-loop paper scenario (``docs/performance.md``).
 
 For each controller the scenario runs through :func:`auv_drake.simulation.simulate` with the
-synthesis of :func:`auv_drake.compare.resolve_synthesis`; the controller objects of the built
-diagram are instrumented (their ``step``/``solve`` wrapped on the instance) to time each part and
-to record every OCP call with the memory it started from. Reported per control step:
+synthesis of :func:`auv_drake.compare.resolve_synthesis`. Every figure is read from the
+controller's :class:`~auv_drake.control.statistics.Statistics` (``PathTrackingController.stats``,
+reset by the systems at initialization): nothing is wrapped or patched. Reported per control step:
 
-- ``step_time_ms``: the project's figure (``PathTrackingController.statistics``: the LMPC system's
-  step including its port evaluation and memory, plus ``TubeController.step``) — median/p99/max;
-- ``breakdown_ms``: LMPC (object), LMPC system overhead, trigger, per channel the OCP update
-  (linearise + condense + cost/rows) and solve, the tube glue, and the mean Drake framework
-  overhead per step (wall time less the open-loop plant run less the controller);
+- ``step_time_ms``: the project's figure (``PathTrackingController.statistics``: the guidance
+  system's step including its port evaluation and memory, plus ``TubeController.step``) —
+  median/p99/max;
+- ``breakdown_ms``: guidance (system step), trigger, per channel the OCP update (linearise,
+  condense, bounds, cost, rows) and solve (the solver chain), the tube glue (the tube step less its
+  channel calls), and the mean Drake framework overhead per step (wall time less the open-loop
+  plant run less the controller);
 - ``realtime_factor``: simulated time / wall time of the whole run;
 - ``cvxpy_ratio``: median per-step time of the cvxpy reference (:mod:`.cvxpy_reference`) over
-  ours, both replaying the same recorded calls from the same memories, in the same run.
+  ours, both replaying the same recorded calls from the same memories, in the same run. The
+  channel calls are recorded by the statistics object (:meth:`Statistics.record_calls
+  <auv_drake.control.statistics.Statistics.record_calls>`); the LMPC calls are rebuilt from the
+  logged poses and the reference path by re-running the LMPC from its initial memory (it is a
+  deterministic function of memory and inputs).
 
 Plus a scaling table: step time against the channel horizon (N = 5, 9, 20, 40) and against the
 number of control steps (1 000, 10 000).
@@ -79,82 +85,59 @@ def _drake_version(pydrake) -> str:
         return getattr(pydrake, "__version__", "unknown")
 
 
-# ---------------------------------------------------------------------------- instrumentation
+# ---------------------------------------------------------------------------- recording
 class Recorder:
-    """Wraps the controller objects of one built diagram; keeps per-call times and OCP calls."""
+    """The OCP calls of one run, per control step: ``{"lmpc": [...], "surge": [...], ...}``.
 
-    def __init__(self, built, record: bool = True) -> None:
-        ctrl = built.controller
-        self.guidance = ctrl.guidance.guidance
-        self.tube = ctrl.tube_mpc.controller
-        self.trigger = ctrl.trigger._trigger if ctrl.trigger is not None else None
-        self.record = record
-        self.times: dict[str, list[float]] = {"lmpc": [], "trigger": [], "tube": []}
-        self.channel_times: dict[str, dict[str, list[float]]] = {
-            c: {"update": [], "solve": [], "total": []} for c in self.tube.ocps}
-        self.calls: list[dict[str, list]] = []  # per control step: {"lmpc": [...], "surge": [...], ...}
-        self._wrap()
+    Each call is ``(memory, args, kwargs, None)``. Channel calls come from the controller's
+    statistics (recording switched on by :func:`instrument`); LMPC calls are rebuilt after the run
+    by :meth:`add_lmpc_calls`.
+    """
 
-    def _current(self) -> dict[str, list]:
-        if not self.calls:
-            self.calls.append({})
-        return self.calls[-1]
+    def __init__(self, built) -> None:
+        self.built = built
+        self.tube = built.controller.tube_mpc.controller
+        self.stats = built.controller.stats
+        self.calls: list[dict[str, list]] = []
 
-    def _wrap(self) -> None:
-        g, tube, trig = self.guidance, self.tube, self.trigger
-        g_step, t_step = g.step, tube.step
+    def collect(self, log) -> None:
+        """Group the recorded channel calls by step and rebuild the LMPC calls from ``log``."""
+        steps: list[dict[str, list]] = []
+        for entry in self.stats.calls or ():
+            if entry[0] == "step":
+                steps.append({})
+            elif steps:
+                name, mem, a, k = entry
+                steps[-1].setdefault(name, []).append((mem, a, k, None))
+        self.calls = steps
+        self.add_lmpc_calls(log)
 
-        def lmpc_step(*a, **k):
-            self.calls.append({})
-            mem = g.get_memory() if self.record else None
-            t0 = time.perf_counter()
-            out = g_step(*a, **k)
-            self.times["lmpc"].append(time.perf_counter() - t0)
-            if self.record:
-                self._current().setdefault("lmpc", []).append((mem, a, k, out.copy()))
-            return out
+    def add_lmpc_calls(self, log) -> None:
+        """The LMPC call of every step, from its initial memory, the logged poses and the reference."""
+        from auv_drake.control.lmpc import LmpcGuidance
 
-        def tube_step(*a, **k):
-            t0 = time.perf_counter()
-            out = t_step(*a, **k)
-            self.times["tube"].append(time.perf_counter() - t0)
-            return out
-
-        g.step, tube.step = lmpc_step, tube_step
-        if trig is not None:
-            tr_step = trig.step
-
-            def trigger_step(*a, **k):
-                t0 = time.perf_counter()
-                out = tr_step(*a, **k)
-                self.times["trigger"].append(time.perf_counter() - t0)
-                return out
-
-            trig.step = trigger_step
-        for name, ocp in tube.ocps.items():
-            self._wrap_ocp(name, ocp)
-
-    def _wrap_ocp(self, name: str, ocp) -> None:
-        solve = ocp.solve
-        times = self.channel_times[name]
-
-        def ocp_solve(*a, **k):
-            mem = ocp.get_memory() if self.record else None
-            sol = solve(*a, **k)
-            tt = sol.times
-            times["update"].append(tt["linearise"] + tt["condense"] + tt["update"])
-            times["solve"].append(tt["solve"])
-            times["total"].append(tt["total"])
-            if self.record:
-                self._current().setdefault(name, []).append((mem, a, k, sol.u0))
-            return sol
-
-        ocp.solve = ocp_solve
+        system = self.built.controller.guidance
+        guidance = system.guidance
+        if not isinstance(guidance, LmpcGuidance):
+            return  # another guidance law: no cvxpy twin
+        context = system.CreateDefaultContext()
+        memory = context.get_discrete_state(0).get_value().copy()
+        reference = self.built.reference
+        period = self.built.scenario.simulation.control_period_s
+        for k, step in enumerate(self.calls):
+            t = k * period
+            preview = reference.preview(t)
+            args = (t, log.state[k, :5].copy(), preview[:, :5].copy(), preview[:, 5].copy())
+            step["lmpc"] = [(memory.copy(), args, {}, None)]
+            guidance.set_memory(memory)
+            guidance.step(*args)
+            memory = guidance.get_memory()
 
 
 def instrument(built, record: bool = True) -> Recorder:
-    """Instrument the controller objects of ``built`` (a :class:`~auv_drake.simulation.BuiltDiagram`)."""
-    return Recorder(built, record)
+    """Switch on call recording in the controller of ``built`` (a :class:`~auv_drake.simulation.BuiltDiagram`)."""
+    built.controller.stats.record_calls(record)
+    return Recorder(built)
 
 
 # ---------------------------------------------------------------------------- cvxpy replay
@@ -173,10 +156,10 @@ def replay_against_cvxpy(recorder: Recorder, scenario, synthesis, max_steps: int
 
     period = scenario.simulation.control_period_s
     vehicle = load_vehicle(scenario.vehicle.data)
-    fast = {"lmpc": LmpcGuidance(scenario.guidance, period)}
+    fast = {"lmpc": LmpcGuidance(scenario.guidance, period)} if any("lmpc" in s for s in recorder.calls) else {}
     for c in recorder.tube.ocps:
         fast[c] = ChannelOcp(c, vehicle, synthesis.channel(c), getattr(scenario.controllers, c), period)
-    ref = {"lmpc": CvxpyLmpc(fast["lmpc"], solver)}
+    ref = {"lmpc": CvxpyLmpc(fast["lmpc"], solver)} if "lmpc" in fast else {}
     for c in recorder.tube.ocps:
         ref[c] = CvxpyChannelOcp(fast[c], solver)
     steps = [s for s in recorder.calls if s]
@@ -184,6 +167,7 @@ def replay_against_cvxpy(recorder: Recorder, scenario, synthesis, max_steps: int
     chosen = steps[::stride][:max_steps]
     worst = {k: 0.0 for k in fast}
     skipped = 0  # calls our OCP declared infeasible (e.g. deferred-engagement trials): not compared
+    lmpc_solvers: list[str] = []
 
     def run(objects, is_ref):
         """One pass over the chosen steps (the first one twice: cvxpy compiles on its first solve)."""
@@ -198,6 +182,8 @@ def replay_against_cvxpy(recorder: Recorder, scenario, synthesis, max_steps: int
                     if name == "lmpc":
                         out = obj.step(*a, **k)
                         ok = True if is_ref else obj.last_result.success
+                        if not is_ref:
+                            lmpc_solvers.append(obj.last_result.solver)
                     elif is_ref:
                         out, ok = obj.solve(*a, **k)
                     else:
@@ -225,7 +211,9 @@ def replay_against_cvxpy(recorder: Recorder, scenario, synthesis, max_steps: int
     return {"steps": len(ours), "ours_median_ms": med_o * 1e3, "cvxpy_median_ms": med_r * 1e3,
             "ours_p99_ms": float(np.percentile(ours, 99)) * 1e3, "cvxpy_p99_ms": float(np.percentile(theirs, 99)) * 1e3,
             "ratio": med_r / med_o, "solver": solver, "max_first_input_difference": worst,
-            "not_compared_infeasible_calls": skipped}
+            "not_compared_infeasible_calls": skipped,
+            "lmpc_warm_start_hit_rate": (lmpc_solvers.count("active_set") / len(lmpc_solvers) if lmpc_solvers
+                                         else None)}
 
 
 # ---------------------------------------------------------------------------- runs
@@ -236,32 +224,27 @@ def _run_one(scenario, synthesis, controller: str, steps: int, record: bool) -> 
     rec = instrument(built, record)
     duration = steps * scenario.simulation.control_period_s
     log = simulate(scenario, controller, duration, built=built)
+    if record:
+        rec.collect(log)
     stats = log.controller_stats
-    lmpc_sys = np.asarray(built.controller.guidance.step_times, float)
-    n = min(len(lmpc_sys), len(rec.times["lmpc"]))
-    tube_total = np.asarray(rec.times["tube"], float)
-    ch_total = sum(np.asarray(v["total"], float)[:tube_total.size] for v in rec.channel_times.values()
-                   if len(v["total"]) >= tube_total.size) if tube_total.size else np.zeros(0)
+    samples, counts = built.controller.stats.samples, built.controller.stats.counts
+    tube = np.asarray(samples["tube.step"], float)
+    channel_steps = [np.asarray(samples[f"{c}.step"], float) for c in rec.tube.ocps]
     breakdown = {
-        "lmpc": _stats(rec.times["lmpc"]),
-        "lmpc_system_overhead": _stats(lmpc_sys[:n] - np.asarray(rec.times["lmpc"][:n])),
-        "trigger": _stats(rec.times["trigger"]),
-        "tube_step": _stats(tube_total),
-        **{c: {part: _stats(v) for part, v in parts.items()} for c, parts in rec.channel_times.items()},
+        "lmpc": _stats(samples["guidance.step"]),
+        "trigger": _stats(samples["trigger.step"]),
+        "tube_step": _stats(tube),
+        **{c: {part: _stats(samples[f"{c}.{part}"]) for part in ("update", "solve", "total")} for c in rec.tube.ocps},
     }
-    if np.size(ch_total) == tube_total.size and tube_total.size:
-        breakdown["tube_glue"] = _stats(tube_total - ch_total)
-    warm = {c: (o.warm_hits / o.solves if o.solves else None) for c, o in rec.tube.ocps.items()}
-    g = rec.guidance
-    warm["lmpc"] = (g._warm.hits / max(1, g._warm.hits + g._warm.misses)) if g._warm is not None else None
+    if tube.size and all(v.size == tube.size for v in channel_steps):
+        breakdown["tube_glue"] = _stats(tube - sum(channel_steps))
+    warm = {c: (counts[f"{c}.warm_hits"] / counts[f"{c}.solves"] if counts[f"{c}.solves"] else None)
+            for c in rec.tube.ocps}
     result = {
         "step_time_ms": stats["step_time_ms"],
-        "controller_objects_ms": _stats(np.asarray(rec.times["lmpc"][:n]) + np.asarray(rec.times["tube"][:n])
-                                        + (np.asarray(rec.times["trigger"][:n]) if len(rec.times["trigger"]) >= n
-                                           else 0.0)),
         "realtime_factor": duration / log.wall_time_s,
         "wall_time_s": log.wall_time_s,
-        "control_steps": int(tube_total.size),
+        "control_steps": int(tube.size),
         "breakdown_ms": breakdown,
         "warm_start_hit_rate": warm,
         "qp_failures": stats["qp_failures"],
@@ -306,6 +289,7 @@ def run_bench(scenario_name: str = "paper", steps: int = 2000, controllers=("mpc
             cv = replay_against_cvxpy(rec, scenario, synthesis, cvxpy_steps)
             report["cvxpy"][name] = cv
             report["cvxpy_ratio"][name] = cv["ratio"]
+            result["warm_start_hit_rate"]["lmpc"] = cv["lmpc_warm_start_hit_rate"]
     if scaling:
         rows = []
         for N in horizons:
@@ -349,14 +333,14 @@ def format_report(report: dict[str, Any]) -> str:
         lines.append(f"{name} | {_f(st['median'])} | {_f(st['p99'])} | {_f(st['max'])} | {_f(st['mean'])} | "
                      f"{_f(paper[0], 2)} | {_f(paper[1], 2)} | {_f(r['realtime_factor'], 1)} | "
                      f"{_f(cv.get('cvxpy_median_ms'))} | {_f(cv.get('ratio'), 1)}")
-    lines += ["", "breakdown (medians, ms): lmpc | lmpc system | trigger | surge upd/solve | heading upd/solve | "
+    lines += ["", "breakdown (medians, ms): guidance | trigger | surge upd/solve | heading upd/solve | "
               "depth upd/solve | tube glue | framework mean | warm-start hits (lmpc/surge/heading/depth)"]
     for name, r in report["controllers"].items():
         b = r["breakdown_ms"]
         ch = " | ".join(f"{_f(b[c]['update']['median'])}/{_f(b[c]['solve']['median'])}"
                         for c in ("surge", "heading", "depth"))
         w = r["warm_start_hit_rate"]
-        lines.append(f"{name}: {_f(b['lmpc']['median'])} | {_f(b['lmpc_system_overhead']['median'])} | "
+        lines.append(f"{name}: {_f(b['lmpc']['median'])} | "
                      f"{_f(b['trigger']['median'])} | {ch} | {_f(b.get('tube_glue', {}).get('median'))} | "
                      f"{_f(b['drake_framework_mean'])} | "
                      + "/".join(_f(w.get(k), 3) for k in ("lmpc", "surge", "heading", "depth")))

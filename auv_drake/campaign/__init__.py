@@ -1,4 +1,4 @@
-"""Monte Carlo campaigns on Dask ``distributed`` (issue 7): ``auv-drake campaign``.
+"""Monte Carlo campaigns on Dask ``distributed``: ``auv-drake campaign`` (``docs/campaign.md``).
 
 Wiring into :mod:`auv_drake.cli` (two lines in ``build_parser``)::
 

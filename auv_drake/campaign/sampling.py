@@ -65,7 +65,7 @@ __all__ = [
     "sample_run",
 ]
 
-#: The channel (SPEC 6) each generalised-force component (X, Y, Z, M, N) acts on.
+#: The channel (``docs/design.md`` §4) each generalised-force component (X, Y, Z, M, N) acts on.
 COMPONENT_CHANNELS: tuple[str, ...] = ("surge", "heading", "depth", "depth", "heading")
 
 # Layout of the unit-uniform draws of one run; fixed, so adding fields at the end keeps old draws.

@@ -1,51 +1,40 @@
-"""Exact active-set warm start for the small online QPs (issue 6), on Drake ``MathematicalProgram``.
+"""Exact active-set warm start for the small online QPs (LMPC, channel OCPs), in numpy/LAPACK.
 
-The online QPs (LMPC, the three channel OCPs) change little from one control period to the next:
-on the 100 s paper scenario the optimal active set of a channel QP equals the previous step's on
-96–99 % of the steps (LMPC 94 %), and it is empty on 88–98 % of the channel steps. Drake's OSQP
-wrapper cannot warm start (it builds a new workspace per call), Clarabel is an interior-point method
-(≈ 13 iterations, 0.15–0.35 ms through Drake); neither exploits that.
+The online QPs change little from one control period to the next: on the 100 s paper scenario the
+optimal active set of a channel QP equals the previous step's on 99 % of the steps (LMPC 99 %), and
+it is ``{σ ≥ 0}`` alone on most channel steps. Drake's OSQP wrapper cannot warm start (it builds a
+new workspace per call) and Clarabel is an interior-point method (≈ 13 iterations); neither
+exploits that.
 
 :class:`ActiveSetWarmStart` keeps the active set of the last solution and, at the next step, solves
 the *equality-constrained* QP with those rows held at their bounds,
 
     min ½ z'Hz + b'z   s.t.   a_i'z = β_i   (i in the guessed active set),
 
-with Drake's equality-constrained QP solver (``EqConstrainedQP``: one KKT factorisation,
-≈ 2–5 µs through Drake) on a second ``MathematicalProgram`` that *shares the cost binding* of the
-main program — so the cost is updated once, in place, for both. The candidate is accepted only
-when it satisfies the KKT conditions of the full QP, checked in numpy:
+directly from ``H, b`` with one LAPACK call (``scipy.linalg.lapack``): ``dposv`` on the reduced
+Hessian when the rows fix variables (the default set, e.g. ``σ = 0``; no set at all), ``dgesv`` on
+the KKT matrix otherwise. The candidate is accepted only when it satisfies the KKT conditions of
+the full QP:
 
 - primal feasibility of every row ``lo ≤ Az ≤ hi`` (tolerance ``1e-9`` relative to the row's
   scale);
-- dual feasibility: the multipliers ``λ`` of ``Hz + b + A_act'λ = 0`` have the sign of their bound
-  (``λ_i ≥ 0`` on an upper bound, ``≤ 0`` on a lower one, tolerance ``1e-9·(1 + ‖Hz+b‖∞)``).
+- dual feasibility: the multipliers ``λ`` of ``Hz + b + A_act'λ = 0`` (normal equations, ``dposv``)
+  have the sign of their bound (``λ_i ≥ 0`` on an upper bound, ``≤ 0`` on a lower one, tolerance
+  ``1e-9·(1 + ‖Hz+b‖∞)``).
 
 For a convex QP these conditions are sufficient: an accepted point *is* the optimum of the full
 QP (not an approximation). When the guess fails (the active set changed) the caller runs its
 regular solvers (Clarabel/OSQP) and hands the solution to :meth:`observe`, which reads the new
 active set from it and *polishes* it — the equality-constrained solve on that set, accepted under
-the same KKT test — so the returned point is exact whenever the detected set is the optimal one.
+the same test — so the returned point is exact whenever the detected set is the optimal one.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from pydrake.solvers import ChooseBestSolver, MakeSolver, MathematicalProgram
+from scipy.linalg import lapack
 
 __all__ = ["ActiveSetWarmStart"]
-
-try:  # numpy's LAPACK gufunc without the Python-level checks of np.linalg.solve (≈ 5 µs less)
-    from numpy.linalg import _umath_linalg
-
-    def _solve_small(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        return _umath_linalg.solve1(a, b, signature="dd->d")
-except (ImportError, AttributeError):  # pragma: no cover - other numpy layouts
-    def _solve_small(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        try:
-            return np.linalg.solve(a, b)
-        except np.linalg.LinAlgError:
-            return np.full(b.shape, np.nan)
 
 
 class ActiveSetWarmStart:
@@ -53,13 +42,21 @@ class ActiveSetWarmStart:
 
     Parameters
     ----------
-    cost_binding
-        The main program's ``QuadraticCost`` binding (shared, so ``UpdateCoefficients`` on it
-        updates this program too).
-    variables
-        The decision variables of the main program (all of them, in the order of ``A``'s columns).
+    cost_binding, variables
+        The caller's Drake cost binding and decision variables (the order of ``A``'s columns);
+        only the number of variables is used — the equality solves work on ``H, b`` directly.
+    n_rows
+        Rows of ``A``.
     detect_tol
         Relative slack below which a row of a returned point counts as active.
+    default_active
+        Signs (+1 upper, −1 lower, 0) of the set tried when the remembered one fails.
+    regularise
+        Extra diagonal curvature of the equality solves only (the KKT test uses the true ``H``):
+        harmless where the active set fixes the variable; used for the channel slack ``σ``, whose
+        ``1e-8`` curvature makes the KKT system too ill-conditioned for an exact ``σ = 0`` row.
+    repair
+        Primal–dual updates of a failed set before the default set is tried.
     """
 
     def __init__(self, cost_binding, variables, n_rows: int, detect_tol: float = 1e-7,
@@ -69,53 +66,32 @@ class ActiveSetWarmStart:
         self.n = n
         self.n_rows = int(n_rows)
         self.repair = int(repair)
-        # two programs sharing the cost: unconstrained, and with the active rows as equalities
-        # (an equality constraint added with zero rows is never seen by the solver, so the
-        # empty active set has its own program)
-        free = MathematicalProgram()
-        free.AddDecisionVariables(variables)
-        free.AddCost(cost_binding)
-        prog = MathematicalProgram()
-        prog.AddDecisionVariables(variables)
-        prog.AddCost(cost_binding)
-        self._eq = prog.AddLinearEqualityConstraint(np.eye(1, n), np.zeros(1), variables)
-        if regularise is not None:  # extra curvature, harmless where the active set fixes the variable
-            reg = np.diag(np.asarray(regularise, float))
-            free.AddQuadraticCost(reg, np.zeros(n), variables, is_convex=True)
-            prog.AddQuadraticCost(reg, np.zeros(n), variables, is_convex=True)
+        self._reg = None if regularise is None else np.diag(np.asarray(regularise, float))
         signs = np.zeros(self.n_rows) if default_active is None else np.asarray(default_active, float)
         self._idx0 = np.flatnonzero(signs)
         self._upper0 = signs[self._idx0] > 0.0
-        # the default set gets its own program with its rows added once (they must be rows whose
-        # coefficients and bound never change, e.g. σ ≥ 0: ``default_rows = (A0, b0)``)
-        self._default_prog = None
-        self.prog, self.free_prog = prog, free
-        self._eq_eval = self._eq.evaluator()
-        self._variables, self._cost_binding, self._regularise = variables, cost_binding, regularise
+        self._fixed0 = None  # (free slice, fixed index, value) when the default set fixes variables
         self._tol_key, self._tol = None, None
-        self._solver = MakeSolver(ChooseBestSolver(prog))
-        self.solver_name = self._solver.solver_id().name()
         self._detect_tol = float(detect_tol)
         self._idx, self._upper = self._idx0, self._upper0
         self.hits = 0
         self.misses = 0
 
     def set_constant_default(self, A0: np.ndarray, b0: np.ndarray) -> None:
-        """Declare the default set's rows constant (``A0 z = b0``): its solve needs no update."""
-        prog = MathematicalProgram()
-        prog.AddDecisionVariables(self._variables)
-        prog.AddCost(self._cost_binding)
-        prog.AddLinearEqualityConstraint(np.atleast_2d(A0), np.atleast_1d(b0), self._variables)
-        if self._regularise is not None:
-            prog.AddQuadraticCost(np.diag(np.asarray(self._regularise, float)), np.zeros(self.n), self._variables,
-                                  is_convex=True)
-        self._default_prog = prog
+        """Declare the default set's rows constant, ``A0 z = b0`` (e.g. ``σ = 0``).
+
+        Rows that fix trailing variables (unit rows on the last variables, the only case used)
+        are eliminated: the default solve is one ``dposv`` on the leading block of ``H``.
+        """
+        A0, b0 = np.atleast_2d(np.asarray(A0, float)), np.atleast_1d(np.asarray(b0, float))
+        k = A0.shape[0]
+        if not np.array_equal(A0, np.eye(self.n)[self.n - k:]):
+            raise ValueError("the constant default set must fix the last variables (unit rows)")
+        free, fixed = slice(0, self.n - k), slice(self.n - k, self.n)
+        reg_free = None if self._reg is None or not self._reg[free, free].any() else self._reg[free, free]
+        self._fixed0 = (free, fixed, b0.copy(), bool(b0.any()), reg_free)
 
     # ------------------------------------------------------------------ state
-    def forget(self) -> None:
-        """Drop the remembered active set (the next :meth:`solve` tries the default set)."""
-        self._idx, self._upper = self._idx0, self._upper0
-
     def get_memory(self) -> np.ndarray:
         """The remembered active set as ``n_rows`` signs (+1 upper, −1 lower, 0 inactive)."""
         out = np.zeros(self.n_rows)
@@ -136,21 +112,33 @@ class ActiveSetWarmStart:
         return self._idx.copy(), self._upper.copy()
 
     # ------------------------------------------------------------------ solve
-    def _solve_eq(self, A: np.ndarray, lo: np.ndarray, hi: np.ndarray, idx: np.ndarray,
-                  upper: np.ndarray) -> np.ndarray | None:
-        k = idx.size
-        if k > self.n:
+    def _solve_eq(self, H: np.ndarray, b: np.ndarray, A: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                  idx: np.ndarray, upper: np.ndarray) -> np.ndarray | None:
+        """The equality-constrained QP on the rows ``idx`` held at their bounds, or ``None``."""
+        k, n = idx.size, self.n
+        if k > n:
             return None
-        if idx is self._idx0 and self._default_prog is not None:
-            res = self._solver.Solve(self._default_prog, None, None)
-        elif k:
-            self._eq_eval.UpdateCoefficients(A[idx], np.where(upper, hi[idx], lo[idx]))
-            res = self._solver.Solve(self.prog, None, None)
+        if idx is self._idx0 and self._fixed0 is not None:  # eliminate the fixed variables
+            free, fixed, value, nonzero, reg_free = self._fixed0
+            z = np.empty(n)
+            z[fixed] = value
+            rhs = -(b[free] + H[free, fixed] @ value) if nonzero else -b[free]
+            H_ff = H[free, free] if reg_free is None else H[free, free] + reg_free
+            _, z[free], info = lapack.dposv(H_ff, rhs)
+            return z if info == 0 else None
+        Hr = H if self._reg is None else H + self._reg
+        if k == 0:
+            _, z, info = lapack.dposv(Hr, -b)
         else:
-            res = self._solver.Solve(self.free_prog, None, None)
-        if not res.is_success():
-            return None
-        return res.get_x_val()
+            kkt = np.zeros((n + k, n + k))
+            Aa = A[idx]
+            kkt[:n, :n] = Hr
+            kkt[:n, n:] = Aa.T
+            kkt[n:, :n] = Aa
+            rhs = np.concatenate([-b, np.where(upper, hi[idx], lo[idx])])
+            _, _, sol, info = lapack.dgesv(kkt, rhs)
+            z = sol[:n]
+        return z if info == 0 else None
 
     def _tolerance(self, scale: np.ndarray) -> np.ndarray:
         if self._tol_key is not scale:
@@ -182,9 +170,8 @@ class ActiveSetWarmStart:
         if (v[idx] < -tol[idx]).any():
             return False  # an active row is not at its bound: the equality solve lost accuracy
         Aa = A[idx]
-        with np.errstate(all="ignore"):  # a singular system gives non-finite λ: rejected below
-            lam = _solve_small(Aa @ Aa.T, -(Aa @ g))
-        if not float(np.abs(g + Aa.T @ lam).max()) <= 1e-7 * (1.0 + gmax):
+        _, lam, info = lapack.dposv(Aa @ Aa.T, -(Aa @ g))
+        if info != 0 or not float(np.abs(g + Aa.T @ lam).max()) <= 1e-7 * (1.0 + gmax):
             return False  # dependent rows (or NaN): the multipliers are not determined this way
         signed = np.where(upper, lam, -lam)
         return float(signed.min()) >= -1e-9 * (1.0 + gmax + float(np.abs(lam).max()))
@@ -203,7 +190,7 @@ class ActiveSetWarmStart:
         idx, upper = self._idx, self._upper
         tried_default = False
         for attempt in range(self.repair + 2):
-            z = self._solve_eq(A, lo, hi, idx, upper)
+            z = self._solve_eq(H, b, A, lo, hi, idx, upper)
             if z is not None and self._kkt(z, H, b, A, lo, hi, tol, idx, upper):
                 self._idx, self._upper = idx, upper
                 self.hits += 1
@@ -254,7 +241,7 @@ class ActiveSetWarmStart:
         idx = np.flatnonzero(at_hi | at_lo)
         upper = at_hi[idx]
         self._idx, self._upper = idx, upper
-        zp = self._solve_eq(A, lo, hi, idx, upper)
+        zp = self._solve_eq(H, b, A, lo, hi, idx, upper)
         if zp is not None and self._kkt(zp, H, b, A, lo, hi, self._tolerance(scale), idx, upper):
             return zp
         return z

@@ -1,4 +1,4 @@
-"""Parameters of the online controllers (paper Tables 1–4, with the SPEC 5/8 changes).
+"""Parameters of the online controllers (paper Tables 1–4, with the changes of ``docs/design.md`` §10).
 
 These dataclasses are the single source of their defaults; a scenario YAML overrides any field.
 The reasons for every value that differs from the paper are in ``docs/decisions-control.md``.
@@ -10,23 +10,57 @@ from dataclasses import dataclass, field
 
 __all__ = [
     "GuidanceConfig",
+    "UnderactuatedGuidanceConfig",
     "ChannelMpcConfig",
     "SurgeMpcConfig",
     "HeadingMpcConfig",
     "DepthMpcConfig",
     "ControllersConfig",
     "SolverConfig",
+    "IlosPidConfig",
+    "EstimatorConfig",
 ]
 
 
 @dataclass(frozen=True)
+class UnderactuatedGuidanceConfig:
+    """The path-following LMPC for an underactuated vehicle (:mod:`auv_drake.control.path_guidance`).
+
+    ``prediction_period_s`` is the guidance grid ``h`` and ``move_blocks`` the number of grid steps
+    each of the piecewise-constant commands lasts: the defaults span 6 s (a REMUS turn at
+    ≈ 0.26 rad/s² of yaw acceleration takes seconds) with 5 moves, 15 decision variables.
+    ``Q_position`` weighs the path-frame errors (along-track, cross-track, vertical; m⁻²),
+    ``Q_attitude`` the flight-path and course errors (rad⁻²), ``terminal_weight`` multiplies both at
+    the last stage, ``R_command`` the distance of the commands ``(u, q, r)`` from the path's own speed
+    and rates, ``R_move`` the change between consecutive moves. ``integral_gain`` κ (1/s),
+    ``integral_limit_m`` (bound on ``κσ``) and ``integral_error_limit_m`` (integrate only while every
+    position error is below it) set the integral action that makes the law offset-free.
+    """
+
+    prediction_period_s: float = field(default=0.5, metadata={"positive": True})
+    move_blocks: tuple[int, ...] = field(default=(1, 1, 2, 3, 5), metadata={"positive": True})
+    Q_position: tuple[float, ...] = field(default=(10.0, 30.0, 30.0), metadata={"length": 3, "nonnegative": True})
+    Q_attitude: tuple[float, ...] = field(default=(10.0, 10.0), metadata={"length": 2, "nonnegative": True})
+    terminal_weight: float = field(default=5.0, metadata={"nonnegative": True})
+    R_command: tuple[float, ...] = field(default=(0.5, 10.0, 10.0), metadata={"length": 3, "nonnegative": True})
+    R_move: tuple[float, ...] = field(default=(0.5, 5.0, 5.0), metadata={"length": 3, "positive": True})
+    integral_gain: float = field(default=0.1, metadata={"nonnegative": True})
+    integral_limit_m: float = field(default=0.5, metadata={"positive": True})
+    integral_error_limit_m: float = field(default=0.25, metadata={"positive": True})
+    response_time_s: tuple[float, ...] = field(default=(2.0, 1.0, 1.0), metadata={"length": 3, "positive": True})
+    integral_tracking_tolerance: tuple[float, ...] = field(
+        default=(0.05, 0.02, 0.02), metadata={"length": 3, "positive": True}
+    )
+
+
+@dataclass(frozen=True)
 class GuidanceConfig:
-    """Kinematic LMPC (SPEC 5, paper eqs. 24–30, Table 1).
+    """Kinematic LMPC (paper eqs. 24–30, Table 1).
 
     ``jacobian``: where ``J(η)`` of eq. (24) is evaluated — ``current_pose`` (the default: the
     same ``J(η_k)`` on every stage), ``previous_plan`` (``J`` along the previous predicted pose
     sequence, shifted by one step) or ``linearised`` (the full first-order expansion of eq. (24)
-    in pose and speed along the shifted previous plan). ``pose_feedback``: ``measured`` (SPEC 8.1 default, the LMPC
+    in pose and speed along the shifted previous plan). ``pose_feedback``: ``measured`` (default, the LMPC
     starts from the measured pose) or ``nominal`` (the paper's literal reading: the pose is
     integrated open loop from the nominal speeds). ``solver``: ``clarabel`` (default: measured
     median 0.38 ms, max 8.6 ms per step) or ``osqp`` (0.42 ms median, 76 ms max); the other is the
@@ -75,11 +109,19 @@ class GuidanceConfig:
     pose_feedback: str = field(default="measured", metadata={"choices": ("measured", "nominal")})
     solver: str = field(default="clarabel", metadata={"choices": ("osqp", "clarabel")})
     active_set: bool = True
+    model: str = field(default="underactuated", metadata={"choices": ("underactuated", "paper")})
+    underactuated: UnderactuatedGuidanceConfig = UnderactuatedGuidanceConfig()
+
+    def preview_grid(self, control_period: float) -> tuple[int, float]:
+        """``(steps, period)`` of the reference preview this guidance reads."""
+        if self.model == "paper":
+            return self.horizon, float(control_period)
+        return sum(self.underactuated.move_blocks), float(self.underactuated.prediction_period_s)
 
 
 @dataclass(frozen=True)
 class SolverConfig:
-    """QP solver settings of the channel OCPs (SPEC 8, 'details that decide').
+    """QP solver settings of the channel OCPs.
 
     The primary solver is tried first, the fallback on failure (or on a returned point that
     violates a hard row); if both fail the caller applies the shifted previous plan (counted as a
@@ -88,7 +130,7 @@ class SolverConfig:
     needs 300–3600 ADMM iterations (median ≈ 400, so it hits any modest cap) while Clarabel
     converges in ≈ 13 interior-point iterations at a similar or lower wall time.
 
-    ``active_set`` (default on, issue 6): before the primary solver, try the previous step's
+    ``active_set`` (default on): before the primary solver, try the previous step's
     active set with Drake's equality-constrained QP solver and accept the point only if it passes
     the KKT test of the full QP (:mod:`auv_drake.control.active_set`) — exact, and ≈ 10× cheaper;
     it hits on 96–99 % of the closed-loop steps (``docs/performance.md``).
@@ -104,7 +146,7 @@ class SolverConfig:
 
 @dataclass(frozen=True)
 class ChannelMpcConfig:
-    """One channel's nominal/tube OCP (SPEC 8.3; paper eqs. 14, 38; Tables 2–4).
+    """One channel's nominal/tube OCP (paper eqs. 14, 38; Tables 2–4).
 
     Cost ``Σ_{k=1}^{N−1} ‖x̄_k − x_d‖²_Q + Σ_{k=0}^{N−1} R_increment Δū_k² + ‖x̄_N − x_s‖²_{P_T}``
     plus ``terminal_penalty · σ`` for the exact-penalty slack ``σ ≥ 0`` of the soft terminal
@@ -121,9 +163,9 @@ class ChannelMpcConfig:
     of state to fin-increment weight but are rescaled for REMUS' fin authority (see
     ``docs/decisions-control.md``).
 
-    ``sqp_iterations``: number of re-linearisations per step (1 = real-time iteration, SPEC 8.3).
+    ``sqp_iterations``: number of re-linearisations per step (1 = real-time iteration).
     ``flexible_initial_level``: the flexible tube's ``s_0`` — ``measured`` (default:
-    ``s_0 = sqrt(z'Pz/γ)``, the measured error level in rigid-tube units, SPEC 8 'details that
+    ``s_0 = sqrt(z'Pz/γ)``, the measured error level in rigid-tube units, ``docs/design.md`` §9 'details that
     decide'; the certified recursion bounds the error only when started from the actual level)
     or ``zero`` (eq. 38 literally, ``s_{0|t} = 0`` at every step, which under-tightens the first
     stages whenever ``z ≠ 0``; closed-loop figures are the same to 1 cm / 0.01°).
@@ -170,7 +212,7 @@ class DepthMpcConfig(ChannelMpcConfig):
 
 @dataclass(frozen=True)
 class ControllersConfig:
-    """The three channels' OCP weights and the event trigger threshold (SPEC 8).
+    """The three channels' OCP weights and the event trigger threshold (Algorithm 2).
 
     Paper values (Tables 2–4): surge ``Q = 20.5, R = 50.5`` (N = 5); heading
     ``Q = diag(190.5, 180.5), R = 50`` (N = 9); depth ``Q = diag(2.5, 5.5), R = 5`` (N = 9).
@@ -184,15 +226,172 @@ class ControllersConfig:
     (the yaw-rate error is priced too low against the fin increments to damp the Munk-unstable
     yaw); the depth ``Q = diag(2.5, 5.5)`` alone gives 0.5° pitch.
 
-    ``startup``: what runs below the certified surge-speed range (SPEC 8, start-up) — the nominal
-    MPC from the measured state (``nominal``). ``rate_saturation``: also clip the applied input's
-    per-step change to the actuator rate limit (default off: only the magnitude is saturated, so
-    rate violations of the tube law stay visible in the metrics).
+    ``rate_saturation``: also clip the applied input's per-step change to the actuator rate limit
+    (default off: only the magnitude is saturated, so rate violations of the tube law stay visible
+    in the metrics).
+
+    ``trigger_surge_step``: the event trigger's ``Δū_s`` (paper: 0.05 m/s per step, suited to
+    commands that jump); a scenario sets it to the smoothness of its guidance's surge command
+    (``docs/decisions-control.md``, "Trigger").
+
+    ``hold_speed_range``: in the tube modes, keep the surge nominal inside the heading and depth
+    channels' certified ``speed_range`` shrunk by the surge tube's speed support, so the measured
+    speed stays in the range the heading and depth certificates hold for (``docs/design.md`` §9).
     """
 
     surge: SurgeMpcConfig = SurgeMpcConfig()
     heading: HeadingMpcConfig = HeadingMpcConfig()
     depth: DepthMpcConfig = DepthMpcConfig()
     trigger_surge_step: float = field(default=0.05, metadata={"positive": True})
-    startup: str = field(default="nominal", metadata={"choices": ("nominal",)})
     rate_saturation: bool = False
+    hold_speed_range: bool = True
+
+
+@dataclass(frozen=True)
+class IlosPidConfig:
+    """Gains of the ``ilos-pid`` baseline: integral line-of-sight guidance and PID autopilots.
+
+    The guidance is the integral LOS law of Børhaug, Pavlov & Pettersen (2008) in the horizontal
+    plane and the same law in the vertical plane (Caharija et al. 2012), written in the path frame
+    of the timed reference point (:mod:`auv_drake.control.ilos_pid`). Fin gains are given at the
+    scheduling speed ``schedule_speed_m_s`` and multiplied by ``(schedule_speed_m_s / u)²``
+    (fin lift grows with ``u²``); ``u`` is clipped below at ``schedule_min_speed_m_s``. Defaults
+    were tuned in closed loop (paper scenario, helix with a current, straight line with a cross
+    current, both signs of δ_CD; numbers in the module docstring).
+
+    Parameters
+    ----------
+    lookahead_m
+        Horizontal look-ahead distance Δ (m) of ψ_d = ψ_p − atan((e_y + κ y_int)/Δ).
+    integral_gain_m_s
+        Horizontal integral gain κ (m/s; y_int is in s).
+    vertical_lookahead_m
+        Vertical look-ahead distance Δ_z (m).
+    vertical_integral_gain_m_s
+        Vertical integral gain κ_z (m/s).
+    max_crab_deg
+        Anti-windup bound of the LOS integrators: ``|κ y_int| ≤ Δ tan(max_crab)`` (degrees).
+    max_approach_deg
+        Largest LOS approach angle ``|atan((e + κ e_int)/Δ)|`` (degrees, both planes): keeps the turn
+        that aligns the vehicle with the path within the rate the vehicle can turn.
+    heading_kp, heading_ki, heading_kd
+        Heading PID: rudder (rad) per rad of heading error, per rad·s of its integral, and per
+        rad/s of yaw-rate error (at the scheduling speed).
+    pitch_kp, pitch_ki, pitch_kd
+        Pitch PID: stern plane (rad) per rad of pitch error, per rad·s, per rad/s of pitch-rate error.
+    max_turn_rate_deg_s
+        Bound on the yaw-rate command ``r_c = r_d − (k_p,ψ / k_d,ψ)(ψ − ψ_d)`` of the heading PD
+        written as ``k_d,ψ (r − r_c)`` (deg/s): the PD law itself for small errors, a bounded turn
+        rate for large ones (no fin-to-fin limit cycle after a large offset).
+    max_pitch_rate_deg_s
+        The same bound on the pitch-rate command (deg/s).
+    fin_integral_limit_deg
+        Bound on each fin integrator's contribution (degrees of fin at the scheduling speed).
+    turn_feedforward
+        Add the nominal-model steady-turn rudder and side-slip for the reference yaw rate.
+    along_track_gain
+        Along-track position gain (1/s): speed correction per metre of along-track error.
+    along_track_speed_limit_m_s
+        Bound on that speed correction (m/s).
+    surge_kp
+        Surge force per m/s of along-track speed error (N s/m).
+    surge_ki
+        Surge force per m·s of integrated along-track error (N/(m s)).
+    surge_integral_limit_n
+        Bound on the surge integrator's contribution (N).
+    schedule_speed_m_s
+        Speed at which the fin gains are given (m/s).
+    schedule_min_speed_m_s
+        Lower clip of the scheduling speed (m/s): bounds the fin gains at start-up.
+    """
+
+    lookahead_m: float = field(default=2.0, metadata={"positive": True})
+    integral_gain_m_s: float = field(default=0.6, metadata={"nonnegative": True})
+    vertical_lookahead_m: float = field(default=2.0, metadata={"positive": True})
+    vertical_integral_gain_m_s: float = field(default=0.6, metadata={"nonnegative": True})
+    max_crab_deg: float = field(default=30.0, metadata={"positive": True})
+    max_approach_deg: float = field(default=20.0, metadata={"positive": True})
+    heading_kp: float = field(default=8.0, metadata={"nonnegative": True})
+    heading_ki: float = field(default=2.0, metadata={"nonnegative": True})
+    heading_kd: float = field(default=4.0, metadata={"positive": True})
+    max_turn_rate_deg_s: float = field(default=10.0, metadata={"positive": True})
+    pitch_kp: float = field(default=8.0, metadata={"nonnegative": True})
+    pitch_ki: float = field(default=2.0, metadata={"nonnegative": True})
+    pitch_kd: float = field(default=4.0, metadata={"positive": True})
+    max_pitch_rate_deg_s: float = field(default=5.0, metadata={"positive": True})
+    fin_integral_limit_deg: float = field(default=10.0, metadata={"positive": True})
+    turn_feedforward: bool = True
+    along_track_gain: float = field(default=1.0, metadata={"nonnegative": True})
+    along_track_speed_limit_m_s: float = field(default=0.5, metadata={"positive": True})
+    surge_kp: float = field(default=100.0, metadata={"nonnegative": True})
+    surge_ki: float = field(default=20.0, metadata={"nonnegative": True})
+    surge_integral_limit_n: float = field(default=5.0, metadata={"positive": True})
+    schedule_speed_m_s: float = field(default=1.0, metadata={"positive": True})
+    schedule_min_speed_m_s: float = field(default=0.5, metadata={"positive": True})
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """The online ocean-current estimator (:mod:`auv_drake.control.current_estimator`).
+
+    A discrete EKF at the control period on the nominal kinetic model (``δ_CD = 0``) with state
+    ``(ν, V_c, b)``: body velocity, NED current and body-frame generalised force biases. Defaults:
+    the full EKF update with the force biases off. Measured in closed loop (``mpc``, 90 s, δ_CD and
+    the paper's τ_d as in the scenarios), largest estimation error after 30 s: ``helix-current``
+    0.008 m/s, the paper's sine with a (0.05, 0.1) m/s current 0.013 m/s, a helix with a diagonal
+    current and δ_CD = −0.2 0.011 m/s, ``line-cross-current`` 0.03 m/s. On a straight line the
+    along-body component is learnt only through the surge equation, which δ_CD biases (by
+    ≈ (√(1 + δ_CD) − 1) u_r); a turning path makes it observable through the lateral equations.
+    The other option, a free surge bias with the along-body update switched off, is exact on a
+    straight line (0.007 m/s) but errs by 0.1 m/s in turns, which the channel controllers — fed
+    water-relative velocities — cannot afford.
+    A component with zero random walk and zero initial standard deviation is pinned at its
+    initial value.
+
+    Parameters
+    ----------
+    enabled
+        Add the estimator to closed-loop diagrams (not to ``open-loop``).
+    initial_current_m_s
+        Initial estimate ``V̂_c(0)`` (NED, m/s).
+    initial_current_std_m_s
+        Its standard deviation (m/s).
+    current_random_walk_m_s
+        Random-walk intensity of ``V_c`` (m/s per √s): sets the convergence speed against the
+        ripple left by unmodelled forces.
+    force_noise_std
+        Standard deviation of the unmodelled generalised force over one control period
+        (N, N, N, N m, N m): the filter's picture of ``τ_d``.
+    force_bias_random_walk
+        Random-walk intensity of the force biases (per √s); 0 disables a bias.
+    initial_force_bias_std
+        Initial standard deviation of the force biases (initial value 0).
+    velocity_noise_std
+        Measurement noise of ``ν`` (m/s, m/s, m/s, rad/s, rad/s).
+    update_along_body
+        Correct the current along the body x axis too (the full EKF update, the default). Off: a
+        Schmidt update that leaves it to heading changes (on a straight line the surge equation's
+        information about it is biased by δ_CD).
+    """
+
+    enabled: bool = True
+    initial_current_m_s: tuple[float, ...] = field(default=(0.0, 0.0, 0.0), metadata={"length": 3})
+    initial_current_std_m_s: tuple[float, ...] = field(
+        default=(0.3, 0.3, 0.1), metadata={"length": 3, "nonnegative": True}
+    )
+    current_random_walk_m_s: tuple[float, ...] = field(
+        default=(0.0007, 0.0007, 0.0005), metadata={"length": 3, "nonnegative": True}
+    )
+    force_noise_std: tuple[float, ...] = field(
+        default=(1.0, 1.0, 0.6, 0.05, 0.4), metadata={"length": 5, "nonnegative": True}
+    )
+    force_bias_random_walk: tuple[float, ...] = field(
+        default=(0.0, 0.0, 0.0, 0.0, 0.0), metadata={"length": 5, "nonnegative": True}
+    )
+    initial_force_bias_std: tuple[float, ...] = field(
+        default=(0.0, 0.0, 0.0, 0.0, 0.0), metadata={"length": 5, "nonnegative": True}
+    )
+    velocity_noise_std: tuple[float, ...] = field(
+        default=(1.0e-3, 1.0e-3, 1.0e-3, 1.0e-4, 1.0e-4), metadata={"length": 5, "positive": True}
+    )
+    update_along_body: bool = True

@@ -11,7 +11,7 @@ sizes ``s_1 … s_N`` and the tube increments ``w_0 … w_{N−1}``. With the *s
          |ū_k| ≤ u_max − c_u s_k,  |Δū_k| ≤ Δu_max − c_Δ s_k   (k = 0 … N−1)
          terminal soft constraint as in the QP
 
-``J`` does not depend on ``(s, w)``; the small ``ε Σ s`` makes the tube unique (SPEC 8, 'Flexible
+``J`` does not depend on ``(s, w)``; the small ``ε Σ s`` makes the tube unique (``docs/design.md`` §9, 'Flexible
 tube as a QP'). Because ``α`` is non-decreasing on ``s ≥ 0`` and larger ``s`` only tightens, the
 optimum takes ``w_k`` at its bound and ``s`` is the smallest tube — so the first input equals the
 fast QP's. For ``s ≥ 0`` and degree ``l ≤ 3``, (39) has an exact second-order-cone form
@@ -110,7 +110,7 @@ class FlexibleTubeNlp:
         # (stage 0 uses the data s_0), terminal facets
         self._vars_all = np.concatenate([self.du, self.sigma, self.s])
         nv = 2 * N + 1
-        rows = 2 * n * N + 4 * N + ocp._F.shape[0]
+        rows = 2 * n * N + 4 * N + ocp.layout.F.shape[0]
         self._A = np.zeros((rows, nv))
         self._ub = np.zeros(rows)
         self._rows = prog.AddLinearConstraint(self._A, np.full(rows, -np.inf), self._ub, self._vars_all)
@@ -140,8 +140,8 @@ class FlexibleTubeNlp:
         c = np.asarray(self.table.row_coefficients, float)
         c_x, c_u, c_d = c[:n], c[n], c[n + 1]
         # cost, rebuilt from the prediction model (independent of the QP's own assembly)
-        Q, R = ocp._Q, ocp._R
-        P = ocp._P
+        Q, R = ocp.cost.Q, ocp.cost.R
+        P = ocp.cost.P
         H = np.zeros((N + 1, N + 1))
         b = np.zeros(N + 1)
         for k in range(1, N):
@@ -183,7 +183,7 @@ class FlexibleTubeNlp:
                     A[r, col] = c_d
                 ub[r] = du_max - shift_d
                 r += 1
-        F, f = ocp._F, ocp._f
+        F, f = ocp.layout.F, ocp.layout.f
         m = F.shape[0]
         A[r:r + m, :N] = F @ G[N]
         A[r:r + m, N] = -1.0

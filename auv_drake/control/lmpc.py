@@ -1,4 +1,4 @@
-"""Kinematic LMPC guidance (SPEC 5, paper eqs. 24–30) as a QP built once.
+"""Kinematic LMPC guidance (paper eqs. 24–30) as a QP built once.
 
 Prediction model (eq. 24, with ``J`` frozen so the problem is a QP)::
 
@@ -75,7 +75,7 @@ class LmpcResult:
 
 
 def _kinematics(theta: float, psi: float) -> np.ndarray:
-    """``kinematics_matrix`` (SPEC 3) with plain floats (the same entries; tested equal)."""
+    """``kinematics_matrix`` (corrected eq. 17) with plain floats (the same entries; tested equal)."""
     ct, st, cp, sp = math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi)
     return np.array([[cp * ct, -sp, cp * st, 0.0, 0.0],
                      [sp * ct, cp, sp * st, 0.0, 0.0],
@@ -87,7 +87,7 @@ def _kinematics(theta: float, psi: float) -> np.ndarray:
 def unwrap_reference(pose: np.ndarray, reference_poses: np.ndarray) -> np.ndarray:
     """Reference poses with θ_r, ψ_r moved by multiples of 2π to lie within π of ``pose``.
 
-    After this, ``η − η_r`` has its angle entries in (−π, π] (SPEC 5: wrapped angle errors).
+    After this, ``η − η_r`` has its angle entries in (−π, π] (wrapped angle errors).
     """
     out = np.array(reference_poses, dtype=float, copy=True)
     for i in _ANGLES:
@@ -96,7 +96,7 @@ def unwrap_reference(pose: np.ndarray, reference_poses: np.ndarray) -> np.ndarra
 
 
 class LmpcGuidance:
-    """The LMPC of SPEC 5 (paper eqs. 24–30); one QP built at construction.
+    """The LMPC of paper eqs. 24–30; one QP built at construction.
 
     Parameters
     ----------
@@ -365,9 +365,9 @@ class LmpcGuidance:
             reference when omitted.
         previous_speed
             Overrides ``v̄_{t−1}`` (the stored previous command) for this step — e.g. the measured
-            body velocity ``ν_k`` for the ``mpc`` baseline, which SPEC 8.1 runs "from the measured
+            body velocity ``ν_k`` for the ``mpc`` baseline, which runs "from the measured
             state" (clipped into the speed box V). Omitted: the nominal speed (the last command),
-            SPEC 8.1 for the tube variants.
+            the tube variants.
         """
         t0 = time.perf_counter()
         pose = np.asarray(pose, float)

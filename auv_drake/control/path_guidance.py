@@ -39,8 +39,11 @@ model for an underactuated vehicle:
   line-of-sight idea of Børhaug, Pavlov & Pettersen 2008, eq. 9) enter the position terms as
   ``e + κσ``; at a closed-loop steady state ``σ`` is constant, so the measured error is zero whatever
   the constant current, bias or inner-loop offset. The integration is conditional (only while the
-  error is below ``integral_error_limit_m``, so the start-up lag does not wind it up) and
-  ``|κσ|`` is clipped to ``integral_limit_m``.
+  error is below ``integral_error_limit_m``, so the start-up lag does not wind it up, and only
+  while the command that corrects a component — surge for along-track, yaw rate for cross-track,
+  pitch rate for vertical — is realised to ``integral_tracking_tolerance``: a command the channel
+  controllers cannot follow, e.g. at the tube's nominal box, must not wind it up) and ``|κσ|`` is
+  clipped to ``integral_limit_m``.
 
 Cost (``k`` over the stages of the horizon; ``N`` stages of ``h``)::
 
@@ -58,7 +61,7 @@ current), so that the heading and depth OCPs are not asked for a ``v`` or ``w`` 
 
 Memory (flat, for a Drake discrete state; :meth:`UnderactuatedGuidance.get_memory`)::
 
-    [a_prev (3), σ (3), plan surge (N), active set (n_z), initialised (1)]
+    [a_prev (3), v_d (5), σ (3), plan surge (N), active set (n_z), initialised (1)]
 """
 
 from __future__ import annotations
@@ -79,6 +82,20 @@ __all__ = ["UnderactuatedGuidance", "GuidanceStep", "steady_sideslip_ratios"]
 
 _COMMANDED = (0, 3, 4)  # indices of (u, q, r) in the body velocity ν = (u, v, w, q, r)
 _MIN_LINEARISATION_SPEED = 0.3  # m/s: floor of ū in v/ū, w/ū and ū e_ψ (start-up from rest)
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    """Angles wrapped to [−π, π) (elementwise, no scalar conversion)."""
+    return np.mod(angle + np.pi, 2.0 * np.pi) - np.pi
+
+
+def _rotations(theta: np.ndarray, psi: np.ndarray) -> np.ndarray:
+    """``R(θ, ψ) = R_z(ψ) R_y(θ)`` for each sample (K, 3, 3)."""
+    ct, st, cp, sp = np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi)
+    zero = np.zeros_like(theta)
+    return np.stack([np.stack([cp * ct, -sp, cp * st], -1),
+                     np.stack([sp * ct, cp, sp * st], -1),
+                     np.stack([-st, zero, ct], -1)], -2)
 
 
 def steady_sideslip_ratios(vehicle: VehicleParameters, speed: float = 1.0) -> tuple[float, float]:
@@ -162,6 +179,7 @@ class UnderactuatedGuidance:
         self._kappa = float(law.integral_gain)
         self._sigma_limit = float(law.integral_limit_m)
         self._sigma_error_limit = float(law.integral_error_limit_m)
+        self._tracking_tolerance = np.asarray(law.integral_tracking_tolerance, float)
         # --- program, built once: min ½ z'Hz + b'z, box on z
         prog = MathematicalProgram()
         self._z = prog.NewContinuousVariables(self._nz, "a")
@@ -178,6 +196,7 @@ class UnderactuatedGuidance:
         self._warm = ActiveSetWarmStart(self._cost, self._z, self._nz) if config.active_set else None
         nu0 = np.zeros(5) if initial_speed is None else np.asarray(initial_speed, float)
         self._a_prev = nu0[idx].copy()
+        self._v_d = nu0.copy()
         self._sigma = np.zeros(3)
         self._plan_u = np.full(n, max(nu0[0], _MIN_LINEARISATION_SPEED))
         self._initialised = False
@@ -188,12 +207,12 @@ class UnderactuatedGuidance:
     # ------------------------------------------------------------------ memory
     @property
     def memory_size(self) -> int:
-        return 3 + 3 + self.horizon + self._nz + 1
+        return 3 + 5 + 3 + self.horizon + self._nz + 1
 
     def get_memory(self) -> np.ndarray:
-        """Flat memory ``[a_prev (3), σ (3), plan surge (N), active set (n_z), initialised (1)]``."""
+        """Flat memory ``[a_prev (3), v_d (5), σ (3), plan surge (N), active set (n_z), initialised (1)]``."""
         active = self._warm.get_memory() if self._warm is not None else np.zeros(self._nz)
-        return np.concatenate([self._a_prev, self._sigma, self._plan_u, active,
+        return np.concatenate([self._a_prev, self._v_d, self._sigma, self._plan_u, active,
                                [1.0 if self._initialised else 0.0]])
 
     def set_memory(self, memory: np.ndarray) -> None:
@@ -201,10 +220,11 @@ class UnderactuatedGuidance:
         m = np.asarray(memory, float)
         n = self.horizon
         self._a_prev = m[0:3].copy()
-        self._sigma = m[3:6].copy()
-        self._plan_u = m[6:6 + n].copy()
+        self._v_d = m[3:8].copy()
+        self._sigma = m[8:11].copy()
+        self._plan_u = m[11:11 + n].copy()
         if self._warm is not None:
-            self._warm.set_memory(m[6 + n:6 + n + self._nz])
+            self._warm.set_memory(m[11 + n:11 + n + self._nz])
         self._initialised = bool(m[-1] > 0.5)
 
     def initial_memory(self, initial_speed: np.ndarray) -> np.ndarray:
@@ -212,7 +232,7 @@ class UnderactuatedGuidance:
         nu0 = np.asarray(initial_speed, float)
         a = nu0[list(_COMMANDED)]
         plan = np.full(self.horizon, max(float(nu0[0]), _MIN_LINEARISATION_SPEED))
-        return np.concatenate([a, np.zeros(3), plan, np.zeros(self._nz), [0.0]])
+        return np.concatenate([a, nu0, np.zeros(3), plan, np.zeros(self._nz), [0.0]])
 
     # ------------------------------------------------------------------ model
     def reference_frame_errors(self, state: np.ndarray, reference_pose: np.ndarray) -> np.ndarray:
@@ -239,61 +259,77 @@ class UnderactuatedGuidance:
         speed_ref = preview[:, 5]
         e = self.reference_frame_errors(state, ref[0])
         # reference rates and path speed on the guidance grid (forward differences)
-        dpos = np.diff(ref[:, :3], axis=0)
-        path_speed = np.sqrt(np.sum(dpos * dpos, axis=1)) / h
+        dpos = ref[1:, :3] - ref[:-1, :3]
+        path_speed = np.sqrt(np.einsum("ki,ki->k", dpos, dpos)) / h
         path_speed = np.where(path_speed > 1e-6, path_speed, speed_ref[:n])
-        pitch_rate = np.diff(ref[:, 3]) / h
-        yaw_rate = wrap_angle(np.diff(ref[:, 4])) / h
+        d_theta = ref[1:, 3] - ref[:-1, 3]
+        d_psi = _wrap(ref[1:, 4] - ref[:-1, 4])
+        pitch_rate = d_theta / h
+        yaw_rate = d_psi / h
         cos_theta = np.cos(ref[:n, 3])
-        u_m, v_m, w_m, q_m, r_m = state[5:10]
-        psi_m = state[4]
+        u_m, v_m, w_m, q_m, r_m = (float(x) for x in state[5:10])
+        psi_m = float(state[4])
         cp, sp = math.cos(psi_m), math.sin(psi_m)
         u_c = cp * current[0] + sp * current[1]  # body-frame surge component of the current
         a_ref = np.column_stack([path_speed, pitch_rate, yaw_rate * cos_theta]).reshape(-1)
         k_v, k_w = self.k_v, self.k_w
-        # x = (e (5), realised (u, q, r) (3)); e_{k+1} = e_k + h (A_k x_k + c_k) (Euler), and the
-        # realised rates follow the commands through first-order lags: ρ_{k+1} = ρ_k + α (a_k − ρ_k)
-        nz = self._nz
         alpha = self._lag
-        Y = np.zeros((5 * n, nz))
-        y0 = np.empty(5 * n)
-        G = np.zeros((8, nz))  # ∂x_k/∂z
-        xk = np.concatenate([e, [u_m, q_m, r_m]])  # affine part of x_k
-        blocking = self._blocking
-        A = np.zeros((5, 8))
-        A[0, 5] = 1.0
-        A[3, 6] = 1.0
-        A[1, 7] = k_v
-        A[2, 6] = k_w
-        c = np.empty(5)
+        # x = (e (5), realised (u, q, r) (3)); one step x_{k+1} = Φ_k x_k + Γ_k a_k + c_k with
+        #   position errors stepped exactly between the reference frames of consecutive stages,
+        #   e_{k+1} = Q_k (e_k + h d_k − Δp_k), Q_k = R_{k+1}ᵀ R_k, Δp_k = R_kᵀ (p_r,k+1 − p_r,k), and
+        #   d_k the vehicle's velocity in frame k, linear in x:
+        #   d = (u − v_m e_ψ + w_m e_θ, v + ū e_ψ, w − ū e_θ), v = v_aff + k_v r − u_c e_ψ, w = w_aff + k_w q;
+        #   angle errors stepped by h (q, r / cos θ_r) less the reference's own change;
+        #   realised rates through first-order lags ρ_{k+1} = ρ_k + α (a_k − ρ_k).
+        rotations = _rotations(ref[:, 3], ref[:, 4])
+        frame_step = np.einsum("kji,kjl->kil", rotations[1:], rotations[:-1])  # Q_k
+        dp = np.einsum("kji,kj->ki", rotations[:-1], dpos)
+        u_lin = np.maximum(self._plan_u, _MIN_LINEARISATION_SPEED)
+        v_aff = v_m - k_v * r_m - u_c * _wrap(ref[:n, 4] - psi_m)
+        w_aff = w_m - k_w * q_m
+        velocity_map = np.zeros((n, 3, 8))  # E + h D_k: e_p + h d_k = (E + h D_k) x + h d_aff
+        velocity_map[:, 0, 0] = velocity_map[:, 1, 1] = velocity_map[:, 2, 2] = 1.0
+        velocity_map[:, 0, 3], velocity_map[:, 0, 4], velocity_map[:, 0, 5] = h * w_m, -h * v_m, h
+        velocity_map[:, 1, 4] = h * (u_lin - u_c)
+        velocity_map[:, 1, 7] = h * k_v
+        velocity_map[:, 2, 3] = -h * u_lin
+        velocity_map[:, 2, 6] = h * k_w
+        phi = np.zeros((n, 8, 8))
+        phi[:, :3] = np.einsum("kij,kjl->kil", frame_step, velocity_map)
+        phi[:, 3, 3], phi[:, 3, 6] = 1.0, h
+        phi[:, 4, 4] = 1.0
+        phi[:, 4, 7] = h / cos_theta
+        phi[:, 5:, 5:] = np.diag(1.0 - alpha)
+        d_aff = np.zeros((n, 3))
+        d_aff[:, 1], d_aff[:, 2] = h * v_aff, h * w_aff
+        offset = np.zeros((n, 8))
+        offset[:, :3] = np.einsum("kij,kj->ki", frame_step, d_aff - dp)
+        offset[:, 3], offset[:, 4] = -d_theta, -d_psi
+        nz = self._nz
+        gains = np.empty((n, 8, nz))  # ∂x_{k+1}/∂z
+        states = np.empty((n, 8))  # affine part of x_{k+1}
+        G = np.zeros((8, nz))
+        xk = np.array([*e, u_m, q_m, r_m])
+        lag_input = alpha[:, None] * self._blocking.reshape(n, 3, nz)
         for k in range(n):
-            ub = max(float(self._plan_u[k]), _MIN_LINEARISATION_SPEED)
-            qr, rr = pitch_rate[k], yaw_rate[k] * cos_theta[k]
-            A[0, 1], A[0, 2], A[0, 3], A[0, 4] = rr, -qr, w_m, -v_m
-            A[1, 0], A[1, 4] = -rr, ub - u_c
-            A[2, 0], A[2, 3] = qr, -ub
-            A[4, 7] = 1.0 / cos_theta[k]
-            # v_k = v_m + k_v (r_k − r_m) − u_c (e_ψ,k + ψ_r,k − ψ_m): the −u_c e_ψ part is in A
-            v_aff = v_m - k_v * r_m - u_c * wrap_angle(ref[k, 4] - psi_m)
-            w_aff = w_m - k_w * q_m
-            c[:] = (-path_speed[k], v_aff, w_aff, -pitch_rate[k], -yaw_rate[k])
-            g_next = np.empty_like(G)
-            g_next[:5] = G[:5] + h * (A @ G)
-            g_next[5:] = (1.0 - alpha)[:, None] * G[5:] + alpha[:, None] * blocking[3 * k:3 * k + 3]
-            x_next = np.empty(8)
-            x_next[:5] = xk[:5] + h * (A @ xk + c)
-            x_next[5:] = (1.0 - alpha) * xk[5:]
-            G, xk = g_next, x_next
-            inv_u = 1.0 / ub
-            row = 5 * k
-            Y[row:row + 3] = G[:3]
-            y0[row:row + 3] = xk[:3]
-            # flight-path error e_θ − w/ū with w = w_aff + k_w q (realised q)
-            Y[row + 3] = G[3] - inv_u * k_w * G[6]
-            y0[row + 3] = xk[3] - inv_u * (w_aff + k_w * xk[6])
-            # course error e_ψ + v/ū with v = v_aff + k_v r − u_c e_ψ (realised r)
-            Y[row + 4] = G[4] * (1.0 - inv_u * u_c) + inv_u * k_v * G[7]
-            y0[row + 4] = xk[4] * (1.0 - inv_u * u_c) + inv_u * (v_aff + k_v * xk[7])
+            G = phi[k] @ G
+            G[5:] += lag_input[k]
+            xk = phi[k] @ xk + offset[k]
+            gains[k] = G
+            states[k] = xk
+        inv_u = (1.0 / u_lin)[:, None]
+        Y = np.empty((n, 5, nz))
+        y0 = np.empty((n, 5))
+        Y[:, :3] = gains[:, :3]
+        y0[:, :3] = states[:, :3]
+        # flight-path error e_θ − w/ū with w = w_aff + k_w q (realised q)
+        Y[:, 3] = gains[:, 3] - (k_w * inv_u) * gains[:, 6]
+        y0[:, 3] = states[:, 3] - inv_u[:, 0] * (w_aff + k_w * states[:, 6])
+        # course error e_ψ + v/ū with v = v_aff + k_v r − u_c e_ψ (realised r)
+        Y[:, 4] = gains[:, 4] * (1.0 - inv_u * u_c) + (k_v * inv_u) * gains[:, 7]
+        y0[:, 4] = states[:, 4] * (1.0 - inv_u[:, 0] * u_c) + inv_u[:, 0] * (v_aff + k_v * states[:, 7])
+        Y = Y.reshape(5 * n, nz)
+        y0 = y0.reshape(-1)
         return Y, y0, a_ref, e
 
     # ------------------------------------------------------------------ step
@@ -319,7 +355,10 @@ class UnderactuatedGuidance:
         Y, y0, a_ref, e0 = self.prediction(state, preview, current)
         # integral states: σ̇ = e_p (conditional integration, clipped)
         if np.all(np.abs(e0[:3]) < self._sigma_error_limit) and self._kappa > 0.0:
-            self._sigma = self._sigma + self.period * e0[:3]
+            # anti-windup: an error component integrates only while the command that corrects it
+            # is realised (along-track: surge; cross-track: yaw rate; vertical: pitch rate)
+            realised = np.abs(self._a_prev - state[[5, 8, 9]]) <= self._tracking_tolerance
+            self._sigma = self._sigma + self.period * e0[:3] * realised[[0, 2, 1]]
             limit = self._sigma_limit / self._kappa
             np.clip(self._sigma, -limit, limit, out=self._sigma)
         offset = np.zeros(5)
@@ -361,11 +400,11 @@ class UnderactuatedGuidance:
         v_c = -sp * current[0] + cp * current[1]
         w_c = st * (cp * current[0] + sp * current[1]) + ct * current[2]
         v_d = np.array([a[0], self.k_v * a[2] + v_c, self.k_w * a[1] + w_c, a[1], a[2]])
+        self._v_d = v_d
         self.last_step = GuidanceStep(v_d=v_d, moves=moves, predicted_errors=(y0 + Y @ z).reshape(-1, 5),
                                       integral=self._sigma.copy(), success=success, solver=solver)
         return v_d
 
     def held_command(self, state: np.ndarray) -> np.ndarray:
-        """``v_d`` of the previous command (held on a fault), sway and heave as in :meth:`step`."""
-        a = self._a_prev
-        return np.array([a[0], self.k_v * a[2], self.k_w * a[1], a[1], a[2]])
+        """The previous ``v_d`` (held on a fault)."""
+        return self._v_d.copy()

@@ -1,9 +1,9 @@
 """Stand-in channel tube data for tests and for the ``mpc`` baseline before synthesis lands.
 
-**Not** the synthesis of SPEC 7: no mismatch bound, no LMI, no certificate. It builds a
+**Not** the offline synthesis (Algorithm 1): no mismatch bound, no LMI, no certificate. It builds a
 :class:`~auv_drake.synthesis.results.ChannelTube` with the right shapes from simple recipes:
 
-- the channel boxes of SPEC 6 and the actuator limits of the scenario;
+- the channel boxes of ``docs/design.md`` §4 and the actuator limits of the scenario;
 - ``K``: discrete LQR of the channel linearised at ``x = 0``, ``ū = speed``;
 - ``Ω = {z : z'Pz ≤ 1}`` (``γ = 1``) with ``P = diag(1/(fraction·box)²)``, so the state rows are
   tightened by ``fraction`` of the box (``fraction = 0``: the zero tube = nominal MPC), the input
@@ -26,14 +26,14 @@ from auv_drake.model.channels import channel_model
 from auv_drake.model.vehicle import VehicleParameters
 from auv_drake.synthesis.results import ChannelTube, TerminalSet, Tightening, TubeTable
 
-__all__ = ["SPEC6_BOXES", "channel_limits", "stand_in_tube"]
+__all__ = ["CHANNEL_BOXES", "channel_limits", "stand_in_tube"]
 
-SPEC6_BOXES: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
+CHANNEL_BOXES: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
     "surge": ((0.0,), (1.2,)),
     "heading": ((-0.06, -0.11), (0.06, 0.11)),
     "depth": ((-0.02, -0.07), (0.02, 0.07)),
 }
-"""Channel state boxes of SPEC 6 (lower, upper)."""
+"""Channel state boxes of ``docs/design.md`` §4 (lower, upper)."""
 
 _INPUT = {"surge": 0, "heading": 1, "depth": 2}
 
@@ -74,7 +74,7 @@ def stand_in_tube(
     speed_range: tuple[float, float] = (0.9, 1.15),
 ) -> ChannelTube:
     """A ChannelTube with a made-up tube of relative size ``fraction`` (see module docstring)."""
-    lo, hi = (np.array(b, float) for b in SPEC6_BOXES[name])
+    lo, hi = (np.array(b, float) for b in CHANNEL_BOXES[name])
     n = lo.size
     A, B = _discrete_linear(vehicle, name, speed, period)
     if name == "surge":  # A = 1 at u = 0: linearise at the cruise speed instead

@@ -1,4 +1,4 @@
-"""Per-step solve times of the online QPs, OSQP against Clarabel (SPEC 8: measure and choose).
+"""Per-step solve times of the online QPs, OSQP against Clarabel (measured to choose the order of the solver chain).
 
 ``python -m auv_drake.control.timing`` runs each channel OCP (every mode) and the LMPC along a
 short closed-loop-like sequence (the nominal model driven by its own solution towards changing
@@ -39,18 +39,18 @@ def measure_channel_solvers(steps: int = 150, tubes: dict | None = None, period:
         for solver in ("clarabel", "osqp"):
             ocp = ChannelOcp(name, vehicle, tube, dataclasses.replace(
                 cfg, solver=SolverConfig(primary=solver, fallback="none")), period)
-            for mode in ("nominal", "rigid", "flexible"):
+            for mode in ("startup", "rigid", "flexible"):
                 x = np.array([1.0]) if name == "surge" else np.zeros(2)
                 u = 0.0
                 ocp.reset(x, u)
-                solve, total, fails = [], [], 0
+                ocp.stats.reset()
+                fails = 0
                 for k in range(steps):
                     target = np.array(_TARGETS[name][(k // 50) % 3])
                     sol = ocp.solve(x, u, target, 1.0, None, mode)
                     fails += not sol.success
-                    solve.append(sol.times["solve"])
-                    total.append(sol.times["total"])
                     x, u = sol.plan_x[1], sol.u0
+                solve, total = ocp.stats.samples[f"{name}.solve"], ocp.stats.samples[f"{name}.total"]
                 out[(name, mode, solver)] = {
                     "solve_median_s": float(np.median(solve)), "solve_p90_s": float(np.percentile(solve, 90)),
                     "solve_max_s": float(np.max(solve)), "total_median_s": float(np.median(total)),

@@ -1,20 +1,25 @@
-"""Event trigger of the tube MPC (SPEC 8.2, paper section 4.2 / Algorithm 2 line 3) with start-up.
+"""Event trigger of the tube MPC (paper section 4.2, Algorithm 2 line 3) with the start-up mode.
 
-Each step ``k``, with the LMPC's surge command ``u_sd,k``:
+One vocabulary for the controller modes, used by the trigger, the tube controller, the channel
+OCPs and the logs (:class:`TubeMode`; the OCP mode is :attr:`TubeMode.label`):
 
-- **STARTUP** (0) until the measured surge speed first enters the certified range
+- ``startup`` (0) until the measured surge speed first enters the certified range
   ``ChannelTube.speed_range`` (``[lo, hi]``, from the heading/depth synthesis): the tube is not
-  certified below it; the controller runs the nominal MPC from the measured state. The mode is
-  latched: once the tube has engaged it stays engaged (leaving the range later is reported by the
-  tube's containment metrics, not by switching back — switching would re-initialise the nominal
-  state and hide tube violations).
-- **RIGID** (1) when ``Δu_s = |u_sd,k − u_sd,k−1| > Δū_s`` (paper: 0.05): offline tightening (14);
-- **ADAPTIVE** (2) when ``Δu_s ≤ Δū_s``: the flexible tube (38).
+  certified below it; the controller runs the nominal MPC from the measured state on the original
+  boxes (eq. 3). The mode is latched: once the tube has engaged it stays engaged (leaving the
+  range later is reported by the tube's containment metrics, not by switching back — switching
+  would re-initialise the nominal state and hide tube violations).
+- ``rigid`` (1) when ``Δu_s = |u_sd,k − u_sd,k−1| > Δū_s`` (paper: 0.05): offline tightening (14);
+- ``flexible`` (2) when ``Δu_s ≤ Δū_s``: the flexible tube (38)–(39).
 
-The step at which the mode first leaves STARTUP is flagged (``engaged_now``); the tube controller
-then sets its nominal state to the measured one (SPEC 8, start-up). ``policy`` selects the
-strategy: ``event`` (``atmpc``), ``rigid`` (``rtmpc``: always RIGID after start-up), ``adaptive``
-(always ADAPTIVE after start-up), ``nominal`` (``mpc``: always STARTUP, i.e. no tube).
+The controllers: ``mpc`` = policy ``startup`` (never engages, the nominal MPC throughout),
+``rtmpc`` = policy ``rigid`` (always rigid once engaged), ``atmpc`` = policy ``event`` (rigid or
+flexible by the rule above); policy ``flexible`` (always flexible once engaged) is a variant.
+``metrics.json`` counts the applied modes as ``trigger.startup_steps``, ``rigid_steps`` and
+``adaptive_steps`` (= flexible; the paper's "adaptive" tube MPC).
+
+The step at which the mode first leaves ``startup`` is flagged (``engaged_now``); the tube
+controller then sets its nominal state to the measured one.
 
 Memory: ``[u_sd_prev, has_prev, engaged]`` (:meth:`EventTrigger.get_memory`).
 """
@@ -27,19 +32,27 @@ import numpy as np
 
 __all__ = ["TubeMode", "EventTrigger", "POLICIES"]
 
-POLICIES = ("event", "rigid", "adaptive", "nominal")
+POLICIES = ("event", "rigid", "flexible", "startup")
 
 
 class TubeMode(IntEnum):
-    """The trigger's output (an output port value, logged)."""
+    """The controller mode (the trigger's output port value, logged)."""
 
     STARTUP = 0
     RIGID = 1
-    ADAPTIVE = 2
+    FLEXIBLE = 2
+
+    @property
+    def label(self) -> str:
+        """``"startup"``, ``"rigid"`` or ``"flexible"`` (the channel OCP's mode)."""
+        return _LABELS[self]
+
+
+_LABELS = {TubeMode.STARTUP: "startup", TubeMode.RIGID: "rigid", TubeMode.FLEXIBLE: "flexible"}
 
 
 class EventTrigger:
-    """SPEC 8.2 event trigger plus the start-up mode.
+    """The event trigger plus the start-up mode (module docstring).
 
     Parameters
     ----------
@@ -48,7 +61,7 @@ class EventTrigger:
     speed_range
         Certified surge-speed range ``(lo, hi)``; the tube engages when ``lo ≤ u ≤ hi``.
     policy
-        ``event``, ``rigid``, ``adaptive`` or ``nominal`` (see the module docstring).
+        ``event``, ``rigid``, ``flexible`` or ``startup`` (see the module docstring).
     """
 
     def __init__(self, threshold: float = 0.05, speed_range: tuple[float, float] = (0.9, 1.15),
@@ -80,9 +93,12 @@ class EventTrigger:
             raise ValueError(f"the channels' certified speed ranges do not overlap: {ranges}")
         return cls(threshold, (lo, hi), policy)
 
+    MEMORY_FIELDS = ("u_sd_prev", "has_prev", "engaged")
+    """Names of the memory entries (:meth:`get_memory`)."""
+
     @property
     def memory_size(self) -> int:
-        return 3
+        return len(self.MEMORY_FIELDS)
 
     def get_memory(self) -> np.ndarray:
         return np.array([self._u_prev, float(self._has_prev), float(self._engaged)])
@@ -100,7 +116,7 @@ class EventTrigger:
         self._u_prev = u_sd
         self._has_prev = True
         self.engaged_now = False
-        if self.policy != "nominal" and not self._engaged:
+        if self.policy != "startup" and not self._engaged:
             lo, hi = self.speed_range
             if lo <= measured_surge <= hi:
                 self._engaged = True
@@ -109,9 +125,9 @@ class EventTrigger:
             mode = TubeMode.STARTUP
         elif self.policy == "rigid":
             mode = TubeMode.RIGID
-        elif self.policy == "adaptive":
-            mode = TubeMode.ADAPTIVE
+        elif self.policy == "flexible":
+            mode = TubeMode.FLEXIBLE
         else:
-            mode = TubeMode.ADAPTIVE if change <= self.threshold + 1e-12 else TubeMode.RIGID
+            mode = TubeMode.FLEXIBLE if change <= self.threshold + 1e-12 else TubeMode.RIGID
         self.counts[mode] += 1
         return mode

@@ -1,35 +1,50 @@
-"""Tube MPC controller core composing the three channel OCPs (SPEC 8.3–8.4, paper Algorithm 2).
+"""Tube MPC controller core composing the three channel OCPs (paper Algorithm 2, eqs. 14 and 38).
 
 One call of :meth:`TubeController.step` per control period, after the LMPC (``v_d``) and the event
-trigger (``mode``) of the *same* step — no sample delay (SPEC 8, timing semantics)::
+trigger (``mode``) of the *same* step — no sample delay::
 
     for each channel c (surge first, then heading and depth):
         x_c     = measured channel state            (surge u; heading (v, r); depth (w, q))
-        mode    = STARTUP  → OCP "nominal" from x̄ := x_c       (start-up: no tube)
-                  RIGID    → OCP "rigid"    from x̄              (eq. 14, offline tightening)
-                  ADAPTIVE → OCP "flexible" from x̄              (eq. 38 fast path)
+        mode    = startup  → OCP "guarded"  from x̄ := x_c      (original input/rate, X ⊖ Ω states)
+                  rigid    → OCP "rigid"    from x̄              (eq. 14, offline tightening)
+                  flexible → OCP "flexible" from x̄              (eq. 38 fast path)
         τ_c     = sat(ū_0 + K (x_c − x̄))                        (Algorithm 2, line 8)
                   (stage-0 input/rate rows of the OCP imposed exactly on this τ_c, see
                   ChannelOcp.solve(feedback, applied_prev))
-        x̄      ← x̄_1 predicted by the QP's own model           (SPEC 8 'details that decide')
+        x̄      ← x̄_1 predicted by the QP's own model
 
-``variant = "mpc"`` is the nominal-MPC baseline of SPEC 1: every step is the ``nominal`` OCP from
+``variant = "mpc"`` is the nominal-MPC baseline: every step is the ``startup`` OCP from
 the measured state and ``τ = ū_0`` (no tube, no feedback term), whatever ``mode`` says.
 
-When the mode leaves STARTUP the tube engages with the nominal state equal to the measured one (``z
+Preconditions the loop keeps (``docs/design.md`` §9, §11):
+
+- *nominal box*: in the tube modes every channel's nominal state rows are intersected with the box
+  the additive mismatch bound covers (:class:`~auv_drake.control.ocp.bounds.NominalBox`), and the
+  tube engages only from a measured state inside it (``x̄_0 = x``);
+- *speed range* (``config.hold_speed_range``): the surge nominal is kept in the heading/depth
+  ``speed_range`` shrunk by the support of the surge tube ``h_u = sqrt(γ (P⁻¹)_uu)``, so that the
+  measured speed ``x̄ + z`` stays in the range while ``z ∈ Ω``;
+- *start-up*: the tube controllers' start-up OCP keeps the state rows in ``X ⊖ Ω`` (``guarded``),
+  so a start-up step from ``x̄ = x`` (``z_0 = 0``) ends inside ``X``.
+
+``tube_level`` (info and the Drake signal) is the error level relative to the *active* tube: in
+rigid mode ``sqrt(z'Pz/γ)`` (Ω), in flexible mode ``sqrt(z'Pz/γ) / s_1`` with ``s_1`` the level the
+previous step's QP tightened its stage 1 for (eq. 38) — ``≤ 1`` means inside the tube the QP relied
+on. ``omega_level`` is ``sqrt(z'Pz/γ)`` in rigid-tube units.
+
+When the mode leaves ``startup`` the tube engages with the nominal state equal to the measured one (``z
 = 0``). In flexible mode the tube starts each step at the measured level ``s_0 = sqrt(z'Pz/γ)``
 (``flexible_initial_level = "measured"``, default) or at 0 (``"zero"``). Engagement is *deferred*
 (the step runs as start-up) while the tube OCP from the measured state is infeasible in some channel
 — typically the previous nominal input lies outside the tightened input set and the tightened rate
 limit cannot bring it back in the first stage (surge at full thrust at the moment the speed enters
 the certified range). ``info["mode"]`` is the mode actually applied; metrics should count it, not
-the trigger's request. Once engaged, an infeasible OCP is a counted fallback (SPEC 8,
-infeasibility).
+the trigger's request. Once engaged, an infeasible OCP is a counted fallback.
 
 Scheduling: the heading and depth models at stage ``k`` use the *measured* surge speed propagated
 with the change the surge channel's nominal plan of the same step predicts,
-``ū_k = u_meas + (x̄_surge,k − x̄_surge,0)`` (SPEC 7.3: propagate with the predicted surge speed;
-the synthesis' ``speed_hold = "predicted"`` bound and its ``speed_range`` refer to the measured
+``ū_k = u_meas + (x̄_surge,k − x̄_surge,0)`` (propagated with the predicted surge speed; the
+synthesis' ``speed_hold = "predicted"`` bound and its ``speed_range`` refer to the measured
 speed, ``docs/decisions-synthesis.md``). Known
 terms (:func:`~auv_drake.model.channels.channel_known_term`: restoring moment at the measured
 pitch, cross-plane Coriolis, the surge–pitch inertial coupling with the surge force just computed)
@@ -41,22 +56,25 @@ Memory (explicit, flat; :meth:`TubeController.get_memory`)::
      surge:   x̄ (1), ū_prev (1), OCP memory (ChannelOcp.memory_size),
      heading: x̄ (2), ū_prev (1), OCP memory,
      depth:   x̄ (2), ū_prev (1), OCP memory,
-     tau_prev (3)]
+     tau_prev (3),
+     active tube level per channel (3: s_1 of the last flexible QP, 1 after a rigid step)]
 
-Counters (``qp_failures``, ``fallbacks`` per channel and in total) live on the object and are
-also reported per step in ``info`` so they can be recounted from logs.
+Counters (``qp_failures``, ``fallbacks`` per channel and in total) and per-part times live in the
+controller's :class:`~auv_drake.control.statistics.Statistics` (:attr:`TubeController.stats`:
+``"tube.step"``, ``"<channel>.step"`` per step, and the channel OCPs' own keys).
 """
 
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Mapping
 
 import numpy as np
 
 from auv_drake.control.channel_ocp import ChannelOcp, ChannelSolution
 from auv_drake.control.config import ControllersConfig
+from auv_drake.control.ocp.bounds import NominalBox
+from auv_drake.control.statistics import Statistics
 from auv_drake.control.trigger import TubeMode
 from auv_drake.model.channels import CHANNEL_ROWS, CHANNELS
 from auv_drake.model.vehicle import VehicleParameters
@@ -65,7 +83,6 @@ from auv_drake.synthesis.results import ChannelTube
 __all__ = ["TubeController", "VARIANTS", "KnownTerms"]
 
 VARIANTS = ("tube", "mpc")
-_OCP_MODE = {TubeMode.STARTUP: "nominal", TubeMode.RIGID: "rigid", TubeMode.ADAPTIVE: "flexible"}
 
 
 class TubeController:
@@ -88,11 +105,13 @@ class TubeController:
         ``tube`` or ``mpc``.
     initial_input
         ``τ`` assumed applied before the first step (default zeros).
+    stats
+        Counters and timing samples (shared with the rest of the controller); new if omitted.
     """
 
     def __init__(self, vehicle: VehicleParameters, tubes, config: ControllersConfig, period: float,
                  actuator_magnitude: np.ndarray, actuator_rate: np.ndarray, variant: str = "tube",
-                 initial_input: np.ndarray | None = None) -> None:
+                 initial_input: np.ndarray | None = None, stats: Statistics | None = None) -> None:
         if variant not in VARIANTS:
             raise ValueError(f"variant must be one of {', '.join(VARIANTS)}; got {variant!r}")
         self.vehicle = vehicle
@@ -103,9 +122,11 @@ class TubeController:
         self.rate = np.asarray(actuator_rate, float).reshape(3)
         get = tubes.channel if hasattr(tubes, "channel") else (lambda name: tubes[name])
         self.tubes: dict[str, ChannelTube] = {name: get(name) for name in CHANNELS}
+        self.stats = Statistics() if stats is None else stats
         self.ocps: dict[str, ChannelOcp] = {
-            name: ChannelOcp(name, vehicle, self.tubes[name], getattr(config, name), period)
+            name: ChannelOcp(name, vehicle, self.tubes[name], getattr(config, name), period, self.stats)
             for name in CHANNELS}
+        self._step_keys = {c: f"{c}.step" for c in CHANNELS}
         self._K = {name: np.asarray(self.tubes[name].K, float).reshape(-1) for name in CHANNELS}
         self._P = {name: np.asarray(self.tubes[name].P, float) for name in CHANNELS}
         self._gamma = {name: float(self.tubes[name].gamma) for name in CHANNELS}
@@ -119,11 +140,18 @@ class TubeController:
         self._magnitude = self.magnitude.tolist()
         self._rate = self.rate.tolist()
         self._known = KnownTerms(vehicle)
+        self._active = {c: 1.0 for c in CHANNELS}
+        self.covered_boxes = {c: NominalBox.of(self.tubes[c], len(CHANNEL_ROWS[c])) for c in CHANNELS}
+        self.speed_window: tuple[float, float] | None = None
+        if variant == "tube" and config.hold_speed_range:
+            self.speed_window = self.surge_speed_window()
+            lo, hi = self.speed_window
+            self.ocps["surge"].set_nominal_box(self.covered_boxes["surge"].intersect(np.array([lo]), np.array([hi])))
 
     # ------------------------------------------------------------------ memory
     @property
     def memory_size(self) -> int:
-        return 1 + sum(len(CHANNEL_ROWS[c]) + 1 + self.ocps[c].memory_size for c in CHANNELS) + 3
+        return 1 + sum(len(CHANNEL_ROWS[c]) + 1 + self.ocps[c].memory_size for c in CHANNELS) + 3 + len(CHANNELS)
 
     def get_memory(self) -> np.ndarray:
         """The flat memory vector (layout in the module docstring)."""
@@ -131,6 +159,7 @@ class TubeController:
         for c in CHANNELS:
             parts += [self._x_bar[c], [self._u_prev[c]], self.ocps[c].get_memory()]
         parts.append(self._tau_prev)
+        parts.append([self._active[c] for c in CHANNELS])
         return np.concatenate(parts)
 
     def set_memory(self, memory: np.ndarray) -> None:
@@ -147,6 +176,8 @@ class TubeController:
             self.ocps[c].set_memory(m[i:i + k])
             i += k
         self._tau_prev = m[i:i + 3].copy()
+        for j, c in enumerate(CHANNELS):
+            self._active[c] = float(m[i + 3 + j])
 
     # ------------------------------------------------------------------ counters
     @property
@@ -180,11 +211,15 @@ class TubeController:
             ``rate_saturation``).
         info
             ``mode``, ``nominal_velocity`` (5, ν layout; measured entries where not a channel
-            state), ``nominal_input`` (3), ``tau_unsaturated`` (3), ``z`` (per channel), ``in_tube``,
-            ``tube_level`` (``sqrt(z'Pz/γ)``), ``s0``, ``success``, ``solver``, ``slack``,
-            ``solve_time_s``/``total_time_s`` (per channel), ``step_time_s``, ``engaged_now``.
+            state), ``nominal_input`` (3), ``tau_unsaturated`` (3), ``z`` (per channel), ``in_tube``
+            (inside the active tube), ``tube_level`` (relative to the active tube, module
+            docstring), ``omega_level`` (``sqrt(z'Pz/γ)``), ``s0``, ``success``, ``solver``,
+            ``slack``, ``engaged_now``. Times: :attr:`stats` (``"tube.step"``, ``"<channel>.step"``).
         """
-        t_start = time.perf_counter()
+        stats = self.stats
+        t_start = stats.clock()
+        if stats.calls is not None:
+            stats.calls.append(("step", t))
         state = np.asarray(measured_state, float)
         pose, nu = state[:5], state[5:]
         v_d = np.asarray(v_d, float)
@@ -198,12 +233,11 @@ class TubeController:
         u_nom = np.zeros(3)
         nu_bar = nu.copy()
         info: dict = {"t": t, "mode": int(mode), "engaged_now": engaged_now, "z": {}, "in_tube": {},
-                      "tube_level": {}, "s0": {}, "success": {}, "solver": {}, "slack": {},
-                      "solve_time_s": {}, "total_time_s": {}}
+                      "tube_level": {}, "omega_level": {}, "s0": {}, "success": {}, "solver": {}, "slack": {}}
         speeds = None
         startup = mode == TubeMode.STARTUP
         reinit = startup or engaged_now or not self._started
-        ocp_mode = _OCP_MODE[mode]
+        ocp_mode = "guarded" if startup and self.variant == "tube" else mode.label
         known_terms = self._known
         sched_cache: dict[int, np.ndarray] = {}
         for i, c in enumerate(CHANNELS):
@@ -212,10 +246,13 @@ class TubeController:
             ocp = self.ocps[c]
             if reinit:
                 self._x_bar[c] = x.copy()
+                self._active[c] = 1.0
             x_bar = self._x_bar[c]
             z = x - x_bar
             gamma = self._gamma[c]
             level = float(np.sqrt(max(float(z @ self._P[c] @ z), 0.0) / gamma)) if gamma > 0 else 0.0
+            active = self._active[c]
+            relative = level / active if active > 1e-12 else (0.0 if level == 0.0 else np.inf)
             s0 = level if (ocp_mode == "flexible" and ocp.config.flexible_initial_level == "measured") else 0.0
             x_d = v_d[rows]
             known = known_terms.term(c, pose, nu, tau[0] if c == "depth" else 0.0)
@@ -227,13 +264,13 @@ class TubeController:
                     sched = sched_cache[ocp.horizon] = self._stage_speeds(speeds, ocp.horizon)
             fb = 0.0 if startup else float(self._K[c] @ z)
             prev = float(self._tau_prev[i])
-            t0 = time.perf_counter()
+            t0 = stats.clock()
             sol: ChannelSolution = ocp.solve(x_bar, self._u_prev[c], x_d, sched, known, ocp_mode, s0,
                                              feedback=fb, applied_prev=prev)
             for _ in range(1, ocp.config.sqp_iterations):
                 sol = ocp.solve(x_bar, self._u_prev[c], x_d, sched, known, ocp_mode, s0, shift=False,
                                 feedback=fb, applied_prev=prev)
-            t1 = time.perf_counter()
+            stats.record(self._step_keys[c], t0)
             if c == "surge":  # measured speed, propagated with the nominal plan's predicted change
                 speeds = nu[0] + (sol.plan_x[:, 0] - sol.plan_x[0, 0])
             u0 = sol.u0
@@ -248,31 +285,38 @@ class TubeController:
             # memory update: the QP's own prediction; ū_{k−1} ← ū_0
             self._x_bar[c] = sol.plan_x[1].copy()
             self._u_prev[c] = u0
+            self._active[c] = float(sol.s[1]) if ocp_mode == "flexible" else 1.0
             nu_bar[rows] = x_bar
             info["z"][c] = z
-            info["in_tube"][c] = level <= 1.0 + 1e-9
-            info["tube_level"][c] = level
+            info["in_tube"][c] = relative <= 1.0 + 1e-9
+            info["tube_level"][c] = relative
+            info["omega_level"][c] = level
             info["s0"][c] = s0
             info["success"][c] = sol.success
             info["solver"][c] = sol.solver
             info["slack"][c] = sol.slack
-            info["solve_time_s"][c] = sol.times.get("solve", 0.0)
-            info["total_time_s"][c] = t1 - t0
         self._tau_prev = tau.copy()
         self._last_mode = mode
         self._started = True
         info["nominal_velocity"] = nu_bar
         info["nominal_input"] = u_nom
         info["tau_unsaturated"] = tau_raw
-        info["step_time_s"] = time.perf_counter() - t_start
+        stats.record("tube.step", t_start)
         return tau, info
 
     def _tube_feasible_from(self, state: np.ndarray, v_d: np.ndarray, mode: TubeMode) -> bool:
-        """Whether every channel's tube OCP is feasible with ``x̄ = x`` (trial solve, memory restored)."""
-        saved = self.get_memory()
-        counters = {c: (o.solves, o.qp_failures, o.secondary_solves, o.fallbacks, o.empty_bounds)
-                    for c, o in self.ocps.items()}
+        """Whether the tube can engage with ``x̄ = x``: the measured state is inside every channel's
+        nominal box (for surge the speed window), the previous input inside its nominal input bound,
+        and every channel's tube OCP is feasible with its terminal constraint met (trial solve,
+        memory restored). The surge channel's rate limit makes the applied thrust a state the
+        terminal set does not cover: engaging at full thrust left the next QPs infeasible."""
         pose, nu = state[:5], state[5:]
+        for i, c in enumerate(CHANNELS):
+            x = nu[self._rows_idx[c]]
+            box = self.ocps[c].nominal_box
+            if np.any(x < box.lower) or np.any(x > box.upper) or abs(self._tau_prev[i]) > box.input_max:
+                return False
+        saved, counters = self.get_memory(), self.stats.counters()
         ok = True
         speeds = None
         for c in CHANNELS:
@@ -280,17 +324,31 @@ class TubeController:
             x = nu[list(CHANNEL_ROWS[c])]
             known = self._known.term(c, pose, nu, 0.0)
             sched = 1.0 if speeds is None else self._stage_speeds(speeds, ocp.horizon)
-            sol = ocp.solve(x, self._u_prev[c], v_d[list(CHANNEL_ROWS[c])], sched, known, _OCP_MODE[mode],
+            sol = ocp.solve(x, self._u_prev[c], v_d[list(CHANNEL_ROWS[c])], sched, known, mode.label,
                             applied_prev=float(self._tau_prev[CHANNELS.index(c)]))
             if c == "surge":
                 speeds = nu[0] + (sol.plan_x[:, 0] - sol.plan_x[0, 0])
-            if not sol.success:
+            if not sol.success or sol.slack > 1e-6:  # feasible, with the terminal constraint met
                 ok = False
                 break
         self.set_memory(saved)
-        for c, o in self.ocps.items():
-            o.solves, o.qp_failures, o.secondary_solves, o.fallbacks, o.empty_bounds = counters[c]
+        self.stats.restore_counters(counters)
         return ok
+
+    def surge_speed_window(self) -> tuple[float, float]:
+        """``[lo + h_u, hi − h_u]``: the heading/depth ``speed_range`` intersection shrunk by the surge
+        tube's speed support ``h_u = sqrt(γ (P⁻¹)_uu)`` (the surge nominal's window in tube modes).
+
+        Raises ``ValueError`` when the window is empty (a speed range narrower than the surge tube).
+        """
+        lo = max(float(self.tubes[c].speed_range[0]) for c in ("heading", "depth"))
+        hi = min(float(self.tubes[c].speed_range[1]) for c in ("heading", "depth"))
+        P_inv = np.linalg.inv(self._P["surge"])
+        h = float(np.sqrt(max(self._gamma["surge"] * P_inv[0, 0], 0.0)))
+        if lo + h > hi - h:
+            raise ValueError(f"surge speed window empty: speed range {lo:g}-{hi:g} m/s is narrower than "
+                             f"twice the surge tube's speed support {h:g} m/s")
+        return lo + h, hi - h
 
     @staticmethod
     def _stage_speeds(surge_plan: np.ndarray, horizon: int) -> np.ndarray:

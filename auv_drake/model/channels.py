@@ -1,4 +1,4 @@
-"""The three decoupled channel models of SPEC 6 (paper eqs. 19–23, corrected).
+"""The three decoupled channel models (paper eqs. 19–23, corrected: ``docs/design.md`` §4).
 
 Every coefficient comes from :class:`~auv_drake.model.vehicle.VehicleParameters`; nothing is copied.
 Each channel is written ``M_c ẋ = (1 + δ_CD) h_c(x; ū) + b_c(ū) u + d`` with
@@ -14,15 +14,15 @@ so that, with ``A = M_c⁻¹ ū L_c``, ``B = M_c⁻¹ b_c``, ``g(x) = M_c⁻¹ q
 
 Channels (state, input):
 
-- ``surge``: ``u`` / ``F_x``; ``A = 0``, ``g = X_uu u|u| / (m − X_u̇)`` (SPEC 6; here ``ū`` plays no role);
-- ``heading``: ``(v, r)`` / ``δ_r``; SPEC 6 exactly;
-- ``depth``: ``(w, q)`` / ``δ_s``; SPEC 6 plus the two own-channel Coriolis terms of SPEC 3 that
-  SPEC 6 omits (``m z_g q²`` in heave and ``−m z_g w q`` in pitch), so that the model equals the
+- ``surge``: ``u`` / ``F_x``; ``A = 0``, ``g = X_uu u|u| / (m − X_u̇)`` (eq. 19 corrected; here ``ū`` plays no role);
+- ``heading``: ``(v, r)`` / ``δ_r``; eqs. 20–21 corrected;
+- ``depth``: ``(w, q)`` / ``δ_s``; eqs. 22–23 corrected, plus the two own-channel Coriolis terms of
+  the full model that eq. 23 omits (``m z_g q²`` in heave and ``−m z_g w q`` in pitch), so that the model equals the
   plant restricted to the channel exactly. The restoring moment ``−z_g W sin θ`` (and ``(W − B) cos θ``
   in heave, zero for a neutral vehicle) is a known term.
 
 Restriction to a channel. The plant's ``M`` couples surge and pitch through ``m z_g``; the channel
-model uses the channel's own block ``M_c`` (SPEC 6), and the coupling ``m z_g q̇`` (surge row) and
+model uses the channel's own block ``M_c``, and the coupling ``m z_g q̇`` (surge row) and
 ``m z_g u̇`` (pitch row) belongs to the mismatch (:mod:`auv_drake.synthesis.mismatch`). The exact
 statement is: *the channel rows of the plant's force vector* ``F = M ν̇`` *equal* ``M_c ẋ_c`` *of the
 channel model*, with the other states zero, ``δ_CD = 0`` and ``u = ū`` (``tests/test_channels.py``).
@@ -36,6 +36,7 @@ precomputes the linear part on a speed grid.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from scipy.linalg import expm
@@ -98,7 +99,7 @@ def _control_vector(vehicle: VehicleParameters, name: str) -> np.ndarray:
 
 @dataclass(frozen=True)
 class ChannelModel:
-    """One decoupled channel at scheduled surge speed ``speed`` (SPEC 6).
+    """One decoupled channel at scheduled surge speed ``speed`` (eqs. 19–23).
 
     ``ẋ = (1 + δ_CD)(A x + g(x)) + B u + mass_inverse @ d``; ``x`` may carry leading batch axes
     (``(..., n)``) in :meth:`g`, :meth:`g_jacobian` and :meth:`f`.
@@ -134,37 +135,54 @@ class ChannelModel:
     def n(self) -> int:
         return len(self.states)
 
+    @cached_property
+    def _drag(self) -> np.ndarray:
+        """``C`` of ``q_c(x) = C (x ⊙ |x|)`` (+ depth's own-channel Coriolis ``m z_g`` terms)."""
+        if self.name == "surge":
+            return np.array([[self._quad[0]]])
+        c = self._quad
+        return np.array([[c[0], c[1]], [c[2], c[3]]])
+
+    def quadratic_terms(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(q_c(x), ∂q_c/∂x)`` in force units, batched over leading axes (``(..., n)``, ``(..., n, n)``).
+
+        One evaluation of both (the online OCP linearises every stage with it); :meth:`quadratic_force`
+        and :meth:`quadratic_force_jacobian` are its two halves. Object arrays (e.g. Drake
+        ``AutoDiffXd``) are evaluated elementwise.
+        """
+        x = np.asarray(x)
+        if x.dtype != object:
+            x = x.astype(float, copy=False)
+        a = np.abs(x)
+        drag = self._drag
+        q = (x * a) @ drag.T
+        dq = drag * (2.0 * a)[..., None, :]
+        if self.name == "depth":  # own-channel Coriolis m z_g (q², −w q)
+            mzg = self._quad[4]
+            w, qq = x[..., 0], x[..., 1]
+            q[..., 0] += mzg * qq * qq
+            q[..., 1] -= mzg * w * qq
+            dq[..., 0, 1] += 2.0 * mzg * qq
+            dq[..., 1, 0] -= mzg * qq
+            dq[..., 1, 1] -= mzg * w
+        return q, dq
+
     def quadratic_force(self, x: np.ndarray) -> np.ndarray:
         """``q_c(x)`` in force units (the nonlinear part of ``h_c``)."""
-        x = np.asarray(x, dtype=float)
-        if self.name == "surge":
-            (x_uu,) = self._quad
-            return x_uu * x * np.abs(x)
-        if self.name == "heading":
-            y_vv, y_rr, n_vv, n_rr = self._quad
-            v, r = x[..., 0], x[..., 1]
-            return np.stack([y_vv * v * np.abs(v) + y_rr * r * np.abs(r),
-                             n_vv * v * np.abs(v) + n_rr * r * np.abs(r)], axis=-1)
-        z_ww, z_qq, m_ww, m_qq, mzg = self._quad
-        w, q = x[..., 0], x[..., 1]
-        return np.stack([z_ww * w * np.abs(w) + z_qq * q * np.abs(q) + mzg * q * q,
-                         m_ww * w * np.abs(w) + m_qq * q * np.abs(q) - mzg * w * q], axis=-1)
+        return self.quadratic_terms(x)[0]
 
     def quadratic_force_jacobian(self, x: np.ndarray) -> np.ndarray:
         """``∂q_c/∂x`` (``(..., n, n)``)."""
-        x = np.asarray(x, dtype=float)
+        return self.quadratic_terms(x)[1]
+
+    def scheduled(self, speeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``A(ū)`` (``(..., n, n)``) and ``B(ū)`` (``(..., n)``) at every speed of ``speeds`` (batched
+        :meth:`at_speed`): ``ū ∂A/∂ū`` and ``ū² B/ū²`` for the fins, constant for surge."""
+        s = np.asarray(speeds, dtype=float)
         if self.name == "surge":
-            (x_uu,) = self._quad
-            return (2.0 * x_uu * np.abs(x))[..., None]
-        if self.name == "heading":
-            y_vv, y_rr, n_vv, n_rr = self._quad
-            av, ar = 2.0 * np.abs(x[..., 0]), 2.0 * np.abs(x[..., 1])
-            return np.stack([np.stack([y_vv * av, y_rr * ar], -1), np.stack([n_vv * av, n_rr * ar], -1)], -2)
-        z_ww, z_qq, m_ww, m_qq, mzg = self._quad
-        w, q = x[..., 0], x[..., 1]
-        aw, aq = 2.0 * np.abs(w), 2.0 * np.abs(q)
-        return np.stack([np.stack([z_ww * aw, z_qq * aq + 2.0 * mzg * q], -1),
-                         np.stack([m_ww * aw - mzg * q, m_qq * aq - mzg * w], -1)], -2)
+            return (np.broadcast_to(self.A, s.shape + self.A.shape),
+                    np.broadcast_to(self.B[:, 0], s.shape + (self.n,)))
+        return s[..., None, None] * self.linear_per_speed, (s * s)[..., None] * self.B_per_speed2[:, 0]
 
     def g(self, x: np.ndarray) -> np.ndarray:
         """``g(x) = M_c⁻¹ q_c(x)`` (acceleration units)."""
@@ -176,7 +194,7 @@ class ChannelModel:
 
     def f(self, x: np.ndarray, u: np.ndarray | float, delta_cd: float | np.ndarray = 0.0,
           known: np.ndarray | None = None) -> np.ndarray:
-        """``ẋ = (1 + δ_CD)(A x + g(x)) + B u + M_c⁻¹ d`` (SPEC 6; ``known`` = ``d`` as an acceleration).
+        """``ẋ = (1 + δ_CD)(A x + g(x)) + B u + M_c⁻¹ d`` (``known`` = ``d`` as an acceleration).
 
         ``u`` is a scalar or has shape ``(...,)`` matching the batch axes of ``x``; ``known`` is
         already in acceleration units (as returned by :func:`channel_known_term`).
@@ -215,7 +233,7 @@ def _build(template: ChannelModel, speed: float) -> ChannelModel:
 
 
 def channel_model(vehicle: VehicleParameters, name: str, u_bar: float = 1.0) -> ChannelModel:
-    """Build the decoupled channel model of SPEC 6 at scheduled surge speed ``u_bar``.
+    """Build the decoupled channel model (eqs. 19–23) at scheduled surge speed ``u_bar``.
 
     Parameters
     ----------
@@ -249,7 +267,7 @@ def channel_model(vehicle: VehicleParameters, name: str, u_bar: float = 1.0) -> 
 
 def channel_known_term(vehicle: VehicleParameters, name: str, pose: np.ndarray, velocity: np.ndarray,
                        thrust: float = 0.0) -> np.ndarray:
-    """Known terms ``M_c⁻¹ d`` of SPEC 7.1(a), from measurements, as a channel acceleration.
+    """Known terms ``M_c⁻¹ d`` (``docs/design.md`` §8.1 a), from measurements, as a channel acceleration.
 
     - surge: cross-plane Coriolis ``(X_wq − m) w q + X_qq q² + (X_vr + m) v r + X_rr r²`` and
       ``−(W − B) sin θ``;

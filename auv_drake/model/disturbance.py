@@ -1,4 +1,4 @@
-"""The current disturbance of SPEC 3 as a pure function.
+"""The paper's current disturbance (``docs/design.md`` §2.5) as a pure function.
 
 ``τ_d(t) = s · (a ⊙ sin(ω t + φ)) + b`` with per-component amplitude ``a``, angular frequency
 ``ω``, phase ``φ``, bias ``b`` and overall scale ``s`` (paper: ``a = (1.25, 0.785, 0.485, 0.0325,

@@ -1,9 +1,9 @@
-"""The 5-DOF AUV model of SPEC 3 as pure numpy functions (no Drake).
+"""The 5-DOF AUV model (paper eqs. 17–18, ``docs/design.md`` §2) as pure numpy functions (no Drake).
 
 State ``x = (η, ν)`` with pose ``η = (x, y, z, θ, ψ)`` (NED earth frame, roll neglected) and body
 velocity ``ν = (u, v, w, q, r)``; input ``τ = (F_x, δ_r, δ_s)``.
 
-Kinetics (SPEC 3)::
+Kinetics (eq. 18; ``docs/design.md`` §2.3)::
 
     M ν̇ = (1 + δ_CD) h(ν) + f_hs(θ) + G(u) τ + τ_d(t)
 
@@ -11,7 +11,7 @@ An ocean current enters through the relative velocity ``ν_r = ν − ν_c``, wi
 ``ν_c = (R(η)ᵀ V_c, 0, 0)`` the body-frame image of a constant, irrotational earth-frame current
 ``V_c``: hydrodynamics and fin lift see ``ν_r``, kinematics see ``ν``. For such a current
 (Fossen 2011, §10.3) ``M ν̇_r = (1 + δ_CD) h(ν_r) + f_hs + G(u_r) τ + τ_d`` and
-``ν̇ = ν̇_r + ν̇_c`` with ``ν̇_c = −ω × ν_c``. With ``V_c = 0`` this is exactly SPEC 3.
+``ν̇ = ν̇_r + ν̇_c`` with ``ν̇_c = −ω × ν_c``. With ``V_c = 0`` this is exactly the still-water model.
 """
 
 from __future__ import annotations
@@ -58,7 +58,7 @@ def rotation_earth_from_body(theta: float, psi: float) -> np.ndarray:
 
 
 def kinematics_matrix(pose: np.ndarray) -> np.ndarray:
-    """The 5x5 ``J(η)`` of SPEC 3 (corrected paper eq. 17): ``η̇ = J(η) ν``."""
+    """The 5x5 ``J(η)`` (paper eq. 17, corrected: ``docs/design.md`` §2.2): ``η̇ = J(η) ν``."""
     theta, psi = pose[3], pose[4]
     jac = np.zeros((POSE_SIZE, VELOCITY_SIZE))
     jac[:3, :3] = rotation_earth_from_body(theta, psi)
@@ -68,7 +68,7 @@ def kinematics_matrix(pose: np.ndarray) -> np.ndarray:
 
 
 def pose_derivative(pose: np.ndarray, velocity: np.ndarray) -> np.ndarray:
-    """``η̇ = J(η) ν`` (SPEC 3 kinematics)."""
+    """``η̇ = J(η) ν`` (corrected eq. 17)."""
     theta, psi = pose[3], pose[4]
     u, v, w, q, r = velocity
     ct, st, cp, sp = np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi)
@@ -84,7 +84,7 @@ def pose_derivative(pose: np.ndarray, velocity: np.ndarray) -> np.ndarray:
 
 
 def hydrodynamic_forces(vehicle: VehicleParameters, velocity: np.ndarray) -> np.ndarray:
-    """``h(ν)``: every velocity-dependent Coriolis, damping and lift term of SPEC 3."""
+    """``h(ν)``: every velocity-dependent Coriolis, damping and lift term (``docs/design.md`` §2.3)."""
     p = vehicle
     m, zg = p.mass, p.z_g
     u, v, w, q, r = velocity
@@ -116,7 +116,7 @@ def hydrodynamic_forces(vehicle: VehicleParameters, velocity: np.ndarray) -> np.
 
 
 def restoring_forces(vehicle: VehicleParameters, theta: float) -> np.ndarray:
-    """``f_hs(θ)`` of SPEC 3 (hydrostatics, roll neglected)."""
+    """``f_hs(θ)``: hydrostatics, roll neglected (``docs/design.md`` §2.3)."""
     w_minus_b = vehicle.weight - vehicle.buoyancy
     return np.array(
         [
@@ -130,7 +130,7 @@ def restoring_forces(vehicle: VehicleParameters, theta: float) -> np.ndarray:
 
 
 def control_forces(vehicle: VehicleParameters, surge: float, actuation: np.ndarray) -> np.ndarray:
-    """``G(u) τ`` of SPEC 3: thrust and fin lift at surge speed ``u``."""
+    """``G(u) τ``: thrust and fin lift at surge speed ``u`` (``docs/design.md`` §2.3)."""
     f_x, delta_r, delta_s = actuation
     uu = surge * surge
     return np.array(
@@ -160,7 +160,7 @@ def velocity_derivative(
     current_earth: np.ndarray | None = None,
     mass_matrix_inverse: np.ndarray | None = None,
 ) -> np.ndarray:
-    """``ν̇`` from the SPEC 3 kinetics, with the current through the relative velocity.
+    """``ν̇`` from the kinetics (eq. 18), with the current through the relative velocity.
 
     Parameters
     ----------
@@ -207,7 +207,7 @@ def state_derivative(
     current_earth: np.ndarray | None = None,
     mass_matrix_inverse: np.ndarray | None = None,
 ) -> np.ndarray:
-    """``ẋ = (J(η) ν, ν̇)`` for the 10-state model (SPEC 3)."""
+    """``ẋ = (J(η) ν, ν̇)`` for the 10-state model (eqs. 17–18)."""
     pose, velocity = state[:POSE_SIZE], state[POSE_SIZE:]
     tau_d = np.zeros(VELOCITY_SIZE) if disturbance is None else disturbance
     return np.concatenate(

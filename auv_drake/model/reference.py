@@ -4,9 +4,9 @@ A shape is one small class: it gives the position ``p(t)`` and its first two der
 class :class:`PathShape` derives the reference attitude from the tangent (``ψ_r = atan2(ẏ, ẋ)``,
 ``θ_r = −atan2(ż, √(ẋ² + ẏ²))``, nose down for a descending path in NED), the path speed
 ``|ṗ|`` and the angular rates. The reference velocity is ``v_r = (u_sr, 0, 0, q_r, r_r)`` with
-``q_r = θ̇_r`` and ``r_r = ψ̇_r cos θ_r`` (SPEC 3 kinematics inverted with ``v = w = 0``).
+``q_r = θ̇_r`` and ``r_r = ψ̇_r cos θ_r`` (the kinematics of eq. 17 inverted with ``v = w = 0``).
 
-``u_sr`` is the path's own speed by default (SPEC 4); ``constant_surge_speed`` restores the paper's
+``u_sr`` is the path's own speed by default (``docs/design.md`` §3); ``constant_surge_speed`` restores the paper's
 ``u_sr = 1``.
 
 To add a shape: subclass :class:`PathShape` with a frozen ``Parameters`` dataclass and the three
@@ -182,8 +182,100 @@ class HelixPath(PathShape):
         return np.array([-p.radius_m * w * w * np.cos(a), -p.radius_m * w * w * np.sin(a), np.zeros_like(a)])
 
 
+class LawnmowerPath(PathShape):
+    """A lawn-mower survey: straight legs joined by semicircular turns, with speed steps.
+
+    The legs run along ±x, ``leg_length_m`` long and ``2 R`` apart (``R = turn_radius_m``), joined by
+    semicircles that all turn towards +y (left, then right). The path speed alternates between
+    ``speeds_m_s[0]`` and ``speeds_m_s[1]`` every ``speed_switch_period_s`` (steps, so that the event
+    trigger of the tube MPC sees surge-command changes), starting with the first; the depth grows at
+    ``descent_rate_m_s``. The acceleration omits the speed steps' impulses (``s̈ = 0``), which keeps
+    the reference attitude rates those of the geometry.
+    """
+
+    @dataclass(frozen=True)
+    class Parameters:
+        start_m: tuple[float, ...] = field(default=(0.0, 0.0, 0.0), metadata={"length": 3})
+        leg_length_m: float = field(default=60.0, metadata={"positive": True})
+        turn_radius_m: float = field(default=25.0, metadata={"positive": True})
+        speeds_m_s: tuple[float, ...] = field(default=(1.1, 0.8), metadata={"length": 2, "positive": True})
+        speed_switch_period_s: float = field(default=15.0, metadata={"positive": True})
+        descent_rate_m_s: float = 0.0
+
+    def _arc_length(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``s(t)`` and ``ṡ(t)`` of the alternating speed profile."""
+        p = self.parameters
+        t = np.asarray(t, float)
+        period, (v0, v1) = p.speed_switch_period_s, p.speeds_m_s
+        k = np.floor(t / period)
+        pairs = np.floor(k / 2.0)
+        tau = t - k * period
+        odd = np.mod(k, 2.0) == 1.0
+        s = pairs * period * (v0 + v1) + np.where(odd, period * v0 + v1 * tau, v0 * tau)
+        return s, np.where(odd, v1, v0)
+
+    def _geometry(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position (3, K), unit tangent (3, K) and curvature vector (3, K) at arc length ``s``."""
+        p = self.parameters
+        L, R = p.leg_length_m, p.turn_radius_m
+        arc = np.pi * R
+        cycle = 2.0 * L + 2.0 * arc
+        n = np.floor(s / cycle)
+        r = s - n * cycle
+        y0 = p.start_m[1] + 4.0 * R * n
+        x = np.empty_like(s)
+        y = np.empty_like(s)
+        tx = np.empty_like(s)
+        ty = np.empty_like(s)
+        kx = np.zeros_like(s)
+        ky = np.zeros_like(s)
+        x0 = p.start_m[0]
+        # leg east
+        m = r < L
+        x[m], y[m], tx[m], ty[m] = x0 + r[m], y0[m], 1.0, 0.0
+        # left turn about (x0 + L, y0 + R)
+        m = (r >= L) & (r < L + arc)
+        a = (r[m] - L) / R  # angle turned
+        x[m] = x0 + L + R * np.sin(a)
+        y[m] = y0[m] + R - R * np.cos(a)
+        tx[m], ty[m] = np.cos(a), np.sin(a)
+        kx[m], ky[m] = -np.sin(a) / R, np.cos(a) / R
+        # leg west
+        m = (r >= L + arc) & (r < 2.0 * L + arc)
+        d = r[m] - L - arc
+        x[m], y[m], tx[m], ty[m] = x0 + L - d, y0[m] + 2.0 * R, -1.0, 0.0
+        # right turn about (x0, y0 + 3R), still towards +y
+        m = r >= 2.0 * L + arc
+        a = (r[m] - 2.0 * L - arc) / R
+        x[m] = x0 - R * np.sin(a)
+        y[m] = y0[m] + 3.0 * R - R * np.cos(a)
+        tx[m], ty[m] = -np.cos(a), np.sin(a)
+        kx[m], ky[m] = np.sin(a) / R, np.cos(a) / R
+        zeros = np.zeros_like(s)
+        return np.stack([x, y, zeros]), np.stack([tx, ty, zeros]), np.stack([kx, ky, zeros])
+
+    def position(self, t: np.ndarray) -> np.ndarray:
+        s, _ = self._arc_length(t)
+        pos, _, _ = self._geometry(s)
+        pos[2] = self.parameters.start_m[2] + self.parameters.descent_rate_m_s * np.asarray(t, float)
+        return pos
+
+    def velocity(self, t: np.ndarray) -> np.ndarray:
+        s, speed = self._arc_length(t)
+        _, tangent, _ = self._geometry(s)
+        out = tangent * speed
+        out[2] = self.parameters.descent_rate_m_s
+        return out
+
+    def acceleration(self, t: np.ndarray) -> np.ndarray:
+        s, speed = self._arc_length(t)
+        _, _, curvature = self._geometry(s)
+        return curvature * speed**2
+
+
 PATH_SHAPES: dict[str, type[PathShape]] = {
     "paper_sine": PaperSinePath,
     "straight_line": StraightLinePath,
     "helix": HelixPath,
+    "lawnmower": LawnmowerPath,
 }

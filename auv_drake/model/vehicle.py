@@ -81,7 +81,7 @@ class VehicleParameters:
     fin_physical_limit_rad: float
 
     def mass_matrix(self) -> np.ndarray:
-        """Return the 5x5 inertia matrix ``M`` of SPEC 3 for ``ν = (u, v, w, q, r)``."""
+        """Return the 5x5 inertia matrix ``M`` (``docs/design.md`` §2.3) for ``ν = (u, v, w, q, r)``."""
         m, zg = self.mass, self.z_g
         return np.array(
             [
@@ -145,7 +145,7 @@ def load_vehicle(name_or_path: str | Path = "remus100") -> VehicleParameters:
         "fin_physical_limit_rad": np.deg2rad(raw["fins"]["physical_limit_deg"]),
     }
     if raw["r_g"][0] != 0.0 or raw["r_g"][1] != 0.0:
-        raise ValueError("vehicle.r_g: the 5-DOF model of SPEC 3 assumes x_g = y_g = 0")
+        raise ValueError("vehicle.r_g: the 5-DOF model assumes x_g = y_g = 0")
     for group in ("added_mass", "added_mass_cross", "quadratic_drag", "lift", "fins"):
         for key, value in raw[group].items():
             if key != "physical_limit_deg":

@@ -1,5 +1,5 @@
 # The paper's experiment with the disturbance scaled down to the largest fraction for which the offline
-# synthesis certifies the whole mismatch bound in every channel (issue 4): the tube's guarantee applies.
+# synthesis certifies the whole mismatch bound in every channel: the tube's guarantee applies.
 # Identical to paper.yaml when the paper's disturbance is certified at full scale.
 # Only what differs from the dataclass defaults needs to be listed; the values below are written out
 # so that the file documents the experiment.

@@ -1,4 +1,4 @@
-# The paper's experiment (Chen & Bian 2023, section 5) on REMUS 100 — see SPEC.md sections 4 and 10.
+# The paper's experiment (Chen & Bian 2023, section 5) on REMUS 100 — see docs/design.md §3 and §10.
 # Only what differs from the dataclass defaults needs to be listed; the values below are written out
 # so that the file documents the experiment.
 name: paper

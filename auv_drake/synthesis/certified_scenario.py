@@ -1,4 +1,4 @@
-"""The ``paper-certified`` scenario: the disturbance scaled so the tube's guarantee applies (issue 4).
+"""The ``paper-certified`` scenario: the disturbance scaled so the tube's guarantee applies.
 
 Scaling ``τ_d`` by the certified fraction of the paper synthesis is not enough by itself: the
 mismatch bound also holds the ``δ_CD h(x̄)`` part, which does not scale with ``τ_d``, so the

@@ -1,7 +1,7 @@
-"""Parameters of the offline tube synthesis (SPEC 7); defaults are the documented choices.
+"""Parameters of the offline tube synthesis (paper Algorithm 1); defaults are the documented choices.
 
 Units are SI (m/s, rad/s, N, rad) except the fields whose name ends in ``_deg``. "Need" fields say
-what the *nominal* needs to track the paper's path (SPEC 7.2): each tightening is normalised by the
+what the *nominal* needs to track the paper's path (``docs/design.md`` §8.2): each tightening is normalised by the
 room left after that need (``room = bound − need``), and a channel is certified at a fraction of the
 computed disturbance bound when every tightened row (state, input, input rate) still leaves the need.
 See ``docs/decisions-synthesis.md``.
@@ -19,7 +19,7 @@ _NONNEG = {"nonnegative": True}
 
 @dataclass(frozen=True)
 class SynthesisConfig:
-    """Offline synthesis settings (SPEC 7).
+    """Offline synthesis settings (``docs/design.md`` §8).
 
     Attributes
     ----------
@@ -31,12 +31,34 @@ class SynthesisConfig:
     speed_min, speed_max
         Surge-speed range over which heading and depth certificates hold (scheduling range on the
         *measured* surge speed). Default 0.96–1.16 m/s: the paper path's speed range 1.00–1.118 m/s
-        plus the certified surge tube (±0.034 m/s) — a wider range costs heading room (0.9–1.15
-        certifies 0.73 of the heading bound, 0.96–1.16 certifies 0.85; docs/decisions-synthesis.md).
+        plus the certified surge tube (±0.036 m/s) — a wider range costs heading room (0.9–1.15
+        certifies 0.70 of the heading bound, 0.96–1.16 certifies 0.80; docs/decisions-synthesis.md).
     speed_hold
         How the online controller schedules heading/depth on surge within a period:
         ``predicted`` (propagates with the predicted surge speed; the residual is the surge error
         growth over one period) or ``held`` (held at the sampled speed; residual ``T·surge_accel_max``).
+    path_speed
+        Surge speeds ``(low, high)`` the nominal needs in the tube modes; empty (default): the
+        reference's speed range over the run, sampled (paper path 1.00–1.118 m/s). The surge
+        nominal box is ``[speed_min + t_u, speed_max − t_u]`` (``t_u`` the surge tube), so the
+        measured surge speed stays in the scheduled range by construction; a range too narrow for
+        ``path_speed`` plus the surge tube is a :class:`~auv_drake.synthesis.results.SynthesisError`.
+    disturbance_structure
+        ``direction`` (default): when the rows of a channel share the frequency and phase of
+        ``τ_d`` (the paper: ``a sin t`` in every row), its periodic part is one disturbance column
+        ``a_c ω₀``, ``|ω₀| ≤ 1`` (eq. 31 with a segment instead of a box); ``box``: one column per
+        row (``|ω_i| ≤ 1`` independently), which also covers arbitrary phases.
+    nominal_box
+        The box the ``δ_CD h(x̄)`` and ``speed_hold`` parts of the additive bound cover, which the
+        nominal must keep in every tube mode (``ChannelTube.nominal_box_*``): ``rigid`` (default)
+        the fixed-point box of the rigid tube, to which the online side clips the flexible nominal;
+        ``flexible``: the largest flexible box ``X ⊖ s_1 Ω`` (``s_1 = c_w``, the smallest level a
+        flexible stage ≥ 1 can have), which needs no clipping but costs certified fraction.
+    current_estimate_error_m_s
+        With ``estimator.enabled`` the channel controllers run on ``ν − ν̂_c`` and only the
+        estimation error is a disturbance: this bounds its cross-body components (body y and z);
+        the along-body component, which the estimator does not update, keeps the full current
+        speed. Without the estimator the whole current acts on ground-relative velocities.
     """
 
     ORDERED_PAIRS = (("speed_min", "speed_max"), ("surge_state_min", "surge_state_max"),
@@ -46,12 +68,12 @@ class SynthesisConfig:
     bound_scale: float = field(default=1.0, metadata=_POS)
     speed_min: float = field(default=0.96, metadata=_POS)
     speed_max: float = field(default=1.16, metadata=_POS)
-    # channel state boxes (SPEC 6)
+    # channel state boxes (docs/design.md §4)
     surge_state_min: float = field(default=0.0, metadata=_NONNEG)
     surge_state_max: float = field(default=1.2, metadata=_POS)
     heading_state_max: tuple[float, ...] = field(default=(0.06, 0.11), metadata={"length": 2, "positive": True})
     depth_state_max: tuple[float, ...] = field(default=(0.02, 0.07), metadata={"length": 2, "positive": True})
-    # what the nominal needs (SPEC 7.2): surge speed interval, |state|, |input|, |rate| per step
+    # what the nominal needs (docs/design.md §8.2): surge speed interval, |state|, |input|, |rate| per step
     surge_need_speed: tuple[float, ...] = field(default=(0.9, 1.12), metadata={"length": 2, "positive": True})
     surge_need_force_n: float = field(default=4.0, metadata=_NONNEG)
     surge_need_rate_n: float = field(default=0.2, metadata=_NONNEG)
@@ -61,12 +83,16 @@ class SynthesisConfig:
     depth_need_state: tuple[float, ...] = field(default=(0.005, 0.01), metadata={"length": 2, **_NONNEG})
     depth_need_stern_deg: float = field(default=3.0, metadata=_NONNEG)
     depth_need_rate_deg: float = field(default=0.5, metadata=_NONNEG)
-    # mismatch model (SPEC 7.1)
+    # mismatch model (docs/design.md §8.1)
     pitch_max_deg: float = field(default=30.0, metadata=_POS)
     speed_hold: str = field(default="predicted", metadata={"choices": ("predicted", "held")})
     surge_accel_max: float = field(default=0.5, metadata=_POS)
     sampled_bound_margin: float = field(default=1.02, metadata=_POS)
-    # feedback / RPI search (SPEC 7.2)
+    path_speed: tuple[float, ...] = field(default=(), metadata={"positive": True})
+    disturbance_structure: str = field(default="direction", metadata={"choices": ("direction", "box")})
+    nominal_box: str = field(default="rigid", metadata={"choices": ("rigid", "flexible")})
+    current_estimate_error_m_s: float = field(default=0.01, metadata=_NONNEG)
+    # feedback / RPI search (eq. 31; docs/design.md §8.2)
     lambda_min: float = field(default=0.05, metadata=_POS)
     lambda_max: float = field(default=20.0, metadata=_POS)
     lambda_grid: int = field(default=7, metadata=_POS)
@@ -74,9 +100,9 @@ class SynthesisConfig:
     forms: tuple[str, ...] = field(default=("vertex", "lipschitz"))
     input_weights: tuple[float, ...] = field(default=(0.6, 0.3, 0.15), metadata=_POS)
     fixed_point_iterations: int = field(default=5, metadata=_POS)
-    # flexible tube, the paper's constants (SPEC 7.6, Tables 2–4), flagged uncertified
+    # flexible tube, the paper's constants (eq. 39, Tables 2–4), flagged uncertified
     paper_rho: float = field(default=0.5, metadata=_POS)
     paper_c_delta_u: float = field(default=0.01, metadata=_NONNEG)
     paper_a: tuple[float, ...] = field(default=(0.2, 0.1, 0.05), metadata=_NONNEG)
-    # terminal set (SPEC 7.5): volume kept when the terminal cost scale is minimised
+    # terminal set (eq. 37): volume kept when the terminal cost scale is minimised
     terminal_shrink: float = field(default=0.9, metadata=_POS)

@@ -1,4 +1,4 @@
-"""Flexible (adaptive) tube data, paper eqs. (38)–(39) and SPEC 7.6.
+"""Flexible (adaptive) tube data, paper eqs. (38)–(39) (``docs/design.md`` §8.6).
 
 Unit of ``s``: rigid-tube units — ``s = 1`` is the rigid tube ``Ω`` (``s = sqrt(V/γ)``), and row ``j``
 is tightened by ``c_j s`` with ``c_j`` the rigid tightening of that row (eq. 11).
@@ -52,7 +52,7 @@ def paper_table(rho: float, c_delta_u: float, a: tuple[float, ...], c_w: float, 
                 row_coefficients: np.ndarray) -> TubeTable:
     """The table of eq. (38)–(39) with the paper's constants (uncertified), ``s_0 = 0``.
 
-    ``w_k = sqrt(c_δu) c_w + Σ_i a_i s_k^i`` (the smallest admissible ``w``, SPEC 8 fast path).
+    ``w_k = sqrt(c_δu) c_w + Σ_i a_i s_k^i`` (the smallest admissible ``w``: the fast path of ``docs/design.md`` §9).
     """
     s = np.zeros(horizon + 1)
     for k in range(horizon):

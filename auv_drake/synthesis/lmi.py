@@ -1,7 +1,7 @@
-"""Feedback and RPI-set SDPs (paper Lemma 1, eqs. 31–32, with the corrections of SPEC 7.2).
+"""Feedback and RPI-set SDPs (paper Lemma 1, eqs. 31–32, corrected: ``docs/design.md`` §8.2).
 
 Both forms solve, at a fixed decay ``λ``, in *scaled* coordinates (states by their box, the input
-by its limit; SPEC 7.2 "scale every SDP") and with ``X = P⁻¹``, ``Y = K X``::
+by its limit: unscaled, solvers report success on inaccurate answers) and with ``X = P⁻¹``, ``Y = K X``::
 
     min τ  s.t.  [[He(A_j X + B_j Y) + λ X, B_ω],
                   [B_ωᵀ,                  −diag(μ)]] ⪯ 0          (eq. 31, per vertex j)
@@ -15,11 +15,17 @@ invariant, and the tube's support in state row ``i`` is ``sqrt(γ e_iᵀXe_i)`` 
 - ``vertex`` form: one LMI per vertex of the LDI (:func:`~auv_drake.synthesis.mismatch.ldi_vertices`).
 - ``lipschitz`` form: one LMI at the centre ``(A₀, B₀)`` of the vertex set; a posteriori
   ``L = max_j ‖A_j + B_j K − A₀ − B₀ K‖`` and the corrected level ``γ = Σμ/λ₀`` with
-  ``λ₀ = λ − 2 L ‖P‖/α_min(P)`` (SPEC 7.2), certified only if ``λ₀ > 0``.
+  ``λ₀ = λ − 2 L ‖P‖/α_min(P)`` (the paper's eq. 32 drops this term), certified only if ``λ₀ > 0``.
 
-Sampled-data feedback ``u = ū + K z(t_k)`` held over ``T``: the hold error ``K(z(t_k) − z(t))`` is an
-extra input-direction disturbance of magnitude ``ē = T max|K ż|`` (column ``B ē`` in ``B_ω``); ``ē`` is
-found by fixed-point iteration and equals the input-rate tightening (SPEC 7.4).
+Sampled-data feedback ``u = ū + K z(t_k)`` held over ``T``: eq. (31) certifies the *continuous*
+feedback ``u = ū + K z(t)`` only. The hold error ``e(t) = K(z(t_k) − z(t))`` is bounded by
+``ē = T max|K ż|`` over ``Ω`` (:func:`sample_error_bound`), and the synthesis uses that bound for one
+thing: it subtracts ``ē`` from the input-rate row (eq. 11), which is rigorous for the per-period
+change of ``K z`` *provided* ``z`` stays in ``Ω``. That proviso — invariance of ``Ω`` under the held
+feedback — is **not** proved here: the hold error is not a disturbance column of the LMI (as a
+column ``B_j ē`` it would be as large as the paper's ``τ_d`` in heading, ``ē ≈ 0.064`` rad of rudder,
+and no certificate fits). It is shown by simulation only (``tests/test_synthesis.py``: 256 trials per
+channel from ``∂Ω``, worst-case disturbances, ``K z`` held over ``T``; ``docs/design.md`` §11).
 
 Every certificate is re-checked from the returned numbers (eigenvalues), independent of the
 solver status: :func:`verify_rpi`.
@@ -88,10 +94,6 @@ class RpiProblem:
         As = tuple(Sx_inv @ a @ np.diag(sx) for a in A)
         Bs = tuple(Sx_inv @ b * su for b in B)
         return cls(As, Bs, Sx_inv @ B_w, np.concatenate([room_x / sx, [room_u / su]]), sx, su)
-
-    def with_column(self, column: np.ndarray) -> RpiProblem:
-        """Append a (scaled) disturbance column."""
-        return RpiProblem(self.A, self.B, np.column_stack([self.B_w, column]), self.room, self.sx, self.su)
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""Mismatch model of SPEC 7.1: what the decoupled nominal channel models ignore, computed.
+"""Mismatch model (``docs/design.md`` §8.1): what the decoupled nominal channel models ignore, computed.
 
 Error dynamics of channel ``c`` (state ``x = x̄ + z``, input ``u = ū + K z``, scheduled on the
 measured surge speed)::
@@ -34,7 +34,7 @@ from auv_drake.scenario import Scenario
 from auv_drake.synthesis.config import SynthesisConfig
 
 __all__ = ["ChannelSetup", "channel_setup", "ldi_vertices", "additive_bound", "AdditiveBound",
-           "full_state_box", "acceleration_bounds", "current_bound"]
+           "full_state_box", "acceleration_bounds", "current_bound", "tau_d_direction"]
 
 
 @dataclass(frozen=True)
@@ -43,7 +43,14 @@ class ChannelSetup:
 
     ``state_lower/state_upper`` is the state box ``X``; ``need_lower/need_upper`` the region the
     nominal needs; ``room`` the per-row room after the need (state rows, then input, then rate),
-    which normalises every tightening (SPEC 7.2).
+    which normalises every tightening (``docs/design.md`` §8.2).
+
+    ``speed_range`` is the (water-relative) surge speed the LDI and the ``δ_CD h`` part cover;
+    ``schedule_range`` the measured speed the online schedule uses (equal unless the along-body
+    current error ``along_current`` separates them). ``current_model``: ``none``, ``ground`` (the
+    whole current ``lateral_current = along_current = |V_c|`` on ground-relative velocities) or
+    ``estimate`` (velocities relative to the estimated water: cross-body error ``lateral_current``,
+    along-body error ``along_current = |V_c|``).
     """
 
     name: str
@@ -61,6 +68,10 @@ class ChannelSetup:
     period: float
     Q: np.ndarray
     R: float
+    schedule_range: tuple[float, float] = (0.0, 0.0)
+    current_model: str = "none"
+    along_current: float = 0.0
+    lateral_current: float = 0.0
 
     @property
     def n(self) -> int:
@@ -84,7 +95,7 @@ class ChannelSetup:
 
 
 def channel_setup(vehicle: VehicleParameters, scenario: Scenario, name: str) -> ChannelSetup:
-    """Collect the channel's boxes and limits from the scenario (SPEC 6 boxes, Tables 2–4 limits)."""
+    """Collect the channel's boxes and limits from the scenario (``docs/design.md`` §4 boxes, Tables 2–4 limits)."""
     cfg: SynthesisConfig = scenario.synthesis
     limits = scenario.actuators.magnitude()
     rates = scenario.actuators.rate_per_step()
@@ -105,8 +116,19 @@ def channel_setup(vehicle: VehicleParameters, scenario: Scenario, name: str) -> 
         deg = cfg.heading_need_rudder_deg if name == "heading" else cfg.depth_need_stern_deg
         rdeg = cfg.heading_need_rate_deg if name == "heading" else cfg.depth_need_rate_deg
         u_need, r_need = np.deg2rad(deg), np.deg2rad(rdeg)
-        model = channel_model(vehicle, name, 0.5 * (speeds[0] + speeds[1]))
         idx = 1 if name == "heading" else 2
+    schedule = (float(speeds[0]), float(speeds[1]))
+    vc = float(np.linalg.norm(scenario.disturbance.current_velocity_m_s))
+    if vc == 0.0:
+        current_model, along, lateral = "none", 0.0, 0.0
+    elif scenario.estimator.enabled:
+        current_model, along, lateral = "estimate", vc, min(cfg.current_estimate_error_m_s, vc)
+        if name != "surge":  # the true water-relative speed is the scheduled one ± the along-body error
+            speeds = (max(speeds[0] - vc, 1e-3), speeds[1] + vc)
+    else:
+        current_model, along, lateral = "ground", vc, vc
+    if name != "surge":
+        model = channel_model(vehicle, name, 0.5 * (speeds[0] + speeds[1]))
     q = np.array(ctrl.Q, dtype=float)
     if q.size == 1:
         q = np.full(model.n, q[0])
@@ -115,12 +137,12 @@ def channel_setup(vehicle: VehicleParameters, scenario: Scenario, name: str) -> 
     return ChannelSetup(name, model, lo, hi, nlo, nhi, float(limits[idx]), float(rates[idx]),
                         float(u_need), float(r_need), (-delta, delta), (float(speeds[0]), float(speeds[1])),
                         scenario.simulation.control_period_s, np.diag(np.maximum(q, 1e-9)),
-                        float(ctrl.R_increment))
+                        float(ctrl.R_increment), schedule, current_model, along, lateral)
 
 
 def ldi_vertices(setup: ChannelSetup, lower: np.ndarray, upper: np.ndarray,
                  delta_range: tuple[float, float] | None = None) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """Vertices ``(A_j, B_j)`` of a polytope containing ``{∂f/∂x(ξ; δ, ū), B(ū)}`` (SPEC 7.2 vertex form).
+    """Vertices ``(A_j, B_j)`` of a polytope containing ``{∂f/∂x(ξ; δ, ū), B(ū)}`` (LDI, eqs. 33–34).
 
     ``∂f/∂x = (1 + δ)(ū A₁ + M_c⁻¹ ∂q/∂x(ξ))`` is affine in the pairs ``(|ξ_i|, ξ_i)`` and in
     ``(ū, s = ū²)`` for fixed ``δ``, and affine in ``δ`` for fixed others (``B = s B₂``). Each pair is
@@ -174,13 +196,30 @@ def full_state_box(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
+def tau_d_direction(scenario: Scenario, rows: list[int]) -> np.ndarray | None:
+    """Signed ``τ_d`` amplitude of the channel's rows when they share one waveform, else ``None``.
+
+    ``τ_d = s a ⊙ sin(ω t + φ) + b``: if ``ω_i`` and ``φ_i`` are equal over the channel's rows, the
+    periodic part is ``s a_c sin(·)``, a segment along ``a_c`` (``synthesis.disturbance_structure:
+    direction``); the bias stays a per-row box.
+    """
+    d = scenario.disturbance
+    if scenario.synthesis.disturbance_structure != "direction" or len(rows) < 2:
+        return None
+    omega = np.asarray(d.angular_frequency_rad_s, float)[rows]
+    phase = np.asarray(d.phase_rad, float)[rows]
+    if np.ptp(omega) > 0 or np.ptp(np.mod(phase, 2 * np.pi)) > 0:
+        return None
+    return np.asarray(d.amplitude, float)[rows] * d.scale
+
+
 def _tau_d_bound(scenario: Scenario) -> np.ndarray:
     d = scenario.disturbance
     return np.abs(np.array(d.amplitude)) * d.scale + np.abs(np.array(d.bias))
 
 
 def _hydro_term_bounds(vehicle: VehicleParameters, nu_max: np.ndarray) -> np.ndarray:
-    """Triangle-inequality bound of ``|h_i(ν)|`` for ``|ν_j| ≤ nu_max_j`` (per row, SPEC 3 terms)."""
+    """Triangle-inequality bound of ``|h_i(ν)|`` for ``|ν_j| ≤ nu_max_j`` (per row, the terms of eq. 18)."""
     p, m, zg = vehicle, vehicle.mass, vehicle.z_g
     u, v, w, q, r = nu_max
     a = np.abs
@@ -212,13 +251,28 @@ def acceleration_bounds(vehicle: VehicleParameters, scenario: Scenario) -> np.nd
 
 @dataclass(frozen=True)
 class AdditiveBound:
-    """Per-row force bounds of the additive mismatch (SPEC 7.1 c), by part, and their sum ``total``."""
+    """Per-row force bounds of the additive mismatch (``docs/design.md`` §8.1 c), by part, and their sum ``total``."""
 
     parts: dict[str, np.ndarray]
     total: np.ndarray
+    tau_d_direction: np.ndarray | None = None
 
     def scaled(self, factor: float) -> AdditiveBound:
-        return AdditiveBound({k: factor * v for k, v in self.parts.items()}, factor * self.total)
+        direction = None if self.tau_d_direction is None else factor * self.tau_d_direction
+        return AdditiveBound({k: factor * v for k, v in self.parts.items()}, factor * self.total, direction)
+
+    def columns(self, state_names: tuple[str, ...]) -> tuple[np.ndarray, tuple[str, ...]]:
+        """Force columns ``F`` of the disturbance set ``{F ω : ω ∈ [−1, 1]^m}`` of eq. (31).
+
+        With a ``τ_d`` direction (rows sharing one waveform ``sin(ωt + φ)``): the signed amplitude
+        column, then a per-row box for the rest (``total − |direction|``); else the per-row box
+        ``diag(total)``. The per-row support ``Σ_j |F_ij|`` is ``total`` either way.
+        """
+        names = tuple(f"row {x}" for x in state_names)
+        if self.tau_d_direction is None or not np.any(self.tau_d_direction):
+            return np.diag(self.total), names
+        rest = np.maximum(self.total - np.abs(self.tau_d_direction), 0.0)
+        return np.column_stack([self.tau_d_direction, np.diag(rest)]), ("tau_d", *names)
 
 
 def _grid(lower: np.ndarray, upper: np.ndarray, points: int) -> np.ndarray:
@@ -231,7 +285,7 @@ def _grid(lower: np.ndarray, upper: np.ndarray, points: int) -> np.ndarray:
 def additive_bound(vehicle: VehicleParameters, scenario: Scenario, setup: ChannelSetup,
                    nominal_lower: np.ndarray, nominal_upper: np.ndarray, nominal_input_max: float,
                    surge_speed_change: float, current_part: np.ndarray | None = None) -> AdditiveBound:
-    """Per-row force bound of the additive remainder (SPEC 7.1 c) for one channel.
+    """Per-row force bound of the additive remainder (``docs/design.md`` §8.1 c) for one channel.
 
     Parts (force units, per channel row):
 
@@ -321,29 +375,52 @@ def additive_bound(vehicle: VehicleParameters, scenario: Scenario, setup: Channe
         parts["known_hold"] = np.array([T * wb * q_, T * (p.z_g * p.weight * q_ + mzg * (a_[1] * r_ + v_ * a_[4]))])
     parts["current"] = (current_bound(vehicle, scenario, setup) if current_part is None
                         else np.asarray(current_part, dtype=float))
+    if setup.current_model == "estimate" and setup.name != "surge":
+        # the along-body error shifts the schedule: f₀(x̄, ū; u_r) − f₀(x̄, ū; x_u), |u_r − x_u| ≤ a
+        a = setup.along_current
+        lin1 = np.abs(model.mass @ model.linear_per_speed)
+        nmax = np.maximum(np.abs(nominal_lower), np.abs(nominal_upper))
+        b2 = np.abs(model.mass @ model.B_per_speed2[:, 0])
+        parts["current"] = parts["current"] + (lin1 @ nmax + (2.0 * setup.schedule_range[1] + a) * b2
+                                               * nominal_input_max) * a
     total = sum(parts.values())
     scale = cfg.bound_scale
     parts = {k: scale * v for k, v in parts.items()}
-    return AdditiveBound(parts, scale * np.asarray(total, dtype=float))
+    direction = tau_d_direction(scenario, rows)
+    direction = None if direction is None else scale * direction
+    return AdditiveBound(parts, scale * np.asarray(total, dtype=float), direction)
 
 
 def current_bound(vehicle: VehicleParameters, scenario: Scenario, setup: ChannelSetup) -> np.ndarray:
-    """Sampled bound of the channel-row force change due to a current of the scenario's speed.
+    """Sampled bound of the channel-row force change due to the current (``docs/design.md`` §8.1 c).
 
-    Corners and midpoints of the state box, body-frame current components in ``±|V_c|`` per axis,
-    fin angles at their limits; the transport term ``−ω × ν_c`` is added through ``M_c``.
+    ``current_model`` of the setup:
+
+    - ``ground``: the channel states are ground-relative, the plant sees ``ν − ν_c``; body-frame
+      current components in ``{−|V_c|, 0, |V_c|}`` per axis, corners and midpoints of the state
+      box, fin angles at their limits, plus the transport ``M (ω × ν_c)``;
+    - ``estimate``: the states are relative to the *estimated* water, ``ν − ν̂_c``; the error
+      ``ε = ν_c − ν̂_c`` has cross-body components within ``lateral_current`` and an along-body one
+      within ``along_current = |V_c|`` (not estimated). For heading and depth the along-body part
+      is a schedule error — in the LDI through the widened speed range, and at the nominal in
+      :func:`additive_bound` — so here only the cross-body components are sampled (fins then do
+      not change), plus the transport ``M (ω × ε)``. For surge every component is sampled.
+
+    Times ``sampled_bound_margin``; zero without a current.
     """
-    vc = float(np.linalg.norm(scenario.disturbance.current_velocity_m_s))
     margin = scenario.synthesis.sampled_bound_margin
     rows = list(CHANNEL_ROWS[setup.name])
-    if vc == 0.0:
+    if setup.current_model == "none":
         return np.zeros(setup.n)
+    along, lateral = setup.along_current, setup.lateral_current
     delta = abs(scenario.vehicle.delta_cd)
     lo, hi = full_state_box(scenario)
     lim = scenario.actuators.magnitude()
     best = np.zeros(5)
     axes = [np.array([a, 0.5 * (a + b), b]) for a, b in zip(lo, hi)]
-    currents = [np.array(c) for c in itertools.product((-vc, 0.0, vc), repeat=3)]
+    sampled_along = 0.0 if (setup.current_model == "estimate" and setup.name != "surge") else along
+    currents = [np.array(c) for c in itertools.product((-sampled_along, 0.0, sampled_along),
+                                                       (-lateral, 0.0, lateral), (-lateral, 0.0, lateral))]
     for nu in itertools.product(*axes):
         nu = np.array(nu)
         h0 = hydrodynamic_forces(vehicle, nu)
@@ -354,5 +431,8 @@ def current_bound(vehicle: VehicleParameters, scenario: Scenario, setup: Channel
             fins = du2 * np.array([0.0, abs(vehicle.Y_uudr) * lim[1], abs(vehicle.Z_uuds) * lim[2],
                                    abs(vehicle.M_uuds) * lim[2], abs(vehicle.N_uudr) * lim[1]])
             best = np.maximum(best, np.abs(dh) + fins)
-    transport = np.abs(vehicle.mass_matrix()[np.ix_(rows, [0, 1, 2])]) @ (np.full(3, vc * max(hi[3], hi[4])))
+    # transport: ω × ε with ω = (0, q, r): (q ε_z − r ε_y, r ε_x, −q ε_x)
+    q_max, r_max = hi[3], hi[4]
+    accel = np.array([(q_max + r_max) * lateral, r_max * along, q_max * along])
+    transport = np.abs(vehicle.mass_matrix()[np.ix_(rows, [0, 1, 2])]) @ accel
     return margin * (best[rows] + transport)

@@ -72,6 +72,13 @@ def channel_to_json(c: ChannelTube) -> dict[str, Any]:
         "vertices": c.vertices,
         "period": c.period,
         "input_weight": c.input_weight,
+        "disturbance_columns": _arr(c.disturbance_columns),
+        "disturbance_column_names": list(c.disturbance_column_names),
+        "nominal_box": {"lower": _arr(c.nominal_box_lower), "upper": _arr(c.nominal_box_upper),
+                        "input_max": c.nominal_input_max, "mode": c.nominal_box_mode},
+        "ldi_speed_range": list(c.ldi_speed_range),
+        "current_model": c.current_model,
+        "schedule_speed_change": c.schedule_speed_change,
     }
 
 
@@ -107,6 +114,16 @@ def _channel_from(name: str, d: dict[str, Any]) -> ChannelTube:
         forms_tried={k: (np.inf if v is None else float(v)) for k, v in d["forms_tried"].items()},
         vertices=int(d["vertices"]), period=float(d["period"]),
         input_weight=float(d.get("input_weight", 1.0)),
+        disturbance_columns=np.array(d.get("disturbance_columns", np.zeros((0, 0))), float).reshape(
+            (len(d["disturbance_bound"]), -1) if d.get("disturbance_columns") else (0, 0)),
+        disturbance_column_names=tuple(d.get("disturbance_column_names", ())),
+        nominal_box_lower=np.array(d.get("nominal_box", {}).get("lower", []), float),
+        nominal_box_upper=np.array(d.get("nominal_box", {}).get("upper", []), float),
+        nominal_input_max=float(d.get("nominal_box", {}).get("input_max", 0.0)),
+        nominal_box_mode=str(d.get("nominal_box", {}).get("mode", "rigid")),
+        ldi_speed_range=tuple(d.get("ldi_speed_range", d["speed_range"])),
+        current_model=str(d.get("current_model", "none")),
+        schedule_speed_change=float(d.get("schedule_speed_change", 0.0)),
     )
 
 
@@ -135,6 +152,13 @@ def format_synthesis_table(result: TubeSynthesis) -> str:
                      f"{c.speed_range[0]:g}-{c.speed_range[1]:g} m/s")
         lines.append(f"  K = {_fmt(c.K)}   P = {_fmt(c.P)}")
         lines.append(f"  disturbance bound (force/row) {_fmt(c.disturbance_bound)}; computed {_fmt(c.computed_bound)}")
+        if c.disturbance_column_names:
+            lines.append(f"  disturbance columns {', '.join(c.disturbance_column_names)}; current model "
+                         f"{c.current_model}; LDI speeds {c.ldi_speed_range[0]:.4g}-{c.ldi_speed_range[1]:.4g} m/s")
+        if c.nominal_box_lower.size:
+            lines.append(f"  nominal box (every tube mode; {c.nominal_box_mode}): "
+                         f"{_fmt(c.nominal_box_lower)} .. {_fmt(c.nominal_box_upper)}, "
+                         f"|u| <= {c.nominal_input_max:.4g}")
         lines.append("  row       bound          tightened        tube      room    tube/room")
         names = ROW_NAMES[name]
         n = len(CHANNEL_STATES[name])

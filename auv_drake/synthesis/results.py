@@ -1,4 +1,4 @@
-"""Frozen offline results of the tube synthesis (SPEC 7), one per channel.
+"""Frozen offline results of the tube synthesis (paper Algorithm 1), one per channel.
 
 Owned by the synthesis layer; the online controllers read them. Units: the channel's SI state
 units (surge: m/s; heading: (v m/s, r rad/s); depth: (w m/s, q rad/s)) and SI inputs (N, rad).
@@ -28,7 +28,7 @@ class Tightening:
 
     ``state_tube``, ``input_tube``, ``rate_tube`` are the amounts the rigid tube takes (the support
     of ``Ω`` in each row, and the per-step change of ``K z``). The tightened state box can be a little
-    smaller than ``X ⊖ Ω`` because the additive bound was computed over it (SPEC 7.1 c).
+    smaller than ``X ⊖ Ω`` because the additive bound was computed over it (``docs/design.md`` §8.1 c).
     """
 
     state_lower: np.ndarray
@@ -82,10 +82,27 @@ class ChannelTube:
 
     ``Ω = {z : zᵀ P z ≤ gamma}``, feedback ``u = ū + K z`` (held over the period),
     ``disturbance_bound``: the additive mismatch bound actually certified (force units per channel
-    row, i.e. ``certified_fraction`` times the computed bound), ``bound_parts`` its split (SPEC 7.1),
+    row, i.e. ``certified_fraction`` times the computed bound), ``bound_parts`` its split (``docs/design.md`` §8.1),
     ``tube_share``: each row's tightening over the room left after the nominal's need.
     ``lambda_`` is the LMI decay, ``decay`` the certified decay of ``V`` (``λ`` or ``λ₀``),
     ``mu = Σ μ_i`` (so ``gamma = mu/decay``), ``sample_error`` the bound ``ē`` of ``|K Δz|`` per period.
+
+    Certificate data (``docs/design.md`` §11):
+
+    - ``disturbance_columns`` (``n × m``, force units) and ``disturbance_column_names``: the
+      certified disturbance set ``{F ω : ω ∈ [−1, 1]^m}`` of eq. (31) — ``tau_d`` a direction column
+      (the periodic ``τ_d`` of the channel's rows, common waveform), ``row <state>`` a per-row box;
+      ``disturbance_bound`` is its per-row support ``Σ_j |F_ij|``.
+    - ``nominal_box_lower/upper`` and ``nominal_input_max``: the box of ``x̄`` and bound on ``|ū|``
+      the additive bound covers. **The nominal must stay inside it in every tube mode**: the rigid
+      tightened box lies inside it; the flexible rows ``X ⊖ s_k Ω`` must be clipped to it
+      (:meth:`flexible_state_bounds`) unless ``nominal_box_mode == "flexible"`` (then it contains
+      every flexible box). For surge it is also inside ``[speed_min + t_u, speed_max − t_u]``, so
+      the measured speed stays in the heading/depth ``speed_range``.
+    - ``speed_range``: the measured (scheduled) surge speed the certificate assumes;
+      ``ldi_speed_range`` the water-relative speed range the LDI covers (wider by the along-body
+      current error when the estimator is used); ``current_model``: ``none``, ``ground`` (whole
+      current on ground-relative velocities) or ``estimate`` (estimation error only).
     """
 
     channel: str
@@ -113,6 +130,44 @@ class ChannelTube:
     vertices: int = 0
     period: float = 0.05
     input_weight: float = 1.0
+    disturbance_columns: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    disturbance_column_names: tuple[str, ...] = ()
+    nominal_box_lower: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    nominal_box_upper: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    nominal_input_max: float = 0.0
+    nominal_box_mode: str = "rigid"
+    ldi_speed_range: tuple[float, float] = (0.0, 0.0)
+    current_model: str = "none"
+    schedule_speed_change: float = 0.0
+
+    def disturbance_matrix(self) -> np.ndarray:
+        """Force columns of the certified disturbance, ``d = F ω`` with ``ω ∈ [−1, 1]^m`` (eq. 31).
+
+        ``disturbance_columns`` if recorded, else the per-row box ``diag(disturbance_bound)``.
+        """
+        if self.disturbance_columns.size:
+            return np.asarray(self.disturbance_columns, dtype=float)
+        return np.diag(np.asarray(self.disturbance_bound, dtype=float))
+
+    def rigid_state_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Rigid state box (eq. 11) clipped to the nominal box: a no-op for heading and depth; for
+        surge the speed window ``[speed_min + t_u, speed_max − t_u]``."""
+        t = self.tightening
+        return (np.maximum(t.state_lower_tightened, self.nominal_box_lower),
+                np.minimum(t.state_upper_tightened, self.nominal_box_upper))
+
+    def flexible_state_bounds(self, s: float) -> tuple[np.ndarray, np.ndarray]:
+        """State box of a flexible stage at tube level ``s`` (eq. 38) clipped to the nominal box.
+
+        ``max(X_lo + c s, N_lo) ≤ x̄ ≤ min(X_hi − c s, N_hi)`` with ``c`` the rigid state
+        tightenings and ``N = [nominal_box_lower, nominal_box_upper]``: the box the additive bound
+        was computed over, which the nominal must keep in every tube mode (``docs/design.md`` §11).
+        """
+        t = self.tightening
+        c = np.asarray(t.state_tube, dtype=float)
+        lo = np.maximum(t.state_lower + c * s, self.nominal_box_lower)
+        hi = np.minimum(t.state_upper - c * s, self.nominal_box_upper)
+        return lo, hi
 
     def in_tube(self, z: np.ndarray, tolerance: float = 1e-9) -> bool:
         """Whether ``zᵀPz ≤ gamma (1 + tolerance)``."""

@@ -1,4 +1,4 @@
-"""Offline tube synthesis for the three channels (paper Algorithm 1, SPEC 7): the entry point.
+"""Offline tube synthesis for the three channels (paper Algorithm 1, ``docs/design.md`` §8): the entry point.
 
 ``synthesize(scenario)`` runs, per channel (surge first: its tube bounds the surge-speed residual
 the heading and depth schedules see):
@@ -9,7 +9,7 @@ the heading and depth schedules see):
    need (state, input and rate rows), then the better certifying form;
 3. at the chosen ``λ`` a fixed point: the additive bound over the tightened nominal box ↔ the tube,
    and the sampled-data hold error ``ē`` ↔ the tube (:mod:`auv_drake.synthesis.lmi`);
-4. the certified fraction (SPEC 7.3): if the tube does not fit, mode ``strict`` raises
+4. the certified fraction (``docs/design.md`` §8.3): if the tube does not fit, mode ``strict`` raises
    :class:`SynthesisError`; mode ``auto`` finds the largest fraction of the bound that fits (the
    tube scales linearly with it at fixed nominal box; a safeguarded secant/bisection handles the
    box dependence) and warns;
@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from auv_drake.model.channels import CHANNELS
+from auv_drake.model.channels import CHANNEL_STATES, CHANNELS
 from auv_drake.model.vehicle import VehicleParameters, load_vehicle
 from auv_drake.scenario import Scenario
 from auv_drake.synthesis.flexible import certified_table, paper_table
@@ -49,10 +49,10 @@ from auv_drake.synthesis.results import (
 )
 from auv_drake.synthesis.terminal import solve_terminal
 
-__all__ = ["synthesize", "synthesize_channel", "SynthesisError", "CertifiedFractionWarning", "ROW_NAMES",
-           "SYNTHESIS_VERSION"]
+__all__ = ["synthesize", "synthesize_channel", "SynthesisError", "CertifiedFractionWarning", "SpeedRangeWarning",
+           "ROW_NAMES", "SYNTHESIS_VERSION", "path_speed_range", "certified_decay"]
 
-SYNTHESIS_VERSION = "1"
+SYNTHESIS_VERSION = "2"
 """Bumped when the method changes, so cached results are recomputed."""
 
 ROW_NAMES: dict[str, tuple[str, ...]] = {
@@ -64,6 +64,10 @@ ROW_NAMES: dict[str, tuple[str, ...]] = {
 
 class CertifiedFractionWarning(UserWarning):
     """Mode ``auto`` certified only a fraction of the computed mismatch bound for a channel."""
+
+
+class SpeedRangeWarning(UserWarning):
+    """The surge nominal box (speed range minus the surge tube) does not contain the path speed."""
 
 
 class PaperTubeWarning(UserWarning):
@@ -111,7 +115,8 @@ class _Channel:
     # --- one SDP with a given bound -----------------------------------------------------------
     def _problem(self, bound: AdditiveBound, input_weight: float) -> tuple[RpiProblem, np.ndarray]:
         s = self.setup
-        b_w = s.model.mass_inverse @ np.diag(bound.total)
+        cols, _ = bound.columns(CHANNEL_STATES[self.name])
+        b_w = s.model.mass_inverse @ cols
         prob = RpiProblem.from_unscaled(self.A, self.B, b_w, s.state_room,
                                         input_weight * (s.input_max - s.input_need), s.state_scale, s.input_max)
         return prob, b_w
@@ -128,7 +133,7 @@ class _Channel:
         """One certificate at ``λ`` with the bound over the nominal box ``[lower, upper]``, ``|ū| ≤ u_nom``.
 
         ``input_weight < 1`` penalises the input tightening in the SDP (smaller gains, hence a smaller
-        rate row: the gain penalty of SPEC 7.4).
+        rate row: the gain penalty of ``docs/design.md`` §8.2).
         """
         s = self.setup
         bound = self._bound(lower, upper, u_nom, beta)
@@ -206,9 +211,11 @@ class _Channel:
             if ev is None:
                 return best
             best = ev  # the last iterate: the tightened box closest to X ⊖ Ω
-            new_lo = np.minimum(s.state_lower + ev.state_tube, s.need_lower)
-            new_hi = np.maximum(s.state_upper - ev.state_tube, s.need_upper)
-            new_u = max(s.input_max - ev.input_tube, s.input_need)
+            # the box the bound must cover: X ⊖ Ω (rigid), or X ⊖ s_1 Ω (largest flexible box)
+            level = self.flexible_level(ev.sol) if self.cfg.nominal_box == "flexible" else 1.0
+            new_lo = np.minimum(s.state_lower + level * ev.state_tube, s.need_lower)
+            new_hi = np.maximum(s.state_upper - level * ev.state_tube, s.need_upper)
+            new_u = max(s.input_max - level * ev.input_tube, s.input_need)
             if np.allclose(new_lo, lo, rtol=1e-3, atol=1e-9) and np.allclose(new_hi, hi, rtol=1e-3, atol=1e-9) \
                     and abs(new_u - u_nom) <= 1e-3 * abs(u_nom):
                 break
@@ -217,6 +224,11 @@ class _Channel:
             w = 1.0 if it == 0 else 0.5
             lo, hi, u_nom = lo + w * (new_lo - lo), hi + w * (new_hi - hi), u_nom + w * (new_u - u_nom)
         return best
+
+    def flexible_level(self, sol: RpiSolution) -> float:
+        """``s_1 = c_w = sqrt(1 − e^{−decay T})``: the smallest level of a flexible stage ≥ 1 (eq. 38,
+        :func:`~auv_drake.synthesis.flexible.certified_table`), hence the largest flexible box."""
+        return float(np.sqrt(1.0 - np.exp(-certified_decay(sol) * self.setup.period)))
 
     def certified(self, lam: float, form: str, weight: float) -> tuple[_Evaluation, float]:
         """Step 4: the certified fraction (auto) or an error (strict)."""
@@ -264,6 +276,56 @@ class _Channel:
         return out
 
 
+def certified_decay(sol: RpiSolution) -> float:
+    """The certified decay of ``V``: ``λ₀`` (Lipschitz form) or ``λ(1 − κ)`` (vertex form, eq. 31)."""
+    return float(sol.lam0 if sol.form == "lipschitz" else sol.lam * (1 - VERIFY_INFLATION))
+
+
+def path_speed_range(scenario: Scenario) -> tuple[float, float]:
+    """``synthesis.path_speed``, or the reference's speed range over the run (201 samples)."""
+    cfg = scenario.synthesis
+    if len(cfg.path_speed) == 2:
+        return float(cfg.path_speed[0]), float(cfg.path_speed[1])
+    if len(cfg.path_speed) not in (0, 2):
+        raise SynthesisError(f"surge: synthesis.path_speed needs two speeds (low, high), got {cfg.path_speed}")
+    from auv_drake.scenario import make_path_shape
+
+    shape = make_path_shape(scenario.reference)
+    times = np.linspace(0.0, scenario.simulation.duration_s, 201)
+    speeds = np.array([np.linalg.norm(shape.velocity(t)) for t in times])
+    return float(np.min(speeds)), float(np.max(speeds))
+
+
+def _nominal_box(setup: ChannelSetup, scenario: Scenario, ev: _Evaluation) -> tuple[np.ndarray, np.ndarray]:
+    """The box the nominal must keep in every tube mode (``ChannelTube.nominal_box_*``).
+
+    Heading, depth: the box ``N`` the additive bound was computed over. Surge: ``N`` intersected
+    with ``[speed_min + t_u, speed_max − t_u]`` so that the measured speed ``x̄ + z`` stays in the
+    heading/depth scheduling range (precondition 2 of ``docs/design.md`` §11 by construction). An
+    empty window is a :class:`SynthesisError`; a window without ``path_speed`` is one in mode
+    ``strict`` and a :class:`SpeedRangeWarning` in mode ``auto``.
+    """
+    cfg = scenario.synthesis
+    lo, hi = ev.lower_used.copy(), ev.upper_used.copy()
+    if setup.name == "surge":
+        t_u = float(ev.state_tube[0])
+        lo[0] = max(lo[0], ev.lower_pub[0], cfg.speed_min + t_u)
+        hi[0] = min(hi[0], ev.upper_pub[0], cfg.speed_max - t_u)
+        need_lo, need_hi = path_speed_range(scenario)
+        window = (f"speed range [{cfg.speed_min:g}, {cfg.speed_max:g}] m/s with the surge tube ±{t_u:.4g} m/s "
+                  f"leaves the surge nominal [{lo[0]:.4g}, {hi[0]:.4g}] m/s")
+        if lo[0] > hi[0]:
+            raise SynthesisError(f"surge: {window}: empty — the speed range is too narrow for the surge tube")
+        if not (lo[0] <= need_lo and need_hi <= hi[0]):
+            message = (f"surge: {window}, which does not contain the path speed [{need_lo:.4g}, {need_hi:.4g}] "
+                       "m/s — speed range too narrow")
+            if cfg.mode == "strict":
+                raise SynthesisError(message)
+            warnings.warn(message + "; the online side clips the surge nominal to the nominal box (mode auto)",
+                          SpeedRangeWarning, stacklevel=4)
+    return lo, hi
+
+
 def synthesize_channel(vehicle: VehicleParameters, scenario: Scenario, name: str,
                        speed_change: float = 0.0) -> tuple[ChannelTube, float]:
     """Synthesise one channel; return its result and the bound on ``|ż|`` of its error (surge: for the
@@ -297,7 +359,7 @@ def synthesize_channel(vehicle: VehicleParameters, scenario: Scenario, name: str
     if beta < 1.0:
         warnings.warn(f"{name}: only {beta:.3f} of the computed mismatch bound (bound scale "
                       f"{cfg.bound_scale:g}) is certified; the tube carries that fraction "
-                      "(mode auto; SPEC 7.3)", CertifiedFractionWarning, stacklevel=3)
+                      "(mode auto)", CertifiedFractionWarning, stacklevel=3)
     sol = ev.sol
     # terminal set: nominal LDI (δ = 0) over the published box
     a_nom, b_nom = ldi_vertices(s, ev.lower_pub, ev.upper_pub, delta_range=(0.0, 0.0))
@@ -307,7 +369,9 @@ def synthesize_channel(vehicle: VehicleParameters, scenario: Scenario, name: str
     if term is None:
         raise SynthesisError(f"{name}: the terminal-set SDP (eqs. 35–37) failed or its certificate did not "
                              "verify")
-    decay = sol.lam0 if sol.form == "lipschitz" else sol.lam * (1 - VERIFY_INFLATION)
+    decay = certified_decay(sol)
+    nominal_lo, nominal_hi = _nominal_box(s, scenario, ev)
+    cols, col_names = ev.bound.columns(CHANNEL_STATES[name])
     rows = np.concatenate([ev.state_tube, [ev.input_tube, ev.sample_error]])
     horizon = getattr(scenario.controllers, name).horizon
     table = certified_table(decay, s.period, horizon, rows)
@@ -322,9 +386,12 @@ def synthesize_channel(vehicle: VehicleParameters, scenario: Scenario, name: str
         disturbance_bound=ev.bound.total, tightening=tight,
         terminal=TerminalSet(term.P_T, term.level, term.K_f, term.half_width, term.input_bound),
         tube_table=table, paper_tube_table=ptable, certified_fraction=float(beta),
-        speed_range=s.speed_range, decay=float(decay), mu_components=mu, room=s.room, tube_share=ev.share,
+        speed_range=s.schedule_range, decay=float(decay), mu_components=mu, room=s.room, tube_share=ev.share,
         sample_error=ev.sample_error, bound_parts=ev.bound.parts, computed_bound=computed.total,
         forms_tried=forms_tried, vertices=len(ch.A), period=s.period, input_weight=ev.input_weight,
+        disturbance_columns=cols, disturbance_column_names=col_names, nominal_box_lower=nominal_lo,
+        nominal_box_upper=nominal_hi, nominal_input_max=float(ev.input_used), nominal_box_mode=cfg.nominal_box,
+        ldi_speed_range=s.speed_range, current_model=s.current_model, schedule_speed_change=float(speed_change),
     )
     k = float(abs(sol.K[0, 0])) if s.n == 1 else float(np.linalg.norm(sol.K))
     zdot = ev.sample_error / (s.period * k) if s.n == 1 and k > 0 else math.inf
@@ -332,7 +399,7 @@ def synthesize_channel(vehicle: VehicleParameters, scenario: Scenario, name: str
 
 
 def synthesize(scenario: Scenario, *, use_cache: bool = True) -> TubeSynthesis:
-    """Offline synthesis of all three channels for ``scenario`` (paper Algorithm 1, SPEC 7).
+    """Offline synthesis of all three channels for ``scenario`` (paper Algorithm 1).
 
     Parameters
     ----------
@@ -364,7 +431,7 @@ def synthesize(scenario: Scenario, *, use_cache: bool = True) -> TubeSynthesis:
                 frac = cached.channel(name).certified_fraction
                 if frac < 1.0:
                     warnings.warn(f"{name}: only {frac:.3f} of the computed mismatch bound is certified "
-                                  "(cached result; SPEC 7.3)", CertifiedFractionWarning, stacklevel=2)
+                                  "(cached result)", CertifiedFractionWarning, stacklevel=2)
             return _with_time(cached, time.perf_counter() - start, True)
     vehicle = load_vehicle(scenario.vehicle.data)
     surge, surge_zdot = synthesize_channel(vehicle, scenario, "surge")

@@ -21,9 +21,13 @@ half-widths, input by its bound).
 
 Rows: ``|e_i| ≤ h_i`` with ``h`` the half-widths of the tightened box about its centre, and
 ``|K_f e| ≤`` the tightened input bound. The set is centred on the channel's nearest steady state
-``x_s`` (:func:`nearest_steady_state`); when ``x_s`` is off-centre the online controller uses the
-level ``γ σ²`` with ``σ = min_i (distance of x_s to the row boundary)/h_i`` — every sub-level set of
-``V = eᵀP_T e`` inside the box is invariant because the decrease holds on the whole LDI.
+``x_s`` (:func:`nearest_steady_state`); when ``x_s`` is off-centre the level must shrink to
+``γ σ²`` (:func:`terminal_level`, the function the online side calls for each ``x_s``), with
+``σ = min_i (distance of x_s to the row boundary)/h_i``: the shrunk set lies in the tightened box
+(support ``σ h_i`` in row ``i``), and every sub-level set of ``V = eᵀP_T e`` inside the box is
+invariant because the decrease (35) holds on the LDI of the whole box, which contains the segment
+from ``x_s`` to any ``x`` of the set. Tested in ``tests/test_certificate.py`` (support and sampled
+terminal law from the boundary of the shrunk set, per channel).
 """
 
 from __future__ import annotations
@@ -212,7 +216,7 @@ def nearest_steady_state(model: ChannelModel, x_desired: np.ndarray, weight: np.
     Solves ``0 = A x + g(x) + B u + d`` by successive linearisation: at each iterate the steady
     manifold is ``[J, B] (x, u) = −(f(x̄, ū) − J x̄ − B ū)``, and the weighted-nearest point of that
     affine set (in ``x``; ``u`` free) is taken. A one-input, ``n``-state channel has a one-dimensional
-    family of steady states, so a speed command ``x_desired`` is generally not one (SPEC 7.5).
+    family of steady states, so a speed command ``x_desired`` is generally not one (``docs/design.md`` §8.5).
     """
     n = model.n
     x = np.asarray(x_desired, dtype=float).copy()
@@ -236,12 +240,19 @@ def nearest_steady_state(model: ChannelModel, x_desired: np.ndarray, weight: np.
 
 
 def terminal_level(tube: ChannelTube, x_s: np.ndarray, u_s: float) -> float:
-    """Level of the terminal set centred on a steady state ``(x_s, u_s)`` (SPEC 7.5).
+    """Level of the terminal set centred on a steady state ``(x_s, u_s)`` (``docs/design.md`` §8.5).
 
     ``X_f(x_s) = {x : (x − x_s)ᵀ P_T (x − x_s) ≤ level σ²}`` with
     ``σ = min(min_i dist(x_s,i, tightened row i)/half_width_i, (ū_max,t − |u_s|)/input_bound)``, clipped
-    to ``[0, 1]``; every such set lies in the tightened box and is invariant under ``u_s + K_f e``.
-    Returns 0 when ``x_s`` or ``u_s`` is outside the tightened bounds.
+    to ``[0, 1]``; every such set lies in the tightened box and is invariant under ``u_s + K_f e``
+    (eqs. 35–36; module docstring). Returns 0 when ``x_s`` or ``u_s`` is outside the tightened bounds.
+
+    Parameters
+    ----------
+    tube
+        The channel's synthesis result.
+    x_s, u_s
+        A steady state of the nominal channel (:func:`nearest_steady_state`).
     """
     t = tube.tightening
     term = tube.terminal

@@ -1,9 +1,9 @@
-"""The online controllers as Drake ``LeafSystem``s (SPEC 5, 8; issue 4).
+"""The online controllers as Drake ``LeafSystem``s (paper Algorithm 2).
 
 Each system wraps a plain numerical object from :mod:`auv_drake.control` and keeps that object's
 memory in its own discrete state, so a context fully describes the controller.
 
-Timing semantics (SPEC 8): the chain LMPC → trigger → tube MPC must not add a sample of delay per
+Timing semantics: the chain LMPC → trigger → tube MPC must not add a sample of delay per
 stage. ``LmpcGuidanceSystem`` and ``EventTriggerSystem`` therefore compute their outputs with
 *direct feedthrough* from their inputs and their (pre-update) memory; the result of the step,
 including the new memory, is one cached output (``step_result``) that both the public output ports
@@ -15,31 +15,35 @@ from that state, so ``τ`` on ``[t_k, t_{k+1})`` is computed from the step-``k``
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
+from pydrake.common.containers import namedview
 from pydrake.systems.framework import BasicVector, Context, Diagram, DiagramBuilder, DiscreteValues, LeafSystem
 
-from auv_drake.control.lmpc import LmpcGuidance
+from auv_drake.control.statistics import Statistics
 from auv_drake.control.trigger import EventTrigger
 from auv_drake.control.tube_controller import TubeController
 from auv_drake.model.channels import CHANNELS
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import Scenario
 from auv_drake.synthesis.results import TubeSynthesis
-from auv_drake.systems.guidance import LmpcGuidanceSystem
+from auv_drake.systems.guidance import LmpcGuidanceSystem, UnderactuatedGuidanceSystem, make_guidance_system
+from auv_drake.systems.relative_velocity import WaterRelativeVelocity
 
 __all__ = [
     "LmpcGuidanceSystem",
     "EventTriggerSystem",
     "TubeMpcSystem",
+    "TriggerStep",
+    "TubeMpcCounters",
+    "TubeMpcFaults",
+    "SIGNALS",
     "PathTrackingController",
     "make_path_tracking_controller",
 ]
 
 
 class EventTriggerSystem(LeafSystem):
-    """Event trigger with start-up mode (SPEC 8.2; paper Algorithm 2, line 3).
+    """Event trigger with start-up mode (paper Algorithm 2, line 3; :mod:`auv_drake.control.trigger`).
 
     .. pydrake_system::
 
@@ -51,20 +55,22 @@ class EventTriggerSystem(LeafSystem):
         - mode
         - step_result
 
-    ``mode`` is a :class:`~auv_drake.control.trigger.TubeMode` as a float (0 start-up, 1 rigid,
-    2 adaptive), computed with direct feedthrough from the step-``k`` speed command and the
-    measured surge speed.
+    ``mode`` is a :class:`~auv_drake.control.trigger.TubeMode` as a float (0 startup, 1 rigid,
+    2 flexible), computed with direct feedthrough from the step-``k`` speed command and the
+    measured surge speed. ``step_result`` is a :data:`TriggerStep` (the mode and the new memory).
+    The trigger's step time goes to ``stats`` (``"trigger.step"``), reset at initialization.
     """
 
-    def __init__(self, trigger: EventTrigger, period: float) -> None:
+    def __init__(self, trigger: EventTrigger, period: float, stats: Statistics | None = None) -> None:
         super().__init__()
         self._trigger = trigger
+        self.stats = Statistics() if stats is None else stats
         self._memory_index = self.DeclareDiscreteState(trigger.get_memory())
         self._command_port = self.DeclareVectorInputPort("speed_command", 5)
         self._state_port = self.DeclareVectorInputPort("state", 10)
         self._result_port = self.DeclareVectorOutputPort(
             "step_result",
-            1 + trigger.memory_size,
+            len(TriggerStep.get_fields()),
             self._calc_step,
             prerequisites_of_calc={self.all_input_ports_ticket(), self.discrete_state_ticket(self._memory_index)},
         )
@@ -75,36 +81,49 @@ class EventTriggerSystem(LeafSystem):
             prerequisites_of_calc={self.cache_entry_ticket(self._result_port.cache_entry().cache_index())},
         )
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.DeclareInitializationPublishEvent(lambda context: self.stats.reset())
+
+    @property
+    def trigger(self) -> EventTrigger:
+        return self._trigger
 
     def _calc_step(self, context: Context, output: BasicVector) -> None:
+        start = self.stats.clock()
         trigger = self._trigger
         trigger.set_memory(context.get_discrete_state(self._memory_index).get_value())
         mode = trigger.step(self._command_port.Eval(context)[0], self._state_port.Eval(context)[5])
         output.SetFromVector(np.concatenate([[float(mode)], trigger.get_memory()]))
+        self.stats.record("trigger.step", start)
 
     def _calc_mode(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(self._result_port.Eval(context)[:1])
+        output.SetAtIndex(0, TriggerStep(self._result_port.Eval(context)).mode)
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
-        discrete_state.set_value(self._memory_index, self._result_port.Eval(context)[1:])
+        result = TriggerStep(self._result_port.Eval(context))
+        discrete_state.set_value(self._memory_index, [getattr(result, f) for f in EventTrigger.MEMORY_FIELDS])
 
 
-# Layout of the TubeMpcSystem's "signals" discrete state (all held over the period).
-_SIGNALS = {
-    "actuation": slice(0, 3),
-    "nominal_velocity": slice(3, 8),
-    "nominal_actuation": slice(8, 11),
-    "mode": slice(11, 12),
-    "tube_level": slice(12, 15),
-    "unsaturated_actuation": slice(15, 18),
+TriggerStep = namedview("TriggerStep", ["mode", *EventTrigger.MEMORY_FIELDS])
+"""Layout of the trigger's ``step_result`` port: the mode, then the trigger's new memory."""
+
+# The TubeMpcSystem's held signals: one discrete-state group and one output port each (sizes).
+SIGNALS = {
+    "actuation": len(CHANNELS),
+    "nominal_velocity": 5,
+    "nominal_actuation": len(CHANNELS),
+    "mode": 1,
+    "tube_level": len(CHANNELS),
+    "unsaturated_actuation": len(CHANNELS),
 }
-_SIGNAL_SIZE = 18
-# Counters (discrete state): qp_failures and fallbacks per channel, then OCP solves.
 _COUNTERS = ("qp_failures", "fallbacks", "solves")
+TubeMpcCounters = namedview("TubeMpcCounters", [f"{name}_{c}" for name in _COUNTERS for c in CHANNELS])
+"""Layout of the TubeMpcSystem's ``counters`` group: QP failures, fallbacks and solves per channel."""
+TubeMpcFaults = namedview("TubeMpcFaults", ["non_finite_measurements", "solver_exceptions"])
+"""Layout of the TubeMpcSystem's ``faults`` group: steps held because of a fault."""
 
 
 class TubeMpcSystem(LeafSystem):
-    """The three channels' tube MPC (``rtmpc``/``atmpc``) or the nominal MPC (``mpc``): SPEC 8.3–8.4.
+    """The three channels' tube MPC (``rtmpc``/``atmpc``) or the nominal MPC (``mpc``); Algorithm 2.
 
     .. pydrake_system::
 
@@ -125,38 +144,38 @@ class TubeMpcSystem(LeafSystem):
     mode of step ``k`` and stores ``τ_k = sat(τ̄_0 + K (ν − ν̄))`` (Algorithm 2, line 8) with the
     nominal states; the outputs are that held state. ``mode`` is the mode actually applied (the
     tube defers engagement while its OCP is infeasible from the measurement); ``tube_level`` is
-    ``sqrt(z'Pz/γ)`` per channel (rigid-tube units: ≤ 1 is inside Ω). When the ``mode`` input is
+    the error level per channel relative to the *active* tube (≤ 1 is inside it): ``sqrt(z'Pz/γ)``
+    after a rigid step (Ω), ``sqrt(z'Pz/γ) / s_1`` after a flexible step (``s_1`` the level the QP of
+    the previous step tightened its stage 1 for, eq. 38), so containment metrics measure against the
+    tube the QP relied on. When the ``mode`` input is
     not connected (the ``mpc`` baseline) the controller runs its nominal variant.
 
-    Per-step controller times (wall clock of the step, and of each channel's OCP) are kept on the
-    Python object in :attr:`step_times` for the metrics; they are diagnostics, not state.
+    Discrete state, one group each: ``memory`` (the controller's, :meth:`TubeController.get_memory
+    <auv_drake.control.tube_controller.TubeController.get_memory>`), one group per signal of
+    :data:`SIGNALS`, ``counters`` (:data:`TubeMpcCounters`) and ``faults`` (:data:`TubeMpcFaults`).
+    Per-step times go to the controller's :class:`~auv_drake.control.statistics.Statistics`
+    (:attr:`stats`), reset at initialization; they are diagnostics, not state.
     """
 
     def __init__(self, controller: TubeController, initial_actuation: np.ndarray | None = None) -> None:
         super().__init__()
         self._controller = controller
-        signals = np.zeros(_SIGNAL_SIZE)
-        if initial_actuation is not None:
-            signals[_SIGNALS["actuation"]] = initial_actuation
+        self.stats = controller.stats
         self._memory_index = self.DeclareDiscreteState(controller.get_memory())
-        self._signal_index = self.DeclareDiscreteState(signals)
-        self._counter_index = self.DeclareDiscreteState(np.zeros(3 * len(_COUNTERS)))
-        self._fault_index = self.DeclareDiscreteState(np.zeros(2))
+        self._signal_index = {}
+        for name, size in SIGNALS.items():
+            value = np.zeros(size)
+            if name == "actuation" and initial_actuation is not None:
+                value[:] = initial_actuation
+            self._signal_index[name] = index = self.DeclareDiscreteState(value)
+            self.DeclareStateOutputPort(name, index)
+        self._counter_index = self.DeclareDiscreteState(np.zeros(len(TubeMpcCounters.get_fields())))
+        self._fault_index = self.DeclareDiscreteState(np.zeros(len(TubeMpcFaults.get_fields())))
         self._state_port = self.DeclareVectorInputPort("state", 10)
         self._command_port = self.DeclareVectorInputPort("speed_command", 5)
         self._mode_port = self.DeclareVectorInputPort("mode", 1)
-        for name, part in _SIGNALS.items():
-            self.DeclareVectorOutputPort(
-                name,
-                part.stop - part.start,
-                lambda context, output, part=part: output.SetFromVector(
-                    context.get_discrete_state(self._signal_index).get_value()[part]
-                ),
-                prerequisites_of_calc={self.discrete_state_ticket(self._signal_index)},
-            )
         self.DeclarePeriodicDiscreteUpdateEvent(controller.period, 0.0, self._update)
-        self.step_times: list[float] = []
-        self.channel_times: dict[str, list[float]] = {c: [] for c in CHANNELS}
+        self.DeclareInitializationPublishEvent(lambda context: self.stats.reset())
 
     @property
     def controller(self) -> TubeController:
@@ -169,59 +188,53 @@ class TubeMpcSystem(LeafSystem):
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         """One tube-MPC step (Algorithm 2, lines 3–8).
 
-        Faults never stop the run (SPEC 8): with a non-finite measurement or command, or when the
+        Faults never stop the run: with a non-finite measurement or command, or when the
         controller raises, the previous actuation is held for the period, the controller memory is
         left as it was, and the event is counted (``faults``; an exception also counts as a
         fallback). Infeasible or failed QPs are handled inside the controller (shifted plan plus
         feedback) and counted there.
         """
         controller = self._controller
+        start = self.stats.clock()
         memory = context.get_discrete_state(self._memory_index).get_value()
-        faults = context.get_discrete_state(self._fault_index).get_value().copy()
+        faults = TubeMpcFaults(context.get_discrete_state(self._fault_index).get_value().copy())
         state = self._state_port.Eval(context)
         command = self._command_port.Eval(context)
         mode = self._mode_port.Eval(context)[0] if self._mode_port.HasValue(context) else 0.0
-        start = time.perf_counter()
         if not (np.all(np.isfinite(state)) and np.all(np.isfinite(command)) and np.isfinite(mode)):
-            faults[0] += 1
-            discrete_state.set_value(self._fault_index, faults)
-            self.step_times.append(time.perf_counter() - start)
+            faults.non_finite_measurements += 1
+            discrete_state.set_value(self._fault_index, faults[:])
+            self.stats.record("tube.step", start)
             return
         controller.set_memory(memory)
         before = self._counter_values()
         try:
             tau, info = controller.step(context.get_time(), state, command, int(mode))
-        except Exception:  # noqa: BLE001 - a failing solver must not stop the run (SPEC 8)
+        except Exception:  # noqa: BLE001 - a failing solver must not stop the run
             controller.set_memory(memory)
-            faults[1] += 1
-            discrete_state.set_value(self._fault_index, faults)
-            self.step_times.append(time.perf_counter() - start)
+            faults.solver_exceptions += 1
+            discrete_state.set_value(self._fault_index, faults[:])
+            self.stats.record("tube.step", start)
             return
         counters = context.get_discrete_state(self._counter_index).get_value() + self._counter_values() - before
-        signals = np.zeros(_SIGNAL_SIZE)
-        signals[_SIGNALS["actuation"]] = tau
-        signals[_SIGNALS["nominal_velocity"]] = info["nominal_velocity"]
-        signals[_SIGNALS["nominal_actuation"]] = info["nominal_input"]
-        signals[_SIGNALS["mode"]] = info["mode"]
-        signals[_SIGNALS["tube_level"]] = [info["tube_level"][c] for c in CHANNELS]
-        signals[_SIGNALS["unsaturated_actuation"]] = info["tau_unsaturated"]
+        signals = {"actuation": tau, "nominal_velocity": info["nominal_velocity"],
+                   "nominal_actuation": info["nominal_input"], "mode": [info["mode"]],
+                   "tube_level": [info["tube_level"][c] for c in CHANNELS],
+                   "unsaturated_actuation": info["tau_unsaturated"]}
         discrete_state.set_value(self._memory_index, controller.get_memory())
-        discrete_state.set_value(self._signal_index, signals)
+        for name, index in self._signal_index.items():
+            discrete_state.set_value(index, signals[name])
         discrete_state.set_value(self._counter_index, counters)
-        self.step_times.append(info["step_time_s"])
-        for c in CHANNELS:
-            self.channel_times[c].append(info["total_time_s"][c])
 
     def faults(self, context: Context) -> dict[str, int]:
         """Steps held because of a non-finite input or a controller exception."""
-        values = context.get_discrete_state(self._fault_index).get_value()
-        return {"non_finite_measurements": int(values[0]), "solver_exceptions": int(values[1])}
+        values = TubeMpcFaults(context.get_discrete_state(self._fault_index).get_value())
+        return {name: int(getattr(values, name)) for name in TubeMpcFaults.get_fields()}
 
     def counters(self, context: Context) -> dict[str, dict[str, int]]:
         """Counted QP failures, fallbacks and solves per channel (from this system's context)."""
-        values = context.get_discrete_state(self._counter_index).get_value()
-        n = len(CHANNELS)
-        return {name: {c: int(values[i * n + j]) for j, c in enumerate(CHANNELS)} for i, name in enumerate(_COUNTERS)}
+        values = TubeMpcCounters(context.get_discrete_state(self._counter_index).get_value())
+        return {name: {c: int(getattr(values, f"{name}_{c}")) for c in CHANNELS} for name in _COUNTERS}
 
 
 class PathTrackingController(Diagram):
@@ -248,7 +261,7 @@ class PathTrackingController(Diagram):
     def __init__(
         self,
         name: str,
-        guidance: LmpcGuidanceSystem,
+        guidance: LmpcGuidanceSystem | UnderactuatedGuidanceSystem,
         tube_mpc: TubeMpcSystem,
         trigger: EventTriggerSystem | None,
         synthesis: TubeSynthesis,
@@ -257,17 +270,35 @@ class PathTrackingController(Diagram):
         builder = DiagramBuilder()
         builder.AddNamedSystem("lmpc_guidance", guidance)
         builder.AddNamedSystem("tube_mpc" if trigger is not None else "nominal_mpc", tube_mpc)
-        state_inputs = [guidance.GetInputPort("state"), tube_mpc.GetInputPort("state")]
-        builder.Connect(guidance.GetOutputPort("speed_command"), tube_mpc.GetInputPort("speed_command"))
+        state_inputs = [guidance.GetInputPort("state")]
+        # the channel controllers work on water-relative velocities when a current estimate is used
+        relative = None
+        if guidance.HasInputPort("current_estimate"):
+            relative = builder.AddNamedSystem("water_relative_velocity", WaterRelativeVelocity())
+            state_inputs.append(relative.GetInputPort("state"))
+            builder.Connect(guidance.GetOutputPort("speed_command"), relative.GetInputPort("speed_command"))
+            channel_state = relative.GetOutputPort("relative_state")
+            channel_command = relative.GetOutputPort("relative_speed_command")
+            builder.Connect(channel_state, tube_mpc.GetInputPort("state"))
+        else:
+            state_inputs.append(tube_mpc.GetInputPort("state"))
+            channel_command = guidance.GetOutputPort("speed_command")
+        builder.Connect(channel_command, tube_mpc.GetInputPort("speed_command"))
         if trigger is not None:
             builder.AddNamedSystem("event_trigger", trigger)
-            builder.Connect(guidance.GetOutputPort("speed_command"), trigger.GetInputPort("speed_command"))
+            builder.Connect(channel_command, trigger.GetInputPort("speed_command"))
             builder.Connect(trigger.GetOutputPort("mode"), tube_mpc.GetInputPort("mode"))
-            state_inputs.append(trigger.GetInputPort("state"))
+            if relative is not None:
+                builder.Connect(channel_state, trigger.GetInputPort("state"))
+            else:
+                state_inputs.append(trigger.GetInputPort("state"))
         exported = builder.ExportInput(state_inputs[0], "state")
         for port in state_inputs[1:]:
             builder.ConnectInput(exported, port)
         builder.ExportInput(guidance.GetInputPort("reference_preview"), "reference_preview")
+        if relative is not None:
+            current = builder.ExportInput(guidance.GetInputPort("current_estimate"), "current_estimate")
+            builder.ConnectInput(current, relative.GetInputPort("current_estimate"))
         builder.ExportOutput(tube_mpc.GetOutputPort("actuation"), "actuation")
         builder.ExportOutput(guidance.GetOutputPort("speed_command"), "speed_command")
         for signal in ("nominal_velocity", "nominal_actuation", "mode", "tube_level", "unsaturated_actuation"):
@@ -278,6 +309,11 @@ class PathTrackingController(Diagram):
         self.tube_mpc = tube_mpc
         self.trigger = trigger
         self.synthesis = synthesis
+        # one Statistics object for the whole controller (reset by the systems at initialization)
+        self.stats = tube_mpc.stats
+        guidance.stats = self.stats
+        if trigger is not None:
+            trigger.stats = self.stats
 
     def statistics(self, root_context: Context) -> dict[str, object]:
         """Controller figures for ``metrics.json``: step times, QP failures, fallbacks."""
@@ -287,15 +323,17 @@ class PathTrackingController(Diagram):
         lmpc_faults = self.guidance.faults(self.guidance.GetMyContextFromRoot(root_context))
         exceptions = tube_faults["solver_exceptions"] + lmpc_faults["solver_exceptions"]
         guidance = self.guidance.guidance
-        step_ms = np.asarray(self.tube_mpc.step_times) * 1e3
-        lmpc_ms = np.asarray(self.guidance.step_times[: len(step_ms)]) * 1e3
+        samples = self.stats.samples
+        step_ms = np.asarray(samples["tube.step"]) * 1e3
+        lmpc_ms = np.asarray(samples["guidance.step"][: len(step_ms)]) * 1e3
+        step_ms = step_ms[: len(lmpc_ms)]
         total = step_ms + lmpc_ms
         return {
             "step_time_ms": _time_summary(total),
             "breakdown_ms": {
                 "tube_mpc": _time_summary(step_ms),
                 "lmpc": _time_summary(lmpc_ms),
-                **{c: _time_summary(np.asarray(v) * 1e3) for c, v in self.tube_mpc.channel_times.items()},
+                **{c: _time_summary(np.asarray(samples[f"{c}.step"]) * 1e3) for c in CHANNELS},
             },
             "qp_failures": sum(counters["qp_failures"].values()) + guidance.qp_failures,
             "fallbacks": sum(counters["fallbacks"].values()) + guidance.fallbacks + exceptions,
@@ -317,13 +355,13 @@ def _time_summary(values_ms: np.ndarray) -> dict[str, float]:
     }
 
 
-_POLICY = {"mpc": "nominal", "rtmpc": "rigid", "atmpc": "event"}
+_POLICY = {"mpc": "startup", "rtmpc": "rigid", "atmpc": "event"}
 
 
 def make_path_tracking_controller(
     scenario: Scenario, controller: str, synthesis: TubeSynthesis | None = None
 ) -> PathTrackingController:
-    """The ``mpc``, ``rtmpc`` or ``atmpc`` controller of SPEC 1 for ``scenario``.
+    """The ``mpc``, ``rtmpc`` or ``atmpc`` controller for ``scenario``.
 
     Parameters
     ----------
@@ -344,8 +382,6 @@ def make_path_tracking_controller(
 
         synthesis = synthesize(scenario)
     period = scenario.simulation.control_period_s
-    initial = scenario.initial.state()
-    guidance = LmpcGuidance(scenario.guidance, period, initial_speed=initial[5:])
     vehicle = load_vehicle(scenario.vehicle.data)
     tube = TubeController(
         vehicle,
@@ -359,8 +395,13 @@ def make_path_tracking_controller(
     trigger = None
     if controller != "mpc":
         trigger = EventTriggerSystem(
-            EventTrigger.from_tubes(synthesis, scenario.controllers.trigger_surge_step, _POLICY[controller]), period
+            EventTrigger.from_tubes(synthesis, scenario.controllers.trigger_surge_step, _POLICY[controller]), period,
+            tube.stats,
         )
     return PathTrackingController(
-        controller, LmpcGuidanceSystem(guidance, initial[5:]), TubeMpcSystem(tube), trigger, synthesis
+        controller,
+        make_guidance_system(scenario),
+        TubeMpcSystem(tube),
+        trigger,
+        synthesis,
     )

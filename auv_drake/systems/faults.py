@@ -1,4 +1,4 @@
-"""Fault injection between the plant and the controller (issue 7: faults are survived and counted)."""
+"""Fault injection between the plant and the controller (faults are survived and counted)."""
 
 from __future__ import annotations
 

@@ -8,7 +8,6 @@ per period and the chain guidance → trigger → tube MPC adds no sample delay.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -17,6 +16,7 @@ from pydrake.systems.framework import BasicVector, Context, DiscreteValues, Leaf
 
 from auv_drake.control.lmpc import LmpcGuidance
 from auv_drake.control.path_guidance import UnderactuatedGuidance
+from auv_drake.control.statistics import Statistics
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import Scenario
 
@@ -24,7 +24,7 @@ __all__ = ["LmpcGuidanceSystem", "UnderactuatedGuidanceSystem", "make_guidance_s
 
 
 class LmpcGuidanceSystem(LeafSystem):
-    """Kinematic LMPC guidance (SPEC 5, paper eqs. 24–30).
+    """Kinematic LMPC guidance (paper eqs. 24–30).
 
     .. pydrake_system::
 
@@ -70,7 +70,7 @@ class LmpcGuidanceSystem(LeafSystem):
             prerequisites_of_calc={self.cache_entry_ticket(self._result_port.cache_entry().cache_index())},
         )
         self.DeclarePeriodicDiscreteUpdateEvent(guidance.period, 0.0, self._update)
-        self.step_times: list[float] = []  # wall time of each period's LMPC step (diagnostics)
+        self.stats = Statistics()  # "guidance.step": wall time of each period's step (diagnostics)
         self._last_step_time = 0.0
 
     @property
@@ -80,7 +80,7 @@ class LmpcGuidanceSystem(LeafSystem):
     def _calc_step(self, context: Context, output: BasicVector) -> None:
         """One LMPC step; a non-finite measurement or a solver exception holds the previous command
         (memory unchanged) and is flagged in the last two entries (counted by the update)."""
-        start = time.perf_counter()
+        start = self.stats.clock()
         guidance = self._guidance
         memory = context.get_discrete_state(self._memory_index).get_value()
         preview = self._preview_port.Eval(context).reshape(-1, 6)
@@ -93,12 +93,12 @@ class LmpcGuidanceSystem(LeafSystem):
             try:
                 v_d = guidance.step(context.get_time(), pose, preview[:, :5], preview[:, 5])
                 memory = guidance.get_memory()
-            except Exception:  # noqa: BLE001 - a failing solver must not stop the run (SPEC 8)
+            except Exception:  # noqa: BLE001 - a failing solver must not stop the run
                 flags[1] = 1.0
         if flags.any():
             v_d = memory[:5].copy()  # the previous command
         output.SetFromVector(np.concatenate([v_d, memory, flags]))
-        self._last_step_time = time.perf_counter() - start
+        self._last_step_time = self.stats.clock() - start
 
     def _calc_command(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self._result_port.Eval(context)[:5])
@@ -108,7 +108,7 @@ class LmpcGuidanceSystem(LeafSystem):
         discrete_state.set_value(self._memory_index, result[5:-2])
         faults = context.get_discrete_state(self._fault_index).get_value() + result[-2:]
         discrete_state.set_value(self._fault_index, faults)
-        self.step_times.append(self._last_step_time)
+        self.stats.add("guidance.step", self._last_step_time)
 
     def faults(self, context: Context) -> dict[str, int]:
         """Steps with a non-finite pose measurement and with a solver exception (held command)."""
@@ -172,7 +172,7 @@ class UnderactuatedGuidanceSystem(LeafSystem):
             prerequisites_of_calc={self.cache_entry_ticket(self._result_port.cache_entry().cache_index())},
         )
         self.DeclarePeriodicDiscreteUpdateEvent(guidance.period, 0.0, self._update)
-        self.step_times: list[float] = []  # wall time of each period's guidance step (diagnostics)
+        self.stats = Statistics()  # "guidance.step": wall time of each period's step (diagnostics)
         self._last_step_time = 0.0
 
     @property
@@ -182,7 +182,7 @@ class UnderactuatedGuidanceSystem(LeafSystem):
     def _calc_step(self, context: Context, output: AbstractValue) -> None:
         """One guidance step; a non-finite measurement or a solver exception holds the previous
         command (memory unchanged) and is flagged (counted by the update)."""
-        start = time.perf_counter()
+        start = self.stats.clock()
         guidance = self._guidance
         memory = context.get_discrete_state(self._memory_index).get_value().copy()
         state = self._state_port.Eval(context)
@@ -202,7 +202,7 @@ class UnderactuatedGuidanceSystem(LeafSystem):
             guidance.set_memory(memory)
             result.command = guidance.held_command(state)
         output.set_value(result)
-        self._last_step_time = time.perf_counter() - start
+        self._last_step_time = self.stats.clock() - start
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         result = self._result_port.Eval(context)
@@ -210,7 +210,7 @@ class UnderactuatedGuidanceSystem(LeafSystem):
         faults = context.get_discrete_state(self._fault_index).get_value().copy()
         faults += [float(result.non_finite_measurement), float(result.solver_exception)]
         discrete_state.set_value(self._fault_index, faults)
-        self.step_times.append(self._last_step_time)
+        self.stats.add("guidance.step", self._last_step_time)
 
     def faults(self, context: Context) -> dict[str, int]:
         """Steps with a non-finite measurement and with a solver exception (held command)."""

@@ -1,4 +1,4 @@
-"""``AuvPlant``: the 5-DOF REMUS model of SPEC 3 as a Drake ``LeafSystem``.
+"""``AuvPlant``: the 5-DOF REMUS model (``docs/design.md`` §2) as a Drake ``LeafSystem``.
 
 The equations live in :mod:`auv_drake.model.dynamics`; this system only wraps them.
 """

@@ -1,4 +1,4 @@
-"""Source systems: the current disturbance and the reference path (SPEC 3, 4)."""
+"""Source systems: the current disturbance and the reference path (``docs/design.md`` §2–3)."""
 
 from __future__ import annotations
 

@@ -3,7 +3,9 @@
 A recording is a static HTML page that animates with ``requestAnimationFrame``; Chromium's
 ``--virtual-time-budget`` advances the page clock by that many milliseconds before the
 screenshot, so ``screenshot(html, png, playback_s=50)`` shows the run 50 s in (give or take the
-load time).
+load time). :func:`colour_coverage` measures how much of a screenshot each controller's colour
+covers (the check that the vehicles are visible), and :func:`write_recording_images` writes the
+``docs/recording-load.png`` and ``docs/recording-5s.png`` pair with those figures.
 """
 
 from __future__ import annotations
@@ -12,9 +14,25 @@ import os
 import shutil
 import subprocess
 import tempfile
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-__all__ = ["BrowserNotFoundError", "find_browser", "run_headless", "screenshot", "write_docs_images"]
+import numpy as np
+
+__all__ = [
+    "BrowserNotFoundError",
+    "LOAD_PLAYBACK_S",
+    "colour_coverage",
+    "find_browser",
+    "hue_deg",
+    "run_headless",
+    "screenshot",
+    "write_docs_images",
+    "write_recording_images",
+]
+
+#: Playback time of an "at load" screenshot: long enough for the page to load and draw once.
+LOAD_PLAYBACK_S = 0.3
 
 _CANDIDATES = ("/usr/bin/chromium", "chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
 #: Flags for a quiet, sandbox-free headless run (containers, CI).
@@ -98,6 +116,112 @@ def screenshot(
     if not png.exists():
         raise RuntimeError(f"the browser wrote no screenshot (exit {result.returncode}): {result.stderr[-500:]}")
     return png
+
+
+def hue_deg(rgb: np.ndarray) -> np.ndarray:
+    """Hue angle (degrees in [0, 360)) of RGB values (``…×3``), the HSV hue up to a smooth warp."""
+    rgb = np.asarray(rgb, dtype=float)
+    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+    return np.degrees(np.arctan2(np.sqrt(3.0) * (g - b), 2.0 * r - g - b)) % 360.0
+
+
+def colour_coverage(
+    png: Path | np.ndarray,
+    colours: Mapping[str, tuple[float, float, float]],
+    exclude: Sequence[tuple[int, int, int, int]] = (),
+    hue_tolerance_deg: float = 12.0,
+    min_chroma: float = 0.15,
+    min_saturation: float = 0.4,
+) -> dict[str, float]:
+    """The fraction of a screenshot's pixels drawn in each of ``colours``.
+
+    A pixel counts for the colour of nearest hue when it is saturated (chroma ``max − min`` and
+    saturation ``chroma / max`` above the minimums) and within ``hue_tolerance_deg`` of that hue:
+    shading changes the brightness of a lit surface, not its hue, while the grey background, the
+    grid, black lines and white highlights are not saturated and count for nothing.
+
+    Parameters
+    ----------
+    png
+        The screenshot file, or its image as an array (``H×W×3`` or ``H×W×4``, floats in [0, 1]).
+    colours
+        RGB in [0, 1] per name (e.g. :func:`auv_drake.viz.common.controller_color`).
+    exclude
+        Boxes ``(x0, y0, x1, y1)`` in pixels left out (e.g. the legend panel, whose swatches are in
+        the same colours); the fractions stay fractions of the whole frame.
+    hue_tolerance_deg, min_chroma, min_saturation
+        The classification thresholds.
+
+    Returns
+    -------
+    dict[str, float]
+        Covered fraction of the frame per name.
+    """
+    if isinstance(png, np.ndarray):
+        image = np.asarray(png, dtype=float)
+    else:
+        from matplotlib.image import imread
+
+        image = np.asarray(imread(Path(png)), dtype=float)
+    if image.max() > 1.0:
+        image = image / 255.0
+    image = image[..., :3]
+    high, low = image.max(axis=-1), image.min(axis=-1)
+    chroma = high - low
+    keep = (chroma >= min_chroma) & (chroma >= min_saturation * np.maximum(high, 1e-9))
+    for x0, y0, x1, y1 in exclude:
+        keep[max(0, y0) : max(0, y1), max(0, x0) : max(0, x1)] = False
+    names = list(colours)
+    targets = hue_deg(np.array([colours[n] for n in names], dtype=float))
+    distance = np.abs(hue_deg(image)[..., None] - targets)
+    distance = np.minimum(distance, 360.0 - distance)
+    nearest = np.argmin(distance, axis=-1)
+    close = np.take_along_axis(distance, nearest[..., None], axis=-1)[..., 0] <= hue_tolerance_deg
+    counted = keep & close
+    total = float(image.shape[0] * image.shape[1])
+    return {n: float(np.count_nonzero(counted & (nearest == i))) / total for i, n in enumerate(names)}
+
+
+def write_recording_images(
+    html: Path,
+    docs_dir: Path,
+    colours: Mapping[str, tuple[float, float, float]],
+    playback_s: float = 5.0,
+    window: tuple[int, int] = (1280, 720),
+    exclude: Sequence[tuple[int, int, int, int]] = (),
+    browser: str | None = None,
+) -> dict[str, dict[str, float]]:
+    """Screenshot a recording at load and after ``playback_s``; measure each colour's coverage.
+
+    Parameters
+    ----------
+    html
+        The recording (e.g. ``results/paper/recording.html``).
+    docs_dir
+        Where ``recording-load.png`` and ``recording-5s.png`` go (the second name gives the
+        playback time in whole seconds).
+    colours
+        The controllers' colours, by name.
+    playback_s
+        Playback time of the second screenshot.
+    window
+        Browser window size (pixels).
+    exclude
+        Boxes left out of the coverage count (the legend panel).
+    browser
+        The browser executable (default :func:`find_browser`).
+
+    Returns
+    -------
+    dict[str, dict[str, float]]
+        Per image file name, the covered fraction of the frame per controller.
+    """
+    docs_dir = Path(docs_dir)
+    coverage = {}
+    for name, seconds in (("recording-load.png", LOAD_PLAYBACK_S), (f"recording-{playback_s:.0f}s.png", playback_s)):
+        png = screenshot(Path(html), docs_dir / name, playback_s=seconds, window=window, browser=browser)
+        coverage[name] = colour_coverage(png, colours, exclude)
+    return coverage
 
 
 def write_docs_images(results_dir: Path, docs_dir: Path, playback_s: float = 50.0) -> list[Path]:

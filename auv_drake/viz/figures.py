@@ -471,3 +471,34 @@ def make_figures(
     if synthesis is not None:
         paths.append(plot_tube_sets(synthesis, out_dir / "tube_sets.png"))
     return paths
+
+
+def suite_figure(result: dict, path: Path) -> Path:
+    """Suite table as grouped bars: steady-phase maximum position deviation per scenario and controller
+    (log scale), with the growth ratio printed above each bar."""
+    scenarios = list(result["table"])
+    controllers = list(result["controllers"])
+    figure, axes = _figure(1, 1, height=3.6, width=8.0)
+    ax = axes[0]
+    width = 0.8 / max(len(controllers), 1)
+    for j, controller in enumerate(controllers):
+        xs, heights, growth = [], [], []
+        for i, scenario in enumerate(scenarios):
+            row = result["table"][scenario].get(controller)
+            value = None if row is None else row["steady_max_position_deviation_m"]
+            if value is None:
+                continue
+            xs.append(i + (j - (len(controllers) - 1) / 2) * width)
+            heights.append(max(value, 1e-4))
+            growth.append(row["position_deviation_growth"])
+        ax.bar(xs, heights, width=width * 0.95, color=controller_color(controller, j), label=controller)
+        for x, h, g in zip(xs, heights, growth):
+            if g is not None:
+                ax.text(x, h * 1.08, f"{g:.2f}", ha="center", va="bottom", fontsize=6, rotation=90)
+    ax.set_yscale("log")
+    ax.set_xticks(range(len(scenarios)))
+    ax.set_xticklabels(scenarios, fontsize=8)
+    ax.set_ylabel("steady-phase max position deviation (m)")
+    ax.set_title(f"Suite '{result['suite']}', {result['duration_s']:.0f} s runs (numbers: growth ratio)", fontsize=9)
+    _legend(ax, loc="upper left", ncol=len(controllers))
+    return _finish(figure, Path(path))

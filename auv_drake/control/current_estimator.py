@@ -1,0 +1,480 @@
+"""Online ocean-current estimation: a discrete extended Kalman filter on the kinetic model (pure numpy).
+
+What is estimated
+-----------------
+The plant (:mod:`auv_drake.model.dynamics`) is driven by the relative velocity ``ν_r = ν − ν_c`` with
+``ν_c = (R(η)ᵀ V_c, 0, 0)`` for a constant, irrotational earth-frame current ``V_c`` (Fossen 2021,
+ch. 10, ocean currents)::
+
+    M ν̇ = (1 + δ_CD) h(ν_r) + f_hs(θ) + G(u_r) τ + τ_d + M ν̇_c,    ν̇_c = (−ω × R(η)ᵀ V_c, 0, 0).
+
+The over-ground velocity ``ν`` and the pose ``η`` are measured, ``τ`` is known (it is saturated here
+as the plant does), ``δ_CD`` and ``τ_d`` are not. The filter state is
+
+    x = (ν (5), V_c (3, NED, m/s), b (5, body-frame generalised force biases: N, N, N, N m, N m))
+
+with the kinetic model above at ``δ_CD = 0`` plus ``b``, ``V_c`` and ``b`` random walks, and the
+measurement ``y = ν``. It is the discrete-time EKF of Fossen (2021, ch. 13) with the Euler
+discretisation at the control period ``T``:
+
+- predictor: ``x̂⁻_{k} = x̂_{k−1} + T f(x̂_{k−1}, η_{k−1}, τ_{k−1})``,
+  ``Φ = I + T ∂f/∂x``, ``P⁻_k = Φ P_{k−1} Φᵀ + Q_d``; the mean is propagated with the explicit
+  midpoint rule instead of Euler (the measured pose, an exogenous signal here, is interpolated to
+  mid-interval), which removes the ``T ν̈ / 2`` bias Euler leaves in turns (≈ 2 mm/s at 5° rudder);
+- corrector: ``K = P⁻ Hᵀ (H P⁻ Hᵀ + R)⁻¹``, ``x̂_k = x̂⁻_k + K (y_k − H x̂⁻_k)``,
+  ``P_k = (I − K H) P⁻ (I − K H)ᵀ + K R Kᵀ`` (Joseph form), ``H = [I_5 0 0]``;
+
+with ``Q_d = blkdiag(T² M⁻¹ diag(σ_f²) M⁻ᵀ, T diag(σ_c²), T diag(σ_b²))`` (``σ_f``: unmodelled
+force per control period, ``σ_c``/``σ_b``: random-walk intensities) and ``R = diag(σ_ν²)``. The
+Jacobian ``∂f/∂x`` is analytic (:func:`hydrodynamic_jacobian`). A component whose random walk and
+initial standard deviation are both zero is pinned at its initial value (its covariance row stays 0).
+
+Which equations are trusted, and what the estimate absorbs
+----------------------------------------------------------
+The current is seen only through the hydrodynamics. On REMUS 100 (``W = B``) the sway, yaw, heave
+and pitch equilibria of straight, steady flight are at zero relative velocity (``v_r = w_r = 0``,
+fins centred: the 2×2 sway–yaw and heave–pitch lift matrices are non-singular), whatever ``δ_CD``:
+there the measured ``v``, ``w`` *are* the body-frame current, and ``δ_CD`` scales terms that
+vanish. The surge equilibrium is not: thrust balances ``−(1 + δ_CD) X_uu u_r²``, so a model that
+believes ``δ_CD = 0`` reads ``u_r`` as ``√(1 + δ_CD) u_r``, i.e. the along-body current off by
+``(√(1 + δ_CD) − 1) u_r`` (≈ 0.1 m/s at 1 m/s for ``δ_CD = 0.2``); and the paper's surge
+``τ_d = 1.25 sin t`` N is worth ``1.25 / (2 |X_uu| u_r) ≈ 0.39`` m/s of current. Hence the defaults:
+
+- a surge force bias ``b_u`` with a fast random walk absorbs every surge mismatch (drag and thrust
+  model error, surge ``τ_d``); the other biases are off, because a constant sway/yaw or heave/pitch
+  force is indistinguishable from a body-frame current;
+- ``update_along_body = False``: a Schmidt ("consider") update, i.e. the Kalman gain of ``V_c`` is
+  projected so that the current along the body x axis at ``t_k`` is never corrected (the Joseph
+  form keeps ``P`` right for that gain). Without it the along-body component is driven by the
+  small, sign-changing sensitivities ``∂(Y, N, Z, M)/∂u_r`` and ``−ω × ν_c`` multiplied by the
+  residuals, both correlated with ``τ_d``: on the straight line with the paper's ``τ_d`` it
+  drifted to 0.03–0.14 m/s (``δ_CD = 0, ±0.2``).
+
+Consequences (measured, closed loop, nominal MPC, straight line at 1 m/s, 0.1 m/s cross current,
+paper ``τ_d``, 60 s): the estimate is within 0.01 m/s from 13.2–13.3 s on (``δ_CD = 0, ±0.2``),
+with a largest error over ``t ≥ 30`` s of 0.0056–0.0065 m/s (a ripple at the 1 rad/s of ``τ_d``;
+mean error ≈ 1 mm/s); without ``τ_d`` and with ``δ_CD = 0`` it is within 0.1 mm/s after 0.2 s.
+What the estimate absorbs is the slowly varying part of the
+sway/yaw/heave/pitch mismatch expressed as an equivalent current, ``ΔV ≈ Δτ/(−Y_uv u)``
+(28.6 N per m/s at 1 m/s): the low-frequency content of ``τ_d``, and ``δ_CD`` times lift and drag
+at non-zero side-slip (turns). The along-body component is learnt only when the heading (or pitch)
+changes; on a straight line it keeps its prior (``initial_current_m_s``) and its standard deviation
+(:attr:`CurrentEstimator.current_std`) stays large: a head current of 0.1 m/s is not estimated
+(error 0.099 m/s), a 45° one only in its lateral part (error 0.072 m/s). Known limitation: on the
+curved paper path (heading swings of ±27°) the projected update does worse than the full one
+(largest error over ``t ≥ 30`` s, current (0.05, 0.1, 0) m/s: 0.085 against 0.03 m/s with
+``update_along_body = True``); neither reaches 0.01 m/s there. With ``update_along_body = True``
+and no surge bias the filter is the plain EKF on the whole model: exact for ``δ_CD = 0`` without
+``τ_d`` (within 2 mm/s after 2 s in an open-loop turn, tested), biased by
+``(√(1 + δ_CD) − 1) u_r`` along the body otherwise.
+
+The estimate ``V̂_c`` is the NED current (m/s) given the measurements up to and including ``t_k``.
+A non-finite measurement or actuation leaves the memory as it was (the estimate is held) and is
+counted; the next finite measurement re-seeds the velocity states (no prediction across the gap).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from auv_drake.control.config import EstimatorConfig
+from auv_drake.model.dynamics import ACTUATION_SIZE, POSE_SIZE, STATE_SIZE, VELOCITY_SIZE
+from auv_drake.model.vehicle import VehicleParameters
+
+__all__ = ["CurrentEstimator", "hydrodynamic_jacobian"]
+
+_NV = VELOCITY_SIZE  # 5 velocity states
+_NC = 3  # current states
+_NB = VELOCITY_SIZE  # force-bias states
+_N = _NV + _NC + _NB  # 13
+_SLICE_NU = slice(0, _NV)
+_SLICE_C = slice(_NV, _NV + _NC)
+_SLICE_B = slice(_NV + _NC, _N)
+# Memory layout: x̂ (13), P (13 x 13), previous pose (5), has-previous flag, fault count, step count.
+_OFF_X = 0
+_OFF_P = _N
+_OFF_POSE = _OFF_P + _N * _N
+_OFF_FLAG = _OFF_POSE + POSE_SIZE
+_OFF_FAULTS = _OFF_FLAG + 1
+_OFF_STEPS = _OFF_FAULTS + 1
+MEMORY_SIZE = _OFF_STEPS + 1
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def hydrodynamic_jacobian(
+    vehicle: VehicleParameters, velocity: np.ndarray, out: np.ndarray | None = None
+) -> np.ndarray:
+    """``∂h/∂ν`` (5 x 5) of :func:`auv_drake.model.dynamics.hydrodynamic_forces`, analytically.
+
+    Parameters
+    ----------
+    vehicle
+        Coefficients.
+    velocity
+        ``ν`` (here the relative velocity ``ν_r``) at which to differentiate.
+    out
+        Optional preallocated 5 x 5 array, overwritten and returned.
+
+    Returns
+    -------
+    numpy.ndarray
+        Row ``i``, column ``j``: ``∂h_i / ∂ν_j`` (``d(x|x|)/dx = 2|x|``).
+    """
+    p = vehicle
+    m, zg = p.mass, p.z_g
+    u, v, w, q, r = (float(a) for a in velocity)
+    au, av, aw, aq, ar = abs(u), abs(v), abs(w), abs(q), abs(r)
+    jac = np.empty((5, 5)) if out is None else out
+    jac[0, 0] = 2.0 * p.X_uu * au
+    jac[0, 1] = (p.X_vr + m) * r
+    jac[0, 2] = (p.X_wq - m) * q
+    jac[0, 3] = (p.X_wq - m) * w + 2.0 * p.X_qq * q
+    jac[0, 4] = (p.X_vr + m) * v + 2.0 * p.X_rr * r
+    jac[1, 0] = p.Y_uv * v + (p.Y_ur - m) * r
+    jac[1, 1] = 2.0 * p.Y_vv * av + p.Y_uv * u
+    jac[1, 2] = 0.0
+    jac[1, 3] = -m * zg * r
+    jac[1, 4] = 2.0 * p.Y_rr * ar + (p.Y_ur - m) * u - m * zg * q
+    jac[2, 0] = p.Z_uw * w + (p.Z_uq + m) * q
+    jac[2, 1] = 0.0
+    jac[2, 2] = 2.0 * p.Z_ww * aw + p.Z_uw * u
+    jac[2, 3] = 2.0 * p.Z_qq * aq + (p.Z_uq + m) * u + 2.0 * m * zg * q
+    jac[2, 4] = 0.0
+    jac[3, 0] = p.M_uw * w + p.M_uq * q
+    jac[3, 1] = m * zg * r
+    jac[3, 2] = 2.0 * p.M_ww * aw + p.M_uw * u - m * zg * q
+    jac[3, 3] = 2.0 * p.M_qq * aq + p.M_uq * u - m * zg * w
+    jac[3, 4] = m * zg * v
+    jac[4, 0] = p.N_uv * v + p.N_ur * r
+    jac[4, 1] = 2.0 * p.N_vv * av + p.N_uv * u
+    jac[4, 2] = 0.0
+    jac[4, 3] = 0.0
+    jac[4, 4] = 2.0 * p.N_rr * ar + p.N_ur * u
+    return jac
+
+
+class CurrentEstimator:
+    """Discrete EKF for the earth-frame ocean current (see the module docstring for the model).
+
+    All memory is one flat vector (:meth:`get_memory` / :meth:`set_memory`), so that a Drake system
+    can keep it as discrete state; :meth:`step` is the whole per-period update.
+
+    Parameters
+    ----------
+    vehicle
+        Nominal coefficients (the model assumes ``δ_CD = 0``).
+    config
+        Noise, tuning and initial values.
+    period
+        Update period ``T`` (s): the control period.
+    actuator_limits
+        ``|F_x|, |δ_r|, |δ_s|`` limits; the actuation is saturated as the plant does (``None``: no limit).
+    """
+
+    memory_size = MEMORY_SIZE
+
+    def __init__(
+        self,
+        vehicle: VehicleParameters,
+        config: EstimatorConfig | None = None,
+        period: float = 0.05,
+        actuator_limits: np.ndarray | None = None,
+    ) -> None:
+        if not period > 0.0:
+            raise ValueError(f"period: must be positive, got {period!r}")
+        self._vehicle = vehicle
+        self._config = EstimatorConfig() if config is None else config
+        self._period = float(period)
+        self._limits = (
+            np.full(ACTUATION_SIZE, np.inf) if actuator_limits is None else np.asarray(actuator_limits, dtype=float)
+        )
+        cfg = self._config
+        p = vehicle
+        self._m_inv = np.linalg.inv(vehicle.mass_matrix())
+        t = self._period
+        self._q_d = np.zeros((_N, _N))
+        sigma_f = np.asarray(cfg.force_noise_std, dtype=float)
+        self._q_d[_SLICE_NU, _SLICE_NU] = t * t * self._m_inv @ np.diag(sigma_f**2) @ self._m_inv.T
+        self._q_d[_SLICE_C, _SLICE_C] = t * np.diag(np.asarray(cfg.current_random_walk_m_s, dtype=float) ** 2)
+        self._q_d[_SLICE_B, _SLICE_B] = t * np.diag(np.asarray(cfg.force_bias_random_walk, dtype=float) ** 2)
+        self._r = np.diag(np.asarray(cfg.velocity_noise_std, dtype=float) ** 2)
+        self._w_minus_b = p.weight - p.buoyancy
+        self._zg_w = p.z_g * p.weight
+        # Preallocated work arrays of the hot path.
+        self._coefficients = tuple(
+            float(getattr(p, name))
+            for name in (
+                "mass", "z_g", "X_uu", "X_wq", "X_qq", "X_vr", "X_rr", "Y_vv", "Y_rr", "Y_uv", "Y_ur", "Z_ww",
+                "Z_qq", "Z_uw", "Z_uq", "M_ww", "M_qq", "M_uw", "M_uq", "N_vv", "N_rr", "N_uv", "N_ur",
+                "Y_uudr", "N_uudr", "Z_uuds", "M_uuds",
+            )
+        )
+        self._phi = np.eye(_N)  # rows 5.. stay identity (random walks)
+        self._eye = np.eye(_N)
+        self._eye5 = np.eye(_NV)
+        self._memory = np.zeros(MEMORY_SIZE)
+        self._x = self._memory[_OFF_X:_OFF_P]
+        self._p = self._memory[_OFF_P:_OFF_POSE].reshape(_N, _N)
+        self._pose = self._memory[_OFF_POSE:_OFF_FLAG]
+        self.reset()
+
+    # -- memory ---------------------------------------------------------------------------------
+
+    def reset(self) -> None:
+        """Return to the initial estimate and covariance (no previous measurement)."""
+        cfg = self._config
+        self._memory[:] = 0.0
+        self._x[_SLICE_C] = cfg.initial_current_m_s
+        p0 = np.zeros(_N)
+        p0[_SLICE_NU] = np.asarray(cfg.velocity_noise_std, dtype=float) ** 2
+        p0[_SLICE_C] = np.asarray(cfg.initial_current_std_m_s, dtype=float) ** 2
+        p0[_SLICE_B] = np.asarray(cfg.initial_force_bias_std, dtype=float) ** 2
+        self._p[...] = np.diag(p0)
+
+    def get_memory(self) -> np.ndarray:
+        """A copy of the whole memory as a flat vector of :attr:`memory_size` numbers."""
+        return self._memory.copy()
+
+    def set_memory(self, memory: np.ndarray) -> None:
+        """Overwrite the memory with a vector from :meth:`get_memory`."""
+        memory = np.asarray(memory, dtype=float)
+        if memory.shape != (MEMORY_SIZE,):
+            raise ValueError(f"memory: expected {MEMORY_SIZE} numbers, got shape {memory.shape}")
+        np.copyto(self._memory, memory)
+
+    # -- read-outs ------------------------------------------------------------------------------
+
+    @property
+    def config(self) -> EstimatorConfig:
+        return self._config
+
+    @property
+    def period(self) -> float:
+        return self._period
+
+    @property
+    def current_estimate(self) -> np.ndarray:
+        """``V̂_c`` (3, NED, m/s)."""
+        return self._x[_SLICE_C].copy()
+
+    @property
+    def current_std(self) -> np.ndarray:
+        """Standard deviations of the current estimate (3, m/s), from the filter covariance."""
+        return np.sqrt(np.maximum(np.diag(self._p)[_SLICE_C], 0.0))
+
+    @property
+    def force_bias_estimate(self) -> np.ndarray:
+        """``b̂`` (5 body-frame generalised forces: N, N, N, N m, N m)."""
+        return self._x[_SLICE_B].copy()
+
+    @property
+    def velocity_estimate(self) -> np.ndarray:
+        return self._x[_SLICE_NU].copy()
+
+    @property
+    def covariance(self) -> np.ndarray:
+        return self._p.copy()
+
+    @property
+    def faults(self) -> int:
+        """Steps held because the measurement or the actuation was not finite (or the update failed)."""
+        return int(self._memory[_OFF_FAULTS])
+
+    @property
+    def steps(self) -> int:
+        """Accepted measurements."""
+        return int(self._memory[_OFF_STEPS])
+
+    @staticmethod
+    def memory_counters(memory: np.ndarray) -> dict[str, int]:
+        """``faults`` and ``steps`` read from a memory vector (as :attr:`faults`, :attr:`steps`)."""
+        return {"faults": int(memory[_OFF_FAULTS]), "steps": int(memory[_OFF_STEPS])}
+
+    @staticmethod
+    def memory_current_slice() -> slice:
+        """Where ``V̂_c`` lives in the flat memory (for systems that output it from their state)."""
+        return slice(_OFF_X + _NV, _OFF_X + _NV + _NC)
+
+    # -- model ----------------------------------------------------------------------------------
+
+    def derivative_and_jacobian(
+        self, pose: np.ndarray, x: np.ndarray, actuation: np.ndarray, jacobian: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Filter model ``ẋ = f(x, η, τ)`` and, if ``jacobian`` (13 x 13) is given, ``∂f/∂x`` into it.
+
+        Parameters
+        ----------
+        pose
+            ``η`` (5) at which ``R(η)`` is evaluated.
+        x
+            Filter state ``(ν, V_c, b)`` (13).
+        actuation
+            Saturated ``τ`` (3).
+        jacobian
+            Optional output array for ``∂f/∂x``; only its first five rows are written (the random-walk
+            rows of ``V_c`` and ``b`` are zero).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``ν̇`` (5; ``V̇_c = ḃ = 0``).
+        """
+        (m, zg, x_uu, x_wq, x_qq, x_vr, x_rr, y_vv, y_rr, y_uv, y_ur, z_ww, z_qq, z_uw, z_uq, m_ww, m_qq, m_uw,
+         m_uq, n_vv, n_rr, n_uv, n_ur, y_d, n_d, z_d, m_d) = self._coefficients
+        theta, psi = float(pose[3]), float(pose[4])
+        ct, st, cp, sp = math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi)
+        c_n, c_e, c_d = float(x[5]), float(x[6]), float(x[7])
+        # body-frame current n = R(η)ᵀ V_c, R = R_z(ψ) R_y(θ) as in dynamics.rotation_earth_from_body
+        n0 = cp * ct * c_n + sp * ct * c_e - st * c_d
+        n1 = -sp * c_n + cp * c_e
+        n2 = cp * st * c_n + sp * st * c_e + ct * c_d
+        u, v, w, q, r = float(x[0]), float(x[1]), float(x[2]), float(x[3]), float(x[4])
+        ur, vr, wr = u - n0, v - n1, w - n2
+        f_x, d_r, d_s = float(actuation[0]), float(actuation[1]), float(actuation[2])
+        aur, avr, awr, aq, ar = abs(ur), abs(vr), abs(wr), abs(q), abs(r)
+        uu = ur * ur
+        wb = self._w_minus_b
+        forces = np.array(
+            [
+                x_uu * ur * aur + (x_wq - m) * wr * q + x_qq * q * q + (x_vr + m) * vr * r + x_rr * r * r
+                - wb * st + f_x,
+                y_vv * vr * avr + y_rr * r * ar + y_uv * ur * vr + (y_ur - m) * ur * r - m * zg * q * r
+                + y_d * uu * d_r,
+                z_ww * wr * awr + z_qq * q * aq + z_uw * ur * wr + (z_uq + m) * ur * q + m * zg * q * q
+                + wb * ct + z_d * uu * d_s,
+                m_ww * wr * awr + m_qq * q * aq + m_uw * ur * wr + m_uq * ur * q + m * zg * (vr * r - wr * q)
+                - self._zg_w * st + m_d * uu * d_s,
+                n_vv * vr * avr + n_rr * r * ar + n_uv * ur * vr + n_ur * ur * r + n_d * uu * d_r,
+            ]
+        )
+        forces += x[_SLICE_B]
+        deriv = self._m_inv @ forces
+        # ν̇_c = −ω × ν_c with ω = (0, q, r), as in the plant (Fossen 2021, ch. 10: ν̇_c = −S(ω) ν_c)
+        deriv[0] += r * n1 - q * n2
+        deriv[1] -= r * n0
+        deriv[2] += q * n0
+        if jacobian is not None:
+            # ∂(h(ν_r) + G(u_r) τ)/∂ν_r, analytic (see hydrodynamic_jacobian)
+            jh = np.array(
+                [
+                    [2.0 * x_uu * aur, (x_vr + m) * r, (x_wq - m) * q, (x_wq - m) * wr + 2.0 * x_qq * q,
+                     (x_vr + m) * vr + 2.0 * x_rr * r],
+                    [y_uv * vr + (y_ur - m) * r + 2.0 * y_d * ur * d_r, 2.0 * y_vv * avr + y_uv * ur, 0.0,
+                     -m * zg * r, 2.0 * y_rr * ar + (y_ur - m) * ur - m * zg * q],
+                    [z_uw * wr + (z_uq + m) * q + 2.0 * z_d * ur * d_s, 0.0, 2.0 * z_ww * awr + z_uw * ur,
+                     2.0 * z_qq * aq + (z_uq + m) * ur + 2.0 * m * zg * q, 0.0],
+                    [m_uw * wr + m_uq * q + 2.0 * m_d * ur * d_s, m * zg * r, 2.0 * m_ww * awr + m_uw * ur - m * zg * q,
+                     2.0 * m_qq * aq + m_uq * ur - m * zg * wr, m * zg * vr],
+                    [n_uv * vr + n_ur * r + 2.0 * n_d * ur * d_r, 2.0 * n_vv * avr + n_uv * ur, 0.0, 0.0,
+                     2.0 * n_rr * ar + n_ur * ur],
+                ]
+            )
+            a_nu = self._m_inv @ jh
+            a_c = -a_nu[:, :3]
+            # ∂ν̇/∂V_c = (−M⁻¹ (∂h/∂ν_r)[:, :3] + [∂(−ω × n)/∂n; 0]) Rᵀ
+            rt = np.array([[cp * ct, sp * ct, -st], [-sp, cp, 0.0], [cp * st, sp * st, ct]])
+            a_c[0, 1] += r
+            a_c[0, 2] -= q
+            a_c[1, 0] -= r
+            a_c[2, 0] += q
+            jacobian[:_NV, _SLICE_C] = a_c @ rt
+            # ∂(−ω × n)/∂(q, r)
+            a_nu[0, 3] -= n2
+            a_nu[0, 4] += n1
+            a_nu[1, 4] -= n0
+            a_nu[2, 3] += n0
+            jacobian[:_NV, _SLICE_NU] = a_nu
+            jacobian[:_NV, _SLICE_B] = self._m_inv
+        return deriv
+
+    # -- the filter -----------------------------------------------------------------------------
+
+    def step(self, measured_state: np.ndarray, actuation: np.ndarray) -> np.ndarray:
+        """One period: predict with the actuation applied since the last call, correct with ``ν_k``.
+
+        Parameters
+        ----------
+        measured_state
+            ``(η_k, ν_k)`` (10) measured at ``t_k``.
+        actuation
+            ``τ_{k−1}``, the actuation applied on ``[t_{k−1}, t_k)`` (3; saturated here).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``V̂_c`` given the measurements up to ``t_k`` (3, NED, m/s; a copy).
+        """
+        measured_state = np.asarray(measured_state, dtype=float)
+        actuation = np.asarray(actuation, dtype=float)
+        if measured_state.shape != (STATE_SIZE,) or actuation.shape != (ACTUATION_SIZE,):
+            raise ValueError(
+                f"step: expected a state of {STATE_SIZE} and an actuation of {ACTUATION_SIZE}, got shapes "
+                f"{measured_state.shape} and {actuation.shape}"
+            )
+        mem = self._memory
+        if not math.isfinite(float(measured_state.sum()) + float(actuation.sum())):
+            mem[_OFF_FAULTS] += 1.0
+            mem[_OFF_FLAG] = 0.0  # no prediction across the gap
+            return self._x[_SLICE_C].copy()
+        if mem[_OFF_FLAG] == 0.0:
+            self._seed(measured_state)
+            return self._x[_SLICE_C].copy()
+        x, p, phi, t = self._x, self._p, self._phi, self._period
+        x_old = x.copy()
+        p_old = p.copy()
+        tau = np.minimum(np.maximum(actuation, -self._limits), self._limits)
+        # predictor: Φ = I + T ∂f/∂x (Fossen's Euler-discretised EKF); the mean with the explicit
+        # midpoint rule, the (measured, exogenous) pose interpolated to mid-interval
+        pose, pose_k = self._pose, measured_state[:POSE_SIZE]
+        deriv = self.derivative_and_jacobian(pose, x, tau, phi)
+        phi[:_NV, :] *= t
+        phi[:_NV, :_NV] += self._eye5
+        pose_mid = 0.5 * (pose + pose_k)
+        pose_mid[4] = pose[4] + 0.5 * _wrap(float(pose_k[4] - pose[4]))
+        x_mid = x.copy()
+        x_mid[:_NV] += (0.5 * t) * deriv
+        x[:_NV] += t * self.derivative_and_jacobian(pose_mid, x_mid, tau)
+        p_pred = phi @ p @ phi.T
+        p_pred += self._q_d
+        # corrector, H = [I_5 0 0]: K = P⁻Hᵀ S⁻¹, x̂ = x̂⁻ + K (y − H x̂⁻), P = P⁻ − K H P⁻
+        p_rows = p_pred[:_NV, :]
+        s = p_rows[:, :_NV] + self._r
+        gain = np.linalg.solve(s, p_rows).T  # K = P⁻ Hᵀ S⁻¹ (S symmetric)
+        if not self._config.update_along_body:
+            # Schmidt ("consider") update: the current along the body x axis at t_k is not corrected
+            theta, psi = float(pose_k[3]), float(pose_k[4])
+            e_x = np.array([math.cos(psi) * math.cos(theta), math.sin(psi) * math.cos(theta), -math.sin(theta)])
+            k_c = gain[_SLICE_C]
+            k_c -= np.outer(e_x, e_x @ k_c)
+        x += gain @ (measured_state[POSE_SIZE:] - x[:_NV])
+        # Joseph form, valid for the suboptimal (projected) gain: P = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ
+        i_kh = self._eye.copy()
+        i_kh[:, :_NV] -= gain
+        p_new = i_kh @ p_pred @ i_kh.T
+        p_new += gain @ self._r @ gain.T
+        p[...] = p_new
+        p += p_new.T
+        p *= 0.5
+        if not (math.isfinite(float(x.sum())) and math.isfinite(float(p.sum()))):
+            x[:] = x_old
+            p[...] = p_old
+            mem[_OFF_FAULTS] += 1.0
+            return self._x[_SLICE_C].copy()
+        pose[:] = pose_k
+        mem[_OFF_STEPS] += 1.0
+        return self._x[_SLICE_C].copy()
+
+    def _seed(self, measured_state: np.ndarray) -> None:
+        """First measurement (or first after a gap): take ``ν`` and ``η`` as measured, keep ``V̂_c, b̂``."""
+        self._x[_SLICE_NU] = measured_state[POSE_SIZE:]
+        self._p[_SLICE_NU, :] = 0.0
+        self._p[:, _SLICE_NU] = 0.0
+        self._p[_SLICE_NU, _SLICE_NU] = self._r
+        self._pose[:] = measured_state[:POSE_SIZE]
+        self._memory[_OFF_FLAG] = 1.0
+        self._memory[_OFF_STEPS] += 1.0

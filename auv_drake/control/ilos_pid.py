@@ -1,0 +1,414 @@
+"""Integral line-of-sight guidance with PID autopilots: the classic ``ilos-pid`` baseline (pure numpy).
+
+Path frame
+    The timed reference point ``p_r(t)`` with the tangent frame ``R_p = R_z(ψ_r) R_y(θ_r)`` (the
+    reference attitude is the path tangent). The position error in that frame,
+    ``e = R_pᵀ (p − p_r) = (e_x, e_y, e_z)``, gives the along-track error ``e_x`` (positive ahead of
+    the reference point), the cross-track error ``e_y`` (positive to starboard of the path) and the
+    vertical error ``e_z`` (positive below it). Its rate is
+    ``ė = R_pᵀ (ṗ − u_sr t_p) − ω_p × e`` with ``ṗ = R(θ, ψ) (u, v, w)`` (over-ground velocity) and
+    ``ω_p = (−sin θ_r ψ̇_r, θ̇_r, cos θ_r ψ̇_r)`` the path frame's angular velocity in its own axes.
+
+Horizontal guidance: integral LOS (Børhaug, Pavlov & Pettersen 2008, eqs. (9)–(10); Fossen 2021,
+*Handbook of Marine Craft Hydrodynamics and Motion Control*, 2nd ed., eqs. (12.108)–(12.109))::
+
+    ψ_d = ψ_r − β_ff − atan((e_y + κ y_int) / Δ)
+    ẏ_int = Δ e_y / ((e_y + κ y_int)² + Δ²)
+
+The integral state removes the steady cross-track error of a constant drift (current, side-slip);
+``β_ff`` is an optional feed-forward of the side-slip angle, the nominal model's steady-turn
+side-slip at the reference yaw rate plus the drift of an estimated current, so that the integrator
+only has to learn what the model does not know. Vertical guidance: the same law on ``e_z``
+(Caharija et al. 2012, *Path following of underactuated AUVs in the presence of ocean currents*,
+IEEE CDC, the vertical-plane ILOS)::
+
+    θ_d = θ_r + atan((e_z + κ_z z_int) / Δ_z)
+    ż_int = Δ_z e_z / ((e_z + κ_z z_int)² + Δ_z²)
+
+(in NED a positive pitch is nose up, which reduces a positive ``e_z``).
+
+Autopilots (Fossen 2021, §15.3 PID autopilots with gain scheduling)::
+
+    δ_r = s(u)² [k_p,ψ (ψ − ψ_d) + k_d,ψ (r − r_d) + k_i,ψ ∫(ψ − ψ_d)] + δ_r,ff
+    δ_s = s(u)² [k_p,θ (θ − θ_d) + k_d,θ (q − q_d) + k_i,θ ∫(θ − θ_d)]
+    F_x = −X_uu U_d |U_d| + m_11 u̇_sr − k_u (ė_x + sat(k_x e_x)) − k_i,u ∫ e_x
+
+with ``s(u) = u_0 / max(u, u_min)`` (fin lift is ``∝ u² δ``), ``r_d = ψ̇_d cos θ`` and ``q_d = θ̇_d``
+(the guidance laws differentiated along the measured motion), ``U_d`` the desired surge speed
+through the water and ``m_11 = m − X_u̇``. Positive ``δ_r`` yaws the nose to port and positive
+``δ_s`` pitches it down on REMUS (``N_uuδr, M_uuδs < 0``), so positive errors call for positive fins.
+The surge law is a PD on the along-track error of the *timed* reference point with an integral,
+so the vehicle keeps pace with ``p_r(t)`` (the figure of merit is ``|p − p_r(t)|``).
+
+Anti-windup: an integrator is frozen on a step where its output was limited (magnitude or rate)
+in the direction the integrand pushes, and each integrator's contribution is bounded. Every
+command is limited to the actuators' magnitude and per-step rate limits.
+
+Large errors: the approach angle ``|atan((e + κ e_int)/Δ)|`` is clipped to ``max_approach_deg`` and
+the PD part is written as a bounded rate command (``max_turn_rate_deg_s``), so that after a large
+offset the vehicle turns at a rate it can achieve instead of driving the rudder from stop to stop
+into a limit cycle (with neither, a 2 m lateral start offset on the paper path ends in a ±45°, ±1.5 m
+heading/cross-track limit cycle).
+
+Measured with the defaults on REMUS 100, 100 s runs, maximum of ``|p − p_r(t)|`` for ``t ≥ 30 s``
+without (with) the current-estimate feed-forward: paper scenario (δ_CD = 0.2, the paper's τ_d)
+2.9 (2.9) cm, δ_CD = −0.2 3.2 (3.5) cm; 20 m helix, 1 m/s, descending 0.02 m/s, with a 0.1 m/s
+current 5.0–7.1 (3.3) cm; straight line with a 0.1 m/s cross current 0.02 cm (2.0 cm with τ_d); a
+2 m lateral start offset 2.9 (3.7) cm. The maximum over [65, 100] s is at most 1.03 times the one
+over [30, 65) s in each of these cases.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from auv_drake.control.config import IlosPidConfig
+from auv_drake.model.dynamics import rotation_earth_from_body, wrap_angle
+from auv_drake.model.vehicle import VehicleParameters
+
+__all__ = [
+    "PathErrors",
+    "path_frame_errors",
+    "ilos_angle",
+    "ilos_integral_rate",
+    "steady_turn_feedforward",
+    "rate_limited",
+    "IlosPid",
+]
+
+# Layout of the controller memory (one vector, the Drake system's discrete state).
+_MEMORY = {
+    "y_int": 0,
+    "z_int": 1,
+    "heading_int": 2,
+    "pitch_int": 3,
+    "along_int": 4,
+    "previous_surge_speed": 5,
+    "has_previous": 6,
+    "actuation": slice(7, 10),
+}
+MEMORY_SIZE = 10
+
+
+@dataclass(frozen=True)
+class PathErrors:
+    """Position error of the vehicle in the path frame of the timed reference point, and its rate.
+
+    ``error`` = ``(e_x, e_y, e_z)``: along-track, cross-track (starboard positive), vertical
+    (down positive), in m; ``rate`` its time derivative (m/s).
+    """
+
+    error: np.ndarray
+    rate: np.ndarray
+
+
+def path_frame_rotation(theta_r: float, psi_r: float) -> np.ndarray:
+    """``R_p = R_z(ψ_r) R_y(θ_r)``: columns are the path tangent, the horizontal normal and the binormal."""
+    return rotation_earth_from_body(theta_r, psi_r)
+
+
+def path_frame_errors(state: np.ndarray, reference_pose: np.ndarray, reference_velocity: np.ndarray) -> PathErrors:
+    """Along-track, cross-track and vertical errors to the timed reference point, with their rates.
+
+    Parameters
+    ----------
+    state
+        Measured ``(η, ν)`` (10); ``ν`` is the over-ground body velocity.
+    reference_pose
+        ``η_r = (x_r, y_r, z_r, θ_r, ψ_r)`` at the current time.
+    reference_velocity
+        ``v_r = (u_sr, 0, 0, q_r, r_r)``: ``u_sr`` is the speed of ``p_r`` along the tangent.
+
+    Returns
+    -------
+    PathErrors
+        ``e = R_pᵀ (p − p_r)`` and ``ė = R_pᵀ (ṗ − u_sr t_p) − ω_p × e`` (module docstring).
+    """
+    theta_r, psi_r = reference_pose[3], reference_pose[4]
+    rot = path_frame_rotation(theta_r, psi_r)
+    error = rot.T @ (state[:3] - reference_pose[:3])
+    ground_velocity = rotation_earth_from_body(state[3], state[4]) @ state[5:8]
+    psi_rate = reference_velocity[4] / np.cos(theta_r)
+    omega = np.array([-np.sin(theta_r) * psi_rate, reference_velocity[3], np.cos(theta_r) * psi_rate])
+    rate = rot.T @ ground_velocity - np.array([reference_velocity[0], 0.0, 0.0]) - np.cross(omega, error)
+    return PathErrors(error=error, rate=rate)
+
+
+def ilos_angle(error: float, integral: float, lookahead: float, gain: float, limit: float = np.pi / 2) -> float:
+    """The LOS correction ``atan((e + κ e_int) / Δ)`` (Børhaug et al. 2008, eq. 9; subtracted from ψ_r),
+    clipped to ``±limit`` (the largest approach angle).
+
+    Parameters
+    ----------
+    error
+        Cross-track (or vertical) error ``e`` (m).
+    integral
+        Integral state ``e_int`` (s).
+    lookahead
+        Look-ahead distance ``Δ`` (m).
+    gain
+        Integral gain ``κ`` (m/s).
+    limit
+        Largest approach angle (rad); ``π/2`` leaves the law unclipped.
+    """
+    return float(np.clip(np.arctan((error + gain * integral) / lookahead), -limit, limit))
+
+
+def ilos_integral_rate(error: float, integral: float, lookahead: float, gain: float) -> float:
+    """``ė_int = Δ e / ((e + κ e_int)² + Δ²)`` (Børhaug et al. 2008, eq. 10)."""
+    shifted = error + gain * integral
+    return float(lookahead * error / (shifted * shifted + lookahead * lookahead))
+
+
+def _ilos_angle_rate(
+    error: float, error_rate: float, integral: float, lookahead: float, gain: float, limit: float = np.pi / 2
+) -> float:
+    """Time derivative of :func:`ilos_angle` along ``ė`` and the integrator's own rate (0 when clipped)."""
+    shifted = error + gain * integral
+    if abs(np.arctan(shifted / lookahead)) >= limit:
+        return 0.0
+    shifted_rate = error_rate + gain * ilos_integral_rate(error, integral, lookahead, gain)
+    return float(lookahead * shifted_rate / (lookahead * lookahead + shifted * shifted))
+
+
+def _rate_command(rate_d: float, error: float, kp: float, kd: float, rate_max: float) -> tuple[float, bool]:
+    """The PD part ``k_p e + k_d (ω − ω_d)`` written as ``k_d (ω − ω_c)`` with the rate command
+    ``ω_c = sat(ω_d − (k_p / k_d) e, ±ω_max)``; returns ``(ω_c, clipped)``.
+
+    Identical to the PD law while ``|ω_c| < ω_max``; beyond it the commanded turn (or pitch) rate is
+    bounded, so a large heading error does not drive the fin from stop to stop into a limit cycle.
+    """
+    raw = rate_d - kp / kd * error
+    clipped = float(np.clip(raw, -rate_max, rate_max))
+    return clipped, bool(abs(raw) > rate_max)
+
+
+def steady_turn_feedforward(vehicle: VehicleParameters, surge: float, yaw_rate: float) -> tuple[float, float]:
+    """Rudder and sway speed of a steady turn of the nominal model (linear lift terms only).
+
+    Solves the sway and yaw equations of the nominal model with ``v̇ = ṙ = 0``::
+
+        Y_uv u v + (Y_ur − m) u r + Y_uuδr u² δ_r = 0
+        N_uv u v +  N_ur u r      + N_uuδr u² δ_r = 0
+
+    for ``(v, δ_r)`` at the given ``(u, r)``.
+
+    Returns
+    -------
+    tuple
+        ``(δ_r, v)`` in rad and m/s; both are zero at ``u = 0``.
+    """
+    if surge <= 0.0:
+        return 0.0, 0.0
+    p = vehicle
+    matrix = np.array([[p.Y_uv, p.Y_uudr * surge], [p.N_uv, p.N_uudr * surge]])
+    rhs = -yaw_rate * np.array([p.Y_ur - p.mass, p.N_ur])
+    sway, rudder = np.linalg.solve(matrix, rhs)
+    return float(rudder), float(sway)
+
+
+def rate_limited(command: np.ndarray, previous: np.ndarray, magnitude: np.ndarray, rate: np.ndarray) -> np.ndarray:
+    """``clip(previous + clip(command − previous, ±rate), ±magnitude)``: the actuator limits."""
+    step = np.clip(command - previous, -rate, rate)
+    return np.clip(previous + step, -magnitude, magnitude)
+
+
+class IlosPid:
+    """The ILOS guidance and PID autopilots as one stepped object with explicit memory.
+
+    Parameters
+    ----------
+    config
+        Gains (:class:`~auv_drake.control.config.IlosPidConfig`).
+    vehicle
+        The *nominal* model: only ``m − X_u̇``, ``X_uu`` and the lift and fin derivatives of the
+        feed-forward terms are used (never the true plant's uncertainty or disturbance).
+    period
+        Control period ``T`` (s).
+    magnitude, rate
+        Actuator limits ``|τ| ≤ magnitude`` and ``|Δτ| ≤ rate`` per step (SI).
+    initial_actuation
+        ``τ`` before the first step (default zero), the start of the rate limit.
+    """
+
+    memory_size = MEMORY_SIZE
+
+    def __init__(
+        self,
+        config: IlosPidConfig,
+        vehicle: VehicleParameters,
+        period: float,
+        magnitude: np.ndarray,
+        rate: np.ndarray,
+        initial_actuation: np.ndarray | None = None,
+    ) -> None:
+        self.config = config
+        self.vehicle = vehicle
+        self.period = float(period)
+        self.magnitude = np.asarray(magnitude, float)
+        self.rate = np.asarray(rate, float)
+        self._surge_mass = vehicle.mass - vehicle.X_udot
+        self._memory = np.zeros(MEMORY_SIZE)
+        if initial_actuation is not None:
+            self._memory[_MEMORY["actuation"]] = initial_actuation
+
+    def initial_memory(self, initial_actuation: np.ndarray | None = None) -> np.ndarray:
+        """A fresh memory vector (integrators zero, previous actuation ``initial_actuation``)."""
+        memory = np.zeros(MEMORY_SIZE)
+        if initial_actuation is not None:
+            memory[_MEMORY["actuation"]] = initial_actuation
+        return memory
+
+    def get_memory(self) -> np.ndarray:
+        """The controller memory (integrators, previous reference speed, previous actuation)."""
+        return self._memory.copy()
+
+    def set_memory(self, memory: np.ndarray) -> None:
+        """Restore the memory from :meth:`get_memory` (or a Drake discrete state)."""
+        self._memory = np.array(memory, dtype=float, copy=True)
+
+    def _schedule(self, speed: float) -> float:
+        cfg = self.config
+        return (cfg.schedule_speed_m_s / max(speed, cfg.schedule_min_speed_m_s)) ** 2
+
+    def step(
+        self,
+        state: np.ndarray,
+        reference_pose: np.ndarray,
+        reference_velocity: np.ndarray,
+        current: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, dict[str, object]]:
+        """One control step: ``τ_k`` from the step-``k`` measurement; advances the memory.
+
+        Parameters
+        ----------
+        state
+            Measured ``(η, ν)`` at ``t_k``.
+        reference_pose, reference_velocity
+            ``η_r(t_k)`` and ``v_r(t_k)``.
+        current
+            Earth-frame current estimate ``V̂_c`` (3, m/s) for feed-forward, or ``None``.
+
+        Returns
+        -------
+        tuple
+            The applied (limited) ``τ_k`` and a dict of diagnostics: ``errors`` (path-frame
+            ``e``), ``desired`` (``ψ_d, θ_d``), ``unsaturated`` (the command before the limits).
+        """
+        cfg, veh, dt = self.config, self.vehicle, self.period
+        mem = self._memory
+        previous = mem[_MEMORY["actuation"]].copy()
+        theta, psi = state[3], state[4]
+        u, q, r = state[5], state[8], state[9]
+        theta_r, psi_r = reference_pose[3], reference_pose[4]
+        surge_ref = float(reference_velocity[0])
+        path = path_frame_errors(state, reference_pose, reference_velocity)
+        e_x, e_y, e_z = path.error
+        de_x, de_y, de_z = path.rate
+
+        # Water-relative quantities from the current estimate (feed-forward only).
+        body_current = np.zeros(3)
+        drift_angle = 0.0
+        along_current = 0.0
+        if current is not None:
+            body_current = rotation_earth_from_body(theta, psi).T @ current
+            rot = path_frame_rotation(theta_r, psi_r)
+            along_current = float(rot[:, 0] @ current)
+            cross_current = float(rot[:, 1] @ current)
+            water_speed = max(surge_ref - along_current, cfg.schedule_min_speed_m_s)
+            drift_angle = float(np.arcsin(np.clip(cross_current / water_speed, -0.9, 0.9)))
+        relative_surge = u - body_current[0]
+        schedule = self._schedule(relative_surge)
+
+        # Horizontal ILOS (Børhaug et al. 2008, eqs. 9-10) and its rate along the measured motion.
+        rudder_ff, sideslip_ff = 0.0, 0.0
+        reference_yaw_rate = float(reference_velocity[4])
+        if cfg.turn_feedforward:
+            rudder_ff, sway_ff = steady_turn_feedforward(
+                veh, max(relative_surge, cfg.schedule_min_speed_m_s), reference_yaw_rate
+            )
+            sideslip_ff = float(np.arctan2(sway_ff, max(relative_surge, cfg.schedule_min_speed_m_s)))
+        y_int, z_int = mem[_MEMORY["y_int"]], mem[_MEMORY["z_int"]]
+        delta_h, kappa_h = cfg.lookahead_m, cfg.integral_gain_m_s
+        delta_v, kappa_v = cfg.vertical_lookahead_m, cfg.vertical_integral_gain_m_s
+        approach = np.deg2rad(cfg.max_approach_deg)
+        psi_d = psi_r - sideslip_ff - drift_angle - ilos_angle(e_y, y_int, delta_h, kappa_h, approach)
+        psi_d_rate = reference_yaw_rate / np.cos(theta_r) - _ilos_angle_rate(
+            e_y, de_y, y_int, delta_h, kappa_h, approach
+        )
+        theta_d = theta_r + ilos_angle(e_z, z_int, delta_v, kappa_v, approach)
+        theta_d_rate = reference_velocity[3] + _ilos_angle_rate(e_z, de_z, z_int, delta_v, kappa_v, approach)
+
+        # Heading and pitch PID with 1/u² gain scheduling.
+        e_psi = float(wrap_angle(psi - psi_d))
+        e_theta = float(wrap_angle(theta - theta_d))
+        heading_int, pitch_int = mem[_MEMORY["heading_int"]], mem[_MEMORY["pitch_int"]]
+        yaw_rate_d = psi_d_rate * np.cos(theta)
+        yaw_rate_c, heading_clipped = _rate_command(
+            yaw_rate_d, e_psi, cfg.heading_kp, cfg.heading_kd, np.deg2rad(cfg.max_turn_rate_deg_s)
+        )
+        pitch_rate_c, pitch_clipped = _rate_command(
+            theta_d_rate, e_theta, cfg.pitch_kp, cfg.pitch_kd, np.deg2rad(cfg.max_pitch_rate_deg_s)
+        )
+        rudder = schedule * (cfg.heading_kd * (r - yaw_rate_c) + cfg.heading_ki * heading_int) + rudder_ff
+        stern = schedule * (cfg.pitch_kd * (q - pitch_rate_c) + cfg.pitch_ki * pitch_int)
+
+        # Surge: PD on the along-track error of the timed point, integral, drag feed-forward.
+        previous_speed = mem[_MEMORY["previous_surge_speed"]] if mem[_MEMORY["has_previous"]] > 0 else surge_ref
+        speed_rate = (surge_ref - previous_speed) / dt
+        speed_correction = float(
+            np.clip(cfg.along_track_gain * e_x, -cfg.along_track_speed_limit_m_s, cfg.along_track_speed_limit_m_s)
+        )
+        water_surge = surge_ref - speed_correction - along_current
+        along_int = mem[_MEMORY["along_int"]]
+        thrust = (
+            -veh.X_uu * water_surge * abs(water_surge)
+            + self._surge_mass * speed_rate
+            - cfg.surge_kp * (de_x + speed_correction)
+            - cfg.surge_ki * along_int
+        )
+
+        command = np.array([thrust, rudder, stern])
+        tau = rate_limited(command, previous, self.magnitude, self.rate)
+
+        # Integrators (forward Euler), frozen while their output is limited in their direction.
+        limited = np.abs(tau - command) > 1e-12
+        push = np.sign(command - tau)
+
+        def frozen(channel: int, integrand_sign: float) -> bool:
+            return bool(limited[channel] and np.sign(integrand_sign) == push[channel])
+
+        fin_limit = np.deg2rad(cfg.fin_integral_limit_deg)
+        new = mem.copy()
+        if not (heading_clipped or frozen(1, cfg.heading_ki * e_psi)):
+            bound = fin_limit / cfg.heading_ki if cfg.heading_ki > 0 else np.inf
+            new[_MEMORY["heading_int"]] = np.clip(heading_int + dt * e_psi, -bound, bound)
+        if not (pitch_clipped or frozen(2, cfg.pitch_ki * e_theta)):
+            bound = fin_limit / cfg.pitch_ki if cfg.pitch_ki > 0 else np.inf
+            new[_MEMORY["pitch_int"]] = np.clip(pitch_int + dt * e_theta, -bound, bound)
+        if not frozen(0, -cfg.surge_ki * e_x):
+            bound = cfg.surge_integral_limit_n / cfg.surge_ki if cfg.surge_ki > 0 else np.inf
+            new[_MEMORY["along_int"]] = np.clip(along_int + dt * e_x, -bound, bound)
+        crab = np.tan(np.deg2rad(min(cfg.max_crab_deg, 89.0)))
+        y_next = y_int + dt * ilos_integral_rate(e_y, y_int, delta_h, kappa_h)
+        z_next = z_int + dt * ilos_integral_rate(e_z, z_int, delta_v, kappa_v)
+        if kappa_h > 0:
+            y_next = np.clip(y_next, -delta_h * crab / kappa_h, delta_h * crab / kappa_h)
+        if kappa_v > 0:
+            z_next = np.clip(z_next, -delta_v * crab / kappa_v, delta_v * crab / kappa_v)
+        if not heading_clipped:
+            new[_MEMORY["y_int"]] = y_next
+        if not pitch_clipped:
+            new[_MEMORY["z_int"]] = z_next
+        new[_MEMORY["previous_surge_speed"]] = surge_ref
+        new[_MEMORY["has_previous"]] = 1.0
+        new[_MEMORY["actuation"]] = tau
+        self._memory = new
+        info: dict[str, object] = {
+            "errors": path.error.copy(),
+            "desired": np.array([psi_d, theta_d]),
+            "unsaturated": command,
+        }
+        return tau, info

@@ -1,0 +1,9 @@
+"""The parts of the channel OCP, composed by :class:`auv_drake.control.channel_ocp.ChannelOcp`.
+
+- :mod:`.condenser`: linearised ZOH prediction model and condensing (eqs. 12, 15);
+- :mod:`.bounds`: per-stage bounds, one provider per mode — ``startup`` (eq. 3), ``rigid``
+  (eq. 14), ``flexible`` (eqs. 38–39);
+- :mod:`.cost`: the tracking cost and its steady-state target (eqs. 13, 37);
+- :mod:`.layout`: the stacked rows of the QP and the terminal polytope;
+- :mod:`.solvers`: the solver chain (active set → Clarabel → OSQP → shifted plan).
+"""

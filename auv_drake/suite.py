@@ -1,0 +1,147 @@
+"""The scenario suite: every suite scenario with every controller (``auv-drake compare --suite``).
+
+A suite is a small typed YAML file in ``auv_drake/scenarios/suites/`` (``default.yaml``: the
+paper's sine, a helix, a straight line in a cross current, a helix in a current and a lawn-mower
+survey with speed steps) naming scenarios and a duration. :func:`run_suite` runs
+:func:`auv_drake.compare.run_comparison` on each (without figures and recordings), and writes one
+table, scenario × controller, as ``suite.md`` and ``suite.json``, with a figure ``suite.png``.
+
+Columns: the steady-phase maximum position deviation (``t ≥ simulation.steady_phase_start_s``), its
+growth (the maximum over the last third of the run divided by that over the middle third: ≤ 1.1
+means no drift), the steady-phase yaw and course deviations (under a current they differ by the
+crab angle), the constraint violations over tube-mode steps (state / input / rate; the input and
+rate counts are structural wherever a channel QP succeeds, the state count is measured on the
+plant), the lowest tube containment over the channels, the fallbacks and the median controller
+time per step.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from auv_drake.config import ConfigError, load_dataclass, load_yaml_file
+from auv_drake.scenario import available_scenarios, load_scenario, scenario_directory
+
+__all__ = ["SuiteConfig", "load_suite", "available_suites", "run_suite", "suite_markdown"]
+
+
+@dataclass(frozen=True)
+class SuiteConfig:
+    """A named list of scenarios and the duration each runs for."""
+
+    name: str = "default"
+    scenarios: tuple[str, ...] = field(default=("paper",))
+    duration_s: float = field(default=300.0, metadata={"positive": True})
+
+
+def suite_directory() -> Path:
+    """``auv_drake/scenarios/suites/`` (package data)."""
+    return scenario_directory() / "suites"
+
+
+def available_suites() -> list[str]:
+    return sorted(p.stem for p in suite_directory().glob("*.yaml"))
+
+
+def load_suite(name_or_path: str | Path = "default") -> SuiteConfig:
+    """Load a suite by name or path; every scenario it names must exist (``suite.scenarios``)."""
+    path = Path(name_or_path)
+    if not (path.suffix in (".yaml", ".yml") or path.exists()):
+        path = suite_directory() / f"{name_or_path}.yaml"
+        if not path.exists():
+            raise ConfigError(
+                f"suite: unknown suite {str(name_or_path)!r} (available: {', '.join(available_suites())},"
+                " or a path to a .yaml file)"
+            )
+    data = load_yaml_file(path) or {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: a suite must be a mapping")
+    data.setdefault("name", path.stem)
+    suite = load_dataclass(SuiteConfig, data, "suite")
+    if not suite.scenarios:
+        raise ConfigError("suite.scenarios: must name at least one scenario")
+    known = set(available_scenarios())
+    for i, name in enumerate(suite.scenarios):
+        if name not in known and not Path(name).exists():
+            available = ", ".join(sorted(known))
+            raise ConfigError(f"suite.scenarios[{i}]: unknown scenario {name!r} (available: {available})")
+    return suite
+
+
+def _row(metrics: dict[str, Any]) -> dict[str, Any]:
+    steady = metrics.get("steady_phase", {})
+    containment = [v for v in (metrics.get("tube_containment") or {}).values() if v is not None]
+    return {
+        "steady_max_position_deviation_m": steady.get("max_position_deviation_m"),
+        "position_deviation_growth": metrics.get("position_deviation_growth"),
+        "steady_max_yaw_deviation_deg": steady.get("max_yaw_deviation_deg"),
+        "steady_max_course_deviation_deg": steady.get("max_course_deviation_deg"),
+        "constraint_violations": metrics.get("constraint_violations"),
+        "tube_containment_min": min(containment) if containment else None,
+        "fallbacks": metrics.get("fallbacks"),
+        "step_time_median_ms": (metrics.get("step_time_ms") or {}).get("median"),
+        "trigger": metrics.get("trigger"),
+    }
+
+
+def run_suite(
+    suite: SuiteConfig,
+    out_dir: Path,
+    controllers: Sequence[str],
+    duration_s: float | None = None,
+    progress: Callable[[str, str, float], None] | None = None,
+) -> dict[str, Any]:
+    """Run every scenario of ``suite`` with every controller; write ``suite.md``, ``suite.json``, ``suite.png``."""
+    from auv_drake.compare import run_comparison, write_json
+
+    out_dir = Path(out_dir)
+    duration = suite.duration_s if duration_s is None else float(duration_s)
+    table: dict[str, dict[str, Any]] = {}
+    for name in suite.scenarios:
+        scenario = load_scenario(name)
+        callback = (lambda c, t, s=scenario.name: progress(s, c, t)) if progress else None
+        summary = run_comparison(scenario, out_dir / scenario.name, controllers, duration, progress=callback,
+                                 figures=False, recording=False)
+        table[scenario.name] = {c: _row(m) for c, m in summary["metrics"].items()}
+    result = {"suite": suite.name, "duration_s": duration, "controllers": list(controllers), "table": table}
+    write_json(out_dir / "suite.json", result)
+    (out_dir / "suite.md").write_text(suite_markdown(result))
+    from auv_drake.viz.figures import suite_figure
+
+    suite_figure(result, out_dir / "suite.png")
+    return result
+
+
+def _f(value: Any, digits: int = 3) -> str:
+    return "–" if value is None else f"{value:.{digits}f}"
+
+
+def suite_markdown(result: dict[str, Any]) -> str:
+    """The suite table as Markdown (one row per scenario and controller)."""
+    lines = [
+        f"# Scenario suite `{result['suite']}` ({result['duration_s']:.0f} s runs)",
+        "",
+        "Steady phase: t ≥ 30 s. Growth: maximum position deviation over the last third of the run divided"
+        " by that over the middle third (≤ 1.1: no drift). Violations: tube-mode steps (`mpc`: after start-up),"
+        " the state count measured on the plant's water-relative velocity; input and rate counts are"
+        " structural wherever a channel QP succeeds.",
+        "",
+        "| scenario | controller | steady max position (m) | growth | yaw (°) | course (°) |"
+        " violations state / input / rate | containment (min) | fallbacks | step median (ms) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for scenario, rows in result["table"].items():
+        for controller, row in rows.items():
+            cv = row["constraint_violations"] or {}
+            violations = " / ".join(str(cv.get(k, "–")) for k in ("state", "input", "rate")) if cv else "–"
+            lines.append(
+                f"| {scenario} | {controller} | {_f(row['steady_max_position_deviation_m'])} |"
+                f" {_f(row['position_deviation_growth'], 2)} | {_f(row['steady_max_yaw_deviation_deg'], 2)} |"
+                f" {_f(row['steady_max_course_deviation_deg'], 2)} | {violations} |"
+                f" {_f(row['tube_containment_min'])} | {row['fallbacks'] if row['fallbacks'] is not None else '–'} |"
+                f" {_f(row['step_time_median_ms'])} |"
+            )
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,278 @@
+"""The online ocean-current estimator: pure filter, Drake system, closed loop with the ``mpc`` controller."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from auv_drake.cli import main
+from auv_drake.config import ConfigError
+from auv_drake.control.config import EstimatorConfig
+from auv_drake.control.current_estimator import CurrentEstimator, hydrodynamic_jacobian
+from auv_drake.model.dynamics import hydrodynamic_forces, state_derivative
+from auv_drake.scenario import load_scenario
+from auv_drake.simulation import build_diagram, simulate
+
+PERIOD = 0.05
+LIMITS = np.array([15.0, np.deg2rad(20.0), np.deg2rad(14.0)])
+CROSS_CURRENT = np.array([0.0, 0.1, 0.0])
+
+
+@pytest.fixture(scope="module")
+def synthesis():
+    """The paper scenario's (cached) synthesis: the ``mpc`` baseline only uses its untightened data."""
+    from auv_drake.synthesis.synthesize import synthesize
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return synthesize(load_scenario("paper"))
+
+
+def _straight_line(delta_cd: float, current: np.ndarray, scale: float = 1.0, estimator: dict | None = None):
+    overrides = {
+        "vehicle": {"delta_cd": delta_cd},
+        "disturbance": {"scale": scale, "current_velocity_m_s": [float(c) for c in current]},
+        "reference": {"shape": "straight_line", "parameters": {"direction": [1.0, 0.0, 0.0], "speed_m_s": 1.0}},
+        "initial": {"yaw_deg": 0.0},
+    }
+    if estimator is not None:
+        overrides["estimator"] = estimator
+    return load_scenario("paper", overrides=overrides)
+
+
+def _open_loop_plant(current: np.ndarray, actuation: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """States at ``t_k`` of the true plant (δ_CD = 0, no τ_d) under a constant actuation."""
+    from auv_drake.model.vehicle import load_vehicle
+
+    vehicle = load_vehicle()
+    state = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0])
+    states = [state]
+    for _ in range(steps):
+        sol = solve_ivp(
+            lambda t, x: state_derivative(vehicle, x, actuation, None, 0.0, current),
+            (0.0, PERIOD),
+            states[-1],
+            rtol=1e-9,
+            atol=1e-11,
+        )
+        states.append(sol.y[:, -1])
+    return np.array(states), vehicle
+
+
+# -- pure filter ---------------------------------------------------------------------------------
+
+
+def test_hydrodynamic_and_filter_jacobians_match_finite_differences(vehicle) -> None:
+    velocity = np.array([1.1, -0.07, 0.04, 0.02, -0.05])
+    numeric = np.zeros((5, 5))
+    for j in range(5):
+        d = np.zeros(5)
+        d[j] = 1e-6
+        numeric[:, j] = (hydrodynamic_forces(vehicle, velocity + d) - hydrodynamic_forces(vehicle, velocity - d)) / 2e-6
+    assert np.allclose(hydrodynamic_jacobian(vehicle, velocity), numeric, atol=1e-6)
+
+    estimator = CurrentEstimator(vehicle, EstimatorConfig(), PERIOD, LIMITS)
+    pose = np.array([1.0, 2.0, 3.0, 0.1, 0.7])
+    tau = np.array([5.0, 0.1, -0.05])
+    x = np.concatenate([velocity, [0.1, -0.2, 0.02], [0.3, -0.2, 0.1, 0.01, -0.02]])
+    analytic = np.zeros((13, 13))
+    f0 = estimator.derivative_and_jacobian(pose, x, tau, analytic)
+    # the filter model is the plant's with the same current and the biases as τ_d
+    plant = state_derivative(vehicle, np.concatenate([pose, velocity]), tau, x[8:], 0.0, x[5:8])[5:]
+    assert np.allclose(f0, plant, atol=1e-12)
+    numeric = np.zeros((5, 13))
+    for j in range(13):
+        d = np.zeros(13)
+        d[j] = 1e-6
+        numeric[:, j] = (
+            estimator.derivative_and_jacobian(pose, x + d, tau) - estimator.derivative_and_jacobian(pose, x - d, tau)
+        ) / 2e-6
+    assert np.allclose(analytic[:5], numeric, atol=1e-6)
+
+
+def test_open_loop_turn_exact_model_recovers_the_full_current() -> None:
+    """Exact model (δ_CD = 0, no τ_d), surge equation trusted: the whole 3-D current is recovered."""
+    current = np.array([0.1, -0.05, 0.0])
+    states, vehicle = _open_loop_plant(current, np.array([8.0, np.deg2rad(5.0), 0.0]), 200)
+    config = EstimatorConfig(
+        update_along_body=True, force_bias_random_walk=(0.0,) * 5, initial_force_bias_std=(0.0,) * 5
+    )
+    estimator = CurrentEstimator(vehicle, config, PERIOD, LIMITS)
+    tau = np.array([8.0, np.deg2rad(5.0), 0.0])
+    estimates = np.array([estimator.step(s, tau) for s in states])
+    errors = np.linalg.norm(estimates - current, axis=1)
+    assert errors[0] == pytest.approx(np.linalg.norm(current))  # the prior, before any prediction
+    assert np.all(errors[40:] < 2e-3), errors[40:].max()  # within 2 mm/s after 2 s
+    assert estimator.steps == len(states) and estimator.faults == 0
+
+
+def test_schmidt_filter_takes_the_lateral_current_and_keeps_the_along_body_prior() -> None:
+    """Open-loop run, fins centred, ``update_along_body`` off with a free surge bias: the body-lateral
+    current is found; the along-body one stays uncertain."""
+    current = np.array([0.04, 0.1, 0.0])
+    states, vehicle = _open_loop_plant(current, np.array([6.0, 0.0, 0.0]), 200)
+    config = EstimatorConfig(update_along_body=False, force_bias_random_walk=(1.0, 0.0, 0.0, 0.0, 0.0),
+                             initial_force_bias_std=(5.0, 0.0, 0.0, 0.0, 0.0))
+    estimator = CurrentEstimator(vehicle, config, PERIOD, LIMITS)
+    for s in states:
+        estimate = estimator.step(s, np.array([6.0, 0.0, 0.0]))
+    psi = states[-1, 4]
+    lateral = np.array([-np.sin(psi), np.cos(psi), 0.0])
+    assert lateral @ estimate == pytest.approx(lateral @ current, abs=2e-3)
+    assert abs(estimate[2]) < 2e-3
+    # the along-body direction is only learnt as the heading drifts: it stays far less certain
+    along = np.array([np.cos(psi), np.sin(psi), 0.0])
+    covariance = estimator.covariance[5:8, 5:8]
+    assert along @ covariance @ along > 100.0 * (lateral @ covariance @ lateral)
+
+
+def test_memory_round_trip_and_nan_handling(vehicle) -> None:
+    states, _ = _open_loop_plant(CROSS_CURRENT, np.array([6.0, 0.0, 0.0]), 20)
+    tau = np.array([6.0, 0.0, 0.0])
+    a = CurrentEstimator(vehicle, EstimatorConfig(), PERIOD, LIMITS)
+    for s in states[:10]:
+        a.step(s, tau)
+    b = CurrentEstimator(vehicle, EstimatorConfig(), PERIOD, LIMITS)
+    b.set_memory(a.get_memory())
+    assert np.array_equal(a.step(states[10], tau), b.step(states[10], tau))
+    with pytest.raises(ValueError, match="memory"):
+        b.set_memory(np.zeros(3))
+
+    before = a.get_memory()
+    held = a.step(np.full(10, np.nan), tau)
+    assert np.array_equal(held, before[CurrentEstimator.memory_current_slice()])
+    assert a.faults == 1
+    assert np.array_equal(a.get_memory()[:-3], before[:-3])  # filter state and covariance untouched
+    bad_tau = a.step(states[11], np.array([np.inf, 0.0, 0.0]))
+    assert np.array_equal(bad_tau, held) and a.faults == 2
+    # the next finite measurement re-seeds the velocity (no prediction across the gap), then filtering resumes
+    steps = a.steps
+    assert np.array_equal(a.step(states[12], tau), held)
+    assert a.velocity_estimate == pytest.approx(states[12, 5:])
+    a.step(states[13], tau)
+    assert a.steps == steps + 2 and np.all(np.isfinite(a.get_memory()))
+
+
+def test_step_is_cheap(vehicle) -> None:
+    states, _ = _open_loop_plant(CROSS_CURRENT, np.array([6.0, 0.0, 0.0]), 5)
+    estimator = CurrentEstimator(vehicle, EstimatorConfig(), PERIOD, LIMITS)
+    tau = np.array([6.0, 0.0, 0.0])
+    estimator.step(states[0], tau)
+    times = []
+    for _ in range(400):
+        start = time.perf_counter()
+        estimator.step(states[1], tau)
+        times.append(time.perf_counter() - start)
+    # ≈ 0.06–0.09 ms on an idle core; generous bound for a loaded 2-core machine
+    assert np.median(times) < 0.3e-3, np.median(times)
+
+
+# -- configuration -------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("section", "field"),
+    [
+        ({"velocity_noise_std": [1e-3, 0.0, 1e-3, 1e-4, 1e-4]}, "estimator.velocity_noise_std[1]"),
+        ({"current_random_walk_m_s": [0.001, -1.0, 0.0]}, "estimator.current_random_walk_m_s[1]"),
+        ({"initial_current_m_s": [0.0, 0.0]}, "estimator.initial_current_m_s"),
+        ({"enabled": "yes"}, "estimator.enabled"),
+        ({"bogus": 1}, "estimator.bogus"),
+    ],
+)
+def test_bad_estimator_values_name_the_field(section: dict, field: str, tmp_path: Path, capsys) -> None:
+    with pytest.raises(ConfigError) as error:
+        load_scenario("paper", overrides={"estimator": section})
+    assert str(error.value).startswith(field + ":")
+    key, value = next(iter(section.items()))
+    path = tmp_path / "bad.yaml"
+    path.write_text(f"estimator:\n  {key}: {value!r}\n".replace("'", '"'))
+    code = main(["simulate", "--scenario", str(path), "--duration", "0.1", "--out", str(tmp_path / "out")])
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert code == 2
+    assert len(lines) == 1 and field in lines[0], lines
+
+
+# -- Drake system and closed loop ----------------------------------------------------------------
+
+
+def test_wiring_open_loop_and_disabled_have_no_estimator(synthesis) -> None:
+    scenario = _straight_line(0.0, CROSS_CURRENT)
+    assert build_diagram(scenario, "open-loop").estimator is None
+    off = scenario.replace(estimator=dataclasses.replace(scenario.estimator, enabled=False))
+    assert build_diagram(off, "mpc", synthesis=synthesis).estimator is None
+    built = build_diagram(scenario, "mpc", synthesis=synthesis)
+    assert built.estimator is not None and built.estimator.get_name() == "current_estimator"
+    port = built.estimator.GetOutputPort("current_estimate")
+    assert port.size() == 3
+    assert not built.estimator.HasDirectFeedthrough(0, 0) and not built.estimator.HasDirectFeedthrough(1, 0)
+
+
+@pytest.mark.parametrize("delta_cd", [0.2, -0.2])
+def test_closed_loop_current_converges_in_turns_with_uncertainty_and_paper_disturbance(delta_cd) -> None:
+    """The ``helix-current`` scenario (0.1 m/s eastward current, the paper's τ_d) with δ_CD = ±0.2,
+    nominal MPC, 45 s: within 0.025 m/s of the true current from 30 s on.
+
+    Measured (90 s runs), largest error over t ≥ 30 s: 0.012 m/s (δ_CD = 0.2), 0.020 (−0.2), 0.014
+    (δ_CD = 0): the 0.01 m/s target is met only by the lateral component on a straight line (below).
+    """
+    scenario = load_scenario("helix-current", overrides={"vehicle": {"delta_cd": delta_cd}})
+    truth = np.asarray(scenario.disturbance.current_velocity_m_s)
+    log = simulate(scenario, "mpc", duration_s=45.0)
+    estimate = log.signals["current_estimate"]
+    assert estimate.shape == (len(log.time), 3)
+    error = np.linalg.norm(estimate - truth, axis=1)
+    assert error[0] == pytest.approx(0.1)  # the prior
+    assert np.all(error[log.time >= 30.0] < 0.025), error[log.time >= 30.0].max()
+    assert error[log.time >= 30.0].max() < 0.25 * error[0]  # it did learn most of the current
+
+
+@pytest.mark.parametrize("delta_cd", [0.2, -0.2])
+def test_closed_loop_cross_current_on_a_straight_line(synthesis, delta_cd) -> None:
+    """Straight line, 0.1 m/s cross current, the paper's τ_d and δ_CD = ±0.2, nominal MPC, 45 s. The
+    lateral component is exact; the along-body one is learnt only through the δ_CD-biased surge
+    equation (no turn), hence the looser bound. Measured: largest error over t ≥ 30 s 0.03–0.04 m/s;
+    lateral component below 0.01 m/s.
+    """
+    scenario = _straight_line(delta_cd, CROSS_CURRENT)
+    log = simulate(scenario, "mpc", duration_s=45.0, synthesis=synthesis)
+    estimate = log.signals["current_estimate"]
+    error = np.linalg.norm(estimate - CROSS_CURRENT, axis=1)
+    assert np.all(error[log.time >= 30.0] < 0.05), error[log.time >= 30.0].max()
+    lateral = np.abs(estimate[:, 1] - CROSS_CURRENT[1])
+    assert np.all(lateral[log.time >= 30.0] < 0.01), lateral[log.time >= 30.0].max()
+
+    # row k is the estimate given the measurements up to t_k: replaying the log through the pure filter
+    # (state row k, actuation row k−1) reproduces it exactly (the last row repeats the one before)
+    from auv_drake.model.vehicle import load_vehicle
+
+    replay = CurrentEstimator(load_vehicle(), scenario.estimator, PERIOD, LIMITS)
+    rows = [replay.step(log.state[k], log.actuation[k - 1] if k else np.zeros(3)) for k in range(len(log.time))]
+    assert np.allclose(np.array(rows)[:-1], estimate[:-1], rtol=0.0, atol=1e-12)
+
+
+def test_closed_loop_nan_measurements_are_held_and_counted(synthesis) -> None:
+    scenario = _straight_line(0.0, CROSS_CURRENT, scale=0.0)
+    scenario = scenario.replace(faults=dataclasses.replace(scenario.faults, nan_measurement_times_s=(2.0, 3.0)))
+    built = build_diagram(scenario, "mpc", synthesis=synthesis)
+    log = simulate(scenario, "mpc", duration_s=6.0, built=built)
+    estimate = log.signals["current_estimate"]
+    assert np.all(np.isfinite(estimate))
+    k = int(round(2.0 / PERIOD))
+    assert np.array_equal(estimate[k], estimate[k - 1])  # held over the faulty sample
+    # the run's context is gone; rebuild and count through the system's own context
+    from pydrake.systems.analysis import Simulator
+
+    simulator = Simulator(built.diagram)
+    simulator.Initialize()
+    simulator.AdvanceTo(4.0)
+    faults = built.estimator.faults(built.estimator.GetMyContextFromRoot(simulator.get_context()))
+    assert faults["non_finite_inputs"] == 2 and faults["exceptions"] == 0
+    # without τ_d and δ_CD the estimate is at the true current within 2 mm/s well before the end
+    assert np.linalg.norm(estimate[-2] - CROSS_CURRENT) < 2e-3

@@ -1,0 +1,156 @@
+"""Tests of the underactuated path-following guidance (``auv_drake.control.path_guidance``).
+
+The closed-loop tests use the comparison the project's no-drift criterion is built on: on a 100 s
+run, the maximum position deviation over [65, 100] s may exceed that over [30, 65] s by at most 10 %.
+The paper's literal guidance (``guidance.model: paper``) fails it on the helix; the default passes.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from auv_drake.config import ConfigError
+from auv_drake.control.path_guidance import UnderactuatedGuidance, steady_sideslip_ratios
+from auv_drake.model.channels import channel_model
+from auv_drake.model.dynamics import kinematics_matrix
+from auv_drake.model.reference import HelixPath
+from auv_drake.model.vehicle import load_vehicle
+from auv_drake.scenario import load_scenario
+from auv_drake.simulation import simulate
+
+
+@pytest.fixture(scope="module")
+def vehicle():
+    return load_vehicle("remus100")
+
+
+def _windows(log) -> tuple[float, float]:
+    error = np.linalg.norm(log.state[:, :3] - log.reference_pose[:, :3], axis=1)
+    middle = error[(log.time >= 30.0) & (log.time < 65.0)].max()
+    last = error[log.time >= 65.0].max()
+    return float(middle), float(last)
+
+
+@pytest.mark.parametrize("speed", [0.8, 1.0, 1.2])
+def test_steady_sideslip_ratios_are_steady_states_of_the_channel_models(vehicle, speed):
+    """``v = k_v r`` (``w = k_w q``) with some fin angle zeroes the channel model of eqs. (19)–(23)."""
+    k_v, k_w = steady_sideslip_ratios(vehicle)
+    for name, ratio in (("heading", k_v), ("depth", k_w)):
+        model = channel_model(vehicle, name, speed)
+        rate = 0.04
+        x = np.array([ratio * rate, rate])
+        fin = -(model.A[1] @ x) / model.B[1, 0]  # the second row fixes the fin angle
+        residual = model.A @ x + model.B[:, 0] * fin
+        assert np.abs(residual).max() < 1e-12
+    # the REMUS figure: ≈ −0.43 m of sway per rad/s of yaw rate (it side-slips outwards in a turn)
+    assert -0.5 < k_v < -0.35 and 0.35 < k_w < 0.5
+
+
+def _nonlinear_prediction(guidance, state, preview, moves):
+    """The same discrete model as the guidance's, but with the exact kinematics ``J(η)`` and the
+    exact path-frame errors (no small-angle linearisation)."""
+    h = guidance.step_length
+    pose = state[:5].copy()
+    rates = state[[5, 8, 9]].copy()
+    v_m, w_m, q_m, r_m = state[6], state[7], state[8], state[9]
+    errors = []
+    for k in range(guidance.horizon):
+        command = moves[guidance._stage_move[k]]
+        nu = np.array([rates[0], v_m + guidance.k_v * (rates[2] - r_m), w_m + guidance.k_w * (rates[1] - q_m),
+                       rates[1], rates[2]])
+        pose = pose + h * kinematics_matrix(pose) @ nu
+        rates = rates + guidance._lag * (command - rates)
+        state_k = np.concatenate([pose, np.zeros(5)])
+        errors.append(guidance.reference_frame_errors(state_k, preview[k + 1, :5])[:3])
+    return np.array(errors)
+
+
+def test_linear_prediction_matches_the_exact_kinematics_near_the_path(vehicle):
+    """Near the path (decimetres, a few degrees) the condensed prediction ``y = y0 + Y z`` of the
+    position errors equals the exact-kinematics prediction to 2 cm over the 6 s horizon (the
+    residual is second order in the attitude errors; a frame-stepping error of one Euler step
+    of the reference arc gives 7 cm)."""
+    scenario = load_scenario("helix")
+    guidance = UnderactuatedGuidance(scenario.guidance, vehicle, scenario.simulation.control_period_s)
+    shape = HelixPath(HelixPath.Parameters())
+    t0 = 12.0
+    times = t0 + guidance.step_length * np.arange(guidance.horizon + 1)
+    poses, speeds = shape.evaluate_many(times)
+    preview = np.column_stack([poses, speeds[:, 0]])
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        state = np.zeros(10)
+        state[:3] = poses[0, :3] + rng.uniform(-0.3, 0.3, 3)
+        state[3] = poses[0, 3] + math.radians(rng.uniform(-2, 2))
+        state[4] = poses[0, 4] + math.radians(rng.uniform(-3, 3))
+        state[5:] = [1.0 + rng.uniform(-0.05, 0.05), -0.02, 0.003, 0.002, 0.05]
+        moves = np.column_stack([1.0 + rng.uniform(-0.05, 0.05, guidance.n_moves),
+                                 rng.uniform(-0.01, 0.01, guidance.n_moves),
+                                 0.05 + rng.uniform(-0.02, 0.02, guidance.n_moves)])
+        guidance._plan_u[:] = moves[guidance._stage_move, 0]
+        Y, y0, _, _ = guidance.prediction(state, preview, np.zeros(3))
+        linear = (y0 + Y @ moves.reshape(-1)).reshape(-1, 5)[:, :3]
+        exact = _nonlinear_prediction(guidance, state, preview, moves)
+        assert np.abs(linear - exact).max() < 0.02
+
+
+def test_default_guidance_does_not_drift_on_the_helix_where_the_papers_does():
+    """Helix, no current, nominal MPC below: the paper's literal LMPC (commanding sway and heave)
+    lets the cross-track error grow; the default guidance converges and stays within 10 cm."""
+    scenario = load_scenario("helix")
+    middle, last = _windows(simulate(scenario, "mpc", duration_s=100.0))
+    assert last <= 1.1 * middle
+    assert max(middle, last) <= 0.10
+    paper = load_scenario("helix", overrides={"guidance": {"model": "paper"}})
+    middle, last = _windows(simulate(paper, "mpc", duration_s=100.0))
+    assert last > 1.1 * middle  # the drift the underactuated model removes
+    assert last > 0.5
+
+
+def test_straight_line_in_a_cross_current_is_held_within_3_cm():
+    """0.1 m/s across the line: the vehicle crabs (its yaw leaves the tangent), its course does not."""
+    log = simulate(load_scenario("line-cross-current"), "atmpc", duration_s=100.0)
+    middle, last = _windows(log)
+    assert max(middle, last) <= 0.03
+    assert last <= 1.1 * middle or last <= 0.01
+    steady = log.time >= 30.0
+    crab = np.degrees(np.abs(log.state[steady, 4] - log.reference_pose[steady, 4])).mean()
+    assert crab > 3.0  # ≈ atan(0.1 / 1) = 5.7°: heading into the current
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("controller", ["mpc", "rtmpc", "atmpc"])
+def test_helix_in_a_current_is_held_within_10_cm(controller):
+    log = simulate(load_scenario("helix-current"), controller, duration_s=100.0)
+    middle, last = _windows(log)
+    assert max(middle, last) <= 0.10
+    assert last <= 1.1 * middle or last <= 0.02
+
+
+def test_a_non_finite_measurement_holds_the_command_and_is_counted():
+    scenario = load_scenario("helix", overrides={"faults": {"nan_measurement_times_s": [4.0]}})
+    log = simulate(scenario, "mpc", duration_s=8.0)
+    assert log.controller_stats["faults"]["lmpc"]["non_finite_measurements"] >= 1
+    assert np.all(np.isfinite(log.state))
+    k = int(round(4.0 / scenario.simulation.control_period_s))
+    command = log.signals["speed_command"]
+    np.testing.assert_array_equal(command[k], command[k - 1])
+
+
+@pytest.mark.parametrize(
+    "overrides, field",
+    [
+        ({"guidance": {"model": "literal"}}, "guidance.model"),
+        ({"guidance": {"underactuated": {"prediction_period_s": 0.0}}}, "guidance.underactuated.prediction_period_s"),
+        ({"guidance": {"underactuated": {"move_blocks": [1, 0, 2]}}}, "guidance.underactuated.move_blocks"),
+        ({"guidance": {"underactuated": {"Q_position": [1.0, 2.0]}}}, "guidance.underactuated.Q_position"),
+        ({"guidance": {"underactuated": {"response_time_s": [1.0, -1.0, 1.0]}}},
+         "guidance.underactuated.response_time_s"),
+    ],
+)
+def test_bad_guidance_fields_name_themselves(overrides, field):
+    with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
+        load_scenario("paper", overrides=overrides)
