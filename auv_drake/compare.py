@@ -139,8 +139,8 @@ def _preconditions_line(name: str, m: Mapping[str, Any]) -> str | None:
     hold = _pct(pre["hold_error"]) if pre.get("hold_error") is not None else "not computable from the logs"
     return (
         f"- `{name}`, {cert['tube_steps']} tube-mode steps: surge speed (water-relative) in the certified "
-        f"[{low:.3f}, {high:.3f}] m/s on {_pct(pre['speed_range'])}; nominal inside the rigid tightened box "
-        f"(where the additive mismatch bound was computed) surge / heading / depth {box}; nominal input "
+        f"[{low:.3f}, {high:.3f}] m/s on {_pct(pre['speed_range'])}; nominal inside the box over which "
+        f"the additive mismatch bound was computed surge / heading / depth {box}; nominal input "
         f"within its tightened bound {input_text}; hold error: {hold} (the sampled-data argument is by "
         "simulation, `docs/design.md` §11)."
     )

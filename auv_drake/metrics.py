@@ -230,10 +230,9 @@ def certificate_figures(log: SimulationLog, scenario: Scenario, synthesis: Any, 
       ``speed_range``, over which their LDI vertices (eqs. 33–34) and mismatch bounds were computed.
     - ``nominal_box`` (per channel): the logged ``nominal_velocity`` rows of the channel lie inside
       the box over which :func:`auv_drake.synthesis.mismatch.additive_bound` bounded the
-      ``δ_CD h_c(x̄)`` part: the rigid tightened box of eq. (11)
-      (``tightening.state_lower_tightened … state_upper_tightened``; the synthesis's fixed point computes the
-      bound over a box that contains it, so the check is on the safe side). In adaptive mode the
-      flexible rows (eq. 38) allow the nominal outside this box, where the bound was not computed.
+      ``δ_CD h_c(x̄)`` part: the synthesis' ``nominal_box_lower … nominal_box_upper``, which the
+      online OCP keeps the nominal inside in every tube mode (the rigid tightened box of eq. (11),
+      ``tightening.state_lower_tightened … state_upper_tightened``, for results without it).
     - ``nominal_input`` (per channel): the logged ``nominal_actuation`` satisfies
       ``|ū| ≤ input_max_tightened``, the nominal input bound of the same computation (``speed_hold`` part).
     - ``hold_error``: ``None``; ``note`` says why (the sampled-data argument is by simulation).
@@ -288,8 +287,13 @@ def certificate_figures(log: SimulationLog, scenario: Scenario, synthesis: Any, 
             peaks[name] = None
         else:
             values = nominal[:, list(rows)]
-            inside = np.all(values >= np.asarray(tightening.state_lower_tightened) - _TOLERANCE, axis=1)
-            inside &= np.all(values <= np.asarray(tightening.state_upper_tightened) + _TOLERANCE, axis=1)
+            tube_data = synthesis.channel(name)
+            lower = getattr(tube_data, "nominal_box_lower", None)
+            upper = getattr(tube_data, "nominal_box_upper", None)
+            if lower is None or upper is None:
+                lower, upper = tightening.state_lower_tightened, tightening.state_upper_tightened
+            inside = np.all(values >= np.asarray(lower) - _TOLERANCE, axis=1)
+            inside &= np.all(values <= np.asarray(upper) + _TOLERANCE, axis=1)
             box[name] = fraction(inside)
             peaks[name] = {"state": np.abs(values[tube]).max(axis=0).tolist()}
         if nominal_input is None or not n_tube:

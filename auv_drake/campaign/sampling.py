@@ -31,9 +31,9 @@ fraction of the whole mismatch bound (disturbance plus model mismatch); scaling 
 disturbance amplitudes by it is an approximation of "inside the certified bound" that is exact
 when the fraction is 1 (surge and depth on REMUS) and slightly optimistic below 1.
 
-Optionally an earth-frame current ``V_c`` (each horizontal component ``~ U[±current_m_s · scale]``,
-vertical zero). It acts through the relative velocity, outside the certificate, so it is off by
-default (``current_m_s = 0``).
+Optionally an earth-frame current offset (each horizontal component ``~ U[±current_m_s · scale]``,
+vertical zero), added to the scenario's own current. It acts through the relative velocity; off by
+default (``current_m_s = 0``: the scenario's current, if any, is kept as it is).
 
 Not scaled by ``--scale`` (model and initial-condition uncertainty, not disturbance):
 ``δ_CD ~ U[delta_cd]`` (default ``[−0.3, 0.3]``) and initial pose offsets added to the scenario's
@@ -163,7 +163,9 @@ class RunParameters:
                 "phase_rad": list(self.phase_rad),
                 "bias": list(self.bias),
                 "scale": 1.0,  # the budget already carries the scenario's scale and --scale
-                "current_velocity_m_s": list(self.current_velocity_m_s),
+                "current_velocity_m_s": [
+                    c + d for c, d in zip(scenario.disturbance.current_velocity_m_s, self.current_velocity_m_s)
+                ],
             },
             "initial": {
                 "position_m": [p + d for p, d in zip(initial.position_m, self.position_offset_m)],

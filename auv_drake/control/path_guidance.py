@@ -75,7 +75,6 @@ from pydrake.solvers import ClarabelSolver, MathematicalProgram, SolverOptions
 from auv_drake.control.active_set import ActiveSetWarmStart
 from auv_drake.control.config import GuidanceConfig
 from auv_drake.model.channels import channel_model
-from auv_drake.model.dynamics import wrap_angle
 from auv_drake.model.vehicle import VehicleParameters
 
 __all__ = ["UnderactuatedGuidance", "GuidanceStep", "steady_sideslip_ratios"]
@@ -92,10 +91,11 @@ def _wrap(angle: np.ndarray) -> np.ndarray:
 def _rotations(theta: np.ndarray, psi: np.ndarray) -> np.ndarray:
     """``R(θ, ψ) = R_z(ψ) R_y(θ)`` for each sample (K, 3, 3)."""
     ct, st, cp, sp = np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi)
-    zero = np.zeros_like(theta)
-    return np.stack([np.stack([cp * ct, -sp, cp * st], -1),
-                     np.stack([sp * ct, cp, sp * st], -1),
-                     np.stack([-st, zero, ct], -1)], -2)
+    rotations = np.empty((theta.size, 3, 3))
+    rotations[:, 0, 0], rotations[:, 0, 1], rotations[:, 0, 2] = cp * ct, -sp, cp * st
+    rotations[:, 1, 0], rotations[:, 1, 1], rotations[:, 1, 2] = sp * ct, cp, sp * st
+    rotations[:, 2, 0], rotations[:, 2, 1], rotations[:, 2, 2] = -st, 0.0, ct
+    return rotations
 
 
 def steady_sideslip_ratios(vehicle: VehicleParameters, speed: float = 1.0) -> tuple[float, float]:
@@ -175,7 +175,9 @@ class UnderactuatedGuidance:
         D = np.eye(self._nz) - np.eye(self._nz, k=-3)
         self._D = D
         self._Rd = np.tile(np.asarray(law.R_move, float), m)
-        self._H_moves = 2.0 * ((self._blocking.T * self._Ra) @ self._blocking + (D.T * self._Rd) @ D)
+        self._blocking_Ra = self._blocking.T * self._Ra
+        self._D_Rd = D.T * self._Rd
+        self._H_moves = 2.0 * (self._blocking_Ra @ self._blocking + self._D_Rd @ D)
         self._kappa = float(law.integral_gain)
         self._sigma_limit = float(law.integral_limit_m)
         self._sigma_error_limit = float(law.integral_error_limit_m)
@@ -242,8 +244,8 @@ class UnderactuatedGuidance:
         rot = np.array([[cp * ct, -sp, cp * st], [sp * ct, cp, sp * st], [-st, 0.0, ct]])
         e = np.empty(5)
         e[:3] = rot.T @ (state[:3] - reference_pose[:3])
-        e[3] = wrap_angle(state[3] - th)
-        e[4] = wrap_angle(state[4] - ps)
+        e[3] = math.remainder(state[3] - th, 2.0 * math.pi)
+        e[4] = math.remainder(state[4] - ps, 2.0 * math.pi)
         return e
 
     def prediction(self, state: np.ndarray, preview: np.ndarray, current: np.ndarray,
@@ -282,8 +284,9 @@ class UnderactuatedGuidance:
         #   angle errors stepped by h (q, r / cos θ_r) less the reference's own change;
         #   realised rates through first-order lags ρ_{k+1} = ρ_k + α (a_k − ρ_k).
         rotations = _rotations(ref[:, 3], ref[:, 4])
-        frame_step = np.einsum("kji,kjl->kil", rotations[1:], rotations[:-1])  # Q_k
-        dp = np.einsum("kji,kj->ki", rotations[:-1], dpos)
+        transposed = rotations[:-1].transpose(0, 2, 1)
+        frame_step = rotations[1:].transpose(0, 2, 1) @ rotations[:-1]  # Q_k
+        dp = (transposed @ dpos[:, :, None])[:, :, 0]
         u_lin = np.maximum(self._plan_u, _MIN_LINEARISATION_SPEED)
         v_aff = v_m - k_v * r_m - u_c * _wrap(ref[:n, 4] - psi_m)
         w_aff = w_m - k_w * q_m
@@ -295,7 +298,7 @@ class UnderactuatedGuidance:
         velocity_map[:, 2, 3] = -h * u_lin
         velocity_map[:, 2, 6] = h * k_w
         phi = np.zeros((n, 8, 8))
-        phi[:, :3] = np.einsum("kij,kjl->kil", frame_step, velocity_map)
+        phi[:, :3] = frame_step @ velocity_map
         phi[:, 3, 3], phi[:, 3, 6] = 1.0, h
         phi[:, 4, 4] = 1.0
         phi[:, 4, 7] = h / cos_theta
@@ -303,20 +306,23 @@ class UnderactuatedGuidance:
         d_aff = np.zeros((n, 3))
         d_aff[:, 1], d_aff[:, 2] = h * v_aff, h * w_aff
         offset = np.zeros((n, 8))
-        offset[:, :3] = np.einsum("kij,kj->ki", frame_step, d_aff - dp)
+        offset[:, :3] = (frame_step @ (d_aff - dp)[:, :, None])[:, :, 0]
         offset[:, 3], offset[:, 4] = -d_theta, -d_psi
         nz = self._nz
-        gains = np.empty((n, 8, nz))  # ∂x_{k+1}/∂z
-        states = np.empty((n, 8))  # affine part of x_{k+1}
-        G = np.zeros((8, nz))
-        xk = np.array([*e, u_m, q_m, r_m])
-        lag_input = alpha[:, None] * self._blocking.reshape(n, 3, nz)
+        # one product per stage on [∂x/∂z | x]: the last column carries the affine part
+        forced = np.zeros((n, 8, nz + 1))
+        forced[:, 5:, :nz] = alpha[:, None] * self._blocking.reshape(n, 3, nz)
+        forced[:, :, nz] = offset
+        trajectory = np.empty((n, 8, nz + 1))
+        current_x = np.zeros((8, nz + 1))
+        current_x[:5, nz] = e
+        current_x[5:, nz] = (u_m, q_m, r_m)
         for k in range(n):
-            G = phi[k] @ G
-            G[5:] += lag_input[k]
-            xk = phi[k] @ xk + offset[k]
-            gains[k] = G
-            states[k] = xk
+            current_x = phi[k] @ current_x
+            current_x += forced[k]
+            trajectory[k] = current_x
+        gains = trajectory[:, :, :nz]  # ∂x_{k+1}/∂z
+        states = trajectory[:, :, nz]  # affine part of x_{k+1}
         inv_u = (1.0 / u_lin)[:, None]
         Y = np.empty((n, 5, nz))
         y0 = np.empty((n, 5))
@@ -366,9 +372,7 @@ class UnderactuatedGuidance:
         target = y0 + np.tile(offset, self.horizon)
         YW = Y.T * self._W
         H = 2.0 * (YW @ Y) + self._H_moves
-        d0 = np.zeros(self._nz)
-        d0[:3] = self._a_prev
-        b = 2.0 * (YW @ target - (self._blocking.T * self._Ra) @ a_ref - (self._D.T * self._Rd) @ d0)
+        b = 2.0 * (YW @ target - self._blocking_Ra @ a_ref - self._D_Rd[:, :3] @ self._a_prev)
         self._cost_eval.UpdateCoefficients(H, b)
         z = None
         solver = "none"
