@@ -72,8 +72,12 @@ def _check_certified_guarantees(paper_certified, controller: str, duration: floa
     assert metrics["duration_s"] == pytest.approx(duration)
     assert metrics["controlled_steps"] > min_tube_steps
     assert metrics["constraint_violations"] == {"state": 0, "input": 0, "rate": 0}
+    # the initial state lies in the box, so start-up keeps it too: no violation over all steps
+    assert metrics["constraint_violations_all_steps"] == {"state": 0, "input": 0, "rate": 0}
     for channel, fraction in metrics["tube_containment"].items():
         assert fraction >= 0.99, channel
+    assert all(value == 1.0 for value in metrics["certificate"]["preconditions"]["nominal_box"].values())
+    assert metrics["certificate"]["preconditions"]["speed_range"] == 1.0
     assert metrics["fallbacks"] == 0
     trigger = metrics["trigger"]
     if controller == "atmpc":
@@ -83,11 +87,12 @@ def _check_certified_guarantees(paper_certified, controller: str, duration: floa
 
 
 @pytest.mark.parametrize("controller", ["rtmpc", "atmpc"])
-def test_paper_certified_tube_guarantees_hold_for_20_s(paper_certified, controller: str) -> None:
-    """20 s on ``paper-certified`` (the tube engages within the first 10 s): in tube mode the actual
-    system violates no state, input or rate constraint, the error stays in Ω on ≥ 99 % of tube-mode
-    steps per channel, and nothing falls back."""
-    _check_certified_guarantees(paper_certified, controller, 20.0, 150)
+def test_paper_certified_tube_guarantees_hold_for_35_s(paper_certified, controller: str) -> None:
+    """35 s on ``paper-certified`` (the tube engages after ≈ 16.5 s, once the measured speed and the
+    thrust are inside their nominal bounds): in tube mode the actual system violates no state,
+    input or rate constraint, the error stays in the active tube on ≥ 99 % of tube-mode steps per
+    channel, and nothing falls back; over all steps no state constraint is violated."""
+    _check_certified_guarantees(paper_certified, controller, 35.0, 300)
 
 
 @pytest.mark.slow
@@ -96,8 +101,8 @@ def test_paper_certified_tube_guarantees_hold_in_simulation(paper_certified, con
     """Full 100 s on ``paper-certified``: in tube mode the actual system violates no state, input or
     rate constraint, the error stays in Ω on ≥ 99 % of tube-mode steps per channel, and nothing
     falls back; ``atmpc`` runs the adaptive tube on most steps after start-up."""
-    # the tube engages once the measured speed and thrust are inside their nominal bounds (≈ 11 s)
-    _check_certified_guarantees(paper_certified, controller, 100.0, 1700)
+    # the tube engages once the measured speed and thrust are inside their nominal bounds (≈ 16 s)
+    _check_certified_guarantees(paper_certified, controller, 100.0, 1600)
 
 
 METRICS_KEYS = (

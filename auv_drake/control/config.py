@@ -51,6 +51,7 @@ class UnderactuatedGuidanceConfig:
     integral_tracking_tolerance: tuple[float, ...] = field(
         default=(0.05, 0.02, 0.02), metadata={"length": 3, "positive": True}
     )
+    surge_command_max: float = field(default=1.15, metadata={"positive": True})
 
 
 @dataclass(frozen=True)

@@ -165,6 +165,7 @@ class UnderactuatedGuidance:
         idx = np.asarray(_COMMANDED)
         self._a_min = np.asarray(config.speed_min, float)[idx]
         self._a_max = np.asarray(config.speed_max, float)[idx]
+        self._a_max[0] = min(self._a_max[0], float(law.surge_command_max))
         self._a_step = np.asarray(config.increment_max, float)[idx]
         w_stage = np.concatenate([np.asarray(law.Q_position, float), np.asarray(law.Q_attitude, float)])
         self._W = np.tile(w_stage, (n, 1))
