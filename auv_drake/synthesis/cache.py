@@ -1,7 +1,8 @@
 """Per-scenario cache of synthesis results (JSON files).
 
 Key: a hash of the scenario sections the synthesis depends on (``vehicle``, ``actuators``,
-``disturbance``, ``synthesis``, ``controllers``, ``simulation``, ``estimator``), :data:`SYNTHESIS_VERSION`, and a
+``disturbance``, ``synthesis``, ``controllers``, ``simulation``, ``estimator``, and ``reference``, whose
+speed range sets the surge nominal's need), :data:`SYNTHESIS_VERSION`, and a
 fingerprint of what else decides the result: the source of ``auv_drake/synthesis`` and
 ``auv_drake/model`` and the package's vehicle data files — so an edited algorithm or coefficient
 never returns a stale cached table.
@@ -22,7 +23,7 @@ from auv_drake.synthesis.results import TubeSynthesis
 
 __all__ = ["cache_dir", "cache_key", "cache_path", "load_cached", "store_cached"]
 
-SECTIONS = ("vehicle", "actuators", "disturbance", "synthesis", "controllers", "simulation", "estimator")
+SECTIONS = ("vehicle", "actuators", "disturbance", "synthesis", "controllers", "simulation", "estimator", "reference")
 
 
 def cache_dir() -> Path:
