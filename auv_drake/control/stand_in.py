@@ -33,7 +33,8 @@ CHANNEL_BOXES: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
     "heading": ((-0.06, -0.11), (0.06, 0.11)),
     "depth": ((-0.02, -0.07), (0.02, 0.07)),
 }
-"""Channel state boxes of ``docs/design.md`` §4 (lower, upper)."""
+"""Channel state boxes of the stand-in (lower, upper): those of ``docs/design.md`` §4 with the
+tighter yaw-rate bound 0.11 rad/s, which the stand-in tests were written against."""
 
 _INPUT = {"surge": 0, "heading": 1, "depth": 2}
 
