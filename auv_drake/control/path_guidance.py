@@ -67,7 +67,6 @@ Memory (flat, for a Drake discrete state; :meth:`UnderactuatedGuidance.get_memor
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 from pydrake.solvers import ClarabelSolver, MathematicalProgram, SolverOptions
@@ -75,17 +74,13 @@ from pydrake.solvers import ClarabelSolver, MathematicalProgram, SolverOptions
 from auv_drake.control.active_set import ActiveSetWarmStart
 from auv_drake.control.config import GuidanceConfig
 from auv_drake.model.channels import channel_model
+from auv_drake.model.dynamics import body_current_velocity, rotation_earth_from_body, wrap_angle
 from auv_drake.model.vehicle import VehicleParameters
 
-__all__ = ["UnderactuatedGuidance", "GuidanceStep", "steady_sideslip_ratios"]
+__all__ = ["UnderactuatedGuidance", "steady_sideslip_ratios"]
 
 _COMMANDED = (0, 3, 4)  # indices of (u, q, r) in the body velocity ν = (u, v, w, q, r)
 _MIN_LINEARISATION_SPEED = 0.3  # m/s: floor of ū in v/ū, w/ū and ū e_ψ (start-up from rest)
-
-
-def _wrap(angle: np.ndarray) -> np.ndarray:
-    """Angles wrapped to [−π, π) (elementwise, no scalar conversion)."""
-    return np.mod(angle + np.pi, 2.0 * np.pi) - np.pi
 
 
 def _rotations(theta: np.ndarray, psi: np.ndarray) -> np.ndarray:
@@ -112,18 +107,6 @@ def steady_sideslip_ratios(vehicle: VehicleParameters, speed: float = 1.0) -> tu
         c = b[0] / b[1]
         ratios.append(float(-(a[0, 1] - c * a[1, 1]) / (a[0, 0] - c * a[1, 0])))
     return ratios[0], ratios[1]
-
-
-@dataclass
-class GuidanceStep:
-    """One guidance step: the command and what the QP predicted (diagnostics and tests)."""
-
-    v_d: np.ndarray
-    moves: np.ndarray
-    predicted_errors: np.ndarray
-    integral: np.ndarray
-    success: bool
-    solver: str
 
 
 class UnderactuatedGuidance:
@@ -205,7 +188,6 @@ class UnderactuatedGuidance:
         self._initialised = False
         self.qp_failures = 0
         self.fallbacks = 0
-        self.last_step: GuidanceStep | None = None
 
     # ------------------------------------------------------------------ memory
     @property
@@ -241,10 +223,8 @@ class UnderactuatedGuidance:
     def reference_frame_errors(self, state: np.ndarray, reference_pose: np.ndarray) -> np.ndarray:
         """``e = (R_rᵀ(p − p_r), θ − θ_r, ψ − ψ_r)`` with the angle errors wrapped to (−π, π]."""
         th, ps = reference_pose[3], reference_pose[4]
-        ct, st, cp, sp = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
-        rot = np.array([[cp * ct, -sp, cp * st], [sp * ct, cp, sp * st], [-st, 0.0, ct]])
         e = np.empty(5)
-        e[:3] = rot.T @ (state[:3] - reference_pose[:3])
+        e[:3] = rotation_earth_from_body(th, ps).T @ (state[:3] - reference_pose[:3])
         e[3] = math.remainder(state[3] - th, 2.0 * math.pi)
         e[4] = math.remainder(state[4] - ps, 2.0 * math.pi)
         return e
@@ -266,7 +246,7 @@ class UnderactuatedGuidance:
         path_speed = np.sqrt(np.einsum("ki,ki->k", dpos, dpos)) / h
         path_speed = np.where(path_speed > 1e-6, path_speed, speed_ref[:n])
         d_theta = ref[1:, 3] - ref[:-1, 3]
-        d_psi = _wrap(ref[1:, 4] - ref[:-1, 4])
+        d_psi = wrap_angle(ref[1:, 4] - ref[:-1, 4])
         pitch_rate = d_theta / h
         yaw_rate = d_psi / h
         cos_theta = np.cos(ref[:n, 3])
@@ -289,7 +269,7 @@ class UnderactuatedGuidance:
         frame_step = rotations[1:].transpose(0, 2, 1) @ rotations[:-1]  # Q_k
         dp = (transposed @ dpos[:, :, None])[:, :, 0]
         u_lin = np.maximum(self._plan_u, _MIN_LINEARISATION_SPEED)
-        v_aff = v_m - k_v * r_m - u_c * _wrap(ref[:n, 4] - psi_m)
+        v_aff = v_m - k_v * r_m - u_c * wrap_angle(ref[:n, 4] - psi_m)
         w_aff = w_m - k_w * q_m
         velocity_map = np.zeros((n, 3, 8))  # E + h D_k: e_p + h d_k = (E + h D_k) x + h d_aff
         velocity_map[:, 0, 0] = velocity_map[:, 1, 1] = velocity_map[:, 2, 2] = 1.0
@@ -376,22 +356,17 @@ class UnderactuatedGuidance:
         b = 2.0 * (YW @ target - self._blocking_Ra @ a_ref - self._D_Rd[:, :3] @ self._a_prev)
         self._cost_eval.UpdateCoefficients(H, b)
         z = None
-        solver = "none"
         if self._warm is not None:
             z = self._warm.solve(H, b, self._rows, self._lo, self._hi, self._scale)
-            if z is not None:
-                solver = "active_set"
         if z is None:
             result = self._clarabel.Solve(self.prog, None, self._options)
-            solver = "clarabel"
             if result.is_success():
                 z = result.get_x_val()
                 if self._warm is not None:
                     z = self._warm.observe(z, H, b, self._rows, self._lo, self._hi, self._scale)
             else:
                 self.qp_failures += 1
-        success = z is not None
-        if not success:  # hold the previous command
+        if z is None:  # hold the previous command
             self.fallbacks += 1
             z = np.tile(self._a_prev, self.n_moves)
         moves = z.reshape(self.n_moves, 3)
@@ -399,17 +374,11 @@ class UnderactuatedGuidance:
         self._plan_u = np.maximum(moves[self._stage_move, 0], _MIN_LINEARISATION_SPEED)
         self._a_prev = a
         self._initialised = True
-        psi = state[4]
-        theta = state[3]
-        cp, sp, ct, st = math.cos(psi), math.sin(psi), math.cos(theta), math.sin(theta)
-        v_c = -sp * current[0] + cp * current[1]
-        w_c = st * (cp * current[0] + sp * current[1]) + ct * current[2]
-        v_d = np.array([a[0], self.k_v * a[2] + v_c, self.k_w * a[1] + w_c, a[1], a[2]])
+        nu_c = body_current_velocity(state[:5], current)  # (u_c, v_c, w_c, 0, 0) in body axes
+        v_d = np.array([a[0], self.k_v * a[2] + nu_c[1], self.k_w * a[1] + nu_c[2], a[1], a[2]])
         self._v_d = v_d
-        self.last_step = GuidanceStep(v_d=v_d, moves=moves, predicted_errors=(y0 + Y @ z).reshape(-1, 5),
-                                      integral=self._sigma.copy(), success=success, solver=solver)
         return v_d
 
-    def held_command(self, state: np.ndarray) -> np.ndarray:
+    def held_command(self) -> np.ndarray:
         """The previous ``v_d`` (held on a fault)."""
         return self._v_d.copy()

@@ -200,7 +200,7 @@ class UnderactuatedGuidanceSystem(LeafSystem):
                 result.solver_exception = True
         if result.non_finite_measurement or result.solver_exception:
             guidance.set_memory(memory)
-            result.command = guidance.held_command(state)
+            result.command = guidance.held_command()
         output.set_value(result)
         self._last_step_time = self.stats.clock() - start
 
