@@ -275,9 +275,9 @@ class UnderactuatedGuidance:
         velocity_map[:, 0, 0] = velocity_map[:, 1, 1] = velocity_map[:, 2, 2] = 1.0
         velocity_map[:, 0, 3], velocity_map[:, 0, 4], velocity_map[:, 0, 5] = h * w_m, -h * v_m, h
         velocity_map[:, 1, 4] = h * (u_lin - u_c)
-        velocity_map[:, 1, 7] = h * k_v
+        velocity_map[:, 1, 7] = h * k_v + 0.5 * h * h * (u_lin - u_c) / cos_theta
         velocity_map[:, 2, 3] = -h * u_lin
-        velocity_map[:, 2, 6] = h * k_w
+        velocity_map[:, 2, 6] = h * k_w - 0.5 * h * h * u_lin
         phi = np.zeros((n, 8, 8))
         phi[:, :3] = frame_step @ velocity_map
         phi[:, 3, 3], phi[:, 3, 6] = 1.0, h
