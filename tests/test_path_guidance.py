@@ -50,9 +50,11 @@ def test_steady_sideslip_ratios_are_steady_states_of_the_channel_models(vehicle,
 
 
 def _nonlinear_prediction(guidance, state, preview, moves):
-    """The same discrete model as the guidance's, but with the exact kinematics ``J(η)`` and the
-    exact path-frame errors (no small-angle linearisation)."""
+    """The same discrete model as the guidance's (body velocities held over each step of ``h``),
+    but with the kinematics ``J(η)`` integrated finely within the step (the vehicle turns while it
+    moves) and the exact path-frame errors (no small-angle linearisation)."""
     h = guidance.step_length
+    substeps = 50
     pose = state[:5].copy()
     rates = state[[5, 8, 9]].copy()
     v_m, w_m, q_m, r_m = state[6], state[7], state[8], state[9]
@@ -61,7 +63,8 @@ def _nonlinear_prediction(guidance, state, preview, moves):
         command = moves[guidance._stage_move[k]]
         nu = np.array([rates[0], v_m + guidance.k_v * (rates[2] - r_m), w_m + guidance.k_w * (rates[1] - q_m),
                        rates[1], rates[2]])
-        pose = pose + h * kinematics_matrix(pose) @ nu
+        for _ in range(substeps):
+            pose = pose + (h / substeps) * kinematics_matrix(pose) @ nu
         rates = rates + guidance._lag * (command - rates)
         state_k = np.concatenate([pose, np.zeros(5)])
         errors.append(guidance.reference_frame_errors(state_k, preview[k + 1, :5])[:3])

@@ -279,7 +279,8 @@ class ChannelOcp:
             ``τ_k = ū_0 + feedback`` (``feedback = K z_k``, known at this step):
             ``|τ_k| ≤ u_max`` and ``|τ_k − τ_{k−1}| ≤ Δu_max`` (original bounds), instead of the
             tightened nominal rows — the actual input then never violates them when the QP is
-            feasible. The shifted candidate of the previous solution still satisfies these rows
+            feasible; ``|ū_0|`` itself stays inside the mode's nominal input bound (the input
+            bound of the box the additive mismatch bound covers). The shifted candidate of the previous solution still satisfies these rows
             whenever ``z_k`` is in the tube and ``|KΔz| ≤ ē``, so recursive feasibility is kept.
         """
         stats, keys = self.stats, self._keys
@@ -306,10 +307,12 @@ class ChannelOcp:
         H, b = self.cost.assemble(E, x_d, x_s)
         stage0 = None
         if applied_prev is not None:  # exact stage-0 rows on the actual input τ_k = ū_0 + feedback
+            # ... and the nominal input stays inside its own bound (the box of the mismatch bound)
             fb = float(feedback)
             _, _, u_abs, du_abs = self.base_bounds
-            stage0 = (-u_abs - fb, u_abs - fb, applied_prev - du_abs - fb - u_prev,
-                      applied_prev + du_abs - fb - u_prev)
+            u_nominal = float(bounds.u_max[0])
+            stage0 = (max(-u_abs - fb, -u_nominal), min(u_abs - fb, u_nominal),
+                      applied_prev - du_abs - fb - u_prev, applied_prev + du_abs - fb - u_prev)
         rows_ok = self.layout.write(E, x_free, bounds, x_s, u_prev, stage0)
         self._last_condensed = (x_free, E, x_s, u_prev, x_d)
         t = stats.record(keys["update"], t)

@@ -35,6 +35,9 @@ class UnderactuatedGuidanceConfig:
     and rates, ``R_move`` the change between consecutive moves. ``integral_gain`` κ (1/s),
     ``integral_limit_m`` (bound on ``κσ``) and ``integral_error_limit_m`` (integrate only while every
     position error is below it) set the integral action that makes the law offset-free.
+    ``response_time_s`` are the time constants of the first-order lags through which the realised
+    ``(u, q, r)`` follow the commands in the prediction: the closed loops of the channel controllers
+    (surge follows a speed step within about 0.5 s).
     """
 
     prediction_period_s: float = field(default=0.5, metadata={"positive": True})
@@ -47,7 +50,7 @@ class UnderactuatedGuidanceConfig:
     integral_gain: float = field(default=0.1, metadata={"nonnegative": True})
     integral_limit_m: float = field(default=0.5, metadata={"positive": True})
     integral_error_limit_m: float = field(default=0.25, metadata={"positive": True})
-    response_time_s: tuple[float, ...] = field(default=(2.0, 1.0, 1.0), metadata={"length": 3, "positive": True})
+    response_time_s: tuple[float, ...] = field(default=(0.5, 1.0, 1.0), metadata={"length": 3, "positive": True})
     integral_tracking_tolerance: tuple[float, ...] = field(
         default=(0.05, 0.02, 0.02), metadata={"length": 3, "positive": True}
     )

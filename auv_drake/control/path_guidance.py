@@ -31,7 +31,11 @@ model for an underactuated vehicle:
       ė_θ = q − q_r,      ė_ψ = r / cos θ_r − ψ̇_r
 
   with ``U_r, q_r, r_r`` the reference path's speed and rates, ``ū, v̄, w̄`` the linearisation speeds
-  (the previous plan's surge, the measured sway and heave) and an explicit Euler step ``h``.
+  (the previous plan's surge, the measured sway and heave) and a step ``h`` that takes the
+  vehicle's direction at mid-step: in ``ė_y`` and ``ė_z`` the angle errors are
+  ``e_ψ + (h/2) r / cos θ_r`` and ``e_θ + (h/2) q`` (the vehicle turns within the step as the
+  reference frame does; the exact frame stepping below carries the frame's turn, an explicit Euler
+  step on the heading would leave a drift of ``U r h²/2`` per step to the outside of a turn).
 * **Course, not heading**: the attitude terms of the cost are the course error ``e_ψ + v/ū`` and the
   flight-path error ``e_θ − w/ū``; under a current the vehicle crabs, and its heading differs from
   the path tangent by the crab angle, which a heading cost would fight.
