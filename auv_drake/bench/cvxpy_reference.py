@@ -100,7 +100,8 @@ class CvxpyChannelOcp:
         u_lo, u_hi, d_lo, d_hi = -u_max, u_max.copy(), -du_max, du_max.copy()
         if applied_prev is not None:
             u_abs, du_abs = ocp.base_bounds[2], ocp.base_bounds[3]
-            u_lo[0], u_hi[0] = -u_abs - feedback, u_abs - feedback
+            u_lo[0] = max(-u_abs - feedback, -float(u_max[0]))  # actual input, and the nominal's own bound
+            u_hi[0] = min(u_abs - feedback, float(u_max[0]))
             d_lo[0] = applied_prev - du_abs - feedback - u_prev
             d_hi[0] = applied_prev + du_abs - feedback - u_prev
         for k in range(N):

@@ -30,9 +30,10 @@ class SynthesisConfig:
         Multiplies the computed additive mismatch bound (1 = the computed bound).
     speed_min, speed_max
         Surge-speed range over which heading and depth certificates hold (scheduling range on the
-        *measured* surge speed). Default 0.96–1.16 m/s: the paper path's speed range 1.00–1.118 m/s
-        plus the certified surge tube (±0.036 m/s) — a wider range costs heading room (0.9–1.15
-        certifies 0.70 of the heading bound, 0.96–1.16 certifies 0.80; docs/decisions-synthesis.md).
+        *measured* surge speed). Default 0.90–1.16 m/s: the paper path's speed range 1.00–1.118 m/s
+        plus the certified surge tube (±0.037 m/s), with room below the path speed for the steady
+        surge offset a vehicle with less drag than modelled keeps (docs/decisions-synthesis.md); a
+        wider range costs heading room (the nominal yaw-rate box is 0.061 rad/s at 0.90, 0.064 at 0.96).
     speed_hold
         How the online controller schedules heading/depth on surge within a period:
         ``predicted`` (propagates with the predicted surge speed; the residual is the surge error
@@ -66,7 +67,7 @@ class SynthesisConfig:
 
     mode: str = field(default="auto", metadata={"choices": ("auto", "strict")})
     bound_scale: float = field(default=1.0, metadata=_POS)
-    speed_min: float = field(default=0.96, metadata=_POS)
+    speed_min: float = field(default=0.90, metadata=_POS)
     speed_max: float = field(default=1.16, metadata=_POS)
     # channel state boxes (docs/design.md §4)
     surge_state_min: float = field(default=0.0, metadata=_NONNEG)
