@@ -120,6 +120,13 @@ def constraint_figures(log: SimulationLog, scenario: Scenario, synthesis: Any) -
     ``certificate`` (see :func:`certificate_figures`) reports, per precondition of the tube
     certificate (``docs/design.md`` §11), the fraction of tube-mode steps on which it held.
 
+    Start-up can keep the state box only if it starts inside it: a vehicle released across a current
+    starts with the current's sideslip through the water (``line-cross-current``: ``|v_r| = 0.1`` m/s
+    against the box's 0.06). ``initial_state_in_box`` says whether the first row's water-relative
+    state is inside every channel's box, ``box_entry_time_s`` when it first is, and
+    ``constraint_violations_after_box_entry`` counts from that step on (equal to the all-steps
+    counts when the run starts inside).
+
     Parameters
     ----------
     log
@@ -132,7 +139,8 @@ def constraint_figures(log: SimulationLog, scenario: Scenario, synthesis: Any) -
     Returns
     -------
     dict
-        ``constraint_violations``, ``constraint_violations_all_steps``, ``controlled_steps``,
+        ``constraint_violations``, ``constraint_violations_all_steps``, ``initial_state_in_box``,
+        ``box_entry_time_s``, ``constraint_violations_after_box_entry``, ``controlled_steps``,
         ``tube_containment``, ``trigger``, ``certificate``.
     """
     signals = log.signals
@@ -175,9 +183,14 @@ def constraint_figures(log: SimulationLog, scenario: Scenario, synthesis: Any) -
             "rate": int(np.sum(rate_bad & mask)),
         }
 
+    # start-up can only be asked to keep a box it starts in: count from the first in-box step
+    entered = int(np.argmax(~state_bad)) if np.any(~state_bad) else steps
     return {
         "constraint_violations": counts(controlled),
         "constraint_violations_all_steps": counts(np.ones(steps, bool)),
+        "initial_state_in_box": bool(steps and not state_bad[0]),
+        "box_entry_time_s": float(log.time[entered]) if entered < steps else None,
+        "constraint_violations_after_box_entry": counts(np.arange(steps) >= entered),
         "controlled_steps": int(controlled.sum()),
         "tube_containment": containment,
         "trigger": {

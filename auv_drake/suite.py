@@ -80,6 +80,8 @@ def _row(metrics: dict[str, Any]) -> dict[str, Any]:
         "steady_max_yaw_deviation_deg": steady.get("max_yaw_deviation_deg"),
         "steady_max_course_deviation_deg": steady.get("max_course_deviation_deg"),
         "constraint_violations": metrics.get("constraint_violations"),
+        "state_violations_all_steps": (metrics.get("constraint_violations_all_steps") or {}).get("state"),
+        "state_violations_after_box_entry": (metrics.get("constraint_violations_after_box_entry") or {}).get("state"),
         "tube_containment_min": min(containment) if containment else None,
         "fallbacks": metrics.get("fallbacks"),
         "step_time_median_ms": (metrics.get("step_time_ms") or {}).get("median"),
@@ -119,6 +121,10 @@ def _f(value: Any, digits: int = 3) -> str:
     return "–" if value is None else f"{value:.{digits}f}"
 
 
+def _count(value: Any) -> str:
+    return "–" if value is None else str(int(value))
+
+
 def suite_markdown(result: dict[str, Any]) -> str:
     """The suite table as Markdown (one row per scenario and controller)."""
     lines = [
@@ -127,11 +133,14 @@ def suite_markdown(result: dict[str, Any]) -> str:
         "Steady phase: t ≥ 30 s. Growth: maximum position deviation over the last third of the run divided"
         " by that over the middle third (≤ 1.1: no drift). Violations: tube-mode steps (`mpc`: after start-up),"
         " the state count measured on the plant's water-relative velocity; input and rate counts are"
-        " structural wherever a channel QP succeeds.",
+        " structural wherever a channel QP succeeds. All steps: state-box violations over the whole run,"
+        " start-up included, and in brackets from the first step the vehicle is inside the box (a vehicle"
+        " released across a current starts outside it).",
         "",
         "| scenario | controller | steady max position (m) | growth | yaw (°) | course (°) |"
-        " violations state / input / rate | containment (min) | fallbacks | step median (ms) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        " violations state / input / rate | all steps: state (after box entry) | containment (min) | fallbacks |"
+        " step median (ms) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for scenario, rows in result["table"].items():
         for controller, row in rows.items():
@@ -141,6 +150,8 @@ def suite_markdown(result: dict[str, Any]) -> str:
                 f"| {scenario} | {controller} | {_f(row['steady_max_position_deviation_m'])} |"
                 f" {_f(row['position_deviation_growth'], 2)} | {_f(row['steady_max_yaw_deviation_deg'], 2)} |"
                 f" {_f(row['steady_max_course_deviation_deg'], 2)} | {violations} |"
+                f" {_count(row.get('state_violations_all_steps'))}"
+                f" ({_count(row.get('state_violations_after_box_entry'))}) |"
                 f" {_f(row['tube_containment_min'])} | {row['fallbacks'] if row['fallbacks'] is not None else '–'} |"
                 f" {_f(row['step_time_median_ms'])} |"
             )

@@ -110,6 +110,22 @@ def test_trigger_entry_keeps_its_keys_and_adds_switches(scenario) -> None:
     assert figures["controlled_steps"] == 20
 
 
+def test_violations_after_box_entry_skip_only_an_initial_state_outside_the_box(scenario) -> None:
+    """A run that starts with 0.08 m/s of sway (the heading box is |v| ≤ 0.06) decaying over 4 steps,
+    then leaves the box again for 2 steps: the all-steps count is 6, the count after entry 2."""
+    log = _log(_tube_mode())
+    log.state[:4, 6] = 0.08
+    log.state[20:22, 6] = 0.07
+    figures = constraint_figures(log, scenario, _synthesis())
+    assert figures["constraint_violations_all_steps"]["state"] == 6
+    assert figures["initial_state_in_box"] is False
+    assert figures["box_entry_time_s"] == pytest.approx(4 * PERIOD)
+    assert figures["constraint_violations_after_box_entry"] == {"state": 2, "input": 0, "rate": 0}
+    clean = constraint_figures(_log(_tube_mode()), scenario, _synthesis())
+    assert clean["initial_state_in_box"] is True and clean["box_entry_time_s"] == 0.0
+    assert clean["constraint_violations_after_box_entry"] == clean["constraint_violations_all_steps"]
+
+
 def test_preconditions_hold_on_a_clean_log(scenario) -> None:
     cert = certificate_figures(_log(_tube_mode()), scenario, _synthesis())
     pre = cert["preconditions"]

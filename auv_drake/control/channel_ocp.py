@@ -280,8 +280,10 @@ class ChannelOcp:
             ``|τ_k| ≤ u_max`` and ``|τ_k − τ_{k−1}| ≤ Δu_max`` (original bounds), instead of the
             tightened nominal rows — the actual input then never violates them when the QP is
             feasible; ``|ū_0|`` itself stays inside the mode's nominal input bound (the input
-            bound of the box the additive mismatch bound covers). The shifted candidate of the previous solution still satisfies these rows
-            whenever ``z_k`` is in the tube and ``|KΔz| ≤ ē``, so recursive feasibility is kept.
+            bound of the box the additive mismatch bound covers). The shifted candidate of the
+            previous solution still satisfies these rows whenever ``z_k`` is in the tube and
+            ``|KΔz| ≤ ē`` (its ``ū_0`` met the nominal input row of stage 1 of the previous
+            step), so recursive feasibility is kept.
         """
         stats, keys = self.stats, self._keys
         t_start = t = stats.clock()
