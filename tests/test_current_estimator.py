@@ -46,8 +46,10 @@ def _straight_line(delta_cd: float, current: np.ndarray, scale: float = 1.0, est
     return load_scenario("paper", overrides=overrides)
 
 
-def _open_loop_plant(current: np.ndarray, actuation: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray]:
-    """States at ``t_k`` of the true plant (δ_CD = 0, no τ_d) under a constant actuation."""
+def _open_loop_plant(
+    current: np.ndarray, actuation: np.ndarray, steps: int, delta_cd: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """States at ``t_k`` of the true plant (no τ_d) under a constant actuation."""
     from auv_drake.model.vehicle import load_vehicle
 
     vehicle = load_vehicle()
@@ -55,7 +57,7 @@ def _open_loop_plant(current: np.ndarray, actuation: np.ndarray, steps: int) -> 
     states = [state]
     for _ in range(steps):
         sol = solve_ivp(
-            lambda t, x: state_derivative(vehicle, x, actuation, None, 0.0, current),
+            lambda t, x: state_derivative(vehicle, x, actuation, None, delta_cd, current),
             (0.0, PERIOD),
             states[-1],
             rtol=1e-9,
@@ -80,15 +82,15 @@ def test_hydrodynamic_and_filter_jacobians_match_finite_differences(vehicle) -> 
     estimator = CurrentEstimator(vehicle, EstimatorConfig(), PERIOD, LIMITS)
     pose = np.array([1.0, 2.0, 3.0, 0.1, 0.7])
     tau = np.array([5.0, 0.1, -0.05])
-    x = np.concatenate([velocity, [0.1, -0.2, 0.02], [0.3, -0.2, 0.1, 0.01, -0.02]])
-    analytic = np.zeros((13, 13))
+    x = np.concatenate([velocity, [0.1, -0.2, 0.02], [0.3, -0.2, 0.1, 0.01, -0.02], [-0.15]])
+    analytic = np.zeros((14, 14))
     f0 = estimator.derivative_and_jacobian(pose, x, tau, analytic)
-    # the filter model is the plant's with the same current and the biases as τ_d
-    plant = state_derivative(vehicle, np.concatenate([pose, velocity]), tau, x[8:], 0.0, x[5:8])[5:]
+    # the filter model is the plant's with the same current, the biases as τ_d and the scale error as δ_CD
+    plant = state_derivative(vehicle, np.concatenate([pose, velocity]), tau, x[8:13], x[13], x[5:8])[5:]
     assert np.allclose(f0, plant, atol=1e-12)
-    numeric = np.zeros((5, 13))
-    for j in range(13):
-        d = np.zeros(13)
+    numeric = np.zeros((5, 14))
+    for j in range(14):
+        d = np.zeros(14)
         d[j] = 1e-6
         numeric[:, j] = (
             estimator.derivative_and_jacobian(pose, x + d, tau) - estimator.derivative_and_jacobian(pose, x - d, tau)
@@ -97,11 +99,16 @@ def test_hydrodynamic_and_filter_jacobians_match_finite_differences(vehicle) -> 
 
 
 def test_open_loop_turn_exact_model_recovers_the_full_current() -> None:
-    """Exact model (δ_CD = 0, no τ_d), surge equation trusted: the whole 3-D current is recovered."""
+    """Exact model (δ_CD = 0, no τ_d), the scale error pinned at 0 (zero initial standard deviation and
+    random walk: the filter without ``s``), surge equation trusted: the whole 3-D current is recovered."""
     current = np.array([0.1, -0.05, 0.0])
     states, vehicle = _open_loop_plant(current, np.array([8.0, np.deg2rad(5.0), 0.0]), 200)
     config = EstimatorConfig(
-        update_along_body=True, force_bias_random_walk=(0.0,) * 5, initial_force_bias_std=(0.0,) * 5
+        update_along_body=True,
+        force_bias_random_walk=(0.0,) * 5,
+        initial_force_bias_std=(0.0,) * 5,
+        initial_hydrodynamic_scale_std=0.0,
+        hydrodynamic_scale_random_walk=0.0,
     )
     estimator = CurrentEstimator(vehicle, config, PERIOD, LIMITS)
     tau = np.array([8.0, np.deg2rad(5.0), 0.0])
@@ -110,6 +117,29 @@ def test_open_loop_turn_exact_model_recovers_the_full_current() -> None:
     assert errors[0] == pytest.approx(np.linalg.norm(current))  # the prior, before any prediction
     assert np.all(errors[40:] < 2e-3), errors[40:].max()  # within 2 mm/s after 2 s
     assert estimator.steps == len(states) and estimator.faults == 0
+    # pinned: the scale error stays exactly 0 and uncorrelated with the rest
+    assert estimator.hydrodynamic_scale_estimate == 0.0 and estimator.hydrodynamic_scale_std == 0.0
+    assert not np.any(estimator.covariance[13]) and not np.any(estimator.covariance[:, 13])
+
+
+@pytest.mark.parametrize("delta_cd", [0.2, -0.2])
+def test_open_loop_turn_learns_the_hydrodynamic_scale_and_the_current(delta_cd) -> None:
+    """True plant with δ_CD = ±0.2 (no τ_d), 5° rudder turn, default filter: the scale error ``s``
+    converges to δ_CD and the whole current is recovered (measured from 6 s on: |ŝ − δ_CD| ≤ 0.0015,
+    current error ≤ 0.5 mm/s, either sign)."""
+    current = np.array([0.1, -0.05, 0.0])
+    tau = np.array([8.0, np.deg2rad(5.0), 0.0])
+    states, vehicle = _open_loop_plant(current, tau, 200, delta_cd)
+    estimator = CurrentEstimator(vehicle, EstimatorConfig(), PERIOD, LIMITS)
+    assert estimator.hydrodynamic_scale_std == pytest.approx(0.3)  # the prior
+    scales, errors = [], []
+    for s in states:
+        errors.append(np.linalg.norm(estimator.step(s, tau) - current))
+        scales.append(estimator.hydrodynamic_scale_estimate)
+    scales, errors = np.array(scales), np.array(errors)
+    assert np.all(np.abs(scales[120:] - delta_cd) < 3e-3), np.abs(scales[120:] - delta_cd).max()
+    assert np.all(errors[120:] < 1e-3), errors[120:].max()
+    assert estimator.hydrodynamic_scale_std < 0.05
 
 
 def test_schmidt_filter_takes_the_lateral_current_and_keeps_the_along_body_prior() -> None:
@@ -169,7 +199,7 @@ def test_step_is_cheap(vehicle) -> None:
         start = time.perf_counter()
         estimator.step(states[1], tau)
         times.append(time.perf_counter() - start)
-    # ≈ 0.06–0.09 ms on an idle core; generous bound for a loaded 2-core machine
+    # ≈ 0.06–0.1 ms on an idle core; generous bound for a loaded 2-core machine
     assert np.median(times) < 0.3e-3, np.median(times)
 
 
@@ -182,6 +212,7 @@ def test_step_is_cheap(vehicle) -> None:
         ({"velocity_noise_std": [1e-3, 0.0, 1e-3, 1e-4, 1e-4]}, "estimator.velocity_noise_std[1]"),
         ({"current_random_walk_m_s": [0.001, -1.0, 0.0]}, "estimator.current_random_walk_m_s[1]"),
         ({"initial_current_m_s": [0.0, 0.0]}, "estimator.initial_current_m_s"),
+        ({"initial_hydrodynamic_scale_std": -0.1}, "estimator.initial_hydrodynamic_scale_std"),
         ({"enabled": "yes"}, "estimator.enabled"),
         ({"bogus": 1}, "estimator.bogus"),
     ],
@@ -216,11 +247,12 @@ def test_wiring_open_loop_and_disabled_have_no_estimator(synthesis) -> None:
 
 @pytest.mark.parametrize("delta_cd", [0.2, -0.2])
 def test_closed_loop_current_converges_in_turns_with_uncertainty_and_paper_disturbance(delta_cd) -> None:
-    """The ``helix-current`` scenario (0.1 m/s eastward current, the paper's τ_d) with δ_CD = ±0.2,
-    nominal MPC, 45 s: within 0.025 m/s of the true current from 30 s on.
+    """The ``helix-current`` scenario (0.1 m/s current, the paper's τ_d) with δ_CD = ±0.2, nominal MPC,
+    45 s: within 0.01 m/s of the true current from 30 s on, and the hydrodynamic scale estimate on the
+    side of the true δ_CD.
 
-    Measured (90 s runs), largest error over t ≥ 30 s: 0.012 m/s (δ_CD = 0.2), 0.020 (−0.2), 0.014
-    (δ_CD = 0): the 0.01 m/s target is met only by the lateral component on a straight line (below).
+    Measured (60 s runs), largest error over t ≥ 30 s: 0.0037 m/s (δ_CD = 0.2), 0.0040 (0), 0.0044
+    (−0.2); within 0.01 m/s from 16–17 s on; ŝ = 0.16 and −0.23 at 60 s.
     """
     scenario = load_scenario("helix-current", overrides={"vehicle": {"delta_cd": delta_cd}})
     truth = np.asarray(scenario.disturbance.current_velocity_m_s)
@@ -229,16 +261,24 @@ def test_closed_loop_current_converges_in_turns_with_uncertainty_and_paper_distu
     assert estimate.shape == (len(log.time), 3)
     error = np.linalg.norm(estimate - truth, axis=1)
     assert error[0] == pytest.approx(0.1)  # the prior
-    assert np.all(error[log.time >= 30.0] < 0.025), error[log.time >= 30.0].max()
-    assert error[log.time >= 30.0].max() < 0.25 * error[0]  # it did learn most of the current
+    assert np.all(error[log.time >= 30.0] < 0.01), error[log.time >= 30.0].max()
+
+    from auv_drake.model.vehicle import load_vehicle
+
+    replay = CurrentEstimator(load_vehicle(), scenario.estimator, PERIOD, LIMITS)
+    for k in range(len(log.time)):
+        replay.step(log.state[k], log.actuation[k - 1] if k else np.zeros(3))
+    assert abs(replay.hydrodynamic_scale_estimate - delta_cd) < 0.1, replay.hydrodynamic_scale_estimate
+    assert replay.hydrodynamic_scale_std < 0.05
 
 
 @pytest.mark.parametrize("delta_cd", [0.2, -0.2])
 def test_closed_loop_cross_current_on_a_straight_line(synthesis, delta_cd) -> None:
     """Straight line, 0.1 m/s cross current, the paper's τ_d and δ_CD = ±0.2, nominal MPC, 45 s. The
-    lateral component is exact; the along-body one is learnt only through the δ_CD-biased surge
-    equation (no turn), hence the looser bound. Measured: largest error over t ≥ 30 s 0.03–0.04 m/s;
-    lateral component below 0.01 m/s.
+    lateral component is exact; the along-body one enters the surge equation only together with the
+    hydrodynamic scale error (no turn: not observable), hence the looser bound. Measured: largest
+    error over t ≥ 30 s 0.010 m/s (0.021–0.022 m/s in 60 s runs: the along-body error drifts);
+    lateral component 0.002 m/s.
     """
     scenario = _straight_line(delta_cd, CROSS_CURRENT)
     log = simulate(scenario, "mpc", duration_s=45.0, synthesis=synthesis)

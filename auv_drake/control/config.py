@@ -338,19 +338,23 @@ class IlosPidConfig:
 class EstimatorConfig:
     """The online ocean-current estimator (:mod:`auv_drake.control.current_estimator`).
 
-    A discrete EKF at the control period on the nominal kinetic model (``δ_CD = 0``) with state
-    ``(ν, V_c, b)``: body velocity, NED current and body-frame generalised force biases. Defaults:
-    the full EKF update with the force biases off. Measured in closed loop (``mpc``, 90 s, δ_CD and
-    the paper's τ_d as in the scenarios), largest estimation error after 30 s: ``helix-current``
-    0.008 m/s, the paper's sine with a (0.05, 0.1) m/s current 0.013 m/s, a helix with a diagonal
-    current and δ_CD = −0.2 0.011 m/s, ``line-cross-current`` 0.03 m/s. On a straight line the
-    along-body component is learnt only through the surge equation, which δ_CD biases (by
-    ≈ (√(1 + δ_CD) − 1) u_r); a turning path makes it observable through the lateral equations.
-    The other option, a free surge bias with the along-body update switched off, is exact on a
-    straight line (0.007 m/s) but errs by 0.1 m/s in turns, which the channel controllers — fed
-    water-relative velocities — cannot afford.
+    A discrete EKF at the control period on the kinetic model with state ``(ν, V_c, b, s)``: body
+    velocity, NED current, body-frame generalised force biases and the hydrodynamic scale error
+    ``s`` (the model's Coriolis, damping and lift terms are ``(1 + s) h(ν_r)``: ``s`` estimates
+    ``δ_CD``). Defaults: the full EKF update, ``s`` free (prior 0 ± 0.3), the force biases off.
+    Measured in closed loop (``mpc``, 60 s, the paper's τ_d), largest estimation error after 30 s:
+    ``helix-current`` 0.0037 / 0.0040 / 0.0044 m/s for δ_CD = 0.2 / 0 / −0.2 (``atmpc`` 0.0031–0.0039),
+    the paper's sine with a (0.05, 0.1) m/s current 0.0064–0.0079 m/s, ``line-cross-current``
+    0.021–0.022 m/s, of which the lateral component is 0.002 m/s. On a straight line at constant
+    speed the along-body current and ``s`` enter the surge equation as one combination, so the
+    along-body component is not observable there (its error drifts: 0.04 m/s after 120 s); heading
+    changes make it observable. The other option, a free surge bias with the along-body update
+    switched off, is better on a straight line (0.005 m/s) but errs by 0.1 m/s in turns, which
+    doubles the path error of the channel controllers (fed water-relative velocities) there.
     A component with zero random walk and zero initial standard deviation is pinned at its
-    initial value.
+    initial value; ``initial_hydrodynamic_scale_std = hydrodynamic_scale_random_walk = 0`` pins
+    ``s`` at 0, the filter that believes ``δ_CD = 0`` (``helix-current``: 0.012–0.017 m/s with the
+    former force noise ``(1, 1, 0.6, 0.05, 0.4)``).
 
     Parameters
     ----------
@@ -365,7 +369,11 @@ class EstimatorConfig:
         ripple left by unmodelled forces.
     force_noise_std
         Standard deviation of the unmodelled generalised force over one control period
-        (N, N, N, N m, N m): the filter's picture of ``τ_d``.
+        (N, N, N, N m, N m): the filter's picture of ``τ_d``. The lateral channels (sway, heave,
+        pitch, yaw) are at 2.5–3 times the paper's τ_d amplitude, surge at 0.8 times: their small
+        sensitivity to the along-body current is correlated with τ_d, and a white-noise model
+        would otherwise take that correlation for current (≈ 0.008 m/s along the body on
+        ``helix-current`` with ``(1, 1, 0.6, 0.05, 0.4)``).
     force_bias_random_walk
         Random-walk intensity of the force biases (per √s); 0 disables a bias.
     initial_force_bias_std
@@ -374,8 +382,12 @@ class EstimatorConfig:
         Measurement noise of ``ν`` (m/s, m/s, m/s, rad/s, rad/s).
     update_along_body
         Correct the current along the body x axis too (the full EKF update, the default). Off: a
-        Schmidt update that leaves it to heading changes (on a straight line the surge equation's
-        information about it is biased by δ_CD).
+        Schmidt update that leaves it to heading changes.
+    initial_hydrodynamic_scale_std
+        Initial standard deviation of the hydrodynamic scale error ``s`` (initial value 0; either
+        sign). 0 together with a zero random walk pins ``s`` at 0.
+    hydrodynamic_scale_random_walk
+        Random-walk intensity of ``s`` (per √s).
     """
 
     enabled: bool = True
@@ -387,7 +399,7 @@ class EstimatorConfig:
         default=(0.0007, 0.0007, 0.0005), metadata={"length": 3, "nonnegative": True}
     )
     force_noise_std: tuple[float, ...] = field(
-        default=(1.0, 1.0, 0.6, 0.05, 0.4), metadata={"length": 5, "nonnegative": True}
+        default=(1.0, 2.0, 1.2, 0.1, 0.8), metadata={"length": 5, "nonnegative": True}
     )
     force_bias_random_walk: tuple[float, ...] = field(
         default=(0.0, 0.0, 0.0, 0.0, 0.0), metadata={"length": 5, "nonnegative": True}
@@ -399,3 +411,5 @@ class EstimatorConfig:
         default=(1.0e-3, 1.0e-3, 1.0e-3, 1.0e-4, 1.0e-4), metadata={"length": 5, "positive": True}
     )
     update_along_body: bool = True
+    initial_hydrodynamic_scale_std: float = field(default=0.3, metadata={"nonnegative": True})
+    hydrodynamic_scale_random_walk: float = field(default=0.001, metadata={"nonnegative": True})

@@ -8,69 +8,98 @@ ch. 10, ocean currents)::
 
     M ν̇ = (1 + δ_CD) h(ν_r) + f_hs(θ) + G(u_r) τ + τ_d + M ν̇_c,    ν̇_c = (−ω × R(η)ᵀ V_c, 0, 0).
 
-The over-ground velocity ``ν`` and the pose ``η`` are measured, ``τ`` is known (it is saturated here
-as the plant does), ``δ_CD`` and ``τ_d`` are not. The filter state is
+``δ_CD`` is one scalar on every hydrodynamic (Coriolis, damping, lift) term ``h``; the fin and thrust
+forces ``G(u_r) τ`` and the restoring forces ``f_hs`` are not scaled. The over-ground velocity ``ν``
+and the pose ``η`` are measured, ``τ`` is known (it is saturated here as the plant does), ``δ_CD``
+and ``τ_d`` are not. The filter state is
 
-    x = (ν (5), V_c (3, NED, m/s), b (5, body-frame generalised force biases: N, N, N, N m, N m))
+    x = (ν (5), V_c (3, NED, m/s), b (5, body-frame generalised force biases: N, N, N, N m, N m),
+         s (1, hydrodynamic scale error))
 
-with the kinetic model above at ``δ_CD = 0`` plus ``b``, ``V_c`` and ``b`` random walks, and the
-measurement ``y = ν``. It is the discrete-time EKF of Fossen (2021, ch. 13) with the Euler
-discretisation at the control period ``T``:
+with the kinetic model above, ``(1 + s) h(ν_r)`` in place of ``(1 + δ_CD) h(ν_r)`` and ``b`` in
+place of ``τ_d``, random walks for ``V_c``, ``b`` and ``s``, and the measurement ``y = ν``. ``ŝ`` is
+the filter's estimate of ``δ_CD`` (:attr:`CurrentEstimator.hydrodynamic_scale_estimate`; prior 0,
+standard deviation ``initial_hydrodynamic_scale_std``, either sign). It is the discrete-time EKF of
+Fossen (2021, ch. 13) with the Euler discretisation at the control period ``T``:
 
 - predictor: ``x̂⁻_{k} = x̂_{k−1} + T f(x̂_{k−1}, η_{k−1}, τ_{k−1})``,
   ``Φ = I + T ∂f/∂x``, ``P⁻_k = Φ P_{k−1} Φᵀ + Q_d``; the mean is propagated with the explicit
   midpoint rule instead of Euler (the measured pose, an exogenous signal here, is interpolated to
   mid-interval), which removes the ``T ν̈ / 2`` bias Euler leaves in turns (≈ 2 mm/s at 5° rudder);
 - corrector: ``K = P⁻ Hᵀ (H P⁻ Hᵀ + R)⁻¹``, ``x̂_k = x̂⁻_k + K (y_k − H x̂⁻_k)``,
-  ``P_k = (I − K H) P⁻ (I − K H)ᵀ + K R Kᵀ`` (Joseph form), ``H = [I_5 0 0]``;
+  ``P_k = (I − K H) P⁻ (I − K H)ᵀ + K R Kᵀ`` (Joseph form), ``H = [I_5 0 0 0]``;
 
-with ``Q_d = blkdiag(T² M⁻¹ diag(σ_f²) M⁻ᵀ, T diag(σ_c²), T diag(σ_b²))`` (``σ_f``: unmodelled
-force per control period, ``σ_c``/``σ_b``: random-walk intensities) and ``R = diag(σ_ν²)``. The
-Jacobian ``∂f/∂x`` is analytic (:func:`hydrodynamic_jacobian`). A component whose random walk and
-initial standard deviation are both zero is pinned at its initial value (its covariance row stays 0).
+with ``Q_d = blkdiag(T² M⁻¹ diag(σ_f²) M⁻ᵀ, T diag(σ_c²), T diag(σ_b²), T σ_s²)`` (``σ_f``:
+unmodelled force per control period, ``σ_c``/``σ_b``/``σ_s``: random-walk intensities) and
+``R = diag(σ_ν²)``. The Jacobian ``∂f/∂x`` is analytic: the ``ν_r`` derivatives of the ``h`` part
+(:func:`hydrodynamic_jacobian`) are scaled by ``1 + ŝ``, those of the fin terms (``Y_uuδr u_r² δ_r``
+…) are not, and ``∂ν̇/∂s = M⁻¹ h(ν_r)``. A component whose random walk and initial standard
+deviation are both zero is pinned at its initial value (its covariance row stays 0): with
+``initial_hydrodynamic_scale_std = hydrodynamic_scale_random_walk = 0`` the filter is the one
+without ``s`` (it believes ``δ_CD = 0``).
 
-Which equations are trusted, and what the estimate absorbs
-----------------------------------------------------------
+Which equations carry the current, and what is observable
+---------------------------------------------------------
 The current is seen only through the hydrodynamics. On REMUS 100 (``W = B``) the sway, yaw, heave
 and pitch equilibria of straight, steady flight are at zero relative velocity (``v_r = w_r = 0``,
 fins centred: the 2×2 sway–yaw and heave–pitch lift matrices are non-singular), whatever ``δ_CD``:
-there the measured ``v``, ``w`` *are* the body-frame current, and ``δ_CD`` scales terms that
-vanish. The surge equilibrium is not: thrust balances ``−(1 + δ_CD) X_uu u_r²``, so a model that
-believes ``δ_CD = 0`` reads ``u_r`` as ``√(1 + δ_CD) u_r``, i.e. the along-body current off by
-``(√(1 + δ_CD) − 1) u_r`` (≈ 0.1 m/s at 1 m/s for ``δ_CD = 0.2``); and the paper's surge
-``τ_d = 1.25 sin t`` N is worth ``1.25 / (2 |X_uu| u_r) ≈ 0.39`` m/s of current. Hence the defaults:
+there the measured ``v``, ``w`` *are* the body-frame lateral current. The surge equilibrium is
+thrust against ``−(1 + s) X_uu u_r²``: the along-body current and the scale error enter it as one
+combination, so on a straight line at constant speed the along-body component is not observable
+(only the lateral one is). What the filter learns of it there comes from transients and from the
+small sensitivities of the lateral equations to ``u_r`` (``∂(Y, N, Z, M)/∂u_r`` and the transport
+``−ω × ν_c``). In turns the body axes sweep through the constant earth-frame current while ``s``
+stays the same, and ``s`` also scales the side-slip damping and lift of the lateral equations: both
+are observable. A filter that believes ``δ_CD = 0`` (``s`` pinned) instead reads ``u_r`` as
+``√(1 + δ_CD) u_r`` on a straight line (the along-body current off by ``(√(1 + δ_CD) − 1) u_r``,
+≈ 0.1 m/s at 1 m/s for ``δ_CD = 0.2``) and, in turns, keeps an error that follows ``δ_CD``
+(``helix-current`` without ``τ_d``, ``δ_CD = ±0.2``, largest error after 30 s: 0.012–0.013 m/s
+with the default force noise, 0.006 m/s with the former one, mostly along the body; with ``s``
+estimated 0.0003 m/s).
 
-- a surge force bias ``b_u`` with a fast random walk absorbs every surge mismatch (drag and thrust
-  model error, surge ``τ_d``); the other biases are off, because a constant sway/yaw or heave/pitch
-  force is indistinguishable from a body-frame current;
-- ``update_along_body = False``: a Schmidt ("consider") update, i.e. the Kalman gain of ``V_c`` is
-  projected so that the current along the body x axis at ``t_k`` is never corrected (the Joseph
-  form keeps ``P`` right for that gain). Without it the along-body component is driven by the
-  small, sign-changing sensitivities ``∂(Y, N, Z, M)/∂u_r`` and ``−ω × ν_c`` multiplied by the
-  residuals, both correlated with ``τ_d``: on the straight line with the paper's ``τ_d`` it
-  drifted to 0.03–0.14 m/s (``δ_CD = 0, ±0.2``).
+What the disturbance does
+-------------------------
+The paper's ``τ_d`` (``a sin t``) is coloured, the filter's force noise is white: the lateral
+equations' regressors of the along-body current above respond to ``τ_d`` (``r``, ``q``, ``v_r``,
+``w_r`` oscillate with it), so their product with the ``τ_d``-driven residuals has a non-zero mean
+and biases the along-body estimate. The default ``force_noise_std`` therefore trusts the sway,
+heave, pitch and yaw equations less than the surge one: ``(1, 2, 1.2, 0.1, 0.8)``, 2.5–3 times the
+``τ_d`` amplitudes ``(1.25, 0.785, 0.485, 0.0325, 0.325)`` in those rows, 0.8 times in surge. With
+``(1, 1, 0.6, 0.05, 0.4)`` the along-body bias on ``helix-current`` is ≈ 0.008 m/s (largest error
+after 30 s 0.011 m/s, any ``δ_CD``); with 3.7–4.6 times the ``τ_d`` amplitude in the lateral rows
+it is smaller still, but the estimate takes 20–23 s to come within 0.01 m/s. The force biases are
+off by default: a constant sway/yaw or heave/pitch force is indistinguishable from a body-frame
+current on a straight line.
 
-Consequences (measured, closed loop, nominal MPC, straight line at 1 m/s, 0.1 m/s cross current,
-paper ``τ_d``, 60 s): the estimate is within 0.01 m/s from 13.2–13.3 s on (``δ_CD = 0, ±0.2``),
-with a largest error over ``t ≥ 30`` s of 0.0056–0.0065 m/s (a ripple at the 1 rad/s of ``τ_d``;
-mean error ≈ 1 mm/s); without ``τ_d`` and with ``δ_CD = 0`` it is within 0.1 mm/s after 0.2 s.
-What the estimate absorbs is the slowly varying part of the
-sway/yaw/heave/pitch mismatch expressed as an equivalent current, ``ΔV ≈ Δτ/(−Y_uv u)``
-(28.6 N per m/s at 1 m/s): the low-frequency content of ``τ_d``, and ``δ_CD`` times lift and drag
-at non-zero side-slip (turns). The along-body component is learnt only when the heading (or pitch)
-changes; on a straight line it keeps its prior (``initial_current_m_s``) and its standard deviation
-(:attr:`CurrentEstimator.current_std`) stays large: a head current of 0.1 m/s is not estimated
-(error 0.099 m/s), a 45° one only in its lateral part (error 0.072 m/s). Known limitation: on the
-curved paper path (heading swings of ±27°) the projected update does worse than the full one
-(largest error over ``t ≥ 30`` s, current (0.05, 0.1, 0) m/s: 0.085 against 0.03 m/s with
-``update_along_body = True``); neither reaches 0.01 m/s there. With ``update_along_body = True``
-and no surge bias the filter is the plain EKF on the whole model: exact for ``δ_CD = 0`` without
-``τ_d`` (within 2 mm/s after 2 s in an open-loop turn, tested), biased by
-``(√(1 + δ_CD) − 1) u_r`` along the body otherwise.
+Measured (closed loop, the paper's ``τ_d``, 60 s, largest estimation error over ``t ≥ 30`` s)
+-------------------------------------------------------------------------------------------------
+- ``helix-current`` (0.1 m/s current): ``mpc`` 0.0037 / 0.0040 / 0.0044 m/s for
+  ``δ_CD = 0.2 / 0 / −0.2`` (within 0.01 m/s from 16–17 s on), ``atmpc`` 0.0031 / 0.0034 /
+  0.0039; 120 s runs 0.0052–0.0057; a (0.07, 0.07) m/s current (90 s) 0.0045–0.0050. ``ŝ`` at 60 s:
+  0.16 (``δ_CD = 0.2``), −0.23 (−0.2), standard deviation 0.014–0.016. The filter without ``s``
+  and with the former force noise: 0.012 / 0.013 / 0.017 m/s.
+- the paper's sine with a (0.05, 0.1, 0) m/s current, ``mpc``: 0.0064 / 0.0072 / 0.0079 m/s.
+- ``line-cross-current`` (straight, 0.1 m/s across), ``mpc``: lateral component 0.0020 m/s; the
+  along-body one is the unobservable direction and drifts: whole error 0.021–0.022 m/s at 60 s
+  (on the straight line of the tests 0.010 at 45 s, 0.04 at 120 s, 0.06 at 240 s, 0.085 at 600 s
+  for ``δ_CD = −0.2``), while its filter standard deviation stays ≈ 0.008–0.010 m/s (lateral
+  0.002). Without ``τ_d`` the start-up transient alone gives it: a 0.1 m/s head current within
+  0.0007 m/s after 30 s (``δ_CD = ±0.2``).
+- open loop, exact model (no ``τ_d``), 5° rudder turn, ``δ_CD = ±0.2``: ``|ŝ − δ_CD| ≤ 0.0015``
+  and the current within 0.5 mm/s from 6 s on.
+
+The other option, ``update_along_body = False`` (a Schmidt, "consider", update: the Kalman gain of
+``V_c`` is projected so that the current along the body x axis at ``t_k`` is never corrected; the
+Joseph form keeps ``P`` right for that gain) with a free surge bias ``b_u``, is better on the
+straight line (0.0053 m/s) but errs by 0.1 m/s in turns (``helix-current`` 0.107–0.110 m/s, the
+paper's sine 0.095 m/s), which doubles the path error of the channel controllers — fed
+water-relative velocities — there (``helix-current``, ``mpc``, 100 s: largest position error after
+30 s 0.047 m against 0.023 m).
 
 The estimate ``V̂_c`` is the NED current (m/s) given the measurements up to and including ``t_k``.
 A non-finite measurement or actuation leaves the memory as it was (the estimate is held) and is
 counted; the next finite measurement re-seeds the velocity states (no prediction across the gap).
+A median :meth:`CurrentEstimator.step` takes ≈ 0.06 ms.
 """
 
 from __future__ import annotations
@@ -88,11 +117,12 @@ __all__ = ["CurrentEstimator", "hydrodynamic_jacobian"]
 _NV = VELOCITY_SIZE  # 5 velocity states
 _NC = 3  # current states
 _NB = VELOCITY_SIZE  # force-bias states
-_N = _NV + _NC + _NB  # 13
+_N = _NV + _NC + _NB + 1  # 14: ν, V_c, b, s
 _SLICE_NU = slice(0, _NV)
 _SLICE_C = slice(_NV, _NV + _NC)
-_SLICE_B = slice(_NV + _NC, _N)
-# Memory layout: x̂ (13), P (13 x 13), previous pose (5), has-previous flag, fault count, step count.
+_SLICE_B = slice(_NV + _NC, _NV + _NC + _NB)
+_I_S = _N - 1  # the hydrodynamic scale error s
+# Memory layout: x̂ (14), P (14 x 14), previous pose (5), has-previous flag, fault count, step count.
 _OFF_X = 0
 _OFF_P = _N
 _OFF_POSE = _OFF_P + _N * _N
@@ -162,12 +192,16 @@ class CurrentEstimator:
     """Discrete EKF for the earth-frame ocean current (see the module docstring for the model).
 
     All memory is one flat vector (:meth:`get_memory` / :meth:`set_memory`), so that a Drake system
-    can keep it as discrete state; :meth:`step` is the whole per-period update.
+    can keep it as discrete state; :meth:`step` is the whole per-period update. Layout
+    (:attr:`memory_size` = 218 numbers): ``x̂ = (ν, V_c, b, s)`` (14), ``P`` (14 x 14, row-major),
+    the previous pose (5), a has-previous flag, the fault count and the step count;
+    :meth:`memory_current_slice` locates ``V̂_c``.
 
     Parameters
     ----------
     vehicle
-        Nominal coefficients (the model assumes ``δ_CD = 0``).
+        Nominal coefficients (the model scales their hydrodynamic terms by ``1 + ŝ``, the estimated
+        ``δ_CD``).
     config
         Noise, tuning and initial values.
     period
@@ -202,6 +236,7 @@ class CurrentEstimator:
         self._q_d[_SLICE_NU, _SLICE_NU] = t * t * self._m_inv @ np.diag(sigma_f**2) @ self._m_inv.T
         self._q_d[_SLICE_C, _SLICE_C] = t * np.diag(np.asarray(cfg.current_random_walk_m_s, dtype=float) ** 2)
         self._q_d[_SLICE_B, _SLICE_B] = t * np.diag(np.asarray(cfg.force_bias_random_walk, dtype=float) ** 2)
+        self._q_d[_I_S, _I_S] = t * float(cfg.hydrodynamic_scale_random_walk) ** 2
         self._r = np.diag(np.asarray(cfg.velocity_noise_std, dtype=float) ** 2)
         self._w_minus_b = p.weight - p.buoyancy
         self._zg_w = p.z_g * p.weight
@@ -234,6 +269,7 @@ class CurrentEstimator:
         p0[_SLICE_NU] = np.asarray(cfg.velocity_noise_std, dtype=float) ** 2
         p0[_SLICE_C] = np.asarray(cfg.initial_current_std_m_s, dtype=float) ** 2
         p0[_SLICE_B] = np.asarray(cfg.initial_force_bias_std, dtype=float) ** 2
+        p0[_I_S] = float(cfg.initial_hydrodynamic_scale_std) ** 2
         self._p[...] = np.diag(p0)
 
     def get_memory(self) -> np.ndarray:
@@ -273,6 +309,17 @@ class CurrentEstimator:
         return self._x[_SLICE_B].copy()
 
     @property
+    def hydrodynamic_scale_estimate(self) -> float:
+        """``ŝ``, the estimated scale error of every hydrodynamic term (the model uses ``(1 + ŝ) h(ν_r)``;
+        an estimate of the plant's ``δ_CD``)."""
+        return float(self._x[_I_S])
+
+    @property
+    def hydrodynamic_scale_std(self) -> float:
+        """Standard deviation of :attr:`hydrodynamic_scale_estimate`, from the filter covariance."""
+        return math.sqrt(max(float(self._p[_I_S, _I_S]), 0.0))
+
+    @property
     def velocity_estimate(self) -> np.ndarray:
         return self._x[_SLICE_NU].copy()
 
@@ -305,24 +352,24 @@ class CurrentEstimator:
     def derivative_and_jacobian(
         self, pose: np.ndarray, x: np.ndarray, actuation: np.ndarray, jacobian: np.ndarray | None = None
     ) -> np.ndarray:
-        """Filter model ``ẋ = f(x, η, τ)`` and, if ``jacobian`` (13 x 13) is given, ``∂f/∂x`` into it.
+        """Filter model ``ẋ = f(x, η, τ)`` and, if ``jacobian`` (14 x 14) is given, ``∂f/∂x`` into it.
 
         Parameters
         ----------
         pose
             ``η`` (5) at which ``R(η)`` is evaluated.
         x
-            Filter state ``(ν, V_c, b)`` (13).
+            Filter state ``(ν, V_c, b, s)`` (14).
         actuation
             Saturated ``τ`` (3).
         jacobian
             Optional output array for ``∂f/∂x``; only its first five rows are written (the random-walk
-            rows of ``V_c`` and ``b`` are zero).
+            rows of ``V_c``, ``b`` and ``s`` are zero).
 
         Returns
         -------
         numpy.ndarray
-            ``ν̇`` (5; ``V̇_c = ḃ = 0``).
+            ``ν̇`` (5; ``V̇_c = ḃ = ṡ = 0``).
         """
         (m, zg, x_uu, x_wq, x_qq, x_vr, x_rr, y_vv, y_rr, y_uv, y_ur, z_ww, z_qq, z_uw, z_uq, m_ww, m_qq, m_uw,
          m_uq, n_vv, n_rr, n_uv, n_ur, y_d, n_d, z_d, m_d) = self._coefficients
@@ -336,22 +383,27 @@ class CurrentEstimator:
         u, v, w, q, r = float(x[0]), float(x[1]), float(x[2]), float(x[3]), float(x[4])
         ur, vr, wr = u - n0, v - n1, w - n2
         f_x, d_r, d_s = float(actuation[0]), float(actuation[1]), float(actuation[2])
+        scale = 1.0 + float(x[_I_S])
         aur, avr, awr, aq, ar = abs(ur), abs(vr), abs(wr), abs(q), abs(r)
         uu = ur * ur
         wb = self._w_minus_b
-        forces = np.array(
+        # h(ν_r): every Coriolis, damping and lift term (dynamics.hydrodynamic_forces), the part δ_CD scales
+        hydro = np.array(
             [
-                x_uu * ur * aur + (x_wq - m) * wr * q + x_qq * q * q + (x_vr + m) * vr * r + x_rr * r * r
-                - wb * st + f_x,
-                y_vv * vr * avr + y_rr * r * ar + y_uv * ur * vr + (y_ur - m) * ur * r - m * zg * q * r
-                + y_d * uu * d_r,
-                z_ww * wr * awr + z_qq * q * aq + z_uw * ur * wr + (z_uq + m) * ur * q + m * zg * q * q
-                + wb * ct + z_d * uu * d_s,
-                m_ww * wr * awr + m_qq * q * aq + m_uw * ur * wr + m_uq * ur * q + m * zg * (vr * r - wr * q)
-                - self._zg_w * st + m_d * uu * d_s,
-                n_vv * vr * avr + n_rr * r * ar + n_uv * ur * vr + n_ur * ur * r + n_d * uu * d_r,
+                x_uu * ur * aur + (x_wq - m) * wr * q + x_qq * q * q + (x_vr + m) * vr * r + x_rr * r * r,
+                y_vv * vr * avr + y_rr * r * ar + y_uv * ur * vr + (y_ur - m) * ur * r - m * zg * q * r,
+                z_ww * wr * awr + z_qq * q * aq + z_uw * ur * wr + (z_uq + m) * ur * q + m * zg * q * q,
+                m_ww * wr * awr + m_qq * q * aq + m_uw * ur * wr + m_uq * ur * q + m * zg * (vr * r - wr * q),
+                n_vv * vr * avr + n_rr * r * ar + n_uv * ur * vr + n_ur * ur * r,
             ]
         )
+        # (1 + s) h(ν_r) + f_hs(θ) + G(u_r) τ + b
+        forces = scale * hydro
+        forces[0] += f_x - wb * st
+        forces[1] += y_d * uu * d_r
+        forces[2] += wb * ct + z_d * uu * d_s
+        forces[3] += m_d * uu * d_s - self._zg_w * st
+        forces[4] += n_d * uu * d_r
         forces += x[_SLICE_B]
         deriv = self._m_inv @ forces
         # ν̇_c = −ω × ν_c with ω = (0, q, r), as in the plant (Fossen 2021, ch. 10: ν̇_c = −S(ω) ν_c)
@@ -359,21 +411,27 @@ class CurrentEstimator:
         deriv[1] -= r * n0
         deriv[2] += q * n0
         if jacobian is not None:
-            # ∂(h(ν_r) + G(u_r) τ)/∂ν_r, analytic (see hydrodynamic_jacobian)
+            # ∂((1 + s) h(ν_r) + G(u_r) τ)/∂ν_r, analytic (see hydrodynamic_jacobian): the fin terms
+            # are not scaled
             jh = np.array(
                 [
                     [2.0 * x_uu * aur, (x_vr + m) * r, (x_wq - m) * q, (x_wq - m) * wr + 2.0 * x_qq * q,
                      (x_vr + m) * vr + 2.0 * x_rr * r],
-                    [y_uv * vr + (y_ur - m) * r + 2.0 * y_d * ur * d_r, 2.0 * y_vv * avr + y_uv * ur, 0.0,
+                    [y_uv * vr + (y_ur - m) * r, 2.0 * y_vv * avr + y_uv * ur, 0.0,
                      -m * zg * r, 2.0 * y_rr * ar + (y_ur - m) * ur - m * zg * q],
-                    [z_uw * wr + (z_uq + m) * q + 2.0 * z_d * ur * d_s, 0.0, 2.0 * z_ww * awr + z_uw * ur,
+                    [z_uw * wr + (z_uq + m) * q, 0.0, 2.0 * z_ww * awr + z_uw * ur,
                      2.0 * z_qq * aq + (z_uq + m) * ur + 2.0 * m * zg * q, 0.0],
-                    [m_uw * wr + m_uq * q + 2.0 * m_d * ur * d_s, m * zg * r, 2.0 * m_ww * awr + m_uw * ur - m * zg * q,
+                    [m_uw * wr + m_uq * q, m * zg * r, 2.0 * m_ww * awr + m_uw * ur - m * zg * q,
                      2.0 * m_qq * aq + m_uq * ur - m * zg * wr, m * zg * vr],
-                    [n_uv * vr + n_ur * r + 2.0 * n_d * ur * d_r, 2.0 * n_vv * avr + n_uv * ur, 0.0, 0.0,
+                    [n_uv * vr + n_ur * r, 2.0 * n_vv * avr + n_uv * ur, 0.0, 0.0,
                      2.0 * n_rr * ar + n_ur * ur],
                 ]
             )
+            jh *= scale
+            jh[1, 0] += 2.0 * y_d * ur * d_r
+            jh[2, 0] += 2.0 * z_d * ur * d_s
+            jh[3, 0] += 2.0 * m_d * ur * d_s
+            jh[4, 0] += 2.0 * n_d * ur * d_r
             a_nu = self._m_inv @ jh
             a_c = -a_nu[:, :3]
             # ∂ν̇/∂V_c = (−M⁻¹ (∂h/∂ν_r)[:, :3] + [∂(−ω × n)/∂n; 0]) Rᵀ
@@ -390,6 +448,8 @@ class CurrentEstimator:
             a_nu[2, 3] += n0
             jacobian[:_NV, _SLICE_NU] = a_nu
             jacobian[:_NV, _SLICE_B] = self._m_inv
+            # ∂ν̇/∂s = M⁻¹ h(ν_r)
+            jacobian[:_NV, _I_S] = self._m_inv @ hydro
         return deriv
 
     # -- the filter -----------------------------------------------------------------------------
