@@ -58,8 +58,9 @@ class SynthesisConfig:
     current_estimate_error_m_s
         With ``estimator.enabled`` the channel controllers run on ``ν − ν̂_c`` and only the
         estimation error is a disturbance: this bounds its cross-body components (body y and z);
-        the along-body component, which the estimator does not update, keeps the full current
-        speed. Without the estimator the whole current acts on ground-relative velocities.
+        the along-body component keeps the full current speed (the estimator learns it only
+        while the heading changes; on a straight line it drifts, docs/design.md §7). Without the
+        estimator the whole current acts on ground-relative velocities.
     """
 
     ORDERED_PAIRS = (("speed_min", "speed_max"), ("surge_state_min", "surge_state_max"),

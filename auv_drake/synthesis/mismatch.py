@@ -401,7 +401,7 @@ def current_bound(vehicle: VehicleParameters, scenario: Scenario, setup: Channel
       box, fin angles at their limits, plus the transport ``M (ω × ν_c)``;
     - ``estimate``: the states are relative to the *estimated* water, ``ν − ν̂_c``; the error
       ``ε = ν_c − ν̂_c`` has cross-body components within ``lateral_current`` and an along-body one
-      within ``along_current = |V_c|`` (not estimated). For heading and depth the along-body part
+      within ``along_current = |V_c|`` (not observable on a straight line). For heading and depth the along-body part
       is a schedule error — in the LDI through the widened speed range, and at the nominal in
       :func:`additive_bound` — so here only the cross-body components are sampled (fins then do
       not change), plus the transport ``M (ω × ε)``. For surge every component is sampled.
