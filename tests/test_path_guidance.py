@@ -157,3 +157,33 @@ def test_a_non_finite_measurement_holds_the_command_and_is_counted():
 def test_bad_guidance_fields_name_themselves(overrides, field):
     with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
         load_scenario("paper", overrides=overrides)
+
+
+@pytest.mark.slow
+def test_paper_scenario_atmpc_within_5_cm_and_depth_bounded():
+    """The paper's experiment (100 s): ``atmpc``'s steady-phase (t ≥ 30 s) maximum position deviation
+    is at most 0.05 m (the paper reports 0.04 m; measured 0.036 m over 300 s) and neither window
+    grows; the depth error stays below 1 cm. Before the guidance took the vehicle's direction at
+    mid-step the cross-track error followed the path curvature and the figure was 0.059 m."""
+    log = simulate(load_scenario("paper"), "atmpc", duration_s=100.0)
+    middle, last = _windows(log)
+    assert max(middle, last) <= 0.05  # growth: over 300 s in the suite (the 62.8 s sine period
+    # puts different curvature in the two 35 s windows of a 100 s run)
+    depth_error = np.abs(log.state[:, 2] - log.reference_pose[:, 2])[log.time >= 30.0]
+    assert depth_error.max() < 0.01
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("delta_cd", [-0.2, 0.2])
+def test_tube_controller_has_no_along_track_drift_with_either_sign_of_the_uncertainty(delta_cd):
+    """Helix with less and with more drag than modelled (``atmpc``, 100 s): no along-track drift. With
+    less drag the surge feedback leaves the vehicle a few mm/s faster than its nominal; the surge
+    nominal must be free to go below the path speed to take that back (speed range 0.90–1.16 m/s).
+    With the range starting at 0.96 m/s the along-track error grew to 0.32 m at δ_CD = −0.15 and
+    kept growing. Measured: last window 0.015 m (δ_CD = −0.2, whose start-up transient is still
+    0.11 m at 30 s) and 0.02 m (+0.2)."""
+    log = simulate(load_scenario("helix", overrides={"vehicle": {"delta_cd": delta_cd}}), "atmpc",
+                   duration_s=100.0)
+    middle, last = _windows(log)
+    assert last <= 0.05
+    assert last <= 1.1 * middle or last <= 0.02

@@ -73,7 +73,7 @@ class SynthesisConfig:
     # channel state boxes (docs/design.md §4)
     surge_state_min: float = field(default=0.0, metadata=_NONNEG)
     surge_state_max: float = field(default=1.2, metadata=_POS)
-    heading_state_max: tuple[float, ...] = field(default=(0.06, 0.15), metadata={"length": 2, "positive": True})
+    heading_state_max: tuple[float, ...] = field(default=(0.07, 0.16), metadata={"length": 2, "positive": True})
     depth_state_max: tuple[float, ...] = field(default=(0.02, 0.07), metadata={"length": 2, "positive": True})
     # what the nominal needs (docs/design.md §8.2): surge speed interval, |state|, |input|, |rate| per step
     surge_need_speed: tuple[float, ...] = field(default=(0.9, 1.12), metadata={"length": 2, "positive": True})
