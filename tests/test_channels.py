@@ -122,3 +122,23 @@ def test_discretize_matches_integration(name: str) -> None:
     aref, bref, _ = discretize(model, np.zeros(model.n), 0.0, 0.05)
     np.testing.assert_allclose(a_lin, aref, atol=1e-6)
     np.testing.assert_allclose(b_lin, bref, atol=1e-6)
+
+
+@pytest.mark.parametrize("name", CHANNELS)
+def test_polynomial_form_equals_quadratic_terms_and_schedule(name: str) -> None:
+    """``quadratic_coefficients`` and ``schedule_terms`` (the batched linearisation's inputs) give
+    the same ``q``, ``∂q/∂x``, ``A(ū)`` and ``B(ū)`` as ``quadratic_terms`` and ``scheduled``."""
+    model = channel_model(VEHICLE, name, 1.0)
+    drag, coriolis = model.quadratic_coefficients
+    A0, A1, B0, B2 = model.schedule_terms
+    rng = np.random.default_rng(11)
+    x = rng.normal(0.0, 0.5, (7, model.n))
+    speeds = rng.uniform(0.5, 1.5, 7)
+    q, dq = model.quadratic_terms(x)
+    q_poly = (x * np.abs(x)) @ drag.T + np.einsum("ijl,kj,kl->ki", coriolis, x, x)
+    dq_poly = drag * (2.0 * np.abs(x))[:, None, :] + np.einsum("ijl,kl->kij", coriolis + coriolis.transpose(0, 2, 1), x)
+    assert np.allclose(q_poly, q, rtol=1e-14, atol=1e-14)
+    assert np.allclose(dq_poly, dq, rtol=1e-14, atol=1e-14)
+    A, B = model.scheduled(speeds)
+    assert np.allclose(A0 + speeds[:, None, None] * A1, A, rtol=1e-14, atol=1e-14)
+    assert np.allclose(B0 + (speeds * speeds)[:, None] * B2, B, rtol=1e-14, atol=1e-14)

@@ -7,7 +7,7 @@ input ``δ_r``; depth ``x = (w, q)``, input ``δ_s``.
 
     (x̂, û)      the linearisation point: the shifted previous plan, stage 0 at x̄_0
     lin          Condenser.linearise      affine ZOH model of every stage (eq. 12, RTI)
-    x_free, E    Condenser.condense       x̄_k = x_free,k + G_k Δ  (eq. 15)
+    E = [x_free | G]  Condenser.condense  x̄_k = x_free,k + G_k Δ  (eq. 15)
     bounds       {startup, rigid, flexible}[mode](s_0, x_0)   eqs. (3), (14), (38)–(39)
     x_s, H, b    TrackingCost             eqs. (13)/(37) and the steady-state target
     rows         RowLayout.write          states, terminal facets, inputs, rates, σ ≥ 0
@@ -241,8 +241,9 @@ class ChannelOcp:
         """``(x_free (N+1, n), G (N+1, n, N), x_s, u_prev, x_d)`` of the last solve."""
         if self._last_condensed is None:
             return None
-        x_free, E, x_s, u_prev, x_d = self._last_condensed
+        x0, E, x_s, u_prev, x_d = self._last_condensed
         n, N = self.n, self.horizon
+        x_free = np.vstack([x0, E[:, 0].reshape(N, n)])
         G = np.zeros((N + 1, n, N))
         G[1:] = E[:, 1:].reshape(N, n, N)
         return x_free, G, x_s, u_prev, x_d
@@ -290,17 +291,20 @@ class ChannelOcp:
         N, n = self.horizon, self.n
         x0 = np.asarray(x0, float).reshape(n)
         x_d = np.asarray(x_d, float).reshape(n)
-        speeds = np.full(N, float(speeds)) if np.ndim(speeds) == 0 else np.asarray(speeds, float).reshape(N)
+        if np.ndim(speeds) != 0:
+            speeds = np.asarray(speeds, float).reshape(N)
+        elif self.condenser.scheduled:
+            speeds = np.full(N, float(speeds))
+        else:
+            speeds = None  # surge: the model does not depend on the speed
         known = self._zeros_n if known is None else np.asarray(known, float).reshape(n)
         u_prev = float(u_prev)
         if not self._valid:
             self.reset(x0, u_prev)
-        px, pu = self._plan_x, self._plan_u
-        x_hat = np.empty((N, n))
-        x_hat[0] = x0
-        x_hat[1:] = px[2:N + 1] if shift else px[1:N]
-        lin = self.condenser.linearise(x_hat, pu, speeds, known)  # affine in the input: û does not enter
-        x_free, E = self.condenser.condense(lin, x0, u_prev)
+        px = self._plan_x
+        # linearised along x̂ = (x̄_0, shifted plan); affine in the input: û does not enter
+        lin = self.condenser.linearise_along(x0, px[2:N + 1] if shift else px[1:N], speeds, known)
+        E = self.condenser.condense(lin, x0, u_prev)
         bounds = self._stage_bounds(mode, s0, x0 if mode in ("startup", "guarded") else None)
         x_s = self.cost.steady_state(x_d, lin, float(bounds.u_max[-1]))
         H, b = self.cost.assemble(E, x_d, x_s)
@@ -310,8 +314,8 @@ class ChannelOcp:
             _, _, u_abs, du_abs = self.base_bounds
             stage0 = (-u_abs - fb, u_abs - fb, applied_prev - du_abs - fb - u_prev,
                       applied_prev + du_abs - fb - u_prev)
-        rows_ok = self.layout.write(E, x_free, bounds, x_s, u_prev, stage0)
-        self._last_condensed = (x_free, E, x_s, u_prev, x_d)
+        rows_ok = self.layout.write(E, bounds, x_s, u_prev, stage0)
+        self._last_condensed = (x0, E, x_s, u_prev, x_d)
         t = stats.record(keys["update"], t)
         stats.count(keys["solves"])
         if mode == "guarded" and bounds.feasible and rows_ok:
@@ -320,7 +324,7 @@ class ChannelOcp:
             if z is None:
                 stats.count(keys["guard_relaxed"])
                 bounds = self._stage_bounds("startup", s0, x0)
-                rows_ok = self.layout.write(E, x_free, bounds, x_s, u_prev, stage0)
+                rows_ok = self.layout.write(E, bounds, x_s, u_prev, stage0)
             elif solver == "active_set":
                 stats.count(keys["warm_hits"])
         else:
@@ -350,7 +354,7 @@ class ChannelOcp:
             slack, success = float(z[N]), True
         plan_x = np.empty((N + 1, n))
         plan_x[0] = x0
-        np.add((E[:, 1:] @ dv).reshape(N, n), x_free[1:], out=plan_x[1:])
+        np.add((E[:, 1:] @ dv).reshape(N, n), E[:, 0].reshape(N, n), out=plan_x[1:])
         self._plan_x, self._plan_u, self._valid = plan_x, plan_u, True
         result = ChannelSolution(u0=float(plan_u[0]), plan_u=plan_u, plan_x=plan_x, success=success,
                                  solver=solver, slack=slack, x_s=x_s, s=bounds.s)

@@ -143,6 +143,39 @@ class ChannelModel:
         c = self._quad
         return np.array([[c[0], c[1]], [c[2], c[3]]])
 
+    @cached_property
+    def quadratic_coefficients(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(C, K)`` of ``q_c(x) = C (x ⊙ |x|) + Σ_jl K[:, j, l] x_j x_l`` (read-only copies).
+
+        ``C`` (n×n) is the drag matrix, ``K`` (n×n×n) the own-channel Coriolis tensor (non-zero for
+        depth only: ``m z_g q²`` in heave, ``−m z_g w q`` in pitch). So ``∂q_c/∂x = C diag(2|x|) +
+        Σ_l x_l (K[:, :, l] + K[:, l, :])``: what :meth:`quadratic_terms` evaluates, written as a
+        polynomial for callers that batch it (the online OCP's linearisation).
+        """
+        n = self.n
+        coriolis = np.zeros((n, n, n))
+        if self.name == "depth":
+            mzg = self._quad[4]
+            coriolis[0, 1, 1] = mzg
+            coriolis[1, 0, 1] = -mzg
+        drag = self._drag.copy()
+        for a in (drag, coriolis):
+            a.setflags(write=False)
+        return drag, coriolis
+
+    @cached_property
+    def schedule_terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(A_0, A_1, B_0, B_2)`` with ``A(ū) = A_0 + ū A_1`` and ``B(ū) = B_0 + ū² B_2`` (n×n, n):
+        the speed dependence :meth:`scheduled` evaluates (surge: constant, fins: ``A_0 = B_0 = 0``)."""
+        n = self.n
+        if self.name == "surge":
+            terms = (self.A.copy(), np.zeros((n, n)), self.B[:, 0].copy(), np.zeros(n))
+        else:
+            terms = (np.zeros((n, n)), self.linear_per_speed.copy(), np.zeros(n), self.B_per_speed2[:, 0].copy())
+        for a in terms:
+            a.setflags(write=False)
+        return terms
+
     def quadratic_terms(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(q_c(x), ∂q_c/∂x)`` in force units, batched over leading axes (``(..., n)``, ``(..., n, n)``).
 

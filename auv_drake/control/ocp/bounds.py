@@ -225,6 +225,9 @@ class FlexibleBounds:
         rows = np.asarray(table.row_tightening, float)
         self._from_zero = (self._build(np.asarray(table.s, float)[:N + 1], rows[:N + 1])
                            if rows.shape[0] >= N + 1 else None)
+        # per-stage tightening from s_k in one product: (c_x, c_u, c_Δ, ē − ē₀) s_k (:meth:`_from_levels`)
+        self._coefficients = np.append(self.row_coefficients[:n + 2], self.rate_slope)
+        self._floored = not (self.rate_floor == 0.0 and self.rate_slope == 0.0)
 
     def rate_tightening(self, s: np.ndarray) -> np.ndarray:
         """``max(c_Δ s, ē₀ + (ē − ē₀) s)`` per stage: the bound of ``|K Δz|`` for ``z ∈ sΩ``."""
@@ -252,12 +255,32 @@ class FlexibleBounds:
         """``s_0 … s_N`` of eq. (39) from ``s0`` (:func:`flexible_levels` of this channel's table)."""
         return np.array(tube_recursion(*self._constants, float(s0), self.horizon))
 
+    def _from_levels(self, s: np.ndarray) -> StageBounds:
+        """:meth:`_build` of the tightening ``c s_k`` (the same values, fewer array operations)."""
+        n, N = self.n, self.horizon
+        tight = np.multiply.outer(s, self._coefficients)  # (c_x, c_u, c_Δ, ē − ē₀) s_k
+        x_lo = self.x_lo + tight[:, :n]
+        x_hi = self.x_hi - tight[:, :n]
+        u_max = self.u_max - tight[:N, n]
+        rate = tight[:N, n + 1]
+        if self._floored:  # max(c_Δ s, ē₀ + (ē − ē₀) s): rate_tightening
+            floor = tight[:N, n + 2]
+            floor += self.rate_floor
+            rate = np.maximum(rate, floor, out=floor)
+        du_max = self.du_max - rate
+        box = self.box
+        if box is not None:
+            np.maximum(x_lo, box.lower, out=x_lo)
+            np.minimum(x_hi, box.upper, out=x_hi)
+            np.minimum(u_max, box.input_max, out=u_max)
+        feasible = bool((x_lo <= x_hi).all() and u_max.min() >= 0.0 and du_max.min() >= 0.0)
+        return StageBounds(x_lo, x_hi, u_max, du_max, s, feasible)
+
     def __call__(self, s0: float = 0.0, x0: np.ndarray | None = None) -> StageBounds:
         """The flexible bounds from the initial level ``s0`` (``x0`` does not matter)."""
         if s0 == 0.0 and self._from_zero is not None:
             return self._from_zero
-        s = self.levels(s0)
-        return self._build(s, s[:, None] * self.row_coefficients[None, :])
+        return self._from_levels(self.levels(s0))
 
 
 def rate_floor(tube: object, model: object, period: float) -> float:

@@ -93,22 +93,21 @@ class RowLayout:
         self._lo_rates, self._hi_rates = self.lo[self.rates], self.hi[self.rates]
         self._i0, self._r0 = self.inputs.start, self.rates.start
 
-    def write(self, E: np.ndarray, x_free: np.ndarray, bounds: StageBounds, x_s: np.ndarray, u_prev: float,
+    def write(self, E: np.ndarray, bounds: StageBounds, x_s: np.ndarray, u_prev: float,
               stage0: tuple[float, float, float, float] | None) -> bool:
         """Write the rows of one step; returns ``False`` if a stage-0 row is empty.
 
-        ``E`` is ``[x_free,k | G_k]`` stacked over ``k = 1 … N`` (``(n·N, 1 + N)``), ``x_free`` the
-        free response ``(N+1, n)``. ``stage0 = (u_lo, u_hi, du_lo, du_hi)`` replaces the stage-0
-        input and rate rows (bounds on ``ū_0`` and ``Δū_0``), or ``None``.
+        ``E`` is ``[x_free,k | G_k]`` stacked over ``k = 1 … N`` (``(n·N, 1 + N)``, ``x_free`` the
+        free response). ``stage0 = (u_lo, u_hi, du_lo, du_hi)`` replaces the stage-0 input and rate
+        rows (bounds on ``ū_0`` and ``Δū_0``), or ``None``.
         """
         n, N = self.n, self.horizon
-        G_N = E[-n:, 1:]
         self._A_states[:] = E[:, 1:]
-        np.matmul(self.F, G_N, out=self._A_facets)
-        xf = x_free[1:]
+        np.matmul(self.F, E[-n:, 1:], out=self._A_facets)
+        xf = E[:, 0].reshape(N, n)
         np.subtract(bounds.x_lo[1:], xf, out=self._lo_states)
         np.subtract(bounds.x_hi[1:], xf, out=self._hi_states)
-        np.subtract(self.f, self.F @ (x_free[N] - x_s), out=self._hi_facets)
+        np.subtract(self.f, self.F @ (E[-n:, 0] - x_s), out=self._hi_facets)
         u_max, du_max = bounds.u_max, bounds.du_max
         np.subtract(-u_prev, u_max, out=self._lo_inputs)
         np.subtract(u_max, u_prev, out=self._hi_inputs)
