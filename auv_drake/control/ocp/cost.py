@@ -48,28 +48,27 @@ class TrackingCost:
         W[:n * (N - 1), :n * (N - 1)] = np.diag(np.tile(Q, N - 1))
         W[n * (N - 1):, n * (N - 1):] = P
         self._W = W
+        self._W2 = 2.0 * W  # H and b are twice the Gram blocks
         self._two_r = np.full(N, 2.0 * self.R)
         self.H = np.diag(np.concatenate([self._two_r, [1e-8]]))
         self.b = np.zeros(N + 1)
         self.b[N] = self.terminal_penalty
         self._H_dv = self.H[:N, :N]
-        self._H_diag = self.H.reshape(-1)[:N * (N + 2):N + 2]  # the increments' diagonal
-        self._targets = np.empty(n * N)
-        self._x_d_rows = self._targets[:n * (N - 1)].reshape(N - 1, n)
+        self._two_r_eye = np.diag(self._two_r)
+        self._D = np.empty((n * N, N + 1), order="F")  # [x_free − targets | G]
+        self._residual = self._D[:, 0].reshape(N, n)
         self._q_list = Q.tolist()
 
     def assemble(self, E: np.ndarray, x_d: np.ndarray, x_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(H, b)`` from the stacked prediction ``E`` (buffers, overwritten by the next call)."""
-        n, N = self.n, self.horizon
-        t = self._targets
-        self._x_d_rows[:] = x_d
-        t[n * (N - 1):] = x_s
-        D = E.copy()
-        D[:, 0] -= t
-        gram = D.T @ (self._W @ D)
-        np.multiply(gram[1:, 1:], 2.0, out=self._H_dv)
-        self._H_diag += self._two_r
-        np.multiply(gram[1:, 0], 2.0, out=self.b[:N])
+        N = self.horizon
+        D, e = self._D, E[:, 0].reshape(N, -1)
+        np.subtract(e[:N - 1], x_d, out=self._residual[:N - 1])
+        np.subtract(e[N - 1], x_s, out=self._residual[N - 1])
+        D[:, 1:] = E[:, 1:]
+        gram = D.T @ (self._W2 @ D)
+        np.add(gram[1:, 1:], self._two_r_eye, out=self._H_dv)
+        self.b[:N] = gram[1:, 0]
         return self.H, self.b
 
     def steady_state(self, x_d: np.ndarray, lin: LinearisedModel, u_lim: float) -> np.ndarray:

@@ -92,6 +92,7 @@ class RowLayout:
         self._lo_inputs, self._hi_inputs = self.lo[self.inputs], self.hi[self.inputs]
         self._lo_rates, self._hi_rates = self.lo[self.rates], self.hi[self.rates]
         self._i0, self._r0 = self.inputs.start, self.rates.start
+        self._rates_of: np.ndarray | None = None  # the Δu_max the rate rows hold
 
     def write(self, E: np.ndarray, bounds: StageBounds, x_s: np.ndarray, u_prev: float,
               stage0: tuple[float, float, float, float] | None) -> bool:
@@ -111,12 +112,16 @@ class RowLayout:
         u_max, du_max = bounds.u_max, bounds.du_max
         np.subtract(-u_prev, u_max, out=self._lo_inputs)
         np.subtract(u_max, u_prev, out=self._hi_inputs)
-        np.negative(du_max, out=self._lo_rates)
-        self._hi_rates[:] = du_max
+        lo, hi, i0, r0 = self.lo, self.hi, self._i0, self._r0
+        if du_max is not self._rates_of:  # the rate rows change only with the bounds object
+            np.negative(du_max, out=self._lo_rates)
+            self._hi_rates[:] = du_max
+            self._rates_of = du_max
+        elif stage0 is None:  # stage 0 may hold the previous call's stage-0 rows
+            lo[r0], hi[r0] = -float(du_max[0]), float(du_max[0])
         if stage0 is None:
             return True
         u_lo, u_hi, du_lo, du_hi = stage0
-        lo, hi, i0, r0 = self.lo, self.hi, self._i0, self._r0
         lo[i0], hi[i0] = u_lo - u_prev, u_hi - u_prev
         lo[r0], hi[r0] = du_lo, du_hi
         return u_lo - u_prev <= u_hi - u_prev and du_lo <= du_hi
