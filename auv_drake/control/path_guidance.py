@@ -178,6 +178,17 @@ class UnderactuatedGuidance:
         self._clarabel = ClarabelSolver()
         self._options = SolverOptions()
         self._rows = np.eye(self._nz)
+        # constant entries of the per-stage maps of :meth:`prediction` (copied, then filled)
+        h, nz = self.step_length, self._nz
+        self._velocity_map0 = np.zeros((n, 3, 8))
+        self._velocity_map0[:, 0, 0] = self._velocity_map0[:, 1, 1] = self._velocity_map0[:, 2, 2] = 1.0
+        self._velocity_map0[:, 0, 5] = h
+        self._phi0 = np.zeros((n, 8, 8))
+        self._phi0[:, 3, 3], self._phi0[:, 3, 6] = 1.0, h
+        self._phi0[:, 4, 4] = 1.0
+        self._phi0[:, 5:, 5:] = np.diag(1.0 - self._lag)
+        self._forced0 = np.zeros((n, 8, nz + 1))
+        self._forced0[:, 5:, :nz] = self._lag[:, None] * self._blocking.reshape(n, 3, nz)
         self._scale = np.maximum(np.maximum(np.abs(self._lo), np.abs(self._hi)), 1e-3)
         self._warm = ActiveSetWarmStart(self._cost, self._z, self._nz) if config.active_set else None
         nu0 = np.zeros(5) if initial_speed is None else np.asarray(initial_speed, float)
@@ -256,7 +267,6 @@ class UnderactuatedGuidance:
         u_c = cp * current[0] + sp * current[1]  # body-frame surge component of the current
         a_ref = np.column_stack([path_speed, pitch_rate, yaw_rate * cos_theta]).reshape(-1)
         k_v, k_w = self.k_v, self.k_w
-        alpha = self._lag
         # x = (e (5), realised (u, q, r) (3)); one step x_{k+1} = Φ_k x_k + Γ_k a_k + c_k with
         #   position errors stepped exactly between the reference frames of consecutive stages,
         #   e_{k+1} = Q_k (e_k + h d_k − Δp_k), Q_k = R_{k+1}ᵀ R_k, Δp_k = R_kᵀ (p_r,k+1 − p_r,k), and
@@ -271,19 +281,15 @@ class UnderactuatedGuidance:
         u_lin = np.maximum(self._plan_u, _MIN_LINEARISATION_SPEED)
         v_aff = v_m - k_v * r_m - u_c * wrap_angle(ref[:n, 4] - psi_m)
         w_aff = w_m - k_w * q_m
-        velocity_map = np.zeros((n, 3, 8))  # E + h D_k: e_p + h d_k = (E + h D_k) x + h d_aff
-        velocity_map[:, 0, 0] = velocity_map[:, 1, 1] = velocity_map[:, 2, 2] = 1.0
-        velocity_map[:, 0, 3], velocity_map[:, 0, 4], velocity_map[:, 0, 5] = h * w_m, -h * v_m, h
+        velocity_map = self._velocity_map0.copy()  # E + h D_k: e_p + h d_k = (E + h D_k) x + h d_aff
+        velocity_map[:, 0, 3], velocity_map[:, 0, 4] = h * w_m, -h * v_m
         velocity_map[:, 1, 4] = h * (u_lin - u_c)
         velocity_map[:, 1, 7] = h * k_v + 0.5 * h * h * (u_lin - u_c) / cos_theta
         velocity_map[:, 2, 3] = -h * u_lin
         velocity_map[:, 2, 6] = h * k_w - 0.5 * h * h * u_lin
-        phi = np.zeros((n, 8, 8))
+        phi = self._phi0.copy()
         phi[:, :3] = frame_step @ velocity_map
-        phi[:, 3, 3], phi[:, 3, 6] = 1.0, h
-        phi[:, 4, 4] = 1.0
         phi[:, 4, 7] = h / cos_theta
-        phi[:, 5:, 5:] = np.diag(1.0 - alpha)
         d_aff = np.zeros((n, 3))
         d_aff[:, 1], d_aff[:, 2] = h * v_aff, h * w_aff
         offset = np.zeros((n, 8))
@@ -291,17 +297,15 @@ class UnderactuatedGuidance:
         offset[:, 3], offset[:, 4] = -d_theta, -d_psi
         nz = self._nz
         # one product per stage on [∂x/∂z | x]: the last column carries the affine part
-        forced = np.zeros((n, 8, nz + 1))
-        forced[:, 5:, :nz] = alpha[:, None] * self._blocking.reshape(n, 3, nz)
+        forced = self._forced0.copy()
         forced[:, :, nz] = offset
         trajectory = np.empty((n, 8, nz + 1))
         current_x = np.zeros((8, nz + 1))
         current_x[:5, nz] = e
         current_x[5:, nz] = (u_m, q_m, r_m)
         for k in range(n):
-            current_x = phi[k] @ current_x
+            current_x = np.matmul(phi[k], current_x, out=trajectory[k])
             current_x += forced[k]
-            trajectory[k] = current_x
         gains = trajectory[:, :, :nz]  # ∂x_{k+1}/∂z
         states = trajectory[:, :, nz]  # affine part of x_{k+1}
         inv_u = (1.0 / u_lin)[:, None]
@@ -354,11 +358,11 @@ class UnderactuatedGuidance:
         YW = Y.T * self._W
         H = 2.0 * (YW @ Y) + self._H_moves
         b = 2.0 * (YW @ target - self._blocking_Ra @ a_ref - self._D_Rd[:, :3] @ self._a_prev)
-        self._cost_eval.UpdateCoefficients(H, b)
         z = None
         if self._warm is not None:
             z = self._warm.solve(H, b, self._rows, self._lo, self._hi, self._scale)
-        if z is None:
+        if z is None:  # the Drake program gets the cost only when Clarabel runs
+            self._cost_eval.UpdateCoefficients(H, b)
             result = self._clarabel.Solve(self.prog, None, self._options)
             if result.is_success():
                 z = result.get_x_val()

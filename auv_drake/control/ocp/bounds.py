@@ -225,9 +225,13 @@ class FlexibleBounds:
         rows = np.asarray(table.row_tightening, float)
         self._from_zero = (self._build(np.asarray(table.s, float)[:N + 1], rows[:N + 1])
                            if rows.shape[0] >= N + 1 else None)
-        # per-stage tightening from s_k in one product: (c_x, c_u, c_Δ, ē − ē₀) s_k (:meth:`_from_levels`)
-        self._coefficients = np.append(self.row_coefficients[:n + 2], self.rate_slope)
+        # the columns of :meth:`_from_levels`: x_lo + c_x s, x_hi − c_x s, u_max − c_u s, c_Δ s,
+        # ē₀ + (ē − ē₀) s, each as base + coefficient · s (the same values as :meth:`_build`)
+        c = self.row_coefficients
+        self._coefficients = np.concatenate([c[:n], -c[:n], [-c[n], c[n + 1], self.rate_slope]])
+        self._base = np.concatenate([self.x_lo, self.x_hi, [self.u_max, 0.0, self.rate_floor]])
         self._floored = not (self.rate_floor == 0.0 and self.rate_slope == 0.0)
+        self._upper_clamp = None if box is None else np.append(box.upper, box.input_max)
 
     def rate_tightening(self, s: np.ndarray) -> np.ndarray:
         """``max(c_Δ s, ē₀ + (ē − ē₀) s)`` per stage: the bound of ``|K Δz|`` for ``z ∈ sΩ``."""
@@ -256,23 +260,18 @@ class FlexibleBounds:
         return np.array(tube_recursion(*self._constants, float(s0), self.horizon))
 
     def _from_levels(self, s: np.ndarray) -> StageBounds:
-        """:meth:`_build` of the tightening ``c s_k`` (the same values, fewer array operations)."""
+        """:meth:`_build` of the tightening ``c s_k`` (the same values, in one outer product)."""
         n, N = self.n, self.horizon
-        tight = np.multiply.outer(s, self._coefficients)  # (c_x, c_u, c_Δ, ē − ē₀) s_k
-        x_lo = self.x_lo + tight[:, :n]
-        x_hi = self.x_hi - tight[:, :n]
-        u_max = self.u_max - tight[:N, n]
-        rate = tight[:N, n + 1]
+        columns = np.multiply.outer(s, self._coefficients)
+        columns += self._base
+        x_lo, x_hi, u_max = columns[:, :n], columns[:, n:2 * n], columns[:N, 2 * n]
+        rate = columns[:N, 2 * n + 1]
         if self._floored:  # max(c_Δ s, ē₀ + (ē − ē₀) s): rate_tightening
-            floor = tight[:N, n + 2]
-            floor += self.rate_floor
-            rate = np.maximum(rate, floor, out=floor)
+            rate = np.maximum(rate, columns[:N, 2 * n + 2])
         du_max = self.du_max - rate
-        box = self.box
-        if box is not None:
-            np.maximum(x_lo, box.lower, out=x_lo)
-            np.minimum(x_hi, box.upper, out=x_hi)
-            np.minimum(u_max, box.input_max, out=u_max)
+        if self.box is not None:
+            np.maximum(x_lo, self.box.lower, out=x_lo)
+            np.minimum(columns[:, n:2 * n + 1], self._upper_clamp, out=columns[:, n:2 * n + 1])  # x_hi, u_max
         feasible = bool((x_lo <= x_hi).all() and u_max.min() >= 0.0 and du_max.min() >= 0.0)
         return StageBounds(x_lo, x_hi, u_max, du_max, s, feasible)
 
