@@ -102,8 +102,9 @@ class ActiveSetWarmStart:
         signs = np.asarray(signs, float)
         idx = np.flatnonzero(signs)
         upper = signs[idx] > 0.0
-        if np.array_equal(idx, self._idx0) and np.array_equal(upper, self._upper0):
-            idx, upper = self._idx0, self._upper0
+        idx0 = self._idx0
+        if idx.size == idx0.size and (idx.size == 0 or bool((idx == idx0).all() and (upper == self._upper0).all())):
+            idx, upper = idx0, self._upper0  # the default set (its solve eliminates the fixed variables)
         self._idx, self._upper = idx, upper
 
     @property

@@ -265,7 +265,10 @@ class UnderactuatedGuidance:
         psi_m = float(state[4])
         cp, sp = math.cos(psi_m), math.sin(psi_m)
         u_c = cp * current[0] + sp * current[1]  # body-frame surge component of the current
-        a_ref = np.column_stack([path_speed, pitch_rate, yaw_rate * cos_theta]).reshape(-1)
+        a_ref = np.empty((n, 3))
+        a_ref[:, 0], a_ref[:, 1] = path_speed, pitch_rate
+        np.multiply(yaw_rate, cos_theta, out=a_ref[:, 2])
+        a_ref = a_ref.reshape(-1)
         k_v, k_w = self.k_v, self.k_w
         # x = (e (5), realised (u, q, r) (3)); one step x_{k+1} = Φ_k x_k + Γ_k a_k + c_k with
         #   position errors stepped exactly between the reference frames of consecutive stages,

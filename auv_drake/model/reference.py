@@ -64,12 +64,23 @@ class PathShape:
         return ReferencePoint(pose=pose[0], velocity=velocity[0])
 
     def evaluate_many(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``η_r`` and ``v_r`` at each of ``times`` (K,), as two (K, 5) arrays (vectorised)."""
+        """``η_r`` and ``v_r`` at each of ``times`` (K,), as two (K, 5) arrays (vectorised).
+
+        The two arrays are the halves of one (K, 10) array (:meth:`evaluate_into`).
+        """
         times = np.asarray(times, float)
+        out = np.empty((times.size, 10))
+        self.evaluate_into(times, out)
+        return out[:, :5], out[:, 5:]
+
+    def evaluate_into(self, times: np.ndarray, out: np.ndarray) -> None:
+        """Write ``(η_r, v_r)`` at each of ``times`` (K,) into ``out`` (K, 10)."""
         shape = (3, times.size)
-        p = np.broadcast_to(self.position(times), shape)
-        dp = np.broadcast_to(self.velocity(times), shape)
-        ddp = np.broadcast_to(self.acceleration(times), shape)
+        p, dp, ddp = self.position(times), self.velocity(times), self.acceleration(times)
+        if dp.shape != shape:
+            dp = np.broadcast_to(dp, shape)
+        if ddp.shape != shape:
+            ddp = np.broadcast_to(ddp, shape)
         horizontal_sq = dp[0] ** 2 + dp[1] ** 2
         horizontal = np.sqrt(horizontal_sq)
         psi = np.arctan2(dp[1], dp[0])
@@ -78,11 +89,12 @@ class PathShape:
         psi_rate = (dp[0] * ddp[1] - dp[1] * ddp[0]) / horizontal_sq
         horizontal_rate = (dp[0] * ddp[0] + dp[1] * ddp[1]) / horizontal
         theta_rate = -(horizontal * ddp[2] - dp[2] * horizontal_rate) / (speed**2)
-        surge = speed if self.constant_surge_speed is None else np.full(times.size, self.constant_surge_speed)
-        zeros = np.zeros(times.size)
-        pose = np.stack([p[0], p[1], p[2], theta, psi], axis=1)
-        velocity = np.stack([surge, zeros, zeros, theta_rate, psi_rate * np.cos(theta)], axis=1)
-        return pose, velocity
+        out[:, :3] = p.T  # (3, 1) positions broadcast over the times
+        out[:, 3], out[:, 4] = theta, psi
+        out[:, 5] = speed if self.constant_surge_speed is None else self.constant_surge_speed
+        out[:, 6:8] = 0.0
+        out[:, 8] = theta_rate
+        np.multiply(psi_rate, np.cos(theta), out=out[:, 9])
 
 
 class PaperSinePath(PathShape):

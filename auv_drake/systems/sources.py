@@ -72,6 +72,7 @@ class ReferencePath(LeafSystem):
         self._shape = shape
         self._preview_steps = int(preview_steps)
         self._period = float(period)
+        self._steps = np.arange(self._preview_steps + 1)
         time_only = {self.time_ticket()}
         self.DeclareVectorOutputPort("pose", 5, self._calc_pose, prerequisites_of_calc=time_only)
         self.DeclareVectorOutputPort("velocity", 5, self._calc_velocity, prerequisites_of_calc=time_only)
@@ -91,8 +92,9 @@ class ReferencePath(LeafSystem):
 
     def preview(self, t: float) -> np.ndarray:
         """The ``preview`` port's value at time ``t`` as an array (steps + 1, 6)."""
-        pose, velocity = self._shape.evaluate_many(t + self._period * np.arange(self._preview_steps + 1))
-        return np.column_stack([pose, velocity[:, 0]])
+        out = np.empty((self._preview_steps + 1, 10))
+        self._shape.evaluate_into(t + self._period * self._steps, out)
+        return out[:, :6].copy()  # η_r and u_sr
 
     def _calc_preview(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self.preview(context.get_time()).reshape(-1))
