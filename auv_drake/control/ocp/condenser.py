@@ -115,7 +115,7 @@ class Condenser:
         # Horner steps i = 4 … 1
         steps = len(_TAYLOR) - 1
         stack, aug = 2 * n * (n + 2), n * 2 * n
-        self._width = width = (steps * stack) + steps * aug
+        width = steps * stack + steps * aug
         K = np.zeros((f.size, width))
         ones = np.zeros(f.size)
         ones[f.one] = 1.0
@@ -126,15 +126,15 @@ class Condenser:
             S[:, n:] = Y
             if s == steps - 1:  # the last step adds I to ΓX: A_d = I + ΓX
                 S[f.one, n:, :n] += np.eye(n)
-            G = K[:, steps * stack + s * aug:steps * stack + (s + 1) * aug].reshape(f.size, n, 2 * n)
-            G[:, :, :n] = Y[:, :, :n]
-            G[:, :, n:] = np.multiply.outer(ones, _TAYLOR[s + 1] * np.eye(n))
+            step_map = K[:, steps * stack + s * aug:steps * stack + (s + 1) * aug].reshape(f.size, n, 2 * n)
+            step_map[:, :, :n] = Y[:, :, :n]
+            step_map[:, :, n:] = np.multiply.outer(ones, _TAYLOR[s + 1] * np.eye(n))
         self._K = K
         self._Phi = np.zeros((N, f.size))
         self._Phi[:, f.one] = 1.0
-        self._W = np.empty((N, width))
-        self._stacks = [self._W[:, s * stack:(s + 1) * stack].reshape(N, 2 * n, n + 2) for s in range(steps)]
-        self._augs = [self._W[:, steps * stack + s * aug:steps * stack + (s + 1) * aug].reshape(N, n, 2 * n)
+        self._products = np.empty((N, width))
+        self._stacks = [self._products[:, s * stack:(s + 1) * stack].reshape(N, 2 * n, n + 2) for s in range(steps)]
+        self._augs = [self._products[:, steps * stack + s * aug:steps * stack + (s + 1) * aug].reshape(N, n, 2 * n)
                       for s in range(steps)]
         self._out = np.empty((N, n, n + 2))  # [A_d | B_d | c_d]
         # condensing: L (unit lower block-bidiagonal, Fortran order) and the right-hand side
@@ -189,7 +189,7 @@ class Condenser:
         """
         self._features(x0, x_rest, speeds, known)
         n = self.n
-        np.matmul(self._Phi, self._K, out=self._W)
+        np.matmul(self._Phi, self._K, out=self._products)
         stacks, augs = self._stacks, self._augs
         last = len(augs) - 1
         for s, aug in enumerate(augs):
