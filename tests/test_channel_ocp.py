@@ -270,3 +270,40 @@ def test_eq38_polynomial_form_with_ipopt_agrees(name):
     nlp = FlexibleTubeNlp(ocp, method="ipopt")
     _assert_flexible_equivalence(name, ocp, nlp, np.random.default_rng(5), count=20, max_tries=None,
                                  alternate_zero=False)
+
+
+@pytest.mark.parametrize("name", ["surge", "heading", "depth"])
+def test_condensed_prediction_equals_the_stage_recursion(name):
+    """``E = [x_free | G]`` of the triangular solve against ``x̄_{k+1} = A_k x̄_k + B_k ū_k + c_k``
+    stepped stage by stage for random increments (eq. 15)."""
+    ocp = _ocp(name)
+    n, N = ocp.n, ocp.horizon
+    rng = np.random.default_rng(5)
+    x = rng.uniform(-0.05, 0.05, (N, n)) + (1.0 if name == "surge" else 0.0)
+    speeds = rng.uniform(0.9, 1.2, N)
+    known = rng.normal(0.0, 0.01, n)
+    lin = ocp.linearise(x, np.zeros(N), speeds, known)
+    x0, u_prev = x[0], float(rng.uniform(-0.1, 0.1))
+    E = ocp.condenser.condense(ocp.condenser.linearise_along(x0, x[1:], speeds, known), x0, u_prev)
+    for _ in range(3):
+        dv = rng.uniform(-0.05, 0.05, N)
+        u = u_prev + np.cumsum(dv)
+        state, expected = x0, []
+        for k in range(N):
+            state = lin.A[k] @ state + lin.B[k] * u[k] + lin.c[k]
+            expected.append(state)
+        predicted = (E[:, 0] + E[:, 1:] @ dv).reshape(N, n)
+        assert np.allclose(predicted, np.array(expected), rtol=1e-12, atol=1e-13)
+
+
+def test_flexible_bounds_from_levels_equal_the_reference_build():
+    """The one-product flexible bounds equal ``_build`` of the tightening ``c s_k`` exactly."""
+    for name, paper_rows in ((n, p) for n in ("surge", "heading", "depth") for p in (False, True)):
+        flexible = _ocp(name, paper_rows=paper_rows).mode_bounds["flexible"]
+        for s0 in (0.05, 0.4, 1.3):
+            s = flexible.levels(s0)
+            fast = flexible(s0)
+            ref = flexible._build(s, s[:, None] * flexible.row_coefficients[None, :])
+            for a, b in zip(fast.as_tuple(), ref.as_tuple()):
+                assert np.array_equal(a, b)
+            assert fast.feasible == ref.feasible
