@@ -225,6 +225,13 @@ class FlexibleBounds:
         rows = np.asarray(table.row_tightening, float)
         self._from_zero = (self._build(np.asarray(table.s, float)[:N + 1], rows[:N + 1])
                            if rows.shape[0] >= N + 1 else None)
+        # the columns of :meth:`_from_levels`: x_lo + c_x s, x_hi − c_x s, u_max − c_u s, c_Δ s,
+        # ē₀ + (ē − ē₀) s, each as base + coefficient · s (the same values as :meth:`_build`)
+        c = self.row_coefficients
+        self._coefficients = np.concatenate([c[:n], -c[:n], [-c[n], c[n + 1], self.rate_slope]])
+        self._base = np.concatenate([self.x_lo, self.x_hi, [self.u_max, 0.0, self.rate_floor]])
+        self._floored = not (self.rate_floor == 0.0 and self.rate_slope == 0.0)
+        self._upper_clamp = None if box is None else np.append(box.upper, box.input_max)
 
     def rate_tightening(self, s: np.ndarray) -> np.ndarray:
         """``max(c_Δ s, ē₀ + (ē − ē₀) s)`` per stage: the bound of ``|K Δz|`` for ``z ∈ sΩ``."""
@@ -252,12 +259,27 @@ class FlexibleBounds:
         """``s_0 … s_N`` of eq. (39) from ``s0`` (:func:`flexible_levels` of this channel's table)."""
         return np.array(tube_recursion(*self._constants, float(s0), self.horizon))
 
+    def _from_levels(self, s: np.ndarray) -> StageBounds:
+        """:meth:`_build` of the tightening ``c s_k`` (the same values, in one outer product)."""
+        n, N = self.n, self.horizon
+        columns = np.multiply.outer(s, self._coefficients)
+        columns += self._base
+        x_lo, x_hi, u_max = columns[:, :n], columns[:, n:2 * n], columns[:N, 2 * n]
+        rate = columns[:N, 2 * n + 1]
+        if self._floored:  # max(c_Δ s, ē₀ + (ē − ē₀) s): rate_tightening
+            rate = np.maximum(rate, columns[:N, 2 * n + 2])
+        du_max = self.du_max - rate
+        if self.box is not None:
+            np.maximum(x_lo, self.box.lower, out=x_lo)
+            np.minimum(columns[:, n:2 * n + 1], self._upper_clamp, out=columns[:, n:2 * n + 1])  # x_hi, u_max
+        feasible = bool((x_lo <= x_hi).all() and u_max.min() >= 0.0 and du_max.min() >= 0.0)
+        return StageBounds(x_lo, x_hi, u_max, du_max, s, feasible)
+
     def __call__(self, s0: float = 0.0, x0: np.ndarray | None = None) -> StageBounds:
         """The flexible bounds from the initial level ``s0`` (``x0`` does not matter)."""
         if s0 == 0.0 and self._from_zero is not None:
             return self._from_zero
-        s = self.levels(s0)
-        return self._build(s, s[:, None] * self.row_coefficients[None, :])
+        return self._from_levels(self.levels(s0))
 
 
 def rate_floor(tube: object, model: object, period: float) -> float:
