@@ -246,8 +246,10 @@ def certificate_figures(log: SimulationLog, scenario: Scenario, synthesis: Any, 
       ``δ_CD h_c(x̄)`` part: the synthesis' ``nominal_box_lower … nominal_box_upper``, which the
       online OCP keeps the nominal inside in every tube mode (the rigid tightened box of eq. (11),
       ``tightening.state_lower_tightened … state_upper_tightened``, for results without it).
-    - ``nominal_input`` (per channel): the logged ``nominal_actuation`` satisfies
-      ``|ū| ≤ input_max_tightened``, the nominal input bound of the same computation (``speed_hold`` part).
+    - ``nominal_input`` (per channel): the logged ``nominal_actuation`` satisfies ``|ū| ≤
+      nominal_input_max``, the input bound the same computation covers (``speed_hold`` part), or
+      ``input_max_tightened`` for results without it (the flexible rows may give the nominal more
+      than the rigid tightening leaves, up to the covered bound).
     - ``hold_error``: ``None``; ``note`` says why (the sampled-data argument is by simulation).
 
     A tolerance of 1e-9 is applied to every bound.
@@ -313,7 +315,9 @@ def certificate_figures(log: SimulationLog, scenario: Scenario, synthesis: Any, 
             inputs[name] = None
         else:
             applied = np.abs(nominal_input[:, _CHANNEL_INPUT[name]])
-            inputs[name] = fraction(applied <= tightening.input_max_tightened + _TOLERANCE)
+            covered = getattr(synthesis.channel(name), "nominal_input_max", None)
+            limit = float(covered) if covered is not None and float(covered) > 0.0 else tightening.input_max_tightened
+            inputs[name] = fraction(applied <= limit + _TOLERANCE)
             if peaks[name] is not None:
                 peaks[name]["input"] = float(applied[tube].max())
     return {

@@ -173,6 +173,27 @@ def test_nominal_outside_the_tightened_box_is_counted_per_channel(scenario) -> N
     assert cert["nominal_max_abs"]["heading"]["state"][1] == pytest.approx(0.06)
 
 
+def test_nominal_input_is_checked_against_the_covered_bound_when_published(scenario) -> None:
+    """A synthesis whose additive bound covers ``|ū| ≤ nominal_input_max`` (here 13 N of surge, above
+    the rigid tightening's 12 N): 12.5 N is inside the covered bound, 13.5 N is not."""
+    base = _synthesis()
+
+    def channel(name: str) -> SimpleNamespace:
+        data = base.channel(name)
+        return SimpleNamespace(**vars(data), nominal_input_max=13.0) if name == "surge" else data
+
+    covered = SimpleNamespace(channel=channel)
+    log = _log(_tube_mode())
+    log.signals["nominal_actuation"][20:23, 0] = 12.5
+    def surge_fraction(synthesis) -> float:
+        return certificate_figures(log, scenario, synthesis)["preconditions"]["nominal_input"]["surge"]
+
+    assert surge_fraction(covered) == 1.0
+    assert surge_fraction(base) == pytest.approx(27 / 30)
+    log.signals["nominal_actuation"][24, 0] = 13.5
+    assert surge_fraction(covered) == pytest.approx(29 / 30)
+
+
 def test_no_tube_steps_gives_no_fractions(scenario) -> None:
     cert = certificate_figures(_log(np.zeros(20), controller="mpc"), scenario, _synthesis())
     assert cert["tube_steps"] == 0
