@@ -122,7 +122,7 @@ def constraint_figures(log: SimulationLog, scenario: Scenario, synthesis: Any) -
 
     Start-up can keep the state box only if it starts inside it: a vehicle released across a current
     starts with the current's sideslip through the water (``line-cross-current``: ``|v_r| = 0.1`` m/s
-    against the box's 0.06). ``initial_state_in_box`` says whether the first row's water-relative
+    against the box's 0.07). ``initial_state_in_box`` says whether the first row's water-relative
     state is inside every channel's box, ``box_entry_time_s`` when it first is, and
     ``constraint_violations_after_box_entry`` counts from that step on (equal to the all-steps
     counts when the run starts inside).
