@@ -94,7 +94,9 @@ def main(argv: list[str] | None = None) -> int:
                        "--controllers", args.controllers, "--workers", str(args.workers), "--scenario", name,
                        "--duration", str(args.duration), "--out", str(folder)]
             print(" ".join(command[2:]), flush=True)
-            subprocess.run(command, check=True)
+            if subprocess.run(command).returncode != 0:  # the campaign printed its one-line reason
+                print(f"campaign {name}: failed, left out of the table", flush=True)
+    campaigns = {name: folder for name, folder in campaigns.items() if (folder / "runs.parquet").exists()}
     text = table_markdown(campaigns)
     (args.out / "table.md").write_text(text)
     print(text)
