@@ -296,13 +296,13 @@ def certificate_figures(log: SimulationLog, scenario: Scenario, synthesis: Any, 
     inputs: dict[str, float | None] = {}
     peaks: dict[str, dict[str, Any] | None] = {}
     for name, rows in _CHANNEL_ROWS.items():
-        tightening = synthesis.channel(name).tightening
+        tube_data = synthesis.channel(name)
+        tightening = tube_data.tightening
         if nominal is None or not n_tube:
             box[name] = None
             peaks[name] = None
         else:
             values = nominal[:, list(rows)]
-            tube_data = synthesis.channel(name)
             lower = getattr(tube_data, "nominal_box_lower", None)
             upper = getattr(tube_data, "nominal_box_upper", None)
             if lower is None or upper is None:
@@ -315,7 +315,7 @@ def certificate_figures(log: SimulationLog, scenario: Scenario, synthesis: Any, 
             inputs[name] = None
         else:
             applied = np.abs(nominal_input[:, _CHANNEL_INPUT[name]])
-            covered = getattr(synthesis.channel(name), "nominal_input_max", None)
+            covered = getattr(tube_data, "nominal_input_max", None)
             limit = float(covered) if covered is not None and float(covered) > 0.0 else tightening.input_max_tightened
             inputs[name] = fraction(applied <= limit + _TOLERANCE)
             if peaks[name] is not None:

@@ -109,7 +109,7 @@ import math
 import numpy as np
 
 from auv_drake.control.config import EstimatorConfig
-from auv_drake.model.dynamics import ACTUATION_SIZE, POSE_SIZE, STATE_SIZE, VELOCITY_SIZE
+from auv_drake.model.dynamics import ACTUATION_SIZE, POSE_SIZE, STATE_SIZE, VELOCITY_SIZE, hydrodynamic_forces
 from auv_drake.model.vehicle import VehicleParameters
 
 __all__ = ["CurrentEstimator", "hydrodynamic_jacobian"]
@@ -241,14 +241,8 @@ class CurrentEstimator:
         self._w_minus_b = p.weight - p.buoyancy
         self._zg_w = p.z_g * p.weight
         # Preallocated work arrays of the hot path.
-        self._coefficients = tuple(
-            float(getattr(p, name))
-            for name in (
-                "mass", "z_g", "X_uu", "X_wq", "X_qq", "X_vr", "X_rr", "Y_vv", "Y_rr", "Y_uv", "Y_ur", "Z_ww",
-                "Z_qq", "Z_uw", "Z_uq", "M_ww", "M_qq", "M_uw", "M_uq", "N_vv", "N_rr", "N_uv", "N_ur",
-                "Y_uudr", "N_uudr", "Z_uuds", "M_uuds",
-            )
-        )
+        self._fin_coefficients = tuple(float(getattr(p, name)) for name in ("Y_uudr", "N_uudr", "Z_uuds", "M_uuds"))
+        self._jh = np.empty((_NV, _NV))
         self._phi = np.eye(_N)  # rows 5.. stay identity (random walks)
         self._eye = np.eye(_N)
         self._eye5 = np.eye(_NV)
@@ -371,8 +365,7 @@ class CurrentEstimator:
         numpy.ndarray
             ``ν̇`` (5; ``V̇_c = ḃ = ṡ = 0``).
         """
-        (m, zg, x_uu, x_wq, x_qq, x_vr, x_rr, y_vv, y_rr, y_uv, y_ur, z_ww, z_qq, z_uw, z_uq, m_ww, m_qq, m_uw,
-         m_uq, n_vv, n_rr, n_uv, n_ur, y_d, n_d, z_d, m_d) = self._coefficients
+        y_d, n_d, z_d, m_d = self._fin_coefficients
         theta, psi = float(pose[3]), float(pose[4])
         ct, st, cp, sp = math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi)
         c_n, c_e, c_d = float(x[5]), float(x[6]), float(x[7])
@@ -384,19 +377,10 @@ class CurrentEstimator:
         ur, vr, wr = u - n0, v - n1, w - n2
         f_x, d_r, d_s = float(actuation[0]), float(actuation[1]), float(actuation[2])
         scale = 1.0 + float(x[_I_S])
-        aur, avr, awr, aq, ar = abs(ur), abs(vr), abs(wr), abs(q), abs(r)
         uu = ur * ur
         wb = self._w_minus_b
-        # h(ν_r): every Coriolis, damping and lift term (dynamics.hydrodynamic_forces), the part δ_CD scales
-        hydro = np.array(
-            [
-                x_uu * ur * aur + (x_wq - m) * wr * q + x_qq * q * q + (x_vr + m) * vr * r + x_rr * r * r,
-                y_vv * vr * avr + y_rr * r * ar + y_uv * ur * vr + (y_ur - m) * ur * r - m * zg * q * r,
-                z_ww * wr * awr + z_qq * q * aq + z_uw * ur * wr + (z_uq + m) * ur * q + m * zg * q * q,
-                m_ww * wr * awr + m_qq * q * aq + m_uw * ur * wr + m_uq * ur * q + m * zg * (vr * r - wr * q),
-                n_vv * vr * avr + n_rr * r * ar + n_uv * ur * vr + n_ur * ur * r,
-            ]
-        )
+        relative = (ur, vr, wr, q, r)
+        hydro = hydrodynamic_forces(self._vehicle, relative)  # h(ν_r): the part δ_CD scales
         # (1 + s) h(ν_r) + f_hs(θ) + G(u_r) τ + b
         forces = scale * hydro
         forces[0] += f_x - wb * st
@@ -411,22 +395,8 @@ class CurrentEstimator:
         deriv[1] -= r * n0
         deriv[2] += q * n0
         if jacobian is not None:
-            # ∂((1 + s) h(ν_r) + G(u_r) τ)/∂ν_r, analytic (see hydrodynamic_jacobian): the fin terms
-            # are not scaled
-            jh = np.array(
-                [
-                    [2.0 * x_uu * aur, (x_vr + m) * r, (x_wq - m) * q, (x_wq - m) * wr + 2.0 * x_qq * q,
-                     (x_vr + m) * vr + 2.0 * x_rr * r],
-                    [y_uv * vr + (y_ur - m) * r, 2.0 * y_vv * avr + y_uv * ur, 0.0,
-                     -m * zg * r, 2.0 * y_rr * ar + (y_ur - m) * ur - m * zg * q],
-                    [z_uw * wr + (z_uq + m) * q, 0.0, 2.0 * z_ww * awr + z_uw * ur,
-                     2.0 * z_qq * aq + (z_uq + m) * ur + 2.0 * m * zg * q, 0.0],
-                    [m_uw * wr + m_uq * q, m * zg * r, 2.0 * m_ww * awr + m_uw * ur - m * zg * q,
-                     2.0 * m_qq * aq + m_uq * ur - m * zg * wr, m * zg * vr],
-                    [n_uv * vr + n_ur * r, 2.0 * n_vv * avr + n_uv * ur, 0.0, 0.0,
-                     2.0 * n_rr * ar + n_ur * ur],
-                ]
-            )
+            # ∂((1 + s) h(ν_r) + G(u_r) τ)/∂ν_r, analytic: the fin terms are not scaled
+            jh = hydrodynamic_jacobian(self._vehicle, relative, out=self._jh)
             jh *= scale
             jh[1, 0] += 2.0 * y_d * ur * d_r
             jh[2, 0] += 2.0 * z_d * ur * d_s
