@@ -137,12 +137,17 @@ def _preconditions_line(name: str, m: Mapping[str, Any]) -> str | None:
     inputs = pre.get("nominal_input") or {}
     input_text = " / ".join(_pct(inputs.get(c)) for c in CHANNELS)
     hold = _pct(pre["hold_error"]) if pre.get("hold_error") is not None else "not computable from the logs"
+    current = ""
+    if pre.get("current_error") is not None and cert.get("current_error_bound_m_s"):
+        along, across = cert["current_error_bound_m_s"]
+        current = (f"; current error within the covered {along:.3g} m/s along and {across:.3g} m/s across "
+                   f"the body {_pct(pre['current_error'])}")
     return (
         f"- `{name}`, {cert['tube_steps']} tube-mode steps: surge speed (water-relative) in the certified "
         f"[{low:.3f}, {high:.3f}] m/s on {_pct(pre['speed_range'])}; nominal inside the box over which "
         f"the additive mismatch bound was computed surge / heading / depth {box}; nominal input "
-        f"within its tightened bound {input_text}; hold error: {hold} (the sampled-data argument is by "
-        "simulation, `docs/design.md` §11)."
+        f"within its tightened bound {input_text}{current}; hold error: {hold} (the sampled-data argument is "
+        "by simulation, `docs/design.md` §11)."
     )
 
 

@@ -15,6 +15,7 @@ __all__ = [
     "course_errors",
     "growth_ratio",
     "water_relative_velocity",
+    "current_error",
     "deviation_figures",
     "integral_deviation",
     "constraint_figures",
@@ -69,6 +70,25 @@ def water_relative_velocity(log: SimulationLog, scenario: Scenario) -> np.ndarra
     if not np.any(current):
         return log.velocity
     return np.array([s[5:] - body_current_velocity(s[:5], current) for s in log.state])
+
+
+def current_error(log: SimulationLog, scenario: Scenario) -> np.ndarray:
+    """Per step, the body-frame error ``R(η)ᵀ(V_c − V̂_c)`` (3 columns) of the current estimate the
+    controller used at that step against the scenario's true current ``V_c``.
+
+    The estimate reaches the controller one period late (``auv_drake.simulation``), so step ``k``
+    uses row ``k − 1`` of ``signals["current_estimate"]`` (row 0 at step 0); without the signal the
+    estimate is zero (the controller runs on ground-relative velocities).
+    """
+    true = np.asarray(scenario.disturbance.current_velocity_m_s, float)
+    estimate = log.signals.get("current_estimate")
+    if estimate is None:
+        used = np.zeros((len(log.time), 3))
+    else:
+        used = np.vstack([estimate[:1], estimate[:-1]])
+    if not np.any(true) and not np.any(used):
+        return np.zeros((len(log.time), 3))
+    return np.array([body_current_velocity(s[:5], true - e)[:3] for s, e in zip(log.state, used)])
 
 
 def deviation_figures(errors: np.ndarray, time: np.ndarray | None = None,
@@ -250,6 +270,11 @@ def certificate_figures(log: SimulationLog, scenario: Scenario, synthesis: Any, 
       nominal_input_max``, the input bound the same computation covers (``speed_hold`` part), or
       ``input_max_tightened`` for results without it (the flexible rows may give the nominal more
       than the rigid tightening leaves, up to the covered bound).
+    - ``current_error``: the current error the additive bounds cover (``ChannelTube.current_error_bound``,
+      per body component: along ``|e_x|``, across ``|e_y|, |e_z|``) held, with ``e = R(η)ᵀ(V_c − V̂_c)``,
+      ``V_c`` the scenario's true current and ``V̂_c`` the estimate the controller used at that
+      step (the ``current_estimate`` row before it: the estimate reaches the controller one period
+      late; zero without the estimator). Trivially 1 for a run without current and estimate.
     - ``hold_error``: ``None``; ``note`` says why (the sampled-data argument is by simulation).
 
     A tolerance of 1e-9 is applied to every bound.
@@ -320,13 +345,21 @@ def certificate_figures(log: SimulationLog, scenario: Scenario, synthesis: Any, 
             inputs[name] = fraction(applied <= limit + _TOLERANCE)
             if peaks[name] is not None:
                 peaks[name]["input"] = float(applied[tube].max())
+    error = current_error(log, scenario)
+    bounds = [getattr(synthesis.channel(c), "current_error_bound", (0.0, 0.0)) for c in _CHANNEL_ROWS]
+    along_bound, across_bound = min(b[0] for b in bounds), min(b[1] for b in bounds)
+    current_ok = fraction((np.abs(error[:, 0]) <= along_bound + _TOLERANCE)
+                          & np.all(np.abs(error[:, 1:]) <= across_bound + _TOLERANCE, axis=1))
     return {
         "tube_steps": n_tube,
         "speed_range_m_s": [float(low), float(high)],
+        "current_error_bound_m_s": [float(along_bound), float(across_bound)],
+        "current_error_max_m_s": (np.abs(error[tube]).max(axis=0).tolist() if n_tube else None),
         "preconditions": {
             "speed_range": speed_ok,
             "nominal_box": box,
             "nominal_input": inputs,
+            "current_error": current_ok,
             "hold_error": None,
             "note": f"hold_error: {HOLD_ERROR_NOTE}",
         },

@@ -24,6 +24,7 @@ from auv_drake.synthesis.config import SynthesisConfig
 
 __all__ = [
     "Scenario",
+    "design_current_speed",
     "VehicleConfig",
     "ActuatorLimits",
     "InitialState",
@@ -196,6 +197,17 @@ class Scenario:
         data = self.to_dict()
         chosen = {k: data[k] for k in sections} if sections else data
         return hashlib.sha256(json.dumps(chosen, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def design_current_speed(scenario: Scenario) -> float:
+    """The current speed ``c̄`` the design covers (m/s): ``max(|V_c|, estimator.current_speed_max_m_s)``.
+
+    The synthesis bounds the current's effect (or the estimation error) for ``|V_c| ≤ c̄``
+    (``docs/design.md`` §8.1), and the estimate handed to the controllers is held inside the same
+    ball (``docs/design.md`` §7).
+    """
+    speed = float(np.linalg.norm(np.asarray(scenario.disturbance.current_velocity_m_s, dtype=float)))
+    return max(speed, float(scenario.estimator.current_speed_max_m_s))
 
 
 def scenario_directory() -> Path:

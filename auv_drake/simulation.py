@@ -31,7 +31,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem, Outpu
 from pydrake.systems.primitives import ConstantVectorSource, VectorLogSink
 
 from auv_drake.model.vehicle import load_vehicle
-from auv_drake.scenario import Scenario, make_path_shape
+from auv_drake.scenario import Scenario, design_current_speed, make_path_shape
 from auv_drake.systems.estimator import CurrentEstimatorSystem
 from auv_drake.systems.faults import MeasurementFaults
 from auv_drake.systems.plant import AuvPlant
@@ -211,7 +211,8 @@ def build_diagram(scenario: Scenario, controller: str = "open-loop", **options: 
             CurrentEstimatorSystem(
                 CurrentEstimator(
                     vehicle, scenario.estimator, scenario.simulation.control_period_s, scenario.actuators.magnitude()
-                )
+                ),
+                current_speed_max=design_current_speed(scenario),
             )
         )
         estimator.set_name("current_estimator")

@@ -11,7 +11,7 @@ steady-phase (t ≥ 30 s) maximum position deviation, median and maximum over th
 1 m; tube-mode violations (state / input / rate); state-box violations over all steps and from the
 first in-box step on (``constraint_violations_after_box_entry``: start-up can only keep a box it
 starts in); the lowest tube containment; the lowest fraction of tube steps on which each
-certificate precondition held (speed range, nominal box, nominal input); fallbacks.
+certificate precondition held (speed range, nominal box, nominal input, current error); fallbacks.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ import pandas as pd
 
 from auv_drake.suite import load_suite
 
-_PRECONDITIONS = ("certificate_preconditions_speed_range",
+_PRECONDITIONS = ("certificate_preconditions_speed_range", "certificate_preconditions_current_error",
                   *(f"certificate_preconditions_nominal_box_{c}" for c in ("surge", "heading", "depth")),
                   *(f"certificate_preconditions_nominal_input_{c}" for c in ("surge", "heading", "depth")))
 _CONTAINMENT = tuple(f"tube_containment_{c}" for c in ("surge", "heading", "depth"))

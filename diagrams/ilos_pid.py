@@ -30,7 +30,7 @@ from pydrake.systems.primitives import VectorLogSink
 from auv_drake.control.current_estimator import CurrentEstimator
 from auv_drake.control.ilos_pid import IlosPid
 from auv_drake.model.vehicle import load_vehicle
-from auv_drake.scenario import Scenario, make_path_shape
+from auv_drake.scenario import Scenario, design_current_speed, make_path_shape
 from auv_drake.systems.estimator import CurrentEstimatorSystem
 from auv_drake.systems.ilos_pid import IlosPidController
 from auv_drake.systems.plant import AuvPlant
@@ -57,7 +57,8 @@ def build(scenario: Scenario) -> tuple[Diagram, dict[str, VectorLogSink]]:
     law = IlosPid(scenario.ilos_pid, vehicle, period, limits, scenario.actuators.rate_per_step())
     controller = builder.AddNamedSystem("ilos_pid", IlosPidController(law))
     estimator = builder.AddNamedSystem(
-        "current_estimator", CurrentEstimatorSystem(CurrentEstimator(vehicle, scenario.estimator, period, limits)))
+        "current_estimator", CurrentEstimatorSystem(CurrentEstimator(vehicle, scenario.estimator, period, limits),
+                                                   design_current_speed(scenario)))
 
     state = plant.GetOutputPort("state")
     builder.Connect(state, controller.GetInputPort("state"))

@@ -31,7 +31,7 @@ from pydrake.systems.primitives import VectorLogSink
 from auv_drake.control.current_estimator import CurrentEstimator
 from auv_drake.control.tube_controller import TubeController
 from auv_drake.model.vehicle import load_vehicle
-from auv_drake.scenario import Scenario, make_path_shape
+from auv_drake.scenario import Scenario, design_current_speed, make_path_shape
 from auv_drake.synthesis.results import TubeSynthesis
 from auv_drake.systems.controllers import TubeMpcSystem
 from auv_drake.systems.estimator import CurrentEstimatorSystem
@@ -65,7 +65,8 @@ def build(scenario: Scenario, synthesis: TubeSynthesis) -> tuple[Diagram, dict[s
     relative = builder.AddNamedSystem("water_relative_velocity", WaterRelativeVelocity())
     nominal_mpc = builder.AddNamedSystem("nominal_mpc", TubeMpcSystem(mpc))  # "mode" input left open
     estimator = builder.AddNamedSystem(
-        "current_estimator", CurrentEstimatorSystem(CurrentEstimator(vehicle, scenario.estimator, period, limits)))
+        "current_estimator", CurrentEstimatorSystem(CurrentEstimator(vehicle, scenario.estimator, period, limits),
+                                                   design_current_speed(scenario)))
 
     state = plant.GetOutputPort("state")
     for system in (guidance, relative, estimator):

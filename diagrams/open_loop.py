@@ -29,7 +29,7 @@ from pydrake.systems.primitives import ConstantVectorSource, VectorLogSink
 
 from auv_drake.control.current_estimator import CurrentEstimator
 from auv_drake.model.vehicle import load_vehicle
-from auv_drake.scenario import Scenario, make_path_shape
+from auv_drake.scenario import Scenario, design_current_speed, make_path_shape
 from auv_drake.systems.estimator import CurrentEstimatorSystem
 from auv_drake.systems.plant import AuvPlant
 from auv_drake.systems.sources import CurrentDisturbance, ReferencePath
@@ -57,7 +57,8 @@ def build(scenario: Scenario) -> tuple[Diagram, dict[str, VectorLogSink]]:
 
     # An observer only: the current estimate is logged, not used.
     estimator = builder.AddNamedSystem(
-        "current_estimator", CurrentEstimatorSystem(CurrentEstimator(vehicle, scenario.estimator, period, limits)))
+        "current_estimator", CurrentEstimatorSystem(CurrentEstimator(vehicle, scenario.estimator, period, limits),
+                                                   design_current_speed(scenario)))
     builder.Connect(plant.GetOutputPort("state"), estimator.GetInputPort("state"))
     builder.Connect(actuation.GetOutputPort("y0"), estimator.GetInputPort("actuation"))
 

@@ -33,7 +33,7 @@ from auv_drake.control.current_estimator import CurrentEstimator
 from auv_drake.control.trigger import EventTrigger
 from auv_drake.control.tube_controller import TubeController
 from auv_drake.model.vehicle import load_vehicle
-from auv_drake.scenario import Scenario, make_path_shape
+from auv_drake.scenario import Scenario, design_current_speed, make_path_shape
 from auv_drake.synthesis.results import TubeSynthesis
 from auv_drake.systems.controllers import EventTriggerSystem, TubeMpcSystem
 from auv_drake.systems.estimator import CurrentEstimatorSystem
@@ -68,7 +68,8 @@ def build(scenario: Scenario, synthesis: TubeSynthesis) -> tuple[Diagram, dict[s
     trigger = builder.AddNamedSystem("event_trigger", EventTriggerSystem(trigger_law, period, tube.stats))
     tube_mpc = builder.AddNamedSystem("tube_mpc", TubeMpcSystem(tube))
     estimator = builder.AddNamedSystem(
-        "current_estimator", CurrentEstimatorSystem(CurrentEstimator(vehicle, scenario.estimator, period, limits)))
+        "current_estimator", CurrentEstimatorSystem(CurrentEstimator(vehicle, scenario.estimator, period, limits),
+                                                   design_current_speed(scenario)))
 
     state = plant.GetOutputPort("state")
     for system in (guidance, relative, estimator):

@@ -13,7 +13,7 @@ import pytest
 
 from auv_drake.model.channels import CHANNELS, channel_model
 from auv_drake.model.vehicle import load_vehicle
-from auv_drake.scenario import load_scenario
+from auv_drake.scenario import design_current_speed, load_scenario
 from auv_drake.synthesis.certificate import verify_channel, verify_synthesis
 from auv_drake.synthesis.lmi import verify_rpi
 from auv_drake.synthesis.mismatch import channel_setup, ldi_vertices, tau_d_direction
@@ -119,7 +119,9 @@ def test_tau_d_direction_needs_a_common_waveform(result, scenario):
 @pytest.mark.parametrize("name", ["line-cross-current", "helix-current"])
 def test_current_estimate_bound(name):
     """With the estimator only the estimation error enters (cross-body ``current_estimate_error_m_s``,
-    along-body the whole current); without it, the whole current on ground-relative velocities."""
+    along-body the whole current); without it, the whole current on ground-relative velocities.
+    A still-water design with the estimator covers no current error: the estimate it hands the
+    controllers is held at zero (``design_current_speed`` 0)."""
     sc = load_scenario(name)
     est = _quiet(sc)
     assert est.heading.current_model == "estimate"
@@ -129,14 +131,22 @@ def test_current_estimate_bound(name):
     ground = sc.replace(estimator=dataclasses.replace(sc.estimator, enabled=False))
     setup_g = channel_setup(VEHICLE, ground, "heading")
     setup_e = channel_setup(VEHICLE, sc, "heading")
-    assert setup_g.current_model == "ground" and setup_e.lateral_current == pytest.approx(0.01)
+    covered = sc.synthesis.current_estimate_error_m_s
+    assert setup_g.current_model == "ground" and setup_e.lateral_current == pytest.approx(covered)
+    assert est.heading.current_error_bound == pytest.approx((0.1, covered))
     from auv_drake.synthesis.mismatch import current_bound
 
     assert np.all(current_bound(VEHICLE, sc, setup_e) < current_bound(VEHICLE, ground, setup_g))
     # a larger estimation error gives a larger bound (monotone)
-    worse = sc.replace(synthesis=dataclasses.replace(sc.synthesis, current_estimate_error_m_s=0.05))
+    worse = sc.replace(synthesis=dataclasses.replace(sc.synthesis, current_estimate_error_m_s=0.06))
     assert np.all(current_bound(VEHICLE, worse, channel_setup(VEHICLE, worse, "heading"))
                   > current_bound(VEHICLE, sc, setup_e))
+    still = sc.replace(disturbance=dataclasses.replace(sc.disturbance, current_velocity_m_s=(0.0, 0.0, 0.0)))
+    assert design_current_speed(still) == 0.0 and channel_setup(VEHICLE, still, "heading").current_model == "none"
+    # ... unless the estimator is declared to cover a current: then the design covers its error
+    declared = still.replace(estimator=dataclasses.replace(still.estimator, current_speed_max_m_s=0.1))
+    assert design_current_speed(declared) == pytest.approx(0.1)
+    assert channel_setup(VEHICLE, declared, "heading").current_model == "estimate"
 
 
 @pytest.mark.parametrize("name", CHANNELS)

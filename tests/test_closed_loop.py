@@ -78,6 +78,7 @@ def _check_certified_guarantees(paper_certified, controller: str, duration: floa
         assert fraction >= 0.99, channel
     assert all(value == 1.0 for value in metrics["certificate"]["preconditions"]["nominal_box"].values())
     assert metrics["certificate"]["preconditions"]["speed_range"] == 1.0
+    assert metrics["certificate"]["preconditions"]["current_error"] == 1.0
     assert metrics["fallbacks"] == 0
     trigger = metrics["trigger"]
     if controller == "atmpc":

@@ -14,7 +14,7 @@ from scipy.integrate import solve_ivp
 from auv_drake.cli import main
 from auv_drake.config import ConfigError
 from auv_drake.control.config import EstimatorConfig
-from auv_drake.control.current_estimator import CurrentEstimator, hydrodynamic_jacobian
+from auv_drake.control.current_estimator import CurrentEstimator, bounded_current, hydrodynamic_jacobian
 from auv_drake.model.dynamics import hydrodynamic_forces, state_derivative
 from auv_drake.scenario import load_scenario
 from auv_drake.simulation import build_diagram, simulate
@@ -245,6 +245,41 @@ def test_wiring_open_loop_and_disabled_have_no_estimator(synthesis) -> None:
     assert not built.estimator.HasDirectFeedthrough(0, 0) and not built.estimator.HasDirectFeedthrough(1, 0)
 
 
+def test_estimate_is_held_inside_the_design_current_ball(vehicle) -> None:
+    """The system's output is the filter's estimate projected onto ``|V̂_c| ≤ c̄``; the filter itself
+    is not constrained."""
+    from auv_drake.systems.estimator import CurrentEstimatorSystem
+
+    assert np.allclose(bounded_current(np.array([0.03, -0.04, 0.0]), 0.1), [0.03, -0.04, 0.0])
+    assert np.allclose(bounded_current(np.array([0.3, -0.4, 0.0]), 0.1), [0.06, -0.08, 0.0])
+    assert np.allclose(bounded_current(np.array([0.3, -0.4, 0.0]), None), [0.3, -0.4, 0.0])
+    assert not np.any(bounded_current(np.array([0.3, -0.4, 0.0]), 0.0))
+
+    filter_ = CurrentEstimator(vehicle, EstimatorConfig(initial_current_m_s=(0.3, -0.4, 0.0)), PERIOD, LIMITS)
+    for bound, expected in ((None, [0.3, -0.4, 0.0]), (0.1, [0.06, -0.08, 0.0]), (0.0, [0.0, 0.0, 0.0])):
+        system = CurrentEstimatorSystem(filter_, current_speed_max=bound)
+        context = system.CreateDefaultContext()
+        output = system.GetOutputPort("current_estimate").Eval(context)
+        assert np.allclose(output, expected), (bound, output)
+        assert np.allclose(system.memory(context)[CurrentEstimator.memory_current_slice()], [0.3, -0.4, 0.0])
+    with pytest.raises(ValueError, match="current_speed_max"):
+        CurrentEstimatorSystem(filter_, current_speed_max=-0.1)
+
+
+def test_still_water_design_hands_the_controllers_no_current(synthesis) -> None:
+    """``paper`` has no current: the filter reads the drag mismatch of δ_CD = −0.3 as current along
+    the body, but the design covers none, so the controllers run on ground-relative velocities; a
+    design bound ``estimator.current_speed_max_m_s`` lets the estimate through up to that speed."""
+    scenario = load_scenario("paper", overrides={"vehicle": {"delta_cd": -0.3}})
+    log = simulate(scenario, "mpc", duration_s=8.0, synthesis=synthesis)
+    assert not np.any(log.signals["current_estimate"])
+    loose = load_scenario("paper", overrides={"vehicle": {"delta_cd": -0.3},
+                                              "estimator": {"current_speed_max_m_s": 0.05}})
+    log = simulate(loose, "mpc", duration_s=8.0, synthesis=synthesis)
+    speed = np.linalg.norm(log.signals["current_estimate"], axis=1)
+    assert speed.max() > 0.0 and speed.max() <= 0.05 + 1e-12
+
+
 @pytest.mark.parametrize("delta_cd", [0.2, -0.2])
 def test_closed_loop_current_converges_in_turns_with_uncertainty_and_paper_disturbance(delta_cd) -> None:
     """The ``helix-current`` scenario (0.1 m/s current, the paper's τ_d) with δ_CD = ±0.2, nominal MPC,
@@ -292,9 +327,12 @@ def test_closed_loop_cross_current_on_a_straight_line(synthesis, delta_cd) -> No
     # (state row k, actuation row k−1) reproduces it exactly (the last row repeats the one before)
     from auv_drake.model.vehicle import load_vehicle
 
+    # the controllers see the estimate held inside the design's current ball |V̂_c| ≤ 0.1 m/s
     replay = CurrentEstimator(load_vehicle(), scenario.estimator, PERIOD, LIMITS)
-    rows = [replay.step(log.state[k], log.actuation[k - 1] if k else np.zeros(3)) for k in range(len(log.time))]
+    rows = [bounded_current(replay.step(log.state[k], log.actuation[k - 1] if k else np.zeros(3)), 0.1)
+            for k in range(len(log.time))]
     assert np.allclose(np.array(rows)[:-1], estimate[:-1], rtol=0.0, atol=1e-12)
+    assert np.all(np.linalg.norm(estimate, axis=1) <= 0.1 + 1e-12)
 
 
 def test_closed_loop_nan_measurements_are_held_and_counted(synthesis) -> None:

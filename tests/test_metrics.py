@@ -158,6 +158,31 @@ def test_speed_range_uses_the_water_relative_speed(scenario) -> None:
     assert certificate_figures(log, current, _synthesis())["preconditions"]["speed_range"] == 0.0
 
 
+def test_current_error_counts_the_steps_outside_the_covered_bound(scenario) -> None:
+    """The estimate the controller used at step k is row k − 1; its body-frame error against the
+    true current is checked per component against the synthesis' ``current_error_bound``."""
+    log = _log(_tube_mode())
+    current = dataclasses.replace(scenario, disturbance=dataclasses.replace(
+        scenario.disturbance, current_velocity_m_s=(0.0, 0.1, 0.0)))
+    synthesis = _synthesis()
+    channel = synthesis.channel
+    synthesis.channel = lambda name: SimpleNamespace(**vars(channel(name)), current_error_bound=(0.1, 0.015))
+    estimate = np.tile([0.0, 0.1, 0.0], (len(log.time), 1))
+    estimate[19, 1] = 0.08  # 0.02 across the body: used at step 20
+    estimate[24, 0] = 0.05  # 0.05 along: inside the along-body bound
+    estimate[2:8, 1] = 0.0  # used only by start-up steps
+    log.signals["current_estimate"] = estimate
+    cert = certificate_figures(log, current, synthesis)
+    assert cert["preconditions"]["current_error"] == pytest.approx(29 / 30)
+    assert cert["current_error_bound_m_s"] == [0.1, 0.015]
+    assert cert["current_error_max_m_s"] == pytest.approx([0.05, 0.02, 0.0])
+    # the controller ran on ground-relative velocities: the whole 0.1 m/s cross current is the error
+    del log.signals["current_estimate"]
+    assert certificate_figures(log, current, synthesis)["preconditions"]["current_error"] == 0.0
+    # still water, no estimate: nothing to check, holds
+    assert certificate_figures(log, scenario, synthesis)["preconditions"]["current_error"] == 1.0
+
+
 def test_nominal_outside_the_tightened_box_is_counted_per_channel(scenario) -> None:
     log = _log(_tube_mode())
     log.signals["nominal_velocity"][20:26, 4] = 0.06  # heading r̄ above 0.055 on 6 of 30 tube steps

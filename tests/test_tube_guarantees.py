@@ -7,7 +7,9 @@
 - the surge speed window; a speed range narrower than the surge tube is refused (negative control);
 - closed loop on ``lawnmower`` (300 s): ≥ 10 switches rigid ↔ flexible each way, and across every
   switch no tube-mode state/input/rate violation, containment in the active tube 1.0, the speed
-  and nominal-box preconditions on every tube step.
+  and nominal-box preconditions on every tube step;
+- the current error: across a cross current the estimate the controllers use stays within the
+  error the synthesis covers on every tube step; a smaller covered error is broken (negative control).
 """
 
 from __future__ import annotations
@@ -244,3 +246,27 @@ def test_lawnmower_speed_precondition_fails_without_the_speed_hold():
         log = simulate(scenario, "atmpc", 40.0, synthesis=synthesis)
         metrics = compute_metrics(log, scenario, synthesis)
     assert metrics["certificate"]["preconditions"]["speed_range"] < 0.9
+
+
+@pytest.mark.parametrize("covered, holds", [(None, True), (0.004, False)])
+def test_cross_current_estimate_error_stays_in_the_covered_bound(covered, holds):
+    """``line-cross-current`` with ``atmpc`` for 20 s (the tube engages at ≈ 3 s; the largest
+    cross-body error, 0.012 m/s, comes at ≈ 5 s while the crab angle builds up): the current-error
+    precondition holds on every tube step at the default covered 0.015 m/s, and fails with 0.004 m/s."""
+    scenario = load_scenario("line-cross-current")
+    if covered is not None:
+        scenario = scenario.replace(synthesis=dataclasses.replace(scenario.synthesis,
+                                                                  current_estimate_error_m_s=covered))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        scenario, synthesis = resolve_synthesis(scenario)
+        log = simulate(scenario, "atmpc", 20.0, synthesis=synthesis)
+        metrics = compute_metrics(log, scenario, synthesis)
+    cert = metrics["certificate"]
+    assert cert["tube_steps"] > 300
+    assert cert["current_error_bound_m_s"][1] == pytest.approx(covered or 0.015)
+    if holds:
+        assert cert["preconditions"]["current_error"] == 1.0, cert["current_error_max_m_s"]
+        assert metrics["constraint_violations"] == {"state": 0, "input": 0, "rate": 0}
+    else:
+        assert cert["preconditions"]["current_error"] < 1.0

@@ -388,6 +388,13 @@ class EstimatorConfig:
         sign). 0 together with a zero random walk pins ``s`` at 0.
     hydrodynamic_scale_random_walk
         Random-walk intensity of ``s`` (per √s).
+    current_speed_max_m_s
+        The current speed the design covers beyond the scenario's own current: the design bound is
+        ``c̄ = max(|V_c|, current_speed_max_m_s)`` (:func:`auv_drake.scenario.design_current_speed`).
+        The estimate handed to the controllers is the filter's estimate projected onto
+        ``|V̂_c| ≤ c̄`` (``docs/design.md`` §7), so a design for still water (``c̄ = 0``) runs on
+        ground-relative velocities exactly as its certificate assumes, whatever the filter
+        makes of a drag mismatch; the synthesis covers an estimation error only when ``c̄ > 0``.
     """
 
     enabled: bool = True
@@ -413,3 +420,4 @@ class EstimatorConfig:
     update_along_body: bool = True
     initial_hydrodynamic_scale_std: float = field(default=0.3, metadata={"nonnegative": True})
     hydrodynamic_scale_random_walk: float = field(default=0.001, metadata={"nonnegative": True})
+    current_speed_max_m_s: float = field(default=0.0, metadata={"nonnegative": True})

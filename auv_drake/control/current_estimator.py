@@ -112,7 +112,7 @@ from auv_drake.control.config import EstimatorConfig
 from auv_drake.model.dynamics import ACTUATION_SIZE, POSE_SIZE, STATE_SIZE, VELOCITY_SIZE, hydrodynamic_forces
 from auv_drake.model.vehicle import VehicleParameters
 
-__all__ = ["CurrentEstimator", "hydrodynamic_jacobian"]
+__all__ = ["CurrentEstimator", "hydrodynamic_jacobian", "bounded_current"]
 
 _NV = VELOCITY_SIZE  # 5 velocity states
 _NC = 3  # current states
@@ -134,6 +134,21 @@ MEMORY_SIZE = _OFF_STEPS + 1
 
 def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def bounded_current(current: np.ndarray, speed_max: float | None) -> np.ndarray:
+    """``current`` projected onto the ball ``|V_c| ≤ speed_max`` (unchanged for ``None``).
+
+    The estimate handed to the controllers: the currents the design covers
+    (:func:`auv_drake.scenario.design_current_speed`, ``docs/design.md`` §7).
+    """
+    current = np.asarray(current, dtype=float)
+    if speed_max is None:
+        return current
+    speed = float(np.linalg.norm(current))
+    if speed <= speed_max:
+        return current
+    return (speed_max / speed) * current
 
 
 def hydrodynamic_jacobian(

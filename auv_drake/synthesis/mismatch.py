@@ -30,7 +30,7 @@ import numpy as np
 from auv_drake.model.channels import CHANNEL_ROWS, ChannelModel, channel_model
 from auv_drake.model.dynamics import hydrodynamic_forces
 from auv_drake.model.vehicle import VehicleParameters
-from auv_drake.scenario import Scenario
+from auv_drake.scenario import Scenario, design_current_speed
 from auv_drake.synthesis.config import SynthesisConfig
 
 __all__ = ["ChannelSetup", "channel_setup", "ldi_vertices", "additive_bound", "AdditiveBound",
@@ -118,7 +118,7 @@ def channel_setup(vehicle: VehicleParameters, scenario: Scenario, name: str) -> 
         u_need, r_need = np.deg2rad(deg), np.deg2rad(rdeg)
         idx = 1 if name == "heading" else 2
     schedule = (float(speeds[0]), float(speeds[1]))
-    vc = float(np.linalg.norm(scenario.disturbance.current_velocity_m_s))
+    vc = design_current_speed(scenario)
     if vc == 0.0:
         current_model, along, lateral = "none", 0.0, 0.0
     elif scenario.estimator.enabled:

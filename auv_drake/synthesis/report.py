@@ -79,6 +79,7 @@ def channel_to_json(c: ChannelTube) -> dict[str, Any]:
         "ldi_speed_range": list(c.ldi_speed_range),
         "current_model": c.current_model,
         "schedule_speed_change": c.schedule_speed_change,
+        "current_error_bound": list(c.current_error_bound),
     }
 
 
@@ -124,6 +125,7 @@ def _channel_from(name: str, d: dict[str, Any]) -> ChannelTube:
         ldi_speed_range=tuple(d.get("ldi_speed_range", d["speed_range"])),
         current_model=str(d.get("current_model", "none")),
         schedule_speed_change=float(d.get("schedule_speed_change", 0.0)),
+        current_error_bound=tuple(float(v) for v in d.get("current_error_bound", (0.0, 0.0))),
     )
 
 
@@ -154,7 +156,9 @@ def format_synthesis_table(result: TubeSynthesis) -> str:
         lines.append(f"  disturbance bound (force/row) {_fmt(c.disturbance_bound)}; computed {_fmt(c.computed_bound)}")
         if c.disturbance_column_names:
             lines.append(f"  disturbance columns {', '.join(c.disturbance_column_names)}; current model "
-                         f"{c.current_model}; LDI speeds {c.ldi_speed_range[0]:.4g}-{c.ldi_speed_range[1]:.4g} m/s")
+                         f"{c.current_model} (error along/across the body <= {c.current_error_bound[0]:.3g}/"
+                         f"{c.current_error_bound[1]:.3g} m/s); LDI speeds {c.ldi_speed_range[0]:.4g}-"
+                         f"{c.ldi_speed_range[1]:.4g} m/s")
         if c.nominal_box_lower.size:
             lines.append(f"  nominal box (every tube mode; {c.nominal_box_mode}): "
                          f"{_fmt(c.nominal_box_lower)} .. {_fmt(c.nominal_box_upper)}, "

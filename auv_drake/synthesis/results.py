@@ -102,7 +102,10 @@ class ChannelTube:
     - ``speed_range``: the measured (scheduled) surge speed the certificate assumes;
       ``ldi_speed_range`` the water-relative speed range the LDI covers (wider by the along-body
       current error when the estimator is used); ``current_model``: ``none``, ``ground`` (whole
-      current on ground-relative velocities) or ``estimate`` (estimation error only).
+      current on ground-relative velocities) or ``estimate`` (estimation error only);
+      ``current_error_bound`` the ``(along-body, cross-body)`` bound of the current error the
+      bound covers, per body component (m/s): the whole design current ``c̄`` for ``ground``; the
+      estimation error for ``estimate``.
     """
 
     channel: str
@@ -139,6 +142,7 @@ class ChannelTube:
     ldi_speed_range: tuple[float, float] = (0.0, 0.0)
     current_model: str = "none"
     schedule_speed_change: float = 0.0
+    current_error_bound: tuple[float, float] = (0.0, 0.0)
 
     def disturbance_matrix(self) -> np.ndarray:
         """Force columns of the certified disturbance, ``d = F ω`` with ``ω ∈ [−1, 1]^m`` (eq. 31).

@@ -392,6 +392,7 @@ def synthesize_channel(vehicle: VehicleParameters, scenario: Scenario, name: str
         disturbance_columns=cols, disturbance_column_names=col_names, nominal_box_lower=nominal_lo,
         nominal_box_upper=nominal_hi, nominal_input_max=float(ev.input_used), nominal_box_mode=cfg.nominal_box,
         ldi_speed_range=s.speed_range, current_model=s.current_model, schedule_speed_change=float(speed_change),
+        current_error_bound=(float(s.along_current), float(s.lateral_current)),
     )
     k = float(abs(sol.K[0, 0])) if s.n == 1 else float(np.linalg.norm(sol.K))
     zdot = ev.sample_error / (s.period * k) if s.n == 1 and k > 0 else math.inf

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 
-from auv_drake.control.current_estimator import CurrentEstimator
+from auv_drake.control.current_estimator import CurrentEstimator, bounded_current
 from auv_drake.model.dynamics import ACTUATION_SIZE, STATE_SIZE
 
 __all__ = ["CurrentEstimatorSystem"]
@@ -36,15 +36,25 @@ class CurrentEstimatorSystem(LeafSystem):
     ``k`` (one period of delay, no algebraic loop). A non-finite measurement or actuation leaves the
     estimate held and is counted (:meth:`faults`); so is an exception of the filter step.
 
+    ``current_estimate`` is the filter's estimate projected onto the ball ``|V̂_c| ≤ c̄`` of the
+    currents the design covers (:func:`auv_drake.scenario.design_current_speed`): the filter runs
+    unconstrained, the controllers never see more current than their certificate assumes, and a
+    design for still water (``c̄ = 0``) sees none.
+
     Parameters
     ----------
     estimator
         The filter (its current memory is the default discrete state).
+    current_speed_max
+        ``c̄`` (m/s); ``None``: no projection.
     """
 
-    def __init__(self, estimator: CurrentEstimator) -> None:
+    def __init__(self, estimator: CurrentEstimator, current_speed_max: float | None = None) -> None:
         super().__init__()
+        if current_speed_max is not None and not current_speed_max >= 0.0:
+            raise ValueError(f"current_speed_max: must be a non-negative number, got {current_speed_max!r}")
         self._estimator = estimator
+        self._current_speed_max = current_speed_max
         self._memory_index = self.DeclareDiscreteState(estimator.get_memory())
         self._exception_index = self.DeclareDiscreteState(np.zeros(1))
         self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE)
@@ -54,7 +64,7 @@ class CurrentEstimatorSystem(LeafSystem):
             "current_estimate",
             3,
             lambda context, output: output.SetFromVector(
-                context.get_discrete_state(self._memory_index).get_value()[current]
+                self.bounded_current(context.get_discrete_state(self._memory_index).get_value()[current])
             ),
             prerequisites_of_calc={self.discrete_state_ticket(self._memory_index)},
         )
@@ -63,6 +73,10 @@ class CurrentEstimatorSystem(LeafSystem):
     @property
     def estimator(self) -> CurrentEstimator:
         return self._estimator
+
+    def bounded_current(self, current: np.ndarray) -> np.ndarray:
+        """``current`` projected onto ``|V̂_c| ≤ c̄`` (unchanged without a bound)."""
+        return bounded_current(current, self._current_speed_max)
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         estimator = self._estimator
