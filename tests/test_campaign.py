@@ -86,6 +86,8 @@ def test_sampling_is_deterministic_and_inside_the_bounds(paper_scenario) -> None
         assert np.all(np.abs(offsets) <= bounds.position_offset_m)
         assert all(abs(d.yaw_offset_deg) <= bounds.yaw_offset_deg for d in draws)
         assert all(abs(d.pitch_offset_deg) <= bounds.pitch_offset_deg for d in draws)
+        turns = np.array([d.current_rotation_deg for d in draws])
+        assert np.all(np.abs(turns) <= 180.0) and turns.min() < -150.0 and turns.max() > 150.0
         # the same (seed, run) at another scale is the same draw, disturbance magnitudes scaled
         ref = sample_run(7, 3, base, bounds, 1.0)
         np.testing.assert_allclose(draws[3].amplitude, scale * np.array(ref.amplitude))
@@ -96,6 +98,25 @@ def test_sampling_is_deterministic_and_inside_the_bounds(paper_scenario) -> None
         np.random.default_rng(child).random()
         == np.random.default_rng(np.random.SeedSequence(7, spawn_key=(3,))).random()
     )
+
+
+def test_scenario_current_is_turned_at_its_speed() -> None:
+    """The scenario's own current comes from a sampled direction at the speed the design covers;
+    the optional offset adds to it."""
+    scenario = load_scenario("line-cross-current")  # 0.1 m/s towards +y (east)
+    budget = disturbance_budget(scenario, 1.0)
+    turned = [load_scenario("line-cross-current", sample_run(3, i, budget, SamplingBounds(), 1.0)
+                            .scenario_overrides(scenario)) for i in range(20)]
+    currents = np.array([s.disturbance.current_velocity_m_s for s in turned])
+    np.testing.assert_allclose(np.linalg.norm(currents, axis=1), 0.1)
+    assert np.all(currents[:, 2] == 0.0) and np.ptp(np.arctan2(currents[:, 1], currents[:, 0])) > 3.0
+    draw = sample_run(3, 0, budget, SamplingBounds(), 1.0)
+    angle = np.deg2rad(draw.current_rotation_deg)
+    np.testing.assert_allclose(currents[0], [-0.1 * np.sin(angle), 0.1 * np.cos(angle), 0.0], atol=1e-15)
+    fixed = sample_run(3, 0, budget, SamplingBounds(current_rotation_deg=0.0), 1.0)
+    assert fixed.current_rotation_deg == 0.0
+    assert load_scenario("line-cross-current", fixed.scenario_overrides(scenario)).disturbance.current_velocity_m_s \
+        == pytest.approx((0.0, 0.1, 0.0))
 
 
 def test_sampled_runs_apply_to_the_scenario(paper_scenario) -> None:

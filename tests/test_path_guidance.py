@@ -133,6 +133,29 @@ def test_helix_in_a_current_is_held_within_10_cm(controller):
     assert last <= 1.1 * middle or last <= 0.02
 
 
+def test_surge_command_through_the_water_is_capped_in_a_head_current(vehicle):
+    """The channel controllers receive ``u_d − u_c``: far behind the path, the surge command over
+    ground saturates at ``surge_command_max + u_c``, so that the command through the water is the
+    cap (1.15 m/s) whatever the current along the body (and at most the guidance's surge speed
+    bound over ground, 1.2 m/s, with a following current)."""
+    scenario = load_scenario("line-cross-current")
+    cap = scenario.guidance.underactuated.surge_command_max
+    times = 2.0 + 0.5 * np.arange(13)
+    preview = np.zeros((13, 6))
+    preview[:, 0], preview[:, 5] = times, 1.0  # along +x (north) at 1 m/s
+    state = np.zeros(10)
+    state[0], state[5] = -5.0, 1.0  # 7 m behind the reference, heading north at 1 m/s
+    ground_max = scenario.guidance.speed_max[0]
+    for current, through_water in ((np.zeros(3), cap), (np.array([-0.1, 0.0, 0.0]), cap),
+                                   (np.array([0.02, 0.03, 0.0]), cap),
+                                   (np.array([0.08, 0.03, 0.0]), ground_max - 0.08)):
+        guidance = UnderactuatedGuidance(scenario.guidance, vehicle, scenario.simulation.control_period_s,
+                                         initial_speed=np.array([1.0, 0, 0, 0, 0]))
+        for _ in range(60):  # past the per-step increment limit
+            v_d = guidance.step(state, preview, current)
+        assert v_d[0] - current[0] == pytest.approx(through_water, abs=1e-9), current
+
+
 def test_a_non_finite_measurement_holds_the_command_and_is_counted():
     scenario = load_scenario("helix", overrides={"faults": {"nan_measurement_times_s": [4.0]}})
     log = simulate(scenario, "mpc", duration_s=8.0)

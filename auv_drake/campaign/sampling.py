@@ -31,9 +31,11 @@ fraction of the whole mismatch bound (disturbance plus model mismatch); scaling 
 disturbance amplitudes by it is an approximation of "inside the certified bound" that is exact
 when the fraction is 1 (surge and depth on REMUS) and slightly optimistic below 1.
 
-Optionally an earth-frame current offset (each horizontal component ``~ U[±current_m_s · scale]``,
-vertical zero), added to the scenario's own current. It acts through the relative velocity; off by
-default (``current_m_s = 0``: the scenario's current, if any, is kept as it is).
+The scenario's own current is turned about the vertical by ``~ U[±current_rotation_deg]``
+(default ±180°: from any direction, at the scenario's speed, which is the speed the design covers,
+:func:`auv_drake.scenario.design_current_speed`). Optionally an earth-frame current offset (each
+horizontal component ``~ U[±current_m_s · scale]``, vertical zero) is added to it. It acts through
+the relative velocity and lies outside the certificate; off by default (``current_m_s = 0``).
 
 Not scaled by ``--scale`` (model and initial-condition uncertainty, not disturbance):
 ``δ_CD ~ U[delta_cd]`` (default ``[−0.3, 0.3]``) and initial pose offsets added to the scenario's
@@ -69,7 +71,7 @@ __all__ = [
 COMPONENT_CHANNELS: tuple[str, ...] = ("surge", "heading", "depth", "depth", "heading")
 
 # Layout of the unit-uniform draws of one run; fixed, so adding fields at the end keeps old draws.
-_N_UNIFORM = 5 * 4 + 3 + 1 + 5
+_N_UNIFORM = 5 * 4 + 3 + 1 + 5 + 1
 
 
 @dataclass(frozen=True)
@@ -85,6 +87,8 @@ class SamplingBounds:
         sinusoid), in ``[0, 1]``.
     current_m_s
         Half-width of each horizontal earth-frame current component at ``--scale 1`` (0 = none).
+    current_rotation_deg
+        Half-width of the turn of the scenario's own current about the vertical (degrees).
     delta_cd
         ``(low, high)`` of the true plant's hydrodynamic uncertainty ``δ_CD``.
     position_offset_m, pitch_offset_deg, yaw_offset_deg
@@ -98,6 +102,7 @@ class SamplingBounds:
     position_offset_m: float = 0.3
     pitch_offset_deg: float = 1.0
     yaw_offset_deg: float = 3.0
+    current_rotation_deg: float = 180.0
 
     def __post_init__(self) -> None:
         for name in ("frequency_rad_s", "delta_cd"):
@@ -110,7 +115,8 @@ class SamplingBounds:
             raise ConfigError(f"sampling.delta_cd: must lie in (-0.9, 10), got {self.delta_cd}")
         if not 0.0 <= self.bias_fraction <= 1.0:
             raise ConfigError(f"sampling.bias_fraction: must lie in [0, 1], got {self.bias_fraction}")
-        for name in ("current_m_s", "position_offset_m", "pitch_offset_deg", "yaw_offset_deg"):
+        for name in ("current_m_s", "position_offset_m", "pitch_offset_deg", "yaw_offset_deg",
+                     "current_rotation_deg"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ConfigError(f"sampling.{name}: must be finite and non-negative, got {value}")
@@ -134,6 +140,7 @@ class RunParameters:
     position_offset_m: tuple[float, ...]
     pitch_offset_deg: float
     yaw_offset_deg: float
+    current_rotation_deg: float = 0.0
 
     def columns(self) -> dict[str, float]:
         """Flat table columns (``disturbance_amplitude_0`` … ``initial_offset_yaw_deg``)."""
@@ -150,11 +157,15 @@ class RunParameters:
         out.update({f"initial_offset_{a}_m": float(v) for a, v in zip("xyz", self.position_offset_m)})
         out["initial_offset_pitch_deg"] = float(self.pitch_offset_deg)
         out["initial_offset_yaw_deg"] = float(self.yaw_offset_deg)
+        out["current_rotation_deg"] = float(self.current_rotation_deg)
         return out
 
     def scenario_overrides(self, scenario: Scenario) -> dict[str, Any]:
         """Top-level section overrides (plain data) that apply this run to ``scenario``."""
         initial = scenario.initial
+        turn = np.deg2rad(self.current_rotation_deg)
+        north, east, down = (float(c) for c in scenario.disturbance.current_velocity_m_s)  # NED
+        own = (math.cos(turn) * north - math.sin(turn) * east, math.sin(turn) * north + math.cos(turn) * east, down)
         return {
             "vehicle": {"delta_cd": float(self.delta_cd)},
             "disturbance": {
@@ -163,9 +174,7 @@ class RunParameters:
                 "phase_rad": list(self.phase_rad),
                 "bias": list(self.bias),
                 "scale": 1.0,  # the budget already carries the scenario's scale and --scale
-                "current_velocity_m_s": [
-                    c + d for c, d in zip(scenario.disturbance.current_velocity_m_s, self.current_velocity_m_s)
-                ],
+                "current_velocity_m_s": [c + d for c, d in zip(own, self.current_velocity_m_s)],
             },
             "initial": {
                 "position_m": [p + d for p, d in zip(initial.position_m, self.position_offset_m)],
@@ -269,4 +278,5 @@ def sample_run(seed: int, run_id: int, budget: np.ndarray, bounds: SamplingBound
         position_offset_m=tuple(float(v) for v in sym(pose_u[:3], bounds.position_offset_m)),
         pitch_offset_deg=float(sym(pose_u[3], bounds.pitch_offset_deg)),
         yaw_offset_deg=float(sym(pose_u[4], bounds.yaw_offset_deg)),
+        current_rotation_deg=float(sym(u[29], bounds.current_rotation_deg)),
     )

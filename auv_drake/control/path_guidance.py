@@ -152,7 +152,9 @@ class UnderactuatedGuidance:
         idx = np.asarray(_COMMANDED)
         self._a_min = np.asarray(config.speed_min, float)[idx]
         self._a_max = np.asarray(config.speed_max, float)[idx]
-        self._a_max[0] = min(self._a_max[0], float(law.surge_command_max))
+        self._surge_command_max = float(law.surge_command_max)
+        self._surge_speed_max = float(self._a_max[0])
+        self._a_max[0] = min(self._a_max[0], self._surge_command_max)
         self._a_step = np.asarray(config.increment_max, float)[idx]
         w_stage = np.concatenate([np.asarray(law.Q_position, float), np.asarray(law.Q_attitude, float)])
         self._W = np.tile(w_stage, (n, 1))
@@ -351,6 +353,8 @@ class UnderactuatedGuidance:
         if not self._initialised:
             self._plan_u[:] = max(float(state[5]), _MIN_LINEARISATION_SPEED)
         Y, y0, a_ref, e0 = self.prediction(state, preview, current)
+        nu_c = body_current_velocity(state[:5], current)  # (u_c, v_c, w_c, 0, 0) in body axes
+        self._cap_surge_through_the_water(float(nu_c[0]))
         # integral states: σ̇ = e_p (conditional integration, clipped)
         if np.all(np.abs(e0[:3]) < self._sigma_error_limit) and self._kappa > 0.0:
             # anti-windup: an error component integrates only while the command that corrects it
@@ -385,10 +389,21 @@ class UnderactuatedGuidance:
         self._plan_u = np.maximum(moves[self._stage_move, 0], _MIN_LINEARISATION_SPEED)
         self._a_prev = a
         self._initialised = True
-        nu_c = body_current_velocity(state[:5], current)  # (u_c, v_c, w_c, 0, 0) in body axes
         v_d = np.array([a[0], self.k_v * a[2] + nu_c[1], self.k_w * a[1] + nu_c[2], a[1], a[2]])
         self._v_d = v_d
         return v_d
+
+    def _cap_surge_through_the_water(self, surge_current: float) -> None:
+        """Bound the surge command over ground so that the command through the water,
+        ``u_d − u_c``, stays at most ``surge_command_max`` (``u_c`` the body-frame surge component
+        of the current estimate): the channel controllers receive ``u_d − u_c``, and a head current
+        would otherwise raise it above the cap that keeps start-up inside the surge state box."""
+        high = min(self._surge_speed_max, self._surge_command_max + surge_current)
+        high = max(high, float(self._a_min[0]))
+        if high == self._hi[0]:
+            return
+        self._hi[0::3] = high
+        self._box.evaluator().UpdateUpperBound(self._hi)
 
     def held_command(self) -> np.ndarray:
         """The previous ``v_d`` (held on a fault)."""
