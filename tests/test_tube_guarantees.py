@@ -250,9 +250,10 @@ def test_lawnmower_speed_precondition_fails_without_the_speed_hold():
 
 @pytest.mark.parametrize("covered, holds", [(None, True), (0.004, False)])
 def test_cross_current_estimate_error_stays_in_the_covered_bound(covered, holds):
-    """``line-cross-current`` with ``atmpc`` for 20 s (the tube engages at ≈ 3 s; the largest
-    cross-body error, 0.012 m/s, comes at ≈ 5 s while the crab angle builds up): the current-error
-    precondition holds on every tube step at the default covered 0.015 m/s, and fails with 0.004 m/s."""
+    """``line-cross-current`` with ``atmpc`` for 20 s (the tube engages at ≈ 4 s; the largest
+    cross-body error, 0.017 m/s, comes 1–4 s later while the vehicle turns to its crab angle): the
+    current-error precondition holds on every tube step at the default covered 0.02 m/s, and fails
+    with 0.004 m/s."""
     scenario = load_scenario("line-cross-current")
     if covered is not None:
         scenario = scenario.replace(synthesis=dataclasses.replace(scenario.synthesis,
@@ -264,7 +265,7 @@ def test_cross_current_estimate_error_stays_in_the_covered_bound(covered, holds)
         metrics = compute_metrics(log, scenario, synthesis)
     cert = metrics["certificate"]
     assert cert["tube_steps"] > 300
-    assert cert["current_error_bound_m_s"][1] == pytest.approx(covered or 0.015)
+    assert cert["current_error_bound_m_s"][1] == pytest.approx(covered or scenario.synthesis.current_estimate_error_m_s)
     if holds:
         assert cert["preconditions"]["current_error"] == 1.0, cert["current_error_max_m_s"]
         assert metrics["constraint_violations"] == {"state": 0, "input": 0, "rate": 0}

@@ -60,10 +60,11 @@ class SynthesisConfig:
         estimation error is a disturbance: this bounds its cross-body components (body y and z);
         the along-body component keeps the full design current speed ``c̄`` (the estimator learns
         it only while the heading or the speed changes; on a straight line it drifts,
-        docs/design.md §7). Default 0.015 m/s: the largest cross-body error measured in tube mode
-        on the suite's current scenarios is 0.012 m/s (``line-cross-current`` at t ≈ 5 s, while
-        the crab angle builds up and the 0.02 m/s along-body error turns with the body). It is an
-        assumption, not a guarantee: ``metrics.json`` reports the tube steps on which it held
+        docs/design.md §7). Default 0.02 m/s: the largest cross-body error measured in tube mode
+        on the suite's current scenarios is 0.017 m/s (``line-cross-current``, 1–4 s after the
+        tube engages, while the vehicle turns to its crab angle and the along-body error grows to
+        0.04 m/s). It is an assumption, not a guarantee: ``metrics.json`` reports the tube steps on
+        which it held
         (``certificate.preconditions.current_error``). Without the estimator the whole current
         acts on ground-relative velocities.
     """
@@ -98,7 +99,7 @@ class SynthesisConfig:
     path_speed: tuple[float, ...] = field(default=(), metadata={"positive": True})
     disturbance_structure: str = field(default="direction", metadata={"choices": ("direction", "box")})
     nominal_box: str = field(default="rigid", metadata={"choices": ("rigid", "flexible")})
-    current_estimate_error_m_s: float = field(default=0.015, metadata=_NONNEG)
+    current_estimate_error_m_s: float = field(default=0.02, metadata=_NONNEG)
     # feedback / RPI search (eq. 31; docs/design.md §8.2)
     lambda_min: float = field(default=0.05, metadata=_POS)
     lambda_max: float = field(default=20.0, metadata=_POS)
