@@ -6,15 +6,20 @@ input ``δ_r``; depth ``x = (w, q)``, input ``δ_s``.
 :class:`ChannelOcp` is the composition of the parts in :mod:`auv_drake.control.ocp`, one step::
 
     (x̂, û)      the linearisation point: the shifted previous plan, stage 0 at x̄_0
+    bounds       {startup, rigid, flexible}[mode](s_0, x_0)   eqs. (3), (14), (38)–(39)
     lin          Condenser.linearise      affine ZOH model of every stage (eq. 12, RTI)
     E = [x_free | G]  Condenser.condense  x̄_k = x_free,k + G_k Δ  (eq. 15)
-    bounds       {startup, rigid, flexible}[mode](s_0, x_0)   eqs. (3), (14), (38)–(39)
     x_s, H, b    TrackingCost             eqs. (13)/(37) and the steady-state target
     rows         RowLayout.write          states, terminal facets, inputs, rates, σ ≥ 0
     z            SolverChain.solve        active set → Clarabel → OSQP (None: shifted plan)
     plan         ū_k = ū_{−1} + Σ_{j≤k} Δ_j,  x̄ = x_free + G Δ   (the next step's memory)
 
 The next nominal state is the QP's own prediction ``x̄_1`` — the same model the QP used.
+
+Assembly: the steps from ``lin`` to ``rows`` run as one compiled call,
+:func:`~auv_drake.control.ocp.kernels.assemble`, on the coefficients and buffers of the parts
+(the flexible bounds from ``s_0 > 0`` as :func:`~auv_drake.control.ocp.kernels.flexible_bounds`).
+The parts' numpy methods are the reference it is tested against (``reference=True`` runs them).
 
 Modes (the controller's vocabulary, :class:`~auv_drake.control.trigger.TubeMode`): ``startup``
 (the original boxes: the ``mpc`` baseline), ``guarded`` (the start-up of the tube controllers: the
@@ -37,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from auv_drake.control.config import ChannelMpcConfig
+from auv_drake.control.ocp import kernels
 from auv_drake.control.ocp.bounds import (
     FlexibleBounds,
     NominalBox,
@@ -101,14 +107,19 @@ class ChannelOcp:
         gives eq. (38) as the paper writes it (with ``rate_floor = 0``).
     rate_floor
         ``ē₀`` of the flexible rate rows; default :func:`rate_floor` of the tube.
+    reference
+        Assemble each QP with the parts' numpy methods instead of the compiled kernel
+        (:attr:`reference`; the same QP to rounding).
     """
 
     def __init__(self, name: str, vehicle: VehicleParameters, tube: ChannelTube,
                  config: ChannelMpcConfig, period: float, stats: Statistics | None = None,
-                 nominal_box: NominalBox | None = None, rate_floor: float | None = None) -> None:
+                 nominal_box: NominalBox | None = None, rate_floor: float | None = None,
+                 reference: bool = False) -> None:
         if name not in CHANNEL_STATES:
             raise ValueError(f"unknown channel {name!r}")
         self.name, self.tube, self.config = name, tube, config
+        self._reference = bool(reference)
         self.period = float(period)
         self.model = channel_model(vehicle, name, 1.0)
         n, N = self.model.n, config.horizon
@@ -137,6 +148,30 @@ class ChannelOcp:
         self._valid = False
         self.last: ChannelSolution | None = None
         self._last_condensed: tuple | None = None
+        # the compiled assembly's constant arguments (the parts' own arrays) and its buffers
+        cost, layout, condenser = self.cost, self.layout, self.condenser
+        self._no_speeds = np.zeros(N)
+        self._no_speeds.setflags(write=False)
+        self._model_args = (condenser.coefficients, condenser.feature_offsets, condenser.scheduled)
+        self._cost_args = (np.asarray(cost.Q, float), cost.weights, 2.0 * cost.R, layout.F, layout.f, layout.offsets)
+        self._lin = np.empty((N, n, n + 2))
+        self._E = np.empty((n * N, N + 1))
+        self._work = (np.empty((n * N, N + 1)), np.empty((n * N, N + 1)))
+        self._qp = (cost.H, cost.b, layout.A, layout.lo, layout.hi)
+
+    @property
+    def reference(self) -> bool:
+        """Whether each QP is assembled by the parts' numpy methods (else by the compiled kernel).
+
+        Setting it rebuilds the mode bounds (:meth:`set_nominal_box`): the flexible provider has a
+        compiled and a numpy path as well.
+        """
+        return self._reference
+
+    @reference.setter
+    def reference(self, value: bool) -> None:
+        self._reference = bool(value)
+        self.set_nominal_box(self.nominal_box)
 
     def set_nominal_box(self, box: NominalBox) -> None:
         """Rebuild the mode bounds with ``box`` as the nominal box of the tube modes."""
@@ -149,7 +184,7 @@ class ChannelOcp:
             "guarded": StartupBounds(tt, n, N, guard),
             "rigid": RigidBounds(tt, n, N, box),
             "flexible": FlexibleBounds(tt, tube.tube_table, n, N, box, self.rate_floor,
-                                       float(getattr(tube, "sample_error", 0.0))),
+                                       float(getattr(tube, "sample_error", 0.0)), compiled=not self._reference),
         }
 
     # ------------------------------------------------------------------ counters
@@ -248,6 +283,39 @@ class ChannelOcp:
         G[1:] = E[:, 1:].reshape(N, n, N)
         return x_free, G, x_s, u_prev, x_d
 
+    # ------------------------------------------------------------------ assembly
+    def _stage0(self, bounds: StageBounds, u_prev: float, feedback: float,
+                applied_prev: float | None) -> tuple[float, float, float, float] | None:
+        """``(ū_0 lo, ū_0 hi, Δū_0 lo, Δū_0 hi)`` of the exact stage-0 rows (:meth:`solve`), or ``None``.
+
+        The actual input ``τ_0 = ū_0 + feedback`` meets the original input and rate bounds, and the
+        nominal input stays inside its own bound (the box of the mismatch bound).
+        """
+        if applied_prev is None:
+            return None
+        fb = float(feedback)
+        _, _, u_abs, du_abs = self.base_bounds
+        u_nominal = float(bounds.u_max[0])
+        return (max(-u_abs - fb, -u_nominal), min(u_abs - fb, u_nominal),
+                applied_prev - du_abs - fb - u_prev, applied_prev + du_abs - fb - u_prev)
+
+    def _assemble_reference(self, x0: np.ndarray, u_prev: float, x_d: np.ndarray, speeds: np.ndarray | None,
+                            known: np.ndarray, shift: bool, bounds: StageBounds, feedback: float,
+                            applied_prev: float | None
+                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
+        """``(E, x_s, H, b, rows ok)`` of one step by the parts' numpy methods (the kernel's reference).
+
+        Linearised along ``x̂ = (x̄_0, shifted plan)`` (eq. 12; affine in the input: ``û`` does not
+        enter), condensed (eq. 15), the steady state and the cost (eqs. 13/37), the rows.
+        """
+        N, px = self.horizon, self._plan_x
+        lin = self.condenser.linearise_along(x0, px[2:N + 1] if shift else px[1:N], speeds, known)
+        E = self.condenser.condense(lin, x0, u_prev)
+        x_s = self.cost.steady_state(x_d, lin, float(bounds.u_max[-1]))
+        H, b = self.cost.assemble(E, x_d, x_s)
+        rows_ok = self.layout.write(E, bounds, x_s, u_prev, self._stage0(bounds, u_prev, feedback, applied_prev))
+        return E, x_s, H, b, rows_ok
+
     # ------------------------------------------------------------------ step
     def solve(self, x0: np.ndarray, u_prev: float, x_d: np.ndarray, speeds: np.ndarray | float,
               known: np.ndarray | None = None, mode: str = "startup", s0: float = 0.0,
@@ -304,22 +372,19 @@ class ChannelOcp:
         u_prev = float(u_prev)
         if not self._valid:
             self.reset(x0, u_prev)
-        px = self._plan_x
-        # linearised along x̂ = (x̄_0, shifted plan); affine in the input: û does not enter
-        lin = self.condenser.linearise_along(x0, px[2:N + 1] if shift else px[1:N], speeds, known)
-        E = self.condenser.condense(lin, x0, u_prev)
         bounds = self._stage_bounds(mode, s0, x0 if mode in ("startup", "guarded") else None)
-        x_s = self.cost.steady_state(x_d, lin, float(bounds.u_max[-1]))
-        H, b = self.cost.assemble(E, x_d, x_s)
-        stage0 = None
-        if applied_prev is not None:  # exact stage-0 rows on the actual input τ_k = ū_0 + feedback
-            # ... and the nominal input stays inside its own bound (the box of the mismatch bound)
-            fb = float(feedback)
-            _, _, u_abs, du_abs = self.base_bounds
-            u_nominal = float(bounds.u_max[0])
-            stage0 = (max(-u_abs - fb, -u_nominal), min(u_abs - fb, u_nominal),
-                      applied_prev - du_abs - fb - u_prev, applied_prev + du_abs - fb - u_prev)
-        rows_ok = self.layout.write(E, bounds, x_s, u_prev, stage0)
+        if self._reference:
+            E, x_s, H, b, rows_ok = self._assemble_reference(x0, u_prev, x_d, speeds, known, shift, bounds,
+                                                             feedback, applied_prev)
+        else:  # the same, in one compiled call
+            E, x_s, H, b = self._E, np.empty(n), self.cost.H, self.cost.b
+            rows_ok = kernels.assemble(*self._model_args, x0, self._plan_x, shift,
+                                       self._no_speeds if speeds is None else speeds, known, u_prev, x_d,
+                                       *self._cost_args, bounds.x_lo, bounds.x_hi, bounds.u_max, bounds.du_max,
+                                       applied_prev is not None, float(feedback),
+                                       0.0 if applied_prev is None else float(applied_prev),
+                                       self.base_bounds[2], self.base_bounds[3], self._lin, E, *self._work, x_s,
+                                       *self._qp)
         self._last_condensed = (x0, E, x_s, u_prev, x_d)
         t = stats.record(keys["update"], t)
         stats.count(keys["solves"])
@@ -329,6 +394,7 @@ class ChannelOcp:
             if z is None:
                 stats.count(keys["guard_relaxed"])
                 bounds = self._stage_bounds("startup", s0, x0)
+                stage0 = self._stage0(bounds, u_prev, feedback, applied_prev)
                 rows_ok = self.layout.write(E, bounds, x_s, u_prev, stage0)
             elif solver == "active_set":
                 stats.count(keys["warm_hits"])

@@ -5,5 +5,7 @@
   (eq. 14), ``flexible`` (eqs. 38–39);
 - :mod:`.cost`: the tracking cost and its steady-state target (eqs. 13, 37);
 - :mod:`.layout`: the stacked rows of the QP and the terminal polytope;
-- :mod:`.solvers`: the solver chain (active set → Clarabel → OSQP → shifted plan).
+- :mod:`.solvers`: the solver chain (active set → Clarabel → OSQP → shifted plan);
+- :mod:`.kernels`: the compiled assembly (linearisation to rows in one numba call, and the flexible
+  bounds), tested against the numpy methods of the parts above.
 """

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from auv_drake.control.ocp import kernels
 from auv_drake.synthesis.results import Tightening, TubeTable
 
 __all__ = ["StageBounds", "StartupBounds", "RigidBounds", "FlexibleBounds", "NominalBox", "flexible_levels",
@@ -208,12 +209,18 @@ class FlexibleBounds:
       ``c_Δ s_k`` alone under-bounds it at small ``s``.
 
     The set is non-empty iff every stage's state rows, input and rate bounds are.
+
+    From ``s_0 > 0`` the bounds are computed by :func:`~auv_drake.control.ocp.kernels.flexible_bounds`
+    (``compiled``, the default) or by the numpy reference :meth:`_from_levels` of :meth:`levels`;
+    both give the same values.
     """
 
     def __init__(self, tightening: Tightening, table: TubeTable, n: int, horizon: int,
-                 box: NominalBox | None = None, rate_floor: float = 0.0, sample_error: float = 0.0) -> None:
+                 box: NominalBox | None = None, rate_floor: float = 0.0, sample_error: float = 0.0,
+                 compiled: bool = True) -> None:
         N = horizon
         self.n, self.horizon = n, N
+        self.compiled = bool(compiled)
         self.x_lo = np.asarray(tightening.state_lower, float).reshape(n)
         self.x_hi = np.asarray(tightening.state_upper, float).reshape(n)
         self.u_max, self.du_max = float(tightening.input_max), float(tightening.rate_max)
@@ -232,6 +239,11 @@ class FlexibleBounds:
         self._base = np.concatenate([self.x_lo, self.x_hi, [self.u_max, 0.0, self.rate_floor]])
         self._floored = not (self.rate_floor == 0.0 and self.rate_slope == 0.0)
         self._upper_clamp = None if box is None else np.append(box.upper, box.input_max)
+        rho, const, powers = self._constants
+        self._kernel_constants = (rho, const, np.array(powers, float), self._coefficients, self._base, self.du_max,
+                                  self._floored, box is not None,
+                                  np.full(n, -np.inf) if box is None else np.asarray(box.lower, float),
+                                  np.full(n + 1, np.inf) if box is None else self._upper_clamp)
 
     def rate_tightening(self, s: np.ndarray) -> np.ndarray:
         """``max(c_Δ s, ē₀ + (ē − ē₀) s)`` per stage: the bound of ``|K Δz|`` for ``z ∈ sΩ``."""
@@ -275,10 +287,20 @@ class FlexibleBounds:
         feasible = bool((x_lo <= x_hi).all() and u_max.min() >= 0.0 and du_max.min() >= 0.0)
         return StageBounds(x_lo, x_hi, u_max, du_max, s, feasible)
 
+    def _compiled(self, s0: float) -> StageBounds:
+        """:meth:`_from_levels` of :meth:`levels` in one compiled call (new arrays each call)."""
+        n, N = self.n, self.horizon
+        s, x_lo, x_hi = np.empty(N + 1), np.empty((N + 1, n)), np.empty((N + 1, n))
+        u_max, du_max = np.empty(N), np.empty(N)
+        feasible = kernels.flexible_bounds(float(s0), *self._kernel_constants, s, x_lo, x_hi, u_max, du_max)
+        return StageBounds(x_lo, x_hi, u_max, du_max, s, feasible)
+
     def __call__(self, s0: float = 0.0, x0: np.ndarray | None = None) -> StageBounds:
         """The flexible bounds from the initial level ``s0`` (``x0`` does not matter)."""
         if s0 == 0.0 and self._from_zero is not None:
             return self._from_zero
+        if self.compiled:
+            return self._compiled(s0)
         return self._from_levels(self.levels(s0))
 
 

@@ -34,12 +34,11 @@ import numpy as np
 from numpy.lib.stride_tricks import as_strided
 from scipy.linalg import blas
 
+from auv_drake.control.ocp.kernels import HORNER as _TAYLOR
 from auv_drake.model.channels import ChannelModel
 
 __all__ = ["LinearisedModel", "Condenser"]
 
-_TAYLOR = (1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 1.0 / 2.0, 1.0)
-"""``1/(i+1)!`` for ``i = 4 … 0``: the Horner coefficients of ``Γ Y`` (first one starts ``V``)."""
 
 
 @dataclass
@@ -68,6 +67,12 @@ class _Features:
         if not coupled:
             self.x = self.xx = None
         self.size = start
+        self.offsets = np.array([0 if s is None else s.start for s in (self.one, self.speed, self.speed2, self.abs,
+                                                                        self.xabs, self.known)]
+                                + [-1 if s is None else s.start for s in (self.x, self.xx)], dtype=np.int64)
+        """First column of each feature block, in the order of :func:`~auv_drake.control.ocp.kernels.assemble`
+        (``one, speed, speed2, abs, xabs, known, x, xx``; −1: absent)."""
+        self.offsets.setflags(write=False)
 
 
 class Condenser:
@@ -110,6 +115,12 @@ class Condenser:
                 Y[f.x.start + j, :, :n] = T * m_inv @ (coriolis[:, :, j] + coriolis[:, j, :])
                 for l in range(n):
                     Y[f.xx.start + j * n + l, :, n + 1] = -T * m_inv @ coriolis[:, j, l]
+        Y.setflags(write=False)
+        self.coefficients = Y
+        """``C_f`` of ``Y = [X | B T | c T] = Σ_f φ_f C_f`` per stage (``(n_f, n, n + 2)``, read-only): the
+        one source of the model's coefficients for the product ``Φ K`` and the compiled kernel."""
+        self.feature_offsets = f.offsets
+        """Offsets of the feature blocks in ``φ`` (:attr:`_Features.offsets`)."""
         # one product Φ K gives, per stage: S_0 = [Y/5!; Y], the Y halves of the stacked operands
         # S_1 … S_3 ([V; Y], the last one's Y with I added to its X block) and [X | I/i!] of the
         # Horner steps i = 4 … 1

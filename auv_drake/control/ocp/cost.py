@@ -49,6 +49,9 @@ class TrackingCost:
         W[n * (N - 1):, n * (N - 1):] = P
         self._W = W
         self._W2 = 2.0 * W  # H and b are twice the Gram blocks
+        self.weights = np.stack([self._W2[k * n:(k + 1) * n, k * n:(k + 1) * n] for k in range(N)])
+        """The diagonal blocks of ``2W`` (``(N, n, n)``: ``2Q`` … ``2Q``, ``2P_T``), for the compiled kernel."""
+        self.weights.setflags(write=False)
         self._two_r = np.full(N, 2.0 * self.R)
         self.H = np.diag(np.concatenate([self._two_r, [1e-8]]))
         self.b = np.zeros(N + 1)

@@ -73,6 +73,10 @@ class RowLayout:
         self.rates = slice(nN + m_f + N, nN + m_f + 2 * N)
         self.sigma = nN + m_f + 2 * N
         self.size = self.sigma + 1
+        self.offsets = np.array([self.states.start, self.facets.start, self.inputs.start, self.rates.start],
+                                dtype=np.int64)
+        """First row of the states, facets, inputs and rates (for the compiled kernel)."""
+        self.offsets.setflags(write=False)
         self.n_vars = N + 1
         self.A = np.zeros((self.size, N + 1))
         self.A[self.facets, N] = -1.0
@@ -92,7 +96,6 @@ class RowLayout:
         self._lo_inputs, self._hi_inputs = self.lo[self.inputs], self.hi[self.inputs]
         self._lo_rates, self._hi_rates = self.lo[self.rates], self.hi[self.rates]
         self._i0, self._r0 = self.inputs.start, self.rates.start
-        self._rates_of: np.ndarray | None = None  # the Δu_max the rate rows hold
 
     def write(self, E: np.ndarray, bounds: StageBounds, x_s: np.ndarray, u_prev: float,
               stage0: tuple[float, float, float, float] | None) -> bool:
@@ -113,12 +116,8 @@ class RowLayout:
         np.subtract(-u_prev, u_max, out=self._lo_inputs)
         np.subtract(u_max, u_prev, out=self._hi_inputs)
         lo, hi, i0, r0 = self.lo, self.hi, self._i0, self._r0
-        if du_max is not self._rates_of:  # the rate rows change only with the bounds object
-            np.negative(du_max, out=self._lo_rates)
-            self._hi_rates[:] = du_max
-            self._rates_of = du_max
-        elif stage0 is None:  # stage 0 may hold the previous call's stage-0 rows
-            lo[r0], hi[r0] = -float(du_max[0]), float(du_max[0])
+        np.negative(du_max, out=self._lo_rates)
+        self._hi_rates[:] = du_max
         if stage0 is None:
             return True
         u_lo, u_hi, du_lo, du_hi = stage0

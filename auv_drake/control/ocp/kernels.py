@@ -1,0 +1,365 @@
+"""Compiled assembly of the channel QP: one numba kernel per step (paper eqs. 12, 13/37, 15, 38–39).
+
+:func:`assemble` does in one call what the numpy parts of :mod:`auv_drake.control.ocp` do in about
+forty (:meth:`Condenser.linearise_along <auv_drake.control.ocp.condenser.Condenser.linearise_along>`,
+:meth:`Condenser.condense <auv_drake.control.ocp.condenser.Condenser.condense>`,
+:meth:`TrackingCost.steady_state <auv_drake.control.ocp.cost.TrackingCost.steady_state>`,
+:meth:`TrackingCost.assemble <auv_drake.control.ocp.cost.TrackingCost.assemble>`,
+:meth:`RowLayout.write <auv_drake.control.ocp.layout.RowLayout.write>`); those stay the reference
+the kernel is tested against (``tests/test_ocp_kernels.py``). :func:`flexible_bounds` is the
+arithmetic of :class:`~auv_drake.control.ocp.bounds.FlexibleBounds` from ``s_0 > 0``.
+
+The arithmetic is the same, stage by stage, in loops over ``n ≤ 2`` states and ``N`` stages
+(< 5 000 flops per channel): the stage features ``φ_k`` times the coefficients ``C_f`` of
+``Y = [X | B T | c T]`` (:attr:`Condenser.coefficients
+<auv_drake.control.ocp.condenser.Condenser.coefficients>`, the array the numpy path's product is
+built from), Horner on ``Y`` for the fifth-order ZOH, forward substitution of the unit lower
+block-bidiagonal system of eq. (15) in place of ``dtrsm``, the Gram blocks of eq. (13) with the
+block-diagonal weight, the rows. Results equal the numpy path to rounding (different
+associations of the same sums, ≈ 1e-16 relative).
+
+Every array is allocated by the caller, once: the kernels write into the buffers the solver
+chain reads (``RowLayout.A``/``lo``/``hi``, ``TrackingCost.H``/``b``). The two public kernels
+have one explicit signature each (any-layout arrays, the inputs read-only), compiled when this
+module is imported: every call, whatever the layout or write flag of its arrays, runs the same
+machine code, and no call compiles. The machine code is cached beside this module
+(``cache=True``); numba uses its user-wide cache directory (or ``NUMBA_CACHE_DIR``) when the
+package directory is read-only.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, types
+
+__all__ = ["assemble", "flexible_bounds", "HORNER"]
+
+HORNER = (1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 1.0 / 2.0, 1.0)
+"""``1/(i+1)!`` for ``i = 4 … 0``: the Horner coefficients of ``Γ Y`` (the first one starts ``V``)."""
+
+
+def _array(ndim: int, dtype: types.Type = types.float64, readonly: bool = False) -> types.Array:
+    """Any-layout array type: the one compiled signature accepts views, copies and read-only inputs."""
+    return types.Array(dtype, ndim, "A", readonly=readonly)
+
+
+_in1, _in2, _in3 = (_array(d, readonly=True) for d in (1, 2, 3))
+_out1, _out2, _out3 = (_array(d) for d in (1, 2, 3))
+_index = _array(1, types.int64, readonly=True)
+_f64, _bool = types.float64, types.boolean
+
+
+@njit(cache=True)
+def _linearise(coefficients: np.ndarray, features: np.ndarray, scheduled: bool, x0: np.ndarray,
+               plan_x: np.ndarray, shift: bool, speeds: np.ndarray, known: np.ndarray,
+               out: np.ndarray) -> None:  # pragma: no cover - compiled
+    """``out[k] = [A_d | B_d | c_d]`` of stage ``k`` about ``x̂_k`` (eq. 12; module docstring).
+
+    ``x̂_0 = x0``, ``x̂_k = plan_x[k + 1]`` (``shift``) or ``plan_x[k]``; ``features`` the offsets
+    of ``φ = (1, ū, ū², |x̂|, x̂ ⊙ |x̂|, d, [x̂, x̂ ⊗ x̂])`` in ``coefficients`` (−1: absent).
+    """
+    N, n, m = out.shape[0], out.shape[1], out.shape[2]
+    n_f = coefficients.shape[0]
+    one, speed, speed2, absolute, xabs, known_at, x_at, xx_at = (features[0], features[1], features[2],
+                                                                 features[3], features[4], features[5],
+                                                                 features[6], features[7])
+    phi = np.zeros(n_f)
+    phi[one] = 1.0
+    Y = np.empty((n, m))
+    V = np.empty((n, m))
+    W = np.empty((n, m))
+    for j in range(n):
+        phi[known_at + j] = known[j]
+    for k in range(N):
+        xk = x0 if k == 0 else (plan_x[k + 1] if shift else plan_x[k])
+        for j in range(n):
+            v = xk[j]
+            a = abs(v)
+            phi[absolute + j] = a
+            phi[xabs + j] = v * a
+            if x_at >= 0:
+                phi[x_at + j] = v
+        if xx_at >= 0:
+            for j in range(n):
+                for i in range(n):
+                    phi[xx_at + j * n + i] = xk[j] * xk[i]
+        if scheduled:
+            phi[speed] = speeds[k]
+            phi[speed2] = speeds[k] * speeds[k]
+        for i in range(n):  # Y = Σ_f φ_f C_f
+            for c in range(m):
+                acc = 0.0
+                for f in range(n_f):
+                    acc += phi[f] * coefficients[f, i, c]
+                Y[i, c] = acc
+        for i in range(n):
+            for c in range(m):
+                V[i, c] = HORNER[0] * Y[i, c]
+        for step in range(1, len(HORNER)):  # V ← X V + Y/i!, X = Y[:, :n]
+            h = HORNER[step]
+            for i in range(n):
+                for c in range(m):
+                    acc = 0.0
+                    for j in range(n):
+                        acc += Y[i, j] * V[j, c]
+                    W[i, c] = acc + h * Y[i, c]
+            V, W = W, V
+        for i in range(n):  # A_d = I + ΓX, [B_d, c_d] = Γ [B, c] T
+            for c in range(m):
+                out[k, i, c] = V[i, c]
+            out[k, i, i] += 1.0
+
+
+@njit(cache=True)
+def _condense(lin: np.ndarray, x0: np.ndarray, u_prev: float, E: np.ndarray) -> None:  # pragma: no cover
+    """``E = [x_free,k | G_k]`` (``k = 1 … N``) by forward substitution of eq. (15).
+
+    ``x̄_{k+1} = A_k x̄_k + B_k ū_k + c_k`` with ``ū_k = ū_{−1} + Σ_{j≤k} Δ_j``: the free response
+    from ``x̄_0 = x0`` and, per increment ``j``, ``G_{k+1,j} = A_k G_{k,j} + B_k [j ≤ k]``.
+    """
+    N, n = lin.shape[0], lin.shape[1]
+    for k in range(N):
+        r = k * n
+        for i in range(n):
+            acc = lin[k, i, n] * u_prev + lin[k, i, n + 1]
+            for j in range(n):
+                acc += lin[k, i, j] * (x0[j] if k == 0 else E[r - n + j, 0])
+            E[r + i, 0] = acc
+            for col in range(N):
+                if col > k:
+                    E[r + i, 1 + col] = 0.0
+                    continue
+                acc = lin[k, i, n]
+                if k > 0:
+                    for j in range(n):
+                        acc += lin[k, i, j] * E[r - n + j, 1 + col]
+                E[r + i, 1 + col] = acc
+
+
+@njit(cache=True)
+def _steady_state(lin: np.ndarray, x_d: np.ndarray, Q: np.ndarray, u_lim: float,
+                  x_s: np.ndarray) -> None:  # pragma: no cover - compiled
+    """``x_s``: the steady state of the terminal-stage model nearest ``x_d`` (Q metric), ``|u| ≤ u_lim``.
+
+    ``x = d u + e`` with ``d = (I − A)⁻¹B``, ``e = (I − A)⁻¹c``; ``u = d'Q(x_d − e) / d'Qd``, clipped
+    (:meth:`TrackingCost.steady_state <auv_drake.control.ocp.cost.TrackingCost.steady_state>`).
+    """
+    N, n = lin.shape[0], lin.shape[1]
+    last = N - 1
+    if n == 1:
+        a = 1.0 - lin[last, 0, 0]
+        if abs(a) < 1e-12:
+            x_s[0] = x_d[0]
+            return
+        d0, e0 = lin[last, 0, 1] / a, lin[last, 0, 2] / a
+        denom = d0 * Q[0] * d0
+        if not np.isfinite(denom) or denom < 1e-14:
+            x_s[0] = x_d[0]
+            return
+        u = min(max(d0 * Q[0] * (x_d[0] - e0) / denom, -u_lim), u_lim)
+        x_s[0] = d0 * u + e0
+        return
+    i00, i01 = 1.0 - lin[last, 0, 0], -lin[last, 0, 1]
+    i10, i11 = -lin[last, 1, 0], 1.0 - lin[last, 1, 1]
+    b0, b1 = lin[last, 0, 2], lin[last, 1, 2]
+    c0, c1 = lin[last, 0, 3], lin[last, 1, 3]
+    det = i00 * i11 - i01 * i10
+    if abs(det) < 1e-12:
+        x_s[0], x_s[1] = x_d[0], x_d[1]
+        return
+    d0, d1 = (i11 * b0 - i01 * b1) / det, (-i10 * b0 + i00 * b1) / det
+    e0, e1 = (i11 * c0 - i01 * c1) / det, (-i10 * c0 + i00 * c1) / det
+    denom = d0 * Q[0] * d0 + d1 * Q[1] * d1
+    if not np.isfinite(denom) or denom < 1e-14:
+        x_s[0], x_s[1] = x_d[0], x_d[1]
+        return
+    u = (d0 * Q[0] * (x_d[0] - e0) + d1 * Q[1] * (x_d[1] - e1)) / denom
+    u = min(max(u, -u_lim), u_lim)
+    x_s[0], x_s[1] = d0 * u + e0, d1 * u + e1
+
+
+@njit(cache=True)
+def _cost(E: np.ndarray, x_d: np.ndarray, x_s: np.ndarray, weights: np.ndarray, two_r: float,
+          D: np.ndarray, WD: np.ndarray, H: np.ndarray, b: np.ndarray) -> None:  # pragma: no cover
+    """``H[:N, :N] = 2 (G'WG + R I)``, ``b[:N] = 2 G'W(e − t)`` (eqs. 13/37, Gram blocks of ``D'WD``).
+
+    ``D = [e − t | G]`` (``t``: ``x_d`` at stages ``1 … N−1``, ``x_s`` at ``N``), ``weights[k]`` the
+    block ``2 W_k`` of stage ``k + 1`` (``2 Q``, …, ``2 P_T``).
+    """
+    N, n = weights.shape[0], weights.shape[1]
+    rows, cols = E.shape[0], E.shape[1]
+    for k in range(N):
+        for i in range(n):
+            r = k * n + i
+            D[r, 0] = E[r, 0] - (x_s[i] if k == N - 1 else x_d[i])
+            for c in range(1, cols):
+                D[r, c] = E[r, c]
+    for k in range(N):  # WD = blockdiag(2 W_k) D
+        for i in range(n):
+            for c in range(cols):
+                acc = 0.0
+                for j in range(n):
+                    acc += weights[k, i, j] * D[k * n + j, c]
+                WD[k * n + i, c] = acc
+    for i in range(N):
+        for c in range(cols):
+            acc = 0.0
+            for r in range(rows):
+                acc += D[r, 1 + i] * WD[r, c]
+            if c == 0:
+                b[i] = acc
+            else:
+                H[i, c - 1] = acc + (two_r if c - 1 == i else 0.0)
+
+
+@njit(cache=True)
+def write_rows(E: np.ndarray, x_s: np.ndarray, u_prev: float, x_lo: np.ndarray, x_hi: np.ndarray,
+               u_max: np.ndarray, du_max: np.ndarray, F: np.ndarray, f: np.ndarray, offsets: np.ndarray,
+               has_stage0: bool, u0_lo: float, u0_hi: float, du0_lo: float, du0_hi: float,
+               A: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:  # pragma: no cover - compiled
+    """The rows of :class:`~auv_drake.control.ocp.layout.RowLayout` (its :meth:`write
+    <auv_drake.control.ocp.layout.RowLayout.write>`); ``False`` if a stage-0 row is empty.
+
+    ``offsets``: the first row of the states, facets, inputs and rates; ``(u0_lo, u0_hi, du0_lo,
+    du0_hi)`` the stage-0 bounds on ``ū_0`` and ``Δū_0`` when ``has_stage0``.
+    """
+    N, n = x_lo.shape[0] - 1, x_lo.shape[1]
+    states, facets, inputs, rates = offsets[0], offsets[1], offsets[2], offsets[3]
+    last = (N - 1) * n
+    for r in range(N * n):  # x_lo,k ≤ x_free,k + G_k Δ ≤ x_hi,k
+        for j in range(N):
+            A[states + r, j] = E[r, 1 + j]
+        k, i = r // n + 1, r % n
+        lo[states + r] = x_lo[k, i] - E[r, 0]
+        hi[states + r] = x_hi[k, i] - E[r, 0]
+    for p in range(F.shape[0]):  # F G_N Δ − σ ≤ f − F (x_free,N − x_s)
+        for j in range(N):
+            acc = 0.0
+            for a in range(n):
+                acc += F[p, a] * E[last + a, 1 + j]
+            A[facets + p, j] = acc
+        acc = 0.0
+        for a in range(n):
+            acc += F[p, a] * (E[last + a, 0] - x_s[a])
+        hi[facets + p] = f[p] - acc
+    for k in range(N):  # inputs and rates
+        lo[inputs + k] = -u_prev - u_max[k]
+        hi[inputs + k] = u_max[k] - u_prev
+        lo[rates + k] = -du_max[k]
+        hi[rates + k] = du_max[k]
+    if not has_stage0:
+        return True
+    lo[inputs], hi[inputs] = u0_lo - u_prev, u0_hi - u_prev
+    lo[rates], hi[rates] = du0_lo, du0_hi
+    return u0_lo - u_prev <= u0_hi - u_prev and du0_lo <= du0_hi
+
+
+@njit(_bool(_in3, _index, _bool, _in1, _in2, _bool, _in1, _in1, _f64,  # linearisation point
+             _in1, _in1, _in3, _f64, _in2, _in1, _index,  # cost, facets, row offsets
+             _in2, _in2, _in1, _in1,  # stage bounds
+             _bool, _f64, _f64, _f64, _f64,  # stage-0 rows
+             _out3, _out2, _out2, _out2, _out1, _out2, _out1, _out2, _out1, _out1),  # outputs
+      cache=True)
+def assemble(coefficients: np.ndarray, features: np.ndarray, scheduled: bool, x0: np.ndarray,
+             plan_x: np.ndarray, shift: bool, speeds: np.ndarray, known: np.ndarray, u_prev: float,
+             x_d: np.ndarray, Q: np.ndarray, weights: np.ndarray, two_r: float, F: np.ndarray, f: np.ndarray,
+             offsets: np.ndarray, x_lo: np.ndarray, x_hi: np.ndarray, u_max: np.ndarray, du_max: np.ndarray,
+             has_stage0: bool, feedback: float, applied_prev: float, u_abs: float, du_abs: float,
+             lin: np.ndarray, E: np.ndarray, D: np.ndarray, WD: np.ndarray, x_s: np.ndarray,
+             H: np.ndarray, b: np.ndarray, A: np.ndarray, lo: np.ndarray,
+             hi: np.ndarray) -> bool:  # pragma: no cover - compiled
+    """One step's QP: linearisation, condensing, steady state, cost and rows; ``False`` if a stage-0
+    row is empty.
+
+    Parameters
+    ----------
+    coefficients, features, scheduled
+        ``C_f`` of ``Y = Σ_f φ_f C_f`` (``(n_f, n, n + 2)``), the offsets of the features in
+        ``φ``, and whether the speed features enter (:class:`~auv_drake.control.ocp.condenser.Condenser`).
+    x0, plan_x, shift, speeds, known
+        The linearisation point (eq. 12): ``x̄_0``, the previous plan ``(N + 1, n)`` read shifted
+        (``plan_x[k + 1]`` at stage ``k ≥ 1``) or not, the stage speeds ``(N,)`` (read only when
+        ``scheduled``) and the known acceleration ``(n,)``.
+    u_prev
+        ``ū_{−1}``.
+    x_d, Q, weights, two_r
+        Cost (eqs. 13/37): the target, the diagonal of ``Q``, the stage blocks of ``2W`` and ``2R``.
+    F, f, offsets
+        Terminal facets and the first row of each row group (:class:`~auv_drake.control.ocp.layout.RowLayout`).
+    x_lo, x_hi, u_max, du_max
+        The mode's stage bounds (:class:`~auv_drake.control.ocp.bounds.StageBounds`); the steady
+        state's input bound is ``u_max[N − 1]``.
+    has_stage0, feedback, applied_prev, u_abs, du_abs
+        The exact stage-0 rows on the actual input ``τ_0 = ū_0 + feedback``
+        (:meth:`ChannelOcp.solve <auv_drake.control.channel_ocp.ChannelOcp.solve>`): ``|τ_0| ≤ u_abs``,
+        ``|τ_0 − applied_prev| ≤ du_abs`` and ``|ū_0| ≤ u_max[0]``.
+    lin, E, D, WD, x_s, H, b, A, lo, hi
+        Outputs: ``[A_d | B_d | c_d]`` per stage ``(N, n, n + 2)``, ``[x_free | G]`` ``(n N, N + 1)``,
+        two work arrays of ``E``'s shape, the steady state, and the QP (``H[:N, :N]``, ``b[:N]``,
+        every row but ``σ ≥ 0``; the other entries are left as they are).
+    """
+    _linearise(coefficients, features, scheduled, x0, plan_x, shift, speeds, known, lin)
+    _condense(lin, x0, u_prev, E)
+    _steady_state(lin, x_d, Q, u_max[u_max.shape[0] - 1], x_s)
+    _cost(E, x_d, x_s, weights, two_r, D, WD, H, b)
+    u0_lo = u0_hi = du0_lo = du0_hi = 0.0
+    if has_stage0:
+        u_nominal = u_max[0]
+        u0_lo = max(-u_abs - feedback, -u_nominal)
+        u0_hi = min(u_abs - feedback, u_nominal)
+        du0_lo = applied_prev - du_abs - feedback - u_prev
+        du0_hi = applied_prev + du_abs - feedback - u_prev
+    return write_rows(E, x_s, u_prev, x_lo, x_hi, u_max, du_max, F, f, offsets, has_stage0, u0_lo, u0_hi,
+                      du0_lo, du0_hi, A, lo, hi)
+
+
+@njit(_bool(_f64, _f64, _f64, _in1, _in1, _in1, _f64, _bool, _bool, _in1, _in1,
+            _out1, _out2, _out2, _out1, _out1), cache=True)
+def flexible_bounds(s0: float, rho: float, const: float, powers: np.ndarray, coefficients: np.ndarray,
+                    base: np.ndarray, du_max: float, floored: bool, clamped: bool, lower: np.ndarray,
+                    upper: np.ndarray, s: np.ndarray, x_lo: np.ndarray, x_hi: np.ndarray, u_out: np.ndarray,
+                    du_out: np.ndarray) -> bool:  # pragma: no cover - compiled
+    """Eqs. (38)–(39) from ``s_0``: the levels ``s`` and the stage bounds; ``True`` iff non-empty.
+
+    ``s_{k+1} = ρ s_k + const + Σ_i a_i s_k^{i+1}`` (:func:`~auv_drake.control.ocp.bounds.tube_recursion`,
+    ``powers`` the ``a_i``); every column is ``base + coefficient · s_k``: ``x_lo + c_x s``,
+    ``x_hi − c_x s``, ``u_max − c_u s``, the rate tightening ``c_Δ s`` and its floor
+    ``ē₀ + (ē − ē₀) s`` (taken when ``floored``); with ``clamped`` the state rows are intersected
+    with ``[lower, upper[:n]]`` and the input bound with ``upper[n]``
+    (:class:`~auv_drake.control.ocp.bounds.FlexibleBounds`).
+    """
+    N1, n = x_lo.shape[0], x_lo.shape[1]
+    level = s0
+    for k in range(N1):
+        s[k] = level
+        alpha = 0.0
+        power = level
+        for a in powers:
+            alpha += a * power
+            power *= level
+        level = rho * level + const + alpha
+    feasible = True
+    for k in range(N1):
+        sk = s[k]
+        for i in range(n):
+            lo_ki = sk * coefficients[i] + base[i]
+            hi_ki = sk * coefficients[n + i] + base[n + i]
+            if clamped:
+                lo_ki = max(lo_ki, lower[i])
+                hi_ki = min(hi_ki, upper[i])
+            x_lo[k, i], x_hi[k, i] = lo_ki, hi_ki
+            if not lo_ki <= hi_ki:
+                feasible = False
+        if k == N1 - 1:
+            break
+        u_k = sk * coefficients[2 * n] + base[2 * n]
+        if clamped:
+            u_k = min(u_k, upper[n])
+        rate = sk * coefficients[2 * n + 1] + base[2 * n + 1]
+        if floored:
+            rate = max(rate, sk * coefficients[2 * n + 2] + base[2 * n + 2])
+        du_k = du_max - rate
+        u_out[k], du_out[k] = u_k, du_k
+        if not (u_k >= 0.0 and du_k >= 0.0):
+            feasible = False
+    return feasible
