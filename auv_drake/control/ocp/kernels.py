@@ -29,6 +29,9 @@ package directory is read-only.
 
 from __future__ import annotations
 
+import warnings
+from collections.abc import Callable
+
 import numpy as np
 from numba import njit, types
 
@@ -43,13 +46,35 @@ def _array(ndim: int, dtype: types.Type = types.float64, readonly: bool = False)
     return types.Array(dtype, ndim, "A", readonly=readonly)
 
 
+def _jit(*signature: types.Type) -> Callable[[Callable], Callable]:
+    """``njit(*signature, cache=True)``, or without the on-disk cache where numba has nowhere to write it.
+
+    numba caches beside this module, else in its user-wide cache directory (or ``NUMBA_CACHE_DIR``);
+    with none of them writable (a read-only install for a user without a cache directory) it raises
+    at decoration. The kernels are then compiled in every process that imports them (a few seconds).
+    """
+
+    def decorate(func: Callable) -> Callable:
+        try:
+            return njit(*signature, cache=True)(func)
+        except RuntimeError as error:  # numba.core.caching: "cannot cache function …: no locator available"
+            if "locator" not in str(error):
+                raise
+            warnings.warn("numba cannot cache the channel-OCP kernels (no writable cache directory): they are "
+                          "compiled in every process; set NUMBA_CACHE_DIR to a writable directory to keep them",
+                          RuntimeWarning, stacklevel=1)
+            return njit(*signature)(func)
+
+    return decorate
+
+
 _in1, _in2, _in3 = (_array(d, readonly=True) for d in (1, 2, 3))
 _out1, _out2, _out3 = (_array(d) for d in (1, 2, 3))
 _index = _array(1, types.int64, readonly=True)
 _f64, _bool = types.float64, types.boolean
 
 
-@njit(cache=True)
+@_jit()
 def _linearise(coefficients: np.ndarray, features: np.ndarray, scheduled: bool, x0: np.ndarray,
                plan_x: np.ndarray, shift: bool, speeds: np.ndarray, known: np.ndarray,
                out: np.ndarray) -> None:  # pragma: no cover - compiled
@@ -110,7 +135,7 @@ def _linearise(coefficients: np.ndarray, features: np.ndarray, scheduled: bool, 
             out[k, i, i] += 1.0
 
 
-@njit(cache=True)
+@_jit()
 def _condense(lin: np.ndarray, x0: np.ndarray, u_prev: float, E: np.ndarray) -> None:  # pragma: no cover
     """``E = [x_free,k | G_k]`` (``k = 1 … N``) by forward substitution of eq. (15).
 
@@ -136,7 +161,7 @@ def _condense(lin: np.ndarray, x0: np.ndarray, u_prev: float, E: np.ndarray) -> 
                 E[r + i, 1 + col] = acc
 
 
-@njit(cache=True)
+@_jit()
 def _steady_state(lin: np.ndarray, x_d: np.ndarray, Q: np.ndarray, u_lim: float,
                   x_s: np.ndarray) -> None:  # pragma: no cover - compiled
     """``x_s``: the steady state of the terminal-stage model nearest ``x_d`` (Q metric), ``|u| ≤ u_lim``.
@@ -178,7 +203,7 @@ def _steady_state(lin: np.ndarray, x_d: np.ndarray, Q: np.ndarray, u_lim: float,
     x_s[0], x_s[1] = d0 * u + e0, d1 * u + e1
 
 
-@njit(cache=True)
+@_jit()
 def _cost(E: np.ndarray, x_d: np.ndarray, x_s: np.ndarray, weights: np.ndarray, two_r: float,
           D: np.ndarray, WD: np.ndarray, H: np.ndarray, b: np.ndarray) -> None:  # pragma: no cover
     """``H[:N, :N] = 2 (G'WG + R I)``, ``b[:N] = 2 G'W(e − t)`` (eqs. 13/37, Gram blocks of ``D'WD``).
@@ -212,7 +237,7 @@ def _cost(E: np.ndarray, x_d: np.ndarray, x_s: np.ndarray, weights: np.ndarray, 
                 H[i, c - 1] = acc + (two_r if c - 1 == i else 0.0)
 
 
-@njit(cache=True)
+@_jit()
 def write_rows(E: np.ndarray, x_s: np.ndarray, u_prev: float, x_lo: np.ndarray, x_hi: np.ndarray,
                u_max: np.ndarray, du_max: np.ndarray, F: np.ndarray, f: np.ndarray, offsets: np.ndarray,
                has_stage0: bool, u0_lo: float, u0_hi: float, du0_lo: float, du0_hi: float,
@@ -254,12 +279,11 @@ def write_rows(E: np.ndarray, x_s: np.ndarray, u_prev: float, x_lo: np.ndarray, 
     return u0_lo - u_prev <= u0_hi - u_prev and du0_lo <= du0_hi
 
 
-@njit(_bool(_in3, _index, _bool, _in1, _in2, _bool, _in1, _in1, _f64,  # linearisation point
+@_jit(_bool(_in3, _index, _bool, _in1, _in2, _bool, _in1, _in1, _f64,  # linearisation point
              _in1, _in1, _in3, _f64, _in2, _in1, _index,  # cost, facets, row offsets
              _in2, _in2, _in1, _in1,  # stage bounds
              _bool, _f64, _f64, _f64, _f64,  # stage-0 rows
-             _out3, _out2, _out2, _out2, _out1, _out2, _out1, _out2, _out1, _out1),  # outputs
-      cache=True)
+             _out3, _out2, _out2, _out2, _out1, _out2, _out1, _out2, _out1, _out1))  # outputs
 def assemble(coefficients: np.ndarray, features: np.ndarray, scheduled: bool, x0: np.ndarray,
              plan_x: np.ndarray, shift: bool, speeds: np.ndarray, known: np.ndarray, u_prev: float,
              x_d: np.ndarray, Q: np.ndarray, weights: np.ndarray, two_r: float, F: np.ndarray, f: np.ndarray,
@@ -313,8 +337,8 @@ def assemble(coefficients: np.ndarray, features: np.ndarray, scheduled: bool, x0
                       du0_lo, du0_hi, A, lo, hi)
 
 
-@njit(_bool(_f64, _f64, _f64, _in1, _in1, _in1, _f64, _bool, _bool, _in1, _in1,
-            _out1, _out2, _out2, _out1, _out1), cache=True)
+@_jit(_bool(_f64, _f64, _f64, _in1, _in1, _in1, _f64, _bool, _bool, _in1, _in1,
+            _out1, _out2, _out2, _out1, _out1))
 def flexible_bounds(s0: float, rho: float, const: float, powers: np.ndarray, coefficients: np.ndarray,
                     base: np.ndarray, du_max: float, floored: bool, clamped: bool, lower: np.ndarray,
                     upper: np.ndarray, s: np.ndarray, x_lo: np.ndarray, x_hi: np.ndarray, u_out: np.ndarray,
