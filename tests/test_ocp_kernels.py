@@ -108,10 +108,11 @@ def test_kernel_assembles_the_reference_qp(name: str, mode: str, stage0: bool) -
                               ("x_lo", "x_hi", "u_max", "du_max", "s")):
             _assert_close(a, b, what)
         relaxed += bool(np.any(kernel.bounds(*bounds_args)[1] > CHANNEL_BOXES[name][1]))
-        assert got.success == want.success and got.solver == want.solver
+        # the active set solves its equality QP exactly, an interior point only to its tolerance (a
+        # warm start at the edge of its KKT test may be accepted on one side only)
+        assert got.success == want.success
         _assert_close(got.s, want.s, "s")
-        # the active set solves its equality QP exactly; an interior point only to its tolerance
-        tol = (1e-9 if got.solver == "active_set" else 1e-5) * LIMITS[name][0]
+        tol = (1e-9 if got.solver == want.solver == "active_set" else 1e-5) * LIMITS[name][0]
         assert np.allclose(got.plan_u, want.plan_u, rtol=0.0, atol=tol)
     if name == "surge" and mode in ("startup", "guarded"):
         assert relaxed > 0, "no draw exercised the relaxed start-up bounds"
@@ -151,7 +152,8 @@ def test_one_compiled_signature_takes_any_layout() -> None:
     kernel.set_memory(memory)
     again = kernel.solve(**{**args, "x0": strided[:, 0], "known": frozen})
     assert again.u0 == first.u0 and np.array_equal(again.plan_x, first.plan_x)
-    assert len(kernels.assemble.signatures) == 1 and len(kernels.flexible_bounds.signatures) == 1
+    for kernel in (kernels.assemble, kernels.assemble_flexible, kernels.flexible_bounds):
+        assert len(kernel.signatures) == 1, kernel
 
 
 def test_closed_loop_with_the_kernel_equals_the_reference() -> None:

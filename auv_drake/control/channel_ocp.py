@@ -17,9 +17,10 @@ input ``δ_r``; depth ``x = (w, q)``, input ``δ_s``.
 The next nominal state is the QP's own prediction ``x̄_1`` — the same model the QP used.
 
 Assembly: the steps from ``lin`` to ``rows`` run as one compiled call,
-:func:`~auv_drake.control.ocp.kernels.assemble`, on the coefficients and buffers of the parts
-(the flexible bounds from ``s_0 > 0`` as :func:`~auv_drake.control.ocp.kernels.flexible_bounds`).
-The parts' numpy methods are the reference it is tested against (``reference=True`` runs them).
+:func:`~auv_drake.control.ocp.kernels.assemble`, on the coefficients and buffers of the parts; in
+the flexible mode from ``s_0 > 0`` the same call computes the bounds first
+(:func:`~auv_drake.control.ocp.kernels.assemble_flexible`). The parts' numpy methods are the
+reference it is tested against (``reference=True`` runs them).
 
 Modes (the controller's vocabulary, :class:`~auv_drake.control.trigger.TubeMode`): ``startup``
 (the original boxes: the ``mpc`` baseline), ``guarded`` (the start-up of the tube controllers: the
@@ -152,12 +153,11 @@ class ChannelOcp:
         cost, layout, condenser = self.cost, self.layout, self.condenser
         self._no_speeds = np.zeros(N)
         self._no_speeds.setflags(write=False)
-        self._model_args = (condenser.coefficients, condenser.feature_offsets, condenser.scheduled)
-        self._cost_args = (np.asarray(cost.Q, float), cost.weights, 2.0 * cost.R, layout.F, layout.f, layout.offsets)
-        self._lin = np.empty((N, n, n + 2))
+        self._model = (condenser.coefficients, condenser.feature_offsets, condenser.scheduled,
+                       np.asarray(cost.Q, float), cost.weights, 2.0 * cost.R, layout.F, layout.f, layout.offsets,
+                       *self.base_bounds[2:])
         self._E = np.empty((n * N, N + 1))
-        self._work = (np.empty((n * N, N + 1)), np.empty((n * N, N + 1)))
-        self._qp = (cost.H, cost.b, layout.A, layout.lo, layout.hi)
+        self._buffers = (self._E, cost.H, cost.b, layout.A, layout.lo, layout.hi)
 
     @property
     def reference(self) -> bool:
@@ -264,12 +264,14 @@ class ChannelOcp:
         """
         return self._stage_bounds(mode, s0, x0).as_tuple()
 
-    def _stage_bounds(self, mode: str, s0: float, x0: np.ndarray | None) -> StageBounds:
+    def _provider(self, mode: str) -> StartupBounds | RigidBounds | FlexibleBounds:
         try:
-            provider = self.mode_bounds[mode]
+            return self.mode_bounds[mode]
         except KeyError:
             raise ValueError(f"unknown mode {mode!r} (modes: {', '.join(MODES)})") from None
-        return provider(s0, None if x0 is None else np.asarray(x0, float).reshape(self.n))
+
+    def _stage_bounds(self, mode: str, s0: float, x0: np.ndarray | None) -> StageBounds:
+        return self._provider(mode)(s0, None if x0 is None else np.asarray(x0, float).reshape(self.n))
 
     @property
     def last_condensed(self) -> tuple | None:
@@ -298,6 +300,30 @@ class ChannelOcp:
         u_nominal = float(bounds.u_max[0])
         return (max(-u_abs - fb, -u_nominal), min(u_abs - fb, u_nominal),
                 applied_prev - du_abs - fb - u_prev, applied_prev + du_abs - fb - u_prev)
+
+    def _assemble(self, provider: StartupBounds | RigidBounds | FlexibleBounds, s0: float,
+                  measured: np.ndarray | None, x0: np.ndarray, u_prev: float, x_d: np.ndarray,
+                  speeds: np.ndarray | None, known: np.ndarray, shift: bool, feedback: float,
+                  applied_prev: float | None) -> tuple[StageBounds, np.ndarray, bool]:
+        """``(bounds, x_s, rows ok)`` of one step by the compiled kernel; ``E``, ``H``, ``b`` and the
+        rows are written into the buffers (:func:`~auv_drake.control.ocp.kernels.assemble`).
+
+        Flexible bounds from ``s_0 > 0`` are computed in the same call
+        (:func:`~auv_drake.control.ocp.kernels.assemble_flexible`); the other providers return cached
+        arrays (``measured``: the state that may relax the ``startup``/``guarded`` box).
+        """
+        x_s = np.empty(self.n)
+        call = (x0, self._plan_x, shift, self._no_speeds if speeds is None else speeds, known, u_prev, x_d,
+                applied_prev is not None, float(feedback), 0.0 if applied_prev is None else float(applied_prev))
+        if isinstance(provider, FlexibleBounds) and provider.compiled and provider.computes(s0):
+            s, x_lo, x_hi, u_max, du_max = provider.empty()
+            feasible, rows_ok = kernels.assemble_flexible(*provider.kernel_constants, *self._model, float(s0), *call,
+                                                          s, x_lo, x_hi, u_max, du_max, x_s, *self._buffers)
+            return StageBounds(x_lo, x_hi, u_max, du_max, s, feasible), x_s, rows_ok
+        bounds = provider(s0, measured)
+        rows_ok = kernels.assemble(*self._model, *call, bounds.x_lo, bounds.x_hi, bounds.u_max, bounds.du_max, x_s,
+                                   *self._buffers)
+        return bounds, x_s, rows_ok
 
     def _assemble_reference(self, x0: np.ndarray, u_prev: float, x_d: np.ndarray, speeds: np.ndarray | None,
                             known: np.ndarray, shift: bool, bounds: StageBounds, feedback: float,
@@ -372,19 +398,16 @@ class ChannelOcp:
         u_prev = float(u_prev)
         if not self._valid:
             self.reset(x0, u_prev)
-        bounds = self._stage_bounds(mode, s0, x0 if mode in ("startup", "guarded") else None)
+        provider = self._provider(mode)
+        measured = x0 if mode in ("startup", "guarded") else None
         if self._reference:
+            bounds = provider(s0, measured)
             E, x_s, H, b, rows_ok = self._assemble_reference(x0, u_prev, x_d, speeds, known, shift, bounds,
                                                              feedback, applied_prev)
         else:  # the same, in one compiled call
-            E, x_s, H, b = self._E, np.empty(n), self.cost.H, self.cost.b
-            rows_ok = kernels.assemble(*self._model_args, x0, self._plan_x, shift,
-                                       self._no_speeds if speeds is None else speeds, known, u_prev, x_d,
-                                       *self._cost_args, bounds.x_lo, bounds.x_hi, bounds.u_max, bounds.du_max,
-                                       applied_prev is not None, float(feedback),
-                                       0.0 if applied_prev is None else float(applied_prev),
-                                       self.base_bounds[2], self.base_bounds[3], self._lin, E, *self._work, x_s,
-                                       *self._qp)
+            E, H, b = self._E, self.cost.H, self.cost.b
+            bounds, x_s, rows_ok = self._assemble(provider, s0, measured, x0, u_prev, x_d, speeds, known, shift,
+                                                  feedback, applied_prev)
         self._last_condensed = (x0, E, x_s, u_prev, x_d)
         t = stats.record(keys["update"], t)
         stats.count(keys["solves"])

@@ -240,10 +240,11 @@ class FlexibleBounds:
         self._floored = not (self.rate_floor == 0.0 and self.rate_slope == 0.0)
         self._upper_clamp = None if box is None else np.append(box.upper, box.input_max)
         rho, const, powers = self._constants
-        self._kernel_constants = (rho, const, np.array(powers, float), self._coefficients, self._base, self.du_max,
-                                  self._floored, box is not None,
-                                  np.full(n, -np.inf) if box is None else np.asarray(box.lower, float),
-                                  np.full(n + 1, np.inf) if box is None else self._upper_clamp)
+        self.kernel_constants = (rho, const, np.array(powers, float), self._coefficients, self._base, self.du_max,
+                                 self._floored, box is not None,
+                                 np.full(n, -np.inf) if box is None else np.asarray(box.lower, float),
+                                 np.full(n + 1, np.inf) if box is None else self._upper_clamp)
+        """The arguments of :func:`~auv_drake.control.ocp.kernels.flexible_bounds` after ``s0``."""
 
     def rate_tightening(self, s: np.ndarray) -> np.ndarray:
         """``max(c_Δ s, ē₀ + (ē − ē₀) s)`` per stage: the bound of ``|K Δz|`` for ``z ∈ sΩ``."""
@@ -287,21 +288,24 @@ class FlexibleBounds:
         feasible = bool((x_lo <= x_hi).all() and u_max.min() >= 0.0 and du_max.min() >= 0.0)
         return StageBounds(x_lo, x_hi, u_max, du_max, s, feasible)
 
-    def _compiled(self, s0: float) -> StageBounds:
-        """:meth:`_from_levels` of :meth:`levels` in one compiled call (new arrays each call)."""
+    def computes(self, s0: float) -> bool:
+        """Whether the bounds from ``s0`` are computed (else the synthesis' table from ``s_0 = 0``)."""
+        return not (s0 == 0.0 and self._from_zero is not None)
+
+    def empty(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """New arrays ``(s (N+1), x_lo (N+1, n), x_hi, u_max (N), du_max (N))`` for the kernels to fill."""
         n, N = self.n, self.horizon
-        s, x_lo, x_hi = np.empty(N + 1), np.empty((N + 1, n)), np.empty((N + 1, n))
-        u_max, du_max = np.empty(N), np.empty(N)
-        feasible = kernels.flexible_bounds(float(s0), *self._kernel_constants, s, x_lo, x_hi, u_max, du_max)
-        return StageBounds(x_lo, x_hi, u_max, du_max, s, feasible)
+        return np.empty(N + 1), np.empty((N + 1, n)), np.empty((N + 1, n)), np.empty(N), np.empty(N)
 
     def __call__(self, s0: float = 0.0, x0: np.ndarray | None = None) -> StageBounds:
         """The flexible bounds from the initial level ``s0`` (``x0`` does not matter)."""
-        if s0 == 0.0 and self._from_zero is not None:
+        if not self.computes(s0):
             return self._from_zero
-        if self.compiled:
-            return self._compiled(s0)
-        return self._from_levels(self.levels(s0))
+        if not self.compiled:
+            return self._from_levels(self.levels(s0))
+        s, x_lo, x_hi, u_max, du_max = self.empty()
+        feasible = kernels.flexible_bounds(float(s0), *self.kernel_constants, s, x_lo, x_hi, u_max, du_max)
+        return StageBounds(x_lo, x_hi, u_max, du_max, s, feasible)
 
 
 def rate_floor(tube: object, model: object, period: float) -> float:

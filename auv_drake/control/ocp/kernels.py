@@ -18,11 +18,11 @@ block-bidiagonal system of eq. (15) in place of ``dtrsm``, the Gram blocks of eq
 block-diagonal weight, the rows. Results equal the numpy path to rounding (different
 associations of the same sums, ≈ 1e-16 relative).
 
-Every array is allocated by the caller, once: the kernels write into the buffers the solver
-chain reads (``RowLayout.A``/``lo``/``hi``, ``TrackingCost.H``/``b``). The two public kernels
-have one explicit signature each (any-layout arrays, the inputs read-only), compiled when this
-module is imported: every call, whatever the layout or write flag of its arrays, runs the same
-machine code, and no call compiles. The machine code is cached beside this module
+The kernels write into buffers the caller allocated once: those the solver chain reads
+(``RowLayout.A``/``lo``/``hi``, ``TrackingCost.H``/``b``) and ``E``. Each public kernel has one
+explicit signature (any-layout arrays, the inputs read-only), compiled when this module is
+imported: every call, whatever the layout or write flag of its arrays, runs the same machine
+code, and no call compiles. The machine code is cached beside this module
 (``cache=True``); numba uses its user-wide cache directory (or ``NUMBA_CACHE_DIR``) when the
 package directory is read-only.
 """
@@ -35,15 +35,20 @@ from collections.abc import Callable
 import numpy as np
 from numba import njit, types
 
-__all__ = ["assemble", "flexible_bounds", "HORNER"]
+__all__ = ["assemble", "assemble_flexible", "flexible_bounds", "HORNER"]
 
 HORNER = (1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 1.0 / 2.0, 1.0)
 """``1/(i+1)!`` for ``i = 4 … 0``: the Horner coefficients of ``Γ Y`` (the first one starts ``V``)."""
 
 
-def _array(ndim: int, dtype: types.Type = types.float64, readonly: bool = False) -> types.Array:
-    """Any-layout array type: the one compiled signature accepts views, copies and read-only inputs."""
-    return types.Array(dtype, ndim, "A", readonly=readonly)
+def _array(ndim: int, dtype: types.Type = types.float64, readonly: bool = False, layout: str = "A") -> types.Array:
+    """An array type of the signatures: any layout for a call's inputs (views, copies and read-only
+    arrays all convert to it), C order for the constants and buffers a channel OCP allocates once."""
+    return types.Array(dtype, ndim, layout, readonly=readonly)
+
+
+_OPTIONS = {"error_model": "numpy"}
+"""IEEE division (no ``ZeroDivisionError`` paths: every divisor is checked before it is used)."""
 
 
 def _jit(*signature: types.Type) -> Callable[[Callable], Callable]:
@@ -56,21 +61,22 @@ def _jit(*signature: types.Type) -> Callable[[Callable], Callable]:
 
     def decorate(func: Callable) -> Callable:
         try:
-            return njit(*signature, cache=True)(func)
+            return njit(*signature, cache=True, **_OPTIONS)(func)
         except RuntimeError as error:  # numba.core.caching: "cannot cache function …: no locator available"
             if "locator" not in str(error):
                 raise
             warnings.warn("numba cannot cache the channel-OCP kernels (no writable cache directory): they are "
                           "compiled in every process; set NUMBA_CACHE_DIR to a writable directory to keep them",
                           RuntimeWarning, stacklevel=1)
-            return njit(*signature)(func)
+            return njit(*signature, **_OPTIONS)(func)
 
     return decorate
 
 
-_in1, _in2, _in3 = (_array(d, readonly=True) for d in (1, 2, 3))
-_out1, _out2, _out3 = (_array(d) for d in (1, 2, 3))
-_index = _array(1, types.int64, readonly=True)
+_in1, _in2 = (_array(d, readonly=True) for d in (1, 2))  # a call's inputs
+_const1, _const2, _const3 = (_array(d, readonly=True, layout="C") for d in (1, 2, 3))  # built once
+_out1, _out2 = (_array(d, layout="C") for d in (1, 2))  # outputs
+_index = _array(1, types.int64, readonly=True, layout="C")
 _f64, _bool = types.float64, types.boolean
 
 
@@ -204,37 +210,42 @@ def _steady_state(lin: np.ndarray, x_d: np.ndarray, Q: np.ndarray, u_lim: float,
 
 
 @_jit()
-def _cost(E: np.ndarray, x_d: np.ndarray, x_s: np.ndarray, weights: np.ndarray, two_r: float,
-          D: np.ndarray, WD: np.ndarray, H: np.ndarray, b: np.ndarray) -> None:  # pragma: no cover
-    """``H[:N, :N] = 2 (G'WG + R I)``, ``b[:N] = 2 G'W(e − t)`` (eqs. 13/37, Gram blocks of ``D'WD``).
+def _cost(E: np.ndarray, x_d: np.ndarray, x_s: np.ndarray, weights: np.ndarray, two_r: float, H: np.ndarray,
+          b: np.ndarray) -> None:  # pragma: no cover - compiled
+    """``H[:N, :N] = 2 (G'WG + R I)``, ``b[:N] = 2 G'W(e − t)`` (eqs. 13/37, the Gram blocks of ``D'WD``).
 
-    ``D = [e − t | G]`` (``t``: ``x_d`` at stages ``1 … N−1``, ``x_s`` at ``N``), ``weights[k]`` the
-    block ``2 W_k`` of stage ``k + 1`` (``2 Q``, …, ``2 P_T``).
+    ``D = [e − t | G]`` (``t``: ``x_d`` at stages ``1 … N−1``, ``x_s`` at ``N``) and the
+    block-diagonal ``W``: ``weights[k]`` is the block ``2 W_k`` of stage ``k + 1`` (``2 Q``, …,
+    ``2 P_T``). Summed stage by stage; ``G_k`` has no column after ``k`` (``Δ_j`` enters ``x̄_k``
+    for ``j < k`` only), so those products are skipped.
     """
     N, n = weights.shape[0], weights.shape[1]
-    rows, cols = E.shape[0], E.shape[1]
-    for k in range(N):
-        for i in range(n):
-            r = k * n + i
-            D[r, 0] = E[r, 0] - (x_s[i] if k == N - 1 else x_d[i])
-            for c in range(1, cols):
-                D[r, c] = E[r, c]
-    for k in range(N):  # WD = blockdiag(2 W_k) D
-        for i in range(n):
-            for c in range(cols):
-                acc = 0.0
-                for j in range(n):
-                    acc += weights[k, i, j] * D[k * n + j, c]
-                WD[k * n + i, c] = acc
+    weighted = np.empty(n)  # 2 W_k D_k of one column
     for i in range(N):
-        for c in range(cols):
-            acc = 0.0
-            for r in range(rows):
-                acc += D[r, 1 + i] * WD[r, c]
-            if c == 0:
-                b[i] = acc
-            else:
-                H[i, c - 1] = acc + (two_r if c - 1 == i else 0.0)
+        b[i] = 0.0
+        for j in range(N):
+            H[i, j] = 0.0
+    for k in range(N):
+        r = k * n
+        for c in range(k + 2):  # column 0: the residual e − t; column 1 + j: G_{·, j}
+            for a in range(n):
+                acc = 0.0
+                for m in range(n):
+                    d = E[r + m, c]
+                    if c == 0:
+                        d -= x_s[m] if k == N - 1 else x_d[m]
+                    acc += weights[k, a, m] * d
+                weighted[a] = acc
+            for i in range(k + 1):
+                acc = 0.0
+                for a in range(n):
+                    acc += E[r + a, 1 + i] * weighted[a]
+                if c == 0:
+                    b[i] += acc
+                else:
+                    H[i, c - 1] += acc
+    for i in range(N):
+        H[i, i] += two_r
 
 
 @_jit()
@@ -279,53 +290,21 @@ def write_rows(E: np.ndarray, x_s: np.ndarray, u_prev: float, x_lo: np.ndarray, 
     return u0_lo - u_prev <= u0_hi - u_prev and du0_lo <= du0_hi
 
 
-@_jit(_bool(_in3, _index, _bool, _in1, _in2, _bool, _in1, _in1, _f64,  # linearisation point
-             _in1, _in1, _in3, _f64, _in2, _in1, _index,  # cost, facets, row offsets
-             _in2, _in2, _in1, _in1,  # stage bounds
-             _bool, _f64, _f64, _f64, _f64,  # stage-0 rows
-             _out3, _out2, _out2, _out2, _out1, _out2, _out1, _out2, _out1, _out1))  # outputs
-def assemble(coefficients: np.ndarray, features: np.ndarray, scheduled: bool, x0: np.ndarray,
-             plan_x: np.ndarray, shift: bool, speeds: np.ndarray, known: np.ndarray, u_prev: float,
-             x_d: np.ndarray, Q: np.ndarray, weights: np.ndarray, two_r: float, F: np.ndarray, f: np.ndarray,
-             offsets: np.ndarray, x_lo: np.ndarray, x_hi: np.ndarray, u_max: np.ndarray, du_max: np.ndarray,
-             has_stage0: bool, feedback: float, applied_prev: float, u_abs: float, du_abs: float,
-             lin: np.ndarray, E: np.ndarray, D: np.ndarray, WD: np.ndarray, x_s: np.ndarray,
-             H: np.ndarray, b: np.ndarray, A: np.ndarray, lo: np.ndarray,
-             hi: np.ndarray) -> bool:  # pragma: no cover - compiled
-    """One step's QP: linearisation, condensing, steady state, cost and rows; ``False`` if a stage-0
-    row is empty.
-
-    Parameters
-    ----------
-    coefficients, features, scheduled
-        ``C_f`` of ``Y = Σ_f φ_f C_f`` (``(n_f, n, n + 2)``), the offsets of the features in
-        ``φ``, and whether the speed features enter (:class:`~auv_drake.control.ocp.condenser.Condenser`).
-    x0, plan_x, shift, speeds, known
-        The linearisation point (eq. 12): ``x̄_0``, the previous plan ``(N + 1, n)`` read shifted
-        (``plan_x[k + 1]`` at stage ``k ≥ 1``) or not, the stage speeds ``(N,)`` (read only when
-        ``scheduled``) and the known acceleration ``(n,)``.
-    u_prev
-        ``ū_{−1}``.
-    x_d, Q, weights, two_r
-        Cost (eqs. 13/37): the target, the diagonal of ``Q``, the stage blocks of ``2W`` and ``2R``.
-    F, f, offsets
-        Terminal facets and the first row of each row group (:class:`~auv_drake.control.ocp.layout.RowLayout`).
-    x_lo, x_hi, u_max, du_max
-        The mode's stage bounds (:class:`~auv_drake.control.ocp.bounds.StageBounds`); the steady
-        state's input bound is ``u_max[N − 1]``.
-    has_stage0, feedback, applied_prev, u_abs, du_abs
-        The exact stage-0 rows on the actual input ``τ_0 = ū_0 + feedback``
-        (:meth:`ChannelOcp.solve <auv_drake.control.channel_ocp.ChannelOcp.solve>`): ``|τ_0| ≤ u_abs``,
-        ``|τ_0 − applied_prev| ≤ du_abs`` and ``|ū_0| ≤ u_max[0]``.
-    lin, E, D, WD, x_s, H, b, A, lo, hi
-        Outputs: ``[A_d | B_d | c_d]`` per stage ``(N, n, n + 2)``, ``[x_free | G]`` ``(n N, N + 1)``,
-        two work arrays of ``E``'s shape, the steady state, and the QP (``H[:N, :N]``, ``b[:N]``,
-        every row but ``σ ≥ 0``; the other entries are left as they are).
-    """
+@_jit()
+def _assemble(coefficients: np.ndarray, features: np.ndarray, scheduled: bool, Q: np.ndarray, weights: np.ndarray,
+              two_r: float, F: np.ndarray, f: np.ndarray, offsets: np.ndarray, u_abs: float, du_abs: float,
+              x0: np.ndarray, plan_x: np.ndarray, shift: bool, speeds: np.ndarray, known: np.ndarray, u_prev: float,
+              x_d: np.ndarray, has_stage0: bool, feedback: float, applied_prev: float, x_lo: np.ndarray,
+              x_hi: np.ndarray, u_max: np.ndarray, du_max: np.ndarray, x_s: np.ndarray, E: np.ndarray,
+              H: np.ndarray, b: np.ndarray, A: np.ndarray, lo: np.ndarray,
+              hi: np.ndarray) -> bool:  # pragma: no cover - compiled
+    """:func:`assemble` (its docstring)."""
+    N, n = plan_x.shape[0] - 1, x0.shape[0]
+    lin = np.empty((N, n, n + 2))
     _linearise(coefficients, features, scheduled, x0, plan_x, shift, speeds, known, lin)
     _condense(lin, x0, u_prev, E)
-    _steady_state(lin, x_d, Q, u_max[u_max.shape[0] - 1], x_s)
-    _cost(E, x_d, x_s, weights, two_r, D, WD, H, b)
+    _steady_state(lin, x_d, Q, u_max[N - 1], x_s)
+    _cost(E, x_d, x_s, weights, two_r, H, b)
     u0_lo = u0_hi = du0_lo = du0_hi = 0.0
     if has_stage0:
         u_nominal = u_max[0]
@@ -337,21 +316,12 @@ def assemble(coefficients: np.ndarray, features: np.ndarray, scheduled: bool, x0
                       du0_lo, du0_hi, A, lo, hi)
 
 
-@_jit(_bool(_f64, _f64, _f64, _in1, _in1, _in1, _f64, _bool, _bool, _in1, _in1,
-            _out1, _out2, _out2, _out1, _out1))
-def flexible_bounds(s0: float, rho: float, const: float, powers: np.ndarray, coefficients: np.ndarray,
-                    base: np.ndarray, du_max: float, floored: bool, clamped: bool, lower: np.ndarray,
-                    upper: np.ndarray, s: np.ndarray, x_lo: np.ndarray, x_hi: np.ndarray, u_out: np.ndarray,
-                    du_out: np.ndarray) -> bool:  # pragma: no cover - compiled
-    """Eqs. (38)–(39) from ``s_0``: the levels ``s`` and the stage bounds; ``True`` iff non-empty.
-
-    ``s_{k+1} = ρ s_k + const + Σ_i a_i s_k^{i+1}`` (:func:`~auv_drake.control.ocp.bounds.tube_recursion`,
-    ``powers`` the ``a_i``); every column is ``base + coefficient · s_k``: ``x_lo + c_x s``,
-    ``x_hi − c_x s``, ``u_max − c_u s``, the rate tightening ``c_Δ s`` and its floor
-    ``ē₀ + (ē − ē₀) s`` (taken when ``floored``); with ``clamped`` the state rows are intersected
-    with ``[lower, upper[:n]]`` and the input bound with ``upper[n]``
-    (:class:`~auv_drake.control.ocp.bounds.FlexibleBounds`).
-    """
+@_jit()
+def _flexible_bounds(s0: float, rho: float, const: float, powers: np.ndarray, coefficients: np.ndarray,
+                     base: np.ndarray, du_max: float, floored: bool, clamped: bool, lower: np.ndarray,
+                     upper: np.ndarray, s: np.ndarray, x_lo: np.ndarray, x_hi: np.ndarray, u_out: np.ndarray,
+                     du_out: np.ndarray) -> bool:  # pragma: no cover - compiled
+    """:func:`flexible_bounds` (its docstring)."""
     N1, n = x_lo.shape[0], x_lo.shape[1]
     level = s0
     for k in range(N1):
@@ -387,3 +357,104 @@ def flexible_bounds(s0: float, rho: float, const: float, powers: np.ndarray, coe
         if not (u_k >= 0.0 and du_k >= 0.0):
             feasible = False
     return feasible
+
+
+# argument groups of the public signatures: the constants of one channel OCP (built once), one
+# call's inputs, the bounds, the outputs (x_s new per call, then the buffers)
+_MODEL = (_const3, _index, _bool, _const1, _const3, _f64, _const2, _const1, _index, _f64, _f64)
+_CALL = (_in1, _in2, _bool, _in1, _in1, _f64, _in1, _bool, _f64, _f64)
+_BOUNDS = (_in2, _in2, _in1, _in1)
+_QP = (_out1, _out2, _out2, _out1, _out2, _out1, _out1)
+_TUBE = (_f64, _f64, _const1, _const1, _const1, _f64, _bool, _bool, _const1, _const1)
+_TUBE_OUT = (_out1, _out2, _out2, _out1, _out1)
+
+
+@_jit(_bool(*_MODEL, *_CALL, *_BOUNDS, *_QP))
+def assemble(coefficients: np.ndarray, features: np.ndarray, scheduled: bool, Q: np.ndarray, weights: np.ndarray,
+             two_r: float, F: np.ndarray, f: np.ndarray, offsets: np.ndarray, u_abs: float, du_abs: float,
+             x0: np.ndarray, plan_x: np.ndarray, shift: bool, speeds: np.ndarray, known: np.ndarray, u_prev: float,
+             x_d: np.ndarray, has_stage0: bool, feedback: float, applied_prev: float, x_lo: np.ndarray,
+             x_hi: np.ndarray, u_max: np.ndarray, du_max: np.ndarray, x_s: np.ndarray, E: np.ndarray,
+             H: np.ndarray, b: np.ndarray, A: np.ndarray, lo: np.ndarray,
+             hi: np.ndarray) -> bool:  # pragma: no cover - compiled
+    """One step's QP: linearisation, condensing, steady state, cost and rows; ``False`` if a stage-0
+    row is empty.
+
+    Parameters
+    ----------
+    coefficients, features, scheduled
+        ``C_f`` of ``Y = Σ_f φ_f C_f`` (``(n_f, n, n + 2)``), the offsets of the features in ``φ``,
+        and whether the speed features enter (:class:`~auv_drake.control.ocp.condenser.Condenser`).
+    Q, weights, two_r
+        Cost (eqs. 13/37): the diagonal of ``Q``, the stage blocks of ``2W`` and ``2R``
+        (:class:`~auv_drake.control.ocp.cost.TrackingCost`).
+    F, f, offsets
+        Terminal facets and the first row of each row group (:class:`~auv_drake.control.ocp.layout.RowLayout`).
+    u_abs, du_abs
+        The original input and rate bounds (of the stage-0 rows on the actual input).
+    x0, plan_x, shift, speeds, known
+        The linearisation point (eq. 12): ``x̄_0``, the previous plan ``(N + 1, n)`` read shifted
+        (``plan_x[k + 1]`` at stage ``k ≥ 1``) or not, the stage speeds ``(N,)`` (read only when
+        ``scheduled``) and the known acceleration ``(n,)``.
+    u_prev, x_d
+        ``ū_{−1}`` and the target.
+    has_stage0, feedback, applied_prev
+        The exact stage-0 rows on the actual input ``τ_0 = ū_0 + feedback``
+        (:meth:`ChannelOcp.solve <auv_drake.control.channel_ocp.ChannelOcp.solve>`): ``|τ_0| ≤ u_abs``,
+        ``|τ_0 − applied_prev| ≤ du_abs`` and ``|ū_0| ≤ u_max[0]``.
+    x_lo, x_hi, u_max, du_max
+        The mode's stage bounds (:class:`~auv_drake.control.ocp.bounds.StageBounds`); the steady
+        state's input bound is ``u_max[N − 1]``.
+    x_s, E, H, b, A, lo, hi
+        Outputs: the steady state, ``[x_free | G]`` ``(n N, N + 1)``, and the QP (``H[:N, :N]``,
+        ``b[:N]``, every row but ``σ ≥ 0``; the other entries are left as they are).
+    """
+    return _assemble(coefficients, features, scheduled, Q, weights, two_r, F, f, offsets, u_abs, du_abs, x0, plan_x,
+                     shift, speeds, known, u_prev, x_d, has_stage0, feedback, applied_prev, x_lo, x_hi, u_max,
+                     du_max, x_s, E, H, b, A, lo, hi)
+
+
+@_jit(_bool(_f64, *_TUBE, *_TUBE_OUT))
+def flexible_bounds(s0: float, rho: float, const: float, powers: np.ndarray, coefficients: np.ndarray,
+                    base: np.ndarray, du_max: float, floored: bool, clamped: bool, lower: np.ndarray,
+                    upper: np.ndarray, s: np.ndarray, x_lo: np.ndarray, x_hi: np.ndarray, u_out: np.ndarray,
+                    du_out: np.ndarray) -> bool:  # pragma: no cover - compiled
+    """Eqs. (38)–(39) from ``s_0``: the levels ``s`` and the stage bounds; ``True`` iff non-empty.
+
+    ``s_{k+1} = ρ s_k + const + Σ_i a_i s_k^{i+1}`` (:func:`~auv_drake.control.ocp.bounds.tube_recursion`,
+    ``powers`` the ``a_i``); every column is ``base + coefficient · s_k``: ``x_lo + c_x s``,
+    ``x_hi − c_x s``, ``u_max − c_u s``, the rate tightening ``c_Δ s`` and its floor
+    ``ē₀ + (ē − ē₀) s`` (taken when ``floored``); with ``clamped`` the state rows are intersected
+    with ``[lower, upper[:n]]`` and the input bound with ``upper[n]``
+    (:class:`~auv_drake.control.ocp.bounds.FlexibleBounds`, whose ``kernel_constants`` are the
+    arguments from ``rho`` to ``upper``).
+    """
+    return _flexible_bounds(s0, rho, const, powers, coefficients, base, du_max, floored, clamped, lower, upper,
+                            s, x_lo, x_hi, u_out, du_out)
+
+
+@_jit(types.UniTuple(_bool, 2)(*_TUBE, *_MODEL, _f64, *_CALL, *_TUBE_OUT, *_QP))
+def assemble_flexible(rho: float, const: float, powers: np.ndarray, tube_coefficients: np.ndarray,
+                      base: np.ndarray, du_abs_max: float, floored: bool, clamped: bool, lower: np.ndarray,
+                      upper: np.ndarray, coefficients: np.ndarray, features: np.ndarray, scheduled: bool,
+                      Q: np.ndarray, weights: np.ndarray, two_r: float, F: np.ndarray, f: np.ndarray,
+                      offsets: np.ndarray, u_abs: float, du_abs: float, s0: float, x0: np.ndarray,
+                      plan_x: np.ndarray, shift: bool, speeds: np.ndarray, known: np.ndarray, u_prev: float,
+                      x_d: np.ndarray, has_stage0: bool, feedback: float, applied_prev: float, s: np.ndarray,
+                      x_lo: np.ndarray, x_hi: np.ndarray, u_max: np.ndarray, du_max: np.ndarray, x_s: np.ndarray,
+                      E: np.ndarray, H: np.ndarray, b: np.ndarray, A: np.ndarray, lo: np.ndarray,
+                      hi: np.ndarray) -> tuple[bool, bool]:  # pragma: no cover - compiled
+    """:func:`flexible_bounds` from ``s0``, then :func:`assemble` on those bounds, in one call:
+    ``(bounds non-empty, stage-0 rows non-empty)``.
+
+    The flexible mode from a measured ``s_0 > 0`` (eqs. 38–39) computes its bounds every step; this
+    is then the step's only compiled call. Arguments: the flexible constants, those of
+    :func:`assemble` with ``s0`` before the call's inputs and the bounds ``(s, x_lo, x_hi, u_max,
+    du_max)`` as outputs.
+    """
+    feasible = _flexible_bounds(s0, rho, const, powers, tube_coefficients, base, du_abs_max, floored, clamped, lower,
+                                upper, s, x_lo, x_hi, u_max, du_max)
+    rows_ok = _assemble(coefficients, features, scheduled, Q, weights, two_r, F, f, offsets, u_abs, du_abs, x0,
+                        plan_x, shift, speeds, known, u_prev, x_d, has_stage0, feedback, applied_prev, x_lo, x_hi,
+                        u_max, du_max, x_s, E, H, b, A, lo, hi)
+    return feasible, rows_ok
