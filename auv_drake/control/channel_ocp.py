@@ -158,6 +158,7 @@ class ChannelOcp:
                        *self.base_bounds[2:])
         self._E = np.empty((n * N, N + 1))
         self._buffers = (self._E, cost.H, cost.b, layout.A, layout.lo, layout.hi)
+        self._flexible_scratch = (np.empty((N + 1, n)), np.empty((N + 1, n)), np.empty(N), np.empty(N))
 
     @property
     def reference(self) -> bool:
@@ -304,26 +305,27 @@ class ChannelOcp:
     def _assemble(self, provider: StartupBounds | RigidBounds | FlexibleBounds, s0: float,
                   measured: np.ndarray | None, x0: np.ndarray, u_prev: float, x_d: np.ndarray,
                   speeds: np.ndarray | None, known: np.ndarray, shift: bool, feedback: float,
-                  applied_prev: float | None) -> tuple[StageBounds, np.ndarray, bool]:
-        """``(bounds, x_s, rows ok)`` of one step by the compiled kernel; ``E``, ``H``, ``b`` and the
-        rows are written into the buffers (:func:`~auv_drake.control.ocp.kernels.assemble`).
+                  applied_prev: float | None) -> tuple[np.ndarray, bool, np.ndarray, bool]:
+        """``(s, bounds non-empty, x_s, rows ok)`` of one step by the compiled kernel; ``E``, ``H``,
+        ``b`` and the rows are written into the buffers (:func:`~auv_drake.control.ocp.kernels.assemble`).
 
-        Flexible bounds from ``s_0 > 0`` are computed in the same call
-        (:func:`~auv_drake.control.ocp.kernels.assemble_flexible`); the other providers return cached
-        arrays (``measured``: the state that may relax the ``startup``/``guarded`` box).
+        Flexible bounds from ``s_0 > 0`` are computed in the same call, into scratch arrays (only the
+        levels ``s`` leave it; :func:`~auv_drake.control.ocp.kernels.assemble_flexible`); the other
+        providers return cached arrays (``measured``: the state that may relax the
+        ``startup``/``guarded`` box).
         """
         x_s = np.empty(self.n)
         call = (x0, self._plan_x, shift, self._no_speeds if speeds is None else speeds, known, u_prev, x_d,
                 applied_prev is not None, float(feedback), 0.0 if applied_prev is None else float(applied_prev))
         if isinstance(provider, FlexibleBounds) and provider.compiled and provider.computes(s0):
-            s, x_lo, x_hi, u_max, du_max = provider.empty()
+            s = np.empty(self.horizon + 1)
             feasible, rows_ok = kernels.assemble_flexible(*provider.kernel_constants, *self._model, float(s0), *call,
-                                                          s, x_lo, x_hi, u_max, du_max, x_s, *self._buffers)
-            return StageBounds(x_lo, x_hi, u_max, du_max, s, feasible), x_s, rows_ok
+                                                          s, *self._flexible_scratch, x_s, *self._buffers)
+            return s, feasible, x_s, rows_ok
         bounds = provider(s0, measured)
         rows_ok = kernels.assemble(*self._model, *call, bounds.x_lo, bounds.x_hi, bounds.u_max, bounds.du_max, x_s,
                                    *self._buffers)
-        return bounds, x_s, rows_ok
+        return bounds.s, bounds.feasible, x_s, rows_ok
 
     def _assemble_reference(self, x0: np.ndarray, u_prev: float, x_d: np.ndarray, speeds: np.ndarray | None,
                             known: np.ndarray, shift: bool, bounds: StageBounds, feedback: float,
@@ -388,7 +390,7 @@ class ChannelOcp:
         N, n = self.horizon, self.n
         x0 = np.asarray(x0, float).reshape(n)
         x_d = np.asarray(x_d, float).reshape(n)
-        if np.ndim(speeds) != 0:
+        if not isinstance(speeds, float | int) and np.ndim(speeds) != 0:
             speeds = np.asarray(speeds, float).reshape(N)
         elif self.condenser.scheduled:
             speeds = np.full(N, float(speeds))
@@ -402,28 +404,30 @@ class ChannelOcp:
         measured = x0 if mode in ("startup", "guarded") else None
         if self._reference:
             bounds = provider(s0, measured)
+            levels, feasible = bounds.s, bounds.feasible
             E, x_s, H, b, rows_ok = self._assemble_reference(x0, u_prev, x_d, speeds, known, shift, bounds,
                                                              feedback, applied_prev)
         else:  # the same, in one compiled call
             E, H, b = self._E, self.cost.H, self.cost.b
-            bounds, x_s, rows_ok = self._assemble(provider, s0, measured, x0, u_prev, x_d, speeds, known, shift,
-                                                  feedback, applied_prev)
+            levels, feasible, x_s, rows_ok = self._assemble(provider, s0, measured, x0, u_prev, x_d, speeds, known,
+                                                            shift, feedback, applied_prev)
         self._last_condensed = (x0, E, x_s, u_prev, x_d)
         t = stats.record(keys["update"], t)
         stats.count(keys["solves"])
-        if mode == "guarded" and bounds.feasible and rows_ok:
+        if mode == "guarded" and feasible and rows_ok:
             # the X ⊖ Ω state rows first; if they cannot be met from this state, the original box
             z, solver, _ = self.solvers.solve(H, b)
             if z is None:
                 stats.count(keys["guard_relaxed"])
                 bounds = self._stage_bounds("startup", s0, x0)
+                levels, feasible = bounds.s, bounds.feasible
                 stage0 = self._stage0(bounds, u_prev, feedback, applied_prev)
                 rows_ok = self.layout.write(E, bounds, x_s, u_prev, stage0)
             elif solver == "active_set":
                 stats.count(keys["warm_hits"])
         else:
             z = None
-        if z is None and bounds.feasible and rows_ok:
+        if z is None and feasible and rows_ok:
             z, solver, secondary = self.solvers.solve(H, b)
             if solver == "active_set":
                 stats.count(keys["warm_hits"])
@@ -451,7 +455,7 @@ class ChannelOcp:
         np.add((E[:, 1:] @ dv).reshape(N, n), E[:, 0].reshape(N, n), out=plan_x[1:])
         self._plan_x, self._plan_u, self._valid = plan_x, plan_u, True
         result = ChannelSolution(u0=float(plan_u[0]), plan_u=plan_u, plan_x=plan_x, success=success,
-                                 solver=solver, slack=slack, x_s=x_s, s=bounds.s)
+                                 solver=solver, slack=slack, x_s=x_s, s=levels)
         self.last = result
         stats.record(keys["total"], t_start)
         return result

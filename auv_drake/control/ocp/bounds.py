@@ -242,7 +242,7 @@ class FlexibleBounds:
         rho, const, powers = self._constants
         self.kernel_constants = (rho, const, np.array(powers, float), self._coefficients, self._base, self.du_max,
                                  self._floored, box is not None,
-                                 np.full(n, -np.inf) if box is None else np.asarray(box.lower, float),
+                                 np.full(n, -np.inf) if box is None else np.ascontiguousarray(box.lower, float),
                                  np.full(n + 1, np.inf) if box is None else self._upper_clamp)
         """The arguments of :func:`~auv_drake.control.ocp.kernels.flexible_bounds` after ``s0``."""
 
