@@ -7,7 +7,8 @@ forty (:meth:`Condenser.linearise_along <auv_drake.control.ocp.condenser.Condens
 :meth:`TrackingCost.assemble <auv_drake.control.ocp.cost.TrackingCost.assemble>`,
 :meth:`RowLayout.write <auv_drake.control.ocp.layout.RowLayout.write>`); those stay the reference
 the kernel is tested against (``tests/test_ocp_kernels.py``). :func:`flexible_bounds` is the
-arithmetic of :class:`~auv_drake.control.ocp.bounds.FlexibleBounds` from ``s_0 > 0``.
+arithmetic of :class:`~auv_drake.control.ocp.bounds.FlexibleBounds` from ``s_0 > 0``;
+:func:`assemble_flexible` is both in one call (the flexible mode from a measured ``s_0``).
 
 The arithmetic is the same, stage by stage, in loops over ``n ≤ 2`` states and ``N`` stages
 (< 5 000 flops per channel): the stage features ``φ_k`` times the coefficients ``C_f`` of
@@ -20,11 +21,11 @@ associations of the same sums, ≈ 1e-16 relative).
 
 The kernels write into buffers the caller allocated once: those the solver chain reads
 (``RowLayout.A``/``lo``/``hi``, ``TrackingCost.H``/``b``) and ``E``. Each public kernel has one
-explicit signature (any-layout arrays, the inputs read-only), compiled when this module is
-imported: every call, whatever the layout or write flag of its arrays, runs the same machine
-code, and no call compiles. The machine code is cached beside this module
-(``cache=True``); numba uses its user-wide cache directory (or ``NUMBA_CACHE_DIR``) when the
-package directory is read-only.
+explicit signature, compiled when this module is imported: a call's inputs of any layout and write
+flag, the constants and buffers of a channel OCP in C order. Every call runs the same machine code
+and no call compiles. The machine code is cached beside this module (``cache=True``); numba uses
+its user-wide cache directory (or ``NUMBA_CACHE_DIR``) when the package directory is read-only,
+and compiles in every process when nothing is writable (:func:`_jit`).
 """
 
 from __future__ import annotations
@@ -216,8 +217,8 @@ def _cost(E: np.ndarray, x_d: np.ndarray, x_s: np.ndarray, weights: np.ndarray, 
 
     ``D = [e − t | G]`` (``t``: ``x_d`` at stages ``1 … N−1``, ``x_s`` at ``N``) and the
     block-diagonal ``W``: ``weights[k]`` is the block ``2 W_k`` of stage ``k + 1`` (``2 Q``, …,
-    ``2 P_T``). Summed stage by stage; ``G_k`` has no column after ``k`` (``Δ_j`` enters ``x̄_k``
-    for ``j < k`` only), so those products are skipped.
+    ``2 P_T``). Summed stage by stage; row block ``k`` (``x̄_{k+1}``) has no column after ``k``
+    (``Δ_j`` enters ``x̄_{k+1}`` for ``j ≤ k`` only), so those products are skipped.
     """
     N, n = weights.shape[0], weights.shape[1]
     weighted = np.empty(n)  # 2 W_k D_k of one column
@@ -249,10 +250,10 @@ def _cost(E: np.ndarray, x_d: np.ndarray, x_s: np.ndarray, weights: np.ndarray, 
 
 
 @_jit()
-def write_rows(E: np.ndarray, x_s: np.ndarray, u_prev: float, x_lo: np.ndarray, x_hi: np.ndarray,
-               u_max: np.ndarray, du_max: np.ndarray, F: np.ndarray, f: np.ndarray, offsets: np.ndarray,
-               has_stage0: bool, u0_lo: float, u0_hi: float, du0_lo: float, du0_hi: float,
-               A: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:  # pragma: no cover - compiled
+def _write_rows(E: np.ndarray, x_s: np.ndarray, u_prev: float, x_lo: np.ndarray, x_hi: np.ndarray,
+                u_max: np.ndarray, du_max: np.ndarray, F: np.ndarray, f: np.ndarray, offsets: np.ndarray,
+                has_stage0: bool, u0_lo: float, u0_hi: float, du0_lo: float, du0_hi: float,
+                A: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:  # pragma: no cover - compiled
     """The rows of :class:`~auv_drake.control.ocp.layout.RowLayout` (its :meth:`write
     <auv_drake.control.ocp.layout.RowLayout.write>`); ``False`` if a stage-0 row is empty.
 
@@ -312,8 +313,8 @@ def _assemble(coefficients: np.ndarray, features: np.ndarray, scheduled: bool, Q
         u0_hi = min(u_abs - feedback, u_nominal)
         du0_lo = applied_prev - du_abs - feedback - u_prev
         du0_hi = applied_prev + du_abs - feedback - u_prev
-    return write_rows(E, x_s, u_prev, x_lo, x_hi, u_max, du_max, F, f, offsets, has_stage0, u0_lo, u0_hi,
-                      du0_lo, du0_hi, A, lo, hi)
+    return _write_rows(E, x_s, u_prev, x_lo, x_hi, u_max, du_max, F, f, offsets, has_stage0, u0_lo, u0_hi,
+                       du0_lo, du0_hi, A, lo, hi)
 
 
 @_jit()
