@@ -40,7 +40,6 @@ from auv_drake.model.channels import ChannelModel
 __all__ = ["LinearisedModel", "Condenser"]
 
 
-
 @dataclass
 class LinearisedModel:
     """The affine discrete prediction model of one step: ``x_{k+1} = A_k x_k + B_k u_k + c_k``."""
@@ -67,9 +66,9 @@ class _Features:
         if not coupled:
             self.x = self.xx = None
         self.size = start
-        self.offsets = np.array([0 if s is None else s.start for s in (self.one, self.speed, self.speed2, self.abs,
-                                                                        self.xabs, self.known)]
-                                + [-1 if s is None else s.start for s in (self.x, self.xx)], dtype=np.int64)
+        always = (self.one, self.speed, self.speed2, self.abs, self.xabs, self.known)
+        self.offsets = np.array([block.start for block in always]
+                                + [-1 if block is None else block.start for block in (self.x, self.xx)], dtype=np.int64)
         """First column of each feature block, in the order of :func:`~auv_drake.control.ocp.kernels.assemble`
         (``one, speed, speed2, abs, xabs, known, x, xx``; −1: absent)."""
         self.offsets.setflags(write=False)
