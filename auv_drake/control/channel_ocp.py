@@ -6,15 +6,21 @@ input ``δ_r``; depth ``x = (w, q)``, input ``δ_s``.
 :class:`ChannelOcp` is the composition of the parts in :mod:`auv_drake.control.ocp`, one step::
 
     (x̂, û)      the linearisation point: the shifted previous plan, stage 0 at x̄_0
+    bounds       {startup, rigid, flexible}[mode](s_0, x_0)   eqs. (3), (14), (38)–(39)
     lin          Condenser.linearise      affine ZOH model of every stage (eq. 12, RTI)
     E = [x_free | G]  Condenser.condense  x̄_k = x_free,k + G_k Δ  (eq. 15)
-    bounds       {startup, rigid, flexible}[mode](s_0, x_0)   eqs. (3), (14), (38)–(39)
     x_s, H, b    TrackingCost             eqs. (13)/(37) and the steady-state target
     rows         RowLayout.write          states, terminal facets, inputs, rates, σ ≥ 0
     z            SolverChain.solve        active set → Clarabel → OSQP (None: shifted plan)
     plan         ū_k = ū_{−1} + Σ_{j≤k} Δ_j,  x̄ = x_free + G Δ   (the next step's memory)
 
 The next nominal state is the QP's own prediction ``x̄_1`` — the same model the QP used.
+
+Assembly: the steps from ``lin`` to ``rows`` run as one compiled call,
+:func:`~auv_drake.control.ocp.kernels.assemble`, on the coefficients and buffers of the parts; in
+the flexible mode from ``s_0 > 0`` the same call computes the bounds first
+(:func:`~auv_drake.control.ocp.kernels.assemble_flexible`). The parts' numpy methods are the
+reference it is tested against (``reference=True`` runs them).
 
 Modes (the controller's vocabulary, :class:`~auv_drake.control.trigger.TubeMode`): ``startup``
 (the original boxes: the ``mpc`` baseline), ``guarded`` (the start-up of the tube controllers: the
@@ -37,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from auv_drake.control.config import ChannelMpcConfig
+from auv_drake.control.ocp import kernels
 from auv_drake.control.ocp.bounds import (
     FlexibleBounds,
     NominalBox,
@@ -101,14 +108,19 @@ class ChannelOcp:
         gives eq. (38) as the paper writes it (with ``rate_floor = 0``).
     rate_floor
         ``ē₀`` of the flexible rate rows; default :func:`rate_floor` of the tube.
+    reference
+        Assemble each QP with the parts' numpy methods instead of the compiled kernel
+        (:attr:`reference`; the same QP to rounding).
     """
 
     def __init__(self, name: str, vehicle: VehicleParameters, tube: ChannelTube,
                  config: ChannelMpcConfig, period: float, stats: Statistics | None = None,
-                 nominal_box: NominalBox | None = None, rate_floor: float | None = None) -> None:
+                 nominal_box: NominalBox | None = None, rate_floor: float | None = None,
+                 reference: bool = False) -> None:
         if name not in CHANNEL_STATES:
             raise ValueError(f"unknown channel {name!r}")
         self.name, self.tube, self.config = name, tube, config
+        self._reference = bool(reference)
         self.period = float(period)
         self.model = channel_model(vehicle, name, 1.0)
         n, N = self.model.n, config.horizon
@@ -137,6 +149,30 @@ class ChannelOcp:
         self._valid = False
         self.last: ChannelSolution | None = None
         self._last_condensed: tuple | None = None
+        # the compiled assembly's constant arguments (the parts' own arrays) and its buffers
+        cost, layout, condenser = self.cost, self.layout, self.condenser
+        self._no_speeds = np.zeros(N)
+        self._no_speeds.setflags(write=False)
+        self._model = (condenser.coefficients, condenser.feature_offsets, condenser.scheduled,
+                       np.asarray(cost.Q, float), cost.weights, 2.0 * cost.R, layout.F, layout.f, layout.offsets,
+                       *self.base_bounds[2:])
+        self._E = np.empty((n * N, N + 1))
+        self._buffers = (self._E, cost.H, cost.b, layout.A, layout.lo, layout.hi)
+        self._flexible_scratch = (np.empty((N + 1, n)), np.empty((N + 1, n)), np.empty(N), np.empty(N))
+
+    @property
+    def reference(self) -> bool:
+        """Whether each QP is assembled by the parts' numpy methods (else by the compiled kernel).
+
+        Setting it rebuilds the mode bounds (:meth:`set_nominal_box`): the flexible provider has a
+        compiled and a numpy path as well.
+        """
+        return self._reference
+
+    @reference.setter
+    def reference(self, value: bool) -> None:
+        self._reference = bool(value)
+        self.set_nominal_box(self.nominal_box)
 
     def set_nominal_box(self, box: NominalBox) -> None:
         """Rebuild the mode bounds with ``box`` as the nominal box of the tube modes."""
@@ -149,7 +185,7 @@ class ChannelOcp:
             "guarded": StartupBounds(tt, n, N, guard),
             "rigid": RigidBounds(tt, n, N, box),
             "flexible": FlexibleBounds(tt, tube.tube_table, n, N, box, self.rate_floor,
-                                       float(getattr(tube, "sample_error", 0.0))),
+                                       float(getattr(tube, "sample_error", 0.0)), compiled=not self._reference),
         }
 
     # ------------------------------------------------------------------ counters
@@ -229,12 +265,14 @@ class ChannelOcp:
         """
         return self._stage_bounds(mode, s0, x0).as_tuple()
 
-    def _stage_bounds(self, mode: str, s0: float, x0: np.ndarray | None) -> StageBounds:
+    def _provider(self, mode: str) -> StartupBounds | RigidBounds | FlexibleBounds:
         try:
-            provider = self.mode_bounds[mode]
+            return self.mode_bounds[mode]
         except KeyError:
             raise ValueError(f"unknown mode {mode!r} (modes: {', '.join(MODES)})") from None
-        return provider(s0, None if x0 is None else np.asarray(x0, float).reshape(self.n))
+
+    def _stage_bounds(self, mode: str, s0: float, x0: np.ndarray | None) -> StageBounds:
+        return self._provider(mode)(s0, None if x0 is None else np.asarray(x0, float).reshape(self.n))
 
     @property
     def last_condensed(self) -> tuple | None:
@@ -247,6 +285,64 @@ class ChannelOcp:
         G = np.zeros((N + 1, n, N))
         G[1:] = E[:, 1:].reshape(N, n, N)
         return x_free, G, x_s, u_prev, x_d
+
+    # ------------------------------------------------------------------ assembly
+    def _stage0(self, bounds: StageBounds, u_prev: float, feedback: float,
+                applied_prev: float | None) -> tuple[float, float, float, float] | None:
+        """``(ū_0 lo, ū_0 hi, Δū_0 lo, Δū_0 hi)`` of the exact stage-0 rows (:meth:`solve`), or ``None``.
+
+        The actual input ``τ_0 = ū_0 + feedback`` meets the original input and rate bounds, and the
+        nominal input stays inside its own bound (the box of the mismatch bound).
+        """
+        if applied_prev is None:
+            return None
+        fb = float(feedback)
+        _, _, u_abs, du_abs = self.base_bounds
+        u_nominal = float(bounds.u_max[0])
+        return (max(-u_abs - fb, -u_nominal), min(u_abs - fb, u_nominal),
+                applied_prev - du_abs - fb - u_prev, applied_prev + du_abs - fb - u_prev)
+
+    def _assemble(self, provider: StartupBounds | RigidBounds | FlexibleBounds, s0: float,
+                  measured: np.ndarray | None, x0: np.ndarray, u_prev: float, x_d: np.ndarray,
+                  speeds: np.ndarray | None, known: np.ndarray, shift: bool, feedback: float,
+                  applied_prev: float | None) -> tuple[np.ndarray, bool, np.ndarray, bool]:
+        """``(s, bounds non-empty, x_s, rows ok)`` of one step by the compiled kernel; ``E``, ``H``,
+        ``b`` and the rows are written into the buffers (:func:`~auv_drake.control.ocp.kernels.assemble`).
+
+        Flexible bounds from ``s_0 > 0`` are computed in the same call, into scratch arrays (only the
+        levels ``s`` leave it; :func:`~auv_drake.control.ocp.kernels.assemble_flexible`); the other
+        providers return cached arrays (``measured``: the state that may relax the
+        ``startup``/``guarded`` box).
+        """
+        x_s = np.empty(self.n)
+        call = (x0, self._plan_x, shift, self._no_speeds if speeds is None else speeds, known, u_prev, x_d,
+                applied_prev is not None, float(feedback), 0.0 if applied_prev is None else float(applied_prev))
+        if isinstance(provider, FlexibleBounds) and provider.compiled and provider.computes(s0):
+            s = np.empty(self.horizon + 1)
+            feasible, rows_ok = kernels.assemble_flexible(*provider.kernel_constants, *self._model, float(s0), *call,
+                                                          s, *self._flexible_scratch, x_s, *self._buffers)
+            return s, feasible, x_s, rows_ok
+        bounds = provider(s0, measured)
+        rows_ok = kernels.assemble(*self._model, *call, bounds.x_lo, bounds.x_hi, bounds.u_max, bounds.du_max, x_s,
+                                   *self._buffers)
+        return bounds.s, bounds.feasible, x_s, rows_ok
+
+    def _assemble_reference(self, x0: np.ndarray, u_prev: float, x_d: np.ndarray, speeds: np.ndarray | None,
+                            known: np.ndarray, shift: bool, bounds: StageBounds, feedback: float,
+                            applied_prev: float | None
+                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
+        """``(E, x_s, H, b, rows ok)`` of one step by the parts' numpy methods (the kernel's reference).
+
+        Linearised along ``x̂ = (x̄_0, shifted plan)`` (eq. 12; affine in the input: ``û`` does not
+        enter), condensed (eq. 15), the steady state and the cost (eqs. 13/37), the rows.
+        """
+        N, px = self.horizon, self._plan_x
+        lin = self.condenser.linearise_along(x0, px[2:N + 1] if shift else px[1:N], speeds, known)
+        E = self.condenser.condense(lin, x0, u_prev)
+        x_s = self.cost.steady_state(x_d, lin, float(bounds.u_max[-1]))
+        H, b = self.cost.assemble(E, x_d, x_s)
+        rows_ok = self.layout.write(E, bounds, x_s, u_prev, self._stage0(bounds, u_prev, feedback, applied_prev))
+        return E, x_s, H, b, rows_ok
 
     # ------------------------------------------------------------------ step
     def solve(self, x0: np.ndarray, u_prev: float, x_d: np.ndarray, speeds: np.ndarray | float,
@@ -294,7 +390,7 @@ class ChannelOcp:
         N, n = self.horizon, self.n
         x0 = np.asarray(x0, float).reshape(n)
         x_d = np.asarray(x_d, float).reshape(n)
-        if np.ndim(speeds) != 0:
+        if not isinstance(speeds, float | int) and np.ndim(speeds) != 0:
             speeds = np.asarray(speeds, float).reshape(N)
         elif self.condenser.scheduled:
             speeds = np.full(N, float(speeds))
@@ -304,37 +400,34 @@ class ChannelOcp:
         u_prev = float(u_prev)
         if not self._valid:
             self.reset(x0, u_prev)
-        px = self._plan_x
-        # linearised along x̂ = (x̄_0, shifted plan); affine in the input: û does not enter
-        lin = self.condenser.linearise_along(x0, px[2:N + 1] if shift else px[1:N], speeds, known)
-        E = self.condenser.condense(lin, x0, u_prev)
-        bounds = self._stage_bounds(mode, s0, x0 if mode in ("startup", "guarded") else None)
-        x_s = self.cost.steady_state(x_d, lin, float(bounds.u_max[-1]))
-        H, b = self.cost.assemble(E, x_d, x_s)
-        stage0 = None
-        if applied_prev is not None:  # exact stage-0 rows on the actual input τ_k = ū_0 + feedback
-            # ... and the nominal input stays inside its own bound (the box of the mismatch bound)
-            fb = float(feedback)
-            _, _, u_abs, du_abs = self.base_bounds
-            u_nominal = float(bounds.u_max[0])
-            stage0 = (max(-u_abs - fb, -u_nominal), min(u_abs - fb, u_nominal),
-                      applied_prev - du_abs - fb - u_prev, applied_prev + du_abs - fb - u_prev)
-        rows_ok = self.layout.write(E, bounds, x_s, u_prev, stage0)
+        provider = self._provider(mode)
+        measured = x0 if mode in ("startup", "guarded") else None
+        if self._reference:
+            bounds = provider(s0, measured)
+            levels, feasible = bounds.s, bounds.feasible
+            E, x_s, H, b, rows_ok = self._assemble_reference(x0, u_prev, x_d, speeds, known, shift, bounds,
+                                                             feedback, applied_prev)
+        else:  # the same, in one compiled call
+            E, H, b = self._E, self.cost.H, self.cost.b
+            levels, feasible, x_s, rows_ok = self._assemble(provider, s0, measured, x0, u_prev, x_d, speeds, known,
+                                                            shift, feedback, applied_prev)
         self._last_condensed = (x0, E, x_s, u_prev, x_d)
         t = stats.record(keys["update"], t)
         stats.count(keys["solves"])
-        if mode == "guarded" and bounds.feasible and rows_ok:
+        if mode == "guarded" and feasible and rows_ok:
             # the X ⊖ Ω state rows first; if they cannot be met from this state, the original box
             z, solver, _ = self.solvers.solve(H, b)
             if z is None:
                 stats.count(keys["guard_relaxed"])
                 bounds = self._stage_bounds("startup", s0, x0)
+                levels, feasible = bounds.s, bounds.feasible
+                stage0 = self._stage0(bounds, u_prev, feedback, applied_prev)
                 rows_ok = self.layout.write(E, bounds, x_s, u_prev, stage0)
             elif solver == "active_set":
                 stats.count(keys["warm_hits"])
         else:
             z = None
-        if z is None and bounds.feasible and rows_ok:
+        if z is None and feasible and rows_ok:
             z, solver, secondary = self.solvers.solve(H, b)
             if solver == "active_set":
                 stats.count(keys["warm_hits"])
@@ -362,7 +455,7 @@ class ChannelOcp:
         np.add((E[:, 1:] @ dv).reshape(N, n), E[:, 0].reshape(N, n), out=plan_x[1:])
         self._plan_x, self._plan_u, self._valid = plan_x, plan_u, True
         result = ChannelSolution(u0=float(plan_u[0]), plan_u=plan_u, plan_x=plan_x, success=success,
-                                 solver=solver, slack=slack, x_s=x_s, s=bounds.s)
+                                 solver=solver, slack=slack, x_s=x_s, s=levels)
         self.last = result
         stats.record(keys["total"], t_start)
         return result
