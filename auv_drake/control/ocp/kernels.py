@@ -291,15 +291,45 @@ def _write_rows(E: np.ndarray, x_s: np.ndarray, u_prev: float, x_lo: np.ndarray,
     return u0_lo - u_prev <= u0_hi - u_prev and du0_lo <= du0_hi
 
 
-@_jit()
-def _assemble(coefficients: np.ndarray, features: np.ndarray, scheduled: bool, Q: np.ndarray, weights: np.ndarray,
-              two_r: float, F: np.ndarray, f: np.ndarray, offsets: np.ndarray, u_abs: float, du_abs: float,
-              x0: np.ndarray, plan_x: np.ndarray, shift: bool, speeds: np.ndarray, known: np.ndarray, u_prev: float,
-              x_d: np.ndarray, has_stage0: bool, feedback: float, applied_prev: float, x_lo: np.ndarray,
-              x_hi: np.ndarray, u_max: np.ndarray, du_max: np.ndarray, x_s: np.ndarray, E: np.ndarray,
-              H: np.ndarray, b: np.ndarray, A: np.ndarray, lo: np.ndarray,
-              hi: np.ndarray) -> bool:  # pragma: no cover - compiled
-    """:func:`assemble` (its docstring)."""
+def _assemble_step(coefficients: np.ndarray, features: np.ndarray, scheduled: bool, Q: np.ndarray,
+                   weights: np.ndarray, two_r: float, F: np.ndarray, f: np.ndarray, offsets: np.ndarray,
+                   u_abs: float, du_abs: float, x0: np.ndarray, plan_x: np.ndarray, shift: bool,
+                   speeds: np.ndarray, known: np.ndarray, u_prev: float, x_d: np.ndarray, has_stage0: bool,
+                   feedback: float, applied_prev: float, x_lo: np.ndarray, x_hi: np.ndarray, u_max: np.ndarray,
+                   du_max: np.ndarray, x_s: np.ndarray, E: np.ndarray, H: np.ndarray, b: np.ndarray, A: np.ndarray,
+                   lo: np.ndarray, hi: np.ndarray) -> bool:  # pragma: no cover - compiled
+    """One step's QP: linearisation, condensing, steady state, cost and rows; ``False`` if a stage-0
+    row is empty.
+
+    Parameters
+    ----------
+    coefficients, features, scheduled
+        ``C_f`` of ``Y = Σ_f φ_f C_f`` (``(n_f, n, n + 2)``), the offsets of the features in ``φ``,
+        and whether the speed features enter (:class:`~auv_drake.control.ocp.condenser.Condenser`).
+    Q, weights, two_r
+        Cost (eqs. 13/37): the diagonal of ``Q``, the stage blocks of ``2W`` and ``2R``
+        (:class:`~auv_drake.control.ocp.cost.TrackingCost`).
+    F, f, offsets
+        Terminal facets and the first row of each row group (:class:`~auv_drake.control.ocp.layout.RowLayout`).
+    u_abs, du_abs
+        The original input and rate bounds (of the stage-0 rows on the actual input).
+    x0, plan_x, shift, speeds, known
+        The linearisation point (eq. 12): ``x̄_0``, the previous plan ``(N + 1, n)`` read shifted
+        (``plan_x[k + 1]`` at stage ``k ≥ 1``) or not, the stage speeds ``(N,)`` (read only when
+        ``scheduled``) and the known acceleration ``(n,)``.
+    u_prev, x_d
+        ``ū_{−1}`` and the target.
+    has_stage0, feedback, applied_prev
+        The exact stage-0 rows on the actual input ``τ_0 = ū_0 + feedback``
+        (:meth:`ChannelOcp.solve <auv_drake.control.channel_ocp.ChannelOcp.solve>`): ``|τ_0| ≤ u_abs``,
+        ``|τ_0 − applied_prev| ≤ du_abs`` and ``|ū_0| ≤ u_max[0]``.
+    x_lo, x_hi, u_max, du_max
+        The mode's stage bounds (:class:`~auv_drake.control.ocp.bounds.StageBounds`); the steady
+        state's input bound is ``u_max[N − 1]``.
+    x_s, E, H, b, A, lo, hi
+        Outputs: the steady state, ``[x_free | G]`` ``(n N, N + 1)``, and the QP (``H[:N, :N]``,
+        ``b[:N]``, every row but ``σ ≥ 0``; the other entries are left as they are).
+    """
     N, n = plan_x.shape[0] - 1, x0.shape[0]
     lin = np.empty((N, n, n + 2))
     _linearise(coefficients, features, scheduled, x0, plan_x, shift, speeds, known, lin)
@@ -315,6 +345,9 @@ def _assemble(coefficients: np.ndarray, features: np.ndarray, scheduled: bool, Q
         du0_hi = applied_prev + du_abs - feedback - u_prev
     return _write_rows(E, x_s, u_prev, x_lo, x_hi, u_max, du_max, F, f, offsets, has_stage0, u0_lo, u0_hi,
                        du0_lo, du0_hi, A, lo, hi)
+
+
+_assemble = _jit()(_assemble_step)  # untyped: inlined into assemble_flexible
 
 
 @_jit()
@@ -370,49 +403,8 @@ _TUBE = (_f64, _f64, _const1, _const1, _const1, _f64, _bool, _bool, _const1, _co
 _TUBE_OUT = (_out1, _out2, _out2, _out1, _out1)
 
 
-@_jit(_bool(*_MODEL, *_CALL, *_BOUNDS, *_QP))
-def assemble(coefficients: np.ndarray, features: np.ndarray, scheduled: bool, Q: np.ndarray, weights: np.ndarray,
-             two_r: float, F: np.ndarray, f: np.ndarray, offsets: np.ndarray, u_abs: float, du_abs: float,
-             x0: np.ndarray, plan_x: np.ndarray, shift: bool, speeds: np.ndarray, known: np.ndarray, u_prev: float,
-             x_d: np.ndarray, has_stage0: bool, feedback: float, applied_prev: float, x_lo: np.ndarray,
-             x_hi: np.ndarray, u_max: np.ndarray, du_max: np.ndarray, x_s: np.ndarray, E: np.ndarray,
-             H: np.ndarray, b: np.ndarray, A: np.ndarray, lo: np.ndarray,
-             hi: np.ndarray) -> bool:  # pragma: no cover - compiled
-    """One step's QP: linearisation, condensing, steady state, cost and rows; ``False`` if a stage-0
-    row is empty.
-
-    Parameters
-    ----------
-    coefficients, features, scheduled
-        ``C_f`` of ``Y = Σ_f φ_f C_f`` (``(n_f, n, n + 2)``), the offsets of the features in ``φ``,
-        and whether the speed features enter (:class:`~auv_drake.control.ocp.condenser.Condenser`).
-    Q, weights, two_r
-        Cost (eqs. 13/37): the diagonal of ``Q``, the stage blocks of ``2W`` and ``2R``
-        (:class:`~auv_drake.control.ocp.cost.TrackingCost`).
-    F, f, offsets
-        Terminal facets and the first row of each row group (:class:`~auv_drake.control.ocp.layout.RowLayout`).
-    u_abs, du_abs
-        The original input and rate bounds (of the stage-0 rows on the actual input).
-    x0, plan_x, shift, speeds, known
-        The linearisation point (eq. 12): ``x̄_0``, the previous plan ``(N + 1, n)`` read shifted
-        (``plan_x[k + 1]`` at stage ``k ≥ 1``) or not, the stage speeds ``(N,)`` (read only when
-        ``scheduled``) and the known acceleration ``(n,)``.
-    u_prev, x_d
-        ``ū_{−1}`` and the target.
-    has_stage0, feedback, applied_prev
-        The exact stage-0 rows on the actual input ``τ_0 = ū_0 + feedback``
-        (:meth:`ChannelOcp.solve <auv_drake.control.channel_ocp.ChannelOcp.solve>`): ``|τ_0| ≤ u_abs``,
-        ``|τ_0 − applied_prev| ≤ du_abs`` and ``|ū_0| ≤ u_max[0]``.
-    x_lo, x_hi, u_max, du_max
-        The mode's stage bounds (:class:`~auv_drake.control.ocp.bounds.StageBounds`); the steady
-        state's input bound is ``u_max[N − 1]``.
-    x_s, E, H, b, A, lo, hi
-        Outputs: the steady state, ``[x_free | G]`` ``(n N, N + 1)``, and the QP (``H[:N, :N]``,
-        ``b[:N]``, every row but ``σ ≥ 0``; the other entries are left as they are).
-    """
-    return _assemble(coefficients, features, scheduled, Q, weights, two_r, F, f, offsets, u_abs, du_abs, x0, plan_x,
-                     shift, speeds, known, u_prev, x_d, has_stage0, feedback, applied_prev, x_lo, x_hi, u_max,
-                     du_max, x_s, E, H, b, A, lo, hi)
+assemble = _jit(_bool(*_MODEL, *_CALL, *_BOUNDS, *_QP))(_assemble_step)
+"""One step's QP (:func:`_assemble_step`, typed: compiled at import)."""
 
 
 @_jit(_bool(_f64, *_TUBE, *_TUBE_OUT))
