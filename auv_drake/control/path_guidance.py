@@ -372,8 +372,9 @@ class UnderactuatedGuidance:
         z = None
         if self._warm is not None:
             z = self._warm.solve(H, b, self._rows, self._lo, self._hi, self._scale)
-        if z is None:  # the Drake program gets the cost only when Clarabel runs
+        if z is None:  # the Drake program gets the cost and the surge bound only when Clarabel runs
             self._cost_eval.UpdateCoefficients(H, b)
+            self._box.evaluator().UpdateUpperBound(self._hi)
             result = self._clarabel.Solve(self.prog, None, self._options)
             if result.is_success():
                 z = result.get_x_val()
@@ -399,11 +400,7 @@ class UnderactuatedGuidance:
         of the current estimate): the channel controllers receive ``u_d − u_c``, and a head current
         would otherwise raise it above the cap that keeps start-up inside the surge state box."""
         high = min(self._surge_speed_max, self._surge_command_max + surge_current)
-        high = max(high, float(self._a_min[0]))
-        if high == self._hi[0]:
-            return
-        self._hi[0::3] = high
-        self._box.evaluator().UpdateUpperBound(self._hi)
+        self._hi[0::3] = max(high, float(self._a_min[0]))  # the Drake box gets it when Clarabel runs
 
     def held_command(self) -> np.ndarray:
         """The previous ``v_d`` (held on a fault)."""

@@ -27,18 +27,11 @@ __all__ = ["StageBounds", "StartupBounds", "RigidBounds", "FlexibleBounds", "Nom
 
 
 def tube_recursion(rho: float, const: float, coeffs: tuple[float, ...], s0: float, steps: int) -> list[float]:
-    """``s_0 … s_steps`` of eq. (39), ``s_{k+1} = ρ s_k + const + Σ_i a_i s_k^{i+1}``, in plain floats."""
-    out = [0.0] * (steps + 1)
-    s = s0
-    for k in range(steps + 1):
-        out[k] = s
-        alpha = 0.0
-        power = s
-        for coeff in coeffs:
-            alpha += coeff * power
-            power *= s
-        s = rho * s + const + alpha
-    return out
+    """``s_0 … s_steps`` of eq. (39), ``s_{k+1} = ρ s_k + const + Σ_i a_i s_k^{i+1}``, as plain floats
+    (:func:`~auv_drake.control.ocp.kernels.tube_levels`, the recursion the compiled bounds use)."""
+    s = np.empty(steps + 1)
+    kernels.tube_levels(float(s0), float(rho), float(const), np.asarray(coeffs, float).reshape(-1), s)
+    return s.tolist()
 
 
 def _recursion_constants(table: TubeTable) -> tuple[float, float, tuple[float, ...]]:

@@ -350,15 +350,11 @@ def _assemble_step(coefficients: np.ndarray, features: np.ndarray, scheduled: bo
 _assemble = _jit()(_assemble_step)  # untyped: inlined into assemble_flexible
 
 
-@_jit()
-def _flexible_bounds(s0: float, rho: float, const: float, powers: np.ndarray, coefficients: np.ndarray,
-                     base: np.ndarray, du_max: float, floored: bool, clamped: bool, lower: np.ndarray,
-                     upper: np.ndarray, s: np.ndarray, x_lo: np.ndarray, x_hi: np.ndarray, u_out: np.ndarray,
-                     du_out: np.ndarray) -> bool:  # pragma: no cover - compiled
-    """:func:`flexible_bounds` (its docstring)."""
-    N1, n = x_lo.shape[0], x_lo.shape[1]
+def _tube_levels(s0: float, rho: float, const: float, powers: np.ndarray,
+                 s: np.ndarray) -> None:  # pragma: no cover - compiled
+    """Eq. (39) from ``s_0``: ``s_{k+1} = ρ s_k + const + Σ_i a_i s_k^{i+1}`` into ``s`` (``powers`` the ``a_i``)."""
     level = s0
-    for k in range(N1):
+    for k in range(s.shape[0]):
         s[k] = level
         alpha = 0.0
         power = level
@@ -366,6 +362,19 @@ def _flexible_bounds(s0: float, rho: float, const: float, powers: np.ndarray, co
             alpha += a * power
             power *= level
         level = rho * level + const + alpha
+
+
+_levels = _jit()(_tube_levels)  # untyped: inlined into the flexible bounds
+
+
+@_jit()
+def _flexible_bounds(s0: float, rho: float, const: float, powers: np.ndarray, coefficients: np.ndarray,
+                     base: np.ndarray, du_max: float, floored: bool, clamped: bool, lower: np.ndarray,
+                     upper: np.ndarray, s: np.ndarray, x_lo: np.ndarray, x_hi: np.ndarray, u_out: np.ndarray,
+                     du_out: np.ndarray) -> bool:  # pragma: no cover - compiled
+    """:func:`flexible_bounds` (its docstring)."""
+    N1, n = x_lo.shape[0], x_lo.shape[1]
+    _levels(s0, rho, const, powers, s)
     feasible = True
     for k in range(N1):
         sk = s[k]
@@ -405,6 +414,11 @@ _TUBE_OUT = (_out1, _out2, _out2, _out1, _out1)
 
 assemble = _jit(_bool(*_MODEL, *_CALL, *_BOUNDS, *_QP))(_assemble_step)
 """One step's QP (:func:`_assemble_step`, typed: compiled at import)."""
+
+
+tube_levels = _jit(types.none(_f64, _f64, _f64, _in1, _out1))(_tube_levels)
+"""Eq. (39) from ``s_0`` (:func:`_tube_levels`, typed: compiled at import); the one recursion of the
+flexible tube, also behind :func:`~auv_drake.control.ocp.bounds.tube_recursion`."""
 
 
 @_jit(_bool(_f64, *_TUBE, *_TUBE_OUT))
