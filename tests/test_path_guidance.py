@@ -14,6 +14,7 @@ import pytest
 
 from auv_drake.config import ConfigError
 from auv_drake.control.path_guidance import UnderactuatedGuidance, steady_sideslip_ratios
+from auv_drake.metrics import water_relative_velocity
 from auv_drake.model.channels import channel_model
 from auv_drake.model.dynamics import kinematics_matrix
 from auv_drake.model.reference import HelixPath
@@ -94,7 +95,7 @@ def test_linear_prediction_matches_the_exact_kinematics_near_the_path(vehicle):
                                  rng.uniform(-0.01, 0.01, guidance.n_moves),
                                  0.05 + rng.uniform(-0.02, 0.02, guidance.n_moves)])
         guidance._plan_u[:] = moves[guidance._stage_move, 0]
-        Y, y0, _, _ = guidance.prediction(state, preview, np.zeros(3))
+        Y, y0, _, _, _ = guidance.prediction(state, preview, np.zeros(3))
         linear = (y0 + Y @ moves.reshape(-1)).reshape(-1, 5)[:, :3]
         exact = _nonlinear_prediction(guidance, state, preview, moves)
         assert np.abs(linear - exact).max() < 0.02
@@ -154,6 +155,43 @@ def test_surge_command_through_the_water_is_capped_in_a_head_current(vehicle):
         for _ in range(60):  # past the per-step increment limit
             v_d = guidance.step(state, preview, current)
         assert v_d[0] - current[0] == pytest.approx(through_water, abs=1e-9), current
+
+
+@pytest.mark.parametrize("pitch_max_deg, keeps_box", [(None, True), (90.0, False)])
+def test_a_climb_from_a_depth_offset_keeps_the_heave_bound(pitch_max_deg, keeps_box):
+    """Released 1 m below the path, level and at rest, the vehicle climbs at the guidance's pitch
+    bound: the trim heave of that attitude stays inside the depth channel's heave bound on every
+    step, start-up included. Negative control: without the bound (90°) it climbs at ≈ 8° and the
+    heave leaves the box."""
+    overrides = {"vehicle": {"delta_cd": -0.2}, "initial": {"position_m": [0.0, 2.0, 1.0]}}
+    if pitch_max_deg is not None:
+        overrides["guidance"] = {"underactuated": {"pitch_max_deg": pitch_max_deg}}
+    scenario = load_scenario("paper", overrides=overrides)
+    log = simulate(scenario, "rtmpc", duration_s=20.0)
+    heave = np.abs(water_relative_velocity(log, scenario)[:, 2])
+    heave_bound = scenario.synthesis.depth_state_max[0]
+    assert bool(heave.max() <= heave_bound) == keeps_box
+    pitch_max = math.radians(scenario.guidance.underactuated.pitch_max_deg)
+    if keeps_box:
+        assert np.abs(log.state[:, 3]).max() <= pitch_max + math.radians(0.3)
+        assert log.controller_stats["qp_failures_by_channel"]["lmpc"] == 0
+
+
+def test_pitch_rows_stay_feasible_beyond_the_bound(vehicle):
+    """Released pitched up at 8° and still pitching up, beyond the 4° bound that no command can
+    reach at once: the rows are relaxed to the least violation and the guidance pitches down."""
+    scenario = load_scenario("paper")
+    guidance = UnderactuatedGuidance(scenario.guidance, vehicle, scenario.simulation.control_period_s,
+                                     initial_speed=np.array([1.0, 0, 0, 0.02, 0]))
+    times = 0.5 * np.arange(guidance.horizon + 1)
+    preview = np.zeros((guidance.horizon + 1, 6))
+    preview[:, 0], preview[:, 5] = times, 1.0
+    state = np.zeros(10)
+    state[3], state[5], state[8] = math.radians(8.0), 1.0, 0.02
+    for _ in range(20):
+        v_d = guidance.step(state, preview)
+    assert guidance.qp_failures == 0 and guidance.fallbacks == 0
+    assert v_d[3] < 0.0
 
 
 def test_a_non_finite_measurement_holds_the_command_and_is_counted():

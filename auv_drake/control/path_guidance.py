@@ -56,8 +56,13 @@ Cost (``k`` over the stages of the horizon; ``N`` stages of ``h``)::
 
 with ``W_N = terminal_weight · W``, ``a_r = (U_r, q_r, ψ̇_r cos θ_r)`` the path's own speed and
 rates (feed-forward) and ``z_{−1}`` the previous command; constraints: the command box of
-``GuidanceConfig.speed_min``/``speed_max`` (entries u, q, r). The applied command ramps to the
-QP's first move under the per-step increment limit of ``GuidanceConfig.increment_max``.
+``GuidanceConfig.speed_min``/``speed_max`` (entries u, q, r) and, on every stage, the predicted pitch
+angle ``|θ_k| ≤ max(θ_max, |θ_r,k|)`` (``pitch_max_deg``: the trim heave of a steeper climb leaves
+the depth channel's heave bound). The pitch rows are relaxed, where needed, just enough to admit
+the constant pitch-rate command that violates them least, so the QP is always feasible (a vehicle
+released pitched beyond ``θ_max`` is brought back at the least violation the lags allow). The
+applied command ramps to the QP's first move under the per-step increment limit of
+``GuidanceConfig.increment_max``.
 
 Output ``v_d = (u_0, k_v r_0 + v_c, k_w q_0 + w_c, q_0, r_0)``: the sway and heave a channel tracker
 should expect at the commanded rates (the channel models' steady states plus the body-frame
@@ -153,6 +158,7 @@ class UnderactuatedGuidance:
         self._a_min = np.asarray(config.speed_min, float)[idx]
         self._a_max = np.asarray(config.speed_max, float)[idx]
         self._surge_command_max = float(law.surge_command_max)
+        self._pitch_max = math.radians(float(law.pitch_max_deg))
         self._surge_speed_max = float(self._a_max[0])
         self._a_max[0] = min(self._a_max[0], self._surge_command_max)
         self._a_step = np.asarray(config.increment_max, float)[idx]
@@ -172,18 +178,26 @@ class UnderactuatedGuidance:
         self._sigma_limit = float(law.integral_limit_m)
         self._sigma_error_limit = float(law.integral_error_limit_m)
         self._tracking_tolerance = np.asarray(law.integral_tracking_tolerance, float)
-        # --- program, built once: min ½ z'Hz + b'z, box on z
+        # --- program, built once: min ½ z'Hz + b'z, box on z, pitch rows G z ∈ [lo, hi] (one per stage)
         prog = MathematicalProgram()
         self._z = prog.NewContinuousVariables(self._nz, "a")
         self._cost = prog.AddQuadraticCost(np.eye(self._nz), np.zeros(self._nz), self._z, is_convex=True)
         self._lo = np.tile(self._a_min, m)
         self._hi = np.tile(self._a_max, m)
         self._box = prog.AddBoundingBoxConstraint(self._lo, self._hi, self._z)
+        self._pitch_rows = prog.AddLinearConstraint(np.zeros((n, self._nz)), -np.ones(n), np.ones(n), self._z)
         self.prog = prog
         self._cost_eval = self._cost.evaluator()
         self._clarabel = ClarabelSolver()
         self._options = SolverOptions()
-        self._rows = np.eye(self._nz)
+        self._n_rows = self._nz + n
+        self._rows = np.zeros((self._n_rows, self._nz))
+        self._rows[:self._nz] = np.eye(self._nz)
+        self._row_lo = np.empty(self._n_rows)
+        self._row_hi = np.empty(self._n_rows)
+        # pitch-rate columns of z (the pitch rows depend on these only) and the relaxation's trials
+        self._pitch_columns = np.arange(1, self._nz, 3)
+        self._pitch_rate_trials = np.linspace(self._a_min[1], self._a_max[1], 41)
         # constant entries of the per-stage maps of :meth:`prediction` (copied, then filled)
         h, nz = self.step_length, self._nz
         self._velocity_map0 = np.zeros((n, 3, 8))
@@ -195,8 +209,9 @@ class UnderactuatedGuidance:
         self._phi0[:, 5:, 5:] = np.diag(1.0 - self._lag)
         self._forced0 = np.zeros((n, 8, nz + 1))
         self._forced0[:, 5:, :nz] = self._lag[:, None] * self._blocking.reshape(n, 3, nz)
-        self._scale = np.maximum(np.maximum(np.abs(self._lo), np.abs(self._hi)), 1e-3)
-        self._warm = ActiveSetWarmStart(self._cost, self._z, self._nz) if config.active_set else None
+        self._scale = np.concatenate([np.maximum(np.maximum(np.abs(self._lo), np.abs(self._hi)), 1e-3),
+                                      np.full(n, self._pitch_max)])
+        self._warm = ActiveSetWarmStart(self._cost, self._z, self._n_rows) if config.active_set else None
         nu0 = np.zeros(5) if initial_speed is None else np.asarray(initial_speed, float)
         self._a_prev = nu0[idx].copy()
         self._v_d = nu0.copy()
@@ -209,11 +224,11 @@ class UnderactuatedGuidance:
     # ------------------------------------------------------------------ memory
     @property
     def memory_size(self) -> int:
-        return 3 + 5 + 3 + self.horizon + self._nz + 1
+        return 3 + 5 + 3 + self.horizon + self._n_rows + 1
 
     def get_memory(self) -> np.ndarray:
-        """Flat memory ``[a_prev (3), v_d (5), σ (3), plan surge (N), active set (n_z), initialised (1)]``."""
-        active = self._warm.get_memory() if self._warm is not None else np.zeros(self._nz)
+        """Flat memory ``[a_prev (3), v_d (5), σ (3), plan surge (N), active set (n_z + N), initialised (1)]``."""
+        active = self._warm.get_memory() if self._warm is not None else np.zeros(self._n_rows)
         return np.concatenate([self._a_prev, self._v_d, self._sigma, self._plan_u, active,
                                [1.0 if self._initialised else 0.0]])
 
@@ -226,7 +241,7 @@ class UnderactuatedGuidance:
         self._sigma = m[8:11].copy()
         self._plan_u = m[11:11 + n].copy()
         if self._warm is not None:
-            self._warm.set_memory(m[11 + n:11 + n + self._nz])
+            self._warm.set_memory(m[11 + n:11 + n + self._n_rows])
         self._initialised = bool(m[-1] > 0.5)
 
     def initial_memory(self, initial_speed: np.ndarray) -> np.ndarray:
@@ -234,7 +249,7 @@ class UnderactuatedGuidance:
         nu0 = np.asarray(initial_speed, float)
         a = nu0[list(_COMMANDED)]
         plan = np.full(self.horizon, max(float(nu0[0]), _MIN_LINEARISATION_SPEED))
-        return np.concatenate([a, nu0, np.zeros(3), plan, np.zeros(self._nz), [0.0]])
+        return np.concatenate([a, nu0, np.zeros(3), plan, np.zeros(self._n_rows), [0.0]])
 
     # ------------------------------------------------------------------ model
     def reference_frame_errors(self, state: np.ndarray, reference_pose: np.ndarray) -> np.ndarray:
@@ -247,12 +262,13 @@ class UnderactuatedGuidance:
         return e
 
     def prediction(self, state: np.ndarray, preview: np.ndarray, current: np.ndarray,
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray]]:
         """Condensed prediction of the cost outputs ``y_k`` (k = 1 … N) in the moves ``z``.
 
-        Returns ``(Y, y0, a_ref, e0)``: stacked outputs ``y = y0 + Y z`` (5N; per stage the
+        Returns ``(Y, y0, a_ref, e0, (G, g0))``: stacked outputs ``y = y0 + Y z`` (5N; per stage the
         position errors and the flight-path and course errors, without the integral term), the
-        feed-forward commands ``a_r`` (3N) and the measured error ``e_0``.
+        feed-forward commands ``a_r`` (3N), the measured error ``e_0`` and the pitch-angle error of
+        every stage, ``e_θ = g0 + G z`` (N).
         """
         n, h = self.horizon, self.step_length
         ref = preview[:, :5]
@@ -330,7 +346,7 @@ class UnderactuatedGuidance:
         y0[:, 4] = states[:, 4] * (1.0 - inv_u[:, 0] * u_c) + inv_u[:, 0] * (v_aff + k_v * states[:, 7])
         Y = Y.reshape(5 * n, nz)
         y0 = y0.reshape(-1)
-        return Y, y0, a_ref, e
+        return Y, y0, a_ref, e, (gains[:, 3], states[:, 3])
 
     # ------------------------------------------------------------------ step
     def step(self, state: np.ndarray, preview: np.ndarray, current: np.ndarray | None = None) -> np.ndarray:
@@ -352,7 +368,7 @@ class UnderactuatedGuidance:
         current = np.zeros(3) if current is None else np.asarray(current, float)
         if not self._initialised:
             self._plan_u[:] = max(float(state[5]), _MIN_LINEARISATION_SPEED)
-        Y, y0, a_ref, e0 = self.prediction(state, preview, current)
+        Y, y0, a_ref, e0, pitch = self.prediction(state, preview, current)
         nu_c = body_current_velocity(state[:5], current)  # (u_c, v_c, w_c, 0, 0) in body axes
         self._cap_surge_through_the_water(float(nu_c[0]))
         # integral states: σ̇ = e_p (conditional integration, clipped)
@@ -369,17 +385,20 @@ class UnderactuatedGuidance:
         YW = Y.T * self._W
         H = 2.0 * (YW @ Y) + self._H_moves
         b = 2.0 * (YW @ target - self._blocking_Ra @ a_ref - self._D_Rd[:, :3] @ self._a_prev)
+        self._set_pitch_rows(*pitch, preview[1:, 3])
+        rows, lo, hi = self._rows, self._row_lo, self._row_hi
         z = None
         if self._warm is not None:
-            z = self._warm.solve(H, b, self._rows, self._lo, self._hi, self._scale)
-        if z is None:  # the Drake program gets the cost and the surge bound only when Clarabel runs
+            z = self._warm.solve(H, b, rows, lo, hi, self._scale)
+        if z is None:  # the Drake program gets the cost and the bounds only when Clarabel runs
             self._cost_eval.UpdateCoefficients(H, b)
             self._box.evaluator().UpdateUpperBound(self._hi)
+            self._pitch_rows.evaluator().UpdateCoefficients(rows[self._nz:], lo[self._nz:], hi[self._nz:])
             result = self._clarabel.Solve(self.prog, None, self._options)
             if result.is_success():
                 z = result.get_x_val()
                 if self._warm is not None:
-                    z = self._warm.observe(z, H, b, self._rows, self._lo, self._hi, self._scale)
+                    z = self._warm.observe(z, H, b, rows, lo, hi, self._scale)
             else:
                 self.qp_failures += 1
         if z is None:  # hold the previous command
@@ -401,6 +420,24 @@ class UnderactuatedGuidance:
         would otherwise raise it above the cap that keeps start-up inside the surge state box."""
         high = min(self._surge_speed_max, self._surge_command_max + surge_current)
         self._hi[0::3] = max(high, float(self._a_min[0]))  # the Drake box gets it when Clarabel runs
+
+    def _set_pitch_rows(self, pitch_gain: np.ndarray, pitch_free: np.ndarray,
+                        reference_pitch: np.ndarray) -> None:
+        """Fill the QP's rows: the command box, then ``θ_k = θ_r,k + g0_k + G_k z`` within
+        ``±max(θ_max, |θ_r,k|)`` on every stage, each relaxed to admit the constant pitch-rate
+        command (41 trials across the pitch-rate box) whose largest violation is least."""
+        nz = self._nz
+        self._row_lo[:nz], self._row_hi[:nz] = self._lo, self._hi
+        self._rows[nz:] = pitch_gain
+        bound = np.maximum(self._pitch_max, np.abs(reference_pitch))
+        lo = -bound - reference_pitch - pitch_free
+        hi = bound - reference_pitch - pitch_free
+        # the pitch rows depend on the pitch-rate moves only; a constant command c gives G z = c Σ_q G
+        reachable = np.outer(self._pitch_rate_trials, pitch_gain[:, self._pitch_columns].sum(axis=1))
+        violation = np.maximum(reachable - hi, lo - reachable).max(axis=1)
+        best = reachable[int(np.argmin(violation))]
+        np.minimum(lo, best, out=self._row_lo[nz:])
+        np.maximum(hi, best, out=self._row_hi[nz:])
 
     def held_command(self) -> np.ndarray:
         """The previous ``v_d`` (held on a fault)."""

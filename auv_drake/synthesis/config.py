@@ -30,10 +30,11 @@ class SynthesisConfig:
         Multiplies the computed additive mismatch bound (1 = the computed bound).
     speed_min, speed_max
         Surge-speed range over which heading and depth certificates hold (scheduling range on the
-        *measured* surge speed). Default 0.90–1.16 m/s: the paper path's speed range 1.00–1.118 m/s
-        plus the certified surge tube (±0.037 m/s), with room below the path speed for the steady
-        surge offset a vehicle with less drag than modelled keeps (docs/decisions-synthesis.md); a
-        wider range costs heading room (the nominal yaw-rate box is 0.061 rad/s at 0.90, 0.064 at 0.96).
+        *measured* surge speed). Default 0.90–1.20 m/s: the paper path's speed range 1.00–1.118 m/s
+        plus the certified surge tube (±0.049 m/s) and the room a more draggy vehicle needs to catch
+        up after a fast stretch (with 1.16 the surge nominal's window ended at 1.111 m/s and the
+        ``paper`` run at δ_CD = 0.2 fell 3 cm behind), with room below the path speed for the steady
+        surge offset a vehicle with less drag than modelled keeps (docs/decisions-synthesis.md).
     speed_hold
         How the online controller schedules heading/depth on surge within a period:
         ``predicted`` (propagates with the predicted surge speed; the residual is the surge error
@@ -75,11 +76,11 @@ class SynthesisConfig:
     mode: str = field(default="auto", metadata={"choices": ("auto", "strict")})
     bound_scale: float = field(default=1.0, metadata=_POS)
     speed_min: float = field(default=0.90, metadata=_POS)
-    speed_max: float = field(default=1.16, metadata=_POS)
+    speed_max: float = field(default=1.20, metadata=_POS)
     # channel state boxes (docs/design.md §4)
     surge_state_min: float = field(default=0.0, metadata=_NONNEG)
     surge_state_max: float = field(default=1.2, metadata=_POS)
-    heading_state_max: tuple[float, ...] = field(default=(0.07, 0.16), metadata={"length": 2, "positive": True})
+    heading_state_max: tuple[float, ...] = field(default=(0.08, 0.18), metadata={"length": 2, "positive": True})
     depth_state_max: tuple[float, ...] = field(default=(0.02, 0.07), metadata={"length": 2, "positive": True})
     # what the nominal needs (docs/design.md §8.2): surge speed interval, |state|, |input|, |rate| per step
     surge_need_speed: tuple[float, ...] = field(default=(0.9, 1.12), metadata={"length": 2, "positive": True})

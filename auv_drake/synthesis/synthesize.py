@@ -246,20 +246,28 @@ class _Channel:
                 f"{ev1.worst:.0%} of the room left after the nominal's need in row "
                 f"{ROW_NAMES[self.name][row]}" + (f"; tightened bound empty in {', '.join(empty)}" if empty else "")
                 + " — no certificate for the whole computed bound")
+        # safeguarded secant on worst(β) = 0.995 (parts of the tightening that do not shrink with β,
+        # e.g. the rate row's hold part, make worst(β)/β far from constant), bisection as the guard
         lo_b, hi_b = 0.0, 1.0
+        previous = (1.0, ev1.worst)
         beta = 0.995 / ev1.worst
         found: tuple[_Evaluation, float] | None = None
-        for _ in range(8):
+        for _ in range(12):
             ev = self.fixed_point(lam, form, beta, weight)
             if ev is not None and ev.worst <= 1.0:
                 found = (ev, beta)
                 lo_b = beta
                 if ev.worst >= 0.99:
                     break
-                proposal = beta * 0.995 / ev.worst
             else:
                 hi_b = beta
-                proposal = beta * 0.995 / ev.worst if ev is not None else 0.5 * (lo_b + hi_b)
+            if ev is None:
+                proposal = 0.5 * (lo_b + hi_b)
+            else:
+                slope = (ev.worst - previous[1]) / (beta - previous[0]) if beta != previous[0] else 0.0
+                proposal = (beta + (0.995 - ev.worst) / slope if slope > 0.0
+                            else beta * 0.995 / ev.worst)
+                previous = (beta, ev.worst)
             beta = proposal if lo_b < proposal < hi_b else 0.5 * (lo_b + hi_b)
         if found is None:
             raise SynthesisError(f"{self.name}: no fraction of the disturbance bound could be certified "
