@@ -89,7 +89,7 @@ def test_flexible_nominal_box_option(scenario):
 def test_speed_range_too_narrow_is_a_named_error(scenario):
     """Negative controls: the surge nominal box must leave room for the path speed and the surge tube."""
     strict = scenario.replace(synthesis=dataclasses.replace(scenario.synthesis, speed_min=1.0, mode="strict"))
-    with pytest.raises(SynthesisError, match=r"^surge: speed range \[1, 1.2\].*too narrow"):
+    with pytest.raises(SynthesisError, match=r"^surge: speed range \[1, 1.18\].*too narrow"):
         _quiet(strict)
     empty = scenario.replace(synthesis=dataclasses.replace(scenario.synthesis, speed_min=1.05, speed_max=1.06))
     with pytest.raises(SynthesisError, match=r"^surge: speed range \[1.05, 1.06\].*empty"):

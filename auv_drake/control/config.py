@@ -39,7 +39,7 @@ class UnderactuatedGuidanceConfig:
     ``(u, q, r)`` follow the commands in the prediction: the closed loops of the channel controllers
     (surge follows a speed step within about 0.5 s).
     ``pitch_max_deg`` bounds the predicted pitch angle on every stage of the horizon (the path's own
-    pitch is always allowed): a REMUS holding a pitch angle against its restoring moment needs a
+    pitch plus half the bound is always allowed): a REMUS holding a pitch angle against its restoring moment needs a
     stern-plane trim whose heave is ≈ 0.23 m/s per rad at 1 m/s (0.024 m/s at 6°), so a climb or dive
     steeper than ≈ 4° from a depth offset leaves the depth channel's heave bound (0.02 m/s) before
     any tube engages (``docs/design.md``, "Guidance for an underactuated vehicle").

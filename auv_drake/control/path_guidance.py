@@ -57,8 +57,9 @@ Cost (``k`` over the stages of the horizon; ``N`` stages of ``h``)::
 with ``W_N = terminal_weight · W``, ``a_r = (U_r, q_r, ψ̇_r cos θ_r)`` the path's own speed and
 rates (feed-forward) and ``z_{−1}`` the previous command; constraints: the command box of
 ``GuidanceConfig.speed_min``/``speed_max`` (entries u, q, r) and, on every stage, the predicted pitch
-angle ``|θ_k| ≤ max(θ_max, |θ_r,k|)`` (``pitch_max_deg``: the trim heave of a steeper climb leaves
-the depth channel's heave bound). The pitch rows are relaxed, where needed, just enough to admit
+angle ``|θ_k| ≤ max(θ_max, |θ_r,k| + θ_max/2)`` (``pitch_max_deg``: the trim heave of a steeper
+climb leaves the depth channel's heave bound; a path steeper than that keeps its own pitch plus the
+angle of attack of its trim and room to correct). The pitch rows are relaxed, where needed, just enough to admit
 the constant pitch-rate command that violates them least, so the QP is always feasible (a vehicle
 released pitched beyond ``θ_max`` is brought back at the least violation the lags allow). The
 applied command ramps to the QP's first move under the per-step increment limit of
@@ -424,12 +425,12 @@ class UnderactuatedGuidance:
     def _set_pitch_rows(self, pitch_gain: np.ndarray, pitch_free: np.ndarray,
                         reference_pitch: np.ndarray) -> None:
         """Fill the QP's rows: the command box, then ``θ_k = θ_r,k + g0_k + G_k z`` within
-        ``±max(θ_max, |θ_r,k|)`` on every stage, each relaxed to admit the constant pitch-rate
+        ``±max(θ_max, |θ_r,k| + θ_max/2)`` on every stage, each relaxed to admit the constant pitch-rate
         command (41 trials across the pitch-rate box) whose largest violation is least."""
         nz = self._nz
         self._row_lo[:nz], self._row_hi[:nz] = self._lo, self._hi
         self._rows[nz:] = pitch_gain
-        bound = np.maximum(self._pitch_max, np.abs(reference_pitch))
+        bound = np.maximum(self._pitch_max, np.abs(reference_pitch) + 0.5 * self._pitch_max)
         lo = -bound - reference_pitch - pitch_free
         hi = bound - reference_pitch - pitch_free
         # the pitch rows depend on the pitch-rate moves only; a constant command c gives G z = c Σ_q G

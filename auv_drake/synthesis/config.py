@@ -30,11 +30,12 @@ class SynthesisConfig:
         Multiplies the computed additive mismatch bound (1 = the computed bound).
     speed_min, speed_max
         Surge-speed range over which heading and depth certificates hold (scheduling range on the
-        *measured* surge speed). Default 0.90–1.20 m/s: the paper path's speed range 1.00–1.118 m/s
-        plus the certified surge tube (±0.049 m/s) and the room a more draggy vehicle needs to catch
+        *measured* surge speed). Default 0.90–1.18 m/s: the paper path's speed range 1.00–1.118 m/s
+        plus the certified surge tube (±0.041 m/s) and the room a more draggy vehicle needs to catch
         up after a fast stretch (with 1.16 the surge nominal's window ended at 1.111 m/s and the
-        ``paper`` run at δ_CD = 0.2 fell 3 cm behind), with room below the path speed for the steady
-        surge offset a vehicle with less drag than modelled keeps (docs/decisions-synthesis.md).
+        ``paper`` run at δ_CD = 0.2 fell 3 cm behind; 1.20 shrinks the depth nominal's heave room
+        below a 5 cm/s descent's trim), with room below the path speed for the steady surge offset a
+        vehicle with less drag than modelled keeps (docs/decisions-synthesis.md).
     speed_hold
         How the online controller schedules heading/depth on surge within a period:
         ``predicted`` (propagates with the predicted surge speed; the residual is the surge error
@@ -45,6 +46,13 @@ class SynthesisConfig:
         nominal box is ``[speed_min + t_u, speed_max − t_u]`` (``t_u`` the surge tube), so the
         measured surge speed stays in the scheduled range by construction; a range too narrow for
         ``path_speed`` plus the surge tube is a :class:`~auv_drake.synthesis.results.SynthesisError`.
+    path_need_margin
+        The ``*_need_*`` fields are floors: where the reference's own steady turn or steady climb
+        (:mod:`auv_drake.synthesis.path_needs`, at both ends of the speed range) needs more sway,
+        yaw rate, rudder, heave or stern plane, the need is that trim times this margin (default
+        1.1), so that a certified nominal box always contains the path's trim. The shipped paths'
+        trims lie inside the floors except the helices' heave (``helix`` 0.0058 m/s,
+        ``helix-current`` 0.0070 m/s, at the lowest speed and δ_CD = −δ̄).
     disturbance_structure
         ``direction`` (default): when the rows of a channel share the frequency and phase of
         ``τ_d`` (the paper: ``a sin t`` in every row), its periodic part is one disturbance column
@@ -76,7 +84,7 @@ class SynthesisConfig:
     mode: str = field(default="auto", metadata={"choices": ("auto", "strict")})
     bound_scale: float = field(default=1.0, metadata=_POS)
     speed_min: float = field(default=0.90, metadata=_POS)
-    speed_max: float = field(default=1.20, metadata=_POS)
+    speed_max: float = field(default=1.18, metadata=_POS)
     # channel state boxes (docs/design.md §4)
     surge_state_min: float = field(default=0.0, metadata=_NONNEG)
     surge_state_max: float = field(default=1.2, metadata=_POS)
@@ -92,6 +100,7 @@ class SynthesisConfig:
     depth_need_state: tuple[float, ...] = field(default=(0.005, 0.01), metadata={"length": 2, **_NONNEG})
     depth_need_stern_deg: float = field(default=3.0, metadata=_NONNEG)
     depth_need_rate_deg: float = field(default=0.5, metadata=_NONNEG)
+    path_need_margin: float = field(default=1.1, metadata=_POS)
     # mismatch model (docs/design.md §8.1)
     pitch_max_deg: float = field(default=30.0, metadata=_POS)
     speed_hold: str = field(default="predicted", metadata={"choices": ("predicted", "held")})

@@ -30,8 +30,9 @@ import numpy as np
 from auv_drake.model.channels import CHANNEL_ROWS, ChannelModel, channel_model
 from auv_drake.model.dynamics import hydrodynamic_forces
 from auv_drake.model.vehicle import VehicleParameters
-from auv_drake.scenario import Scenario, design_current_speed
+from auv_drake.scenario import Scenario, design_current_speed, make_path_shape
 from auv_drake.synthesis.config import SynthesisConfig
+from auv_drake.synthesis.path_needs import PathNeeds, path_needs
 
 __all__ = ["ChannelSetup", "channel_setup", "ldi_vertices", "additive_bound", "AdditiveBound",
            "full_state_box", "acceleration_bounds", "current_bound", "tau_d_direction"]
@@ -112,10 +113,17 @@ def channel_setup(vehicle: VehicleParameters, scenario: Scenario, name: str) -> 
     else:
         box = np.array(cfg.heading_state_max if name == "heading" else cfg.depth_state_max)
         need = np.array(cfg.heading_need_state if name == "heading" else cfg.depth_need_state)
-        lo, hi, nlo, nhi = -box, box, -need, need
         deg = cfg.heading_need_rudder_deg if name == "heading" else cfg.depth_need_stern_deg
         rdeg = cfg.heading_need_rate_deg if name == "heading" else cfg.depth_need_rate_deg
         u_need, r_need = np.deg2rad(deg), np.deg2rad(rdeg)
+        # the path's own trim (steady turn, steady climb) with a margin, where it needs more
+        path = scenario_path_needs(vehicle, scenario)
+        margin = cfg.path_need_margin
+        trim_state = path.heading_state if name == "heading" else path.depth_state
+        trim_fin = path.rudder if name == "heading" else path.stern
+        need = np.maximum(need, margin * np.asarray(trim_state))
+        u_need = max(u_need, margin * trim_fin)
+        lo, hi, nlo, nhi = -box, box, -need, need
         idx = 1 if name == "heading" else 2
     schedule = (float(speeds[0]), float(speeds[1]))
     vc = design_current_speed(scenario)
@@ -138,6 +146,14 @@ def channel_setup(vehicle: VehicleParameters, scenario: Scenario, name: str) -> 
                         float(u_need), float(r_need), (-delta, delta), (float(speeds[0]), float(speeds[1])),
                         scenario.simulation.control_period_s, np.diag(np.maximum(q, 1e-9)),
                         float(ctrl.R_increment), schedule, current_model, along, lateral)
+
+
+def scenario_path_needs(vehicle: VehicleParameters, scenario: Scenario) -> PathNeeds:
+    """The reference's steady-state needs over the run, the scheduled speed range and the design
+    uncertainty ``δ̄ = |vehicle.delta_cd|`` (:func:`auv_drake.synthesis.path_needs.path_needs`)."""
+    cfg = scenario.synthesis
+    return path_needs(vehicle, make_path_shape(scenario.reference), scenario.simulation.duration_s,
+                      (cfg.speed_min, cfg.speed_max), abs(scenario.vehicle.delta_cd))
 
 
 def ldi_vertices(setup: ChannelSetup, lower: np.ndarray, upper: np.ndarray,

@@ -1,0 +1,123 @@
+"""What the reference path itself needs from the heading and depth nominals (``docs/design.md`` §8.2).
+
+The synthesis sizes each tube against the room left after what the nominal needs to track the path
+(``SynthesisConfig.*_need_*``). Those configured needs describe gentle paths (the paper's sine, a
+30 m helix descending at 2 cm/s). A steeper or tighter path needs more: holding a flight-path angle
+``γ`` takes a pitch trim against the restoring moment, whose stern plane and heave are nearly linear
+in ``γ``; a steady turn at yaw rate ``r`` takes a sway and a rudder angle linear in ``r``. If the
+nominal box leaves less than that, the nominal cannot follow the path and the vehicle drifts off it
+with every certificate intact (a helix descending at 5 cm/s: 0.37 m after 100 s, growing).
+
+:func:`path_needs` computes, from the reference over the run, the steady states of the channel
+models of eqs. (19)–(23) (with the restoring terms of :func:`~auv_drake.model.channels.channel_known_term`)
+at the path's extreme flight-path angles and yaw rates, at both ends of the scheduled speed range
+and of the hydrodynamic uncertainty.
+:func:`~auv_drake.synthesis.mismatch.channel_setup` takes the larger of these and the configured
+needs, so that a certified nominal box always contains the path's trim.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import fsolve
+
+from auv_drake.model.channels import channel_known_term, channel_model
+from auv_drake.model.vehicle import VehicleParameters
+
+__all__ = ["PathNeeds", "path_needs", "steady_turn", "steady_climb"]
+
+_SAMPLES = 401
+
+
+@dataclass(frozen=True)
+class PathNeeds:
+    """Largest magnitudes the path's steady states need (channel units: m/s, rad/s, rad).
+
+    ``heading_state`` is ``(|v|, |r|)``, ``depth_state`` ``(|w|, |q|)``; ``rudder`` and ``stern``
+    the trim fin angles; ``flight_path_deg`` and ``yaw_rate`` the path's extremes they come from.
+    """
+
+    heading_state: tuple[float, float]
+    rudder: float
+    depth_state: tuple[float, float]
+    stern: float
+    flight_path_deg: tuple[float, float]
+    yaw_rate: float
+
+
+def steady_turn(vehicle: VehicleParameters, speed: float, yaw_rate: float,
+                delta_cd: float = 0.0) -> tuple[float, float]:
+    """``(v, δ_r)`` of the heading channel model (hydrodynamic terms × ``1 + delta_cd``) in a steady
+    turn at ``yaw_rate`` and surge ``speed``."""
+    model = channel_model(vehicle, "heading", speed)
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        return model.f(np.array([x[0], yaw_rate]), x[1], delta_cd)
+
+    guess = np.array([-0.45 * yaw_rate, 0.5 * yaw_rate])
+    solution, _, ok, message = fsolve(residual, guess, full_output=True)
+    if ok != 1:
+        raise RuntimeError(f"heading: no steady turn at r = {yaw_rate:.4g} rad/s, u = {speed:.3g} m/s: {message}")
+    return float(solution[0]), float(solution[1])
+
+
+def steady_climb(vehicle: VehicleParameters, speed: float, flight_path: float,
+                 delta_cd: float = 0.0) -> tuple[float, float, float]:
+    """``(w, δ_s, θ)`` of the depth channel model (hydrodynamic terms × ``1 + delta_cd``) holding the
+    flight-path angle ``flight_path`` (rad, positive climbing) at surge ``speed``, with the restoring
+    force and moment: ``θ = γ + atan(w/u)``, ``q = 0``."""
+    model = channel_model(vehicle, "depth", speed)
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        w, stern, pitch = x
+        known = channel_known_term(vehicle, "depth", np.array([0.0, 0.0, 0.0, pitch, 0.0]),
+                                   np.array([speed, 0.0, w, 0.0, 0.0]))
+        rates = model.f(np.array([w, 0.0]), stern, delta_cd) + known
+        return np.array([rates[0], rates[1], pitch - math.atan2(w, speed) - flight_path])
+
+    solution, _, ok, message = fsolve(residual, np.array([0.0, 0.0, flight_path]), full_output=True)
+    if ok != 1:
+        raise RuntimeError(f"depth: no steady climb at γ = {math.degrees(flight_path):.3g}°, "
+                           f"u = {speed:.3g} m/s: {message}")
+    return float(solution[0]), float(solution[1]), float(solution[2])
+
+
+def path_needs(vehicle: VehicleParameters, shape, duration_s: float,
+               speeds: tuple[float, float], delta_cd_max: float = 0.0) -> PathNeeds:
+    """The path's steady-state needs over ``[0, duration_s]`` (``_SAMPLES`` samples), the worst of
+    the two ends of the scheduled speed range ``speeds`` and of ``δ_CD ∈ {−δ̄, 0, δ̄}`` (a vehicle with
+    less drag than modelled needs more heave and sway for the same trim: the nominal must reach the
+    true vehicle's trim, not the model's).
+
+    Parameters
+    ----------
+    vehicle
+        The controller model's coefficients.
+    shape
+        The reference (:class:`~auv_drake.model.reference.PathShape`): its pitch and its pitch and
+        yaw rates.
+    duration_s
+        The run's length.
+    speeds
+        ``(low, high)`` surge speeds through the water the certificate covers.
+    delta_cd_max
+        ``δ̄``, the design bound on the hydrodynamic uncertainty.
+    """
+    times = np.linspace(0.0, float(duration_s), _SAMPLES)
+    pose, velocity = shape.evaluate_many(times)  # θ_r is the flight-path angle, positive climbing
+    gammas = (float(pose[:, 3].min()), float(pose[:, 3].max()))
+    r_max = float(np.abs(velocity[:, 4]).max())
+    pitch_rate = float(np.abs(velocity[:, 3]).max())
+    v_need = rudder = w_need = stern = 0.0
+    for speed, delta in itertools.product(speeds, sorted({-delta_cd_max, 0.0, delta_cd_max})):
+        v, dr = steady_turn(vehicle, speed, r_max, delta)
+        v_need, rudder = max(v_need, abs(v)), max(rudder, abs(dr))
+        for gamma in gammas:
+            w, ds, _ = steady_climb(vehicle, speed, gamma, delta)
+            w_need, stern = max(w_need, abs(w)), max(stern, abs(ds))
+    return PathNeeds((v_need, r_max), rudder, (w_need, pitch_rate), stern,
+                     (math.degrees(gammas[0]), math.degrees(gammas[1])), r_max)
