@@ -210,6 +210,19 @@ def design_current_speed(scenario: Scenario) -> float:
     return max(speed, float(scenario.estimator.current_speed_max_m_s))
 
 
+def scheduled_speed_range(scenario: Scenario) -> tuple[float, float]:
+    """The surge speeds through the water heading and depth are certified over (m/s):
+    ``[speed_min − c̄, speed_max + c̄]`` with ``c̄`` the design current (:func:`design_current_speed`).
+
+    ``synthesis.speed_min``/``speed_max`` describe the path in still water; a current of ``c̄``
+    moves the speed the vehicle needs through the water by up to ``±c̄`` as its heading turns
+    against the current (``docs/design.md`` §7).
+    """
+    current = design_current_speed(scenario)
+    cfg = scenario.synthesis
+    return max(float(cfg.speed_min) - current, 1e-3), float(cfg.speed_max) + current
+
+
 def scenario_directory() -> Path:
     """The folder of the named scenarios, ``auv_drake/scenarios/`` (shipped as package data)."""
     return Path(__file__).resolve().parent / "scenarios"

@@ -13,7 +13,7 @@ import pytest
 
 from auv_drake.model.channels import CHANNELS, channel_model
 from auv_drake.model.vehicle import load_vehicle
-from auv_drake.scenario import design_current_speed, load_scenario
+from auv_drake.scenario import design_current_speed, load_scenario, scheduled_speed_range
 from auv_drake.synthesis.certificate import verify_channel, verify_synthesis
 from auv_drake.synthesis.lmi import verify_rpi
 from auv_drake.synthesis.mismatch import channel_setup, ldi_vertices, tau_d_direction
@@ -147,6 +147,21 @@ def test_current_estimate_bound(name):
     declared = still.replace(estimator=dataclasses.replace(still.estimator, current_speed_max_m_s=0.1))
     assert design_current_speed(declared) == pytest.approx(0.1)
     assert channel_setup(VEHICLE, declared, "heading").current_model == "estimate"
+
+
+def test_the_speed_schedule_widens_with_the_design_current(scenario):
+    """``speed_min``/``speed_max`` describe the path in still water: with a design current ``c̄`` the
+    certificate covers ``[speed_min − c̄, speed_max + c̄]`` through the water, and the surge window
+    follows, so that a path speed plus a following or head current stays inside it."""
+    assert scheduled_speed_range(scenario) == (scenario.synthesis.speed_min, scenario.synthesis.speed_max)
+    current = scenario.replace(disturbance=dataclasses.replace(scenario.disturbance,
+                                                               current_velocity_m_s=(0.0, -0.05, 0.0)))
+    lo, hi = scenario.synthesis.speed_min - 0.05, scenario.synthesis.speed_max + 0.05
+    assert scheduled_speed_range(current) == pytest.approx((lo, hi))
+    result = _quiet(current)
+    assert result.heading.speed_range == pytest.approx((lo, hi))
+    still_water_top = scenario.synthesis.speed_max - result.surge.tightening.state_tube[0]
+    assert result.surge.rigid_state_bounds()[1][0] > still_water_top + 0.01
 
 
 @pytest.mark.parametrize("name", CHANNELS)

@@ -11,9 +11,9 @@ reference:
 disturbance: {current_velocity_m_s: [0.0, 0.1, 0.0]}
 simulation: {duration_s: 100.0}
 # The channels see the velocity through the water: with 0.1 m/s of current the surge speed through
-# the water spans the path speed ± 0.1 m/s (0.9-1.1 m/s), so heading and depth are certified over
-# that range plus the surge tube (±0.049 m/s) and, below, the room for the steady surge offset of a
-# vehicle with less drag than modelled (0.06 m/s, as the default range leaves below the paper path):
-# with speed_min 0.84 a following current at delta_CD = -0.29 pinned the surge nominal at the window's
-# lower edge and the vehicle ran ahead of the path at 2.5 mm/s.
-synthesis: {speed_min: 0.78, speed_max: 1.26}
+# the water spans the path speed ± 0.1 m/s (0.9-1.1 m/s). The synthesis schedules heading and depth
+# over [speed_min - 0.1, speed_max + 0.1] = 0.78-1.26 m/s: that span plus the surge tube and, below,
+# the room for the steady surge offset of a vehicle with less drag than modelled: with 0.84 at the
+# bottom a following current at delta_CD = -0.29 pinned the surge nominal at the window's lower edge
+# and the vehicle ran ahead of the path at 2.5 mm/s.
+synthesis: {speed_min: 0.88, speed_max: 1.16}

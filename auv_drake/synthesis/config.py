@@ -30,12 +30,15 @@ class SynthesisConfig:
         Multiplies the computed additive mismatch bound (1 = the computed bound).
     speed_min, speed_max
         Surge-speed range over which heading and depth certificates hold (scheduling range on the
-        *measured* surge speed). Default 0.90–1.18 m/s: the paper path's speed range 1.00–1.118 m/s
-        plus the certified surge tube (±0.041 m/s) and the room a more draggy vehicle needs to catch
-        up after a fast stretch (with 1.16 the surge nominal's window ended at 1.111 m/s and the
-        ``paper`` run at δ_CD = 0.2 fell 3 cm behind; 1.20 shrinks the depth nominal's heave room
-        below a 5 cm/s descent's trim), with room below the path speed for the steady surge offset a
-        vehicle with less drag than modelled keeps (docs/decisions-synthesis.md).
+        *measured* surge speed through the water) for the path in still water; with a design
+        current ``c̄`` the schedule is ``[speed_min − c̄, speed_max + c̄]``
+        (:func:`auv_drake.scenario.scheduled_speed_range`). Default 0.90–1.18 m/s: the paper
+        path's speed range 1.00–1.118 m/s plus the certified surge tube (±0.041 m/s), room above it
+        for a more draggy vehicle to catch up after a fast stretch (with 1.16 the surge nominal's
+        window ended at 1.111 m/s and ``paper`` at δ_CD = 0.2 fell 3 cm behind; 1.20 shrinks the
+        depth nominal's heave room below a 5 cm/s descent's trim) and room below the path speed
+        for the steady surge offset a vehicle with less drag than modelled keeps
+        (docs/decisions-synthesis.md).
     speed_hold
         How the online controller schedules heading/depth on surge within a period:
         ``predicted`` (propagates with the predicted surge speed; the residual is the surge error

@@ -30,7 +30,7 @@ import numpy as np
 from auv_drake.model.channels import CHANNEL_ROWS, ChannelModel, channel_model
 from auv_drake.model.dynamics import hydrodynamic_forces
 from auv_drake.model.vehicle import VehicleParameters
-from auv_drake.scenario import Scenario, design_current_speed, make_path_shape
+from auv_drake.scenario import Scenario, design_current_speed, make_path_shape, scheduled_speed_range
 from auv_drake.synthesis.config import SynthesisConfig
 from auv_drake.synthesis.path_needs import PathNeeds, path_needs
 
@@ -102,7 +102,7 @@ def channel_setup(vehicle: VehicleParameters, scenario: Scenario, name: str) -> 
     rates = scenario.actuators.rate_per_step()
     delta = abs(scenario.vehicle.delta_cd)
     ctrl = getattr(scenario.controllers, name)
-    speeds = (cfg.speed_min, cfg.speed_max)
+    speeds = scheduled_speed_range(scenario)
     if name == "surge":
         lo, hi = np.array([cfg.surge_state_min]), np.array([cfg.surge_state_max])
         nlo, nhi = np.array([cfg.surge_need_speed[0]]), np.array([cfg.surge_need_speed[1]])
@@ -151,9 +151,8 @@ def channel_setup(vehicle: VehicleParameters, scenario: Scenario, name: str) -> 
 def scenario_path_needs(vehicle: VehicleParameters, scenario: Scenario) -> PathNeeds:
     """The reference's steady-state needs over the run, the scheduled speed range and the design
     uncertainty ``δ̄ = |vehicle.delta_cd|`` (:func:`auv_drake.synthesis.path_needs.path_needs`)."""
-    cfg = scenario.synthesis
     return path_needs(vehicle, make_path_shape(scenario.reference), scenario.simulation.duration_s,
-                      (cfg.speed_min, cfg.speed_max), abs(scenario.vehicle.delta_cd))
+                      scheduled_speed_range(scenario), abs(scenario.vehicle.delta_cd))
 
 
 def ldi_vertices(setup: ChannelSetup, lower: np.ndarray, upper: np.ndarray,

@@ -29,7 +29,7 @@ import numpy as np
 
 from auv_drake.model.channels import CHANNEL_STATES, CHANNELS
 from auv_drake.model.vehicle import VehicleParameters, load_vehicle
-from auv_drake.scenario import Scenario
+from auv_drake.scenario import Scenario, scheduled_speed_range
 from auv_drake.synthesis.flexible import certified_table, paper_table
 from auv_drake.synthesis.lmi import VERIFY_INFLATION, RpiProblem, RpiSolution, sample_error_bound, solve_rpi
 from auv_drake.synthesis.mismatch import (
@@ -317,10 +317,11 @@ def _nominal_box(setup: ChannelSetup, scenario: Scenario, ev: _Evaluation) -> tu
     lo, hi = ev.lower_used.copy(), ev.upper_used.copy()
     if setup.name == "surge":
         t_u = float(ev.state_tube[0])
-        lo[0] = max(lo[0], ev.lower_pub[0], cfg.speed_min + t_u)
-        hi[0] = min(hi[0], ev.upper_pub[0], cfg.speed_max - t_u)
+        speed_min, speed_max = scheduled_speed_range(scenario)
+        lo[0] = max(lo[0], ev.lower_pub[0], speed_min + t_u)
+        hi[0] = min(hi[0], ev.upper_pub[0], speed_max - t_u)
         need_lo, need_hi = path_speed_range(scenario)
-        window = (f"speed range [{cfg.speed_min:g}, {cfg.speed_max:g}] m/s with the surge tube ±{t_u:.4g} m/s "
+        window = (f"speed range [{speed_min:g}, {speed_max:g}] m/s with the surge tube ±{t_u:.4g} m/s "
                   f"leaves the surge nominal [{lo[0]:.4g}, {hi[0]:.4g}] m/s")
         if lo[0] > hi[0]:
             raise SynthesisError(f"surge: {window}: empty — the speed range is too narrow for the surge tube")
