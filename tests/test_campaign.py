@@ -436,6 +436,8 @@ BAD_CLI = {
     "nan scale": (["--runs", "2", "--scale", "nan"], "--scale"),
     "zero workers": (["--runs", "2", "--workers", "0"], "--workers"),
     "zero duration": (["--runs", "2", "--duration", "0"], "--duration"),
+    "negative position offset": (["--runs", "2", "--position-offset", "-1"], "--position-offset"),
+    "yaw offset not a number": (["--runs", "2", "--yaw-offset", "wide"], "--yaw-offset"),
     "workers and scheduler": (
         ["--runs", "2", "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"],
         "--workers and --scheduler",
@@ -500,6 +502,21 @@ def test_campaign_command_runs_on_an_existing_scheduler(tmp_path: Path, capsys, 
     table = pd.read_parquet(out / "runs.parquet")
     _assert_complete(table, 3, ("open-loop",))
     assert (table["scale"] == 2.0).all() and (table["seed"] == 5).all()
+
+
+def test_offset_flags_set_the_sampling_bounds() -> None:
+    """``--position-offset`` and ``--yaw-offset`` widen the initial-pose sampling; the other bounds
+    keep their defaults."""
+    from auv_drake.campaign import config_from_args
+
+    parser = argparse.ArgumentParser()
+    add_campaign_parser(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(["campaign", "--runs", "4", "--position-offset", "1.0", "--yaw-offset", "20"])
+    bounds = config_from_args(args).bounds
+    assert bounds.position_offset_m == 1.0 and bounds.yaw_offset_deg == 20.0
+    assert bounds.delta_cd == SamplingBounds().delta_cd
+    default = config_from_args(parser.parse_args(["campaign", "--runs", "4"])).bounds
+    assert default == SamplingBounds()
 
 
 def test_add_campaign_parser_registers_handler() -> None:

@@ -59,6 +59,12 @@ def add_campaign_parser(subparsers: argparse._SubParsersAction) -> None:
         default="auto",
         help="disturbance budget: auto (certified by synthesis when available), certified, scenario",
     )
+    defaults = SamplingBounds()
+    parser.add_argument("--position-offset", default=None,
+                        help="half-width of the initial position offset per axis, m "
+                             f"(default {defaults.position_offset_m:g})")
+    parser.add_argument("--yaw-offset", default=None,
+                        help=f"half-width of the initial yaw offset, degrees (default {defaults.yaw_offset_deg:g})")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(handler=run_campaign_command)
 
@@ -104,6 +110,13 @@ def config_from_args(args: argparse.Namespace) -> CampaignConfig:
         raise ConfigError(f"--seed: must be non-negative, got {seed}")
     scenario = load_scenario(args.scenario)  # ConfigError names the file or field
     workers = _integer("--workers", args.workers) if args.workers is not None else min(os.cpu_count() or 1, 8)
+    offsets = {}
+    for flag, name in (("--position-offset", "position_offset_m"), ("--yaw-offset", "yaw_offset_deg")):
+        text = getattr(args, flag[2:].replace("-", "_"), None)
+        if text is not None:
+            offsets[name] = _number(flag, text)
+            if offsets[name] < 0:
+                raise ConfigError(f"{flag}: must be non-negative, got {text!r}")
     return CampaignConfig(
         runs=_integer("--runs", args.runs),
         controllers=controllers,
@@ -117,6 +130,7 @@ def config_from_args(args: argparse.Namespace) -> CampaignConfig:
         retry=str(args.retry),
         bound=str(getattr(args, "bound", "auto")),
         progress=not getattr(args, "no_progress", False),
+        bounds=SamplingBounds(**offsets),
     )
 
 
