@@ -111,8 +111,8 @@ def config_from_args(args: argparse.Namespace) -> CampaignConfig:
     scenario = load_scenario(args.scenario)  # ConfigError names the file or field
     workers = _integer("--workers", args.workers) if args.workers is not None else min(os.cpu_count() or 1, 8)
     offsets = {}
-    for flag, name in (("--position-offset", "position_offset_m"), ("--yaw-offset", "yaw_offset_deg")):
-        text = getattr(args, flag[2:].replace("-", "_"), None)
+    for flag, text, name in (("--position-offset", getattr(args, "position_offset", None), "position_offset_m"),
+                             ("--yaw-offset", getattr(args, "yaw_offset", None), "yaw_offset_deg")):
         if text is not None:
             offsets[name] = _number(flag, text)
             if offsets[name] < 0:

@@ -56,14 +56,14 @@ Cost (``k`` over the stages of the horizon; ``N`` stages of ``h``)::
 
 with ``W_N = terminal_weight · W``, ``a_r = (U_r, q_r, ψ̇_r cos θ_r)`` the path's own speed and
 rates (feed-forward) and ``z_{−1}`` the previous command; constraints: the command box of
-``GuidanceConfig.speed_min``/``speed_max`` (entries u, q, r) and, on every stage, the predicted pitch
-angle ``|θ_k| ≤ max(θ_max, |θ_r,k| + θ_max/2)`` (``pitch_max_deg``: the trim heave of a steeper
-climb leaves the depth channel's heave bound; a path steeper than that keeps its own pitch plus the
-angle of attack of its trim and room to correct). The pitch rows are relaxed, where needed, just enough to admit
-the constant pitch-rate command that violates them least, so the QP is always feasible (a vehicle
-released pitched beyond ``θ_max`` is brought back at the least violation the lags allow). The
-applied command ramps to the QP's first move under the per-step increment limit of
-``GuidanceConfig.increment_max``.
+``GuidanceConfig.speed_min``/``speed_max`` (entries u, q, r) and, on every stage, the predicted
+pitch angle ``|θ_k| ≤ max(θ_max, |θ_r,k| + θ_max/2)`` (``pitch_max_deg``: the trim heave of a
+steeper climb leaves the depth channel's heave bound; a path steeper than that keeps its own pitch
+plus the angle of attack of its trim and room to correct). The pitch rows are relaxed, where
+needed, just enough to admit the constant pitch-rate command that violates them least, so the QP is
+always feasible (a vehicle released pitched beyond ``θ_max`` is brought back at the least violation
+the lags allow). The applied command ramps to the QP's first move under the per-step increment
+limit of ``GuidanceConfig.increment_max``.
 
 Output ``v_d = (u_0, k_v r_0 + v_c, k_w q_0 + w_c, q_0, r_0)``: the sway and heave a channel tracker
 should expect at the commanded rates (the channel models' steady states plus the body-frame

@@ -37,8 +37,9 @@ _SAMPLES = 401
 class PathNeeds:
     """Largest magnitudes the path's steady states need (channel units: m/s, rad/s, rad).
 
-    ``heading_state`` is ``(|v|, |r|)``, ``depth_state`` ``(|w|, |q|)``; ``rudder`` and ``stern``
-    the trim fin angles; ``flight_path_deg`` and ``yaw_rate`` the path's extremes they come from.
+    ``heading_state`` is ``(|v|, |r|)`` (``|r|`` the path's largest yaw rate), ``depth_state``
+    ``(|w|, |q|)``; ``rudder`` and ``stern`` the trim fin angles; ``flight_path_deg`` the path's
+    extreme flight-path angles the climb trims come from.
     """
 
     heading_state: tuple[float, float]
@@ -46,7 +47,6 @@ class PathNeeds:
     depth_state: tuple[float, float]
     stern: float
     flight_path_deg: tuple[float, float]
-    yaw_rate: float
 
 
 def steady_turn(vehicle: VehicleParameters, speed: float, yaw_rate: float,
@@ -120,4 +120,4 @@ def path_needs(vehicle: VehicleParameters, shape, duration_s: float,
             w, ds, _ = steady_climb(vehicle, speed, gamma, delta)
             w_need, stern = max(w_need, abs(w)), max(stern, abs(ds))
     return PathNeeds((v_need, r_max), rudder, (w_need, pitch_rate), stern,
-                     (math.degrees(gammas[0]), math.degrees(gammas[1])), r_max)
+                     (math.degrees(gammas[0]), math.degrees(gammas[1])))
