@@ -457,11 +457,13 @@ def _heading_note(metrics: Mapping[str, Mapping[str, Any]], synthesis: Any) -> s
 
 
 def _certificate_note(metrics: Mapping[str, Mapping[str, Any]], synthesis: Any) -> str:
-    fractions = {c: float(synthesis.channel(c).certified_fraction) for c in CHANNELS}
+    fractions = synthesis.certified_fractions()
     partial = [c for c, f in fractions.items() if f < 1.0 - 1e-9]
     scale = next(iter(metrics.values()), {}).get("disturbance_scale")
+    cells = getattr(synthesis, "speed_cells", ())
     text = ("- Certified fraction of the computed mismatch bound: "
             + ", ".join(f"{c} {f:.3f}" for c, f in fractions.items())
+            + (f" (heading and depth: the smallest over {len(cells)} speed cells)" if cells else "")
             + f" (disturbance scale of this run {_fmt(scale)}). ")
     if partial:
         text += (f"{', '.join(partial).capitalize()} {'is' if len(partial) == 1 else 'are'} certified for only part "
@@ -494,8 +496,7 @@ def _paper_figure_note(metrics: Mapping[str, Mapping[str, Any]], synthesis: Any)
     if tracking is not None:
         text += f" (tracking phase: {tracking:.3f} m)"
     if synthesis is not None:
-        fractions = [float(synthesis.channel(c).certified_fraction) for c in CHANNELS]
-        certified = min(fractions) >= 1.0 - 1e-9
+        certified = synthesis.certified_fraction >= 1.0 - 1e-9
         text += (", with every channel certified for the whole bound" if certified
                  else ", in a run whose tube is not certified for the whole bound in every channel")
     return text + "."

@@ -261,6 +261,9 @@ def certificate_figures(log: SimulationLog, scenario: Scenario, synthesis: Any, 
     - ``speed_range``: the measured surge speed relative to the water (:func:`water_relative_velocity`,
       row ``u``) lies inside the intersection of the heading and depth channels' certified
       ``speed_range``, over which their LDI vertices (eqs. 33–34) and mismatch bounds were computed.
+      With speed cells (``docs/design.md`` §11.1) every step is checked against the tubes of the cell
+      it ran in (the ``speed_cell`` signal), for this and the following preconditions;
+      ``speed_cells`` reports the cells' ranges, their tube steps and the switches between them.
     - ``nominal_box`` (per channel): the logged ``nominal_velocity`` rows of the channel lie inside
       the box over which :func:`auv_drake.synthesis.mismatch.additive_bound` bounded the
       ``δ_CD h_c(x̄)`` part: the synthesis' ``nominal_box_lower … nominal_box_upper``, which the
@@ -307,8 +310,11 @@ def certificate_figures(log: SimulationLog, scenario: Scenario, synthesis: Any, 
         velocity = water_relative_velocity(log, scenario)
     tube = np.asarray(mode) > 0
     n_tube = int(tube.sum())
-    low = max(synthesis.channel(c).speed_range[0] for c in ("heading", "depth"))
-    high = min(synthesis.channel(c).speed_range[1] for c in ("heading", "depth"))
+    cell, tubes_of = _cell_tubes(log, synthesis)
+    ranges = np.array([[max(tubes_of(j, c).speed_range[0] for c in ("heading", "depth")),
+                        min(tubes_of(j, c).speed_range[1] for c in ("heading", "depth"))]
+                       for j in range(int(cell.max()) + 1 if cell.size else 1)])
+    low, high = ranges[cell, 0], ranges[cell, 1]
 
     def fraction(held: np.ndarray) -> float | None:
         return float(np.mean(held[tube])) if n_tube else None
@@ -320,39 +326,42 @@ def certificate_figures(log: SimulationLog, scenario: Scenario, synthesis: Any, 
     box: dict[str, float | None] = {}
     inputs: dict[str, float | None] = {}
     peaks: dict[str, dict[str, Any] | None] = {}
+    used = range(ranges.shape[0])
     for name, rows in _CHANNEL_ROWS.items():
-        tube_data = synthesis.channel(name)
-        tightening = tube_data.tightening
+        boxes = [_covered_box(tubes_of(j, name)) for j in used]  # per speed cell: (lower, upper, |ū| bound)
+        lower = np.array([b[0] for b in boxes])[cell]
+        upper = np.array([b[1] for b in boxes])[cell]
+        limit = np.array([b[2] for b in boxes])[cell]
         if nominal is None or not n_tube:
             box[name] = None
             peaks[name] = None
         else:
             values = nominal[:, list(rows)]
-            lower = getattr(tube_data, "nominal_box_lower", None)
-            upper = getattr(tube_data, "nominal_box_upper", None)
-            if lower is None or upper is None:
-                lower, upper = tightening.state_lower_tightened, tightening.state_upper_tightened
-            inside = np.all(values >= np.asarray(lower) - _TOLERANCE, axis=1)
-            inside &= np.all(values <= np.asarray(upper) + _TOLERANCE, axis=1)
+            inside = np.all(values >= lower - _TOLERANCE, axis=1)
+            inside &= np.all(values <= upper + _TOLERANCE, axis=1)
             box[name] = fraction(inside)
             peaks[name] = {"state": np.abs(values[tube]).max(axis=0).tolist()}
         if nominal_input is None or not n_tube:
             inputs[name] = None
         else:
             applied = np.abs(nominal_input[:, _CHANNEL_INPUT[name]])
-            covered = getattr(tube_data, "nominal_input_max", None)
-            limit = float(covered) if covered is not None and float(covered) > 0.0 else tightening.input_max_tightened
             inputs[name] = fraction(applied <= limit + _TOLERANCE)
             if peaks[name] is not None:
                 peaks[name]["input"] = float(applied[tube].max())
     error = current_error(log, scenario)
-    bounds = [getattr(synthesis.channel(c), "current_error_bound", (0.0, 0.0)) for c in _CHANNEL_ROWS]
+    bounds = [getattr(tubes_of(j, c), "current_error_bound", (0.0, 0.0)) for c in _CHANNEL_ROWS for j in used]
     along_bound, across_bound = min(b[0] for b in bounds), min(b[1] for b in bounds)
     current_ok = fraction((np.abs(error[:, 0]) <= along_bound + _TOLERANCE)
                           & np.all(np.abs(error[:, 1:]) <= across_bound + _TOLERANCE, axis=1))
+    tube_cells = cell[tube]
     return {
         "tube_steps": n_tube,
-        "speed_range_m_s": [float(low), float(high)],
+        "speed_range_m_s": [float(ranges[:, 0].min()), float(ranges[:, 1].max())],
+        "speed_cells": {
+            "speed_ranges_m_s": ranges.tolist(),
+            "tube_steps": [int(np.sum(tube_cells == j)) for j in used],
+            "switches": int(np.sum(tube_cells[1:] != tube_cells[:-1])) if n_tube else 0,
+        },
         "current_error_bound_m_s": [float(along_bound), float(across_bound)],
         "current_error_max_m_s": (np.abs(error[tube]).max(axis=0).tolist() if n_tube else None),
         "preconditions": {
@@ -365,6 +374,30 @@ def certificate_figures(log: SimulationLog, scenario: Scenario, synthesis: Any, 
         },
         "nominal_max_abs": peaks,
     }
+
+
+def _cell_tubes(log: SimulationLog, synthesis: Any) -> tuple[np.ndarray, Any]:
+    """The speed cell of every step (the ``speed_cell`` signal; zeros without cells) and a lookup
+    ``(cell, channel) → ChannelTube`` of the tubes the controller used there (``docs/design.md`` §11.1)."""
+    steps = len(log.time)
+    cells = getattr(synthesis, "speed_cells", ())
+    if cells and "speed_cell" in log.signals:
+        index = np.clip(np.asarray(log.signals["speed_cell"])[:, 0].round().astype(int), 0, len(cells) - 1)
+        return index, lambda j, name: synthesis.cell_channel(name, j)
+    return np.zeros(steps, dtype=int), lambda j, name: synthesis.channel(name)
+
+
+def _covered_box(tube: Any) -> tuple[np.ndarray, np.ndarray, float]:
+    """The nominal box and input bound the tube's additive bound covers (``nominal_box_*``,
+    ``nominal_input_max``), or the rigid tightened box of eq. (11) for results without them."""
+    tightening = tube.tightening
+    lower = getattr(tube, "nominal_box_lower", None)
+    upper = getattr(tube, "nominal_box_upper", None)
+    if lower is None or upper is None or np.size(lower) == 0:
+        lower, upper = tightening.state_lower_tightened, tightening.state_upper_tightened
+    covered = getattr(tube, "nominal_input_max", None)
+    limit = float(covered) if covered is not None and float(covered) > 0.0 else float(tightening.input_max_tightened)
+    return np.asarray(lower, float), np.asarray(upper, float), limit
 
 
 def reference_figures(log: SimulationLog) -> dict[str, float | None]:

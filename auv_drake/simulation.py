@@ -58,6 +58,7 @@ _CONTROLLER_SIGNALS = {
     "mode": "mode",
     "tube_level": "tube_level",
     "unsaturated_actuation": "unsaturated_actuation",
+    "speed_cell": "speed_cell",
 }
 
 

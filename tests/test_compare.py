@@ -101,7 +101,9 @@ def _fake_synthesis(heading_fraction: float = 1.0, yaw_rate_bound: float = 0.055
             speed_range=(0.96, 1.16),
         )
 
-    return SimpleNamespace(channel=channel)
+    fractions = {"surge": 1.0, "heading": heading_fraction, "depth": 1.0}
+    return SimpleNamespace(channel=channel, certified_fractions=lambda: dict(fractions),
+                           certified_fraction=min(fractions.values()), speed_cells=())
 
 
 @pytest.fixture(scope="module")

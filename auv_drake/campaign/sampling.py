@@ -227,7 +227,7 @@ def certified_fractions(tubes: Any | None) -> dict[str, float] | None:
     """Per-channel ``certified_fraction`` of a ``TubeSynthesis`` (``None`` stays ``None``)."""
     if tubes is None:
         return None
-    return {c: float(tubes.channel(c).certified_fraction) for c in ("surge", "heading", "depth")}
+    return tubes.certified_fractions()
 
 
 def disturbance_budget(scenario: Scenario, scale: float, fractions: dict[str, float] | None = None) -> np.ndarray:

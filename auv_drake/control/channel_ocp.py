@@ -188,6 +188,15 @@ class ChannelOcp:
                                        float(getattr(tube, "sample_error", 0.0)), compiled=not self._reference),
         }
 
+    def nominal_box_state(self) -> tuple[NominalBox, dict]:
+        """The nominal box with its built mode bounds, for :meth:`restore_nominal_box` (switching
+        between prebuilt boxes, e.g. the surge windows of speed cells, without rebuilding)."""
+        return self.nominal_box, self.mode_bounds
+
+    def restore_nominal_box(self, state: tuple[NominalBox, dict]) -> None:
+        """Make a box saved by :meth:`nominal_box_state` the nominal box again."""
+        self.nominal_box, self.mode_bounds = state
+
     # ------------------------------------------------------------------ counters
     def _counter(self, key: str) -> int:
         return self.stats.counts.get(self._keys[key], 0)

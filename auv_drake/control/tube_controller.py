@@ -57,7 +57,11 @@ Memory (explicit, flat; :meth:`TubeController.get_memory`)::
      heading: x̄ (2), ū_prev (1), OCP memory,
      depth:   x̄ (2), ū_prev (1), OCP memory,
      tau_prev (3),
-     active tube level per channel (3: s_1 of the last flexible QP, 1 after a rigid step)]
+     active tube level per channel (3: s_1 of the last flexible QP, 1 after a rigid step),
+     active speed cell (1)]
+
+The heading and depth OCP memory slots hold the active speed cell's OCPs; a cell switch hands the
+new cell's OCPs the plans and warm starts of the old ones, so an inactive cell's memory never matters.
 
 Counters (``qp_failures``, ``fallbacks`` per channel and in total) and per-part times live in the
 controller's :class:`~auv_drake.control.statistics.Statistics` (:attr:`TubeController.stats`:
@@ -121,15 +125,19 @@ class TubeController:
         self.magnitude = np.asarray(actuator_magnitude, float).reshape(3)
         self.rate = np.asarray(actuator_rate, float).reshape(3)
         get = tubes.channel if hasattr(tubes, "channel") else (lambda name: tubes[name])
-        self.tubes: dict[str, ChannelTube] = {name: get(name) for name in CHANNELS}
+        whole = {name: get(name) for name in CHANNELS}
+        cells = tuple(getattr(tubes, "speed_cells", ())) if variant == "tube" else ()
         self.stats = Statistics() if stats is None else stats
-        self.ocps: dict[str, ChannelOcp] = {
-            name: ChannelOcp(name, vehicle, self.tubes[name], getattr(config, name), period, self.stats)
-            for name in CHANNELS}
+        surge_ocp = ChannelOcp("surge", vehicle, whole["surge"], config.surge, period, self.stats)
+        # one tube set per speed cell: surge shared, heading and depth per cell (docs/design.md §11.1)
+        self.cell_tubes: list[dict[str, ChannelTube]] = (
+            [{"surge": whole["surge"], "heading": cell.heading, "depth": cell.depth} for cell in cells] or [whole])
+        self.cell_ranges: list[tuple[float, float] | None] = [tuple(cell.speed_range) for cell in cells] or [None]
+        self.cell_ocps: list[dict[str, ChannelOcp]] = [
+            {"surge": surge_ocp, **{name: ChannelOcp(name, vehicle, tube_set[name], getattr(config, name), period,
+                                                      self.stats) for name in ("heading", "depth")}}
+            for tube_set in self.cell_tubes]
         self._step_keys = {c: f"{c}.step" for c in CHANNELS}
-        self._K = {name: np.asarray(self.tubes[name].K, float).reshape(-1) for name in CHANNELS}
-        self._P = {name: np.asarray(self.tubes[name].P, float) for name in CHANNELS}
-        self._gamma = {name: float(self.tubes[name].gamma) for name in CHANNELS}
         tau0 = np.zeros(3) if initial_input is None else np.asarray(initial_input, float).reshape(3)
         self._x_bar = {name: np.zeros(len(CHANNEL_ROWS[name])) for name in CHANNELS}
         self._u_prev = {name: float(tau0[i]) for i, name in enumerate(CHANNELS)}
@@ -141,17 +149,53 @@ class TubeController:
         self._rate = self.rate.tolist()
         self._known = KnownTerms(vehicle)
         self._active = {c: 1.0 for c in CHANNELS}
-        self.covered_boxes = {c: NominalBox.of(self.tubes[c], len(CHANNEL_ROWS[c])) for c in CHANNELS}
-        self.speed_window: tuple[float, float] | None = None
+        self.cell_switches = 0
+        self._cell = 0
+        self.cell_windows: list[tuple[float, float]] | None = None
+        self._surge_boxes: list[tuple] = []
+        self._activate(0)
         if variant == "tube" and config.hold_speed_range:
-            self.speed_window = self.surge_speed_window()
-            lo, hi = self.speed_window
-            self.ocps["surge"].set_nominal_box(self.covered_boxes["surge"].intersect(np.array([lo]), np.array([hi])))
+            surge_box = NominalBox.of(whole["surge"], 1)
+            self.cell_windows = [self.surge_speed_window(j) for j in range(len(self.cell_tubes))]
+            for lo, hi in self.cell_windows:
+                surge_ocp.set_nominal_box(surge_box.intersect(np.array([lo]), np.array([hi])))
+                self._surge_boxes.append(surge_ocp.nominal_box_state())
+            self._activate(0)
+
+    @property
+    def speed_cell(self) -> int:
+        """Index of the active speed cell (0 without cells)."""
+        return self._cell
+
+    @property
+    def speed_window(self) -> tuple[float, float] | None:
+        """The surge nominal's window of the active speed cell (``None`` unless ``hold_speed_range``)."""
+        return None if self.cell_windows is None else self.cell_windows[self._cell]
+
+    def _activate(self, cell: int) -> None:
+        """Make ``cell``'s tubes and OCPs the active ones (no memory is moved)."""
+        self._cell = int(cell)
+        self.tubes: dict[str, ChannelTube] = self.cell_tubes[self._cell]
+        self.ocps: dict[str, ChannelOcp] = self.cell_ocps[self._cell]
+        self._K = {name: np.asarray(self.tubes[name].K, float).reshape(-1) for name in CHANNELS}
+        self._P = {name: np.asarray(self.tubes[name].P, float) for name in CHANNELS}
+        self._gamma = {name: float(self.tubes[name].gamma) for name in CHANNELS}
+        self.covered_boxes = {c: NominalBox.of(self.tubes[c], len(CHANNEL_ROWS[c])) for c in CHANNELS}
+        if self._surge_boxes:
+            self.ocps["surge"].restore_nominal_box(self._surge_boxes[self._cell])
+
+    def _switch_cell(self, cell: int) -> None:
+        """Activate ``cell`` handing its heading and depth OCPs the current plans and warm starts."""
+        previous = self.ocps
+        self._activate(cell)
+        for c in ("heading", "depth"):
+            if self.ocps[c] is not previous[c]:
+                self.ocps[c].set_memory(previous[c].get_memory())
 
     # ------------------------------------------------------------------ memory
     @property
     def memory_size(self) -> int:
-        return 1 + sum(len(CHANNEL_ROWS[c]) + 1 + self.ocps[c].memory_size for c in CHANNELS) + 3 + len(CHANNELS)
+        return 1 + sum(len(CHANNEL_ROWS[c]) + 1 + self.ocps[c].memory_size for c in CHANNELS) + 3 + len(CHANNELS) + 1
 
     def get_memory(self) -> np.ndarray:
         """The flat memory vector (layout in the module docstring)."""
@@ -160,10 +204,14 @@ class TubeController:
             parts += [self._x_bar[c], [self._u_prev[c]], self.ocps[c].get_memory()]
         parts.append(self._tau_prev)
         parts.append([self._active[c] for c in CHANNELS])
+        parts.append([float(self._cell)])
         return np.concatenate(parts)
 
     def set_memory(self, memory: np.ndarray) -> None:
         m = np.asarray(memory, float)
+        cell = int(round(m[-1]))
+        if cell != self._cell:
+            self._activate(cell)
         self._started = m[0] >= 0.0
         self._last_mode = TubeMode(int(m[0])) if self._started else TubeMode.STARTUP
         i = 1
@@ -225,6 +273,12 @@ class TubeController:
         v_d = np.asarray(v_d, float)
         requested = TubeMode(int(mode)) if self.variant == "tube" else TubeMode.STARTUP
         engaged_now = requested != TubeMode.STARTUP and (not self._started or self._last_mode == TubeMode.STARTUP)
+        cell_switched = False
+        if len(self.cell_tubes) > 1:
+            if engaged_now or requested == TubeMode.STARTUP:
+                self._select_cell_for(float(nu[0]))
+            else:
+                cell_switched = self._maybe_switch_cell(state, v_d, requested)
         if engaged_now and not self._tube_feasible_from(state, v_d, requested):
             requested, engaged_now = TubeMode.STARTUP, False  # engagement deferred (docstring)
         mode = requested
@@ -232,7 +286,8 @@ class TubeController:
         tau_raw = np.zeros(3)
         u_nom = np.zeros(3)
         nu_bar = nu.copy()
-        info: dict = {"t": t, "mode": int(mode), "engaged_now": engaged_now, "z": {}, "in_tube": {},
+        info: dict = {"t": t, "mode": int(mode), "engaged_now": engaged_now, "speed_cell": self._cell,
+                      "cell_switched": cell_switched, "z": {}, "in_tube": {},
                       "tube_level": {}, "omega_level": {}, "s0": {}, "success": {}, "solver": {}, "slack": {}}
         speeds = None
         startup = mode == TubeMode.STARTUP
@@ -244,7 +299,7 @@ class TubeController:
             rows = self._rows_idx[c]
             x = nu[rows]
             ocp = self.ocps[c]
-            if reinit:
+            if reinit or (cell_switched and c != "surge"):  # a cell switch re-engages heading and depth
                 self._x_bar[c] = x.copy()
                 self._active[c] = 1.0
             x_bar = self._x_bar[c]
@@ -304,15 +359,68 @@ class TubeController:
         stats.record("tube.step", t_start)
         return tau, info
 
-    def _tube_feasible_from(self, state: np.ndarray, v_d: np.ndarray, mode: TubeMode) -> bool:
+    def _select_cell_for(self, speed: float) -> None:
+        """Before the tube engages: the cell whose surge window contains ``speed`` (the active one if
+        it does; else the nearest window)."""
+        windows = self.cell_windows or [tuple(r) for r in self.cell_ranges]
+
+        def distance(j: int) -> float:
+            lo, hi = windows[j]
+            return max(lo - speed, speed - hi, 0.0)
+
+        if distance(self._cell) > 0.0:
+            best = min(range(len(windows)), key=distance)
+            if best != self._cell:
+                self._switch_cell(best)
+
+    def _maybe_switch_cell(self, state: np.ndarray, v_d: np.ndarray, mode: TubeMode) -> bool:
+        """In tube mode: move to the neighbouring cell the surge command points to, if the surge
+        nominal is already inside that cell's window and the tube can re-engage there.
+
+        The surge nominal is held in the active cell's window; when the command ``v_d[0]`` lies
+        beyond it, the nominal presses against the window's edge, which lies inside the neighbour's
+        window (cells overlap by twice the surge tube plus a margin). Then heading and depth
+        re-engage under the neighbour's certificates with ``x̄ = x`` (the same checks as the first
+        engagement, :meth:`_tube_feasible_from`); the surge nominal is kept, so the measured speed
+        ``x̄_u + z_u`` stays inside the new cell's range. Otherwise the cell is kept (the measured
+        speed stays in the old cell's range by the same argument).
+        """
+        if self.cell_windows is None:
+            return False
+        lo, hi = self.cell_windows[self._cell]
+        command = float(v_d[0])
+        target = self._cell + 1 if command > hi else (self._cell - 1 if command < lo else self._cell)
+        if target == self._cell or not 0 <= target < len(self.cell_tubes):
+            return False
+        nominal_speed = float(self._x_bar["surge"][0])
+        t_lo, t_hi = self.cell_windows[target]
+        if not t_lo - 1e-12 <= nominal_speed <= t_hi + 1e-12:
+            return False
+        saved, counters = self.get_memory(), self.stats.counters()
+        self._switch_cell(target)
+        if self._tube_feasible_from(state, v_d, mode, surge_start=self._x_bar["surge"]):
+            self.cell_switches += 1
+            return True
+        self.set_memory(saved)
+        self.stats.restore_counters(counters)
+        return False
+
+    def _tube_feasible_from(self, state: np.ndarray, v_d: np.ndarray, mode: TubeMode,
+                            surge_start: np.ndarray | None = None) -> bool:
         """Whether the tube can engage with ``x̄ = x``: the measured state is inside every channel's
         nominal box (for surge the speed window), the previous input inside its nominal input bound,
         and every channel's tube OCP is feasible with its terminal constraint met (trial solve,
         memory restored). The surge channel's rate limit makes the applied thrust a state the
-        terminal set does not cover: engaging at full thrust left the next QPs infeasible."""
+        terminal set does not cover: engaging at full thrust left the next QPs infeasible.
+
+        ``surge_start``: start surge from this nominal instead of the measurement (a speed-cell
+        switch re-engages heading and depth only)."""
         pose, nu = state[:5], state[5:]
+        starts = {c: nu[self._rows_idx[c]] for c in CHANNELS}
+        if surge_start is not None:
+            starts["surge"] = np.asarray(surge_start, float)
         for i, c in enumerate(CHANNELS):
-            x = nu[self._rows_idx[c]]
+            x = starts[c]
             box = self.ocps[c].nominal_box
             if np.any(x < box.lower) or np.any(x > box.upper) or abs(self._tau_prev[i]) > box.input_max:
                 return False
@@ -321,7 +429,7 @@ class TubeController:
         speeds = None
         for c in CHANNELS:
             ocp = self.ocps[c]
-            x = nu[list(CHANNEL_ROWS[c])]
+            x = starts[c]
             known = self._known.term(c, pose, nu, 0.0)
             sched = 1.0 if speeds is None else self._stage_speeds(speeds, ocp.horizon)
             sol = ocp.solve(x, self._u_prev[c], v_d[list(CHANNEL_ROWS[c])], sched, known, mode.label,
@@ -335,14 +443,16 @@ class TubeController:
         self.stats.restore_counters(counters)
         return ok
 
-    def surge_speed_window(self) -> tuple[float, float]:
-        """``[lo + h_u, hi − h_u]``: the heading/depth ``speed_range`` intersection shrunk by the surge
-        tube's speed support ``h_u = sqrt(γ (P⁻¹)_uu)`` (the surge nominal's window in tube modes).
+    def surge_speed_window(self, cell: int | None = None) -> tuple[float, float]:
+        """``[lo + h_u, hi − h_u]``: the heading/depth ``speed_range`` intersection of speed cell ``cell``
+        (default the active one) shrunk by the surge tube's speed support ``h_u = sqrt(γ (P⁻¹)_uu)``
+        (the surge nominal's window in tube modes).
 
         Raises ``ValueError`` when the window is empty (a speed range narrower than the surge tube).
         """
-        lo = max(float(self.tubes[c].speed_range[0]) for c in ("heading", "depth"))
-        hi = min(float(self.tubes[c].speed_range[1]) for c in ("heading", "depth"))
+        tubes = self.cell_tubes[self._cell if cell is None else cell]
+        lo = max(float(tubes[c].speed_range[0]) for c in ("heading", "depth"))
+        hi = min(float(tubes[c].speed_range[1]) for c in ("heading", "depth"))
         P_inv = np.linalg.inv(self._P["surge"])
         h = float(np.sqrt(max(self._gamma["surge"] * P_inv[0, 0], 0.0)))
         if lo + h > hi - h:

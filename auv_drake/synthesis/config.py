@@ -39,6 +39,19 @@ class SynthesisConfig:
         depth nominal's heave room below a 5 cm/s descent's trim) and room below the path speed
         for the steady surge offset a vehicle with less drag than modelled keeps
         (docs/decisions-synthesis.md).
+    speed_cells
+        Number of overlapping cells the heading/depth schedule ``[speed_min − c̄, speed_max + c̄]`` is
+        split into, each with its own heading and depth certificate (``docs/design.md`` §11.1).
+        1 (default): one certificate over the whole range. Cells are equally wide and neighbours
+        overlap by twice the surge tube plus ``speed_cell_margin_m_s``, so that the surge nominal's
+        windows ``[lo + t_u, hi − t_u]`` of neighbouring cells overlap and the controller can move
+        between cells without leaving either certificate. A certificate over a narrower speed range
+        is less conservative (the LDI, the lift terms and the path trims vary less): the current
+        scenarios with a water-track current estimate certify 0.36 of the bound in heading with one
+        cell and 0.91–1.0 with five.
+    speed_cell_margin_m_s
+        How far the surge windows of neighbouring cells overlap (m/s; the band in which a switch is
+        possible).
     speed_hold
         How the online controller schedules heading/depth on surge within a period:
         ``predicted`` (propagates with the predicted surge speed; the residual is the surge error
@@ -73,12 +86,14 @@ class SynthesisConfig:
         the along-body component keeps the full design current speed ``c̄`` (the estimator learns
         it only while the heading or the speed changes; on a straight line it drifts,
         docs/design.md §7). Default 0.02 m/s: the largest cross-body error measured in tube mode
-        on the suite's current scenarios is 0.017 m/s (``line-cross-current``, 1–4 s after the
+        on the suite's current scenarios is 0.017 m/s without a water track (``line-cross-current``, 1–4 s after the
         tube engages, while the vehicle turns to its crab angle and the along-body error grows to
         0.04 m/s). It is an assumption, not a guarantee: ``metrics.json`` reports the tube steps on
         which it held
-        (``certificate.preconditions.current_error``). Without the estimator the whole current
-        acts on ground-relative velocities.
+        (``certificate.preconditions.current_error``). With ``estimator.water_track`` (a measured
+        velocity through the water) the along-body component is observable as well and this
+        bounds every body component. Without the estimator the whole current acts on
+        ground-relative velocities.
     """
 
     ORDERED_PAIRS = (("speed_min", "speed_max"), ("surge_state_min", "surge_state_max"),
@@ -106,6 +121,8 @@ class SynthesisConfig:
     path_need_margin: float = field(default=1.1, metadata=_POS)
     # mismatch model (docs/design.md §8.1)
     pitch_max_deg: float = field(default=30.0, metadata=_POS)
+    speed_cells: int = field(default=1, metadata=_POS)
+    speed_cell_margin_m_s: float = field(default=0.01, metadata=_POS)
     speed_hold: str = field(default="predicted", metadata={"choices": ("predicted", "held")})
     surge_accel_max: float = field(default=0.5, metadata=_POS)
     sampled_bound_margin: float = field(default=1.02, metadata=_POS)

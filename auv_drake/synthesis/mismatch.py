@@ -95,14 +95,19 @@ class ChannelSetup:
                                                  self.rate_max - self.rate_need]])
 
 
-def channel_setup(vehicle: VehicleParameters, scenario: Scenario, name: str) -> ChannelSetup:
-    """Collect the channel's boxes and limits from the scenario (``docs/design.md`` §4 boxes, Tables 2–4 limits)."""
+def channel_setup(vehicle: VehicleParameters, scenario: Scenario, name: str,
+                  schedule: tuple[float, float] | None = None) -> ChannelSetup:
+    """Collect the channel's boxes and limits from the scenario (``docs/design.md`` §4 boxes, Tables 2–4 limits).
+
+    ``schedule``: the measured surge-speed range heading and depth are certified over (one speed
+    cell, ``docs/design.md`` §11.1); default the whole :func:`~auv_drake.scenario.scheduled_speed_range`.
+    """
     cfg: SynthesisConfig = scenario.synthesis
     limits = scenario.actuators.magnitude()
     rates = scenario.actuators.rate_per_step()
     delta = abs(scenario.vehicle.delta_cd)
     ctrl = getattr(scenario.controllers, name)
-    speeds = scheduled_speed_range(scenario)
+    speeds = scheduled_speed_range(scenario) if schedule is None else (float(schedule[0]), float(schedule[1]))
     if name == "surge":
         lo, hi = np.array([cfg.surge_state_min]), np.array([cfg.surge_state_max])
         nlo, nhi = np.array([cfg.surge_need_speed[0]]), np.array([cfg.surge_need_speed[1]])
@@ -117,7 +122,7 @@ def channel_setup(vehicle: VehicleParameters, scenario: Scenario, name: str) -> 
         rdeg = cfg.heading_need_rate_deg if name == "heading" else cfg.depth_need_rate_deg
         u_need, r_need = np.deg2rad(deg), np.deg2rad(rdeg)
         # the path's own trim (steady turn, steady climb) with a margin, where it needs more
-        path = scenario_path_needs(vehicle, scenario)
+        path = scenario_path_needs(vehicle, scenario, speeds)
         margin = cfg.path_need_margin
         trim_state = path.heading_state if name == "heading" else path.depth_state
         trim_fin = path.rudder if name == "heading" else path.stern
@@ -130,9 +135,12 @@ def channel_setup(vehicle: VehicleParameters, scenario: Scenario, name: str) -> 
     if vc == 0.0:
         current_model, along, lateral = "none", 0.0, 0.0
     elif scenario.estimator.enabled:
-        current_model, along, lateral = "estimate", vc, min(cfg.current_estimate_error_m_s, vc)
+        lateral = min(cfg.current_estimate_error_m_s, vc)
+        # without a water track the along-body current is not observable on a straight line
+        along = lateral if getattr(scenario.estimator, "water_track", False) else vc
+        current_model = "estimate"
         if name != "surge":  # the true water-relative speed is the scheduled one ± the along-body error
-            speeds = (max(speeds[0] - vc, 1e-3), speeds[1] + vc)
+            speeds = (max(speeds[0] - along, 1e-3), speeds[1] + along)
     else:
         current_model, along, lateral = "ground", vc, vc
     if name != "surge":
@@ -148,11 +156,13 @@ def channel_setup(vehicle: VehicleParameters, scenario: Scenario, name: str) -> 
                         float(ctrl.R_increment), schedule, current_model, along, lateral)
 
 
-def scenario_path_needs(vehicle: VehicleParameters, scenario: Scenario) -> PathNeeds:
-    """The reference's steady-state needs over the run, the scheduled speed range and the design
-    uncertainty ``δ̄ = |vehicle.delta_cd|`` (:func:`auv_drake.synthesis.path_needs.path_needs`)."""
+def scenario_path_needs(vehicle: VehicleParameters, scenario: Scenario,
+                        speeds: tuple[float, float] | None = None) -> PathNeeds:
+    """The reference's steady-state needs over the run, at the ends of ``speeds`` (default the scheduled
+    speed range) and the design uncertainty ``δ̄ = |vehicle.delta_cd|``
+    (:func:`auv_drake.synthesis.path_needs.path_needs`)."""
     return path_needs(vehicle, make_path_shape(scenario.reference), scenario.simulation.duration_s,
-                      scheduled_speed_range(scenario), abs(scenario.vehicle.delta_cd))
+                      scheduled_speed_range(scenario) if speeds is None else speeds, abs(scenario.vehicle.delta_cd))
 
 
 def ldi_vertices(setup: ChannelSetup, lower: np.ndarray, upper: np.ndarray,

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from auv_drake.model.channels import CHANNEL_STATES, CHANNELS
-from auv_drake.synthesis.results import ChannelTube, TerminalSet, Tightening, TubeSynthesis, TubeTable
+from auv_drake.synthesis.results import ChannelTube, SpeedCell, TerminalSet, Tightening, TubeSynthesis, TubeTable
 
 __all__ = ["synthesis_to_json", "synthesis_from_json", "format_synthesis_table", "channel_to_json"]
 
@@ -89,6 +89,9 @@ def synthesis_to_json(result: TubeSynthesis) -> dict[str, Any]:
                            "wall_time_s": result.wall_time_s}
     for name in CHANNELS:
         out[name] = channel_to_json(result.channel(name))
+    out["speed_cells"] = [{"speed_range": list(cell.speed_range), "certified_fraction": cell.certified_fraction,
+                           "heading": channel_to_json(cell.heading), "depth": channel_to_json(cell.depth)}
+                          for cell in result.speed_cells]
     return out
 
 
@@ -131,8 +134,11 @@ def _channel_from(name: str, d: dict[str, Any]) -> ChannelTube:
 
 def synthesis_from_json(data: dict[str, Any]) -> TubeSynthesis:
     """Inverse of :func:`synthesis_to_json`."""
+    cells = tuple(SpeedCell((float(c["speed_range"][0]), float(c["speed_range"][1])),
+                            _channel_from("heading", c["heading"]), _channel_from("depth", c["depth"]))
+                  for c in data.get("speed_cells", ()))
     return TubeSynthesis(*(_channel_from(n, data[n]) for n in CHANNELS), key=str(data["key"]),
-                         wall_time_s=float(data.get("wall_time_s", 0.0)))
+                         wall_time_s=float(data.get("wall_time_s", 0.0)), speed_cells=cells)
 
 
 def _fmt(v: np.ndarray, digits: int = 4) -> str:
@@ -181,6 +187,17 @@ def format_synthesis_table(result: TubeSynthesis) -> str:
                      f"P_T {_fmt(c.terminal.P_T)}")
         lines.append(f"  flexible tube s_k (certified, rho {c.tube_table.rho:.4f}): {_fmt(c.tube_table.s, 3)}")
         lines.append(f"  flexible tube s_k (paper constants, UNCERTIFIED): {_fmt(c.paper_tube_table.s, 3)}")
+    if result.speed_cells:
+        lines.append("")
+        lines.append(f"speed cells ({len(result.speed_cells)}; the online controller runs heading and depth on "
+                     "the cell of the surge speed):")
+        lines.append("  cell  speed range (m/s)  fraction heading  depth   nominal |r| <=  nominal |w| <=")
+        for i, cell in enumerate(result.speed_cells):
+            r_max = float(cell.heading.nominal_box_upper[1]) if cell.heading.nominal_box_upper.size else float("nan")
+            w_max = float(cell.depth.nominal_box_upper[0]) if cell.depth.nominal_box_upper.size else float("nan")
+            lines.append(f"  {i:<4}  {cell.speed_range[0]:6.4f}-{cell.speed_range[1]:6.4f}    "
+                         f"{cell.heading.certified_fraction:13.3f}  {cell.depth.certified_fraction:5.3f}"
+                         f"   {r_max:14.4g}  {w_max:14.4g}")
     lines.append("")
     lines.append(f"wall time {result.wall_time_s * 1e3:.1f} ms{' (cached)' if result.from_cache else ''}")
     return "\n".join(lines)

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Tightening", "TerminalSet", "TubeTable", "ChannelTube", "TubeSynthesis", "SynthesisError"]
+__all__ = ["Tightening", "TerminalSet", "TubeTable", "ChannelTube", "SpeedCell", "TubeSynthesis", "SynthesisError"]
 
 
 class SynthesisError(ValueError):
@@ -180,8 +180,36 @@ class ChannelTube:
 
 
 @dataclass(frozen=True)
+class SpeedCell:
+    """Heading and depth certified over one cell of the surge-speed schedule (``docs/design.md`` §11.1).
+
+    ``speed_range`` is the measured (water-relative) surge speed the two certificates assume; the
+    online controller runs the cell's tubes while the surge nominal is held in the cell's window
+    ``[lo + t_u, hi − t_u]`` (``t_u`` the surge tube), and moves to a neighbouring cell only where
+    the two windows overlap.
+    """
+
+    speed_range: tuple[float, float]
+    heading: ChannelTube
+    depth: ChannelTube
+
+    def channel(self, name: str) -> ChannelTube:
+        return {"heading": self.heading, "depth": self.depth}[name]
+
+    @property
+    def certified_fraction(self) -> float:
+        return min(self.heading.certified_fraction, self.depth.certified_fraction)
+
+
+@dataclass(frozen=True)
 class TubeSynthesis:
-    """The three channels' results plus the cache key they were computed for."""
+    """The three channels' results plus the cache key they were computed for.
+
+    ``heading`` and ``depth`` are certified over the whole schedule ``speed_range``. With
+    ``synthesis.speed_cells > 1`` the schedule is also split into overlapping ``speed_cells``, each
+    with its own heading and depth certificate; the online controller then uses the cells, and
+    :attr:`certified_fraction` is that of surge and the cells.
+    """
 
     surge: ChannelTube
     heading: ChannelTube
@@ -189,11 +217,31 @@ class TubeSynthesis:
     key: str
     wall_time_s: float = 0.0
     from_cache: bool = False
+    speed_cells: tuple[SpeedCell, ...] = ()
 
     def channel(self, name: str) -> ChannelTube:
         return {"surge": self.surge, "heading": self.heading, "depth": self.depth}[name]
 
+    def cell_channel(self, name: str, cell: int) -> ChannelTube:
+        """Channel ``name`` as the online controller runs it in speed cell ``cell`` (surge has one
+        tube; without cells every index gives the whole-schedule tube)."""
+        if name == "surge" or not self.speed_cells:
+            return self.channel(name)
+        return self.speed_cells[cell].channel(name)
+
+    def certified_fractions(self) -> dict[str, float]:
+        """Per channel, the certified fraction of the tubes the online controller uses: with speed
+        cells, heading's and depth's smallest over the cells."""
+        if not self.speed_cells:
+            return {c: float(self.channel(c).certified_fraction) for c in ("surge", "heading", "depth")}
+        return {"surge": float(self.surge.certified_fraction),
+                **{c: float(min(cell.channel(c).certified_fraction for cell in self.speed_cells))
+                   for c in ("heading", "depth")}}
+
     @property
     def certified_fraction(self) -> float:
+        """The smallest certified fraction among the tubes the online controller uses."""
+        if self.speed_cells:
+            return min(self.surge.certified_fraction, *(c.certified_fraction for c in self.speed_cells))
         return min(self.surge.certified_fraction, self.heading.certified_fraction,
                    self.depth.certified_fraction)

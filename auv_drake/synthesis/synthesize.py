@@ -13,7 +13,9 @@ the heading and depth schedules see):
    :class:`SynthesisError`; mode ``auto`` finds the largest fraction of the bound that fits (the
    tube scales linearly with it at fixed nominal box; a safeguarded secant/bisection handles the
    box dependence) and warns;
-5. tightened constraints (eq. 11), terminal set (eqs. 35–37), flexible tube tables (eqs. 38–39).
+5. tightened constraints (eq. 11), terminal set (eqs. 35–37), flexible tube tables (eqs. 38–39);
+6. with ``synthesis.speed_cells > 1``, heading and depth once more per speed cell
+   (:func:`speed_cell_ranges`, ``docs/design.md`` §11.1).
 
 Results are cached per scenario (:mod:`auv_drake.synthesis.cache`).
 """
@@ -27,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from auv_drake.model.channels import CHANNEL_STATES, CHANNELS
+from auv_drake.model.channels import CHANNEL_STATES
 from auv_drake.model.vehicle import VehicleParameters, load_vehicle
 from auv_drake.scenario import Scenario, scheduled_speed_range
 from auv_drake.synthesis.flexible import certified_table, paper_table
@@ -42,6 +44,7 @@ from auv_drake.synthesis.mismatch import (
 )
 from auv_drake.synthesis.results import (
     ChannelTube,
+    SpeedCell,
     SynthesisError,
     TerminalSet,
     Tightening,
@@ -50,7 +53,7 @@ from auv_drake.synthesis.results import (
 from auv_drake.synthesis.terminal import solve_terminal
 
 __all__ = ["synthesize", "synthesize_channel", "SynthesisError", "CertifiedFractionWarning", "SpeedRangeWarning",
-           "ROW_NAMES", "SYNTHESIS_VERSION", "path_speed_range", "certified_decay"]
+           "ROW_NAMES", "SYNTHESIS_VERSION", "path_speed_range", "certified_decay", "speed_cell_ranges"]
 
 SYNTHESIS_VERSION = "2"
 """Bumped when the method changes, so cached results are recomputed."""
@@ -100,11 +103,12 @@ class _Evaluation:
 class _Channel:
     """Per-channel synthesis state (pure functions of the scenario; no globals)."""
 
-    def __init__(self, vehicle: VehicleParameters, scenario: Scenario, name: str, speed_change: float) -> None:
+    def __init__(self, vehicle: VehicleParameters, scenario: Scenario, name: str, speed_change: float,
+                 schedule: tuple[float, float] | None = None) -> None:
         self.vehicle = vehicle
         self.scenario = scenario
         self.cfg = scenario.synthesis
-        self.setup: ChannelSetup = channel_setup(vehicle, scenario, name)
+        self.setup: ChannelSetup = channel_setup(vehicle, scenario, name, schedule)
         self.name = name
         self.speed_change = speed_change
         s = self.setup
@@ -336,9 +340,13 @@ def _nominal_box(setup: ChannelSetup, scenario: Scenario, ev: _Evaluation) -> tu
 
 
 def synthesize_channel(vehicle: VehicleParameters, scenario: Scenario, name: str,
-                       speed_change: float = 0.0) -> tuple[ChannelTube, float]:
+                       speed_change: float = 0.0, schedule: tuple[float, float] | None = None
+                       ) -> tuple[ChannelTube, float]:
     """Synthesise one channel; return its result and the bound on ``|ż|`` of its error (surge: for the
     speed-schedule residual of the other channels).
+
+    ``schedule`` (heading, depth): the measured surge-speed range to certify over, one speed cell
+    (:func:`speed_cell_ranges`); default the whole scheduled range.
 
     Raises
     ------
@@ -346,7 +354,7 @@ def synthesize_channel(vehicle: VehicleParameters, scenario: Scenario, name: str
         Naming the channel: no certificate at any ``λ``; strict mode and the whole bound does not
         fit; a tightened bound empty; the terminal SDP failed.
     """
-    ch = _Channel(vehicle, scenario, name, speed_change)
+    ch = _Channel(vehicle, scenario, name, speed_change, schedule)
     s = ch.setup
     cfg = ch.cfg
     forms_tried: dict[str, float] = {}
@@ -366,7 +374,8 @@ def synthesize_channel(vehicle: VehicleParameters, scenario: Scenario, name: str
     if empty:
         raise SynthesisError(f"{name}: tightened bound empty in {', '.join(empty)}")
     if beta < 1.0:
-        warnings.warn(f"{name}: only {beta:.3f} of the computed mismatch bound (bound scale "
+        where = f"{name}" if schedule is None else f"{name} (speed cell {schedule[0]:.4g}-{schedule[1]:.4g} m/s)"
+        warnings.warn(f"{where}: only {beta:.3f} of the computed mismatch bound (bound scale "
                       f"{cfg.bound_scale:g}) is certified; the tube carries that fraction "
                       "(mode auto)", CertifiedFractionWarning, stacklevel=3)
     sol = ev.sol
@@ -437,8 +446,7 @@ def synthesize(scenario: Scenario, *, use_cache: bool = True) -> TubeSynthesis:
     if use_cache:
         cached = load_cached(key)
         if cached is not None:
-            for name in CHANNELS:
-                frac = cached.channel(name).certified_fraction
+            for name, frac in cached.certified_fractions().items():
                 if frac < 1.0:
                     warnings.warn(f"{name}: only {frac:.3f} of the computed mismatch bound is certified "
                                   "(cached result)", CertifiedFractionWarning, stacklevel=2)
@@ -451,17 +459,55 @@ def synthesize(scenario: Scenario, *, use_cache: bool = True) -> TubeSynthesis:
         speed_change = period * cfg.surge_accel_max
     else:
         speed_change = period * surge_zdot
-    heading, _ = synthesize_channel(vehicle, scenario, "heading", speed_change)
-    depth, _ = synthesize_channel(vehicle, scenario, "depth", speed_change)
+    with warnings.catch_warnings():
+        if cfg.speed_cells > 1:  # the online controller runs the cells: their fractions are the ones to warn of
+            warnings.simplefilter("ignore", CertifiedFractionWarning)
+        heading, _ = synthesize_channel(vehicle, scenario, "heading", speed_change)
+        depth, _ = synthesize_channel(vehicle, scenario, "depth", speed_change)
+    cells: list[SpeedCell] = []
+    if cfg.speed_cells > 1:
+        for cell_range in speed_cell_ranges(scenario, float(surge.tightening.state_tube[0])):
+            try:
+                cell_heading, _ = synthesize_channel(vehicle, scenario, "heading", speed_change, cell_range)
+                cell_depth, _ = synthesize_channel(vehicle, scenario, "depth", speed_change, cell_range)
+            except SynthesisError as error:
+                raise SynthesisError(f"speed cell {cell_range[0]:.4g}-{cell_range[1]:.4g} m/s: {error}") from error
+            cells.append(SpeedCell(cell_range, cell_heading, cell_depth))
     uncovered = [c.channel for c in (surge, heading, depth) if not c.paper_tube_table.certified]
     if uncovered:
         warnings.warn("the paper's flexible-tube constants (rho, c_delta_u, a) are not covered by the "
                       f"certificate in {', '.join(uncovered)}; tube_table holds the certified values and "
                       "paper_tube_table is flagged uncertified", PaperTubeWarning, stacklevel=2)
-    result = TubeSynthesis(surge, heading, depth, key, time.perf_counter() - start, False)
+    result = TubeSynthesis(surge, heading, depth, key, time.perf_counter() - start, False, tuple(cells))
     if use_cache:
         store_cached(result)
     return result
+
+
+def speed_cell_ranges(scenario: Scenario, surge_tube: float) -> list[tuple[float, float]]:
+    """The ``synthesis.speed_cells`` overlapping cells of the heading/depth schedule (``docs/design.md`` §11.1).
+
+    ``[a, b]`` = :func:`~auv_drake.scenario.scheduled_speed_range` is split into ``n`` equally wide
+    cells whose neighbours overlap by ``2 t_u + m`` (``t_u`` = ``surge_tube``, the surge tube's speed
+    support; ``m`` = ``speed_cell_margin_m_s``): the surge nominal windows ``[lo + t_u, hi − t_u]``
+    of neighbouring cells then overlap by ``m``. Width ``w = (b − a + (n − 1)(2 t_u + m)) / n``.
+
+    Raises
+    ------
+    SynthesisError
+        When a cell would be too narrow for its window (``w ≤ 2 t_u + m``): fewer cells are needed.
+    """
+    cfg = scenario.synthesis
+    n = int(cfg.speed_cells)
+    a, b = scheduled_speed_range(scenario)
+    overlap = 2.0 * surge_tube + float(cfg.speed_cell_margin_m_s)
+    width = (b - a + (n - 1) * overlap) / n
+    if n > 1 and width <= overlap:
+        raise SynthesisError(f"synthesis.speed_cells: {n} cells over {a:.4g}-{b:.4g} m/s are {width:.4g} m/s wide, "
+                             f"not wider than their overlap {overlap:.4g} m/s (twice the surge tube {surge_tube:.4g} "
+                             f"plus speed_cell_margin_m_s); use fewer cells")
+    step = width - overlap
+    return [(a + i * step, min(a + i * step + width, b) if i == n - 1 else a + i * step + width) for i in range(n)]
 
 
 def _with_time(result: TubeSynthesis, wall: float, cached: bool) -> TubeSynthesis:

@@ -114,6 +114,7 @@ SIGNALS = {
     "mode": 1,
     "tube_level": len(CHANNELS),
     "unsaturated_actuation": len(CHANNELS),
+    "speed_cell": 1,
 }
 _COUNTERS = ("qp_failures", "fallbacks", "solves")
 TubeMpcCounters = namedview("TubeMpcCounters", [f"{name}_{c}" for name in _COUNTERS for c in CHANNELS])
@@ -139,6 +140,7 @@ class TubeMpcSystem(LeafSystem):
         - mode
         - tube_level
         - unsaturated_actuation
+        - speed_cell
 
     At each ``t_k`` the discrete update reads the measured state, the LMPC command and the trigger's
     mode of step ``k`` and stores ``τ_k = sat(τ̄_0 + K (ν − ν̄))`` (Algorithm 2, line 8) with the
@@ -147,7 +149,8 @@ class TubeMpcSystem(LeafSystem):
     the error level per channel relative to the *active* tube (≤ 1 is inside it): ``sqrt(z'Pz/γ)``
     after a rigid step (Ω), ``sqrt(z'Pz/γ) / s_1`` after a flexible step (``s_1`` the level the QP of
     the previous step tightened its stage 1 for, eq. 38), so containment metrics measure against the
-    tube the QP relied on. When the ``mode`` input is
+    tube the QP relied on; ``speed_cell`` is the index of the speed cell whose heading and depth
+    tubes the step used (0 without cells, ``docs/design.md`` §11.1). When the ``mode`` input is
     not connected (the ``mpc`` baseline) the controller runs its nominal variant.
 
     Discrete state, one group each: ``memory`` (the controller's, :meth:`TubeController.get_memory
@@ -220,7 +223,7 @@ class TubeMpcSystem(LeafSystem):
         signals = {"actuation": tau, "nominal_velocity": info["nominal_velocity"],
                    "nominal_actuation": info["nominal_input"], "mode": [info["mode"]],
                    "tube_level": [info["tube_level"][c] for c in CHANNELS],
-                   "unsaturated_actuation": info["tau_unsaturated"]}
+                   "unsaturated_actuation": info["tau_unsaturated"], "speed_cell": [info["speed_cell"]]}
         discrete_state.set_value(self._memory_index, controller.get_memory())
         for name, index in self._signal_index.items():
             discrete_state.set_value(index, signals[name])
@@ -254,6 +257,7 @@ class PathTrackingController(Diagram):
         - mode
         - tube_level
         - unsaturated_actuation
+        - speed_cell
 
     Built by :func:`make_path_tracking_controller`.
     """
@@ -301,7 +305,8 @@ class PathTrackingController(Diagram):
             builder.ConnectInput(current, relative.GetInputPort("current_estimate"))
         builder.ExportOutput(tube_mpc.GetOutputPort("actuation"), "actuation")
         builder.ExportOutput(guidance.GetOutputPort("speed_command"), "speed_command")
-        for signal in ("nominal_velocity", "nominal_actuation", "mode", "tube_level", "unsaturated_actuation"):
+        for signal in ("nominal_velocity", "nominal_actuation", "mode", "tube_level", "unsaturated_actuation",
+                       "speed_cell"):
             builder.ExportOutput(tube_mpc.GetOutputPort(signal), signal)
         builder.BuildInto(self)
         self.set_name(name)
@@ -340,8 +345,16 @@ class PathTrackingController(Diagram):
             "faults": {"lmpc": lmpc_faults, "tube_mpc": tube_faults},
             "qp_failures_by_channel": {**counters["qp_failures"], "lmpc": guidance.qp_failures},
             "fallbacks_by_channel": {**counters["fallbacks"], "lmpc": guidance.fallbacks},
-            "certified_fraction": {c: self.synthesis.channel(c).certified_fraction for c in CHANNELS},
+            "certified_fraction": self.synthesis.certified_fractions(),
+            "speed_cells": self._speed_cell_figures(),
         }
+
+    def _speed_cell_figures(self) -> dict[str, object]:
+        """The speed cells the tube controller switched between (``docs/design.md`` §11.1)."""
+        controller = self.tube_mpc.controller
+        return {"count": len(controller.cell_tubes),
+                "speed_ranges_m_s": [list(r) for r in controller.cell_ranges if r is not None],
+                "fractions": [cell.certified_fraction for cell in getattr(self.synthesis, "speed_cells", ())]}
 
 
 def _time_summary(values_ms: np.ndarray) -> dict[str, float]:
