@@ -495,17 +495,18 @@ def speed_cell_ranges(scenario: Scenario, surge_tube: float) -> list[tuple[float
     Raises
     ------
     SynthesisError
-        When a cell would be too narrow for its window (``w ≤ 2 t_u + m``): fewer cells are needed.
+        When the schedule is not wider than the overlap (``b − a ≤ 2 t_u + m``): neighbouring cells
+        would coincide.
     """
     cfg = scenario.synthesis
     n = int(cfg.speed_cells)
     a, b = scheduled_speed_range(scenario)
     overlap = 2.0 * surge_tube + float(cfg.speed_cell_margin_m_s)
     width = (b - a + (n - 1) * overlap) / n
-    if n > 1 and width <= overlap:
-        raise SynthesisError(f"synthesis.speed_cells: {n} cells over {a:.4g}-{b:.4g} m/s are {width:.4g} m/s wide, "
-                             f"not wider than their overlap {overlap:.4g} m/s (twice the surge tube {surge_tube:.4g} "
-                             f"plus speed_cell_margin_m_s); use fewer cells")
+    if n > 1 and b - a <= overlap:
+        raise SynthesisError(f"synthesis.speed_cells: the schedule {a:.4g}-{b:.4g} m/s is not wider than the "
+                             f"overlap of neighbouring cells, {overlap:.4g} m/s (twice the surge tube "
+                             f"{surge_tube:.4g} m/s plus synthesis.speed_cell_margin_m_s); use one cell")
     step = width - overlap
     return [(a + i * step, min(a + i * step + width, b) if i == n - 1 else a + i * step + width) for i in range(n)]
 
