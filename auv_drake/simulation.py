@@ -13,6 +13,8 @@ row ``k`` of every array is "the state at ``t_k`` and the command applied on ``[
 The guidance's ``speed_command`` is computed with direct feedthrough from the measurement at
 ``t_k`` when the sink samples it, so its raw row ``k`` already is the step-``k`` command and is not
 shifted.
+With ``estimator.water_track`` a ``WaterTrackSensor`` (``water_track_sensor``) feeds the estimator
+the DVL water-track velocity of the true plant state and current, with its noise.
 The ocean-current estimate (``signals["current_estimate"]``, present when ``estimator.enabled`` and
 the controller is not ``open-loop``) is discrete state of ``current_estimator`` and is shifted the
 same way: row ``k`` is the estimate available at ``t_k``, i.e. given the measurements up to and
@@ -218,6 +220,21 @@ def build_diagram(scenario: Scenario, controller: str = "open-loop", **options: 
         estimator.set_name("current_estimator")
         builder.Connect(measured_state, estimator.GetInputPort("state"))
         builder.Connect(actuation_port, estimator.GetInputPort("actuation"))
+        if scenario.estimator.water_track:
+            from auv_drake.systems.water_track import WaterTrackSensor
+
+            sensor = builder.AddSystem(
+                WaterTrackSensor(
+                    scenario.simulation.control_period_s,
+                    scenario.estimator.water_track_noise_std_m_s,
+                    scenario.estimator.water_track_seed,
+                )
+            )
+            sensor.set_name("water_track_sensor")
+            builder.Connect(plant.GetOutputPort("state"), sensor.GetInputPort("state"))
+            builder.Connect(disturbance.GetOutputPort("current_velocity"), sensor.GetInputPort("current_velocity"))
+            builder.Connect(sensor.GetOutputPort("water_relative_velocity"),
+                            estimator.GetInputPort("water_relative_velocity"))
         if control.HasInputPort("current_estimate"):
             builder.Connect(estimator.GetOutputPort("current_estimate"), control.GetInputPort("current_estimate"))
 

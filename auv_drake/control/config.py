@@ -401,6 +401,16 @@ class EstimatorConfig:
         ``|V̂_c| ≤ c̄`` (``docs/design.md`` §7), so a design for still water (``c̄ = 0``) runs on
         ground-relative velocities exactly as its certificate assumes, whatever the filter
         makes of a drag mismatch; the synthesis covers an estimation error only when ``c̄ > 0``.
+    water_track
+        Fuse a DVL water-track measurement, the body-frame linear velocity through the water
+        ``(u, v, w) − R(η)ᵀ V_c`` (:class:`auv_drake.systems.water_track.WaterTrackSensor`), with
+        ``ν``: the whole current, along the body too, is then observable on straight lines.
+    water_track_noise_std_m_s
+        White-noise standard deviation of one water-track sample (m/s, per body axis ``u_r, v_r,
+        w_r``, one sample per control period): the sensor's noise and the filter's measurement noise
+        of those rows (floored at 1e-6 m/s in the filter).
+    water_track_seed
+        Seed of the sensor's noise sequence (the runs are reproducible).
     """
 
     enabled: bool = True
@@ -427,3 +437,6 @@ class EstimatorConfig:
     initial_hydrodynamic_scale_std: float = field(default=0.3, metadata={"nonnegative": True})
     hydrodynamic_scale_random_walk: float = field(default=0.001, metadata={"nonnegative": True})
     current_speed_max_m_s: float = field(default=0.0, metadata={"nonnegative": True})
+    water_track: bool = False
+    water_track_noise_std_m_s: float = field(default=0.003, metadata={"nonnegative": True})
+    water_track_seed: int = 0

@@ -122,11 +122,15 @@ _SLICE_NU = slice(0, _NV)
 _SLICE_C = slice(_NV, _NV + _NC)
 _SLICE_B = slice(_NV + _NC, _NV + _NC + _NB)
 _I_S = _N - 1  # the hydrodynamic scale error s
-# Memory layout: x̂ (14), P (14 x 14), previous pose (5), has-previous flag, fault count, step count.
+_NW = 3  # water-track rows (u_r, v_r, w_r)
+_WATER_TRACK_NOISE_FLOOR = 1.0e-6  # m/s: the filter's water-track noise for a noiseless sensor
+# Memory layout: x̂ (14), P (14 x 14), previous pose (5), water-track fault count, has-previous flag,
+# fault count, step count.
 _OFF_X = 0
 _OFF_P = _N
 _OFF_POSE = _OFF_P + _N * _N
-_OFF_FLAG = _OFF_POSE + POSE_SIZE
+_OFF_WT_FAULTS = _OFF_POSE + POSE_SIZE
+_OFF_FLAG = _OFF_WT_FAULTS + 1
 _OFF_FAULTS = _OFF_FLAG + 1
 _OFF_STEPS = _OFF_FAULTS + 1
 MEMORY_SIZE = _OFF_STEPS + 1
@@ -208,8 +212,9 @@ class CurrentEstimator:
 
     All memory is one flat vector (:meth:`get_memory` / :meth:`set_memory`), so that a Drake system
     can keep it as discrete state; :meth:`step` is the whole per-period update. Layout
-    (:attr:`memory_size` = 218 numbers): ``x̂ = (ν, V_c, b, s)`` (14), ``P`` (14 x 14, row-major),
-    the previous pose (5), a has-previous flag, the fault count and the step count;
+    (:attr:`memory_size` = 219 numbers): ``x̂ = (ν, V_c, b, s)`` (14), ``P`` (14 x 14, row-major),
+    the previous pose (5), the count of skipped water-track samples, a has-previous flag, the fault
+    count and the step count;
     :meth:`memory_current_slice` locates ``V̂_c``.
 
     Parameters
@@ -253,6 +258,14 @@ class CurrentEstimator:
         self._q_d[_SLICE_B, _SLICE_B] = t * np.diag(np.asarray(cfg.force_bias_random_walk, dtype=float) ** 2)
         self._q_d[_I_S, _I_S] = t * float(cfg.hydrodynamic_scale_random_walk) ** 2
         self._r = np.diag(np.asarray(cfg.velocity_noise_std, dtype=float) ** 2)
+        self._water_track = bool(cfg.water_track)
+        sigma_w = max(float(cfg.water_track_noise_std_m_s), _WATER_TRACK_NOISE_FLOOR)
+        self._r_full = np.zeros((_NV + _NW, _NV + _NW))
+        self._r_full[:_NV, :_NV] = self._r
+        self._r_full[_NV:, _NV:] = sigma_w**2 * np.eye(_NW)
+        self._h_full = np.zeros((_NV + _NW, _N))
+        self._h_full[:_NV, :_NV] = np.eye(_NV)
+        self._h_full[_NV:, :_NW] = np.eye(_NW)
         self._w_minus_b = p.weight - p.buoyancy
         self._zg_w = p.z_g * p.weight
         # Preallocated work arrays of the hot path.
@@ -264,7 +277,7 @@ class CurrentEstimator:
         self._memory = np.zeros(MEMORY_SIZE)
         self._x = self._memory[_OFF_X:_OFF_P]
         self._p = self._memory[_OFF_P:_OFF_POSE].reshape(_N, _N)
-        self._pose = self._memory[_OFF_POSE:_OFF_FLAG]
+        self._pose = self._memory[_OFF_POSE:_OFF_WT_FAULTS]
         self.reset()
 
     # -- memory ---------------------------------------------------------------------------------
@@ -346,10 +359,25 @@ class CurrentEstimator:
         """Accepted measurements."""
         return int(self._memory[_OFF_STEPS])
 
+    @property
+    def water_track_faults(self) -> int:
+        """Steps whose water-track sample was missing or not finite (its rows skipped, ``ν`` used)."""
+        return int(self._memory[_OFF_WT_FAULTS])
+
+    @property
+    def water_track(self) -> bool:
+        """Whether the filter expects a water-track measurement (``config.water_track``)."""
+        return self._water_track
+
     @staticmethod
     def memory_counters(memory: np.ndarray) -> dict[str, int]:
-        """``faults`` and ``steps`` read from a memory vector (as :attr:`faults`, :attr:`steps`)."""
-        return {"faults": int(memory[_OFF_FAULTS]), "steps": int(memory[_OFF_STEPS])}
+        """``faults``, ``steps`` and ``water_track_faults`` read from a memory vector (as the
+        properties of the same names)."""
+        return {
+            "faults": int(memory[_OFF_FAULTS]),
+            "steps": int(memory[_OFF_STEPS]),
+            "water_track_faults": int(memory[_OFF_WT_FAULTS]),
+        }
 
     @staticmethod
     def memory_current_slice() -> slice:
@@ -439,8 +467,11 @@ class CurrentEstimator:
 
     # -- the filter -----------------------------------------------------------------------------
 
-    def step(self, measured_state: np.ndarray, actuation: np.ndarray) -> np.ndarray:
-        """One period: predict with the actuation applied since the last call, correct with ``ν_k``.
+    def step(
+        self, measured_state: np.ndarray, actuation: np.ndarray, water_relative_velocity: np.ndarray | None = None
+    ) -> np.ndarray:
+        """One period: predict with the actuation applied since the last call, correct with ``ν_k``
+        (and the water-track sample when ``config.water_track``).
 
         Parameters
         ----------
@@ -448,6 +479,10 @@ class CurrentEstimator:
             ``(η_k, ν_k)`` (10) measured at ``t_k``.
         actuation
             ``τ_{k−1}``, the actuation applied on ``[t_{k−1}, t_k)`` (3; saturated here).
+        water_relative_velocity
+            The water-track sample ``ν_r,lin`` (3, body frame, m/s) at ``t_k``; read only when
+            ``config.water_track``. ``None`` or a non-finite sample skips the water-track rows for this
+            step (the update uses ``ν`` alone) and is counted in :attr:`water_track_faults`.
 
         Returns
         -------
@@ -461,6 +496,11 @@ class CurrentEstimator:
                 f"step: expected a state of {STATE_SIZE} and an actuation of {ACTUATION_SIZE}, got shapes "
                 f"{measured_state.shape} and {actuation.shape}"
             )
+        water = None
+        if self._water_track and water_relative_velocity is not None:
+            water = np.asarray(water_relative_velocity, dtype=float)
+            if water.shape != (_NW,):
+                raise ValueError(f"step: expected a water-track sample of {_NW}, got shape {water.shape}")
         mem = self._memory
         if not math.isfinite(float(measured_state.sum()) + float(actuation.sum())):
             mem[_OFF_FAULTS] += 1.0
@@ -486,22 +526,42 @@ class CurrentEstimator:
         x[:_NV] += t * self.derivative_and_jacobian(pose_mid, x_mid, tau)
         p_pred = phi @ p @ phi.T
         p_pred += self._q_d
-        # corrector, H = [I_5 0 0]: K = P⁻Hᵀ S⁻¹, x̂ = x̂⁻ + K (y − H x̂⁻), P = P⁻ − K H P⁻
-        p_rows = p_pred[:_NV, :]
-        s = p_rows[:, :_NV] + self._r
-        gain = np.linalg.solve(s, p_rows).T  # K = P⁻ Hᵀ S⁻¹ (S symmetric)
+        theta, psi = float(pose_k[3]), float(pose_k[4])
+        use_water = water is not None and math.isfinite(float(water.sum()))
+        if self._water_track and not use_water:
+            mem[_OFF_WT_FAULTS] += 1.0  # the water-track rows are skipped for this step
+        if use_water:
+            # corrector, H = [I_5 0 0 0; [I_3 0] −R(η_k)ᵀ 0 0]: y = (ν_k, ν_r,lin,k)
+            ct, st, cp, sp = math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi)
+            rt = np.array([[cp * ct, sp * ct, -st], [-sp, cp, 0.0], [cp * st, sp * st, ct]])
+            h = self._h_full
+            h[_NV:, _SLICE_C] = -rt
+            r_meas = self._r_full
+            ph = p_pred @ h.T
+            gain = np.linalg.solve(h @ ph + r_meas, ph.T).T  # K = P⁻ Hᵀ S⁻¹ (S symmetric)
+            innovation = np.concatenate(
+                [measured_state[POSE_SIZE:] - x[:_NV], water - (x[:_NW] - rt @ x[_SLICE_C])]
+            )
+        else:
+            # corrector, H = [I_5 0 0 0]: K = P⁻Hᵀ S⁻¹, x̂ = x̂⁻ + K (y − H x̂⁻)
+            p_rows = p_pred[:_NV, :]
+            gain = np.linalg.solve(p_rows[:, :_NV] + self._r, p_rows).T  # K = P⁻ Hᵀ S⁻¹ (S symmetric)
+            r_meas = self._r
+            innovation = measured_state[POSE_SIZE:] - x[:_NV]
         if not self._config.update_along_body:
             # Schmidt ("consider") update: the current along the body x axis at t_k is not corrected
-            theta, psi = float(pose_k[3]), float(pose_k[4])
             e_x = np.array([math.cos(psi) * math.cos(theta), math.sin(psi) * math.cos(theta), -math.sin(theta)])
             k_c = gain[_SLICE_C]
             k_c -= np.outer(e_x, e_x @ k_c)
-        x += gain @ (measured_state[POSE_SIZE:] - x[:_NV])
+        x += gain @ innovation
         # Joseph form, valid for the suboptimal (projected) gain: P = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ
-        i_kh = self._eye.copy()
-        i_kh[:, :_NV] -= gain
+        if use_water:
+            i_kh = self._eye - gain @ h
+        else:
+            i_kh = self._eye.copy()
+            i_kh[:, :_NV] -= gain
         p_new = i_kh @ p_pred @ i_kh.T
-        p_new += gain @ self._r @ gain.T
+        p_new += gain @ r_meas @ gain.T
         p[...] = p_new
         p += p_new.T
         p *= 0.5

@@ -24,6 +24,7 @@ class CurrentEstimatorSystem(LeafSystem):
         input_ports:
         - state
         - actuation
+        - water_relative_velocity (when the filter's config has water_track)
         output_ports:
         - current_estimate
 
@@ -35,6 +36,12 @@ class CurrentEstimatorSystem(LeafSystem):
     measurements up to ``t_k``, so a controller reading it at ``t_{k+1}`` sees the estimate of step
     ``k`` (one period of delay, no algebraic loop). A non-finite measurement or actuation leaves the
     estimate held and is counted (:meth:`faults`); so is an exception of the filter step.
+
+    When the filter's configuration has ``water_track``, the system also has the input port
+    ``water_relative_velocity`` (3, body frame, m/s; a DVL water-track sample,
+    :class:`auv_drake.systems.water_track.WaterTrackSensor`), read at ``t_k`` with ``state`` and
+    passed to the filter step; left unconnected, the filter runs on ``ν`` alone (each step counted
+    in ``water_track_faults``).
 
     ``current_estimate`` is the filter's estimate projected onto the ball ``|V̂_c| ≤ c̄`` of the
     currents the design covers (:func:`auv_drake.scenario.design_current_speed`): the filter runs
@@ -59,6 +66,9 @@ class CurrentEstimatorSystem(LeafSystem):
         self._exception_index = self.DeclareDiscreteState(np.zeros(1))
         self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE)
         self._actuation_port = self.DeclareVectorInputPort("actuation", ACTUATION_SIZE)
+        self._water_port = (
+            self.DeclareVectorInputPort("water_relative_velocity", 3) if estimator.water_track else None
+        )
         current = CurrentEstimator.memory_current_slice()
         self.DeclareVectorOutputPort(
             "current_estimate",
@@ -83,7 +93,10 @@ class CurrentEstimatorSystem(LeafSystem):
         memory = context.get_discrete_state(self._memory_index).get_value()
         estimator.set_memory(memory)
         try:
-            estimator.step(self._state_port.Eval(context), self._actuation_port.Eval(context))
+            water = None
+            if self._water_port is not None and self._water_port.HasValue(context):
+                water = self._water_port.Eval(context)
+            estimator.step(self._state_port.Eval(context), self._actuation_port.Eval(context), water)
         except Exception:  # noqa: BLE001 - a failing estimator step must not stop the run
             estimator.set_memory(memory)
             count = context.get_discrete_state(self._exception_index).get_value() + 1.0
@@ -96,7 +109,13 @@ class CurrentEstimatorSystem(LeafSystem):
         return context.get_discrete_state(self._memory_index).get_value().copy()
 
     def faults(self, context: Context) -> dict[str, int]:
-        """Steps held for a non-finite input, and filter exceptions, from this system's context."""
+        """Steps held for a non-finite input, filter exceptions and skipped water-track samples, from
+        this system's context."""
         counters = CurrentEstimator.memory_counters(self.memory(context))
         exceptions = context.get_discrete_state(self._exception_index).get_value()[0]
-        return {"non_finite_inputs": counters["faults"], "exceptions": int(exceptions), "steps": counters["steps"]}
+        return {
+            "non_finite_inputs": counters["faults"],
+            "exceptions": int(exceptions),
+            "steps": counters["steps"],
+            "water_track_faults": counters["water_track_faults"],
+        }
