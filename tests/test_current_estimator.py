@@ -189,6 +189,79 @@ def test_memory_round_trip_and_nan_handling(vehicle) -> None:
     assert a.steps == steps + 2 and np.all(np.isfinite(a.get_memory()))
 
 
+def _water_track_samples(states: np.ndarray, current: np.ndarray, sigma: float, seed: int = 0) -> np.ndarray:
+    """What ``WaterTrackSensor`` hands the filter at each ``t_k``: the true water-relative velocity
+    plus its noise sample ``k``."""
+    from auv_drake.systems.water_track import WaterTrackSensor, water_relative_velocity
+
+    sensor = WaterTrackSensor(PERIOD, sigma, seed)
+    truth = np.array([water_relative_velocity(s, current) for s in states])
+    return truth + sigma * np.array([np.random.default_rng((sensor.seed, k)).standard_normal(3)
+                                     for k in range(len(states))])
+
+
+def _along_body_error(states: np.ndarray, estimates: np.ndarray, current: np.ndarray) -> np.ndarray:
+    """``e_x`` of ``R(η)ᵀ (V_c − V̂_c)`` per row."""
+    from auv_drake.model.dynamics import body_current_velocity
+
+    return np.array([body_current_velocity(s[:5], current - e)[0] for s, e in zip(states, estimates)])
+
+
+def test_open_loop_straight_line_water_track_observes_the_whole_current() -> None:
+    """Straight, fins centred, δ_CD = 0.2, a head and cross current, the default water track (2 mm/s
+    noise per sample): the whole current is within 1 mm/s from 1 s on, and the filter knows it
+    (standard deviation below 0.5 mm/s in every direction, above 2 mm/s without the water track
+    after the same 10 s)."""
+    current = np.array([-0.06, 0.08, 0.0])
+    tau = np.array([6.0, 0.0, 0.0])
+    states, vehicle = _open_loop_plant(current, tau, 200, delta_cd=0.2)
+    config = EstimatorConfig(water_track=True)
+    water = _water_track_samples(states, current, config.water_track_noise_std_m_s)
+    with_track = CurrentEstimator(vehicle, config, PERIOD, LIMITS)
+    without = CurrentEstimator(vehicle, EstimatorConfig(), PERIOD, LIMITS)
+    tracked = np.array([with_track.step(s, tau, w) for s, w in zip(states, water)])
+    plain = np.array([without.step(s, tau) for s in states])
+    assert np.all(np.abs(tracked[20:] - current) < 1e-3), np.abs(tracked[20:] - current).max()
+    assert with_track.water_track_faults == 0 and with_track.steps == len(states)
+    # the filter's own uncertainty of the current is sub-millimetre per second in every direction
+    assert np.all(with_track.current_std < 5e-4) and without.current_std.max() > 2e-3
+    # a filter without the option ignores the sample
+    ignored = CurrentEstimator(vehicle, EstimatorConfig(), PERIOD, LIMITS)
+    assert np.array_equal(np.array([ignored.step(s, tau, w) for s, w in zip(states, water)]), plain)
+
+
+def test_water_track_non_finite_sample_skips_its_rows(vehicle) -> None:
+    """A missing or non-finite water-track sample: the step runs on ``ν`` alone and is counted; the
+    filter is not held."""
+    current = CROSS_CURRENT
+    tau = np.array([6.0, 0.0, 0.0])
+    states, _ = _open_loop_plant(current, tau, 12)
+    config = EstimatorConfig(water_track=True, water_track_noise_std_m_s=0.0)  # noiseless: 1e-6 in the filter
+    water = _water_track_samples(states, current, 0.0)
+    a = CurrentEstimator(vehicle, config, PERIOD, LIMITS)
+    plain = CurrentEstimator(vehicle, dataclasses.replace(config, water_track=False), PERIOD, LIMITS)
+    for s, w in zip(states[:6], water[:6]):
+        a.step(s, tau, w)
+    plain.set_memory(a.get_memory())
+    steps = a.steps
+    skipped = a.step(states[6], tau, np.array([np.nan, 0.0, 0.0]))
+    assert a.water_track_faults == 1 and a.faults == 0 and a.steps == steps + 1
+    # the ν-only update, with the water-track filter's own (slower) current random walk
+    replay = CurrentEstimator(vehicle, dataclasses.replace(config, water_track=False,
+                                                           current_random_walk_m_s=config.water_track_current_random_walk_m_s),
+                              PERIOD, LIMITS)
+    replay.set_memory(plain.get_memory())
+    assert np.array_equal(skipped, replay.step(states[6], tau))
+    a.step(states[7], tau, None)
+    assert a.water_track_faults == 2 and a.steps == steps + 2
+    for s, w in zip(states[8:], water[8:]):
+        estimate = a.step(s, tau, w)
+    assert a.water_track_faults == 2 and np.linalg.norm(estimate - current) < 1e-4
+    with pytest.raises(ValueError, match="water-track"):
+        a.step(states[-1], tau, np.zeros(2))
+    assert CurrentEstimator.memory_counters(a.get_memory())["water_track_faults"] == 2
+
+
 def test_step_is_cheap(vehicle) -> None:
     states, _ = _open_loop_plant(CROSS_CURRENT, np.array([6.0, 0.0, 0.0]), 5)
     estimator = CurrentEstimator(vehicle, EstimatorConfig(), PERIOD, LIMITS)
@@ -214,6 +287,8 @@ def test_step_is_cheap(vehicle) -> None:
         ({"initial_current_m_s": [0.0, 0.0]}, "estimator.initial_current_m_s"),
         ({"initial_hydrodynamic_scale_std": -0.1}, "estimator.initial_hydrodynamic_scale_std"),
         ({"enabled": "yes"}, "estimator.enabled"),
+        ({"water_track_noise_std_m_s": -0.001}, "estimator.water_track_noise_std_m_s"),
+        ({"water_track_current_random_walk_m_s": [1e-4, 1e-4]}, "estimator.water_track_current_random_walk_m_s"),
         ({"bogus": 1}, "estimator.bogus"),
     ],
 )
@@ -243,6 +318,33 @@ def test_wiring_open_loop_and_disabled_have_no_estimator(synthesis) -> None:
     port = built.estimator.GetOutputPort("current_estimate")
     assert port.size() == 3
     assert not built.estimator.HasDirectFeedthrough(0, 0) and not built.estimator.HasDirectFeedthrough(1, 0)
+
+
+def test_wiring_water_track_sensor(synthesis) -> None:
+    """With ``estimator.water_track`` the diagram carries ``water_track_sensor`` fed by the plant
+    state and the disturbance's current, its output into the estimator's extra port; without it,
+    neither the sensor nor the port."""
+    scenario = _straight_line(0.0, CROSS_CURRENT)
+    plain = build_diagram(scenario, "mpc", synthesis=synthesis)
+    names = {system.get_name() for system in plain.diagram.GetSystems()}
+    assert "water_track_sensor" not in names and not plain.estimator.HasInputPort("water_relative_velocity")
+    tracked = _straight_line(0.0, CROSS_CURRENT, estimator={"water_track": True})
+    built = build_diagram(tracked, "mpc", synthesis=synthesis)
+    sensors = [s for s in built.diagram.GetSystems() if s.get_name() == "water_track_sensor"]
+    assert len(sensors) == 1
+    sensor = sensors[0]
+    assert sensor.noise_std == tracked.estimator.water_track_noise_std_m_s
+    connections = {
+        (dst.get_name(), dst.get_input_port(int(i)).get_name()):
+            (src.get_name(), src.get_output_port(int(j)).get_name())
+        for (dst, i), (src, j) in built.diagram.connection_map().items()
+    }
+    assert connections[("water_track_sensor", "state")] == ("auv_plant", "state")
+    assert connections[("water_track_sensor", "current_velocity")] == ("current_disturbance", "current_velocity")
+    assert connections[("current_estimator", "water_relative_velocity")] == (
+        "water_track_sensor", "water_relative_velocity")
+    port = built.estimator.GetInputPort("water_relative_velocity")
+    assert not built.estimator.HasDirectFeedthrough(port.get_index(), 0)
 
 
 def test_estimate_is_held_inside_the_design_current_ball(vehicle) -> None:
@@ -354,3 +456,28 @@ def test_closed_loop_nan_measurements_are_held_and_counted(synthesis) -> None:
     assert faults["non_finite_inputs"] == 2 and faults["exceptions"] == 0
     # without τ_d and δ_CD the estimate is at the true current within 2 mm/s well before the end
     assert np.linalg.norm(estimate[-2] - CROSS_CURRENT) < 2e-3
+
+
+def _body_errors(log, scenario) -> np.ndarray:
+    from auv_drake.metrics import current_error
+
+    return current_error(log, scenario)
+
+
+def test_closed_loop_cross_current_water_track_observes_the_along_body_current() -> None:
+    """``line-cross-current`` (straight, 0.1 m/s across, the paper's τ_d, δ_CD = 0.2), nominal MPC,
+    25 s. With the water track the estimate the controller used is within 1 mm/s of the true current
+    in every body component from 2 s on (measured, 100 s runs, any δ_CD and ``mpc``/``atmpc``: along
+    ≤ 0.79 mm/s, across ≤ 0.64 mm/s after 1 s); without it the along-body component, unobservable on
+    the straight line, is off by several mm/s (the negative control)."""
+    overrides = {"simulation": {"duration_s": 25.0}}
+    tracked = load_scenario("line-cross-current", {**overrides, "estimator": {"water_track": True}})
+    log = simulate(tracked, "mpc")
+    errors = _body_errors(log, tracked)
+    late = log.time >= 2.0
+    assert np.all(np.abs(errors[late]) < 1e-3), np.abs(errors[late]).max(axis=0)
+    plain = load_scenario("line-cross-current", overrides)
+    log = simulate(plain, "mpc")
+    along = np.abs(_body_errors(log, plain)[:, 0])
+    assert along[log.time >= 2.0].max() > 3e-3, along[log.time >= 2.0].max()
+    assert np.median(along[log.time >= 10.0]) > 2e-3, np.median(along[log.time >= 10.0])

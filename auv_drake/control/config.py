@@ -409,6 +409,10 @@ class EstimatorConfig:
         White-noise standard deviation of one water-track sample (m/s, per body axis ``u_r, v_r,
         w_r``, one sample per control period): the sensor's noise and the filter's measurement noise
         of those rows (floored at 1e-6 m/s in the filter).
+    water_track_current_random_walk_m_s
+        Random-walk intensity of ``V_c`` (m/s per √s) used instead of ``current_random_walk_m_s``
+        when ``water_track``: the direct measurement needs no fast random walk against the ripple
+        of unmodelled forces, and a slow one averages the sensor noise over more samples.
     water_track_seed
         Seed of the sensor's noise sequence (the runs are reproducible).
     """
@@ -438,5 +442,8 @@ class EstimatorConfig:
     hydrodynamic_scale_random_walk: float = field(default=0.001, metadata={"nonnegative": True})
     current_speed_max_m_s: float = field(default=0.0, metadata={"nonnegative": True})
     water_track: bool = False
-    water_track_noise_std_m_s: float = field(default=0.003, metadata={"nonnegative": True})
+    water_track_noise_std_m_s: float = field(default=0.002, metadata={"nonnegative": True})
+    water_track_current_random_walk_m_s: tuple[float, ...] = field(
+        default=(0.0001, 0.0001, 0.0001), metadata={"length": 3, "nonnegative": True}
+    )
     water_track_seed: int = 0

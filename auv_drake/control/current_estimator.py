@@ -254,7 +254,8 @@ class CurrentEstimator:
         self._q_d = np.zeros((_N, _N))
         sigma_f = np.asarray(cfg.force_noise_std, dtype=float)
         self._q_d[_SLICE_NU, _SLICE_NU] = t * t * self._m_inv @ np.diag(sigma_f**2) @ self._m_inv.T
-        self._q_d[_SLICE_C, _SLICE_C] = t * np.diag(np.asarray(cfg.current_random_walk_m_s, dtype=float) ** 2)
+        walk = cfg.water_track_current_random_walk_m_s if cfg.water_track else cfg.current_random_walk_m_s
+        self._q_d[_SLICE_C, _SLICE_C] = t * np.diag(np.asarray(walk, dtype=float) ** 2)
         self._q_d[_SLICE_B, _SLICE_B] = t * np.diag(np.asarray(cfg.force_bias_random_walk, dtype=float) ** 2)
         self._q_d[_I_S, _I_S] = t * float(cfg.hydrodynamic_scale_random_walk) ** 2
         self._r = np.diag(np.asarray(cfg.velocity_noise_std, dtype=float) ** 2)
