@@ -405,10 +405,17 @@ class EstimatorConfig:
         Fuse a DVL water-track measurement, the body-frame linear velocity through the water
         ``(u, v, w) − R(η)ᵀ V_c`` (:class:`auv_drake.systems.water_track.WaterTrackSensor`), with
         ``ν``: the whole current, along the body too, is then observable on straight lines.
+        Measured with the defaults (closed loop, the paper's τ_d, 100 s, ``mpc``/``atmpc``,
+        δ_CD = ±0.2), largest body-frame error of the estimate the controllers used after 1 s:
+        ``line-cross-current`` 0.79 mm/s along, 0.65 across; ``helix-current`` 0.37 / 0.62
+        (without it, on ``line-cross-current`` over 25 s: along-body up to 38 mm/s, median 11 after
+        10 s).
     water_track_noise_std_m_s
         White-noise standard deviation of one water-track sample (m/s, per body axis ``u_r, v_r,
         w_r``, one sample per control period): the sensor's noise and the filter's measurement noise
-        of those rows (floored at 1e-6 m/s in the filter).
+        of those rows (floored at 1e-6 m/s in the filter). The estimation error scales with it
+        (the filter averages the samples): largest error after 1 s over five noise seeds 0.54–0.79
+        mm/s at 0.002, 0.84–1.15 at 0.003, 0.29–0.42 at 0.001.
     water_track_current_random_walk_m_s
         Random-walk intensity of ``V_c`` (m/s per √s) used instead of ``current_random_walk_m_s``
         when ``water_track``: the direct measurement needs no fast random walk against the ripple

@@ -40,22 +40,22 @@ without ``s`` (it believes ``δ_CD = 0``).
 
 Which equations carry the current, and what is observable
 ---------------------------------------------------------
-The current is seen only through the hydrodynamics. On REMUS 100 (``W = B``) the sway, yaw, heave
-and pitch equilibria of straight, steady flight are at zero relative velocity (``v_r = w_r = 0``,
-fins centred: the 2×2 sway–yaw and heave–pitch lift matrices are non-singular), whatever ``δ_CD``:
-there the measured ``v``, ``w`` *are* the body-frame lateral current. The surge equilibrium is
-thrust against ``−(1 + s) X_uu u_r²``: the along-body current and the scale error enter it as one
-combination, so on a straight line at constant speed the along-body component is not observable
-(only the lateral one is). What the filter learns of it there comes from transients and from the
-small sensitivities of the lateral equations to ``u_r`` (``∂(Y, N, Z, M)/∂u_r`` and the transport
-``−ω × ν_c``). In turns the body axes sweep through the constant earth-frame current while ``s``
-stays the same, and ``s`` also scales the side-slip damping and lift of the lateral equations: both
-are observable. A filter that believes ``δ_CD = 0`` (``s`` pinned) instead reads ``u_r`` as
-``√(1 + δ_CD) u_r`` on a straight line (the along-body current off by ``(√(1 + δ_CD) − 1) u_r``,
-≈ 0.1 m/s at 1 m/s for ``δ_CD = 0.2``) and, in turns, keeps an error that follows ``δ_CD``
-(``helix-current`` without ``τ_d``, ``δ_CD = ±0.2``, largest error after 30 s: 0.012–0.013 m/s
-with the default force noise, 0.006 m/s with the former one, mostly along the body; with ``s``
-estimated 0.0003 m/s).
+Without the water track (below) the current is seen only through the hydrodynamics. On REMUS 100
+(``W = B``) the sway, yaw, heave and pitch equilibria of straight, steady flight are at zero
+relative velocity (``v_r = w_r = 0``, fins centred: the 2×2 sway–yaw and heave–pitch lift matrices
+are non-singular), whatever ``δ_CD``: there the measured ``v``, ``w`` *are* the body-frame lateral
+current. The surge equilibrium is thrust against ``−(1 + s) X_uu u_r²``: the along-body current and
+the scale error enter it as one combination, so on a straight line at constant speed the along-body
+component is not observable (only the lateral one is). What the filter learns of it there comes from
+transients and from the small sensitivities of the lateral equations to ``u_r`` (``∂(Y, N, Z,
+M)/∂u_r`` and the transport ``−ω × ν_c``). In turns the body axes sweep through the constant
+earth-frame current while ``s`` stays the same, and ``s`` also scales the side-slip damping and lift
+of the lateral equations: both are observable. A filter that believes ``δ_CD = 0`` (``s`` pinned)
+instead reads ``u_r`` as ``√(1 + δ_CD) u_r`` on a straight line (the along-body current off by
+``(√(1 + δ_CD) − 1) u_r``, ≈ 0.1 m/s at 1 m/s for ``δ_CD = 0.2``) and, in turns, keeps an error that
+follows ``δ_CD`` (``helix-current`` without ``τ_d``, ``δ_CD = ±0.2``, largest error after 30 s:
+0.012–0.013 m/s with the default force noise, 0.006 m/s with the former one, mostly along the body;
+with ``s`` estimated 0.0003 m/s).
 
 What the disturbance does
 -------------------------
@@ -95,6 +95,32 @@ straight line (0.0053 m/s) but errs by 0.1 m/s in turns (``helix-current`` 0.107
 paper's sine 0.095 m/s), which doubles the path error of the channel controllers — fed
 water-relative velocities — there (``helix-current``, ``mpc``, 100 s: largest position error after
 30 s 0.047 m against 0.023 m).
+
+DVL water track (``water_track``)
+--------------------------------
+A Doppler velocity log in water-track mode measures the body-frame linear velocity through the
+water, ``ν_r,lin = (u, v, w) − R(η)ᵀ V_c`` (:class:`auv_drake.systems.water_track.WaterTrackSensor`).
+With ``config.water_track`` the measurement is ``y = (ν (5), ν_r,lin (3))`` and::
+
+    H = [ I_5                 0          0  0 ]
+        [ [I_3 0_{3x2}]   −R(η_k)ᵀ       0  0 ],   R = diag(σ_ν², σ_w² I_3),
+
+``R(η_k) = R_z(ψ_k) R_y(θ_k)`` from the measured pose at ``t_k`` (no roll, as in
+:func:`auv_drake.model.dynamics.rotation_earth_from_body`), ``σ_w`` = ``water_track_noise_std_m_s``
+(floored at 1e-6 m/s), the same Joseph-form corrector. ``ν`` and ``ν_r,lin`` together give the
+body-frame current directly, so everything is observable, on straight lines too: the along-body
+current no longer trades off against ``s``, which the surge equation then yields as well. The
+current's random walk is ``water_track_current_random_walk_m_s`` (1e-4 m/s/√s) in place of
+``current_random_walk_m_s``. What limits the estimate is the sensor noise: the filter averages it
+(its error follows the running mean of the noise samples; with a noiseless sensor 0.02 mm/s after
+1 s). Measured (closed loop, the paper's τ_d, 100 s, ``mpc`` and ``atmpc``, δ_CD = ±0.2, the
+projected estimate the controllers used), largest body-frame error after 1 s, along / across, with
+the default 2 mm/s per 0.05 s sample: ``line-cross-current`` 0.79 / 0.65 mm/s (after 5 s 0.64 /
+0.47), ``helix-current`` 0.37 / 0.62 (0.37 / 0.43; its true current lies on the projection ball,
+which clips one sign of the along-body error); over five noise seeds 0.54–0.79 mm/s, 0.84–1.15 for
+3 mm/s samples, 0.29–0.42 for 1 mm/s. A missing (``None``) or non-finite water-track sample skips
+the water-track rows for that step (the update runs on ``ν`` alone; the filter is not held) and is
+counted (:attr:`CurrentEstimator.water_track_faults`).
 
 The estimate ``V̂_c`` is the NED current (m/s) given the measurements up to and including ``t_k``.
 A non-finite measurement or actuation leaves the memory as it was (the estimate is held) and is
