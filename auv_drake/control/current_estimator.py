@@ -125,7 +125,7 @@ counted (:attr:`CurrentEstimator.water_track_faults`).
 The estimate ``V̂_c`` is the NED current (m/s) given the measurements up to and including ``t_k``.
 A non-finite measurement or actuation leaves the memory as it was (the estimate is held) and is
 counted; the next finite measurement re-seeds the velocity states (no prediction across the gap).
-A median :meth:`CurrentEstimator.step` takes ≈ 0.06 ms.
+A median :meth:`CurrentEstimator.step` takes ≈ 0.06 ms (≈ 0.11 ms with the water track).
 """
 
 from __future__ import annotations
