@@ -40,22 +40,22 @@ without ``s`` (it believes ``δ_CD = 0``).
 
 Which equations carry the current, and what is observable
 ---------------------------------------------------------
-The current is seen only through the hydrodynamics. On REMUS 100 (``W = B``) the sway, yaw, heave
-and pitch equilibria of straight, steady flight are at zero relative velocity (``v_r = w_r = 0``,
-fins centred: the 2×2 sway–yaw and heave–pitch lift matrices are non-singular), whatever ``δ_CD``:
-there the measured ``v``, ``w`` *are* the body-frame lateral current. The surge equilibrium is
-thrust against ``−(1 + s) X_uu u_r²``: the along-body current and the scale error enter it as one
-combination, so on a straight line at constant speed the along-body component is not observable
-(only the lateral one is). What the filter learns of it there comes from transients and from the
-small sensitivities of the lateral equations to ``u_r`` (``∂(Y, N, Z, M)/∂u_r`` and the transport
-``−ω × ν_c``). In turns the body axes sweep through the constant earth-frame current while ``s``
-stays the same, and ``s`` also scales the side-slip damping and lift of the lateral equations: both
-are observable. A filter that believes ``δ_CD = 0`` (``s`` pinned) instead reads ``u_r`` as
-``√(1 + δ_CD) u_r`` on a straight line (the along-body current off by ``(√(1 + δ_CD) − 1) u_r``,
-≈ 0.1 m/s at 1 m/s for ``δ_CD = 0.2``) and, in turns, keeps an error that follows ``δ_CD``
-(``helix-current`` without ``τ_d``, ``δ_CD = ±0.2``, largest error after 30 s: 0.012–0.013 m/s
-with the default force noise, 0.006 m/s with the former one, mostly along the body; with ``s``
-estimated 0.0003 m/s).
+Without the water track (below) the current is seen only through the hydrodynamics. On REMUS 100
+(``W = B``) the sway, yaw, heave and pitch equilibria of straight, steady flight are at zero
+relative velocity (``v_r = w_r = 0``, fins centred: the 2×2 sway–yaw and heave–pitch lift matrices
+are non-singular), whatever ``δ_CD``: there the measured ``v``, ``w`` *are* the body-frame lateral
+current. The surge equilibrium is thrust against ``−(1 + s) X_uu u_r²``: the along-body current and
+the scale error enter it as one combination, so on a straight line at constant speed the along-body
+component is not observable (only the lateral one is). What the filter learns of it there comes from
+transients and from the small sensitivities of the lateral equations to ``u_r`` (``∂(Y, N, Z,
+M)/∂u_r`` and the transport ``−ω × ν_c``). In turns the body axes sweep through the constant
+earth-frame current while ``s`` stays the same, and ``s`` also scales the side-slip damping and lift
+of the lateral equations: both are observable. A filter that believes ``δ_CD = 0`` (``s`` pinned)
+instead reads ``u_r`` as ``√(1 + δ_CD) u_r`` on a straight line (the along-body current off by
+``(√(1 + δ_CD) − 1) u_r``, ≈ 0.1 m/s at 1 m/s for ``δ_CD = 0.2``) and, in turns, keeps an error that
+follows ``δ_CD`` (``helix-current`` without ``τ_d``, ``δ_CD = ±0.2``, largest error after 30 s:
+0.012–0.013 m/s with the default force noise, 0.006 m/s with the former one, mostly along the body;
+with ``s`` estimated 0.0003 m/s).
 
 What the disturbance does
 -------------------------
@@ -96,10 +96,36 @@ paper's sine 0.095 m/s), which doubles the path error of the channel controllers
 water-relative velocities — there (``helix-current``, ``mpc``, 100 s: largest position error after
 30 s 0.047 m against 0.023 m).
 
+DVL water track (``water_track``)
+--------------------------------
+A Doppler velocity log in water-track mode measures the body-frame linear velocity through the
+water, ``ν_r,lin = (u, v, w) − R(η)ᵀ V_c`` (:class:`auv_drake.systems.water_track.WaterTrackSensor`).
+With ``config.water_track`` the measurement is ``y = (ν (5), ν_r,lin (3))`` and::
+
+    H = [ I_5                 0          0  0 ]
+        [ [I_3 0_{3x2}]   −R(η_k)ᵀ       0  0 ],   R = diag(σ_ν², σ_w² I_3),
+
+``R(η_k) = R_z(ψ_k) R_y(θ_k)`` from the measured pose at ``t_k`` (no roll, as in
+:func:`auv_drake.model.dynamics.rotation_earth_from_body`), ``σ_w`` = ``water_track_noise_std_m_s``
+(floored at 1e-6 m/s), the same Joseph-form corrector. ``ν`` and ``ν_r,lin`` together give the
+body-frame current directly, so everything is observable, on straight lines too: the along-body
+current no longer trades off against ``s``, which the surge equation then yields as well. The
+current's random walk is ``water_track_current_random_walk_m_s`` (1e-4 m/s/√s) in place of
+``current_random_walk_m_s``. What limits the estimate is the sensor noise: the filter averages it
+(its error follows the running mean of the noise samples; with a noiseless sensor 0.02 mm/s after
+1 s). Measured (closed loop, the paper's τ_d, 100 s, ``mpc`` and ``atmpc``, δ_CD = ±0.2, the
+projected estimate the controllers used), largest body-frame error after 1 s, along / across, with
+the default 2 mm/s per 0.05 s sample: ``line-cross-current`` 0.79 / 0.65 mm/s (after 5 s 0.64 /
+0.47), ``helix-current`` 0.37 / 0.62 (0.37 / 0.43; its true current lies on the projection ball,
+which clips one sign of the along-body error); over five noise seeds 0.54–0.79 mm/s, 0.84–1.15 for
+3 mm/s samples, 0.29–0.42 for 1 mm/s. A missing (``None``) or non-finite water-track sample skips
+the water-track rows for that step (the update runs on ``ν`` alone; the filter is not held) and is
+counted (:attr:`CurrentEstimator.water_track_faults`).
+
 The estimate ``V̂_c`` is the NED current (m/s) given the measurements up to and including ``t_k``.
 A non-finite measurement or actuation leaves the memory as it was (the estimate is held) and is
 counted; the next finite measurement re-seeds the velocity states (no prediction across the gap).
-A median :meth:`CurrentEstimator.step` takes ≈ 0.06 ms.
+A median :meth:`CurrentEstimator.step` takes ≈ 0.06 ms (≈ 0.11 ms with the water track).
 """
 
 from __future__ import annotations
@@ -122,11 +148,15 @@ _SLICE_NU = slice(0, _NV)
 _SLICE_C = slice(_NV, _NV + _NC)
 _SLICE_B = slice(_NV + _NC, _NV + _NC + _NB)
 _I_S = _N - 1  # the hydrodynamic scale error s
-# Memory layout: x̂ (14), P (14 x 14), previous pose (5), has-previous flag, fault count, step count.
+_NW = 3  # water-track rows (u_r, v_r, w_r)
+_WATER_TRACK_NOISE_FLOOR = 1.0e-6  # m/s: the filter's water-track noise for a noiseless sensor
+# Memory layout: x̂ (14), P (14 x 14), previous pose (5), water-track fault count, has-previous flag,
+# fault count, step count.
 _OFF_X = 0
 _OFF_P = _N
 _OFF_POSE = _OFF_P + _N * _N
-_OFF_FLAG = _OFF_POSE + POSE_SIZE
+_OFF_WT_FAULTS = _OFF_POSE + POSE_SIZE
+_OFF_FLAG = _OFF_WT_FAULTS + 1
 _OFF_FAULTS = _OFF_FLAG + 1
 _OFF_STEPS = _OFF_FAULTS + 1
 MEMORY_SIZE = _OFF_STEPS + 1
@@ -208,8 +238,9 @@ class CurrentEstimator:
 
     All memory is one flat vector (:meth:`get_memory` / :meth:`set_memory`), so that a Drake system
     can keep it as discrete state; :meth:`step` is the whole per-period update. Layout
-    (:attr:`memory_size` = 218 numbers): ``x̂ = (ν, V_c, b, s)`` (14), ``P`` (14 x 14, row-major),
-    the previous pose (5), a has-previous flag, the fault count and the step count;
+    (:attr:`memory_size` = 219 numbers): ``x̂ = (ν, V_c, b, s)`` (14), ``P`` (14 x 14, row-major),
+    the previous pose (5), the count of skipped water-track samples, a has-previous flag, the fault
+    count and the step count;
     :meth:`memory_current_slice` locates ``V̂_c``.
 
     Parameters
@@ -249,10 +280,19 @@ class CurrentEstimator:
         self._q_d = np.zeros((_N, _N))
         sigma_f = np.asarray(cfg.force_noise_std, dtype=float)
         self._q_d[_SLICE_NU, _SLICE_NU] = t * t * self._m_inv @ np.diag(sigma_f**2) @ self._m_inv.T
-        self._q_d[_SLICE_C, _SLICE_C] = t * np.diag(np.asarray(cfg.current_random_walk_m_s, dtype=float) ** 2)
+        walk = cfg.water_track_current_random_walk_m_s if cfg.water_track else cfg.current_random_walk_m_s
+        self._q_d[_SLICE_C, _SLICE_C] = t * np.diag(np.asarray(walk, dtype=float) ** 2)
         self._q_d[_SLICE_B, _SLICE_B] = t * np.diag(np.asarray(cfg.force_bias_random_walk, dtype=float) ** 2)
         self._q_d[_I_S, _I_S] = t * float(cfg.hydrodynamic_scale_random_walk) ** 2
         self._r = np.diag(np.asarray(cfg.velocity_noise_std, dtype=float) ** 2)
+        self._water_track = bool(cfg.water_track)
+        sigma_w = max(float(cfg.water_track_noise_std_m_s), _WATER_TRACK_NOISE_FLOOR)
+        self._r_full = np.zeros((_NV + _NW, _NV + _NW))
+        self._r_full[:_NV, :_NV] = self._r
+        self._r_full[_NV:, _NV:] = sigma_w**2 * np.eye(_NW)
+        self._h_full = np.zeros((_NV + _NW, _N))
+        self._h_full[:_NV, :_NV] = np.eye(_NV)
+        self._h_full[_NV:, :_NW] = np.eye(_NW)
         self._w_minus_b = p.weight - p.buoyancy
         self._zg_w = p.z_g * p.weight
         # Preallocated work arrays of the hot path.
@@ -264,7 +304,7 @@ class CurrentEstimator:
         self._memory = np.zeros(MEMORY_SIZE)
         self._x = self._memory[_OFF_X:_OFF_P]
         self._p = self._memory[_OFF_P:_OFF_POSE].reshape(_N, _N)
-        self._pose = self._memory[_OFF_POSE:_OFF_FLAG]
+        self._pose = self._memory[_OFF_POSE:_OFF_WT_FAULTS]
         self.reset()
 
     # -- memory ---------------------------------------------------------------------------------
@@ -346,10 +386,25 @@ class CurrentEstimator:
         """Accepted measurements."""
         return int(self._memory[_OFF_STEPS])
 
+    @property
+    def water_track_faults(self) -> int:
+        """Steps whose water-track sample was missing or not finite (its rows skipped, ``ν`` used)."""
+        return int(self._memory[_OFF_WT_FAULTS])
+
+    @property
+    def water_track(self) -> bool:
+        """Whether the filter expects a water-track measurement (``config.water_track``)."""
+        return self._water_track
+
     @staticmethod
     def memory_counters(memory: np.ndarray) -> dict[str, int]:
-        """``faults`` and ``steps`` read from a memory vector (as :attr:`faults`, :attr:`steps`)."""
-        return {"faults": int(memory[_OFF_FAULTS]), "steps": int(memory[_OFF_STEPS])}
+        """``faults``, ``steps`` and ``water_track_faults`` read from a memory vector (as the
+        properties of the same names)."""
+        return {
+            "faults": int(memory[_OFF_FAULTS]),
+            "steps": int(memory[_OFF_STEPS]),
+            "water_track_faults": int(memory[_OFF_WT_FAULTS]),
+        }
 
     @staticmethod
     def memory_current_slice() -> slice:
@@ -439,8 +494,11 @@ class CurrentEstimator:
 
     # -- the filter -----------------------------------------------------------------------------
 
-    def step(self, measured_state: np.ndarray, actuation: np.ndarray) -> np.ndarray:
-        """One period: predict with the actuation applied since the last call, correct with ``ν_k``.
+    def step(
+        self, measured_state: np.ndarray, actuation: np.ndarray, water_relative_velocity: np.ndarray | None = None
+    ) -> np.ndarray:
+        """One period: predict with the actuation applied since the last call, correct with ``ν_k``
+        (and the water-track sample when ``config.water_track``).
 
         Parameters
         ----------
@@ -448,6 +506,10 @@ class CurrentEstimator:
             ``(η_k, ν_k)`` (10) measured at ``t_k``.
         actuation
             ``τ_{k−1}``, the actuation applied on ``[t_{k−1}, t_k)`` (3; saturated here).
+        water_relative_velocity
+            The water-track sample ``ν_r,lin`` (3, body frame, m/s) at ``t_k``; read only when
+            ``config.water_track``. ``None`` or a non-finite sample skips the water-track rows for this
+            step (the update uses ``ν`` alone) and is counted in :attr:`water_track_faults`.
 
         Returns
         -------
@@ -461,6 +523,11 @@ class CurrentEstimator:
                 f"step: expected a state of {STATE_SIZE} and an actuation of {ACTUATION_SIZE}, got shapes "
                 f"{measured_state.shape} and {actuation.shape}"
             )
+        water = None
+        if self._water_track and water_relative_velocity is not None:
+            water = np.asarray(water_relative_velocity, dtype=float)
+            if water.shape != (_NW,):
+                raise ValueError(f"step: expected a water-track sample of {_NW}, got shape {water.shape}")
         mem = self._memory
         if not math.isfinite(float(measured_state.sum()) + float(actuation.sum())):
             mem[_OFF_FAULTS] += 1.0
@@ -486,22 +553,42 @@ class CurrentEstimator:
         x[:_NV] += t * self.derivative_and_jacobian(pose_mid, x_mid, tau)
         p_pred = phi @ p @ phi.T
         p_pred += self._q_d
-        # corrector, H = [I_5 0 0]: K = P⁻Hᵀ S⁻¹, x̂ = x̂⁻ + K (y − H x̂⁻), P = P⁻ − K H P⁻
-        p_rows = p_pred[:_NV, :]
-        s = p_rows[:, :_NV] + self._r
-        gain = np.linalg.solve(s, p_rows).T  # K = P⁻ Hᵀ S⁻¹ (S symmetric)
+        theta, psi = float(pose_k[3]), float(pose_k[4])
+        use_water = water is not None and math.isfinite(float(water.sum()))
+        if self._water_track and not use_water:
+            mem[_OFF_WT_FAULTS] += 1.0  # the water-track rows are skipped for this step
+        if use_water:
+            # corrector, H = [I_5 0 0 0; [I_3 0] −R(η_k)ᵀ 0 0]: y = (ν_k, ν_r,lin,k)
+            ct, st, cp, sp = math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi)
+            rt = np.array([[cp * ct, sp * ct, -st], [-sp, cp, 0.0], [cp * st, sp * st, ct]])
+            h = self._h_full
+            h[_NV:, _SLICE_C] = -rt
+            r_meas = self._r_full
+            ph = p_pred @ h.T
+            gain = np.linalg.solve(h @ ph + r_meas, ph.T).T  # K = P⁻ Hᵀ S⁻¹ (S symmetric)
+            innovation = np.concatenate(
+                [measured_state[POSE_SIZE:] - x[:_NV], water - (x[:_NW] - rt @ x[_SLICE_C])]
+            )
+        else:
+            # corrector, H = [I_5 0 0 0]: K = P⁻Hᵀ S⁻¹, x̂ = x̂⁻ + K (y − H x̂⁻)
+            p_rows = p_pred[:_NV, :]
+            gain = np.linalg.solve(p_rows[:, :_NV] + self._r, p_rows).T  # K = P⁻ Hᵀ S⁻¹ (S symmetric)
+            r_meas = self._r
+            innovation = measured_state[POSE_SIZE:] - x[:_NV]
         if not self._config.update_along_body:
             # Schmidt ("consider") update: the current along the body x axis at t_k is not corrected
-            theta, psi = float(pose_k[3]), float(pose_k[4])
             e_x = np.array([math.cos(psi) * math.cos(theta), math.sin(psi) * math.cos(theta), -math.sin(theta)])
             k_c = gain[_SLICE_C]
             k_c -= np.outer(e_x, e_x @ k_c)
-        x += gain @ (measured_state[POSE_SIZE:] - x[:_NV])
+        x += gain @ innovation
         # Joseph form, valid for the suboptimal (projected) gain: P = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ
-        i_kh = self._eye.copy()
-        i_kh[:, :_NV] -= gain
+        if use_water:
+            i_kh = self._eye - gain @ h
+        else:
+            i_kh = self._eye.copy()
+            i_kh[:, :_NV] -= gain
         p_new = i_kh @ p_pred @ i_kh.T
-        p_new += gain @ self._r @ gain.T
+        p_new += gain @ r_meas @ gain.T
         p[...] = p_new
         p += p_new.T
         p *= 0.5
