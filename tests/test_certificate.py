@@ -118,22 +118,29 @@ def test_tau_d_direction_needs_a_common_waveform(result, scenario):
 
 @pytest.mark.parametrize("name", ["line-cross-current", "helix-current"])
 def test_current_estimate_bound(name):
-    """With the estimator only the estimation error enters (cross-body ``current_estimate_error_m_s``,
-    along-body the whole current); without it, the whole current on ground-relative velocities.
-    A still-water design with the estimator covers no current error: the estimate it hands the
-    controllers is held at zero (``design_current_speed`` 0)."""
+    """With the estimator only the estimation error enters: with the water track (the shipped current
+    scenarios) ``current_estimate_error_m_s`` in every body component; without it the cross-body
+    components only, and along the body the whole current (not observable on a straight line);
+    without the estimator, the whole current on ground-relative velocities. A still-water design
+    with the estimator covers no current error: the estimate it hands the controllers is held at
+    zero (``design_current_speed`` 0)."""
     sc = load_scenario(name)
+    assert sc.estimator.water_track
+    covered = sc.synthesis.current_estimate_error_m_s
     est = _quiet(sc)
     assert est.heading.current_model == "estimate"
     lo, hi = est.heading.speed_range
-    assert est.heading.ldi_speed_range == pytest.approx((lo - 0.1, hi + 0.1))
+    assert est.heading.ldi_speed_range == pytest.approx((lo - covered, hi + covered))
+    assert est.heading.current_error_bound == pytest.approx((covered, covered))
     assert verify_synthesis(est, sc) == []
+    no_track = sc.replace(estimator=dataclasses.replace(sc.estimator, water_track=False))
+    setup_t = channel_setup(VEHICLE, no_track, "heading")
+    assert (setup_t.along_current, setup_t.lateral_current) == pytest.approx((0.1, covered))
+    assert setup_t.speed_range == pytest.approx((lo - 0.1, hi + 0.1))
     ground = sc.replace(estimator=dataclasses.replace(sc.estimator, enabled=False))
     setup_g = channel_setup(VEHICLE, ground, "heading")
     setup_e = channel_setup(VEHICLE, sc, "heading")
-    covered = sc.synthesis.current_estimate_error_m_s
     assert setup_g.current_model == "ground" and setup_e.lateral_current == pytest.approx(covered)
-    assert est.heading.current_error_bound == pytest.approx((0.1, covered))
     from auv_drake.synthesis.mismatch import current_bound
 
     assert np.all(current_bound(VEHICLE, sc, setup_e) < current_bound(VEHICLE, ground, setup_g))

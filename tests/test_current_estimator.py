@@ -476,7 +476,7 @@ def test_closed_loop_cross_current_water_track_observes_the_along_body_current()
     errors = _body_errors(log, tracked)
     late = log.time >= 2.0
     assert np.all(np.abs(errors[late]) < 1e-3), np.abs(errors[late]).max(axis=0)
-    plain = load_scenario("line-cross-current", overrides)
+    plain = load_scenario("line-cross-current", {**overrides, "estimator": {"water_track": False}})
     log = simulate(plain, "mpc")
     along = np.abs(_body_errors(log, plain)[:, 0])
     assert along[log.time >= 2.0].max() > 3e-3, along[log.time >= 2.0].max()

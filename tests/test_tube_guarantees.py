@@ -8,8 +8,9 @@
 - closed loop on ``lawnmower`` (300 s): ≥ 10 switches rigid ↔ flexible each way, and across every
   switch no tube-mode state/input/rate violation, containment in the active tube 1.0, the speed
   and nominal-box preconditions on every tube step;
-- the current error: across a cross current the estimate the controllers use stays within the
-  error the synthesis covers on every tube step; a smaller covered error is broken (negative control).
+- the current error: across a cross current the estimate the controllers use (with the water track)
+  stays within the error the synthesis covers on every tube step; without the water track it does
+  not (negative control).
 """
 
 from __future__ import annotations
@@ -248,16 +249,16 @@ def test_lawnmower_speed_precondition_fails_without_the_speed_hold():
     assert metrics["certificate"]["preconditions"]["speed_range"] < 0.9
 
 
-@pytest.mark.parametrize("covered, holds", [(None, True), (0.004, False)])
-def test_cross_current_estimate_error_stays_in_the_covered_bound(covered, holds):
-    """``line-cross-current`` with ``atmpc`` for 20 s (the tube engages at ≈ 4 s; the largest
-    cross-body error, 0.017 m/s, comes 1–4 s later while the vehicle turns to its crab angle): the
-    current-error precondition holds on every tube step at the default covered 0.02 m/s, and fails
-    with 0.004 m/s."""
+@pytest.mark.parametrize("water_track, holds", [(True, True), (False, False)])
+def test_cross_current_estimate_error_stays_in_the_covered_bound(water_track, holds):
+    """``line-cross-current`` with ``atmpc`` for 20 s (the tube engages at ≈ 3.4 s): with the DVL
+    water track the estimate the controllers use stays within the covered 1 mm/s in every body
+    component on every tube step (largest 0.78 mm/s along the body). Negative control: the
+    estimator without the water track, the same covered cross-body error: the cross-body error
+    (0.017 m/s while the vehicle turns to its crab angle) breaks the precondition."""
     scenario = load_scenario("line-cross-current")
-    if covered is not None:
-        scenario = scenario.replace(synthesis=dataclasses.replace(scenario.synthesis,
-                                                                  current_estimate_error_m_s=covered))
+    covered = scenario.synthesis.current_estimate_error_m_s
+    scenario = scenario.replace(estimator=dataclasses.replace(scenario.estimator, water_track=water_track))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         scenario, synthesis = resolve_synthesis(scenario)
@@ -265,7 +266,7 @@ def test_cross_current_estimate_error_stays_in_the_covered_bound(covered, holds)
         metrics = compute_metrics(log, scenario, synthesis)
     cert = metrics["certificate"]
     assert cert["tube_steps"] > 300
-    assert cert["current_error_bound_m_s"][1] == pytest.approx(covered or scenario.synthesis.current_estimate_error_m_s)
+    assert cert["current_error_bound_m_s"] == pytest.approx([covered if water_track else 0.1, covered])
     if holds:
         assert cert["preconditions"]["current_error"] == 1.0, cert["current_error_max_m_s"]
         assert metrics["constraint_violations"] == {"state": 0, "input": 0, "rate": 0}

@@ -18,4 +18,11 @@ simulation: {duration_s: 100.0}
 # the room for the steady surge offset of a vehicle with less drag than modelled: with 0.84 at the
 # bottom a following current at delta_CD = -0.29 pinned the surge nominal at the window's lower edge
 # and the vehicle ran ahead of the path at 2.5 mm/s.
-synthesis: {speed_min: 0.88, speed_max: 1.16}
+# The estimator fuses the DVL's water track (velocity through the water, 2 mm/s noise per sample):
+# the whole current is then observable, on straight legs too, and its estimate stays within 1 mm/s
+# of the truth in every body component from the first second on (0.79 mm/s at most). The synthesis
+# covers that error, and splits the schedule into five overlapping speed cells with their own
+# heading and depth tubes: one certificate over 0.78-1.26 m/s certifies 0.36 of the bound in heading,
+# the cells 0.91-1.0 (docs/design.md section 11.1).
+estimator: {water_track: true}
+synthesis: {speed_min: 0.88, speed_max: 1.16, speed_cells: 5, current_estimate_error_m_s: 0.001}

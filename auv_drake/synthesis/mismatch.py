@@ -137,7 +137,7 @@ def channel_setup(vehicle: VehicleParameters, scenario: Scenario, name: str,
     elif scenario.estimator.enabled:
         lateral = min(cfg.current_estimate_error_m_s, vc)
         # without a water track the along-body current is not observable on a straight line
-        along = lateral if getattr(scenario.estimator, "water_track", False) else vc
+        along = lateral if scenario.estimator.water_track else vc
         current_model = "estimate"
         if name != "surge":  # the true water-relative speed is the scheduled one ± the along-body error
             speeds = (max(speeds[0] - along, 1e-3), speeds[1] + along)
