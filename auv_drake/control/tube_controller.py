@@ -41,6 +41,14 @@ limit cannot bring it back in the first stage (surge at full thrust at the momen
 the certified range). ``info["mode"]`` is the mode actually applied; metrics should count it, not
 the trigger's request. Once engaged, an infeasible OCP is a counted fallback.
 
+Speed cells (``synthesis.speed_cells > 1``, ``docs/design.md`` §11.1): heading and depth have one
+tube and one OCP per cell of the surge-speed schedule, surge one tube whose nominal is held in the
+active cell's window. Before engagement the cell follows the measured speed; in tube mode the
+controller moves to the neighbouring cell the surge command points to once the surge nominal is
+inside that cell's window and the tube can re-engage there (:meth:`TubeController._maybe_switch_cell`):
+heading and depth restart from ``x̄ = x`` under the new cell's certificates, surge keeps its
+nominal. ``info["speed_cell"]`` is the cell the step ran in.
+
 Scheduling: the heading and depth models at stage ``k`` use the *measured* surge speed propagated
 with the change the surge channel's nominal plan of the same step predicts,
 ``ū_k = u_meas + (x̄_surge,k − x̄_surge,0)`` (propagated with the predicted surge speed; the
