@@ -424,24 +424,39 @@ def _surge_note(metrics: Mapping[str, Mapping[str, Any]], synthesis: Any) -> str
 
 
 def _heading_note(metrics: Mapping[str, Mapping[str, Any]], synthesis: Any) -> str:
-    heading = synthesis.channel("heading")
-    bound = float(heading.tightening.state_upper_tightened[1])
-    rows = dict(zip(("v", "r", "δ_r", "Δδ_r"), heading.tube_share, strict=False))
-    text = ("- Heading: the rigid tube takes " + ", ".join(f"{k} {v:.0%}" for k, v in rows.items())
-            + f" of the room left after the nominal's need (synthesis), so the rigid-tube nominal yaw rate is held "
-              f"to |r̄| ≤ {bound:.3f} rad/s.")
+    cells = getattr(synthesis, "speed_cells", ())
+    tubes = [cell.heading for cell in cells] or [synthesis.channel("heading")]
+    bounds = [float(t.tightening.state_upper_tightened[1]) for t in tubes]
+    bound, loosest = min(bounds), max(bounds)
+    shares = np.max([np.asarray(t.tube_share, float) for t in tubes], axis=0)
+    rows = dict(zip(("v", "r", "δ_r", "Δδ_r"), shares, strict=False))
+    if len(tubes) == 1:
+        text = ("- Heading: the rigid tube takes " + ", ".join(f"{k} {v:.0%}" for k, v in rows.items())
+                + " of the room left after the nominal's need (synthesis), so the rigid-tube nominal yaw rate is "
+                  f"held to |r̄| ≤ {bound:.3f} rad/s.")
+        which = "that bound"
+    else:
+        text = (f"- Heading ({len(tubes)} speed cells): the cells' rigid tubes take up to "
+                + ", ".join(f"{k} {v:.0%}" for k, v in rows.items())
+                + " of the room left after the nominal's need (synthesis), so the rigid-tube nominal yaw rate is "
+                  f"held to |r̄| ≤ {bound:.3f}–{loosest:.3f} rad/s, depending on the cell.")
+        which = "the tightest cell's bound"
     need = next((_get(m, "reference", "max_yaw_rate_rad_s") for m in metrics.values()
                  if _get(m, "reference", "max_yaw_rate_rad_s") is not None), None)
     if need is not None:
         if need > bound:
-            text += (f" The path needs up to |r_r| = {need:.3f} rad/s, more than that bound: at its tightest turns "
+            text += (f" The path needs up to |r_r| = {need:.3f} rad/s, more than {which}: at its tightest turns "
                      "the rigid-tube nominal cannot follow the reference yaw rate.")
         else:
-            text += f" The path needs up to |r_r| = {need:.3f} rad/s, {need / bound:.0%} of that bound."
+            text += f" The path needs up to |r_r| = {need:.3f} rad/s, {need / bound:.0%} of {which}."
     peaks = _peaks(metrics, "heading", "state", 1)
-    if peaks:
+    if peaks and len(tubes) == 1:
         text += " Nominal yaw-rate peaks in tube mode: " + ", ".join(
             f"`{n}` {_bound_text(p, bound, 'rad/s')}" for n, p in peaks.items()) + "."
+    elif peaks:
+        text += " Nominal yaw-rate peaks in tube mode: " + ", ".join(
+            f"`{n}` {p:.3f} rad/s" for n, p in peaks.items()) + (
+            " (each step is checked against its own cell's bound: the nominal-box precondition).")
     yaw = _values(metrics, "max_yaw_deviation_deg", "tracking_phase", TUBE_CONTROLLERS)
     course = _values(metrics, "max_course_deviation_deg", "tracking_phase", TUBE_CONTROLLERS)
     if yaw:
@@ -596,6 +611,23 @@ def _trigger_note(metrics: Mapping[str, Mapping[str, Any]]) -> list[str]:
     return notes
 
 
+def _speed_cell_note(metrics: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """Per tube controller: the speed cells it ran in and how often it switched between them."""
+    notes = []
+    for name, m in metrics.items():
+        cells = _get(m, "certificate", "speed_cells")
+        if not cells or len(cells.get("speed_ranges_m_s", ())) < 2 or not _get(m, "certificate", "tube_steps"):
+            continue
+        ranges = cells["speed_ranges_m_s"]
+        used = [f"{lo:.3g}–{hi:.3g} m/s: {n}" for (lo, hi), n in zip(ranges, cells["tube_steps"], strict=False) if n]
+        speed_ok = _get(m, "certificate", "preconditions", "speed_range")
+        held = ("held on every tube step" if speed_ok == 1.0 else
+                f"held on {_pct(speed_ok)} of the tube steps" if speed_ok is not None else "not measured")
+        notes.append(f"- Speed cells, `{name}`: {cells.get('switches', 0)} switches between {len(ranges)} cells "
+                     f"(tube steps per cell used: {'; '.join(used)}); the speed range of the active cell {held}.")
+    return notes
+
+
 def _others_note(metrics: Mapping[str, Mapping[str, Any]]) -> list[str]:
     notes = []
     for name in (n for n in metrics if n not in PAPER_ORDER):
@@ -645,6 +677,7 @@ def analysis_notes(scenario: Scenario, metrics: dict[str, dict[str, Any]], synth
         if note:
             notes.append(note)
     notes += _trigger_note(metrics)
+    notes += _speed_cell_note(metrics)
     notes += _others_note(metrics)
     return notes
 

@@ -222,3 +222,25 @@ def test_short_runs_and_controllers_without_tube_do_not_crash(scenario) -> None:
     assert "| ilos-pid | – / – / – | – / – / – |" in text
     assert "not measured (no figure for `atmpc`, `rtmpc`, `mpc`)" in text
     assert "Not counted (no offline synthesis behind the controller): `ilos-pid`." in text
+
+
+def test_speed_cell_sentence_follows_the_measured_switches_and_speed_precondition(scenario):
+    """With speed cells the summary states each tube controller's switches, the cells it used and
+    whether the active cell's speed range held; the numbers come from the metrics."""
+    ranges = [[0.78, 0.95], [0.86, 1.03], [0.94, 1.1]]
+
+    def runs(switches: int, steps: list[int], speed_fraction: float) -> dict[str, dict[str, Any]]:
+        out = {"rtmpc": _metrics("rtmpc", 0.03, 0.02, speed_fraction=speed_fraction)}
+        out["rtmpc"]["certificate"]["speed_cells"] = {"speed_ranges_m_s": ranges, "tube_steps": steps,
+                                                      "switches": switches}
+        return out
+
+    calm = "\n".join(analysis_notes(scenario, runs(2, [0, 1700, 100], 1.0), None))
+    busy = "\n".join(analysis_notes(scenario, runs(9, [600, 600, 600], 0.97), None))
+    assert "Speed cells, `rtmpc`: 2 switches between 3 cells" in calm
+    assert "0.78–0.95 m/s" not in calm and "0.86–1.03 m/s: 1700" in calm
+    assert "held on every tube step" in calm
+    assert "9 switches" in busy and "0.78–0.95 m/s: 600" in busy and "held on 97.0 % of the tube steps" in busy
+    one_cell = runs(0, [1800], 1.0)
+    one_cell["rtmpc"]["certificate"]["speed_cells"]["speed_ranges_m_s"] = [[0.78, 1.26]]
+    assert "Speed cells" not in "\n".join(analysis_notes(scenario, one_cell, None))
