@@ -156,3 +156,17 @@ def test_a_switch_waits_for_the_surge_nominal_to_enter_the_neighbour_window(cell
     assert info["cell_switched"] and ctl.speed_cell == 2 and info["speed_cell"] == 2
     np.testing.assert_allclose(info["z"]["heading"], 0.0, atol=1e-12)
     np.testing.assert_allclose(info["nominal_velocity"][[1, 4]], [0.01, 0.005])
+
+
+def test_every_cell_passes_the_independent_check_and_a_gap_between_windows_is_caught(celled):
+    """:func:`verify_synthesis` re-derives each cell's certificate over the cell's own range; cells
+    moved apart (their surge windows no longer overlap) are reported (negative control)."""
+    from auv_drake.synthesis.certificate import verify_synthesis
+
+    scenario, synthesis = celled
+    assert verify_synthesis(synthesis, scenario) == []
+    cells = list(synthesis.speed_cells)
+    lo, hi = cells[1].speed_range
+    cells[1] = dataclasses.replace(cells[1], speed_range=(lo + 0.05, hi + 0.05))
+    problems = verify_synthesis(dataclasses.replace(synthesis, speed_cells=tuple(cells)), scenario)
+    assert any("cannot switch cells" in p for p in problems), problems

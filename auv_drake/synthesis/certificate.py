@@ -13,7 +13,8 @@ and the scenario alone (no solver):
    nominal box when the online side clips (``clipped``), raw otherwise.
 
 :func:`verify_synthesis` adds the cross-channel precondition: the surge nominal box widened by the
-surge tube lies in the heading and depth ``speed_range``. Each function returns the list of
+surge tube lies in the heading and depth ``speed_range``; with speed cells it checks every cell's
+certificates (over the cell's range) and that neighbouring surge windows overlap. Each function returns the list of
 violations (empty: the preconditions hold); a test deliberately breaks each one.
 """
 
@@ -52,7 +53,9 @@ def verify_channel(tube: ChannelTube, scenario: Scenario, vehicle: VehicleParame
     """
     vehicle = vehicle or load_vehicle(scenario.vehicle.data)
     name = tube.channel
-    setup = channel_setup(vehicle, scenario, name)
+    # heading and depth are checked over the schedule they were certified for (a speed cell or all of it)
+    schedule = None if name == "surge" else (float(tube.speed_range[0]), float(tube.speed_range[1]))
+    setup = channel_setup(vehicle, scenario, name, schedule)
     problems: list[str] = []
     # 1. eq. (31)
     A, B = ldi_vertices(setup, setup.state_lower, setup.state_upper)
@@ -110,4 +113,16 @@ def verify_synthesis(result: TubeSynthesis, scenario: Scenario, *, clipped: bool
         if speeds[0] < lo - _TOL or speeds[1] > hi + _TOL:
             problems.append(f"{name}: speed range [{lo:g}, {hi:g}] m/s does not contain the surge nominal box "
                             f"with the surge tube [{speeds[0]:.4g}, {speeds[1]:.4g}] m/s")
+    # speed cells: each cell's certificates, and neighbouring surge windows [lo + t_u, hi − t_u] overlap
+    for i, cell in enumerate(result.speed_cells):
+        where = f"speed cell {i} ({cell.speed_range[0]:.4g}-{cell.speed_range[1]:.4g} m/s)"
+        for name in ("heading", "depth"):
+            problems += [f"{where}: {p}" for p in verify_channel(cell.channel(name), scenario, vehicle,
+                                                                 clipped=clipped)]
+        if i + 1 < len(result.speed_cells):
+            upper = cell.speed_range[1] - t_u
+            lower = result.speed_cells[i + 1].speed_range[0] + t_u
+            if lower > upper + _TOL:
+                problems.append(f"{where}: its surge window ends at {upper:.4g} m/s, below the start of the next "
+                                f"cell's window {lower:.4g} m/s: the controller cannot switch cells")
     return problems

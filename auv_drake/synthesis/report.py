@@ -158,6 +158,9 @@ def format_synthesis_table(result: TubeSynthesis) -> str:
                      f"decay {c.decay:.4g}, mu {c.mu:.4g}, gamma {c.gamma:.4g}, "
                      f"certified fraction {c.certified_fraction:.3f}, speed range "
                      f"{c.speed_range[0]:g}-{c.speed_range[1]:g} m/s")
+        if result.speed_cells and name != "surge":
+            lines.append("  one certificate over the whole schedule, for comparison: the tube controllers run the "
+                         "speed cells' certificates (table at the end)")
         lines.append(f"  K = {_fmt(c.K)}   P = {_fmt(c.P)}")
         lines.append(f"  disturbance bound (force/row) {_fmt(c.disturbance_bound)}; computed {_fmt(c.computed_bound)}")
         if c.disturbance_column_names:
