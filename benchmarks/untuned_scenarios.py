@@ -97,7 +97,7 @@ def run_case(scenario_name: str, overrides: dict) -> dict:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         synthesis = synthesize(scenario)
-    out = {"certified_fraction": [synthesis.channel(c).certified_fraction for c in ("surge", "heading", "depth")]}
+    out = {"certified_fraction": list(synthesis.certified_fractions().values())}
     for controller in CONTROLLERS:
         uses_synthesis = controller != "ilos-pid"
         log = simulate(scenario, controller, synthesis=synthesis) if uses_synthesis else simulate(scenario, controller)
