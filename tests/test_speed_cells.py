@@ -170,3 +170,25 @@ def test_every_cell_passes_the_independent_check_and_a_gap_between_windows_is_ca
     cells[1] = dataclasses.replace(cells[1], speed_range=(lo + 0.05, hi + 0.05))
     problems = verify_synthesis(dataclasses.replace(synthesis, speed_cells=tuple(cells)), scenario)
     assert any("cannot switch cells" in p for p in problems), problems
+
+
+def test_a_following_current_takes_the_vehicle_down_through_the_cells():
+    """``line-cross-current`` with the current turned to follow the path (0.087 m/s along it, 0.05
+    across): the vehicle overshoots in the fast cell while it catches up after start-up, the
+    guidance then asks it to stop, and it must move down the cells to the 0.91 m/s through the
+    water the path needs. (A switch that required surge's terminal constraint to be met, as the
+    first engagement does, was refused under that stop command, and the vehicle ran 20 m ahead.)"""
+    scenario = load_scenario("line-cross-current")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        _, synthesis = resolve_synthesis(scenario)  # the certificate does not depend on the current's direction
+        following = scenario.replace(disturbance=dataclasses.replace(
+            scenario.disturbance, current_velocity_m_s=(0.0868, -0.0496, 0.0)))
+        log = simulate(following, "rtmpc", 40.0, synthesis=synthesis)
+        metrics = compute_metrics(log, following, synthesis)
+    cells = log.signals["speed_cell"][:, 0]
+    tube = log.signals["mode"][:, 0] > 0
+    assert cells[tube][-1] < cells[tube].max(), metrics["certificate"]["speed_cells"]
+    error = np.linalg.norm(log.state[:, :3] - log.reference_pose[:, :3], axis=1)
+    assert error[log.time >= 35.0].max() < 0.05, error[log.time >= 35.0].max()
+    assert metrics["certificate"]["preconditions"]["speed_range"] == 1.0

@@ -422,7 +422,8 @@ class TubeController:
         terminal set does not cover: engaging at full thrust left the next QPs infeasible.
 
         ``surge_start``: start surge from this nominal instead of the measurement (a speed-cell
-        switch re-engages heading and depth only)."""
+        switch re-engages heading and depth only; surge must then be feasible, its terminal
+        constraint may stay relaxed)."""
         pose, nu = state[:5], state[5:]
         starts = {c: nu[self._rows_idx[c]] for c in CHANNELS}
         if surge_start is not None:
@@ -444,7 +445,11 @@ class TubeController:
                             applied_prev=float(self._tau_prev[CHANNELS.index(c)]))
             if c == "surge":
                 speeds = nu[0] + (sol.plan_x[:, 0] - sol.plan_x[0, 0])
-            if not sol.success or sol.slack > 1e-6:  # feasible, with the terminal constraint met
+            # feasible, with the terminal constraint met; surge kept through a cell switch only needs to
+            # stay feasible in its new window (its terminal slack measures a command it cannot reach,
+            # e.g. a stop command while the vehicle is ahead of the path, in either cell)
+            relaxed = c == "surge" and surge_start is not None
+            if not sol.success or (sol.slack > 1e-6 and not relaxed):
                 ok = False
                 break
         self.set_memory(saved)
