@@ -3,6 +3,8 @@
 - :func:`parse_args`: the common command line (``--duration``, ``--scenario``, ``--out``, ``--svg``);
 - :func:`load`: the scenario and, for the MPC controllers, its offline tube synthesis;
 - :func:`add_logger`: a ``VectorLogSink`` on an output port, sampled every log period;
+- :func:`add_water_track`: the DVL water-track sensor feeding the current estimator, when the
+  scenario's estimator fuses it;
 - :func:`simulation_log`: the loggers as a ``SimulationLog``;
 - :func:`report`: the run's figures, ``log.npz``, the Meshcat HTML and the diagram's SVG.
 
@@ -19,21 +21,38 @@ from pathlib import Path
 from typing import NoReturn
 
 import numpy as np
-from pydrake.systems.framework import Context, Diagram, DiagramBuilder, OutputPort
+from pydrake.systems.framework import Context, Diagram, DiagramBuilder, LeafSystem, OutputPort
 from pydrake.systems.primitives import VectorLogSink
 
 from auv_drake.config import ConfigError
 from auv_drake.scenario import Scenario, load_scenario
 from auv_drake.simulation import SimulationLog
 from auv_drake.synthesis.results import TubeSynthesis
+from auv_drake.systems.water_track import WaterTrackSensor
 from auv_drake.viz.diagram_graph import GraphvizNotFoundError, render_diagram_svg
 from auv_drake.viz.recording import record_runs
 
-__all__ = ["FEEDTHROUGH", "add_logger", "load", "parse_args", "report", "simulation_log"]
+__all__ = ["FEEDTHROUGH", "add_logger", "add_water_track", "load", "parse_args", "report", "simulation_log"]
 
 HERE = Path(__file__).resolve().parent
 FEEDTHROUGH = frozenset({"speed_command"})
 """Logged signals computed with direct feedthrough from the step-``k`` measurement: not shifted."""
+
+
+def add_water_track(builder: DiagramBuilder, scenario: Scenario, plant: LeafSystem, disturbance: LeafSystem,
+                    estimator: LeafSystem) -> WaterTrackSensor | None:
+    """With ``estimator.water_track``, add ``water_track_sensor`` (the true plant state and current in,
+    the noisy velocity through the water out) and feed it to the estimator, as
+    :func:`auv_drake.simulation.build_diagram` does; ``None`` otherwise."""
+    config = scenario.estimator
+    if not config.water_track:
+        return None
+    sensor = builder.AddNamedSystem("water_track_sensor", WaterTrackSensor(
+        scenario.simulation.control_period_s, config.water_track_noise_std_m_s, config.water_track_seed))
+    builder.Connect(plant.GetOutputPort("state"), sensor.GetInputPort("state"))
+    builder.Connect(disturbance.GetOutputPort("current_velocity"), sensor.GetInputPort("current_velocity"))
+    builder.Connect(sensor.GetOutputPort("water_relative_velocity"), estimator.GetInputPort("water_relative_velocity"))
+    return sensor
 
 
 def parse_args(name: str, description: str | None, argv: list[str] | None = None) -> argparse.Namespace:

@@ -22,7 +22,7 @@ from __future__ import annotations
 import sys
 import time
 
-from _common import add_logger, load, parse_args, report
+from _common import add_logger, add_water_track, load, parse_args, report
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import VectorLogSink
@@ -81,6 +81,7 @@ def build(scenario: Scenario, synthesis: TubeSynthesis) -> tuple[Diagram, dict[s
     builder.Connect(trigger.GetOutputPort("mode"), tube_mpc.GetInputPort("mode"))
     builder.Connect(tube_mpc.GetOutputPort("actuation"), plant.GetInputPort("actuation"))
     builder.Connect(tube_mpc.GetOutputPort("actuation"), estimator.GetInputPort("actuation"))
+    add_water_track(builder, scenario, plant, disturbance, estimator)  # the DVL, when the scenario fuses it
     if scenario.estimator.enabled and guidance.HasInputPort("current_estimate"):  # (not in "paper" model)
         for system in (guidance, relative):
             builder.Connect(estimator.GetOutputPort("current_estimate"), system.GetInputPort("current_estimate"))

@@ -22,7 +22,7 @@ from __future__ import annotations
 import sys
 import time
 
-from _common import add_logger, load, parse_args, report
+from _common import add_logger, add_water_track, load, parse_args, report
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import VectorLogSink
@@ -67,6 +67,7 @@ def build(scenario: Scenario) -> tuple[Diagram, dict[str, VectorLogSink]]:
     builder.Connect(controller.GetOutputPort("actuation"), plant.GetInputPort("actuation"))
     builder.Connect(state, estimator.GetInputPort("state"))
     builder.Connect(controller.GetOutputPort("actuation"), estimator.GetInputPort("actuation"))
+    add_water_track(builder, scenario, plant, disturbance, estimator)  # the DVL, when the scenario fuses it
     if scenario.estimator.enabled:  # otherwise the controller runs without current feed-forward
         builder.Connect(estimator.GetOutputPort("current_estimate"), controller.GetInputPort("current_estimate"))
 

@@ -86,3 +86,31 @@ def test_example_wires_leaf_systems_by_hand(name: str, paper_scenario: Scenario)
     assert {"state", "actuation", "reference_pose"} <= set(loggers)
     if name == "atmpc":
         assert {"lmpc_guidance", "water_relative_velocity", "event_trigger", "tube_mpc"} <= names
+
+
+@pytest.mark.parametrize("name", ["atmpc", "ilos_pid"])
+def test_example_with_the_water_track_matches_the_library(name: str) -> None:
+    """On ``helix-current`` (the estimator fuses the DVL water track) the hand-wired example adds the
+    sensor as the library does: same state and current estimate."""
+    from pydrake.systems.analysis import Simulator
+
+    from auv_drake.scenario import load_scenario
+    from auv_drake.synthesis.synthesize import synthesize
+
+    scenario = load_scenario("helix-current")
+    module = _import(name)
+    simulation_log = sys.modules["_common"].simulation_log
+    if name == "atmpc":
+        synthesis = synthesize(scenario)
+        diagram, loggers = module.build(scenario, synthesis)
+        library = simulate(scenario, EXAMPLES[name], duration_s=DURATION_S, synthesis=synthesis)
+    else:
+        diagram, loggers = module.build(scenario)
+        library = simulate(scenario, EXAMPLES[name], duration_s=DURATION_S)
+    assert diagram.HasSubsystemNamed("water_track_sensor")
+    simulator = Simulator(diagram)
+    simulator.get_mutable_integrator().set_target_accuracy(scenario.simulation.integrator_accuracy)
+    simulator.AdvanceTo(DURATION_S)
+    log = simulation_log(EXAMPLES[name], scenario, simulator.get_context(), loggers)
+    np.testing.assert_allclose(log.state, library.state, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(log.signals["current_estimate"], library.signals["current_estimate"], rtol=0, atol=1e-9)
