@@ -157,7 +157,6 @@ class TubeController:
         self._rate = self.rate.tolist()
         self._known = KnownTerms(vehicle)
         self._active = {c: 1.0 for c in CHANNELS}
-        self.cell_switches = 0
         self._cell = 0
         self.cell_windows: list[tuple[float, float]] | None = None
         self._surge_boxes: list[tuple] = []
@@ -391,7 +390,8 @@ class TubeController:
         re-engage under the neighbour's certificates with ``x̄ = x`` (the same checks as the first
         engagement, :meth:`_tube_feasible_from`); the surge nominal is kept, so the measured speed
         ``x̄_u + z_u`` stays inside the new cell's range. Otherwise the cell is kept (the measured
-        speed stays in the old cell's range by the same argument).
+        speed stays in the old cell's range by the same argument). Without ``hold_speed_range`` there
+        are no windows and no switch in tube mode (the speed precondition is then only reported).
         """
         if self.cell_windows is None:
             return False
@@ -407,7 +407,6 @@ class TubeController:
         saved, counters = self.get_memory(), self.stats.counters()
         self._switch_cell(target)
         if self._tube_feasible_from(state, v_d, mode, surge_start=self._x_bar["surge"]):
-            self.cell_switches += 1
             return True
         self.set_memory(saved)
         self.stats.restore_counters(counters)
