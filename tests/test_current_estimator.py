@@ -464,7 +464,7 @@ def _body_errors(log, scenario) -> np.ndarray:
     return current_error(log, scenario)
 
 
-def test_closed_loop_cross_current_water_track_observes_the_along_body_current() -> None:
+def test_closed_loop_cross_current_water_track_observes_the_along_body_current(synthesis) -> None:
     """``line-cross-current`` (straight, 0.1 m/s across, the paper's τ_d, δ_CD = 0.2), nominal MPC,
     25 s. With the water track the estimate the controller used is within 1 mm/s of the true current
     in every body component from 2 s on (measured, 100 s runs, any δ_CD and ``mpc``/``atmpc``: along
@@ -472,12 +472,12 @@ def test_closed_loop_cross_current_water_track_observes_the_along_body_current()
     the straight line, is off by several mm/s (the negative control)."""
     overrides = {"simulation": {"duration_s": 25.0}}
     tracked = load_scenario("line-cross-current", {**overrides, "estimator": {"water_track": True}})
-    log = simulate(tracked, "mpc")
+    log = simulate(tracked, "mpc", synthesis=synthesis)
     errors = _body_errors(log, tracked)
     late = log.time >= 2.0
     assert np.all(np.abs(errors[late]) < 1e-3), np.abs(errors[late]).max(axis=0)
     plain = load_scenario("line-cross-current", {**overrides, "estimator": {"water_track": False}})
-    log = simulate(plain, "mpc")
+    log = simulate(plain, "mpc", synthesis=synthesis)
     along = np.abs(_body_errors(log, plain)[:, 0])
     assert along[log.time >= 2.0].max() > 3e-3, along[log.time >= 2.0].max()
     assert np.median(along[log.time >= 10.0]) > 5e-3, np.median(along[log.time >= 10.0])

@@ -253,20 +253,21 @@ def test_lawnmower_speed_precondition_fails_without_the_speed_hold():
 def test_cross_current_estimate_error_stays_in_the_covered_bound(water_track, holds):
     """``line-cross-current`` with ``atmpc`` for 20 s (the tube engages at ≈ 3.4 s): with the DVL
     water track the estimate the controllers use stays within the covered 1 mm/s in every body
-    component on every tube step (largest 0.78 mm/s along the body). Negative control: the
-    estimator without the water track, the same covered cross-body error: the cross-body error
-    (0.017 m/s while the vehicle turns to its crab angle) breaks the precondition."""
+    component on every tube step (largest 0.78 mm/s along the body). Negative control: the same
+    certificate run with the estimator deprived of its water track: the along-body current is no
+    longer observed on the straight line and the cross-body error (0.017 m/s while the vehicle turns
+    to its crab angle) breaks the precondition."""
     scenario = load_scenario("line-cross-current")
     covered = scenario.synthesis.current_estimate_error_m_s
-    scenario = scenario.replace(estimator=dataclasses.replace(scenario.estimator, water_track=water_track))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         scenario, synthesis = resolve_synthesis(scenario)
-        log = simulate(scenario, "atmpc", 20.0, synthesis=synthesis)
-        metrics = compute_metrics(log, scenario, synthesis)
+        run = scenario.replace(estimator=dataclasses.replace(scenario.estimator, water_track=water_track))
+        log = simulate(run, "atmpc", 20.0, synthesis=synthesis)
+        metrics = compute_metrics(log, run, synthesis)
     cert = metrics["certificate"]
     assert cert["tube_steps"] > 300
-    assert cert["current_error_bound_m_s"] == pytest.approx([covered if water_track else 0.1, covered])
+    assert cert["current_error_bound_m_s"] == pytest.approx([covered, covered])
     if holds:
         assert cert["preconditions"]["current_error"] == 1.0, cert["current_error_max_m_s"]
         assert metrics["constraint_violations"] == {"state": 0, "input": 0, "rate": 0}
