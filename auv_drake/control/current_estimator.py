@@ -135,7 +135,14 @@ import math
 import numpy as np
 
 from auv_drake.control.config import EstimatorConfig
-from auv_drake.model.dynamics import ACTUATION_SIZE, POSE_SIZE, STATE_SIZE, VELOCITY_SIZE, hydrodynamic_forces
+from auv_drake.model.dynamics import (
+    ACTUATION_SIZE,
+    POSE_SIZE,
+    STATE_SIZE,
+    VELOCITY_SIZE,
+    hydrodynamic_forces,
+    rotation_earth_from_body,
+)
 from auv_drake.model.vehicle import VehicleParameters
 
 __all__ = ["CurrentEstimator", "hydrodynamic_jacobian", "bounded_current"]
@@ -557,10 +564,11 @@ class CurrentEstimator:
         use_water = water is not None and math.isfinite(float(water.sum()))
         if self._water_track and not use_water:
             mem[_OFF_WT_FAULTS] += 1.0  # the water-track rows are skipped for this step
+        schmidt = not self._config.update_along_body
+        rotation = rotation_earth_from_body(theta, psi) if (use_water or schmidt) else None
         if use_water:
             # corrector, H = [I_5 0 0 0; [I_3 0] −R(η_k)ᵀ 0 0]: y = (ν_k, ν_r,lin,k)
-            ct, st, cp, sp = math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi)
-            rt = np.array([[cp * ct, sp * ct, -st], [-sp, cp, 0.0], [cp * st, sp * st, ct]])
+            rt = rotation.T
             h = self._h_full
             h[_NV:, _SLICE_C] = -rt
             r_meas = self._r_full
@@ -575,9 +583,9 @@ class CurrentEstimator:
             gain = np.linalg.solve(p_rows[:, :_NV] + self._r, p_rows).T  # K = P⁻ Hᵀ S⁻¹ (S symmetric)
             r_meas = self._r
             innovation = measured_state[POSE_SIZE:] - x[:_NV]
-        if not self._config.update_along_body:
+        if schmidt:
             # Schmidt ("consider") update: the current along the body x axis at t_k is not corrected
-            e_x = np.array([math.cos(psi) * math.cos(theta), math.sin(psi) * math.cos(theta), -math.sin(theta)])
+            e_x = rotation[:, 0]
             k_c = gain[_SLICE_C]
             k_c -= np.outer(e_x, e_x @ k_c)
         x += gain @ innovation

@@ -145,6 +145,13 @@ class TubeController:
             {"surge": surge_ocp, **{name: ChannelOcp(name, vehicle, tube_set[name], getattr(config, name), period,
                                                       self.stats) for name in ("heading", "depth")}}
             for tube_set in self.cell_tubes]
+        # per cell, once: the feedback K, the RPI set (P, γ) and the covered nominal boxes
+        self._cell_feedback = [
+            ({c: np.asarray(t[c].K, float).reshape(-1) for c in CHANNELS},
+             {c: np.asarray(t[c].P, float) for c in CHANNELS},
+             {c: float(t[c].gamma) for c in CHANNELS},
+             {c: NominalBox.of(t[c], len(CHANNEL_ROWS[c])) for c in CHANNELS})
+            for t in self.cell_tubes]
         self._step_keys = {c: f"{c}.step" for c in CHANNELS}
         tau0 = np.zeros(3) if initial_input is None else np.asarray(initial_input, float).reshape(3)
         self._x_bar = {name: np.zeros(len(CHANNEL_ROWS[name])) for name in CHANNELS}
@@ -184,10 +191,7 @@ class TubeController:
         self._cell = int(cell)
         self.tubes: dict[str, ChannelTube] = self.cell_tubes[self._cell]
         self.ocps: dict[str, ChannelOcp] = self.cell_ocps[self._cell]
-        self._K = {name: np.asarray(self.tubes[name].K, float).reshape(-1) for name in CHANNELS}
-        self._P = {name: np.asarray(self.tubes[name].P, float) for name in CHANNELS}
-        self._gamma = {name: float(self.tubes[name].gamma) for name in CHANNELS}
-        self.covered_boxes = {c: NominalBox.of(self.tubes[c], len(CHANNEL_ROWS[c])) for c in CHANNELS}
+        self._K, self._P, self._gamma, self.covered_boxes = self._cell_feedback[self._cell]
         if self._surge_boxes:
             self.ocps["surge"].restore_nominal_box(self._surge_boxes[self._cell])
 
@@ -404,12 +408,12 @@ class TubeController:
         t_lo, t_hi = self.cell_windows[target]
         if not t_lo - 1e-12 <= nominal_speed <= t_hi + 1e-12:
             return False
-        saved, counters = self.get_memory(), self.stats.counters()
+        previous = self._cell
         self._switch_cell(target)
+        # the trial restores the memory and the counters itself; the old cell's OCPs were not touched
         if self._tube_feasible_from(state, v_d, mode, surge_start=self._x_bar["surge"]):
             return True
-        self.set_memory(saved)
-        self.stats.restore_counters(counters)
+        self._activate(previous)
         return False
 
     def _tube_feasible_from(self, state: np.ndarray, v_d: np.ndarray, mode: TubeMode,

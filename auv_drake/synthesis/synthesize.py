@@ -508,7 +508,7 @@ def speed_cell_ranges(scenario: Scenario, surge_tube: float) -> list[tuple[float
                              f"overlap of neighbouring cells, {overlap:.4g} m/s (twice the surge tube "
                              f"{surge_tube:.4g} m/s plus synthesis.speed_cell_margin_m_s); use one cell")
     step = width - overlap
-    return [(a + i * step, min(a + i * step + width, b) if i == n - 1 else a + i * step + width) for i in range(n)]
+    return [(a + i * step, b if i == n - 1 else a + i * step + width) for i in range(n)]
 
 
 def _with_time(result: TubeSynthesis, wall: float, cached: bool) -> TubeSynthesis:

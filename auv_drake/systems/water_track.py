@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
-from auv_drake.model.dynamics import POSE_SIZE, STATE_SIZE, rotation_earth_from_body
+from auv_drake.model.dynamics import POSE_SIZE, STATE_SIZE, body_current_velocity
 
 __all__ = ["WaterTrackSensor", "water_relative_velocity"]
 
@@ -37,8 +37,7 @@ def water_relative_velocity(state: np.ndarray, current: np.ndarray) -> np.ndarra
         The body-frame linear velocity through the water.
     """
     state = np.asarray(state, dtype=float)
-    rotation = rotation_earth_from_body(float(state[3]), float(state[4]))
-    return state[POSE_SIZE : POSE_SIZE + _SIZE] - rotation.T @ np.asarray(current, dtype=float)
+    return state[POSE_SIZE : POSE_SIZE + _SIZE] - body_current_velocity(state[:POSE_SIZE], current)[:_SIZE]
 
 
 def _noise_sample(seed: int, index: int) -> np.ndarray:
