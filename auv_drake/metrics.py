@@ -310,10 +310,10 @@ def certificate_figures(log: SimulationLog, scenario: Scenario, synthesis: Any, 
         velocity = water_relative_velocity(log, scenario)
     tube = np.asarray(mode) > 0
     n_tube = int(tube.sum())
-    cell, tubes_of = _cell_tubes(log, synthesis)
+    cell, count, tubes_of = _cell_tubes(log, synthesis)
     ranges = np.array([[max(tubes_of(j, c).speed_range[0] for c in ("heading", "depth")),
                         min(tubes_of(j, c).speed_range[1] for c in ("heading", "depth"))]
-                       for j in range(int(cell.max()) + 1 if cell.size else 1)])
+                       for j in range(count)])
     low, high = ranges[cell, 0], ranges[cell, 1]
 
     def fraction(held: np.ndarray) -> float | None:
@@ -376,15 +376,16 @@ def certificate_figures(log: SimulationLog, scenario: Scenario, synthesis: Any, 
     }
 
 
-def _cell_tubes(log: SimulationLog, synthesis: Any) -> tuple[np.ndarray, Any]:
-    """The speed cell of every step (the ``speed_cell`` signal; zeros without cells) and a lookup
-    ``(cell, channel) → ChannelTube`` of the tubes the controller used there (``docs/design.md`` §11.1)."""
+def _cell_tubes(log: SimulationLog, synthesis: Any) -> tuple[np.ndarray, int, Any]:
+    """The speed cell of every step (the ``speed_cell`` signal; zeros without cells), the number of
+    cells, and a lookup ``(cell, channel) → ChannelTube`` of the tubes the controller used there
+    (``docs/design.md`` §11.1)."""
     steps = len(log.time)
     cells = getattr(synthesis, "speed_cells", ())
     if cells and "speed_cell" in log.signals:
         index = np.clip(np.asarray(log.signals["speed_cell"])[:, 0].round().astype(int), 0, len(cells) - 1)
-        return index, lambda j, name: synthesis.cell_channel(name, j)
-    return np.zeros(steps, dtype=int), lambda j, name: synthesis.channel(name)
+        return index, len(cells), lambda j, name: synthesis.cell_channel(name, j)
+    return np.zeros(steps, dtype=int), 1, lambda j, name: synthesis.channel(name)
 
 
 def _covered_box(tube: Any) -> tuple[np.ndarray, np.ndarray, float]:
