@@ -79,6 +79,7 @@ def _progress_bar(total: float, description: str):
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
+    from auv_drake.compare import feasibility_warnings, recorded_warnings
     from auv_drake.metrics import compute_metrics
     from auv_drake.scenario import load_scenario
     from auv_drake.simulation import simulate
@@ -87,12 +88,17 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     duration = args.duration or scenario.simulation.duration_s
     out = Path(args.out or f"results/{scenario.name}/{args.controller}")
     bar, update = _progress_bar(duration, f"{args.controller} on {scenario.name}")
-    with bar:
+    run_warnings: list[str] = []
+    with bar, recorded_warnings(run_warnings):
         log = simulate(scenario, args.controller, duration, progress=update)
     out.mkdir(parents=True, exist_ok=True)
     log.save_npz(str(out / "log.npz"))
     log.save_csv(str(out / "log.csv"))
-    metrics = compute_metrics(log, scenario)
+    with recorded_warnings(run_warnings):
+        metrics = compute_metrics(log, scenario)
+    metrics["warnings"] = run_warnings + feasibility_warnings(scenario, run_warnings)
+    for text in metrics["warnings"]:
+        print(f"warning: {text}", file=sys.stderr)
     _write_json(out / "metrics.json", metrics)
     if getattr(args, "record", False):
         from auv_drake.viz.recording import record_runs
@@ -109,7 +115,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 def _cmd_synthesize(args: argparse.Namespace) -> int:
     from auv_drake.scenario import load_scenario
-    from auv_drake.synthesis.report import format_synthesis_table, synthesis_to_json
+    from auv_drake.synthesis.report import format_design, format_synthesis_table, synthesis_to_json
     from auv_drake.synthesis.synthesize import synthesize
 
     scenario = load_scenario(args.scenario)
@@ -122,6 +128,7 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
         scenario = scenario.replace(synthesis=dataclasses.replace(scenario.synthesis, **changes))
     result = synthesize(scenario, use_cache=not args.no_cache)
     print(format_synthesis_table(result))
+    print(format_design(result))
     if args.out:
         _write_json(Path(args.out), synthesis_to_json(result))
         print(f"wrote {args.out}")
@@ -192,6 +199,8 @@ def _cmd_compare(args: argparse.Namespace) -> int:
             done[name] = t
 
         summary = run_comparison(scenario, out, args.controllers, duration, progress=progress)
+    for text in summary.get("warnings", ()):  # after the progress bar has closed
+        print(f"warning: {text}", file=sys.stderr)
     print((out / "summary.md").read_text())
     print(
         f"wrote {out}/summary.json, summary.md, */metrics.json, figures and recording.html "

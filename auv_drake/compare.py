@@ -10,9 +10,11 @@ says what is missing.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
-from collections.abc import Callable, Mapping, Sequence
+import warnings
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -317,6 +319,64 @@ def summary_markdown(scenario: Scenario, metrics: dict[str, dict[str, Any]], not
     if notes:
         lines += ["", "## Analysis", "", *notes]
     return "\n".join(lines) + "\n"
+
+
+@contextlib.contextmanager
+def recorded_warnings(sink: list[str]) -> Iterator[None]:
+    """Record the warnings raised inside the block into ``sink`` (``"Category: message"``, each once)
+    instead of printing them, so they reach ``metrics.json`` and ``summary.md`` and never interleave
+    with a progress bar; the command line prints them after the bar closes."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", UserWarning)
+        yield
+    for item in caught:
+        if issubclass(item.category, UserWarning):
+            text = f"{item.category.__name__}: {item.message}"
+            if text not in sink:
+                sink.append(text)
+        else:
+            warnings.warn_explicit(item.message, item.category, item.filename, item.lineno)
+
+
+def feasibility_warnings(scenario: Scenario, known: Sequence[str] = ()) -> list[str]:
+    """The stretches where the timetable needs more than the vehicle can give (``docs/design.md`` §14),
+    as warnings (``TimetableWarning: …``)."""
+    from auv_drake.synthesis.mission import mission_feasibility
+
+    texts = [f"TimetableWarning: {issue.message()}" for issue in mission_feasibility(scenario)]
+    return [t for t in texts if t not in known]
+
+
+def design_section(synthesis: Any) -> list[str]:
+    """``summary.md`` lines: how the design followed from the mission, and what binds each certificate
+    (``docs/design.md`` §14)."""
+    design = dict(getattr(synthesis, "design", {}) or {})
+    if not design:
+        return []
+    lines = ["", "## Design from the mission", "", "| knob | value | how |", "|---|---|---|"]
+    for choice in design.get("choices", ()):
+        value = choice["value"]
+        if isinstance(value, list):
+            shown = ", ".join(f"{v:.4g}" for v in value)
+        elif isinstance(value, float):
+            shown = f"{value:.4g}"
+        else:
+            shown = str(value)
+        how = choice["reason"] if choice["derived"] else "override (set in the scenario)"
+        lines.append(f"| `{choice['field']}` | {shown} | {how} |")
+    from auv_drake.metrics import binding_figures
+
+    lines += ["", "What binds each certificate (the smallest fraction over the speed cells):", ""]
+    for name, entry in binding_figures(synthesis).items():
+        lines.append(f"- **{name}**: certified fraction {entry['certified_fraction']:.3f}; {entry.get('message', '')}")
+    return lines
+
+
+def warnings_section(warning_texts: Sequence[str]) -> list[str]:
+    """``summary.md`` lines listing the run's warnings (empty list when there are none)."""
+    if not warning_texts:
+        return []
+    return ["", "## Warnings", "", *[f"- {text}" for text in warning_texts]]
 
 
 def resolve_synthesis(scenario: Scenario) -> tuple[Scenario, Any]:
@@ -720,15 +780,21 @@ def run_comparison(
     start = time.perf_counter()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    if "synthesis" not in options:
-        scenario, options["synthesis"] = resolve_synthesis(scenario)
+    design_warnings: list[str] = []
+    with recorded_warnings(design_warnings):
+        if "synthesis" not in options:
+            scenario, options["synthesis"] = resolve_synthesis(scenario)
+    design_warnings += feasibility_warnings(scenario, design_warnings)
     logs: list[SimulationLog] = []
     metrics: dict[str, dict[str, Any]] = {}
     for name in controllers:
         callback = (lambda t, n=name: progress(n, t)) if progress else None
-        log = simulate(scenario, name, duration_s, progress=callback, **options)
-        logs.append(log)
-        metrics[name] = compute_metrics(log, scenario)
+        run_warnings = list(design_warnings)
+        with recorded_warnings(run_warnings):
+            log = simulate(scenario, name, duration_s, progress=callback, **options)
+            logs.append(log)
+            metrics[name] = compute_metrics(log, scenario)
+        metrics[name]["warnings"] = run_warnings
         write_json(out_dir / name / "metrics.json", metrics[name])
         log.save_npz(str(out_dir / name / "log.npz"))
     artefacts: list[str] = []
@@ -740,9 +806,11 @@ def run_comparison(
         from auv_drake.viz.recording import record_runs
 
         artefacts.append(str(record_runs(logs, scenario, out_dir / "recording.html", follow_camera=True)))
+    every_warning = list(dict.fromkeys(w for m in metrics.values() for w in m["warnings"]))
     summary = {
         "scenario": scenario.name,
         "controllers": list(controllers),
+        "warnings": every_warning,
         "metrics": metrics,
         "paper": {"table5": PAPER_TABLE_5, "table6": PAPER_TABLE_6},
         "artefacts": artefacts,
@@ -750,5 +818,7 @@ def run_comparison(
     }
     write_json(out_dir / "summary.json", summary)
     notes = analysis_notes(scenario, metrics, options.get("synthesis"))
-    (out_dir / "summary.md").write_text(summary_markdown(scenario, metrics, notes))
+    markdown = summary_markdown(scenario, metrics, notes).rstrip("\n")
+    sections = [*design_section(options.get("synthesis")), *warnings_section(every_warning)]
+    (out_dir / "summary.md").write_text("\n".join([markdown, *sections]) + "\n")
     return summary

@@ -151,7 +151,7 @@ def load_dataclass(schema: type[T], data: Any, path: str = "") -> T:
         lows_t = lows if isinstance(lows, tuple) else (lows,)
         highs_t = highs if isinstance(highs, tuple) else (highs,)
         for index, (lo, hi) in enumerate(zip(lows_t, highs_t, strict=False)):
-            if lo > hi:
+            if lo is not None and hi is not None and lo > hi:
                 suffix = f"[{index}]" if isinstance(lows, tuple) else ""
                 raise ConfigError(
                     f"{_join(path, low)}{suffix}: minimum {lo!r} is above its maximum "

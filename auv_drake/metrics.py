@@ -468,4 +468,27 @@ def compute_metrics(log: SimulationLog, scenario: Scenario, synthesis: Any = Non
     synthesis = synthesis if synthesis is not None else log.synthesis
     if synthesis is not None and log.controller in ("mpc", "rtmpc", "atmpc"):
         metrics.update(constraint_figures(log, scenario, synthesis))
+    if synthesis is not None and log.controller in ("rtmpc", "atmpc"):
+        metrics["certificate_binding"] = binding_figures(synthesis)
+        metrics["design"] = dict(getattr(synthesis, "design", {}))
     return metrics
+
+
+def binding_figures(synthesis: Any) -> dict[str, dict[str, Any]]:
+    """Per channel, what limits the certificate the controller runs (``ChannelTube.binding``).
+
+    For heading and depth with speed cells, the cell with the smallest certified fraction. Each
+    entry: ``certified_fraction``, the binding ``row`` and its ``kind`` (state box, input, input
+    rate), ``limit`` and ``limit_for_full_bound`` in ``unit``, the largest part of the bound
+    (``dominant_part``), the cell's ``speed_range`` and a one-line ``message``.
+    """
+    out: dict[str, dict[str, Any]] = {}
+    cells = tuple(getattr(synthesis, "speed_cells", ()))
+    for name in _CHANNEL_ROWS:
+        tubes = [cell.channel(name) for cell in cells] if cells and name != "surge" else [synthesis.channel(name)]
+        tube = min(tubes, key=lambda t: t.certified_fraction)
+        binding = dict(getattr(tube, "binding", {}) or {})
+        binding.pop("part_shares", None)
+        out[name] = {"certified_fraction": float(tube.certified_fraction),
+                     "speed_range": [float(v) for v in tube.speed_range], **binding}
+    return out

@@ -218,8 +218,14 @@ def scheduled_speed_range(scenario: Scenario) -> tuple[float, float]:
     moves the speed the vehicle needs through the water by up to ``±c̄`` as its heading turns
     against the current (``docs/design.md`` §7).
     """
-    current = design_current_speed(scenario)
     cfg = scenario.synthesis
+    if len(cfg.speed_schedule_m_s) == 2:
+        return float(cfg.speed_schedule_m_s[0]), float(cfg.speed_schedule_m_s[1])
+    if cfg.speed_min is None or cfg.speed_max is None:
+        from auv_drake.synthesis.mission import resolve_design
+
+        return scheduled_speed_range(resolve_design(scenario))
+    current = design_current_speed(scenario)
     return max(float(cfg.speed_min) - current, 1e-3), float(cfg.speed_max) + current
 
 
@@ -280,7 +286,23 @@ def load_scenario(name_or_path: str | Path = "paper", overrides: dict[str, Any] 
     scenario = load_dataclass(Scenario, data)
     make_path_shape(scenario.reference)  # checks the shape's parameters now, not mid-run
     _check_vehicle(scenario)
-    return scenario
+    _check_design_overrides(scenario)
+    from auv_drake.synthesis.mission import resolve_design
+
+    return resolve_design(scenario)
+
+
+def _check_design_overrides(scenario: Scenario) -> None:
+    cfg = scenario.synthesis
+    if len(cfg.speed_schedule_m_s) not in (0, 2):
+        raise ConfigError(f"synthesis.speed_schedule_m_s: expected two speeds (low, high), got "
+                          f"{len(cfg.speed_schedule_m_s)}")
+    if len(cfg.speed_schedule_m_s) == 2 and cfg.speed_schedule_m_s[0] >= cfg.speed_schedule_m_s[1]:
+        raise ConfigError(f"synthesis.speed_schedule_m_s: low {cfg.speed_schedule_m_s[0]!r} must be below high "
+                          f"{cfg.speed_schedule_m_s[1]!r}")
+    if (cfg.speed_min is None) != (cfg.speed_max is None):
+        raise ConfigError("synthesis.speed_min/speed_max: set both (a still-water range) or neither (derived "
+                          "from the mission)")
 
 
 def _check_vehicle(scenario: Scenario) -> None:

@@ -166,6 +166,9 @@ def build_diagram(scenario: Scenario, controller: str = "open-loop", **options: 
     **options
         Passed to the controller factory (e.g. a precomputed ``synthesis``).
     """
+    from auv_drake.synthesis.mission import resolve_design
+
+    scenario = resolve_design(scenario)  # a scenario built in code may leave design knobs to the mission
     if scenario.disturbance.scale_to_certified:
         from auv_drake.synthesis.certified_scenario import certify_disturbance
 

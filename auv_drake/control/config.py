@@ -252,7 +252,8 @@ class ControllersConfig:
     surge: SurgeMpcConfig = SurgeMpcConfig()
     heading: HeadingMpcConfig = HeadingMpcConfig()
     depth: DepthMpcConfig = DepthMpcConfig()
-    trigger_surge_step: float = field(default=0.05, metadata={"positive": True})
+    trigger_surge_step: float | None = field(default=None, metadata={"positive": True})
+    trigger_acceleration_share: float = field(default=0.4, metadata={"positive": True})
     rate_saturation: bool = False
     hold_speed_range: bool = True
 
@@ -448,7 +449,7 @@ class EstimatorConfig:
     initial_hydrodynamic_scale_std: float = field(default=0.3, metadata={"nonnegative": True})
     hydrodynamic_scale_random_walk: float = field(default=0.001, metadata={"nonnegative": True})
     current_speed_max_m_s: float = field(default=0.0, metadata={"nonnegative": True})
-    water_track: bool = False
+    water_track: bool | None = None
     water_track_noise_std_m_s: float = field(default=0.002, metadata={"nonnegative": True})
     water_track_current_random_walk_m_s: tuple[float, ...] = field(
         default=(0.0001, 0.0001, 0.0001), metadata={"length": 3, "nonnegative": True}

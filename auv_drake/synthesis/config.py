@@ -101,15 +101,21 @@ class SynthesisConfig:
 
     mode: str = field(default="auto", metadata={"choices": ("auto", "strict")})
     bound_scale: float = field(default=1.0, metadata=_POS)
-    speed_min: float = field(default=0.90, metadata=_POS)
-    speed_max: float = field(default=1.18, metadata=_POS)
+    speed_min: float | None = field(default=None, metadata=_POS)
+    speed_max: float | None = field(default=None, metadata=_POS)
+    speed_schedule_m_s: tuple[float, ...] = field(default=(), metadata=_POS)
+    speed_margin_below_m_s: float = field(default=0.10, metadata=_NONNEG)
+    speed_margin_above_m_s: float = field(default=0.10, metadata=_NONNEG)
     # channel state boxes (docs/design.md §4)
     surge_state_min: float = field(default=0.0, metadata=_NONNEG)
     surge_state_max: float = field(default=1.2, metadata=_POS)
-    heading_state_max: tuple[float, ...] = field(default=(0.08, 0.18), metadata={"length": 2, "positive": True})
-    depth_state_max: tuple[float, ...] = field(default=(0.02, 0.07), metadata={"length": 2, "positive": True})
+    heading_state_max: tuple[float, ...] | None = field(default=None, metadata={"length": 2, "positive": True})
+    depth_state_max: tuple[float, ...] | None = field(default=None, metadata={"length": 2, "positive": True})
+    heading_state_box: tuple[float, ...] = field(default=(0.08, 0.18), metadata={"length": 2, "positive": True})
+    depth_state_box: tuple[float, ...] = field(default=(0.02, 0.07), metadata={"length": 2, "positive": True})
+    state_box_scales: tuple[float, ...] = field(default=(1.0, 0.85, 0.7), metadata={"positive": True})
     # what the nominal needs (docs/design.md §8.2): surge speed interval, |state|, |input|, |rate| per step
-    surge_need_speed: tuple[float, ...] = field(default=(0.9, 1.12), metadata={"length": 2, "positive": True})
+    surge_need_speed: tuple[float, ...] | None = field(default=None, metadata={"length": 2, "positive": True})
     surge_need_force_n: float = field(default=4.0, metadata=_NONNEG)
     surge_need_rate_n: float = field(default=0.2, metadata=_NONNEG)
     heading_need_state: tuple[float, ...] = field(default=(0.025, 0.055), metadata={"length": 2, **_NONNEG})
@@ -121,7 +127,8 @@ class SynthesisConfig:
     path_need_margin: float = field(default=1.1, metadata=_POS)
     # mismatch model (docs/design.md §8.1)
     pitch_max_deg: float = field(default=30.0, metadata=_POS)
-    speed_cells: int = field(default=1, metadata=_POS)
+    speed_cells: int | None = field(default=None, metadata=_POS)
+    speed_cells_max: int = field(default=6, metadata=_POS)
     speed_cell_margin_m_s: float = field(default=0.01, metadata=_POS)
     speed_hold: str = field(default="predicted", metadata={"choices": ("predicted", "held")})
     surge_accel_max: float = field(default=0.5, metadata=_POS)
@@ -129,7 +136,9 @@ class SynthesisConfig:
     path_speed: tuple[float, ...] = field(default=(), metadata={"positive": True})
     disturbance_structure: str = field(default="direction", metadata={"choices": ("direction", "box")})
     nominal_box: str = field(default="rigid", metadata={"choices": ("rigid", "flexible")})
-    current_estimate_error_m_s: float = field(default=0.02, metadata=_NONNEG)
+    current_estimate_error_m_s: float | None = field(default=None, metadata=_NONNEG)
+    water_track_error_sigmas: float = field(default=5.0, metadata=_POS)
+    estimate_error_without_water_track_m_s: float = field(default=0.02, metadata=_NONNEG)
     # feedback / RPI search (eq. 31; docs/design.md §8.2)
     lambda_min: float = field(default=0.05, metadata=_POS)
     lambda_max: float = field(default=20.0, metadata=_POS)
@@ -144,3 +153,11 @@ class SynthesisConfig:
     paper_a: tuple[float, ...] = field(default=(0.2, 0.1, 0.05), metadata=_NONNEG)
     # terminal set (eq. 37): volume kept when the terminal cost scale is minimised
     terminal_shrink: float = field(default=0.9, metadata=_POS)
+
+    def state_box(self, channel: str) -> tuple[float, float]:
+        """The channel's state box ``|x_i| ≤ b_i`` (heading ``(v, r)``, depth ``(w, q)``): the override
+        ``*_state_max`` if set, else the largest box the search starts from (``*_state_box``)."""
+        chosen = self.heading_state_max if channel == "heading" else self.depth_state_max
+        if chosen is None:
+            chosen = self.heading_state_box if channel == "heading" else self.depth_state_box
+        return float(chosen[0]), float(chosen[1])

@@ -116,7 +116,7 @@ def channel_setup(vehicle: VehicleParameters, scenario: Scenario, name: str,
         model = channel_model(vehicle, name, 1.0)
         idx = 0
     else:
-        box = np.array(cfg.heading_state_max if name == "heading" else cfg.depth_state_max)
+        box = np.array(cfg.state_box(name))
         need = np.array(cfg.heading_need_state if name == "heading" else cfg.depth_need_state)
         deg = cfg.heading_need_rudder_deg if name == "heading" else cfg.depth_need_stern_deg
         rdeg = cfg.heading_need_rate_deg if name == "heading" else cfg.depth_need_rate_deg
@@ -215,7 +215,7 @@ def ldi_vertices(setup: ChannelSetup, lower: np.ndarray, upper: np.ndarray,
 def full_state_box(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
     """Lower/upper bounds of ``ν = (u, v, w, q, r)`` from the channel boxes."""
     cfg = scenario.synthesis
-    hb, db = cfg.heading_state_max, cfg.depth_state_max
+    hb, db = cfg.state_box("heading"), cfg.state_box("depth")
     lo = np.array([cfg.surge_state_min, -hb[0], -db[0], -db[1], -hb[1]])
     hi = np.array([cfg.surge_state_max, hb[0], db[0], db[1], hb[1]])
     return lo, hi

@@ -16,7 +16,7 @@ import numpy as np
 from auv_drake.model.channels import CHANNEL_STATES, CHANNELS
 from auv_drake.synthesis.results import ChannelTube, SpeedCell, TerminalSet, Tightening, TubeSynthesis, TubeTable
 
-__all__ = ["synthesis_to_json", "synthesis_from_json", "format_synthesis_table", "channel_to_json"]
+__all__ = ["synthesis_to_json", "synthesis_from_json", "format_synthesis_table", "format_design", "channel_to_json"]
 
 
 def _arr(x: Any) -> Any:
@@ -80,6 +80,7 @@ def channel_to_json(c: ChannelTube) -> dict[str, Any]:
         "current_model": c.current_model,
         "schedule_speed_change": c.schedule_speed_change,
         "current_error_bound": list(c.current_error_bound),
+        "binding": dict(c.binding),
     }
 
 
@@ -92,6 +93,7 @@ def synthesis_to_json(result: TubeSynthesis) -> dict[str, Any]:
     out["speed_cells"] = [{"speed_range": list(cell.speed_range), "certified_fraction": cell.certified_fraction,
                            "heading": channel_to_json(cell.heading), "depth": channel_to_json(cell.depth)}
                           for cell in result.speed_cells]
+    out["design"] = dict(result.design)
     return out
 
 
@@ -129,6 +131,7 @@ def _channel_from(name: str, d: dict[str, Any]) -> ChannelTube:
         current_model=str(d.get("current_model", "none")),
         schedule_speed_change=float(d.get("schedule_speed_change", 0.0)),
         current_error_bound=tuple(float(v) for v in d.get("current_error_bound", (0.0, 0.0))),
+        binding=dict(d.get("binding", {})),
     )
 
 
@@ -138,7 +141,8 @@ def synthesis_from_json(data: dict[str, Any]) -> TubeSynthesis:
                             _channel_from("heading", c["heading"]), _channel_from("depth", c["depth"]))
                   for c in data.get("speed_cells", ()))
     return TubeSynthesis(*(_channel_from(n, data[n]) for n in CHANNELS), key=str(data["key"]),
-                         wall_time_s=float(data.get("wall_time_s", 0.0)), speed_cells=cells)
+                         wall_time_s=float(data.get("wall_time_s", 0.0)), speed_cells=cells,
+                         design=dict(data.get("design", {})))
 
 
 def _fmt(v: np.ndarray, digits: int = 4) -> str:
@@ -203,4 +207,27 @@ def format_synthesis_table(result: TubeSynthesis) -> str:
                          f"   {r_max:14.4g}  {w_max:14.4g}")
     lines.append("")
     lines.append(f"wall time {result.wall_time_s * 1e3:.1f} ms{' (cached)' if result.from_cache else ''}")
+    return "\n".join(lines)
+
+
+def format_design(result: TubeSynthesis) -> str:
+    """How the design followed from the mission (:attr:`TubeSynthesis.design`), what binds each
+    channel's certificate and where the timetable is infeasible, as text."""
+    design = result.design or {}
+    lines = ["design from the mission (derived unless marked override):"]
+    for choice in design.get("choices", ()):
+        value = choice["value"]
+        shown = _fmt(value) if isinstance(value, list) else (f"{value:.4g}" if isinstance(value, float) else value)
+        lines.append(f"  {choice['field']:<40} {shown!s:<22} {choice['reason']}")
+    lines.append("what binds each certificate (the smallest fraction over the speed cells):")
+    for name in CHANNELS:
+        tubes = ([cell.channel(name) for cell in result.speed_cells] if result.speed_cells and name != "surge"
+                 else [result.channel(name)])
+        tube = min(tubes, key=lambda t: t.certified_fraction)
+        message = tube.binding.get("message", "") if tube.binding else ""
+        lines.append(f"  {name:<8} fraction {tube.certified_fraction:.3f}: {message}")
+    issues = design.get("feasibility", ())
+    if issues:
+        lines.append("timetable feasibility:")
+        lines += [f"  {issue['message']}" for issue in issues]
     return "\n".join(lines)

@@ -8,6 +8,7 @@ Row order wherever rows are listed: ``(state rows..., input, rate)``.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -106,6 +107,10 @@ class ChannelTube:
       ``current_error_bound`` the ``(along-body, cross-body)`` bound of the current error the
       bound covers, per body component (m/s): the whole design current ``c̄`` for ``ground``; the
       estimation error for ``estimate``.
+    - ``binding``: the row that limits the certificate (:func:`auv_drake.synthesis.synthesize.binding_row`):
+      its name and kind (state box, input, input rate), the share of its room the tube needs at the
+      whole computed bound, its limit and the limit that would carry the whole bound, and the
+      largest part of the bound.
     """
 
     channel: str
@@ -143,6 +148,7 @@ class ChannelTube:
     current_model: str = "none"
     schedule_speed_change: float = 0.0
     current_error_bound: tuple[float, float] = (0.0, 0.0)
+    binding: dict[str, Any] = field(default_factory=dict)
 
     def disturbance_matrix(self) -> np.ndarray:
         """Force columns of the certified disturbance, ``d = F ω`` with ``ω ∈ [−1, 1]^m`` (eq. 31).
@@ -208,7 +214,9 @@ class TubeSynthesis:
     ``heading`` and ``depth`` are certified over the whole schedule ``speed_range``. With
     ``synthesis.speed_cells > 1`` the schedule is also split into overlapping ``speed_cells``, each
     with its own heading and depth certificate; the online controller then uses the cells, and
-    :attr:`certified_fraction` is that of surge and the cells.
+    :attr:`certified_fraction` is that of surge and the cells. ``design`` records how the design
+    followed from the mission (the derived knobs, the speed cells and state boxes the synthesis
+    chose, the timetable's feasibility; ``docs/design.md`` §14), as plain data.
     """
 
     surge: ChannelTube
@@ -218,6 +226,7 @@ class TubeSynthesis:
     wall_time_s: float = 0.0
     from_cache: bool = False
     speed_cells: tuple[SpeedCell, ...] = ()
+    design: dict[str, Any] = field(default_factory=dict)
 
     def channel(self, name: str) -> ChannelTube:
         return {"surge": self.surge, "heading": self.heading, "depth": self.depth}[name]

@@ -25,7 +25,8 @@ from __future__ import annotations
 import math
 import time
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -74,7 +75,12 @@ class SpeedRangeWarning(UserWarning):
 
 
 class PaperTubeWarning(UserWarning):
-    """The paper's flexible-tube constants are not covered by any certificate."""
+    """The paper's flexible-tube constants are not covered by any certificate.
+
+    No longer emitted on every synthesis: no controller runs the paper's table (``tube_table``
+    holds the certified values, ``paper_tube_table`` is flagged ``certified = False``), and
+    ``summary.md`` states how far the paper's constants are from the certificate.
+    """
 
 
 @dataclass(frozen=True)
@@ -168,9 +174,12 @@ class _Channel:
         half = 0.5 * s.state_room
         return s.need_lower - half, s.need_upper + half, s.input_need + 0.5 * (s.input_max - s.input_need)
 
-    def search(self, form: str) -> tuple[float, float, float]:
+    def search(self, form: str, lambda_hint: float | None = None) -> tuple[float, float, float]:
         """Minimise the largest normalised tightening (state, input, rate rows) over ``λ`` and the gain
         penalty: log grid in ``λ``, then the penalty at the best ``λ``, then golden section in ``λ``.
+
+        ``lambda_hint`` (a neighbouring certificate's ``λ``, e.g. of the whole schedule for one of
+        its speed cells): a three-point grid at ``λ/2, λ, 2λ`` replaces the log grid.
 
         Returns ``(λ, input_weight, cost)``.
         """
@@ -184,7 +193,10 @@ class _Channel:
                 cache[key] = np.inf if ev is None else float(np.max(ev.share))
             return cache[key]
 
-        grid = np.linspace(math.log(self.cfg.lambda_min), math.log(self.cfg.lambda_max), self.cfg.lambda_grid)
+        if lambda_hint is not None and math.isfinite(lambda_hint) and lambda_hint > 0:
+            grid = math.log(lambda_hint) + np.array([-math.log(2.0), 0.0, math.log(2.0)])
+        else:
+            grid = np.linspace(math.log(self.cfg.lambda_min), math.log(self.cfg.lambda_max), self.cfg.lambda_grid)
         values = [cost(g, 1.0) for g in grid]
         i = int(np.argmin(values))
         if not math.isfinite(values[i]):
@@ -234,14 +246,21 @@ class _Channel:
         :func:`~auv_drake.synthesis.flexible.certified_table`), hence the largest flexible box."""
         return float(np.sqrt(1.0 - np.exp(-certified_decay(sol) * self.setup.period)))
 
-    def certified(self, lam: float, form: str, weight: float) -> tuple[_Evaluation, float]:
-        """Step 4: the certified fraction (auto) or an error (strict)."""
+    def certified(self, lam: float, form: str, weight: float) -> tuple[_Evaluation, float, _Evaluation]:
+        """Step 4: the certified fraction (auto) or an error (strict).
+
+        Returns the evaluation at the certified fraction, the fraction, and the evaluation at the
+        whole bound (for :func:`binding_row`). In mode ``auto``, when no positive fraction fits but
+        the tube for the parts of the bound that do not scale with it still leaves every tightened
+        row non-empty, that tube is returned with fraction 0: the channel runs, certified for none
+        of the disturbance, and the binding row says why.
+        """
         ev1 = self.fixed_point(lam, form, 1.0, weight)
         if ev1 is None:
             raise SynthesisError(f"{self.name}: the {form} certificate at λ = {lam:.3g} failed its "
                                  "a-posteriori check")
         if ev1.worst <= 1.0:
-            return ev1, 1.0
+            return ev1, 1.0, ev1
         if self.cfg.mode == "strict":
             row = int(np.argmax(ev1.eff_share))
             empty = self._empty_rows(ev1)
@@ -274,9 +293,13 @@ class _Channel:
                 previous = (beta, ev.worst)
             beta = proposal if lo_b < proposal < hi_b else 0.5 * (lo_b + hi_b)
         if found is None:
+            zero = self.fixed_point(lam, form, 0.0, weight)
+            if zero is not None and not self._empty_rows(zero):
+                return zero, 0.0, ev1
+            binding = binding_row(self.setup, ev1)
             raise SynthesisError(f"{self.name}: no fraction of the disturbance bound could be certified "
-                                 f"({form} form, λ = {lam:.3g})")
-        return found
+                                 f"({form} form, λ = {lam:.3g}): {binding['message']}")
+        return found[0], found[1], ev1
 
     def _empty_rows(self, ev: _Evaluation) -> list[str]:
         names = ROW_NAMES[self.name]
@@ -288,23 +311,99 @@ class _Channel:
         return out
 
 
+_ROW_UNITS = {"surge": ("m/s", "N", "N/step"), "heading": ("m/s", "rad/s", "deg", "deg/step"),
+              "depth": ("m/s", "rad/s", "deg", "deg/step")}
+_ROW_KINDS = {"v": "sway-speed box", "r": "yaw-rate box", "w": "heave-speed box", "q": "pitch-rate box",
+              "u": "surge-speed box", "F_x": "thrust limit", "δ_r": "rudder limit", "δ_s": "stern-plane limit",
+              "ΔF_x": "thrust rate limit", "Δδ_r": "rudder rate limit", "Δδ_s": "stern-plane rate limit"}
+_PART_CAUSES = {
+    "tau_d": "the disturbance τ_d itself",
+    "delta_h_nominal": "the hydrodynamic uncertainty δ_CD on the nominal's own hydrodynamic forces",
+    "delta_known": "the hydrodynamic uncertainty δ_CD on the fed-forward terms",
+    "coupling": "the coupling with the other channels",
+    "speed_hold": "the surge speed changing within a control period",
+    "known_hold": "the fed-forward terms held over a control period",
+    "current": "the current-estimate error (the current's effect the estimate does not remove)",
+}
+_PART_FIXES = {
+    "tau_d": "a smaller disturbance",
+    "delta_h_nominal": "a smaller design uncertainty (vehicle.delta_cd) or a narrower speed schedule",
+    "delta_known": "a smaller design uncertainty (vehicle.delta_cd)",
+    "coupling": "gentler manoeuvres (the other channels' rates)",
+    "speed_hold": "a smaller surge tube or speed_hold: predicted",
+    "known_hold": "a shorter control period",
+    "current": "the DVL water track (estimator.water_track: true) or a weaker design current",
+}
+
+
+def binding_row(setup: ChannelSetup, full: _Evaluation) -> dict[str, Any]:
+    """The row that limits the channel's certificate, what causes it and what would lift it.
+
+    From the evaluation at the whole computed bound: the row whose tightening takes the largest
+    share of the room left after the nominal's need (state box, input or input rate), the limit it
+    would need to carry the whole bound with the same tube (first order: the tube is held, so the
+    fraction that limit gives is ≈ 1), and the largest part of the bound (:attr:`ChannelTube.bound_parts`)
+    relative to the whole, with the mission-level change that shrinks it.
+    """
+    names = ROW_NAMES[setup.name]
+    shares = np.asarray(full.eff_share, dtype=float)
+    n = setup.n
+    room = np.asarray(setup.room, dtype=float)
+    if np.any(room <= 0.0):  # the nominal's need alone exceeds a limit: no tube fits at all
+        j = int(np.argmin(room))
+        shares = shares.copy()
+        shares[j] = np.inf
+    j = int(np.argmax(shares))
+    if j < n:
+        limit, need = float(setup.state_upper[j]), float(setup.need_upper[j])
+    elif j == n:
+        limit, need = float(setup.input_max), float(setup.input_need)
+    else:
+        limit, need = float(setup.rate_max), float(setup.rate_need)
+    wanted = need + float(shares[j]) * (limit - need)
+    unit = _ROW_UNITS[setup.name][j]
+    scale = 180.0 / math.pi if unit.startswith("deg") else 1.0
+    total = np.maximum(np.abs(np.asarray(full.bound.total, dtype=float)), 1e-12)
+    parts = {key: float(np.max(np.abs(np.asarray(value, dtype=float)) / total))
+             for key, value in full.bound.parts.items() if np.size(value)}
+    dominant = max(parts, key=parts.get) if parts else "tau_d"
+    row = names[j]
+    kind = _ROW_KINDS.get(row, row)
+    if not math.isfinite(shares[j]):
+        message = (f"the {kind} ({row}) binds: what the path needs ({need * scale:.4g} {unit}) is at or beyond "
+                   f"the limit ({limit * scale:.4g} {unit}), which leaves no room for a tube; a limit above "
+                   f"{need * scale:.4g} {unit}, or a gentler path, is needed")
+        wanted = math.inf
+    elif shares[j] <= 1.0:
+        message = (f"the {kind} ({row}) binds: the tube takes {shares[j]:.0%} of its room at the whole bound")
+    else:
+        message = (f"the {kind} ({row}) binds: with the whole bound the tube needs {shares[j]:.0%} of the room "
+                   f"left after the nominal's need; a limit of {wanted * scale:.4g} {unit} (now "
+                   f"{limit * scale:.4g} {unit}) would carry the whole bound (≈ 1.0); the largest part of the "
+                   f"bound is {_PART_CAUSES.get(dominant, dominant)} ({parts.get(dominant, 0.0):.0%}): "
+                   f"{_PART_FIXES.get(dominant, 'a smaller disturbance')} shrinks it")
+    finite = math.isfinite(shares[j])
+    return {"row": row, "kind": kind, "share_at_full_bound": float(shares[j]) if finite else None,
+            "limit": limit * scale, "limit_for_full_bound": wanted * scale if finite else None, "unit": unit,
+            "dominant_part": dominant, "part_shares": parts, "message": message}
+
+
 def certified_decay(sol: RpiSolution) -> float:
     """The certified decay of ``V``: ``λ₀`` (Lipschitz form) or ``λ(1 − κ)`` (vertex form, eq. 31)."""
     return float(sol.lam0 if sol.form == "lipschitz" else sol.lam * (1 - VERIFY_INFLATION))
 
 
 def path_speed_range(scenario: Scenario) -> tuple[float, float]:
-    """``synthesis.path_speed``, or the reference's speed range over the run (201 samples)."""
+    """``synthesis.path_speed``, or the range of the speeds through the water the path needs in the
+    mission's current over the run (:func:`auv_drake.synthesis.mission.through_water_speeds`)."""
     cfg = scenario.synthesis
     if len(cfg.path_speed) == 2:
         return float(cfg.path_speed[0]), float(cfg.path_speed[1])
     if len(cfg.path_speed) not in (0, 2):
         raise SynthesisError(f"surge: synthesis.path_speed needs two speeds (low, high), got {cfg.path_speed}")
-    from auv_drake.scenario import make_path_shape
+    from auv_drake.synthesis.mission import through_water_speeds
 
-    shape = make_path_shape(scenario.reference)
-    times = np.linspace(0.0, scenario.simulation.duration_s, 201)
-    speeds = np.array([np.linalg.norm(shape.velocity(t)) for t in times])
+    speeds = through_water_speeds(scenario)
     return float(np.min(speeds)), float(np.max(speeds))
 
 
@@ -340,13 +439,15 @@ def _nominal_box(setup: ChannelSetup, scenario: Scenario, ev: _Evaluation) -> tu
 
 
 def synthesize_channel(vehicle: VehicleParameters, scenario: Scenario, name: str,
-                       speed_change: float = 0.0, schedule: tuple[float, float] | None = None
-                       ) -> tuple[ChannelTube, float]:
+                       speed_change: float = 0.0, schedule: tuple[float, float] | None = None,
+                       hint: ChannelTube | None = None) -> tuple[ChannelTube, float]:
     """Synthesise one channel; return its result and the bound on ``|ż|`` of its error (surge: for the
     speed-schedule residual of the other channels).
 
     ``schedule`` (heading, depth): the measured surge-speed range to certify over, one speed cell
-    (:func:`speed_cell_ranges`); default the whole scheduled range.
+    (:func:`speed_cell_ranges`); default the whole scheduled range. ``hint``: a certificate of the
+    same channel over a neighbouring range (the whole schedule, for a cell): only its LMI form is
+    tried, and ``λ`` is searched around its ``λ``.
 
     Raises
     ------
@@ -359,20 +460,22 @@ def synthesize_channel(vehicle: VehicleParameters, scenario: Scenario, name: str
     cfg = ch.cfg
     forms_tried: dict[str, float] = {}
     best_form, best_lam, best_weight, best_cost = "", math.nan, 1.0, np.inf
-    for form in cfg.forms:
+    forms = cfg.forms if hint is None else (hint.form,)
+    for form in forms:
         if form not in ("vertex", "lipschitz"):
             raise SynthesisError(f"{name}: unknown LMI form {form!r} (vertex, lipschitz)")
-        lam, weight, cost = ch.search(form)
+        lam, weight, cost = ch.search(form, None if hint is None else hint.lambda_)
         forms_tried[form] = float(cost)
         if cost < best_cost:
             best_form, best_lam, best_weight, best_cost = form, lam, weight, cost
     if not math.isfinite(best_cost):
         raise SynthesisError(f"{name}: no RPI certificate at any λ in [{cfg.lambda_min:g}, {cfg.lambda_max:g}] "
                              f"with the forms {', '.join(cfg.forms)}")
-    ev, beta = ch.certified(best_lam, best_form, best_weight)
+    ev, beta, ev_full = ch.certified(best_lam, best_form, best_weight)
     empty = ch._empty_rows(ev)
     if empty:
-        raise SynthesisError(f"{name}: tightened bound empty in {', '.join(empty)}")
+        raise SynthesisError(f"{name}: tightened bound empty in {', '.join(empty)}: "
+                             f"{binding_row(s, ev_full)['message']}")
     if beta < 1.0:
         where = f"{name}" if schedule is None else f"{name} (speed cell {schedule[0]:.4g}-{schedule[1]:.4g} m/s)"
         warnings.warn(f"{where}: only {beta:.3f} of the computed mismatch bound (bound scale "
@@ -411,6 +514,7 @@ def synthesize_channel(vehicle: VehicleParameters, scenario: Scenario, name: str
         nominal_box_upper=nominal_hi, nominal_input_max=float(ev.input_used), nominal_box_mode=cfg.nominal_box,
         ldi_speed_range=s.speed_range, current_model=s.current_model, schedule_speed_change=float(speed_change),
         current_error_bound=(float(s.along_current), float(s.lateral_current)),
+        binding=binding_row(s, ev_full),
     )
     k = float(abs(sol.K[0, 0])) if s.n == 1 else float(np.linalg.norm(sol.K))
     zdot = ev.sample_error / (s.period * k) if s.n == 1 and k > 0 else math.inf
@@ -440,8 +544,11 @@ def synthesize(scenario: Scenario, *, use_cache: bool = True) -> TubeSynthesis:
         A channel cannot be certified as asked (message names the channel).
     """
     from auv_drake.synthesis.cache import cache_key, load_cached, store_cached
+    from auv_drake.synthesis.mission import resolve_design
 
     start = time.perf_counter()
+    scenario = resolve_design(scenario)
+    requested = scenario
     key = cache_key(scenario)
     if use_cache:
         cached = load_cached(key)
@@ -451,6 +558,30 @@ def synthesize(scenario: Scenario, *, use_cache: bool = True) -> TubeSynthesis:
                     warnings.warn(f"{name}: only {frac:.3f} of the computed mismatch bound is certified "
                                   "(cached result)", CertifiedFractionWarning, stacklevel=2)
             return _with_time(cached, time.perf_counter() - start, True)
+    try:
+        result = _synthesize_mission(scenario, requested, key, start)
+    except SynthesisError as error:
+        raise SynthesisError(f"{error} [{_mission_context(requested)}]") from error
+    if use_cache:
+        store_cached(result)
+    return result
+
+
+def _mission_context(scenario: Scenario) -> str:
+    """The mission in the user's terms, for a refusal: the path's through-water speeds, the current,
+    the design uncertainty and the disturbance scale."""
+    from auv_drake.synthesis.mission import through_water_speeds
+
+    speeds = through_water_speeds(scenario)
+    current = float(np.linalg.norm(scenario.disturbance.current_velocity_m_s))
+    return (f"mission {scenario.name!r}: the path needs {speeds.min():.3g}-{speeds.max():.3g} m/s through the water "
+            f"in a {current:.3g} m/s current, design uncertainty delta_CD = +-{abs(scenario.vehicle.delta_cd):g}, "
+            f"disturbance scale {scenario.disturbance.scale:g}, water track "
+            f"{'on' if scenario.estimator.water_track else 'off'}")
+
+
+def _synthesize_mission(scenario: Scenario, requested: Scenario, key: str, start: float) -> TubeSynthesis:
+    """:func:`synthesize` without the cache: surge, heading and depth, the speed cells and state boxes."""
     vehicle = load_vehicle(scenario.vehicle.data)
     surge, surge_zdot = synthesize_channel(vehicle, scenario, "surge")
     cfg = scenario.synthesis
@@ -459,59 +590,162 @@ def synthesize(scenario: Scenario, *, use_cache: bool = True) -> TubeSynthesis:
         speed_change = period * cfg.surge_accel_max
     else:
         speed_change = period * surge_zdot
+    surge_tube = float(surge.tightening.state_tube[0])
     with warnings.catch_warnings():
-        if cfg.speed_cells > 1:  # the online controller runs the cells: their fractions are the ones to warn of
-            warnings.simplefilter("ignore", CertifiedFractionWarning)
-        heading, _ = synthesize_channel(vehicle, scenario, "heading", speed_change)
-        depth, _ = synthesize_channel(vehicle, scenario, "depth", speed_change)
+        warnings.simplefilter("ignore", CertifiedFractionWarning)  # the fractions of the final design warn
+        whole = {name: synthesize_channel(vehicle, scenario, name, speed_change)[0] for name in ("heading", "depth")}
+        designed, count = _design_cells_and_boxes(vehicle, scenario, speed_change, surge_tube, whole)
+        for name in ("heading", "depth"):  # the whole schedule again where the search chose another box
+            if designed.synthesis.state_box(name) != scenario.synthesis.state_box(name):
+                try:
+                    whole[name] = synthesize_channel(vehicle, designed, name, speed_change, hint=whole[name])[0]
+                except SynthesisError:
+                    if count == 1:
+                        raise
+    scenario = designed
+    cfg = scenario.synthesis
+    heading, depth = whole["heading"], whole["depth"]
     cells: list[SpeedCell] = []
-    if cfg.speed_cells > 1:
-        for cell_range in speed_cell_ranges(scenario, float(surge.tightening.state_tube[0])):
+    if count > 1:
+        for cell_range in speed_cell_ranges(scenario, surge_tube, count):
             try:
-                cell_heading, _ = synthesize_channel(vehicle, scenario, "heading", speed_change, cell_range)
-                cell_depth, _ = synthesize_channel(vehicle, scenario, "depth", speed_change, cell_range)
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", CertifiedFractionWarning)
+                    cell_heading, _ = synthesize_channel(vehicle, scenario, "heading", speed_change, cell_range,
+                                                         hint=heading)
+                    cell_depth, _ = synthesize_channel(vehicle, scenario, "depth", speed_change, cell_range,
+                                                       hint=depth)
             except SynthesisError as error:
                 raise SynthesisError(f"speed cell {cell_range[0]:.4g}-{cell_range[1]:.4g} m/s: {error}") from error
             cells.append(SpeedCell(cell_range, cell_heading, cell_depth))
-    uncovered = [c.channel for c in (surge, heading, depth) if not c.paper_tube_table.certified]
-    if uncovered:
-        warnings.warn("the paper's flexible-tube constants (rho, c_delta_u, a) are not covered by the "
-                      f"certificate in {', '.join(uncovered)}; tube_table holds the certified values and "
-                      "paper_tube_table is flagged uncertified", PaperTubeWarning, stacklevel=2)
-    result = TubeSynthesis(surge, heading, depth, key, time.perf_counter() - start, False, tuple(cells))
-    if use_cache:
-        store_cached(result)
-    return result
+    for tube in (heading, depth) if count <= 1 else [c.channel(n) for c in cells for n in ("heading", "depth")]:
+        if tube.certified_fraction < 1.0:
+            where = tube.channel if count <= 1 else (f"{tube.channel} (speed cell {tube.speed_range[0]:.4g}-"
+                                                     f"{tube.speed_range[1]:.4g} m/s)")
+            warnings.warn(f"{where}: only {tube.certified_fraction:.3f} of the computed mismatch bound (bound scale "
+                          f"{cfg.bound_scale:g}) is certified; the tube carries that fraction (mode auto)",
+                          CertifiedFractionWarning, stacklevel=2)
+    design = _design_record(requested, scenario, count)
+    return TubeSynthesis(surge, heading, depth, key, time.perf_counter() - start, False, tuple(cells), design)
 
 
-def speed_cell_ranges(scenario: Scenario, surge_tube: float) -> list[tuple[float, float]]:
-    """The ``synthesis.speed_cells`` overlapping cells of the heading/depth schedule (``docs/design.md`` §11.1).
+def speed_cell_ranges(scenario: Scenario, surge_tube: float, count: int | None = None) -> list[tuple[float, float]]:
+    """``count`` overlapping cells of the heading/depth schedule (``docs/design.md`` §11.1).
 
-    ``[a, b]`` = :func:`~auv_drake.scenario.scheduled_speed_range` is split into ``n`` equally wide
-    cells whose neighbours overlap by ``2 t_u + m`` (``t_u`` = ``surge_tube``, the surge tube's speed
-    support; ``m`` = ``speed_cell_margin_m_s``): the surge nominal windows ``[lo + t_u, hi − t_u]``
-    of neighbouring cells then overlap by ``m``. Width ``w = (b − a + (n − 1)(2 t_u + m)) / n``.
+    ``[a, b]`` = :func:`~auv_drake.scenario.scheduled_speed_range` is split at the geometric points
+    ``c_i = a (b/a)^{i/n}`` (equal speed *ratios*: the fins' authority goes with ``u²``, so the slow
+    cells, the hardest, are the narrow ones), and each cell is widened by half the overlap
+    ``2 t_u + m`` on its inner sides (``t_u`` = ``surge_tube``, the surge tube's speed support;
+    ``m`` = ``speed_cell_margin_m_s``): neighbours overlap by ``2 t_u + m``, so the surge nominal
+    windows ``[lo + t_u, hi − t_u]`` of neighbouring cells overlap by ``m``. ``count`` defaults to
+    ``synthesis.speed_cells`` (one cell when unset).
 
     Raises
     ------
     SynthesisError
-        When the schedule is not wider than the overlap (``b − a ≤ 2 t_u + m``): neighbouring cells
-        would coincide.
+        When a cell would be no wider than the overlap: neighbouring cells would coincide.
     """
     cfg = scenario.synthesis
-    n = int(cfg.speed_cells)
+    n = int(count if count is not None else (cfg.speed_cells or 1))
     a, b = scheduled_speed_range(scenario)
+    if n <= 1:
+        return [(a, b)]
     overlap = 2.0 * surge_tube + float(cfg.speed_cell_margin_m_s)
-    width = (b - a + (n - 1) * overlap) / n
-    if n > 1 and b - a <= overlap:
-        raise SynthesisError(f"synthesis.speed_cells: the schedule {a:.4g}-{b:.4g} m/s is not wider than the "
-                             f"overlap of neighbouring cells, {overlap:.4g} m/s (twice the surge tube "
-                             f"{surge_tube:.4g} m/s plus synthesis.speed_cell_margin_m_s); use one cell")
-    step = width - overlap
-    return [(a + i * step, b if i == n - 1 else a + i * step + width) for i in range(n)]
+    cuts = a * (b / a) ** (np.arange(n + 1) / n)
+    if float(np.min(np.diff(cuts))) <= 0.5 * overlap:
+        raise SynthesisError(f"synthesis.speed_cells: {n} cells of the schedule {a:.4g}-{b:.4g} m/s would be no wider "
+                             f"than the overlap of neighbouring cells, {overlap:.4g} m/s (twice the surge tube "
+                             f"{surge_tube:.4g} m/s plus synthesis.speed_cell_margin_m_s); use fewer cells")
+    half = 0.5 * overlap
+    return [(float(a) if i == 0 else float(cuts[i] - half), float(b) if i == n - 1 else float(cuts[i + 1] + half))
+            for i in range(n)]
+
+
+def _design_cells_and_boxes(vehicle: VehicleParameters, scenario: Scenario, speed_change: float,
+                            surge_tube: float, whole: dict[str, ChannelTube]) -> tuple[Scenario, int]:
+    """The speed cells and the heading/depth state boxes the scenario leaves unset (``docs/design.md`` §14).
+
+    Nothing to choose when one certificate over the whole schedule carries the whole bound in
+    heading and depth. Otherwise, for one cell, two, … up to ``speed_cells_max`` (or only the
+    scenario's ``speed_cells``): for every channel short of the whole bound, its state box is tried
+    at each of ``state_box_scales`` times the largest box (``<channel>_state_box``; a smaller box
+    shrinks the LDI and the ``δ_CD h(x̄)`` part of the bound but leaves less room for the nominal
+    and the tube, so the fraction has an interior optimum) on the *slowest* cell of the layout —
+    the hardest, as the fins' force goes with ``u²``. The first layout whose slowest cell carries
+    the whole bound is kept, else the one that carries most (the fewer cells, the larger box on a
+    tie). Each trial certifies one channel on one cell, searched around the whole schedule's ``λ``.
+
+    Returns the scenario with ``<channel>_state_max`` set where it was searched, and the count.
+    """
+    cfg = scenario.synthesis
+    short = [name for name in ("heading", "depth") if whole[name].certified_fraction < 1.0]
+    fixed_count = cfg.speed_cells
+    if not short:
+        return scenario, int(fixed_count or 1)
+    counts = range(1, int(cfg.speed_cells_max) + 1) if fixed_count is None else (int(fixed_count),)
+    best: tuple[float, int, dict[str, tuple[float, ...] | None]] | None = None
+    for count in counts:
+        try:
+            slowest = speed_cell_ranges(scenario, surge_tube, count)[0]
+        except SynthesisError:
+            break
+        boxes: dict[str, tuple[float, ...] | None] = {}
+        score = 1.0
+        for name in short:
+            field_name = f"{name}_state_max"
+            searched = getattr(cfg, field_name) is None
+            scales = sorted(cfg.state_box_scales, reverse=True) if searched else (None,)
+            best_box: tuple[float, tuple[float, ...] | None] = (-1.0, None)
+            for scale in scales:
+                box = None if scale is None else tuple(float(b) for b in scale * np.asarray(cfg.state_box(name)))
+                trial = scenario if box is None else scenario.replace(synthesis=replace(cfg, **{field_name: box}))
+                if count == 1 and (box is None or trial.synthesis.state_box(name) == cfg.state_box(name)):
+                    fraction = whole[name].certified_fraction  # this very certificate is the whole schedule's
+                else:
+                    try:
+                        with warnings.catch_warnings():
+                            warnings.simplefilter("ignore", CertifiedFractionWarning)
+                            tube, _ = synthesize_channel(vehicle, trial, name, speed_change, slowest,
+                                                         hint=whole[name])
+                        fraction = tube.certified_fraction
+                    except SynthesisError:
+                        fraction = 0.0
+                if fraction > best_box[0] + 1e-3:
+                    best_box = (fraction, box)
+                if fraction >= 1.0:
+                    break
+            boxes[name] = best_box[1]
+            score = min(score, best_box[0])
+        if best is None or score > best[0] + 1e-3:
+            best = (score, count, boxes)
+        if score >= 1.0:
+            break
+    if best is None:
+        return scenario, int(fixed_count or 1)
+    _, count, boxes = best
+    chosen = {f"{name}_state_max": box for name, box in boxes.items() if box is not None}
+    if chosen:
+        scenario = scenario.replace(synthesis=replace(cfg, **chosen))
+    return scenario, count
+
+
+def _design_record(requested: Scenario, designed: Scenario, count: int) -> dict[str, Any]:
+    """How the design followed from the mission, as plain data (:attr:`TubeSynthesis.design`)."""
+    from auv_drake.synthesis.mission import design_choices, mission_feasibility
+
+    choices = [choice.to_dict() for choice in design_choices(requested)]
+    asked, chosen = requested.synthesis, designed.synthesis
+    choices.append({"field": "synthesis.speed_cells", "value": int(count), "derived": asked.speed_cells is None,
+                    "reason": "the fewest cells whose slowest cell carries the whole bound (docs/design.md section 14)"
+                    if asked.speed_cells is None else "override"})
+    for name in ("heading", "depth"):
+        field_name = f"{name}_state_max"
+        searched = getattr(asked, field_name) is None
+        choices.append({"field": f"synthesis.{field_name}", "value": list(chosen.state_box(name)), "derived": searched,
+                        "reason": "the box among synthesis.state_box_scales x the largest that certifies most"
+                        if searched else "override"})
+    return {"choices": choices, "feasibility": [issue.to_dict() for issue in mission_feasibility(designed)]}
 
 
 def _with_time(result: TubeSynthesis, wall: float, cached: bool) -> TubeSynthesis:
-    from dataclasses import replace
-
     return replace(result, wall_time_s=wall, from_cache=cached)

@@ -1,0 +1,221 @@
+"""The design follows from the mission (:mod:`auv_drake.synthesis.mission`, ``docs/design.md`` §14).
+
+- each derived knob equals the value a hand derivation from a measurement gave (within the stated
+  tolerance) on the scenarios it was tuned for, and a knob set in the scenario is kept as an override;
+- the water track is on exactly when the mission has a current; the covered estimate error follows
+  the sensor noise;
+- the feasibility check finds the legs a head current makes too fast for the vehicle;
+- a mission whose disturbance rows have their own frequencies and phases certifies heading ≥ 0.7
+  and depth ≥ 0.9 with the defaults only, and a line in a 0.3 m/s cross current is certified instead
+  of refused;
+- a mission no tube fits is refused with a message that names the binding limit and the mission.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from auv_drake.scenario import load_scenario, scheduled_speed_range
+from auv_drake.synthesis.mission import (
+    derived_trigger_threshold,
+    design_choices,
+    mission_feasibility,
+    resolve_design,
+    through_water_speeds,
+    water_track_estimate_error,
+)
+from auv_drake.synthesis.results import SynthesisError
+from auv_drake.synthesis.synthesize import synthesize
+
+LINE = {"shape": "straight_line",
+        "parameters": {"start_m": [0.0, 0.0, 0.0], "direction": [1.0, 0.0, 0.0], "speed_m_s": 1.0}}
+
+
+def _mission(tmp_path: Path, name: str, **sections) -> Path:
+    """A mission as a new user writes it: vehicle, start, path, disturbance, duration; nothing else."""
+    data = {"name": name, "vehicle": {"delta_cd": 0.2}, "initial": {"yaw_deg": 0.0},
+            "simulation": {"duration_s": 60.0}, **sections}
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_shipped_scenarios_carry_no_design_knobs():
+    from auv_drake.scenario import scenario_directory
+
+    for path in scenario_directory().glob("*.yaml"):
+        data = yaml.safe_load(path.read_text())
+        assert not {"synthesis", "estimator", "controllers"} & set(data), path.name
+
+
+def test_derived_knobs_match_the_hand_derived_values():
+    paper = load_scenario("paper")
+    low, high = scheduled_speed_range(paper)
+    assert low == pytest.approx(0.90, abs=0.01)  # hand-derived 0.90-1.18 m/s
+    assert 1.18 <= high <= 1.2
+    assert paper.controllers.trigger_surge_step == pytest.approx(0.008, rel=0.1)  # hand-derived on the lawn-mower
+    assert paper.estimator.water_track is False
+    current = load_scenario("helix-current")
+    assert current.estimator.water_track is True
+    assert current.synthesis.current_estimate_error_m_s == pytest.approx(0.001, rel=0.1)  # hand: 1 mm/s
+    speeds = through_water_speeds(current)  # 1 m/s over ground in a 0.1 m/s current, all round the helix
+    assert speeds.min() == pytest.approx(0.9, abs=2e-3) and speeds.max() == pytest.approx(1.1, abs=2e-3)
+    assert current.synthesis.surge_need_speed == pytest.approx((speeds.min(), speeds.max()))
+
+
+def test_resolution_is_idempotent_and_overrides_are_kept():
+    paper = load_scenario("paper")
+    assert resolve_design(paper) == paper
+    chosen = dataclasses.replace(paper.synthesis, speed_schedule_m_s=(0.95, 1.15), current_estimate_error_m_s=0.004)
+    override = resolve_design(paper.replace(synthesis=chosen))
+    assert scheduled_speed_range(override) == (0.95, 1.15)
+    choices = {c.field: c for c in design_choices(override)}
+    assert not choices["synthesis.speed_schedule_m_s"].derived
+    assert not choices["synthesis.current_estimate_error_m_s"].derived
+    assert choices["controllers.trigger_surge_step"].derived
+
+
+def test_covered_error_follows_the_sensor_noise():
+    small = water_track_estimate_error(0.002, 1e-4, 0.05, 5.0)
+    large = water_track_estimate_error(0.008, 1e-4, 0.05, 5.0)
+    # steady state of a random walk measured in white noise: the error goes with sqrt(sigma)
+    assert large / small == pytest.approx(2.0, rel=0.02)
+    assert small == pytest.approx(1.06e-3, rel=0.02)
+
+
+def test_trigger_threshold_follows_the_thrust_reserve():
+    paper = load_scenario("paper")
+    slow, fast = derived_trigger_threshold(paper, 0.8), derived_trigger_threshold(paper, 1.2)
+    assert slow > fast > 0.0  # more drag at the top leaves less thrust for a speed change
+    weak = paper.replace(actuators=dataclasses.replace(paper.actuators, surge_force_n=7.5))
+    assert derived_trigger_threshold(weak, 1.2) < fast
+
+
+def test_feasibility_names_the_legs_a_head_current_makes_too_fast(tmp_path):
+    lawnmower = yaml.safe_load((Path(__file__).parents[1] / "auv_drake/scenarios/lawnmower.yaml").read_text())
+    head = {**lawnmower, "disturbance": {"current_velocity_m_s": [-0.13, 0.0, 0.0]}}
+    path = tmp_path / "head.yaml"
+    path.write_text(yaml.safe_dump(head))
+    issues = mission_feasibility(load_scenario(path))
+    assert issues and all(i.quantity == "through-water speed" for i in issues)
+    assert max(i.needed for i in issues) == pytest.approx(1.23, abs=0.01)
+    assert mission_feasibility(load_scenario("lawnmower")) == []  # the still-water survey is flyable
+
+
+@pytest.fixture(scope="module")
+def independent_rows(tmp_path_factory):
+    path = _mission(tmp_path_factory.mktemp("m"), "helix-independent-rows",
+                    reference={"shape": "helix", "parameters": {"center_m": [0.0, 30.0, 0.0], "radius_m": 30.0,
+                                                                 "angular_rate_rad_s": 0.0333333,
+                                                                 "descent_rate_m_s": 0.02}},
+                    disturbance={"angular_frequency_rad_s": [0.4, 0.9, 1.3, 0.7, 1.1],
+                                 "phase_rad": [0.0, 1.0, 2.0, 3.0, 4.0]})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return load_scenario(path), synthesize(load_scenario(path))
+
+
+def test_independent_rows_certify_with_the_defaults(independent_rows):
+    scenario, result = independent_rows
+    fractions = result.certified_fractions()
+    assert fractions["surge"] == 1.0
+    assert fractions["heading"] >= 0.7 and fractions["depth"] >= 0.9, fractions
+    # the rows have their own waveforms: the certificate is the per-row box, not a shared direction
+    assert all(name.startswith("row") for name in result.heading.disturbance_column_names)
+    choices = {c["field"]: c for c in result.design["choices"]}
+    assert choices["synthesis.speed_cells"]["derived"] and choices["synthesis.heading_state_max"]["derived"]
+
+
+def test_independent_rows_need_the_searched_design(independent_rows):
+    """Negative control: the largest heading box and one certificate, the design before the search."""
+    scenario, _ = independent_rows
+    fixed = scenario.replace(synthesis=dataclasses.replace(scenario.synthesis, speed_cells=1,
+                                                           heading_state_max=(0.08, 0.18)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert synthesize(fixed).certified_fractions()["heading"] < 0.7
+
+
+def test_a_strong_cross_current_is_certified_not_refused(tmp_path):
+    path = _mission(tmp_path, "line-0.3-cross", reference=LINE, disturbance={"current_velocity_m_s": [0.0, 0.3, 0.0]})
+    scenario = load_scenario(path)
+    assert scenario.estimator.water_track  # derived: the mission has a current
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        fractions = synthesize(scenario).certified_fractions()
+    assert min(fractions.values()) >= 0.9, fractions
+
+
+def test_a_mission_no_tube_fits_is_refused_naming_the_limit_and_the_mission(tmp_path):
+    path = _mission(tmp_path, "no-rudder-rate", reference=LINE, actuators={"rudder_rate_deg": 0.3})
+    with pytest.raises(SynthesisError) as error:
+        synthesize(load_scenario(path), use_cache=False)
+    text = str(error.value)
+    assert text.startswith("heading:")
+    assert "rudder rate limit" in text and "0.3 deg/step" in text  # the limit that binds, in the user's units
+    assert "through the water" in text and "'no-rudder-rate'" in text  # the mission in the user's terms
+
+
+def test_the_binding_row_is_reported_for_a_partly_certified_channel():
+    paper = load_scenario("paper")
+    scaled = paper.replace(synthesis=dataclasses.replace(paper.synthesis, bound_scale=3.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = synthesize(scaled)
+    heading = result.heading
+    assert heading.certified_fraction < 1.0
+    binding = heading.binding
+    assert binding["row"] in ("v", "r", "δ_r", "Δδ_r") and binding["share_at_full_bound"] > 1.0
+    assert binding["limit_for_full_bound"] > binding["limit"]
+    assert np.isfinite(binding["limit_for_full_bound"]) and binding["message"]
+
+
+@pytest.mark.slow
+def test_a_strong_cross_current_mission_runs_inside_its_certificate(tmp_path):
+    from auv_drake.metrics import compute_metrics
+    from auv_drake.simulation import simulate
+
+    path = _mission(tmp_path, "line-0.3-cross-run", reference=LINE,
+                    disturbance={"current_velocity_m_s": [0.0, 0.3, 0.0]})
+    scenario = load_scenario(path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        synthesis = synthesize(scenario)
+        metrics = compute_metrics(simulate(scenario, "atmpc", 40.0, synthesis=synthesis), scenario)
+    assert not metrics["diverged"]
+    assert metrics["trigger"]["startup_steps"] < metrics["controlled_steps"]  # the tube engaged
+    assert metrics["constraint_violations"] == {"state": 0, "input": 0, "rate": 0}
+    assert all(v == 1.0 for v in metrics["tube_containment"].values())
+    for name, held in metrics["certificate"]["preconditions"].items():
+        if isinstance(held, (int, float)):
+            assert held == 1.0, name
+    assert metrics["steady_phase"]["max_position_deviation_m"] < 0.1
+
+
+@pytest.mark.slow
+def test_the_trigger_fires_on_the_speed_steps_at_the_derived_threshold():
+    from auv_drake.metrics import compute_metrics
+    from auv_drake.simulation import simulate
+
+    scenario = load_scenario("lawnmower")  # path speed steps 1.1 -> 0.8 m/s at t = 15 s and back at 30 s
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        synthesis = synthesize(scenario)
+        log = simulate(scenario, "atmpc", 40.0, synthesis=synthesis)
+        # negative control: the paper's 0.05 m/s per step never fires on the guidance's ramped command
+        paper_threshold = scenario.replace(controllers=dataclasses.replace(scenario.controllers,
+                                                                           trigger_surge_step=0.05))
+        never = compute_metrics(simulate(paper_threshold, "atmpc", 40.0, synthesis=synthesis), paper_threshold)
+    mode = log.signals["mode"][:, 0].round()
+    rigid_times = log.time[mode == 1]
+    assert rigid_times.size > 0
+    # rigid steps cluster at the speed steps, not spread over the cruise legs
+    near_step = np.minimum(np.abs(rigid_times - 15.0), np.abs(rigid_times - 30.0)) < 6.0
+    assert near_step.mean() > 0.8, rigid_times
+    assert never["trigger"]["rigid_steps"] == 0
