@@ -64,10 +64,14 @@ __all__ = [
     "CampaignConfig",
     "SanityBounds",
     "RunTask",
+    "MissionDesign",
+    "MissionPlan",
     "CampaignResult",
     "flatten_metrics",
     "make_tasks",
+    "make_mission_tasks",
     "run_task",
+    "synthesize_mission",
     "run_campaign",
 ]
 
@@ -102,7 +106,12 @@ class CampaignConfig:
     Parameters
     ----------
     runs
-        Number of sampled runs ``N`` (``run_id = 0 … N−1``); each runs every controller.
+        Number of sampled runs ``N`` (``run_id = 0 … N−1``) of ``scenario``; each runs every
+        controller. Exactly one of ``runs`` and ``missions`` is given.
+    missions
+        Number of drawn missions ``N`` (``run_id`` = mission index ``0 … N−1``,
+        :mod:`auv_drake.campaign.missions`); ``scenario``, ``scale``, ``bound`` and ``bounds`` are
+        not used: each mission is its own scenario with its own synthesis.
     controllers
         Controller names (:data:`auv_drake.simulation.CONTROLLERS`).
     out
@@ -134,7 +143,7 @@ class CampaignConfig:
         Show a tqdm progress bar on stderr.
     """
 
-    runs: int
+    runs: int | None = None
     controllers: tuple[str, ...] = ("mpc", "rtmpc", "atmpc")
     out: str = "results/campaign"
     scenario: str = "paper"
@@ -149,10 +158,16 @@ class CampaignConfig:
     bounds: SamplingBounds = field(default_factory=SamplingBounds)
     sanity: SanityBounds = field(default_factory=SanityBounds)
     progress: bool = True
+    missions: int | None = None
 
     def __post_init__(self) -> None:
-        if isinstance(self.runs, bool) or not isinstance(self.runs, int) or self.runs < 1:
-            raise ConfigError(f"--runs: must be a positive integer, got {self.runs!r}")
+        if self.runs is not None and self.missions is not None:
+            raise ConfigError("--runs and --missions: give one or the other, not both")
+        if self.runs is None and self.missions is None:
+            raise ConfigError("--runs or --missions: give the number of sampled runs or of drawn missions")
+        for flag, value in (("--runs", self.runs), ("--missions", self.missions)):
+            if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+                raise ConfigError(f"{flag}: must be a positive integer, got {value!r}")
         if not self.controllers or any(not c for c in self.controllers):
             raise ConfigError(f"--controllers: need at least one controller name, got {self.controllers!r}")
         if len(set(self.controllers)) != len(self.controllers):
@@ -184,8 +199,9 @@ class RunTask:
     scenario_data: Mapping[str, Any]
     overrides: Mapping[str, Any]
     duration_s: float
-    parameters: Mapping[str, float]
+    parameters: Mapping[str, Any]
     sanity: SanityBounds
+    keep_strings: bool = False
 
     def base_row(self) -> dict[str, Any]:
         return {
@@ -203,6 +219,121 @@ class RunTask:
 
 
 @dataclass(frozen=True)
+class MissionDesign:
+    """The offline synthesis of one drawn mission (:func:`synthesize_mission`), or why there is none.
+
+    Parameters
+    ----------
+    synthesis
+        The mission's ``TubeSynthesis`` (``None`` when refused or failed).
+    refusal
+        The ``SynthesisError`` or ``ConfigError`` message: the design refused the mission.
+    failure
+        ``Type: message`` of any other exception of the synthesis.
+    wall_time_s
+        Time the synthesis took in its worker (a cache hit is fast).
+    """
+
+    synthesis: Any | None
+    refusal: str = ""
+    failure: str = ""
+    wall_time_s: float = 0.0
+
+    def columns(self) -> dict[str, Any]:
+        """``synthesis_status`` (``ok``/``refused``/``failed``), ``synthesis_message``,
+        ``synthesis_wall_time_s`` and ``synthesis_certified_fraction_{surge,heading,depth}``."""
+        fractions = self.synthesis.certified_fractions() if self.synthesis is not None else {}
+        status = "ok" if self.synthesis is not None else ("refused" if self.refusal else "failed")
+        return {
+            "synthesis_status": status,
+            "synthesis_message": (self.refusal or self.failure)[:4000],
+            "synthesis_wall_time_s": float(self.wall_time_s),
+            **{f"synthesis_certified_fraction_{c}": float(fractions.get(c, math.nan))
+               for c in ("surge", "heading", "depth")},
+        }
+
+    def unusable_row(self, controller: str) -> dict[str, Any]:
+        """Status and error of a row of ``controller`` (one of :data:`SYNTHESIS_CONTROLLERS`), which
+        cannot run without the synthesis: even ``mpc`` takes its terminal weights and boxes from it."""
+        if self.refusal:
+            return {"status": "refused",
+                    "error": f"{controller} needs the mission's synthesis, which refused: {self.refusal}"[:4000]}
+        return {"status": "failed", "failure_kind": "exception",
+                "error": f"{controller} needs the mission's synthesis, which failed: {self.failure}"[:4000]}
+
+
+def synthesize_mission(scenario_data: Mapping[str, Any]) -> MissionDesign:
+    """Run :func:`auv_drake.synthesis.synthesize.synthesize` on one mission (in a worker); never raises.
+
+    A ``SynthesisError`` or ``ConfigError`` is a refusal (``MissionDesign.refusal``), any other
+    exception a failure; the certified-fraction warnings are silenced (the fractions are columns).
+    """
+    import warnings
+
+    from auv_drake.config import load_dataclass
+    from auv_drake.scenario import Scenario
+    from auv_drake.synthesis.results import SynthesisError
+
+    start = time.perf_counter()
+    try:
+        from auv_drake.synthesis.synthesize import synthesize
+
+        scenario = load_dataclass(Scenario, dict(scenario_data))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            tubes = synthesize(scenario)
+    except (SynthesisError, ConfigError) as error:
+        return MissionDesign(None, refusal=str(error).strip()[:4000], wall_time_s=time.perf_counter() - start)
+    except Exception as error:  # noqa: BLE001 - a failed synthesis is a result, never a lost mission
+        return MissionDesign(None, failure=f"{type(error).__name__}: {error}".strip()[:4000],
+                             wall_time_s=time.perf_counter() - start)
+    return MissionDesign(tubes, wall_time_s=time.perf_counter() - start)
+
+
+@dataclass(frozen=True)
+class MissionPlan:
+    """The drawn missions of a ``--missions`` campaign, by index (plain scenario mappings)."""
+
+    missions: Mapping[int, Mapping[str, Any]]
+
+    def write_files(self, out: Path) -> list[Path]:
+        """Write ``out/missions/mission-XXXX.yaml`` (atomically) and load each back as a scenario.
+
+        Raises
+        ------
+        ConfigError
+            If a written file does not load (names the file and field).
+        """
+        import yaml
+
+        from auv_drake.campaign.missions import mission_file_name
+        from auv_drake.campaign.store import atomic_write_bytes
+        from auv_drake.scenario import load_scenario
+
+        paths = []
+        for index, mission in self.missions.items():
+            path = Path(out) / "missions" / mission_file_name(index)
+            text = (f"# Mission {index} of an `auv-drake campaign --missions` campaign; rerun it with\n"
+                    f"# auv-drake compare --scenario {path}\n"
+                    + yaml.safe_dump(dict(mission), sort_keys=False, default_flow_style=None, allow_unicode=True,
+                                     width=100))
+            atomic_write_bytes(path, lambda tmp, text=text: Path(tmp).write_text(text, encoding="utf-8"))
+            load_scenario(path)
+            paths.append(path)
+        return paths
+
+    def submit(self, client: Any, tasks: list[RunTask]) -> dict[int, Any]:
+        """Submit one :func:`synthesize_mission` per mission that has a pending row of a
+        :data:`SYNTHESIS_CONTROLLERS` controller; returns the futures by mission index."""
+        indices = sorted({t.run_id for t in tasks if t.controller in SYNTHESIS_CONTROLLERS})
+        return {
+            i: client.submit(synthesize_mission, dict(self.missions[i]), pure=False,
+                             key=f"synthesis-{i}-{os.urandom(4).hex()}", priority=10)
+            for i in indices
+        }
+
+
+@dataclass(frozen=True)
 class CampaignResult:
     """What :func:`run_campaign` returns."""
 
@@ -214,16 +345,19 @@ class CampaignResult:
     wall_time_s: float
 
 
-def flatten_metrics(metrics: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+def flatten_metrics(metrics: Mapping[str, Any], prefix: str = "", keep_strings: bool = False) -> dict[str, Any]:
     """``{"a": {"b": 1}}`` → ``{"a_b": 1}``; lists (``final_state``) and strings are skipped.
 
-    ``None`` becomes NaN so the column stays numeric.
+    ``None`` becomes NaN so the column stays numeric. ``keep_strings`` keeps the strings (the
+    mission campaigns do, for figures such as a certificate's binding constraint).
     """
     flat: dict[str, Any] = {}
     for key, value in metrics.items():
         name = f"{prefix}{key}"
         if isinstance(value, Mapping):
-            flat.update(flatten_metrics(value, f"{name}_"))
+            flat.update(flatten_metrics(value, f"{name}_", keep_strings))
+        elif isinstance(value, str) and keep_strings:
+            flat[name] = value
         elif isinstance(value, (list, tuple, str)):
             continue
         elif value is None:
@@ -269,6 +403,13 @@ def run_task(task: RunTask, synthesis: Any = None) -> dict[str, Any]:
     """
     row = task.base_row()
     start, cpu_start = time.perf_counter(), time.process_time()
+    if isinstance(synthesis, MissionDesign):
+        row.update(synthesis.columns())
+        if synthesis.synthesis is None and task.controller in SYNTHESIS_CONTROLLERS:
+            row.update(synthesis.unusable_row(task.controller))
+            row["task_wall_time_s"], row["task_cpu_time_s"] = 0.0, 0.0
+            return row
+        synthesis = synthesis.synthesis
     try:
         from auv_drake.config import load_dataclass
         from auv_drake.metrics import compute_metrics
@@ -282,7 +423,7 @@ def run_task(task: RunTask, synthesis: Any = None) -> dict[str, Any]:
         options = {"synthesis": synthesis} if synthesis is not None and task.controller in SYNTHESIS_CONTROLLERS else {}
         log = simulate(scenario, task.controller, task.duration_s, **options)
         metrics = compute_metrics(log, scenario)
-        row.update(flatten_metrics(metrics))
+        row.update(flatten_metrics(metrics, keep_strings=task.keep_strings))
         reason = _sanity_reason(log, metrics, task.sanity)
         if reason:
             row.update(status="diverged", error=reason)
@@ -309,6 +450,8 @@ def make_tasks(config: CampaignConfig) -> tuple[list[RunTask], dict[str, Any], A
     """
     from auv_drake.scenario import load_scenario
 
+    if config.missions is not None:
+        return make_mission_tasks(config)
     scenario = load_scenario(config.scenario)
     duration = scenario.simulation.duration_s if config.duration_s is None else float(config.duration_s)
     tubes = design_synthesis(scenario, config.bounds, config.bound)
@@ -349,9 +492,41 @@ def make_tasks(config: CampaignConfig) -> tuple[list[RunTask], dict[str, Any], A
     return tasks, manifest, tubes
 
 
+def make_mission_tasks(config: CampaignConfig) -> tuple[list[RunTask], dict[str, Any], MissionPlan]:
+    """The tasks of a ``--missions`` campaign: mission ``i`` (:func:`~auv_drake.campaign.missions.draw_mission`
+    of ``(seed, i)``, with ``simulation.duration_s`` set when ``duration_s`` is given) times every
+    controller, its manifest, and the :class:`MissionPlan` (each mission's synthesis runs in a worker)."""
+    from auv_drake.campaign.missions import MissionRanges, draw_mission, mission_summary
+    from auv_drake.scenario import SimulationConfig
+
+    duration = SimulationConfig().duration_s if config.duration_s is None else float(config.duration_s)
+    ranges = MissionRanges()
+    missions: dict[int, dict[str, Any]] = {}
+    tasks = []
+    for index in range(int(config.missions or 0)):
+        mission = draw_mission(config.seed, index, ranges)
+        if config.duration_s is not None:
+            mission["simulation"] = {"duration_s": duration}
+        missions[index] = mission
+        columns = mission_summary(mission)
+        for controller in config.controllers:
+            tasks.append(RunTask(index, config.seed, controller, 1.0, mission, {}, duration, columns, config.sanity,
+                                 keep_strings=True))
+    manifest = {
+        "mode": "missions",
+        "seed": config.seed,
+        "duration_s": duration,
+        "mission_ranges": ranges.to_dict(),
+        "sanity": {"position_error_m": config.sanity.position_error_m, "velocity": config.sanity.velocity},
+    }
+    return tasks, manifest, MissionPlan(missions)
+
+
 def _needs_run(row: Mapping[str, Any] | None, retry: str) -> bool:
     if row is None:
         return True
+    if row.get("status") == "refused":
+        return retry == "all"
     if row.get("status") != "failed" or retry == "none":
         return False
     return retry == "all" or row.get("failure_kind") == "worker"
@@ -421,6 +596,9 @@ def run_campaign(
     tasks, manifest, tubes = make_tasks(config)
     store = RowStore(Path(config.out))
     store.check_manifest(manifest)
+    plan = tubes if isinstance(tubes, MissionPlan) else None
+    if plan is not None:
+        plan.write_files(Path(config.out))
     pending = [t for t in tasks if _needs_run(store.rows.get(row_key(t.base_row())), config.retry)]
     by_key = {row_key(t.base_row()): t for t in pending}
     skipped = len(tasks) - len(pending)
@@ -443,11 +621,15 @@ def run_campaign(
         )
         futures = {}
         try:
+            designs = plan.submit(client, pending) if plan is not None else {}
             for task in pending:
                 name = f"run-{task.run_id}-{task.controller}-s{task.scale:.12g}-{os.urandom(4).hex()}"
                 # the design synthesis is small (~10 kB): sent with each task rather than scattered, so a
-                # restarted worker never misses it
-                future = client.submit(run_task, task, tubes, pure=False, key=name)
+                # restarted worker never misses it; a mission's rows take its synthesis task's result
+                design = tubes
+                if plan is not None:
+                    design = designs.get(task.run_id) if task.controller in SYNTHESIS_CONTROLLERS else None
+                future = client.submit(run_task, task, design, pure=False, key=name)
                 futures[future] = row_key(task.base_row())
             for future in as_completed(list(futures)):
                 key = futures[future]
@@ -479,4 +661,8 @@ def run_campaign(
                 own_cluster.close()
     table = store.consolidate()
     write_summary(table, Path(config.out))
+    if plan is not None:
+        from auv_drake.campaign.mission_report import write_mission_table
+
+        write_mission_table(table, Path(config.out), manifest)
     return CampaignResult(table, Path(config.out), ran, skipped, complete, time.perf_counter() - start)
