@@ -11,6 +11,15 @@ row. The client writes each row as its own part file when it arrives
 (:mod:`auv_drake.campaign.store`), consolidates ``runs.parquet`` every ``consolidate_every``
 rows and at the end, and writes ``summary.md`` and ``summary.png``.
 
+Missions
+--------
+With ``CampaignConfig.missions`` (``--missions N``) the runs are drawn missions
+(:mod:`auv_drake.campaign.missions`) instead of perturbations of one scenario: ``run_id`` is the
+mission index, each mission's YAML is written to ``out/missions/``, one :func:`synthesize_mission`
+task per mission feeds the rows of ``mpc``/``rtmpc``/``atmpc`` (a refusal makes them ``refused``
+rows, :class:`MissionDesign`), and ``missions.md`` is written at the end
+(:mod:`auv_drake.campaign.mission_report`). The store, resumption and fault handling are the same.
+
 Row status
 ----------
 - ``ok``: the run finished and passed the sanity check.
@@ -18,6 +27,8 @@ Row status
   ``SanityBounds.position_error_m`` or a body velocity component above ``SanityBounds.velocity``,
   or Drake's integrator giving up with its "step smaller than minimum allowed" error (the state is
   blowing up). The metrics computed from the log (if any) are kept; ``error`` says why.
+- ``refused`` (missions only): the mission's synthesis refused it (``SynthesisError`` or
+  ``ConfigError``) and the controller needs the synthesis; ``error`` holds the message.
 - ``failed``: the run raised (``failure_kind = "exception"``, ``error`` = ``Type: message``,
   ``traceback`` = the worker's traceback), or the infrastructure lost it (``failure_kind =
   "worker"``: Dask gave up with ``KilledWorker`` after the task's workers died
