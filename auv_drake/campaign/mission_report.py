@@ -22,6 +22,7 @@ import pandas as pd
 
 __all__ = [
     "PATH_FIGURES",
+    "TIMED_FIGURES",
     "CERTIFICATE_FIGURES",
     "FIGURE_PREFIXES",
     "CROSS_TRACK_GOAL_M",
@@ -37,6 +38,14 @@ PATH_FIGURES: tuple[str, ...] = (
     "path_following_acquisition_time_s",
     "path_following_along_track_lag_steady_max_m",
     "path_following_lost_path",
+)
+
+#: Deviation from the *timed* reference that ``metrics.json`` reports today, shown after the path-following
+#: figures for context (a vehicle released off the path or behind it is far from the timed point even
+#: when it follows the path).
+TIMED_FIGURES: tuple[str, ...] = (
+    "tracking_phase_max_position_deviation_m",
+    "max_position_deviation_m",
 )
 
 #: Certificate and tube figures, always shown (``n/a`` for a controller without them).
@@ -88,9 +97,10 @@ def _lowest_precondition(table: pd.DataFrame) -> tuple[pd.Series, pd.Series]:
 def figure_columns(table: pd.DataFrame) -> tuple[list[str], list[str]]:
     """The path-following and the certificate columns to show: the listed ones, then any other present
     column with one of :data:`FIGURE_PREFIXES` (path-following ones with the first group)."""
-    listed = set(PATH_FIGURES) | set(CERTIFICATE_FIGURES)
+    listed = set(PATH_FIGURES) | set(CERTIFICATE_FIGURES) | set(TIMED_FIGURES)
     extra = sorted(c for c in table.columns if c.startswith(FIGURE_PREFIXES) and c not in listed)
     path = list(PATH_FIGURES) + [c for c in extra if c.startswith("path_following_")]
+    path += [c for c in TIMED_FIGURES if c in table]
     certificate = list(CERTIFICATE_FIGURES) + [c for c in extra if not c.startswith("path_following_")]
     return path, certificate
 
@@ -245,7 +255,7 @@ def _markdown(rows: pd.DataFrame, summary: Mapping[str, Any], manifest: Mapping[
         cells = []
         for c in certificate:
             cell = _cell(r.get(c))
-            if c == "certificate_preconditions_lowest" and cell != "n/a":
+            if c == "certificate_preconditions_lowest" and cell != "n/a" and float(r.get(c)) < 1.0:
                 cell += f" ({_cell(r.get('certificate_preconditions_lowest_name'))})"
             cells.append(cell)
         body.append([str(int(r["mission"])), r["controller"], *cells])
