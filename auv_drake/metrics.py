@@ -6,8 +6,9 @@ from typing import Any
 
 import numpy as np
 
+from auv_drake.analysis.path_following import path_following_figures, project_onto_path
 from auv_drake.model.dynamics import body_current_velocity, pose_derivative, wrap_angle
-from auv_drake.scenario import Scenario
+from auv_drake.scenario import Scenario, make_path_shape
 from auv_drake.simulation import SimulationLog
 
 __all__ = [
@@ -22,6 +23,7 @@ __all__ = [
     "mode_switches",
     "certificate_figures",
     "reference_figures",
+    "path_following_metrics",
     "compute_metrics",
 ]
 
@@ -428,6 +430,40 @@ def reference_figures(log: SimulationLog) -> dict[str, float | None]:
     }
 
 
+def path_following_metrics(log: SimulationLog, scenario: Scenario) -> dict[str, Any]:
+    """The ``path_following`` block: cross-track distance to the path's geometry and along-track lag
+    (``docs/metrics.md``), beside the timed deviation of the other figures.
+
+    The vehicle position of every logged row is projected onto the scenario's reference curve
+    (:func:`auv_drake.analysis.path_following.project_onto_path`); acquisition, steady phase and
+    lost path use the thresholds of ``scenario.simulation``.
+
+    Parameters
+    ----------
+    log
+        The run.
+    scenario
+        The scenario it ran (the reference shape and the thresholds).
+
+    Returns
+    -------
+    dict
+        ``acquisition_threshold_m``, ``acquisition_time_s``, ``steady_start_s``,
+        ``cross_track_max_after_acquisition_m``, ``cross_track_steady_max_m``,
+        ``cross_track_steady_rms_m``, ``along_track_lag_steady_max_m``, ``along_track_lag_final_m``,
+        ``along_track_lag_at_tracking_start_m``, ``lost_path``.
+    """
+    sim = scenario.simulation
+    projection = project_onto_path(make_path_shape(scenario.reference), log.time, log.pose[:, :3])
+    return path_following_figures(
+        log.time, projection.cross_track_m, projection.along_track_lag_m,
+        acquisition_threshold_m=sim.acquisition_threshold_m,
+        steady_after_acquisition_s=sim.steady_after_acquisition_s,
+        lost_path_cross_track_m=sim.lost_path_cross_track_m,
+        tracking_phase_start_s=sim.tracking_phase_start_s,
+    ).to_dict()
+
+
 def compute_metrics(log: SimulationLog, scenario: Scenario, synthesis: Any = None) -> dict[str, Any]:
     """Every ``metrics.json`` key that applies to this run.
 
@@ -460,6 +496,7 @@ def compute_metrics(log: SimulationLog, scenario: Scenario, synthesis: Any = Non
             "start_s": scenario.simulation.steady_phase_start_s,
             **deviation_figures(errors[steady], log.time[steady], course[steady]),
         },
+        "path_following": path_following_metrics(log, scenario),
         "reference": reference_figures(log),
         "final_state": log.state[-1].tolist(),
         "diverged": bool(not finite.all()),

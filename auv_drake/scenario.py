@@ -139,7 +139,14 @@ class SimulationConfig:
     Deviation figures are reported over the whole run, over the tracking phase
     ``t ≥ tracking_phase_start_s`` (after the start-up lag from 0.1 m/s) and over a steady
     phase ``t ≥ steady_phase_start_s``, once the start-up lag has decayed for every controller.
+
+    The path-following figures (``docs/metrics.md``) count the path as acquired from the first time
+    after which the cross-track distance stays ≤ ``acquisition_threshold_m`` to the end of the run;
+    their steady phase starts ``steady_after_acquisition_s`` later; the path is lost when the
+    cross-track exceeds ``lost_path_cross_track_m`` after it was first reached.
     """
+
+    ORDERED_PAIRS = (("acquisition_threshold_m", "lost_path_cross_track_m"),)
 
     duration_s: float = field(default=100.0, metadata=_POSITIVE)
     control_period_s: float = field(default=0.05, metadata=_POSITIVE)
@@ -147,6 +154,9 @@ class SimulationConfig:
     integrator_accuracy: float = field(default=1e-6, metadata=_POSITIVE)
     tracking_phase_start_s: float = field(default=10.0, metadata={"nonnegative": True})
     steady_phase_start_s: float = field(default=30.0, metadata={"nonnegative": True})
+    acquisition_threshold_m: float = field(default=0.1, metadata=_POSITIVE)
+    steady_after_acquisition_s: float = field(default=10.0, metadata={"nonnegative": True})
+    lost_path_cross_track_m: float = field(default=1.0, metadata=_POSITIVE)
 
 
 @dataclass(frozen=True)

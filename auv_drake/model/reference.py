@@ -10,7 +10,8 @@ class :class:`PathShape` derives the reference attitude from the tangent (``ψ_r
 ``u_sr = 1``.
 
 To add a shape: subclass :class:`PathShape` with a frozen ``Parameters`` dataclass and the three
-derivative methods (vectorised over an array of times), and add it to :data:`PATH_SHAPES`.
+derivative methods (vectorised over an array of times), set ``extends_before_start`` to false if
+the path begins at ``t = 0``, and add it to :data:`PATH_SHAPES`.
 """
 
 from __future__ import annotations
@@ -42,6 +43,10 @@ class PathShape:
     """Base class: attitude and speeds from the tangent of ``p(t)``."""
 
     Parameters: ClassVar[type]
+    #: Whether ``p(t)`` for ``t < 0`` continues the same geometry (a line, a sine, a helix), so that
+    #: the path as a set includes it; false where the path begins at ``t = 0`` (the lawn-mower's
+    #: first leg). Used by the path-following figures (``auv_drake.analysis.path_following``).
+    extends_before_start: ClassVar[bool] = True
 
     def __init__(self, parameters: object, constant_surge_speed: float | None = None) -> None:
         self.parameters = parameters
@@ -204,6 +209,8 @@ class LawnmowerPath(PathShape):
     ``descent_rate_m_s``. The acceleration omits the speed steps' impulses (``s̈ = 0``), which keeps
     the reference attitude rates those of the geometry.
     """
+
+    extends_before_start: ClassVar[bool] = False  # the survey starts with its first leg at t = 0
 
     @dataclass(frozen=True)
     class Parameters:
