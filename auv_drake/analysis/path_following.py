@@ -19,9 +19,12 @@ of arc) gives its candidate basins (the ``candidates`` lowest local minima of th
 kept only when they can beat the best grid node by the grid's half spacing), so that on a
 lawn-mower or a helix the nearest point may lie on another leg or turn than the timed point; each
 candidate is refined by a vectorised golden-section search on ``τ`` between its grid neighbours
-down to :data:`PARAMETER_TOLERANCE_S`, far below a millimetre along the path. The arc length is
-the trapezoidal integral of ``|ṗ_r|`` on a grid of ``arc_step_s`` (1 ms: a step in the path speed,
-as on the lawn-mower, costs at most ``Δv · 0.5 ms``, ≤ 0.15 mm for its 0.3 m/s steps).
+down to :data:`PARAMETER_TOLERANCE_S` and two safeguarded Newton steps on ``d/dτ |p − p_r(τ)|² = 0``
+(with ``p̈_r``), to well below a micrometre along the path. The arc length is
+the integral of ``|ṗ_r|`` by two-point Gauss–Legendre on the cells of a grid of ``arc_step_s``
+(5 ms) that also has a node at every speed step of the shape (``PathShape.speed_breakpoints``,
+the lawn-mower's), linearly interpolated inside a cell: exact for piecewise constant speed, below
+a micrometre for the smooth shapes.
 """
 
 from __future__ import annotations
@@ -46,8 +49,10 @@ __all__ = [
 #: Time (s) of path searched before the first and after the last sample: the vehicle may be this
 #: far (in timetable time) behind the path's start or ahead of its end of run.
 PATH_MARGIN_S = 30.0
-#: Width (s) of the golden-section bracket at which the nearest-point refinement stops.
-PARAMETER_TOLERANCE_S = 1e-6
+#: Width (s) of the golden-section bracket at which the nearest-point refinement hands over to
+#: Newton's method (:data:`_NEWTON_STEPS` safeguarded steps, each kept only where it is closer).
+PARAMETER_TOLERANCE_S = 1e-4
+_NEWTON_STEPS = 2
 _INVERSE_GOLDEN = (np.sqrt(5.0) - 1.0) / 2.0
 _CHUNK_ENTRIES = 250_000  # samples × grid nodes per block of the global search
 
@@ -105,21 +110,28 @@ def curve_window(shape: PathShape, start_s: float, stop_s: float,
     return low, float(stop_s) + margin_s
 
 
+def _broadcast(values: np.ndarray, count: int) -> np.ndarray:
+    """A shape's (3, K) or (3, 1) derivative array as (K, 3)."""
+    return np.broadcast_to(values, (3, count)).T
+
+
 def _positions(shape: PathShape, tau: np.ndarray) -> np.ndarray:
     """``p_r(τ)`` for an array of parameters of any shape, as ``(..., 3)``."""
     flat = np.ascontiguousarray(tau, float).ravel()
-    p = np.broadcast_to(shape.position(flat), (3, flat.size))
-    return p.T.reshape(*np.shape(tau), 3)
+    return _broadcast(shape.position(flat), flat.size).reshape(*np.shape(tau), 3)
 
 
 def _arc_length_grid(shape: PathShape, window: tuple[float, float], step_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """Grid ``τ_j`` over ``window`` and ``s(τ_j) = ∫_{τ_lo}^{τ_j} |ṗ_r| dτ`` (trapezoidal)."""
+    """Grid ``τ_j`` over ``window`` (uniform, plus the shape's speed breakpoints) and
+    ``s(τ_j) = ∫_{τ_lo}^{τ_j} |ṗ_r| dτ``, two-point Gauss–Legendre per cell (no node on a speed step)."""
     low, high = window
     count = max(int(np.ceil((high - low) / step_s)) + 1, 2)
-    tau = np.linspace(low, high, count)
-    speed = np.linalg.norm(np.broadcast_to(shape.velocity(tau), (3, count)), axis=0)
-    arc = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(tau))])
-    return tau, arc
+    tau = np.union1d(np.linspace(low, high, count), shape.speed_breakpoints(low, high))
+    middle, half = 0.5 * (tau[1:] + tau[:-1]), 0.5 * np.diff(tau)
+    nodes = np.concatenate([middle - half / np.sqrt(3.0), middle + half / np.sqrt(3.0)])
+    speed = np.linalg.norm(_broadcast(shape.velocity(nodes), nodes.size), axis=1)
+    cells = half * (speed[:middle.size] + speed[middle.size:])
+    return tau, np.concatenate([[0.0], np.cumsum(cells)])
 
 
 def _candidate_basins(points: np.ndarray, grid: np.ndarray, slack_m: float, candidates: int) -> tuple[np.ndarray,
@@ -169,7 +181,8 @@ def _candidate_basins(points: np.ndarray, grid: np.ndarray, slack_m: float, cand
 def _golden_section(shape: PathShape, points: np.ndarray, low: np.ndarray, high: np.ndarray) -> tuple[np.ndarray,
                                                                                                     np.ndarray]:
     """Minimise ``|points − p_r(τ)|²`` over ``τ ∈ [low, high]``, element-wise (vectorised golden section
-    down to :data:`PARAMETER_TOLERANCE_S`, then the better of the result and the bracket's ends).
+    down to :data:`PARAMETER_TOLERANCE_S`, safeguarded Newton steps, then the better of the result
+    and the bracket's ends).
 
     ``points`` is (n, 3), ``low`` and ``high`` are its (n,) brackets; returns ``τ`` and the squared
     distance, both (n,).
@@ -196,6 +209,18 @@ def _golden_section(shape: PathShape, points: np.ndarray, low: np.ndarray, high:
                           np.where(left, x1, new), np.where(left, f1, f_new))
     tau = 0.5 * (a + b)
     value = cost(tau)
+    for _ in range(_NEWTON_STEPS):  # Newton on d/dτ |x − p(τ)|² = 0, a step kept only where it is closer
+        flat = tau.ravel()
+        residual = target - _positions(shape, tau)
+        velocity = _broadcast(shape.velocity(flat), flat.size).reshape(*tau.shape, 3)
+        acceleration = _broadcast(shape.acceleration(flat), flat.size).reshape(*tau.shape, 3)
+        slope = np.sum(residual * velocity, axis=-1)
+        curvature = np.sum(velocity**2, axis=-1) - np.sum(residual * acceleration, axis=-1)
+        step = np.where(curvature > 0.0, slope / np.where(curvature > 0.0, curvature, 1.0), 0.0)
+        trial = np.clip(tau + step, low, high)
+        at_trial = cost(trial)
+        closer = at_trial < value
+        tau, value = np.where(closer, trial, tau), np.where(closer, at_trial, value)
     for edge in (low, high):  # a minimum on the bracket's end (the window's end) is taken exactly
         at_edge = cost(edge)
         closer = at_edge < value
@@ -211,7 +236,7 @@ def project_onto_path(
     margin_s: float = PATH_MARGIN_S,
     window_s: tuple[float, float] | None = None,
     coarse_spacing_m: float = 0.5,
-    arc_step_s: float = 1e-3,
+    arc_step_s: float = 5e-3,
     candidates: int = 4,
 ) -> PathProjection:
     """Nearest point of the path, cross-track distance and along-track lag of each logged position.

@@ -63,6 +63,11 @@ class PathShape:
     def acceleration(self, t: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def speed_breakpoints(self, start_s: float, stop_s: float) -> np.ndarray:
+        """Times in ``[start_s, stop_s]`` at which the path speed ``|ṗ|`` jumps (none for a smooth
+        shape); arc-length integrations put a node there (``auv_drake.analysis.path_following``)."""
+        return np.zeros(0)
+
     def evaluate(self, t: float) -> ReferencePoint:
         """``η_r(t)`` and ``v_r(t)``."""
         pose, velocity = self.evaluate_many(np.array([float(t)]))
@@ -220,6 +225,11 @@ class LawnmowerPath(PathShape):
         speeds_m_s: tuple[float, ...] = field(default=(1.1, 0.8), metadata={"length": 2, "positive": True})
         speed_switch_period_s: float = field(default=15.0, metadata={"positive": True})
         descent_rate_m_s: float = 0.0
+
+    def speed_breakpoints(self, start_s: float, stop_s: float) -> np.ndarray:
+        """The speed steps: multiples of ``speed_switch_period_s`` in ``[start_s, stop_s]``."""
+        period = self.parameters.speed_switch_period_s
+        return period * np.arange(np.ceil(start_s / period), np.floor(stop_s / period) + 1.0)
 
     def _arc_length(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``s(t)`` and ``ṡ(t)`` of the alternating speed profile."""
