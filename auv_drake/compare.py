@@ -151,6 +151,58 @@ def _preconditions_line(name: str, m: Mapping[str, Any]) -> str | None:
     )
 
 
+def _path_following_table(scenario: Scenario, metrics: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """The per-controller path-following table (``metrics.json`` ``path_following``, ``docs/metrics.md``)."""
+    sim = scenario.simulation
+    lines = [
+        "",
+        "Path following (`docs/metrics.md`): cross-track is the distance to the nearest point of the path's "
+        "geometry, the along-track lag the arc length from that point to the timed reference point (positive: "
+        f"behind the timetable). Acquired from the first time after which the cross-track stays ≤ "
+        f"{sim.acquisition_threshold_m:g} m to the end of the run; steady from acquisition + "
+        f"{sim.steady_after_acquisition_s:g} s; lost: cross-track above {sim.lost_path_cross_track_m:g} m after the "
+        "path was first reached.",
+        "",
+        "| controller | acquisition (s) | cross-track steady max (m) | cross-track steady RMS (m) |"
+        " lag steady max abs (m) | lag final (m) |"
+        f" lag at t = {sim.tracking_phase_start_s:g} s (m) | cross-track max after reaching (m) | lost path |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, m in metrics.items():
+        pf = m.get("path_following") or {}
+        lost = pf.get("lost_path")
+        lines.append(
+            f"| {name} | {_fmt(pf.get('acquisition_time_s'), 2)} | {_fmt(pf.get('cross_track_steady_max_m'))} |"
+            f" {_fmt(pf.get('cross_track_steady_rms_m'))} | {_fmt(pf.get('along_track_lag_steady_max_m'))} |"
+            f" {_fmt(pf.get('along_track_lag_final_m'))} | {_fmt(pf.get('along_track_lag_at_tracking_start_m'))} |"
+            f" {_fmt(pf.get('cross_track_max_after_acquisition_m'))} |"
+            f" {'–' if lost is None else ('yes' if lost else 'no')} |"
+        )
+    return lines
+
+
+def _path_following_note(metrics: Mapping[str, Mapping[str, Any]]) -> str | None:
+    """Steady cross-track against steady along-track lag (``docs/metrics.md``), acquisition and lost path."""
+    cross = {n: v for n, m in metrics.items()
+             if (v := _get(m, "path_following", "cross_track_steady_max_m")) is not None}
+    if not cross:
+        return None
+    never = [n for n, m in metrics.items() if _get(m, "path_following", "acquisition_time_s") is None]
+    lost = [n for n, m in metrics.items() if _get(m, "path_following", "lost_path")]
+    lag = {n: _get(metrics[n], "path_following", "along_track_lag_steady_max_m") for n in cross}
+    text = (f"- Path following, steady cross-track maxima: {_ranked(cross)}; steady along-track lag maxima "
+            + ", ".join(f"`{n}` {v:.3f} m" for n, v in lag.items() if v is not None) + ".")
+    lateness = [n for n in cross if lag.get(n) is not None and lag[n] > cross[n]]
+    if lateness:
+        text += (f" For {_code(lateness)} the steady lag exceeds the steady cross-track: more of the timed deviation "
+                 "is lateness along the path than distance from it.")
+    if never:
+        text += f" Never acquired (cross-track above the threshold at the end): {_code(never)}."
+    if lost:
+        text += f" Lost the path after reaching it: {_code(lost)}."
+    return text
+
+
 def summary_markdown(scenario: Scenario, metrics: dict[str, dict[str, Any]], notes: Sequence[str] = ()) -> str:
     """Tables 5 and 6 analogues beside the paper's numbers, the robustness figures and the notes.
 
@@ -215,6 +267,7 @@ def summary_markdown(scenario: Scenario, metrics: dict[str, dict[str, Any]], not
             f"{_fmt(sp.get('max_pitch_deviation_deg'), 2)} | {_fmt(sp.get('max_yaw_deviation_deg'), 2)} | "
             f"{_fmt(sp.get('max_course_deviation_deg'), 2)} |"
         )
+    lines += _path_following_table(scenario, metrics)
     lines += [
         "",
         "Per axis, tracking phase (m): "
@@ -673,7 +726,8 @@ def analysis_notes(scenario: Scenario, metrics: dict[str, dict[str, Any]], synth
         notes.append(_heading_note(metrics, synthesis))
         notes.append(_certificate_note(metrics, synthesis))
     current = bool(np.any(np.asarray(scenario.disturbance.current_velocity_m_s, float)))
-    for note in (_paper_figure_note(metrics, synthesis), _attitude_note(metrics, current), _robustness_note(metrics)):
+    for note in (_paper_figure_note(metrics, synthesis), _attitude_note(metrics, current),
+                 _path_following_note(metrics), _robustness_note(metrics)):
         if note:
             notes.append(note)
     notes += _trigger_note(metrics)
@@ -715,7 +769,8 @@ def run_comparison(
     Returns
     -------
     dict
-        The content of ``summary.json``.
+        The content of ``summary.json``: ``metrics`` per controller, and ``path_following``, each
+        controller's ``path_following`` block of its metrics (``docs/metrics.md``) side by side.
     """
     start = time.perf_counter()
     out_dir = Path(out_dir)
@@ -744,6 +799,7 @@ def run_comparison(
         "scenario": scenario.name,
         "controllers": list(controllers),
         "metrics": metrics,
+        "path_following": {name: m.get("path_following") for name, m in metrics.items()},
         "paper": {"table5": PAPER_TABLE_5, "table6": PAPER_TABLE_6},
         "artefacts": artefacts,
         "wall_time_s": time.perf_counter() - start,

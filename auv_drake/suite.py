@@ -12,7 +12,9 @@ means no drift), the steady-phase yaw and course deviations (under a current the
 crab angle), the constraint violations over tube-mode steps (state / input / rate; the input and
 rate counts are structural wherever a channel QP succeeds, the state count is measured on the
 plant), the lowest tube containment over the channels, the fallbacks and the median controller
-time per step.
+time per step; and the path-following figures (``docs/metrics.md``): the steady maximum cross-track
+distance to the path's geometry, the along-track lag (steady maximum ``|lag|`` and at the end), and
+the acquisition time (from which the cross-track stays ≤ ``simulation.acquisition_threshold_m``).
 """
 
 from __future__ import annotations
@@ -74,6 +76,7 @@ def load_suite(name_or_path: str | Path = "default") -> SuiteConfig:
 def _row(metrics: dict[str, Any]) -> dict[str, Any]:
     steady = metrics.get("steady_phase", {})
     containment = [v for v in (metrics.get("tube_containment") or {}).values() if v is not None]
+    path = metrics.get("path_following") or {}
     return {
         "steady_max_position_deviation_m": steady.get("max_position_deviation_m"),
         "position_deviation_growth": metrics.get("position_deviation_growth"),
@@ -86,6 +89,11 @@ def _row(metrics: dict[str, Any]) -> dict[str, Any]:
         "fallbacks": metrics.get("fallbacks"),
         "step_time_median_ms": (metrics.get("step_time_ms") or {}).get("median"),
         "trigger": metrics.get("trigger"),
+        "cross_track_steady_max_m": path.get("cross_track_steady_max_m"),
+        "along_track_lag_steady_max_m": path.get("along_track_lag_steady_max_m"),
+        "along_track_lag_final_m": path.get("along_track_lag_final_m"),
+        "acquisition_time_s": path.get("acquisition_time_s"),
+        "lost_path": path.get("lost_path"),
     }
 
 
@@ -135,12 +143,17 @@ def suite_markdown(result: dict[str, Any]) -> str:
         " the state count measured on the plant's water-relative velocity; input and rate counts are"
         " structural wherever a channel QP succeeds. All steps: state-box violations over the whole run,"
         " start-up included, and in brackets from the first step the vehicle is inside the box (a vehicle"
-        " released across a current starts outside it).",
+        " released across a current starts outside it). Path following (`docs/metrics.md`): cross-track is the"
+        " distance to the nearest point of the path's geometry, the lag the arc length from it to the timed"
+        " reference point (positive: behind); acquisition: the time from which the cross-track stays within"
+        " `simulation.acquisition_threshold_m`; their steady phase starts `simulation.steady_after_acquisition_s`"
+        " later; `(lost)`: the cross-track exceeded `simulation.lost_path_cross_track_m` after the run first"
+        " reached the path.",
         "",
         "| scenario | controller | steady max position (m) | growth | yaw (°) | course (°) |"
         " violations state / input / rate | all steps: state (after box entry) | containment (min) | fallbacks |"
-        " step median (ms) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        " step median (ms) | cross-track steady max (m) | lag steady max abs / final (m) | acquisition (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for scenario, rows in result["table"].items():
         for controller, row in rows.items():
@@ -153,6 +166,8 @@ def suite_markdown(result: dict[str, Any]) -> str:
                 f" {_count(row.get('state_violations_all_steps'))}"
                 f" ({_count(row.get('state_violations_after_box_entry'))}) |"
                 f" {_f(row['tube_containment_min'])} | {row['fallbacks'] if row['fallbacks'] is not None else '–'} |"
-                f" {_f(row['step_time_median_ms'])} |"
+                f" {_f(row['step_time_median_ms'])} | {_f(row.get('cross_track_steady_max_m'))} |"
+                f" {_f(row.get('along_track_lag_steady_max_m'))} / {_f(row.get('along_track_lag_final_m'))} |"
+                f" {_f(row.get('acquisition_time_s'), 2)}{' (lost)' if row.get('lost_path') else ''} |"
             )
     return "\n".join(lines) + "\n"

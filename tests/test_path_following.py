@@ -244,3 +244,61 @@ def test_closed_loop_cross_track_never_exceeds_the_timed_deviation() -> None:
     block = compute_metrics(log, scenario)["path_following"]
     assert list(block) == list(CONTRACT)
     assert block["cross_track_max_after_acquisition_m"] <= np.max(timed)
+
+
+def _block(cross: float | None, acquisition: float | None, lag: float | None, final: float,
+           lost: bool = False) -> dict:
+    return {"acquisition_threshold_m": 0.1, "acquisition_time_s": acquisition,
+            "steady_start_s": None if acquisition is None else acquisition + 10.0,
+            "cross_track_max_after_acquisition_m": cross, "cross_track_steady_max_m": cross,
+            "cross_track_steady_rms_m": cross, "along_track_lag_steady_max_m": lag, "along_track_lag_final_m": final,
+            "along_track_lag_at_tracking_start_m": 0.5, "lost_path": lost}
+
+
+def test_campaign_summary_reports_median_and_p95_of_the_path_following_figures(tmp_path: Path) -> None:
+    import pandas as pd
+
+    from auv_drake.campaign.report import summarise, write_summary
+    from auv_drake.campaign.runner import flatten_metrics
+
+    rows = []
+    for run_id in range(20):
+        acquired = run_id != 0  # run 0 never acquires the path; run 1 loses it
+        block = _block(0.01 * run_id if acquired else None, float(run_id) if acquired else None,
+                       0.1 * run_id if acquired else None, -0.2 * run_id, lost=run_id == 1)
+        rows.append({"run_id": run_id, "controller": "atmpc", "scale": 1.0, "status": "ok", "error": "",
+                     **flatten_metrics({"path_following": block})})
+    table = pd.DataFrame(rows)
+    assert "path_following_cross_track_steady_max_m" in table
+    entry = summarise(table)[("atmpc", 1.0)]["path_following"]
+    acquired = np.arange(1, 20)
+    assert entry["runs_acquired"] == 19 and entry["runs_lost_path"] == 1
+    assert entry["path_following_cross_track_steady_max_m"]["p50"] == pytest.approx(np.median(0.01 * acquired))
+    assert entry["path_following_acquisition_time_s"]["p95"] == pytest.approx(np.percentile(acquired, 95))
+    assert entry["path_following_along_track_lag_steady_max_m"]["n"] == 19
+    assert entry["path_following_along_track_lag_final_m"]["p50"] == pytest.approx(np.median(-0.2 * np.arange(20)))
+    text = write_summary(table, tmp_path).read_text()
+    assert "| atmpc | 1 | 19 / 20 | 1 | 0.1 / 0.181 | 10 / 18.1 | 1 / 1.81 | -1.9 / -0.19 |" in text
+    old = write_summary(table[["run_id", "controller", "scale", "status", "error"]], tmp_path / "old").read_text()
+    assert "No path-following figures" in old  # a table from before the figures existed
+
+
+def test_summary_and_suite_tables_show_the_measured_path_following_figures() -> None:
+    from auv_drake.compare import analysis_notes, summary_markdown
+    from auv_drake.suite import _row, suite_markdown
+
+    scenario = load_scenario("paper")
+    metrics = {"mpc": {"path_following": _block(0.012, 0.0, 0.034, -0.021)},
+               "atmpc": {"path_following": _block(0.056, 3.45, 0.011, 0.007, lost=True)}}
+    text = summary_markdown(scenario, metrics)
+    assert "| mpc | 0.00 | 0.012 | 0.012 | 0.034 | -0.021 | 0.500 | 0.012 | no |" in text
+    assert "| atmpc | 3.45 | 0.056 | 0.056 | 0.011 | 0.007 | 0.500 | 0.056 | yes |" in text
+    note = next(n for n in analysis_notes(scenario, metrics, None) if n.startswith("- Path following"))
+    assert "mpc (0.012) < atmpc (0.056)" in note
+    assert "For `mpc` the steady lag exceeds" in note  # 0.034 > 0.012; not atmpc's 0.011 < 0.056
+    assert "Lost the path after reaching it: `atmpc`" in note
+    result = {"suite": "s", "duration_s": 40.0, "controllers": ["mpc", "atmpc"],
+              "table": {"paper": {n: _row(m) for n, m in metrics.items()}}}
+    table = suite_markdown(result)
+    assert "| 0.012 | 0.034 / -0.021 | 0.00 |" in table
+    assert "| 0.056 | 0.011 / 0.007 | 3.45 (lost) |" in table

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-__all__ = ["KEY_FIGURES", "summarise", "write_summary"]
+__all__ = ["KEY_FIGURES", "PATH_FOLLOWING_FIGURES", "summarise", "write_summary"]
 
 #: Figures whose distribution the summary reports (those present in the table).
 KEY_FIGURES: tuple[str, ...] = (
@@ -26,6 +26,16 @@ _CONTAINMENT = ("tube_containment_surge", "tube_containment_heading", "tube_cont
 _VIOLATIONS = ("constraint_violations_state", "constraint_violations_input", "constraint_violations_rate")
 _EVENTS = ("fallbacks", "qp_failures")
 _PERCENTILES = (50, 90, 99)
+#: Path-following figures (``docs/metrics.md``; ``metrics.json`` ``path_following`` flattened by
+#: ``flatten_metrics``) reported as median and 95th percentile over the runs that have them.
+PATH_FOLLOWING_FIGURES: tuple[str, ...] = (
+    "path_following_cross_track_steady_max_m",
+    "path_following_acquisition_time_s",
+    "path_following_along_track_lag_steady_max_m",
+    "path_following_along_track_lag_final_m",
+)
+_ACQUIRED = "path_following_acquisition_time_s"
+_LOST = "path_following_lost_path"
 
 
 def _groups(table: pd.DataFrame):
@@ -36,6 +46,9 @@ def summarise(table: pd.DataFrame) -> dict[tuple[str, float], dict[str, object]]
     """Per (controller, scale): counts by status, percentiles, containment and violation figures.
 
     Percentiles are over rows with status ``ok`` or ``diverged`` (finite values only).
+    ``path_following`` has, per figure of :data:`PATH_FOLLOWING_FIGURES`, the median ``p50``, the
+    ``p95`` and the number of runs ``n`` with a value (a run never acquired has no acquisition time
+    and no steady figures), plus ``runs_acquired`` and ``runs_lost_path``.
     Containment rate is the mean over runs of the per-run fraction of tube-mode steps inside the
     tube, per channel; also the share of runs with every channel at 100 % and the smallest
     per-run, per-channel fraction.
@@ -54,6 +67,7 @@ def summarise(table: pd.DataFrame) -> dict[tuple[str, float], dict[str, object]]
             "percentiles": {},
             "containment": {},
             "violations": {},
+            "path_following": {},
         }
         for name in KEY_FIGURES:
             if name in ran:
@@ -64,6 +78,7 @@ def summarise(table: pd.DataFrame) -> dict[tuple[str, float], dict[str, object]]
                         **{f"p{p}": float(np.percentile(values, p)) for p in _PERCENTILES},
                         "max": float(values.max()),
                     }
+        entry["path_following"] = _path_following(ran)
         present = [c for c in _CONTAINMENT if c in ran]
         for name in present:
             values = pd.to_numeric(ran[name], errors="coerce")
@@ -81,6 +96,22 @@ def summarise(table: pd.DataFrame) -> dict[tuple[str, float], dict[str, object]]
                     "runs_with_any": int((values > 0).sum()),
                 }
         out[(str(controller), float(scale))] = entry
+    return out
+
+
+def _path_following(ran: pd.DataFrame) -> dict[str, object]:
+    """Median and p95 of each path-following figure over ``ran``; runs acquired and lost."""
+    out: dict[str, object] = {}
+    for name in PATH_FOLLOWING_FIGURES:
+        if name in ran:
+            values = pd.to_numeric(ran[name], errors="coerce").to_numpy(float)
+            values = values[np.isfinite(values)]
+            out[name] = ({"p50": float(np.median(values)), "p95": float(np.percentile(values, 95)), "n": len(values)}
+                         if len(values) else {"p50": float("nan"), "p95": float("nan"), "n": 0})
+    if _ACQUIRED in ran:
+        out["runs_acquired"] = int(np.isfinite(pd.to_numeric(ran[_ACQUIRED], errors="coerce").to_numpy(float)).sum())
+    if _LOST in ran:
+        out["runs_lost_path"] = int((pd.to_numeric(ran[_LOST], errors="coerce").fillna(0) > 0).sum())
     return out
 
 
@@ -128,6 +159,21 @@ def _markdown(table: pd.DataFrame, summary: dict[tuple[str, float], dict[str, ob
             lines.append(f"| {c} | {s:g} | " + " | ".join(cells) + " |")
     else:
         lines.append("No violation counts in this table (controllers that do not report them).")
+    lines += ["", "## Path following (median / p95 over the runs with a value, `docs/metrics.md`)", ""]
+    if any(e["path_following"] for e in summary.values()):
+        lines += [
+            "| controller | scale | runs acquired | runs that lost the path | cross-track steady max (m) |"
+            " acquisition (s) | lag steady max abs (m) | lag final (m) |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for (c, s), e in summary.items():
+            pf = e["path_following"]
+            cells = [f"{_fmt(pf[n]['p50'])} / {_fmt(pf[n]['p95'])}" if n in pf else "–"
+                     for n in PATH_FOLLOWING_FIGURES]
+            lines.append(f"| {c} | {s:g} | {pf.get('runs_acquired', '–')} / {e['ok'] + e['diverged']} |"
+                         f" {pf.get('runs_lost_path', '–')} | " + " | ".join(cells) + " |")
+    else:
+        lines.append("No path-following figures in this table (runs from before they were computed).")
     lines += ["", "## Percentiles (rows with status ok or diverged)", ""]
     lines += ["| controller | scale | figure | p50 | p90 | p99 | max |", "|---|---|---|---|---|---|---|"]
     for (c, s), e in summary.items():
