@@ -154,6 +154,8 @@ def test_non_finite_positions_give_nan_and_count_as_off_the_path() -> None:
     assert np.isnan(result.cross_track_m[-1]) and np.all(np.isfinite(result.cross_track_m[:-1]))
     figures = _figures(times, result.cross_track_m, result.along_track_lag_m)
     assert figures.acquisition_time_s is None and figures.lost_path is True
+    diverged = project_onto_path(shape, times[:3], np.full((3, 3), np.nan))
+    assert np.all(np.isnan(diverged.cross_track_m)) and np.all(np.isnan(diverged.along_track_lag_m))
 
 
 def _converging(excursion_m: float = 0.0) -> tuple[np.ndarray, object]:

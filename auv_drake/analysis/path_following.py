@@ -252,7 +252,8 @@ def project_onto_path(
     margin_s
         Path time searched beyond the run (:func:`curve_window`).
     window_s
-        The parameter interval searched, instead of :func:`curve_window`'s.
+        The parameter interval searched, instead of :func:`curve_window`'s (the lag counts arc
+        length inside it only).
     coarse_spacing_m
         Largest arc length between the nodes of the global search grid.
     arc_step_s
@@ -282,6 +283,8 @@ def project_onto_path(
     spacing = float(np.max(np.diff(arc_grid))) if arc_grid.size > 1 else 0.0
 
     finite = np.all(np.isfinite(positions), axis=1)
+    if not finite.any():
+        return PathProjection(time, nan, np.full((n, 3), np.nan), nan, nan.copy(), window)
     points = positions[finite]
     sample, node = _candidate_basins(points, grid, 0.5 * spacing, candidates)
     tau, cost = _golden_section(shape, points[sample], tau_grid[np.maximum(node - 1, 0)],
