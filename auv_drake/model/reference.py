@@ -10,7 +10,8 @@ class :class:`PathShape` derives the reference attitude from the tangent (``ψ_r
 ``u_sr = 1``.
 
 To add a shape: subclass :class:`PathShape` with a frozen ``Parameters`` dataclass and the three
-derivative methods (vectorised over an array of times), and add it to :data:`PATH_SHAPES`.
+derivative methods (vectorised over an array of times), set ``extends_before_start`` to false if
+the path begins at ``t = 0``, and add it to :data:`PATH_SHAPES`.
 """
 
 from __future__ import annotations
@@ -42,6 +43,10 @@ class PathShape:
     """Base class: attitude and speeds from the tangent of ``p(t)``."""
 
     Parameters: ClassVar[type]
+    #: Whether ``p(t)`` for ``t < 0`` continues the same geometry (a line, a sine, a helix), so that
+    #: the path as a set includes it; false where the path begins at ``t = 0`` (the lawn-mower's
+    #: first leg). Used by the path-following figures (``auv_drake.analysis.path_following``).
+    extends_before_start: ClassVar[bool] = True
 
     def __init__(self, parameters: object, constant_surge_speed: float | None = None) -> None:
         self.parameters = parameters
@@ -57,6 +62,11 @@ class PathShape:
 
     def acceleration(self, t: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
+
+    def speed_breakpoints(self, start_s: float, stop_s: float) -> np.ndarray:
+        """Times in ``[start_s, stop_s]`` at which the path speed ``|ṗ|`` jumps (none for a smooth
+        shape); arc-length integrations put a node there (``auv_drake.analysis.path_following``)."""
+        return np.zeros(0)
 
     def evaluate(self, t: float) -> ReferencePoint:
         """``η_r(t)`` and ``v_r(t)``."""
@@ -205,6 +215,8 @@ class LawnmowerPath(PathShape):
     the reference attitude rates those of the geometry.
     """
 
+    extends_before_start: ClassVar[bool] = False  # the survey starts with its first leg at t = 0
+
     @dataclass(frozen=True)
     class Parameters:
         start_m: tuple[float, ...] = field(default=(0.0, 0.0, 0.0), metadata={"length": 3})
@@ -213,6 +225,11 @@ class LawnmowerPath(PathShape):
         speeds_m_s: tuple[float, ...] = field(default=(1.1, 0.8), metadata={"length": 2, "positive": True})
         speed_switch_period_s: float = field(default=15.0, metadata={"positive": True})
         descent_rate_m_s: float = 0.0
+
+    def speed_breakpoints(self, start_s: float, stop_s: float) -> np.ndarray:
+        """The speed steps: multiples of ``speed_switch_period_s`` in ``[start_s, stop_s]``."""
+        period = self.parameters.speed_switch_period_s
+        return period * np.arange(np.ceil(start_s / period), np.floor(stop_s / period) + 1.0)
 
     def _arc_length(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``s(t)`` and ``ṡ(t)`` of the alternating speed profile."""
