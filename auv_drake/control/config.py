@@ -241,8 +241,11 @@ class ControllersConfig:
     in the metrics).
 
     ``trigger_surge_step``: the event trigger's ``Δū_s`` (paper: 0.05 m/s per step, suited to
-    commands that jump); a scenario sets it to the smoothness of its guidance's surge command
-    (``docs/decisions-control.md``, "Trigger").
+    commands that jump; the underactuated guidance ramps its command, so 0.05 never fires).
+    Unset (default): derived from the mission (``docs/design.md`` §14,
+    :func:`auv_drake.synthesis.mission.derived_trigger_threshold`): ``trigger_acceleration_share``
+    (0.4) of the surge acceleration the thrust leaves at the top of the speed schedule, per period
+    (0.0081 m/s on the paper path), or twice the path's own smooth per-step speed change if larger.
 
     ``hold_speed_range``: in the tube modes, keep the surge nominal inside the heading and depth
     channels' certified ``speed_range`` shrunk by the surge tube's speed support, so the measured
@@ -403,7 +406,8 @@ class EstimatorConfig:
         ground-relative velocities exactly as its certificate assumes, whatever the filter
         makes of a drag mismatch; the synthesis covers an estimation error only when ``c̄ > 0``.
     water_track
-        Fuse a DVL water-track measurement, the body-frame linear velocity through the water
+        Unset (default): on wherever the mission has a current (``docs/design.md`` §14). Fuse a
+        DVL water-track measurement, the body-frame linear velocity through the water
         ``(u, v, w) − R(η)ᵀ V_c`` (:class:`auv_drake.systems.water_track.WaterTrackSensor`), with
         ``ν``: the whole current, along the body too, is then observable on straight lines.
         Measured with the defaults (closed loop, the paper's τ_d, 100 s, ``mpc``/``atmpc``,

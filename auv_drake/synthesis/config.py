@@ -28,27 +28,30 @@ class SynthesisConfig:
         :class:`~auv_drake.synthesis.errors.SynthesisError` unless the whole bound is certified.
     bound_scale
         Multiplies the computed additive mismatch bound (1 = the computed bound).
+    speed_schedule_m_s
+        The surge speeds through the water ``(low, high)`` over which heading and depth are
+        certified (the scheduling range on the *measured* surge speed). Unset (default): derived
+        from the mission (``docs/design.md`` §14,
+        :func:`auv_drake.synthesis.mission.resolve_design`): the path's speeds through the water in
+        the mission's current, ``speed_margin_below_m_s`` below (the surge tube, ≈ 0.04 m/s, and the
+        steady surge offset a vehicle with less drag than modelled keeps) and
+        ``speed_margin_above_m_s`` above (the surge tube and room to catch up the start-up lag),
+        clipped to the surge box. On the paper path 0.90–1.20 m/s.
     speed_min, speed_max
-        Surge-speed range over which heading and depth certificates hold (scheduling range on the
-        *measured* surge speed through the water) for the path in still water; with a design
-        current ``c̄`` the schedule is ``[speed_min − c̄, speed_max + c̄]``
-        (:func:`auv_drake.scenario.scheduled_speed_range`). Default 0.90–1.18 m/s: the paper
-        path's speed range 1.00–1.118 m/s plus the certified surge tube (±0.041 m/s), room above it
-        for a more draggy vehicle to catch up after a fast stretch (with 1.16 the surge nominal's
-        window ended at 1.111 m/s and ``paper`` at δ_CD = 0.2 fell 3 cm behind; 1.20 shrinks the
-        depth nominal's heave room below a 5 cm/s descent's trim) and room below the path speed
-        for the steady surge offset a vehicle with less drag than modelled keeps
-        (docs/decisions-synthesis.md).
+        The older form of the schedule: a still-water range that the design widens by the design
+        current ``c̄`` to ``[speed_min − c̄, speed_max + c̄]``
+        (:func:`auv_drake.scenario.scheduled_speed_range`). Set both or neither; when set, the
+        schedule is not derived.
     speed_cells
-        Number of overlapping cells the heading/depth schedule ``[speed_min − c̄, speed_max + c̄]`` is
-        split into, each with its own heading and depth certificate (``docs/design.md`` §11.1).
-        1 (default): one certificate over the whole range. Cells are equally wide and neighbours
+        Number of overlapping cells the schedule is split into, each with its own heading and depth
+        certificate (``docs/design.md`` §11.1). Unset (default): chosen by the synthesis
+        (``docs/design.md`` §14) — the fewest cells, up to ``speed_cells_max``, whose slowest cell
+        certifies the whole bound; the search stops when one more cell lifts the slowest cell's
+        fraction by less than ``speed_cell_min_gain``. Cells are split at equal speed *ratios* (the
+        fins' force goes with ``u²``: the slow cells, the hardest, are narrow) and neighbours
         overlap by twice the surge tube plus ``speed_cell_margin_m_s``, so that the surge nominal's
         windows ``[lo + t_u, hi − t_u]`` of neighbouring cells overlap and the controller can move
-        between cells without leaving either certificate. A certificate over a narrower speed range
-        is less conservative (the LDI, the lift terms and the path trims vary less): the current
-        scenarios with a water-track current estimate certify 0.36 of the bound in heading with one
-        cell and 0.91–1.0 with five.
+        between cells without leaving either certificate.
     speed_cell_margin_m_s
         How far the surge windows of neighbouring cells overlap (m/s; the band in which a switch is
         possible).
@@ -58,10 +61,14 @@ class SynthesisConfig:
         growth over one period) or ``held`` (held at the sampled speed; residual ``T·surge_accel_max``).
     path_speed
         Surge speeds ``(low, high)`` the nominal needs in the tube modes; empty (default): the
-        reference's speed range over the run, sampled (paper path 1.00–1.118 m/s). The surge
+        range of the path's speeds through the water in the mission's current over the run
+        (paper path 1.00–1.118 m/s). The surge
         nominal box is ``[speed_min + t_u, speed_max − t_u]`` (``t_u`` the surge tube), so the
         measured surge speed stays in the scheduled range by construction; a range too narrow for
         ``path_speed`` plus the surge tube is a :class:`~auv_drake.synthesis.results.SynthesisError`.
+    surge_need_speed
+        The surge speed interval the surge nominal needs (the room of the surge tube is measured
+        from it); unset (default): the path's speeds through the water, as ``path_speed``.
     path_need_margin
         The ``*_need_*`` fields are floors: where the reference's own steady turn or steady climb
         (:mod:`auv_drake.synthesis.path_needs`, at both ends of the speed range) needs more sway,
@@ -80,8 +87,19 @@ class SynthesisConfig:
         the fixed-point box of the rigid tube, to which the online side clips the flexible nominal;
         ``flexible``: the largest flexible box ``X ⊖ s_1 Ω`` (``s_1 = c_w``, the smallest level a
         flexible stage ≥ 1 can have), which needs no clipping but costs certified fraction.
+    heading_state_max, depth_state_max
+        The channel state boxes ``|v| ≤ ·, |r| ≤ ·`` and ``|w| ≤ ·, |q| ≤ ·``. Unset (default):
+        searched by the synthesis among ``state_box_scales`` times the largest boxes
+        ``heading_state_box`` (0.08 m/s, 0.18 rad/s) and ``depth_state_box`` (0.02 m/s, 0.07 rad/s)
+        for the one that certifies most (``docs/design.md`` §14); the chosen box is in the result's
+        ``tightening.state_lower/upper`` and in ``TubeSynthesis.design``.
+    water_track_error_sigmas, estimate_error_without_water_track_m_s
+        How ``current_estimate_error_m_s`` is derived when unset: with the water track, this many
+        standard deviations of the filter's steady-state error
+        (:func:`auv_drake.synthesis.mission.water_track_estimate_error`, 1.06 mm/s at the default
+        2 mm/s of sensor noise); without it, the hydrodynamics-only filter's measured error.
     current_estimate_error_m_s
-        With ``estimator.enabled`` the channel controllers run on ``ν − ν̂_c`` and only the
+        Unset (default): derived as above. With ``estimator.enabled`` the channel controllers run on ``ν − ν̂_c`` and only the
         estimation error is a disturbance: this bounds its cross-body components (body y and z);
         the along-body component keeps the full design current speed ``c̄`` (the estimator learns
         it only while the heading or the speed changes; on a straight line it drifts,
@@ -129,6 +147,7 @@ class SynthesisConfig:
     pitch_max_deg: float = field(default=30.0, metadata=_POS)
     speed_cells: int | None = field(default=None, metadata=_POS)
     speed_cells_max: int = field(default=6, metadata=_POS)
+    speed_cell_min_gain: float = field(default=0.02, metadata=_NONNEG)
     speed_cell_margin_m_s: float = field(default=0.01, metadata=_POS)
     speed_hold: str = field(default="predicted", metadata={"choices": ("predicted", "held")})
     surge_accel_max: float = field(default=0.5, metadata=_POS)

@@ -673,7 +673,9 @@ def _design_cells_and_boxes(vehicle: VehicleParameters, scenario: Scenario, spee
     and the tube, so the fraction has an interior optimum) on the *slowest* cell of the layout —
     the hardest, as the fins' force goes with ``u²``. The first layout whose slowest cell carries
     the whole bound is kept, else the one that carries most (the fewer cells, the larger box on a
-    tie). Each trial certifies one channel on one cell, searched around the whole schedule's ``λ``.
+    tie); the search stops when one more cell lifts the slowest cell's fraction by less than
+    ``speed_cell_min_gain``. Each trial certifies one channel on one cell, searched around the whole
+    schedule's ``λ``; the box the previous layout chose is tried first.
 
     Returns the scenario with ``<channel>_state_max`` set where it was searched, and the count.
     """
@@ -684,6 +686,7 @@ def _design_cells_and_boxes(vehicle: VehicleParameters, scenario: Scenario, spee
         return scenario, int(fixed_count or 1)
     counts = range(1, int(cfg.speed_cells_max) + 1) if fixed_count is None else (int(fixed_count),)
     best: tuple[float, int, dict[str, tuple[float, ...] | None]] | None = None
+    previous_boxes: dict[str, tuple[float, ...] | None] = {}
     for count in counts:
         try:
             slowest = speed_cell_ranges(scenario, surge_tube, count)[0]
@@ -694,10 +697,15 @@ def _design_cells_and_boxes(vehicle: VehicleParameters, scenario: Scenario, spee
         for name in short:
             field_name = f"{name}_state_max"
             searched = getattr(cfg, field_name) is None
-            scales = sorted(cfg.state_box_scales, reverse=True) if searched else (None,)
+            largest = np.asarray(cfg.state_box(name))
+            boxes_tried: list[tuple[float, ...] | None] = (
+                [tuple(float(b) for b in scale * largest) for scale in sorted(cfg.state_box_scales, reverse=True)]
+                if searched else [None])
+            if previous_boxes.get(name) in boxes_tried:  # the previous layout's choice first: it usually holds
+                boxes_tried.remove(previous_boxes[name])
+                boxes_tried.insert(0, previous_boxes[name])
             best_box: tuple[float, tuple[float, ...] | None] = (-1.0, None)
-            for scale in scales:
-                box = None if scale is None else tuple(float(b) for b in scale * np.asarray(cfg.state_box(name)))
+            for box in boxes_tried:
                 trial = scenario if box is None else scenario.replace(synthesis=replace(cfg, **{field_name: box}))
                 if count == 1 and (box is None or trial.synthesis.state_box(name) == cfg.state_box(name)):
                     fraction = whole[name].certified_fraction  # this very certificate is the whole schedule's
@@ -716,10 +724,12 @@ def _design_cells_and_boxes(vehicle: VehicleParameters, scenario: Scenario, spee
                     break
             boxes[name] = best_box[1]
             score = min(score, best_box[0])
+        previous_boxes = boxes
+        gain = score - best[0] if best is not None else 1.0
         if best is None or score > best[0] + 1e-3:
             best = (score, count, boxes)
-        if score >= 1.0:
-            break
+        if score >= 1.0 or (count > 2 and gain < cfg.speed_cell_min_gain):
+            break  # whole bound carried, or one more cell buys too little
     if best is None:
         return scenario, int(fixed_count or 1)
     _, count, boxes = best
