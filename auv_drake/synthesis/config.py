@@ -99,8 +99,9 @@ class SynthesisConfig:
         (:func:`auv_drake.synthesis.mission.water_track_estimate_error`, 1.06 mm/s at the default
         2 mm/s of sensor noise); without it, the hydrodynamics-only filter's measured error.
     current_estimate_error_m_s
-        Unset (default): derived as above. With ``estimator.enabled`` the channel controllers run on ``ν − ν̂_c`` and only the
-        estimation error is a disturbance: this bounds its cross-body components (body y and z);
+        Unset (default): derived as above. With ``estimator.enabled`` the channel controllers run
+        on ``ν − ν̂_c`` and only the estimation error is a disturbance: this bounds its cross-body
+        components (body y and z);
         the along-body component keeps the full design current speed ``c̄`` (the estimator learns
         it only while the heading or the speed changes; on a straight line it drifts,
         docs/design.md §7). Default 0.02 m/s: the largest cross-body error measured in tube mode

@@ -594,7 +594,9 @@ def _synthesize_mission(scenario: Scenario, requested: Scenario, key: str, start
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", CertifiedFractionWarning)  # the fractions of the final design warn
         whole = {name: synthesize_channel(vehicle, scenario, name, speed_change)[0] for name in ("heading", "depth")}
-        designed, count = _design_cells_and_boxes(vehicle, scenario, speed_change, surge_tube, whole)
+        hints = dict(whole)
+        trials: dict[tuple[str, tuple[float, float], tuple[float, float]], ChannelTube] = {}
+        designed, count = _design_cells_and_boxes(vehicle, scenario, speed_change, surge_tube, whole, trials)
         for name in ("heading", "depth"):  # the whole schedule again where the search chose another box
             if designed.synthesis.state_box(name) != scenario.synthesis.state_box(name):
                 try:
@@ -608,16 +610,23 @@ def _synthesize_mission(scenario: Scenario, requested: Scenario, key: str, start
     cells: list[SpeedCell] = []
     if count > 1:
         for cell_range in speed_cell_ranges(scenario, surge_tube, count):
-            try:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", CertifiedFractionWarning)
-                    cell_heading, _ = synthesize_channel(vehicle, scenario, "heading", speed_change, cell_range,
-                                                         hint=heading)
-                    cell_depth, _ = synthesize_channel(vehicle, scenario, "depth", speed_change, cell_range,
-                                                       hint=depth)
-            except SynthesisError as error:
-                raise SynthesisError(f"speed cell {cell_range[0]:.4g}-{cell_range[1]:.4g} m/s: {error}") from error
-            cells.append(SpeedCell(cell_range, cell_heading, cell_depth))
+            tubes: dict[str, ChannelTube] = {}
+            for name in ("heading", "depth"):
+                if whole[name].certified_fraction >= 1.0:
+                    # the whole schedule's certificate carries the whole bound and holds in every cell
+                    tubes[name] = whole[name]
+                    continue
+                try:
+                    tubes[name] = trials.get((name, scenario.synthesis.state_box(name), cell_range))
+                    if tubes[name] is None:
+                        with warnings.catch_warnings():
+                            warnings.simplefilter("ignore", CertifiedFractionWarning)
+                            tubes[name] = synthesize_channel(vehicle, scenario, name, speed_change, cell_range,
+                                                             hint=hints[name])[0]
+                except SynthesisError as error:
+                    raise SynthesisError(f"speed cell {cell_range[0]:.4g}-{cell_range[1]:.4g} m/s: {error}") \
+                        from error
+            cells.append(SpeedCell(cell_range, tubes["heading"], tubes["depth"]))
     for tube in (heading, depth) if count <= 1 else [c.channel(n) for c in cells for n in ("heading", "depth")]:
         if tube.certified_fraction < 1.0:
             where = tube.channel if count <= 1 else (f"{tube.channel} (speed cell {tube.speed_range[0]:.4g}-"
@@ -662,7 +671,9 @@ def speed_cell_ranges(scenario: Scenario, surge_tube: float, count: int | None =
 
 
 def _design_cells_and_boxes(vehicle: VehicleParameters, scenario: Scenario, speed_change: float,
-                            surge_tube: float, whole: dict[str, ChannelTube]) -> tuple[Scenario, int]:
+                            surge_tube: float, whole: dict[str, ChannelTube],
+                            trials: dict[tuple[str, tuple[float, float], tuple[float, float]], ChannelTube]
+                            ) -> tuple[Scenario, int]:
     """The speed cells and the heading/depth state boxes the scenario leaves unset (``docs/design.md`` §14).
 
     Nothing to choose when one certificate over the whole schedule carries the whole bound in
@@ -677,6 +688,7 @@ def _design_cells_and_boxes(vehicle: VehicleParameters, scenario: Scenario, spee
     ``speed_cell_min_gain``. Each trial certifies one channel on one cell, searched around the whole
     schedule's ``λ``; the box the previous layout chose is tried first.
 
+    ``trials`` collects every trial's tube by ``(channel, box, cell)``, for the caller to reuse.
     Returns the scenario with ``<channel>_state_max`` set where it was searched, and the count.
     """
     cfg = scenario.synthesis
@@ -715,6 +727,7 @@ def _design_cells_and_boxes(vehicle: VehicleParameters, scenario: Scenario, spee
                             warnings.simplefilter("ignore", CertifiedFractionWarning)
                             tube, _ = synthesize_channel(vehicle, trial, name, speed_change, slowest,
                                                          hint=whole[name])
+                        trials[(name, trial.synthesis.state_box(name), slowest)] = tube
                         fraction = tube.certified_fraction
                     except SynthesisError:
                         fraction = 0.0
