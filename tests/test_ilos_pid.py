@@ -21,6 +21,7 @@ from auv_drake.control.ilos_pid import (
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import load_scenario
 from auv_drake.simulation import CONTROLLERS, build_diagram, simulate
+from auv_drake.systems.ilos_pid import make_ilos_pid_controller
 
 _LINE = {"shape": "straight_line", "parameters": {"start_m": [0.0, 0.0, 0.0], "direction": [1.0, 0.0, 0.0]}}
 
@@ -144,6 +145,39 @@ def test_paper_scenario_tracks_within_5cm_without_growth() -> None:
     assert log.controller_stats["step_time_ms"]["median"] is not None
 
 
+def test_paper_run_keeps_the_surge_bound_the_mpc_controllers_keep() -> None:
+    """Released at 0.1 m/s, ``ilos-pid`` catches up with the timetable at the guidance's surge cap
+    (``guidance.underactuated.surge_command_max``) and never exceeds the surge state bound
+    ``synthesis.surge_state_max`` (1.2 m/s), measured on the run; negative control: with the cap
+    raised out of the way the same run goes beyond the bound (the catch-up then peaks near 1.6 m/s)."""
+    scenario = load_scenario("paper")
+    bound = scenario.synthesis.surge_state_max
+    cap = scenario.guidance.underactuated.surge_command_max
+    log = simulate(scenario, "ilos-pid", 20.0)
+    surge = log.velocity[:, 0]  # still water: over ground = through the water
+    assert surge.max() <= bound
+    assert surge.max() == pytest.approx(cap, abs=0.02)  # it does run at the cap while catching up
+    uncapped = load_scenario("paper", overrides={"guidance": {"underactuated": {"surge_command_max": 5.0}}})
+    assert simulate(uncapped, "ilos-pid", 20.0).velocity[:, 0].max() > bound
+
+
+def test_turn_and_pitch_rate_commands_stay_inside_the_state_boxes() -> None:
+    """The yaw-rate and pitch-rate commands are bounded by the synthesis' heading and depth state
+    boxes shrunk by ``state_box_margin``; released 63° off a helix and 5 m aside, the realised yaw
+    rate stays inside the heading box (``synthesis.heading_state_max[1]`` = 0.18 rad/s; with the
+    10°/s turn-rate bound alone it reaches 0.21 rad/s over 40 s)."""
+    scenario = load_scenario("helix", overrides={"initial": {"position_m": [0.0, -5.0, 0.0], "yaw_deg": -63.0}})
+    controller = make_ilos_pid_controller(scenario)
+    margin = 1.0 - scenario.ilos_pid.state_box_margin
+    assert controller.law.yaw_rate_max == pytest.approx(margin * scenario.synthesis.heading_state_max[1])
+    assert controller.law.pitch_rate_max == pytest.approx(margin * scenario.synthesis.depth_state_max[1])
+    assert controller.law.surge_speed_max == scenario.guidance.underactuated.surge_command_max
+    log = simulate(scenario, "ilos-pid", 25.0)
+    yaw_rate = np.abs(log.velocity[:, 4])
+    assert yaw_rate.max() <= scenario.synthesis.heading_state_max[1]
+    assert yaw_rate.max() > 0.9 * controller.law.yaw_rate_max  # it turned near the bound: the check could fail
+
+
 def test_applied_actuation_respects_magnitude_and_rate_limits() -> None:
     """A 5 m lateral, 2 m vertical and 40° heading offset drives the fins and thrust into their
     limits; the applied τ (and the plant's input) never exceeds magnitude or per-step rate."""
@@ -210,6 +244,7 @@ def test_ilos_pid_is_a_cli_controller(tmp_path: Path) -> None:
         ("ilos_pid:\n  heading_kp: -1.0\n", "ilos_pid.heading_kp"),
         ("ilos_pid:\n  surge_kp: fast\n", "ilos_pid.surge_kp"),
         ("ilos_pid:\n  gain: 1.0\n", "ilos_pid.gain"),
+        ("ilos_pid:\n  state_box_margin: 1.0\n", "ilos_pid.state_box_margin"),
     ],
 )
 def test_bad_ilos_pid_config_exits_2_naming_the_field(text: str, field: str, tmp_path: Path, capsys) -> None:

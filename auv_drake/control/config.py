@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from auv_drake.config import ConfigError
+
 __all__ = [
     "GuidanceConfig",
     "UnderactuatedGuidanceConfig",
@@ -313,6 +315,13 @@ class IlosPidConfig:
         Speed at which the fin gains are given (m/s).
     schedule_min_speed_m_s
         Lower clip of the scheduling speed (m/s): bounds the fin gains at start-up.
+    state_box_margin
+        Fraction by which the yaw-rate and pitch-rate commands stay inside the heading and depth
+        state boxes of the synthesis (``synthesis.heading_state_max[1]``, ``depth_state_max[1]``):
+        the command bound is ``(1 − margin)`` times the box, so that the realised rate, which
+        overshoots a PD's command, stays inside the box the MPC controllers keep as a constraint.
+        The surge speed through the water is capped at ``guidance.underactuated.surge_command_max``
+        (:func:`~auv_drake.systems.ilos_pid.make_ilos_pid_controller`).
     """
 
     lookahead_m: float = field(default=2.0, metadata={"positive": True})
@@ -338,6 +347,11 @@ class IlosPidConfig:
     surge_integral_limit_n: float = field(default=5.0, metadata={"positive": True})
     schedule_speed_m_s: float = field(default=1.0, metadata={"positive": True})
     schedule_min_speed_m_s: float = field(default=0.5, metadata={"positive": True})
+    state_box_margin: float = field(default=0.2, metadata={"nonnegative": True})
+
+    def __post_init__(self) -> None:
+        if not self.state_box_margin < 1.0:
+            raise ConfigError(f"ilos_pid.state_box_margin: must be below 1, got {self.state_box_margin!r}")
 
 
 @dataclass(frozen=True)

@@ -44,6 +44,18 @@ Anti-windup: an integrator is frozen on a step where its output was limited (mag
 in the direction the integrand pushes, and each integrator's contribution is bounded. Every
 command is limited to the actuators' magnitude and per-step rate limits.
 
+Bounds shared with the MPC controllers (``docs/design.md`` §7.1): the thrust is never more than
+``−X_uu ū|ū| + k_u (ū − u_r)`` with ``ū`` the surge cap (the underactuated guidance's
+``surge_command_max``) and ``u_r`` the measured surge through the water, so the speed correction that
+keeps the timetable saturates at the cap instead of exceeding the surge state bound; the surge
+integrator is frozen while this cap limits the thrust and the integrand pushes it up. The yaw-rate
+and pitch-rate commands below are bounded by the heading and depth state boxes of the synthesis,
+shrunk by ``state_box_margin`` (their integrators and the LOS integrators freeze while clipped).
+Measured (100 s, ``benchmarks/acquisition.py bounds``): on ``paper`` the surge peak falls from
+1.62 m/s (66 logged steps above 1.2 m/s) to 1.16 m/s (none), the lawn-mower's from 1.63 (95) to 1.16
+(none), with the steady-phase maxima unchanged (2.9 cm, 16.7 cm); released 5 m aside and 45° off
+``paper`` the yaw rate peaked at 0.19 rad/s (heading box 0.18), now below 0.15 rad/s.
+
 Large errors: the approach angle ``|atan((e + κ e_int)/Δ)|`` is clipped to ``max_approach_deg`` and
 the PD part is written as a bounded rate command (``max_turn_rate_deg_s``), so that after a large
 offset the vehicle turns at a rate it can achieve instead of driving the rudder from stop to stop
@@ -231,6 +243,14 @@ class IlosPid:
         Actuator limits ``|τ| ≤ magnitude`` and ``|Δτ| ≤ rate`` per step (SI).
     initial_actuation
         ``τ`` before the first step (default zero), the start of the rate limit.
+    surge_speed_max
+        Cap of the surge speed through the water (m/s): the thrust never asks for more than holds
+        the measured surge at the cap (``None``: no cap). :func:`~auv_drake.systems.ilos_pid.make_ilos_pid_controller`
+        passes the underactuated guidance's ``surge_command_max``, the cap the MPC controllers obey.
+    yaw_rate_max, pitch_rate_max
+        Bounds on the yaw-rate and pitch-rate commands (rad/s), on top of ``max_turn_rate_deg_s``
+        and ``max_pitch_rate_deg_s`` (``None``: those alone); the factory passes the heading and
+        depth state boxes of the synthesis shrunk by ``IlosPidConfig.state_box_margin``.
     """
 
     memory_size = MEMORY_SIZE
@@ -243,8 +263,16 @@ class IlosPid:
         magnitude: np.ndarray,
         rate: np.ndarray,
         initial_actuation: np.ndarray | None = None,
+        surge_speed_max: float | None = None,
+        yaw_rate_max: float | None = None,
+        pitch_rate_max: float | None = None,
     ) -> None:
         self.config = config
+        self.surge_speed_max = np.inf if surge_speed_max is None else float(surge_speed_max)
+        turn = np.deg2rad(config.max_turn_rate_deg_s)
+        pitch = np.deg2rad(config.max_pitch_rate_deg_s)
+        self.yaw_rate_max = float(turn if yaw_rate_max is None else min(turn, yaw_rate_max))
+        self.pitch_rate_max = float(pitch if pitch_rate_max is None else min(pitch, pitch_rate_max))
         self.vehicle = vehicle
         self.period = float(period)
         self.magnitude = np.asarray(magnitude, float)
@@ -347,10 +375,10 @@ class IlosPid:
         heading_int, pitch_int = mem[_MEMORY["heading_int"]], mem[_MEMORY["pitch_int"]]
         yaw_rate_d = psi_d_rate * np.cos(theta)
         yaw_rate_c, heading_clipped = _rate_command(
-            yaw_rate_d, e_psi, cfg.heading_kp, cfg.heading_kd, np.deg2rad(cfg.max_turn_rate_deg_s)
+            yaw_rate_d, e_psi, cfg.heading_kp, cfg.heading_kd, self.yaw_rate_max
         )
         pitch_rate_c, pitch_clipped = _rate_command(
-            theta_d_rate, e_theta, cfg.pitch_kp, cfg.pitch_kd, np.deg2rad(cfg.max_pitch_rate_deg_s)
+            theta_d_rate, e_theta, cfg.pitch_kp, cfg.pitch_kd, self.pitch_rate_max
         )
         rudder = schedule * (cfg.heading_kd * (r - yaw_rate_c) + cfg.heading_ki * heading_int) + rudder_ff
         stern = schedule * (cfg.pitch_kd * (q - pitch_rate_c) + cfg.pitch_ki * pitch_int)
@@ -369,6 +397,14 @@ class IlosPid:
             - cfg.surge_kp * (de_x + speed_correction)
             - cfg.surge_ki * along_int
         )
+        # Speed cap: never more thrust than holds the measured surge through the water at the cap
+        # (drag feed-forward at the cap plus the surge P gain on the measured speed).
+        cap = self.surge_speed_max
+        speed_limited = False
+        if np.isfinite(cap):
+            thrust_cap = -veh.X_uu * cap * abs(cap) + cfg.surge_kp * (cap - relative_surge)
+            speed_limited = bool(thrust > thrust_cap)
+            thrust = min(thrust, thrust_cap)
 
         command = np.array([thrust, rudder, stern])
         tau = rate_limited(command, previous, self.magnitude, self.rate)
@@ -388,7 +424,7 @@ class IlosPid:
         if not (pitch_clipped or frozen(2, cfg.pitch_ki * e_theta)):
             bound = fin_limit / cfg.pitch_ki if cfg.pitch_ki > 0 else np.inf
             new[_MEMORY["pitch_int"]] = np.clip(pitch_int + dt * e_theta, -bound, bound)
-        if not frozen(0, -cfg.surge_ki * e_x):
+        if not (frozen(0, -cfg.surge_ki * e_x) or (speed_limited and -cfg.surge_ki * e_x > 0.0)):
             bound = cfg.surge_integral_limit_n / cfg.surge_ki if cfg.surge_ki > 0 else np.inf
             new[_MEMORY["along_int"]] = np.clip(along_int + dt * e_x, -bound, bound)
         crab = np.tan(np.deg2rad(min(cfg.max_crab_deg, 89.0)))

@@ -133,13 +133,25 @@ class IlosPidController(LeafSystem):
 
 def make_ilos_pid_controller(scenario: Scenario) -> IlosPidController:
     """The ``ilos-pid`` baseline for ``scenario``: gains ``scenario.ilos_pid``, the scenario's actuator
-    limits and control period, and the nominal vehicle model (no δ_CD, no disturbance)."""
+    limits and control period, and the nominal vehicle model (no δ_CD, no disturbance).
+
+    It keeps the bounds the MPC controllers keep (``docs/design.md`` §7.1): the surge speed through
+    the water is capped at ``guidance.underactuated.surge_command_max`` (the underactuated
+    guidance's surge cap), and the yaw-rate and pitch-rate commands stay inside the heading and
+    depth state boxes of the synthesis (``synthesis.heading_state_max[1]``,
+    ``synthesis.depth_state_max[1]``, the boxes the channel OCPs constrain) shrunk by
+    ``ilos_pid.state_box_margin``.
+    """
+    margin = 1.0 - scenario.ilos_pid.state_box_margin
     law = IlosPid(
         scenario.ilos_pid,
         load_vehicle(scenario.vehicle.data),
         scenario.simulation.control_period_s,
         scenario.actuators.magnitude(),
         scenario.actuators.rate_per_step(),
+        surge_speed_max=scenario.guidance.underactuated.surge_command_max,
+        yaw_rate_max=margin * scenario.synthesis.heading_state_max[1],
+        pitch_rate_max=margin * scenario.synthesis.depth_state_max[1],
     )
     controller = IlosPidController(law)
     controller.set_name("ilos_pid")
