@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from auv_drake.config import ConfigError
-from auv_drake.control.path_guidance import UnderactuatedGuidance, steady_sideslip_ratios
+from auv_drake.control.path_guidance import UnderactuatedGuidance, steady_sideslip_ratios, steady_turn_rate_per_speed
 from auv_drake.metrics import water_relative_velocity
 from auv_drake.model.channels import channel_model
 from auv_drake.model.dynamics import kinematics_matrix
@@ -248,3 +248,102 @@ def test_tube_controller_has_no_along_track_drift_with_either_sign_of_the_uncert
     middle, last = _windows(log)
     assert last <= 0.05
     assert last <= 1.1 * middle or last <= 0.02
+
+
+@pytest.mark.parametrize("speed", [0.6, 1.0, 1.2])
+def test_steady_turn_rate_scales_with_speed_and_rudder(vehicle, speed):
+    """``r = c_r ū δ_r`` is the steady turn of the heading channel model at any speed."""
+    c_r = steady_turn_rate_per_speed(vehicle)
+    model = channel_model(vehicle, "heading", speed)
+    rudder = math.radians(12.0)
+    steady = -np.linalg.solve(model.A, model.B[:, 0] * rudder)
+    assert abs(steady[1]) == pytest.approx(c_r * speed * rudder, rel=1e-9)
+    assert 0.15 < c_r * 1.0 * math.radians(15.0) < 0.25  # REMUS at 1 m/s and 15°: ≈ 0.19 rad/s
+
+
+def _released_off_a_line(guidance, steps: int = 30) -> np.ndarray:
+    """Steps the guidance with the vehicle 5 m to port of a northbound line, heading 45° further to
+    port at 0.1 m/s (the measurement held); returns every command (steps, 5)."""
+    preview = np.zeros((guidance.horizon + 1, 6))
+    preview[:, 0], preview[:, 5] = 0.5 * np.arange(guidance.horizon + 1), 1.0
+    state = np.zeros(10)
+    state[1], state[4], state[5] = -5.0, math.radians(-45.0), 0.1
+    return np.array([guidance.step(state, preview) for _ in range(steps)])
+
+
+def test_turn_rate_command_follows_the_vehicles_capability(vehicle):
+    """With the capability limits no yaw-rate command exceeds what the rudder can hold at the
+    commanded speed (``|r| ≤ c_r f_δ δ̄ u``, the start from 0.1 m/s included) nor the heading box share
+    ``f_box r̄``, and at speed it turns faster than the fixed 0.08 rad/s box allows. Negative control:
+    the fixed box alone stays at 0.08 rad/s."""
+    scenario = load_scenario("helix")
+    law = scenario.guidance.underactuated
+    rudder_max = float(scenario.actuators.magnitude()[1])
+    box = scenario.synthesis.heading_state_max[1]
+    capable = UnderactuatedGuidance(scenario.guidance, vehicle, scenario.simulation.control_period_s,
+                                    initial_speed=np.array([0.1, 0, 0, 0, 0]), yaw_rate_box=box,
+                                    rudder_max=rudder_max)
+    commands = _released_off_a_line(capable)
+    slope = steady_turn_rate_per_speed(vehicle) * law.turn_rudder_fraction * rudder_max
+    fixed_box = scenario.guidance.speed_max[4]
+    assert np.all(np.abs(commands[:, 4]) <= slope * commands[:, 0] + 1e-9)
+    assert np.all(np.abs(commands[:, 4]) <= law.turn_box_fraction * box + 1e-12)
+    assert commands[-1, 4] > fixed_box + 0.03  # turning to starboard, towards the path, faster
+    assert capable.qp_failures == 0 and capable.fallbacks == 0
+    fixed = UnderactuatedGuidance(scenario.guidance, vehicle, scenario.simulation.control_period_s,
+                                  initial_speed=np.array([0.1, 0, 0, 0, 0]))
+    assert np.abs(_released_off_a_line(fixed)[:, 4]).max() <= fixed_box + 1e-12
+
+
+def test_catch_up_reference_sits_along_track_error_max_ahead_of_a_lagging_vehicle(vehicle):
+    """The vehicle held at the start of a northbound line while the timed point moves on at 1 m/s:
+    up to ``along_track_error_max_m`` behind the guidance uses the timed reference; beyond it, the
+    reference from the point that far ahead (the lag is the timed point's lead less that distance),
+    so the along-track term stays bounded and the cross-track term leads."""
+    scenario = load_scenario("helix")
+    period = scenario.simulation.control_period_s
+    limit = scenario.guidance.underactuated.along_track_error_max_m
+    guidance = UnderactuatedGuidance(scenario.guidance, vehicle, period, initial_speed=np.array([1.0, 0, 0, 0, 0]))
+    state = np.zeros(10)
+    state[5] = 1.0
+    lags = []
+    for k in range(int(round(6.0 / period)) + 1):
+        t = k * period
+        preview = np.zeros((guidance.horizon + 1, 6))
+        preview[:, 0], preview[:, 5] = t + 0.5 * np.arange(guidance.horizon + 1), 1.0
+        guidance.step(state, preview)
+        lags.append(guidance.catch_up_lag_s)
+    times = period * np.arange(len(lags))
+    lags = np.array(lags)
+    assert np.all(lags[times <= limit - 1e-9] == 0.0)
+    ahead = times > limit + 1e-9
+    np.testing.assert_allclose(lags[ahead], times[ahead] - limit, atol=1e-9)
+    assert guidance.qp_failures == 0
+
+
+def _path_distance(scenario, positions: np.ndarray, horizon_s: float) -> np.ndarray:
+    from scipy.spatial import cKDTree
+
+    from auv_drake.scenario import make_path_shape
+
+    curve = make_path_shape(scenario.reference).position(np.arange(0.0, horizon_s, 0.01)).T
+    return cKDTree(curve).query(positions)[0]
+
+
+@pytest.mark.slow
+def test_released_off_a_helix_the_mpc_reaches_the_path_no_later_than_ilos_pid():
+    """Released 5 m outside the helix and 45° off its heading, turned away from it: the nominal
+    MPC reaches the path curve (≤ 0.1 m from its nearest point, and stays) no later than
+    ``ilos-pid`` under the same surge and turn-rate bounds (before the capability limits and the
+    catch-up reference it had not reached it after 100 s)."""
+    shape_start = np.array([0.0, 0.0, 0.0])  # the helix starts at the origin heading north
+    overrides = {"initial": {"position_m": [float(shape_start[0]), -5.0, 0.0], "yaw_deg": -45.0}}
+    scenario = load_scenario("helix", overrides=overrides)
+    reached = {}
+    for controller in ("mpc", "ilos-pid"):
+        log = simulate(scenario, controller, duration_s=70.0)
+        distance = _path_distance(scenario, log.state[:, :3], 130.0)
+        outside = np.flatnonzero(distance > 0.1)
+        assert outside[-1] < len(distance) - 1, controller
+        reached[controller] = log.time[outside[-1] + 1]
+    assert reached["mpc"] <= reached["ilos-pid"]

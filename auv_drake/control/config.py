@@ -63,6 +63,10 @@ class UnderactuatedGuidanceConfig:
     )
     surge_command_max: float = field(default=1.15, metadata={"positive": True})
     pitch_max_deg: float = field(default=4.0, metadata={"positive": True})
+    turn_rudder_fraction: float = field(default=0.75, metadata={"positive": True})
+    turn_box_fraction: float = field(default=0.8, metadata={"positive": True})
+    along_track_error_max_m: float = field(default=1.5, metadata={"positive": True})
+    catch_up_history_s: float = field(default=10.0, metadata={"nonnegative": True})
 
 
 @dataclass(frozen=True)

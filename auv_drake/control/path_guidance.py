@@ -87,7 +87,7 @@ from auv_drake.model.channels import channel_model
 from auv_drake.model.dynamics import body_current_velocity, rotation_earth_from_body, wrap_angle
 from auv_drake.model.vehicle import VehicleParameters
 
-__all__ = ["UnderactuatedGuidance", "steady_sideslip_ratios"]
+__all__ = ["UnderactuatedGuidance", "steady_sideslip_ratios", "steady_turn_rate_per_speed"]
 
 _COMMANDED = (0, 3, 4)  # indices of (u, q, r) in the body velocity ν = (u, v, w, q, r)
 _MIN_LINEARISATION_SPEED = 0.3  # m/s: floor of ū in v/ū, w/ū and ū e_ψ (start-up from rest)
@@ -101,6 +101,17 @@ def _rotations(theta: np.ndarray, psi: np.ndarray) -> np.ndarray:
     rotations[:, 1, 0], rotations[:, 1, 1], rotations[:, 1, 2] = sp * ct, cp, sp * st
     rotations[:, 2, 0], rotations[:, 2, 1], rotations[:, 2, 2] = -st, 0.0, ct
     return rotations
+
+
+def steady_turn_rate_per_speed(vehicle: VehicleParameters) -> float:
+    """``c_r``: the steady yaw rate of the heading channel model per unit surge speed and rudder.
+
+    ``A (v, r) + B δ_r = 0`` (eqs. 19–23 at ``ū``) gives ``(v, r) = −A⁻¹ B δ_r``; ``A`` scales with ``ū``
+    and ``B`` with ``ū²``, so ``r = c_r ū δ_r`` (REMUS 100: 0.74 rad/s per m/s per rad, i.e.
+    0.19 rad/s at 1 m/s and 15° of rudder; linear lift terms only).
+    """
+    model = channel_model(vehicle, "heading", 1.0)
+    return float(abs(np.linalg.solve(model.A, model.B[:, 0])[1]))
 
 
 def steady_sideslip_ratios(vehicle: VehicleParameters, speed: float = 1.0) -> tuple[float, float]:
@@ -134,10 +145,15 @@ class UnderactuatedGuidance:
         Control period ``T`` (s): how often :meth:`step` is called.
     initial_speed
         The body velocity ``ν_0`` (5): the command assumed applied before the first step.
+    yaw_rate_box, rudder_max
+        The heading state box's ``|r|`` bound (rad/s) and the rudder limit (rad): with both, the
+        yaw-rate command box is the vehicle's capability at the planned speed (module docstring,
+        "Capability"); without them (the default) the fixed entries of ``speed_min``/``speed_max``.
     """
 
     def __init__(self, config: GuidanceConfig, vehicle: VehicleParameters, period: float,
-                 initial_speed: np.ndarray | None = None) -> None:
+                 initial_speed: np.ndarray | None = None, yaw_rate_box: float | None = None,
+                 rudder_max: float | None = None) -> None:
         self.config = config
         law = config.underactuated
         self.period = float(period)
@@ -163,6 +179,20 @@ class UnderactuatedGuidance:
         self._surge_speed_max = float(self._a_max[0])
         self._a_max[0] = min(self._a_max[0], self._surge_command_max)
         self._a_step = np.asarray(config.increment_max, float)[idx]
+        # capability: |r| ≤ f_box r̄ (the box) and |r| ≤ c_r f_δ δ̄ u (rows coupling each move's r and u)
+        self._capability = yaw_rate_box is not None and rudder_max is not None
+        self._n_turn = 2 * self.n_moves if self._capability else 0
+        if self._capability:
+            self._turn_box = float(law.turn_box_fraction) * float(yaw_rate_box)
+            self._turn_per_speed = steady_turn_rate_per_speed(vehicle) * float(law.turn_rudder_fraction) * float(
+                rudder_max)
+            self._a_min[2], self._a_max[2] = -self._turn_box, self._turn_box
+        # catch-up: past reference samples (η_r, u_sr) at the control period, newest first
+        self._along_max = float(law.along_track_error_max_m)
+        self._history_len = int(round(float(law.catch_up_history_s) / self.period)) + 1
+        self._history = np.zeros((self._history_len, 6))
+        self._history_count = 0
+        self.catch_up_lag_s = 0.0
         w_stage = np.concatenate([np.asarray(law.Q_position, float), np.asarray(law.Q_attitude, float)])
         self._W = np.tile(w_stage, (n, 1))
         self._W[-1] *= law.terminal_weight
@@ -191,11 +221,21 @@ class UnderactuatedGuidance:
         self._cost_eval = self._cost.evaluator()
         self._clarabel = ClarabelSolver()
         self._options = SolverOptions()
-        self._n_rows = self._nz + n
+        self._n_rows = self._nz + n + self._n_turn
         self._rows = np.zeros((self._n_rows, self._nz))
         self._rows[:self._nz] = np.eye(self._nz)
         self._row_lo = np.empty(self._n_rows)
         self._row_hi = np.empty(self._n_rows)
+        if self._capability:  # r_j − c u_j ≤ 0 and r_j + c u_j ≥ 0 (the other side never binds)
+            turn = self._rows[self._nz + n:]
+            far = self._turn_box + self._turn_per_speed * max(abs(self._a_max[0]), abs(self._a_min[0])) + 1.0
+            for j in range(m):
+                turn[2 * j, 3 * j + 2], turn[2 * j, 3 * j] = 1.0, -self._turn_per_speed
+                turn[2 * j + 1, 3 * j + 2], turn[2 * j + 1, 3 * j] = 1.0, self._turn_per_speed
+            self._row_lo[self._nz + n:] = np.tile([-far, 0.0], m)
+            self._row_hi[self._nz + n:] = np.tile([0.0, far], m)
+            prog.AddLinearConstraint(turn.copy(), self._row_lo[self._nz + n:].copy(),
+                                     self._row_hi[self._nz + n:].copy(), self._z)
         # pitch-rate columns of z (the pitch rows depend on these only) and the relaxation's trials
         self._pitch_columns = np.arange(1, self._nz, 3)
         self._pitch_rate_trials = np.linspace(self._a_min[1], self._a_max[1], 41)
@@ -211,7 +251,8 @@ class UnderactuatedGuidance:
         self._forced0 = np.zeros((n, 8, nz + 1))
         self._forced0[:, 5:, :nz] = self._lag[:, None] * self._blocking.reshape(n, 3, nz)
         self._scale = np.concatenate([np.maximum(np.maximum(np.abs(self._lo), np.abs(self._hi)), 1e-3),
-                                      np.full(n, self._pitch_max)])
+                                      np.full(n, self._pitch_max),
+                                      np.full(self._n_turn, self._turn_box if self._capability else 1.0)])
         self._warm = ActiveSetWarmStart(self._cost, self._z, self._n_rows) if config.active_set else None
         nu0 = np.zeros(5) if initial_speed is None else np.asarray(initial_speed, float)
         self._a_prev = nu0[idx].copy()
@@ -225,12 +266,14 @@ class UnderactuatedGuidance:
     # ------------------------------------------------------------------ memory
     @property
     def memory_size(self) -> int:
-        return 3 + 5 + 3 + self.horizon + self._n_rows + 1
+        return 3 + 5 + 3 + self.horizon + self._n_rows + 6 * self._history_len + 1 + 1
 
     def get_memory(self) -> np.ndarray:
-        """Flat memory ``[a_prev (3), v_d (5), σ (3), plan surge (N), active set (n_z + N), initialised (1)]``."""
+        """Flat memory ``[a_prev (3), v_d (5), σ (3), plan surge (N), active set (n_z + N),
+        reference history (6 H), history count (1), initialised (1)]``."""
         active = self._warm.get_memory() if self._warm is not None else np.zeros(self._n_rows)
         return np.concatenate([self._a_prev, self._v_d, self._sigma, self._plan_u, active,
+                               self._history.reshape(-1), [float(self._history_count)],
                                [1.0 if self._initialised else 0.0]])
 
     def set_memory(self, memory: np.ndarray) -> None:
@@ -241,8 +284,11 @@ class UnderactuatedGuidance:
         self._v_d = m[3:8].copy()
         self._sigma = m[8:11].copy()
         self._plan_u = m[11:11 + n].copy()
+        start = 11 + n + self._n_rows
         if self._warm is not None:
-            self._warm.set_memory(m[11 + n:11 + n + self._n_rows])
+            self._warm.set_memory(m[11 + n:start])
+        self._history = m[start:start + 6 * self._history_len].reshape(self._history_len, 6).copy()
+        self._history_count = int(m[-2])
         self._initialised = bool(m[-1] > 0.5)
 
     def initial_memory(self, initial_speed: np.ndarray) -> np.ndarray:
@@ -250,7 +296,8 @@ class UnderactuatedGuidance:
         nu0 = np.asarray(initial_speed, float)
         a = nu0[list(_COMMANDED)]
         plan = np.full(self.horizon, max(float(nu0[0]), _MIN_LINEARISATION_SPEED))
-        return np.concatenate([a, nu0, np.zeros(3), plan, np.zeros(self._n_rows), [0.0]])
+        return np.concatenate([a, nu0, np.zeros(3), plan, np.zeros(self._n_rows),
+                               np.zeros(6 * self._history_len), [0.0], [0.0]])
 
     # ------------------------------------------------------------------ model
     def reference_frame_errors(self, state: np.ndarray, reference_pose: np.ndarray) -> np.ndarray:
@@ -369,9 +416,11 @@ class UnderactuatedGuidance:
         current = np.zeros(3) if current is None else np.asarray(current, float)
         if not self._initialised:
             self._plan_u[:] = max(float(state[5]), _MIN_LINEARISATION_SPEED)
+        preview = self._catch_up_preview(state, preview)
         Y, y0, a_ref, e0, pitch = self.prediction(state, preview, current)
         nu_c = body_current_velocity(state[:5], current)  # (u_c, v_c, w_c, 0, 0) in body axes
         self._cap_surge_through_the_water(float(nu_c[0]))
+
         # integral states: σ̇ = e_p (conditional integration, clipped)
         if np.all(np.abs(e0[:3]) < self._sigma_error_limit) and self._kappa > 0.0:
             # anti-windup: an error component integrates only while the command that corrects it
@@ -394,7 +443,8 @@ class UnderactuatedGuidance:
         if z is None:  # the Drake program gets the cost and the bounds only when Clarabel runs
             self._cost_eval.UpdateCoefficients(H, b)
             self._box.evaluator().UpdateUpperBound(self._hi)
-            self._pitch_rows.evaluator().UpdateCoefficients(rows[self._nz:], lo[self._nz:], hi[self._nz:])
+            pitch = slice(self._nz, self._nz + self.horizon)
+            self._pitch_rows.evaluator().UpdateCoefficients(rows[pitch], lo[pitch], hi[pitch])
             result = self._clarabel.Solve(self.prog, None, self._options)
             if result.is_success():
                 z = result.get_x_val()
@@ -407,12 +457,50 @@ class UnderactuatedGuidance:
             z = np.tile(self._a_prev, self.n_moves)
         moves = z.reshape(self.n_moves, 3)
         a = self._a_prev + np.clip(moves[0] - self._a_prev, -self._a_step, self._a_step)
+        if self._capability:  # the ramped command keeps the turn the speed it reached can hold
+            turn = self._turn_per_speed * max(float(a[0]), 0.0)
+            a[2] = min(max(a[2], -turn), turn)
         self._plan_u = np.maximum(moves[self._stage_move, 0], _MIN_LINEARISATION_SPEED)
         self._a_prev = a
         self._initialised = True
         v_d = np.array([a[0], self.k_v * a[2] + nu_c[1], self.k_w * a[1] + nu_c[2], a[1], a[2]])
         self._v_d = v_d
         return v_d
+
+    def _catch_up_preview(self, state: np.ndarray, preview: np.ndarray) -> np.ndarray:
+        """Record ``preview[0]`` in the reference history and return the preview the QP uses: the
+        timed one, or, when the vehicle is more than ``along_track_error_max_m`` behind its timed
+        point, the path from the point that far ahead of the vehicle (module docstring, "Catch-up")."""
+        self._history[1:] = self._history[:-1]
+        self._history[0] = preview[0]
+        self._history_count = min(self._history_count + 1, self._history_len)
+        self.catch_up_lag_s = 0.0
+        count = self._history_count
+        past = self._history[:count]
+        ct = np.cos(past[:, 3])
+        tangent = np.stack([ct * np.cos(past[:, 4]), ct * np.sin(past[:, 4]), -np.sin(past[:, 3])], axis=1)
+        along = np.einsum("ki,ki->k", tangent, state[:3] - past[:, :3])  # e_x to each past point
+        if along[0] >= -self._along_max:
+            return preview
+        ahead = np.flatnonzero(along >= -self._along_max)
+        if ahead.size == 0:
+            lag_steps = float(count - 1)
+        else:
+            j = int(ahead[0])
+            lag_steps = j - 1 + (-self._along_max - along[j - 1]) / (along[j] - along[j - 1])
+        lag = lag_steps * self.period
+        self.catch_up_lag_s = lag
+        # the samples at t − lag + kh from the history (past) and the preview (future), interpolated
+        times = np.concatenate([-self.period * np.arange(count - 1, -1, -1),
+                                self.step_length * np.arange(1, self.horizon + 1)])
+        values = np.vstack([past[::-1], preview[1:]])
+        values[:, 4] = np.unwrap(values[:, 4])
+        wanted = -lag + self.step_length * np.arange(self.horizon + 1)
+        out = np.empty_like(preview)
+        for column in range(6):
+            out[:, column] = np.interp(wanted, times, values[:, column])
+        out[:, 4] = wrap_angle(out[:, 4])
+        return out
 
     def _cap_surge_through_the_water(self, surge_current: float) -> None:
         """Bound the surge command over ground so that the command through the water,
@@ -427,9 +515,9 @@ class UnderactuatedGuidance:
         """Fill the QP's rows: the command box, then ``θ_k = θ_r,k + g0_k + G_k z`` within
         ``±max(θ_max, |θ_r,k| + θ_max/2)`` on every stage, each relaxed to admit the constant pitch-rate
         command (41 trials across the pitch-rate box) whose largest violation is least."""
-        nz = self._nz
+        nz, n = self._nz, self.horizon
         self._row_lo[:nz], self._row_hi[:nz] = self._lo, self._hi
-        self._rows[nz:] = pitch_gain
+        self._rows[nz:nz + n] = pitch_gain
         bound = np.maximum(self._pitch_max, np.abs(reference_pitch) + 0.5 * self._pitch_max)
         lo = -bound - reference_pitch - pitch_free
         hi = bound - reference_pitch - pitch_free
@@ -437,8 +525,8 @@ class UnderactuatedGuidance:
         reachable = np.outer(self._pitch_rate_trials, pitch_gain[:, self._pitch_columns].sum(axis=1))
         violation = np.maximum(reachable - hi, lo - reachable).max(axis=1)
         best = reachable[int(np.argmin(violation))]
-        np.minimum(lo, best, out=self._row_lo[nz:])
-        np.maximum(hi, best, out=self._row_hi[nz:])
+        np.minimum(lo, best, out=self._row_lo[nz:nz + n])
+        np.maximum(hi, best, out=self._row_hi[nz:nz + n])
 
     def held_command(self) -> np.ndarray:
         """The previous ``v_d`` (held on a fault)."""

@@ -225,6 +225,8 @@ def make_guidance_system(scenario: Scenario) -> LmpcGuidanceSystem | Underactuat
     if scenario.guidance.model == "paper":
         return LmpcGuidanceSystem(LmpcGuidance(scenario.guidance, period, initial_speed=initial_speed), initial_speed)
     vehicle = load_vehicle(scenario.vehicle.data)
-    return UnderactuatedGuidanceSystem(
-        UnderactuatedGuidance(scenario.guidance, vehicle, period, initial_speed=initial_speed), initial_speed
+    guidance = UnderactuatedGuidance(
+        scenario.guidance, vehicle, period, initial_speed=initial_speed,
+        yaw_rate_box=scenario.synthesis.heading_state_max[1], rudder_max=float(scenario.actuators.magnitude()[1]),
     )
+    return UnderactuatedGuidanceSystem(guidance, initial_speed)
