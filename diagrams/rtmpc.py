@@ -37,7 +37,7 @@ from auv_drake.scenario import Scenario, design_current_speed, make_path_shape
 from auv_drake.synthesis.results import TubeSynthesis
 from auv_drake.systems.controllers import EventTriggerSystem, TubeMpcSystem
 from auv_drake.systems.estimator import CurrentEstimatorSystem
-from auv_drake.systems.guidance import make_guidance_system
+from auv_drake.systems.guidance import guidance_limits, make_guidance_system
 from auv_drake.systems.plant import AuvPlant
 from auv_drake.systems.relative_velocity import WaterRelativeVelocity
 from auv_drake.systems.sources import CurrentDisturbance, ReferencePath
@@ -63,7 +63,8 @@ def build(scenario: Scenario, synthesis: TubeSynthesis) -> tuple[Diagram, dict[s
     tube = TubeController(vehicle, synthesis, scenario.controllers, period, limits,
                           scenario.actuators.rate_per_step(), variant="tube")
     trigger_law = EventTrigger.from_tubes(synthesis, scenario.controllers.trigger_surge_step, "rigid")
-    guidance = builder.AddNamedSystem("lmpc_guidance", make_guidance_system(scenario))
+    guidance = builder.AddNamedSystem(
+        "lmpc_guidance", make_guidance_system(scenario, guidance_limits(scenario, "rtmpc", synthesis)))
     relative = builder.AddNamedSystem("water_relative_velocity", WaterRelativeVelocity())
     trigger = builder.AddNamedSystem("event_trigger", EventTriggerSystem(trigger_law, period, tube.stats))
     tube_mpc = builder.AddNamedSystem("tube_mpc", TubeMpcSystem(tube))

@@ -272,22 +272,24 @@ def _released_off_a_line(guidance, steps: int = 30) -> np.ndarray:
 
 
 def test_turn_rate_command_follows_the_vehicles_capability(vehicle):
-    """With the capability limits no yaw-rate command exceeds what the rudder can hold at the
-    commanded speed (``|r| ≤ c_r f_δ δ̄ u``, the start from 0.1 m/s included) nor the heading box share
-    ``f_box r̄``, and at speed it turns faster than the fixed 0.08 rad/s box allows. Negative control:
-    the fixed box alone stays at 0.08 rad/s."""
+    """With the capability limits the yaw-rate command stays within ``yaw_rate_max`` and never
+    exceeds what the rudder can hold at the commanded speed (``|r| ≤ c_r f_δ δ̄ u``, the ramp from
+    0.1 m/s included), and the surge command is at least the speed that holds the bounded turn
+    (released pointing away from the path the QP cannot plan to turn on the spot); at speed it turns
+    faster than the fixed 0.08 rad/s box allows. Negative control: the fixed box stays at 0.08 rad/s."""
     scenario = load_scenario("helix")
     law = scenario.guidance.underactuated
     rudder_max = float(scenario.actuators.magnitude()[1])
-    box = scenario.synthesis.heading_state_max[1]
+    yaw_rate_max = law.turn_box_fraction * scenario.synthesis.heading_state_max[1]
     capable = UnderactuatedGuidance(scenario.guidance, vehicle, scenario.simulation.control_period_s,
-                                    initial_speed=np.array([0.1, 0, 0, 0, 0]), yaw_rate_box=box,
+                                    initial_speed=np.array([0.1, 0, 0, 0, 0]), yaw_rate_max=yaw_rate_max,
                                     rudder_max=rudder_max)
     commands = _released_off_a_line(capable)
     slope = steady_turn_rate_per_speed(vehicle) * law.turn_rudder_fraction * rudder_max
     fixed_box = scenario.guidance.speed_max[4]
     assert np.all(np.abs(commands[:, 4]) <= slope * commands[:, 0] + 1e-9)
-    assert np.all(np.abs(commands[:, 4]) <= law.turn_box_fraction * box + 1e-12)
+    assert np.all(np.abs(commands[:, 4]) <= yaw_rate_max + 1e-12)
+    assert commands[-1, 0] >= yaw_rate_max / slope - 1e-9
     assert commands[-1, 4] > fixed_box + 0.03  # turning to starboard, towards the path, faster
     assert capable.qp_failures == 0 and capable.fallbacks == 0
     fixed = UnderactuatedGuidance(scenario.guidance, vehicle, scenario.simulation.control_period_s,

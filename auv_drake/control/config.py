@@ -45,6 +45,14 @@ class UnderactuatedGuidanceConfig:
     stern-plane trim whose heave is ≈ 0.23 m/s per rad at 1 m/s (0.024 m/s at 6°), so a climb or dive
     steeper than ≈ 4° from a depth offset leaves the depth channel's heave bound (0.02 m/s) before
     any tube engages (``docs/design.md``, "Guidance for an underactuated vehicle").
+    ``surge_command_max`` caps the surge command through the water (m/s), below the surge state bound;
+    the ``ilos-pid`` baseline caps its speed at the same value.
+    ``turn_rudder_fraction`` ``f_δ`` and ``turn_box_fraction`` ``f_box`` set the yaw-rate limits from
+    the vehicle's capability (:mod:`~auv_drake.control.path_guidance`, "Capability"):
+    ``|r| ≤ c_r f_δ δ̄ u`` (the steady turn the rudder holds at ``f_δ`` of its limit ``δ̄`` and speed
+    ``u``) and ``|r| ≤ f_box r̄`` (``r̄`` the heading state box). ``along_track_error_max_m``: beyond this
+    lag behind the timed point the guidance tracks the path from the point that far ahead of the vehicle
+    (m; "Catch-up"), from the past reference samples of the last ``catch_up_history_s`` seconds.
     """
 
     prediction_period_s: float = field(default=0.5, metadata={"positive": True})
@@ -66,6 +74,7 @@ class UnderactuatedGuidanceConfig:
     turn_rudder_fraction: float = field(default=0.75, metadata={"positive": True})
     turn_box_fraction: float = field(default=0.8, metadata={"positive": True})
     along_track_error_max_m: float = field(default=1.5, metadata={"positive": True})
+    approach_error_max_m: float = field(default=3.0, metadata={"positive": True})
     catch_up_history_s: float = field(default=10.0, metadata={"nonnegative": True})
 
 

@@ -65,13 +65,42 @@ always feasible (a vehicle released pitched beyond ``θ_max`` is brought back at
 the lags allow). The applied command ramps to the QP's first move under the per-step increment
 limit of ``GuidanceConfig.increment_max``.
 
+Capability (with ``yaw_rate_box`` and ``rudder_max``, as :func:`~auv_drake.systems.guidance.make_guidance_system`
+builds it): the yaw-rate command is limited by what the vehicle can turn, not by the fixed
+``speed_max`` entry (0.08 rad/s). The heading channel model's steady turn is ``r = c_r u δ_r``
+(:func:`steady_turn_rate_per_speed`; ``A ∝ u``, ``B ∝ u²``), so every move ``j`` keeps
+``|r_j| ≤ c_r f_δ δ̄ u_j`` — linear rows coupling the move's yaw rate to its own surge decision,
+``f_δ = turn_rudder_fraction`` of the rudder limit ``δ̄``, the rest left to the channel controller
+for the disturbance and the uncertainty — and ``|r_j| ≤ f_box r̄`` (``turn_box_fraction`` of the heading
+state box's ``r̄ = synthesis.heading_state_max[1]``, the bound the channel OCPs constrain; 0.144 rad/s
+by default, which keeps the trim sway ``k_v r`` inside the sway bound too). The applied (ramped)
+command is clipped to the same ``c_r f_δ δ̄ u``. Coupling the two matters: with a speed-independent
+box the QP, released pointing away from the path, plans to turn on the spot at zero speed (the
+kinematic prediction lets it) and the vehicle stands still; with the rows it has to move to turn.
+The surge cap stays ``surge_command_max`` through the water (below the surge state bound
+``synthesis.surge_state_max``). On the shipped paths the rows do not bind after start-up: the
+suite's tracking is unchanged (``docs/design.md`` §6.2).
+
+Catch-up: when the timetable is out of reach (the vehicle more than ``along_track_error_max_m``
+behind its timed point, e.g. after a release far off the path, while it already runs at the surge
+cap), the QP does not chase the timed point — on a curve that cuts the corner, since the cross-track
+error in the frame of a point metres ahead is not the distance to the path — but tracks the path
+from the point ``along_track_error_max_m`` ahead of the vehicle: the preview is re-sampled at
+``t − λ + kh``, ``λ`` the lag that puts the point there (the guidance keeps the past reference
+samples ``η_r(t − jT)``, ``catch_up_history_s`` of them, in its memory, and the along-track error
+to each), interpolated linearly between samples. The along-track term is then bounded while the
+cross-track and course terms are those to the nearby path, and the surge stays at its cap as long as
+the vehicle is behind, so it catches up along the path. Within ``along_track_error_max_m`` (every
+shipped scenario after its start-up) the timed reference is used unchanged.
+
 Output ``v_d = (u_0, k_v r_0 + v_c, k_w q_0 + w_c, q_0, r_0)``: the sway and heave a channel tracker
 should expect at the commanded rates (the channel models' steady states plus the body-frame
 current), so that the heading and depth OCPs are not asked for a ``v`` or ``w`` they cannot hold.
 
 Memory (flat, for a Drake discrete state; :meth:`UnderactuatedGuidance.get_memory`)::
 
-    [a_prev (3), v_d (5), σ (3), plan surge (N), active set (n_z), initialised (1)]
+    [a_prev (3), v_d (5), σ (3), plan surge (N), active set (rows), reference history (6 H), count (1),
+     initialised (1)]
 """
 
 from __future__ import annotations
@@ -145,15 +174,19 @@ class UnderactuatedGuidance:
         Control period ``T`` (s): how often :meth:`step` is called.
     initial_speed
         The body velocity ``ν_0`` (5): the command assumed applied before the first step.
-    yaw_rate_box, rudder_max
-        The heading state box's ``|r|`` bound (rad/s) and the rudder limit (rad): with both, the
-        yaw-rate command box is the vehicle's capability at the planned speed (module docstring,
-        "Capability"); without them (the default) the fixed entries of ``speed_min``/``speed_max``.
+    yaw_rate_max, rudder_max
+        The largest yaw rate the channel controller keeps (rad/s) and the rudder limit (rad): with
+        both, the yaw-rate command box is ``±yaw_rate_max`` and the surge command is at least the
+        speed at which the rudder holds that turn (module docstring, "Capability"); without them
+        (the default) the fixed entries of ``speed_min``/``speed_max``.
+    surge_min
+        A higher floor of the surge command (m/s), with the capability limits: the tube controllers'
+        certified speed range (:func:`~auv_drake.systems.guidance.guidance_limits`).
     """
 
     def __init__(self, config: GuidanceConfig, vehicle: VehicleParameters, period: float,
-                 initial_speed: np.ndarray | None = None, yaw_rate_box: float | None = None,
-                 rudder_max: float | None = None) -> None:
+                 initial_speed: np.ndarray | None = None, yaw_rate_max: float | None = None,
+                 rudder_max: float | None = None, surge_min: float | None = None) -> None:
         self.config = config
         law = config.underactuated
         self.period = float(period)
@@ -179,16 +212,19 @@ class UnderactuatedGuidance:
         self._surge_speed_max = float(self._a_max[0])
         self._a_max[0] = min(self._a_max[0], self._surge_command_max)
         self._a_step = np.asarray(config.increment_max, float)[idx]
-        # capability: |r| ≤ f_box r̄ (the box) and |r| ≤ c_r f_δ δ̄ u (rows coupling each move's r and u)
-        self._capability = yaw_rate_box is not None and rudder_max is not None
-        self._n_turn = 2 * self.n_moves if self._capability else 0
+        # capability: |r| ≤ r_max, and u ≥ r_max / (c_r f_δ δ̄), the speed at which the rudder holds that turn
+        self._capability = yaw_rate_max is not None and rudder_max is not None
         if self._capability:
-            self._turn_box = float(law.turn_box_fraction) * float(yaw_rate_box)
+            self._turn_box = float(yaw_rate_max)
             self._turn_per_speed = steady_turn_rate_per_speed(vehicle) * float(law.turn_rudder_fraction) * float(
                 rudder_max)
             self._a_min[2], self._a_max[2] = -self._turn_box, self._turn_box
+            floor = self._turn_box / self._turn_per_speed if surge_min is None else max(
+                self._turn_box / self._turn_per_speed, float(surge_min))
+            self._a_min[0] = max(self._a_min[0], min(floor, self._a_max[0]))
         # catch-up: past reference samples (η_r, u_sr) at the control period, newest first
         self._along_max = float(law.along_track_error_max_m)
+        self._approach_max = float(law.approach_error_max_m)
         self._history_len = int(round(float(law.catch_up_history_s) / self.period)) + 1
         self._history = np.zeros((self._history_len, 6))
         self._history_count = 0
@@ -221,21 +257,11 @@ class UnderactuatedGuidance:
         self._cost_eval = self._cost.evaluator()
         self._clarabel = ClarabelSolver()
         self._options = SolverOptions()
-        self._n_rows = self._nz + n + self._n_turn
+        self._n_rows = self._nz + n
         self._rows = np.zeros((self._n_rows, self._nz))
         self._rows[:self._nz] = np.eye(self._nz)
         self._row_lo = np.empty(self._n_rows)
         self._row_hi = np.empty(self._n_rows)
-        if self._capability:  # r_j − c u_j ≤ 0 and r_j + c u_j ≥ 0 (the other side never binds)
-            turn = self._rows[self._nz + n:]
-            far = self._turn_box + self._turn_per_speed * max(abs(self._a_max[0]), abs(self._a_min[0])) + 1.0
-            for j in range(m):
-                turn[2 * j, 3 * j + 2], turn[2 * j, 3 * j] = 1.0, -self._turn_per_speed
-                turn[2 * j + 1, 3 * j + 2], turn[2 * j + 1, 3 * j] = 1.0, self._turn_per_speed
-            self._row_lo[self._nz + n:] = np.tile([-far, 0.0], m)
-            self._row_hi[self._nz + n:] = np.tile([0.0, far], m)
-            prog.AddLinearConstraint(turn.copy(), self._row_lo[self._nz + n:].copy(),
-                                     self._row_hi[self._nz + n:].copy(), self._z)
         # pitch-rate columns of z (the pitch rows depend on these only) and the relaxation's trials
         self._pitch_columns = np.arange(1, self._nz, 3)
         self._pitch_rate_trials = np.linspace(self._a_min[1], self._a_max[1], 41)
@@ -251,8 +277,7 @@ class UnderactuatedGuidance:
         self._forced0 = np.zeros((n, 8, nz + 1))
         self._forced0[:, 5:, :nz] = self._lag[:, None] * self._blocking.reshape(n, 3, nz)
         self._scale = np.concatenate([np.maximum(np.maximum(np.abs(self._lo), np.abs(self._hi)), 1e-3),
-                                      np.full(n, self._pitch_max),
-                                      np.full(self._n_turn, self._turn_box if self._capability else 1.0)])
+                                      np.full(n, self._pitch_max)])
         self._warm = ActiveSetWarmStart(self._cost, self._z, self._n_rows) if config.active_set else None
         nu0 = np.zeros(5) if initial_speed is None else np.asarray(initial_speed, float)
         self._a_prev = nu0[idx].copy()
@@ -431,6 +456,11 @@ class UnderactuatedGuidance:
             np.clip(self._sigma, -limit, limit, out=self._sigma)
         offset = np.zeros(5)
         offset[:3] = self._kappa * self._sigma
+        # approach: the cross-track and vertical errors beyond ``approach_error_max_m`` are not priced
+        # (a constant shift over the horizon), so a vehicle far off the path approaches it at an angle
+        # it can still turn out of (module docstring, "Approach")
+        excess = e0[1:3] - np.clip(e0[1:3], -self._approach_max, self._approach_max)
+        offset[1:3] -= excess
         target = y0 + np.tile(offset, self.horizon)
         YW = Y.T * self._W
         H = 2.0 * (YW @ Y) + self._H_moves

@@ -26,7 +26,12 @@ from auv_drake.model.channels import CHANNELS
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import Scenario
 from auv_drake.synthesis.results import TubeSynthesis
-from auv_drake.systems.guidance import LmpcGuidanceSystem, UnderactuatedGuidanceSystem, make_guidance_system
+from auv_drake.systems.guidance import (
+    LmpcGuidanceSystem,
+    UnderactuatedGuidanceSystem,
+    guidance_limits,
+    make_guidance_system,
+)
 from auv_drake.systems.relative_velocity import WaterRelativeVelocity
 
 __all__ = [
@@ -413,7 +418,7 @@ def make_path_tracking_controller(
         )
     return PathTrackingController(
         controller,
-        make_guidance_system(scenario),
+        make_guidance_system(scenario, guidance_limits(scenario, controller, synthesis)),
         TubeMpcSystem(tube),
         trigger,
         synthesis,

@@ -20,7 +20,7 @@ from auv_drake.control.statistics import Statistics
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import Scenario
 
-__all__ = ["LmpcGuidanceSystem", "UnderactuatedGuidanceSystem", "make_guidance_system"]
+__all__ = ["LmpcGuidanceSystem", "UnderactuatedGuidanceSystem", "guidance_limits", "make_guidance_system"]
 
 
 class LmpcGuidanceSystem(LeafSystem):
@@ -218,15 +218,48 @@ class UnderactuatedGuidanceSystem(LeafSystem):
         return {"non_finite_measurements": int(values[0]), "solver_exceptions": int(values[1])}
 
 
-def make_guidance_system(scenario: Scenario) -> LmpcGuidanceSystem | UnderactuatedGuidanceSystem:
-    """The guidance of ``scenario.guidance.model``: ``underactuated`` (default) or ``paper`` (eqs. 24–30)."""
+def make_guidance_system(
+    scenario: Scenario, limits: tuple[float, float | None] | None = None
+) -> LmpcGuidanceSystem | UnderactuatedGuidanceSystem:
+    """The guidance of ``scenario.guidance.model``: ``underactuated`` (default) or ``paper`` (eqs. 24–30).
+
+    The underactuated guidance gets its turn and speed limits from the vehicle (``docs/design.md``
+    §6.2): the rudder limit of ``scenario.actuators`` and ``limits`` = (yaw-rate bound, surge floor)
+    of the channel controller, by default :func:`guidance_limits` of the nominal MPC
+    (:func:`~auv_drake.systems.controllers.make_path_tracking_controller` passes the tube
+    controllers' own).
+    """
     period = scenario.simulation.control_period_s
     initial_speed = scenario.initial.state()[5:]
     if scenario.guidance.model == "paper":
         return LmpcGuidanceSystem(LmpcGuidance(scenario.guidance, period, initial_speed=initial_speed), initial_speed)
     vehicle = load_vehicle(scenario.vehicle.data)
+    yaw_rate_max, surge_min = guidance_limits(scenario) if limits is None else limits
     guidance = UnderactuatedGuidance(
         scenario.guidance, vehicle, period, initial_speed=initial_speed,
-        yaw_rate_box=scenario.synthesis.heading_state_max[1], rudder_max=float(scenario.actuators.magnitude()[1]),
+        yaw_rate_max=yaw_rate_max, rudder_max=float(scenario.actuators.magnitude()[1]), surge_min=surge_min,
     )
     return UnderactuatedGuidanceSystem(guidance, initial_speed)
+
+
+def guidance_limits(scenario: Scenario, controller: str = "mpc",
+                    synthesis: object | None = None) -> tuple[float, float | None]:
+    """The underactuated guidance's yaw-rate bound (rad/s) and surge floor (m/s, or ``None``) for
+    ``controller`` (``docs/design.md`` §6.2).
+
+    Yaw rate: ``turn_box_fraction`` of the heading state box's bound ``synthesis.heading_state_max[1]``
+    (the nominal MPC constrains the measured state: the fraction leaves room for its overshoot); for
+    the tube controllers (``rtmpc``, ``atmpc``) at most the heading tube's nominal bound on ``r``, the
+    smallest over the speed cells (the nominal keeps it in tube mode: a faster turn is not followed).
+    Surge floor: for the tube controllers the low end of the surge nominal's window (the certified
+    speed range less the surge tube), so the guidance never asks for a speed the heading and depth
+    certificates do not cover; for ``mpc`` none beyond the turn speed of the rudder.
+    """
+    bound = float(scenario.guidance.underactuated.turn_box_fraction * scenario.synthesis.heading_state_max[1])
+    floor = None
+    if controller in ("rtmpc", "atmpc") and synthesis is not None:
+        cells = range(max(1, len(getattr(synthesis, "speed_cells", ()))))
+        tube = min(float(synthesis.cell_channel("heading", c).rigid_state_bounds()[1][1]) for c in cells)
+        bound = min(bound, tube)
+        floor = float(synthesis.channel("surge").rigid_state_bounds()[0][0])
+    return bound, floor
