@@ -53,8 +53,13 @@ def build(scenario: Scenario) -> tuple[Diagram, dict[str, VectorLogSink]]:
     builder.Connect(disturbance.GetOutputPort("generalized_force"), plant.GetInputPort("disturbance"))
     builder.Connect(disturbance.GetOutputPort("current_velocity"), plant.GetInputPort("current_velocity"))
 
-    # The controller, built as make_ilos_pid_controller(scenario) builds it: nominal vehicle model.
-    law = IlosPid(scenario.ilos_pid, vehicle, period, limits, scenario.actuators.rate_per_step())
+    # The controller, built as make_ilos_pid_controller(scenario) builds it: nominal vehicle model, the
+    # guidance's surge cap and the synthesis' heading and depth rate bounds less the margin.
+    margin = 1.0 - scenario.ilos_pid.state_box_margin
+    law = IlosPid(scenario.ilos_pid, vehicle, period, limits, scenario.actuators.rate_per_step(),
+                  surge_speed_max=scenario.guidance.underactuated.surge_command_max,
+                  yaw_rate_max=margin * scenario.synthesis.heading_state_max[1],
+                  pitch_rate_max=margin * scenario.synthesis.depth_state_max[1])
     controller = builder.AddNamedSystem("ilos_pid", IlosPidController(law))
     estimator = builder.AddNamedSystem(
         "current_estimator", CurrentEstimatorSystem(CurrentEstimator(vehicle, scenario.estimator, period, limits),

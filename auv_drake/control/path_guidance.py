@@ -65,21 +65,25 @@ always feasible (a vehicle released pitched beyond ``θ_max`` is brought back at
 the lags allow). The applied command ramps to the QP's first move under the per-step increment
 limit of ``GuidanceConfig.increment_max``.
 
-Capability (with ``yaw_rate_box`` and ``rudder_max``, as :func:`~auv_drake.systems.guidance.make_guidance_system`
-builds it): the yaw-rate command is limited by what the vehicle can turn, not by the fixed
-``speed_max`` entry (0.08 rad/s). The heading channel model's steady turn is ``r = c_r u δ_r``
-(:func:`steady_turn_rate_per_speed`; ``A ∝ u``, ``B ∝ u²``), so every move ``j`` keeps
-``|r_j| ≤ c_r f_δ δ̄ u_j`` — linear rows coupling the move's yaw rate to its own surge decision,
-``f_δ = turn_rudder_fraction`` of the rudder limit ``δ̄``, the rest left to the channel controller
-for the disturbance and the uncertainty — and ``|r_j| ≤ f_box r̄`` (``turn_box_fraction`` of the heading
-state box's ``r̄ = synthesis.heading_state_max[1]``, the bound the channel OCPs constrain; 0.144 rad/s
-by default, which keeps the trim sway ``k_v r`` inside the sway bound too). The applied (ramped)
-command is clipped to the same ``c_r f_δ δ̄ u``. Coupling the two matters: with a speed-independent
-box the QP, released pointing away from the path, plans to turn on the spot at zero speed (the
-kinematic prediction lets it) and the vehicle stands still; with the rows it has to move to turn.
-The surge cap stays ``surge_command_max`` through the water (below the surge state bound
-``synthesis.surge_state_max``). On the shipped paths the rows do not bind after start-up: the
-suite's tracking is unchanged (``docs/design.md`` §6.2).
+Capability (with ``yaw_rate_max`` and ``rudder_max``, as :func:`~auv_drake.systems.guidance.make_guidance_system`
+builds it): the turn and speed limits come from the vehicle, not from the fixed ``speed_max`` entry
+(0.08 rad/s). The yaw-rate command is bounded by ``yaw_rate_max``, the turn the channel controller
+keeps (:func:`~auv_drake.systems.guidance.guidance_limits`: a share of the heading state box for the
+nominal MPC, the heading tube's nominal bound for the tube controllers). The heading channel model's
+steady turn is ``r = c_r u δ_r`` (:func:`steady_turn_rate_per_speed`; ``A ∝ u``, ``B ∝ u²``), so the
+surge command is at least ``yaw_rate_max / (c_r f_δ δ̄)``, the speed at which ``f_δ =
+turn_rudder_fraction`` of the rudder limit ``δ̄`` holds that turn (the rest of the rudder is left to
+the channel controller for the disturbance and the uncertainty), or ``surge_min`` if higher; the
+applied (ramped) command keeps ``|r| ≤ c_r f_δ δ̄ u`` at the speed it has reached, so a start from
+rest turns as the speed builds up. Without the floor the QP, released pointing away from the path,
+plans to turn on the spot (its kinematic prediction lets it) and the vehicle stands still, or slows
+to turn tighter, out of the tube controllers' certified speed range. The surge cap stays
+``surge_command_max`` through the water (below the surge state bound ``synthesis.surge_state_max``).
+
+Approach: cross-track and vertical errors beyond ``approach_error_max_m`` are not priced (a constant
+shift of those cost terms over the horizon): released far off the path, the 6 s horizon cannot see
+the turn that aligns the vehicle with the path, and an unbounded error makes it approach steeply and
+overshoot.
 
 Catch-up: when the timetable is out of reach (the vehicle more than ``along_track_error_max_m``
 behind its timed point, e.g. after a release far off the path, while it already runs at the surge
