@@ -336,16 +336,15 @@ def _path_distance(scenario, positions: np.ndarray, horizon_s: float) -> np.ndar
 def test_released_off_a_helix_the_mpc_reaches_the_path_no_later_than_ilos_pid():
     """Released 5 m outside the helix and 45° off its heading, turned away from it: the nominal
     MPC reaches the path curve (≤ 0.1 m from its nearest point, and stays) no later than
-    ``ilos-pid`` under the same surge and turn-rate bounds (before the capability limits and the
-    catch-up reference it had not reached it after 100 s)."""
-    shape_start = np.array([0.0, 0.0, 0.0])  # the helix starts at the origin heading north
-    overrides = {"initial": {"position_m": [float(shape_start[0]), -5.0, 0.0], "yaw_deg": -45.0}}
+    ``ilos-pid`` under the same surge and turn-rate bounds (measured: 29.6 s against 70.5 s; before
+    the capability limits and the catch-up reference it had not reached it after 100 s)."""
+    overrides = {"initial": {"position_m": [0.0, -5.0, 0.0], "yaw_deg": -45.0}}
     scenario = load_scenario("helix", overrides=overrides)
     reached = {}
     for controller in ("mpc", "ilos-pid"):
-        log = simulate(scenario, controller, duration_s=70.0)
-        distance = _path_distance(scenario, log.state[:, :3], 130.0)
+        log = simulate(scenario, controller, duration_s=60.0)
+        distance = _path_distance(scenario, log.state[:, :3], 120.0)
         outside = np.flatnonzero(distance > 0.1)
-        assert outside[-1] < len(distance) - 1, controller
-        reached[controller] = log.time[outside[-1] + 1]
+        reached[controller] = np.inf if outside[-1] == len(distance) - 1 else log.time[outside[-1] + 1]
+    assert reached["mpc"] < 45.0
     assert reached["mpc"] <= reached["ilos-pid"]

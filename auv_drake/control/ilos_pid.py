@@ -54,7 +54,7 @@ shrunk by ``state_box_margin`` (their integrators and the LOS integrators freeze
 Measured (100 s, ``benchmarks/acquisition.py bounds``): on ``paper`` the surge peak falls from
 1.62 m/s (66 logged steps above 1.2 m/s) to 1.16 m/s (none), the lawn-mower's from 1.63 (95) to 1.16
 (none), with the steady-phase maxima unchanged (2.9 cm, 16.7 cm); released 5 m aside and 45° off
-``paper`` the yaw rate peaked at 0.19 rad/s (heading box 0.18), now below 0.15 rad/s.
+``paper`` the yaw rate peaked at 0.194 rad/s (heading box 0.18), now 0.160 rad/s.
 
 Large errors: the approach angle ``|atan((e + κ e_int)/Δ)|`` is clipped to ``max_approach_deg`` and
 the PD part is written as a bounded rate command (``max_turn_rate_deg_s``), so that after a large
