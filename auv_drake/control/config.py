@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from auv_drake.config import ConfigError
+
 __all__ = [
     "GuidanceConfig",
     "UnderactuatedGuidanceConfig",
@@ -43,6 +45,14 @@ class UnderactuatedGuidanceConfig:
     stern-plane trim whose heave is ≈ 0.23 m/s per rad at 1 m/s (0.024 m/s at 6°), so a climb or dive
     steeper than ≈ 4° from a depth offset leaves the depth channel's heave bound (0.02 m/s) before
     any tube engages (``docs/design.md``, "Guidance for an underactuated vehicle").
+    ``surge_command_max`` caps the surge command through the water (m/s), below the surge state bound;
+    the ``ilos-pid`` baseline caps its speed at the same value.
+    ``turn_rudder_fraction`` ``f_δ`` and ``turn_box_fraction`` ``f_box`` set the yaw-rate limits from
+    the vehicle's capability (:mod:`~auv_drake.control.path_guidance`, "Capability"):
+    ``|r| ≤ c_r f_δ δ̄ u`` (the steady turn the rudder holds at ``f_δ`` of its limit ``δ̄`` and speed
+    ``u``) and ``|r| ≤ f_box r̄`` (``r̄`` the heading state box). ``along_track_error_max_m``: beyond this
+    lag behind the timed point the guidance tracks the path from the point that far ahead of the vehicle
+    (m; "Catch-up"), from the past reference samples of the last ``catch_up_history_s`` seconds.
     """
 
     prediction_period_s: float = field(default=0.5, metadata={"positive": True})
@@ -61,6 +71,11 @@ class UnderactuatedGuidanceConfig:
     )
     surge_command_max: float = field(default=1.15, metadata={"positive": True})
     pitch_max_deg: float = field(default=4.0, metadata={"positive": True})
+    turn_rudder_fraction: float = field(default=0.75, metadata={"positive": True})
+    turn_box_fraction: float = field(default=0.8, metadata={"positive": True})
+    along_track_error_max_m: float = field(default=1.5, metadata={"positive": True})
+    approach_error_max_m: float = field(default=3.0, metadata={"positive": True})
+    catch_up_history_s: float = field(default=10.0, metadata={"nonnegative": True})
 
 
 @dataclass(frozen=True)
@@ -317,6 +332,13 @@ class IlosPidConfig:
         Speed at which the fin gains are given (m/s).
     schedule_min_speed_m_s
         Lower clip of the scheduling speed (m/s): bounds the fin gains at start-up.
+    state_box_margin
+        Fraction by which the yaw-rate and pitch-rate commands stay inside the heading and depth
+        state boxes of the synthesis (``synthesis.heading_state_max[1]``, ``depth_state_max[1]``):
+        the command bound is ``(1 − margin)`` times the box, so that the realised rate, which
+        overshoots a PD's command, stays inside the box the MPC controllers keep as a constraint.
+        The surge speed through the water is capped at ``guidance.underactuated.surge_command_max``
+        (:func:`~auv_drake.systems.ilos_pid.make_ilos_pid_controller`).
     """
 
     lookahead_m: float = field(default=2.0, metadata={"positive": True})
@@ -342,6 +364,11 @@ class IlosPidConfig:
     surge_integral_limit_n: float = field(default=5.0, metadata={"positive": True})
     schedule_speed_m_s: float = field(default=1.0, metadata={"positive": True})
     schedule_min_speed_m_s: float = field(default=0.5, metadata={"positive": True})
+    state_box_margin: float = field(default=0.2, metadata={"nonnegative": True})
+
+    def __post_init__(self) -> None:
+        if not self.state_box_margin < 1.0:
+            raise ConfigError(f"ilos_pid.state_box_margin: must be below 1, got {self.state_box_margin!r}")
 
 
 @dataclass(frozen=True)
