@@ -58,8 +58,8 @@ def build(scenario: Scenario) -> tuple[Diagram, dict[str, VectorLogSink]]:
     margin = 1.0 - scenario.ilos_pid.state_box_margin
     law = IlosPid(scenario.ilos_pid, vehicle, period, limits, scenario.actuators.rate_per_step(),
                   surge_speed_max=scenario.guidance.underactuated.surge_command_max,
-                  yaw_rate_max=margin * scenario.synthesis.heading_state_max[1],
-                  pitch_rate_max=margin * scenario.synthesis.depth_state_max[1])
+                  yaw_rate_max=margin * scenario.synthesis.state_box("heading")[1],
+                  pitch_rate_max=margin * scenario.synthesis.state_box("depth")[1])
     controller = builder.AddNamedSystem("ilos_pid", IlosPidController(law))
     estimator = builder.AddNamedSystem(
         "current_estimator", CurrentEstimatorSystem(CurrentEstimator(vehicle, scenario.estimator, period, limits),

@@ -164,17 +164,17 @@ def test_paper_run_keeps_the_surge_bound_the_mpc_controllers_keep() -> None:
 def test_turn_and_pitch_rate_commands_stay_inside_the_state_boxes() -> None:
     """The yaw-rate and pitch-rate commands are bounded by the synthesis' heading and depth state
     boxes shrunk by ``state_box_margin``; released 63° off a helix and 5 m aside, the realised yaw
-    rate stays inside the heading box (``synthesis.heading_state_max[1]`` = 0.18 rad/s; with the
+    rate stays inside the heading box (``synthesis.state_box("heading")[1]`` = 0.18 rad/s; with the
     10°/s turn-rate bound alone it reaches 0.21 rad/s over 40 s)."""
     scenario = load_scenario("helix", overrides={"initial": {"position_m": [0.0, -5.0, 0.0], "yaw_deg": -63.0}})
     controller = make_ilos_pid_controller(scenario)
     margin = 1.0 - scenario.ilos_pid.state_box_margin
-    assert controller.law.yaw_rate_max == pytest.approx(margin * scenario.synthesis.heading_state_max[1])
-    assert controller.law.pitch_rate_max == pytest.approx(margin * scenario.synthesis.depth_state_max[1])
+    assert controller.law.yaw_rate_max == pytest.approx(margin * scenario.synthesis.state_box("heading")[1])
+    assert controller.law.pitch_rate_max == pytest.approx(margin * scenario.synthesis.state_box("depth")[1])
     assert controller.law.surge_speed_max == scenario.guidance.underactuated.surge_command_max
     log = simulate(scenario, "ilos-pid", 25.0)
     yaw_rate = np.abs(log.velocity[:, 4])
-    assert yaw_rate.max() <= scenario.synthesis.heading_state_max[1]
+    assert yaw_rate.max() <= scenario.synthesis.state_box("heading")[1]
     assert yaw_rate.max() > 0.9 * controller.law.yaw_rate_max  # it turned near the bound: the check could fail
 
 

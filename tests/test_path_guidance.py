@@ -169,7 +169,7 @@ def test_a_climb_from_a_depth_offset_keeps_the_heave_bound(pitch_max_deg, keeps_
     scenario = load_scenario("paper", overrides=overrides)
     log = simulate(scenario, "rtmpc", duration_s=20.0)
     heave = np.abs(water_relative_velocity(log, scenario)[:, 2])
-    heave_bound = scenario.synthesis.depth_state_max[0]
+    heave_bound = scenario.synthesis.state_box("depth")[0]
     assert bool(heave.max() <= heave_bound) == keeps_box
     pitch_max = math.radians(scenario.guidance.underactuated.pitch_max_deg)
     if keeps_box:
@@ -280,7 +280,7 @@ def test_turn_rate_command_follows_the_vehicles_capability(vehicle):
     scenario = load_scenario("helix")
     law = scenario.guidance.underactuated
     rudder_max = float(scenario.actuators.magnitude()[1])
-    yaw_rate_max = law.turn_box_fraction * scenario.synthesis.heading_state_max[1]
+    yaw_rate_max = law.turn_box_fraction * scenario.synthesis.state_box("heading")[1]
     capable = UnderactuatedGuidance(scenario.guidance, vehicle, scenario.simulation.control_period_s,
                                     initial_speed=np.array([0.1, 0, 0, 0, 0]), yaw_rate_max=yaw_rate_max,
                                     rudder_max=rudder_max)

@@ -53,9 +53,9 @@ CERTIFICATE_FIGURES: tuple[str, ...] = (
     "certified_fraction_surge",
     "certified_fraction_heading",
     "certified_fraction_depth",
-    "certificate_binding_surge",
-    "certificate_binding_heading",
-    "certificate_binding_depth",
+    "certificate_binding_surge_row",
+    "certificate_binding_heading_row",
+    "certificate_binding_depth_row",
     "constraint_violations_state",
     "constraint_violations_input",
     "constraint_violations_rate",
@@ -66,9 +66,9 @@ CERTIFICATE_FIGURES: tuple[str, ...] = (
     "fallbacks",
 )
 
-#: Any other column with one of these prefixes is shown as well (after the listed ones).
-FIGURE_PREFIXES: tuple[str, ...] = ("path_following_", "certificate_binding_", "certified_fraction_",
-                                    "tube_containment_")
+#: Any other column with one of these prefixes is shown as well (after the listed ones). The binding
+#: constraint's other details (its message, limits, cell) stay in the JSON/parquet table only.
+FIGURE_PREFIXES: tuple[str, ...] = ("path_following_", "certified_fraction_", "tube_containment_")
 
 #: The cross-track goal of the aggregate: the fraction of missions with a steady maximum at most this (m).
 CROSS_TRACK_GOAL_M = 0.05

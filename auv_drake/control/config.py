@@ -334,7 +334,7 @@ class IlosPidConfig:
         Lower clip of the scheduling speed (m/s): bounds the fin gains at start-up.
     state_box_margin
         Fraction by which the yaw-rate and pitch-rate commands stay inside the heading and depth
-        state boxes of the synthesis (``synthesis.heading_state_max[1]``, ``depth_state_max[1]``):
+        state boxes (``synthesis.state_box("heading")[1]``, ``state_box("depth")[1]``):
         the command bound is ``(1 − margin)`` times the box, so that the realised rate, which
         overshoots a PD's command, stays inside the box the MPC controllers keep as a constraint.
         The surge speed through the water is capped at ``guidance.underactuated.surge_command_max``

@@ -247,7 +247,8 @@ def guidance_limits(scenario: Scenario, controller: str = "mpc",
     """The underactuated guidance's yaw-rate bound (rad/s) and surge floor (m/s, or ``None``) for
     ``controller`` (``docs/design.md`` §6.2).
 
-    Yaw rate: ``turn_box_fraction`` of the heading state box's bound ``synthesis.heading_state_max[1]``
+    Yaw rate: ``turn_box_fraction`` of the heading state box's yaw-rate bound (the box the synthesis
+    chose, ``docs/design.md`` §14)
     (the nominal MPC constrains the measured state: the fraction leaves room for its overshoot); for
     the tube controllers (``rtmpc``, ``atmpc``) at most the heading tube's nominal bound on ``r``, the
     smallest over the speed cells (the nominal keeps it in tube mode: a faster turn is not followed).
@@ -255,7 +256,9 @@ def guidance_limits(scenario: Scenario, controller: str = "mpc",
     speed range less the surge tube), so the guidance never asks for a speed the heading and depth
     certificates do not cover; for ``mpc`` none beyond the turn speed of the rudder.
     """
-    bound = float(scenario.guidance.underactuated.turn_box_fraction * scenario.synthesis.heading_state_max[1])
+    box = (float(synthesis.channel("heading").tightening.state_upper[1]) if synthesis is not None
+           else scenario.synthesis.state_box("heading")[1])  # the box the synthesis chose, else the largest
+    bound = float(scenario.guidance.underactuated.turn_box_fraction * box)
     floor = None
     if controller in ("rtmpc", "atmpc") and synthesis is not None:
         cells = range(max(1, len(getattr(synthesis, "speed_cells", ()))))

@@ -138,9 +138,8 @@ def make_ilos_pid_controller(scenario: Scenario) -> IlosPidController:
     It keeps the bounds the MPC controllers keep (``docs/design.md`` §7.1): the surge speed through
     the water is capped at ``guidance.underactuated.surge_command_max`` (the underactuated
     guidance's surge cap), and the yaw-rate and pitch-rate commands stay inside the heading and
-    depth state boxes of the synthesis (``synthesis.heading_state_max[1]``,
-    ``synthesis.depth_state_max[1]``, the boxes the channel OCPs constrain) shrunk by
-    ``ilos_pid.state_box_margin``.
+    depth state boxes (``synthesis.state_box``: the override if the scenario sets one, else the
+    largest box the synthesis searches from) shrunk by ``ilos_pid.state_box_margin``.
     """
     margin = 1.0 - scenario.ilos_pid.state_box_margin
     law = IlosPid(
@@ -150,8 +149,8 @@ def make_ilos_pid_controller(scenario: Scenario) -> IlosPidController:
         scenario.actuators.magnitude(),
         scenario.actuators.rate_per_step(),
         surge_speed_max=scenario.guidance.underactuated.surge_command_max,
-        yaw_rate_max=margin * scenario.synthesis.heading_state_max[1],
-        pitch_rate_max=margin * scenario.synthesis.depth_state_max[1],
+        yaw_rate_max=margin * scenario.synthesis.state_box("heading")[1],
+        pitch_rate_max=margin * scenario.synthesis.state_box("depth")[1],
     )
     controller = IlosPidController(law)
     controller.set_name("ilos_pid")
