@@ -268,9 +268,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     from auv_drake.bench import add_bench_parser
     from auv_drake.campaign import add_campaign_parser
+    from auv_drake.falsification import add_falsify_parser
 
     add_campaign_parser(commands)
     add_bench_parser(commands)
+    add_falsify_parser(commands)
     return parser
 
 
