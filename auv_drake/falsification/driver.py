@@ -39,7 +39,7 @@ from auv_drake.falsification.space import SearchBounds, SearchSpace, search_spac
 from auv_drake.scenario import Scenario
 
 __all__ = ["FALSIFY_CONTROLLERS", "FalsifyConfig", "FalsifyResult", "evaluate_scenario", "run_falsification",
-           "write_scenario_yaml"]
+           "search_worst", "write_scenario_yaml"]
 
 FALSIFY_CONTROLLERS = ("mpc", "rtmpc", "atmpc", "ilos-pid")
 _SYNTHESIS_CONTROLLERS = ("mpc", "rtmpc", "atmpc")
@@ -156,6 +156,89 @@ def _evaluate_vector(x: list[float]) -> dict[str, Any]:
                              space.certified_fractions)
 
 
+def search_worst(space: SearchSpace, controller: str, design: Any, budget: int, seed: int, duration_s: float, *,
+                 workers: int = 1, popsize: int | None = None, sigma0: float = 0.3, progress: bool = False,
+                 label: str = "") -> tuple[list[dict[str, Any]], int | None]:
+    """CMA-ES on ``[0, 1]^d`` minimising the margin of ``controller`` on the design ``design``.
+
+    Parameters
+    ----------
+    space
+        The search space (:func:`~auv_drake.falsification.space.search_space`).
+    controller, design
+        What is falsified: the controller and the synthesis it runs on (the design the space was
+        read from, or a deliberately different one in a negative control).
+    budget, seed, duration_s
+        Evaluations, seed (start point ``default_rng(seed)``, CMA-ES seed ``seed + 1``), seconds per run.
+    workers
+        Worker processes (``spawn``); 1 evaluates in this process. One generation is evaluated at a
+        time, in parallel; the order of the results does not depend on the number of workers.
+    popsize, sigma0
+        CMA-ES population (``None``: ``cma``'s default) and initial step size.
+    progress, label
+        A tqdm bar on stderr, and its label.
+
+    Returns
+    -------
+    evaluations
+        One record per evaluation (``index``, ``generation``, ``x``, ``parameters`` and
+        :func:`evaluate_scenario`'s record), in order.
+    popsize
+        The population size used (``None`` for an empty search space: one evaluation).
+    """
+    import cma
+
+    rng = np.random.default_rng(seed)
+    d = space.dimension
+    evaluations: list[dict[str, Any]] = []
+    executor = None
+    if workers > 1:
+        executor = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
+                                       initializer=_init_worker, initargs=(space, controller, design, duration_s))
+    else:
+        _init_worker(space, controller, design, duration_s)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=budget, desc=f"falsify {label}", unit="eval", file=sys.stderr, leave=False)
+    es = None
+    if d > 0:
+        options = {"bounds": [0.0, 1.0], "seed": int(seed) + 1, "verbose": -9, "maxfevals": int(budget)}
+        if popsize is not None:
+            options["popsize"] = int(popsize)
+        es = cma.CMAEvolutionStrategy(rng.uniform(0.25, 0.75, d), float(sigma0), options)
+    try:
+        generation = 0
+        while len(evaluations) < budget:
+            population = ([np.clip(np.asarray(p, float), 0.0, 1.0) for p in es.ask()] if es is not None
+                          else [np.zeros(0)])
+            todo = population[: budget - len(evaluations)]
+            vectors = [list(map(float, p)) for p in todo]
+            results = executor.map(_evaluate_vector, vectors) if executor else map(_evaluate_vector, vectors)
+            values = []
+            for x, record in zip(vectors, results):
+                entry = {"index": len(evaluations), "generation": generation, "x": x,
+                         "parameters": space.parameters(np.asarray(x)), **record}
+                evaluations.append(entry)
+                values.append(entry["margin"] if entry["margin"] is not None else 1.0)
+                if bar is not None:
+                    known = [e["margin"] for e in evaluations if e["margin"] is not None]
+                    bar.set_postfix_str(f"best margin {min(known) if known else float('nan'):.4f}")
+                    bar.update(1)
+            if es is not None and len(todo) == len(population):
+                es.tell(population, values)
+            generation += 1
+            if es is None:
+                break
+    finally:
+        if bar is not None:
+            bar.close()
+        if executor is not None:
+            executor.shutdown()
+    return evaluations, (es.popsize if es is not None else None)
+
+
 # ----------------------------------------------------------------------------------------------
 def write_scenario_yaml(scenario: Scenario, path: Path, header: str = "") -> None:
     """Write ``scenario`` as a YAML file that :func:`auv_drake.scenario.load_scenario` reloads equal."""
@@ -199,8 +282,6 @@ def run_falsification(config: FalsifyConfig) -> FalsifyResult:
     ConfigError
         Bad configuration values, naming the flag.
     """
-    import cma
-
     from auv_drake.compare import resolve_synthesis
     from auv_drake.config import ConfigError
     from auv_drake.scenario import load_scenario
@@ -225,64 +306,9 @@ def run_falsification(config: FalsifyConfig) -> FalsifyResult:
     out.mkdir(parents=True, exist_ok=True)
 
     start = time.perf_counter()
-    rng = np.random.default_rng(config.seed)
-    d = space.dimension
-    evaluations: list[dict[str, Any]] = []
-    executor = None
-    if config.workers > 1:
-        executor = ProcessPoolExecutor(max_workers=config.workers, mp_context=get_context("spawn"),
-                                       initializer=_init_worker,
-                                       initargs=(space, config.controller, design, duration))
-    else:
-        _init_worker(space, config.controller, design, duration)
-    bar = None
-    if config.progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=config.budget, desc=f"falsify {config.controller} on {nominal.name}", unit="eval",
-                   file=sys.stderr, leave=False)
-    try:
-        if d == 0:
-            batches = iter([[np.zeros(0)]])
-            es = None
-        else:
-            options = {"bounds": [0.0, 1.0], "seed": int(config.seed) + 1, "verbose": -9,
-                       "maxfevals": int(config.budget)}
-            if config.popsize is not None:
-                options["popsize"] = int(config.popsize)
-            es = cma.CMAEvolutionStrategy(rng.uniform(0.25, 0.75, d), float(config.sigma0), options)
-        generation = 0
-        while len(evaluations) < config.budget:
-            if es is None:
-                population = next(batches, None)
-                if population is None:
-                    break
-            else:
-                population = [np.clip(np.asarray(p, float), 0.0, 1.0) for p in es.ask()]
-            todo = population[: config.budget - len(evaluations)]
-            vectors = [list(map(float, p)) for p in todo]
-            results = executor.map(_evaluate_vector, vectors) if executor else map(_evaluate_vector, vectors)
-            values = []
-            for x, record in zip(vectors, results):
-                entry = {"index": len(evaluations), "generation": generation, "x": x,
-                         "parameters": space.parameters(np.asarray(x)), **record}
-                evaluations.append(entry)
-                values.append(entry["margin"] if entry["margin"] is not None else 1.0)
-                if bar is not None:
-                    best = min(e["margin"] for e in evaluations if e["margin"] is not None) if any(
-                        e["margin"] is not None for e in evaluations) else float("nan")
-                    bar.set_postfix_str(f"best margin {best:.4f}")
-                    bar.update(1)
-            if es is not None and len(todo) == len(population):
-                es.tell(population, values)
-            generation += 1
-            if es is None:
-                break
-    finally:
-        if bar is not None:
-            bar.close()
-        if executor is not None:
-            executor.shutdown()
+    evaluations, popsize = search_worst(space, config.controller, design, config.budget, config.seed, duration,
+                                        workers=config.workers, popsize=config.popsize, sigma0=config.sigma0,
+                                        progress=config.progress, label=f"{config.controller} on {nominal.name}")
     wall = time.perf_counter() - start
 
     ranked = [e for e in evaluations if e["margin"] is not None]
@@ -319,7 +345,7 @@ def run_falsification(config: FalsifyConfig) -> FalsifyResult:
         "command": command,
         "config": {"scenario": config.scenario, "controller": config.controller, "budget": config.budget,
                    "seed": config.seed, "duration_s": duration, "workers": config.workers,
-                   "popsize": es.popsize if es is not None else None, "sigma0": config.sigma0},
+                   "popsize": popsize, "sigma0": config.sigma0},
         "design": {"key": design.key, "certified_fractions": design.certified_fractions(),
                    "speed_cells": len(getattr(design, "speed_cells", ()))},
         "search_space": space.describe(),
