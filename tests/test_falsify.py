@@ -254,3 +254,26 @@ def test_negative_control_broken_tube_is_falsified(paper_scenario, paper_design)
     assert found["broken"]["worst"]["row"] == "tube"
     assert found["sound"]["margin"] >= 0, found["sound"]["worst"]
     assert found["sound"]["tube_containment"] == {"surge": 1.0, "heading": 1.0, "depth": 1.0}
+
+
+@pytest.mark.slow
+def test_cli_end_to_end_is_reproducible(tmp_path, paper_scenario, paper_design):
+    """``auv-drake falsify`` writes its outputs; the worst case replays exactly, and the search gives the
+    same evaluations with one worker as with two."""
+    import json
+
+    out = tmp_path / "run"
+    code = main(["falsify", "--scenario", "paper", "--controller", "mpc", "--budget", "4", "--popsize", "4",
+                 "--seed", "5", "--duration", "12", "--workers", "2", "--out", str(out), "--no-progress"])
+    assert code == 0
+    for name in ("falsify.md", "evaluations.json", "worst.yaml", "convergence.png"):
+        assert (out / name).exists(), name
+    data = json.loads((out / "evaluations.json").read_text())
+    assert len(data["evaluations"]) == 4
+    worst = data["evaluations"][data["worst_index"]]
+    assert data["checks"]["yaml_reloads_equal"] is True
+    assert data["checks"]["replay_margin"] == pytest.approx(worst["margin"], abs=1e-12)
+    space = search_space(paper_scenario, paper_design)
+    again, _ = search_worst(space, "mpc", paper_design, budget=4, seed=5, duration_s=12.0, popsize=4)
+    assert [e["x"] for e in again] == [e["x"] for e in data["evaluations"]]
+    assert [e["margin"] for e in again] == pytest.approx([e["margin"] for e in data["evaluations"]], abs=1e-12)
