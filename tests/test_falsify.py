@@ -189,6 +189,12 @@ def test_tube_margin_counts_tube_steps_only(paper_scenario, paper_design):
     record = run_margins(_log(paper_scenario, velocity, actuation, "rtmpc", signals), paper_scenario, paper_design)
     assert record["margin"] == pytest.approx(1.0 - 1.44)
     assert record["worst"]["row"] == "tube" and record["worst"]["channel"] == "depth"
+    # the objective restricted to some kinds: a state violation is reported, not counted
+    velocity[130, 4] = 2.0  # yaw rate far outside its box
+    log = _log(paper_scenario, velocity, actuation, "rtmpc", signals)
+    assert run_margins(log, paper_scenario, paper_design)["worst"]["row"] == "r"
+    record = run_margins(log, paper_scenario, paper_design, kinds=("tube",))
+    assert record["margin"] == pytest.approx(1.0 - 1.44) and record["channels"]["heading"]["rows"]["r"] < -5
 
 
 def test_cross_track_distance(paper_scenario):
@@ -212,6 +218,8 @@ def test_cross_track_distance(paper_scenario):
     (["--frequency-range", "1"], "--frequency-range"),
     (["--yaw-offset", "-1"], "--yaw-offset"),
     (["--duration", "0"], "--duration"),
+    (["--objective", "tube,speed"], "--objective"),
+    (["--objective", "tube", "--controller", "mpc"], "--objective"),
     (["--scenario", "no-such-scenario"], "no-such-scenario"),
 ])
 def test_cli_bad_input_is_one_line_exit_2(argv, flag, capsys, tmp_path):

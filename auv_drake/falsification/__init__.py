@@ -53,6 +53,9 @@ def add_falsify_parser(subparsers: argparse._SubParsersAction) -> None:
                    help=f"release pitch half-width, degrees (default {defaults.pitch_offset_deg:g})")
     p.add_argument("--yaw-offset", default=None,
                    help=f"release yaw half-width, degrees (default {defaults.yaw_offset_deg:g})")
+    p.add_argument("--objective", default=None,
+                   help="row kinds the searched margin is taken over: a comma-separated subset of "
+                        "state,input,rate,tube (default all)")
     p.add_argument("--no-check", action="store_true", help="skip the replay and rerun of the worst case")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(handler=run_falsify_command)
@@ -101,7 +104,11 @@ def config_from_args(args: argparse.Namespace) -> FalsifyConfig:
         duration = _number("--duration", args.duration)
         if duration <= 0:
             raise ConfigError(f"--duration: must be positive, got {args.duration!r}")
+    objective = {}
+    if args.objective is not None:
+        objective["objective"] = tuple(k.strip() for k in str(args.objective).split(",") if k.strip())
     return FalsifyConfig(
+        **objective,
         scenario=str(args.scenario),
         controller=str(args.controller),
         budget=_integer("--budget", args.budget),

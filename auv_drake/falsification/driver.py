@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from auv_drake.falsification.objective import DIVERGED_MARGIN, TUBE_CONTROLLERS, run_margins
+from auv_drake.falsification.objective import DIVERGED_MARGIN, ROW_KINDS, TUBE_CONTROLLERS, run_margins
 from auv_drake.falsification.space import SearchBounds, SearchSpace, search_space
 from auv_drake.scenario import Scenario
 
@@ -71,6 +71,9 @@ class FalsifyConfig:
         CMA-ES population (``None``: ``cma``'s default ``4 + ⌊3 ln d⌋``).
     sigma0
         CMA-ES initial step size on the normalised box.
+    objective
+        The row kinds the searched margin is taken over (:data:`~auv_drake.falsification.objective.ROW_KINDS`;
+        default all); every row's margin is recorded either way.
     check_worst
         Replay and rerun the worst case after the search (two more simulations).
     progress
@@ -87,6 +90,7 @@ class FalsifyConfig:
     bounds: SearchBounds = field(default_factory=SearchBounds)
     popsize: int | None = None
     sigma0: float = 0.3
+    objective: tuple[str, ...] = ROW_KINDS
     check_worst: bool = True
     progress: bool = True
 
@@ -105,7 +109,8 @@ class FalsifyResult:
 
 
 def evaluate_scenario(scenario: Scenario, controller: str, design: Any, duration_s: float,
-                      certified: dict[str, float] | None = None) -> dict[str, Any]:
+                      certified: dict[str, float] | None = None, kinds: tuple[str, ...] = ROW_KINDS
+                      ) -> dict[str, Any]:
     """Simulate ``scenario`` with ``controller`` on the design ``design`` and return its margins.
 
     Returns :func:`~auv_drake.falsification.objective.run_margins` plus ``wall_time_s``, and, from
@@ -123,7 +128,7 @@ def evaluate_scenario(scenario: Scenario, controller: str, design: Any, duration
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             log = simulate(scenario, controller, duration_s, **options)
-            record = run_margins(log, scenario, design, certified)
+            record = run_margins(log, scenario, design, certified, kinds)
             metrics = compute_metrics(log, scenario, design)
     except Exception as error:  # noqa: BLE001 - a failed run is a result of the search, recorded
         return {"margin": DIVERGED_MARGIN, "violation": -DIVERGED_MARGIN, "worst": {"channel": "all", "row": "error",
@@ -145,20 +150,21 @@ def evaluate_scenario(scenario: Scenario, controller: str, design: Any, duration
 _WORKER: dict[str, Any] = {}
 
 
-def _init_worker(space: SearchSpace, controller: str, design: Any, duration_s: float) -> None:
-    _WORKER.update(space=space, controller=controller, design=design, duration=duration_s)
+def _init_worker(space: SearchSpace, controller: str, design: Any, duration_s: float,
+                 kinds: tuple[str, ...] = ROW_KINDS) -> None:
+    _WORKER.update(space=space, controller=controller, design=design, duration=duration_s, kinds=kinds)
 
 
 def _evaluate_vector(x: list[float]) -> dict[str, Any]:
     space: SearchSpace = _WORKER["space"]
     scenario = space.scenario_for(np.asarray(x))
     return evaluate_scenario(scenario, _WORKER["controller"], _WORKER["design"], _WORKER["duration"],
-                             space.certified_fractions)
+                             space.certified_fractions, _WORKER["kinds"])
 
 
 def search_worst(space: SearchSpace, controller: str, design: Any, budget: int, seed: int, duration_s: float, *,
                  workers: int = 1, popsize: int | None = None, sigma0: float = 0.3, progress: bool = False,
-                 label: str = "") -> tuple[list[dict[str, Any]], int | None]:
+                 label: str = "", kinds: tuple[str, ...] = ROW_KINDS) -> tuple[list[dict[str, Any]], int | None]:
     """CMA-ES on ``[0, 1]^d`` minimising the margin of ``controller`` on the design ``design``.
 
     Parameters
@@ -177,6 +183,8 @@ def search_worst(space: SearchSpace, controller: str, design: Any, budget: int, 
         CMA-ES population (``None``: ``cma``'s default) and initial step size.
     progress, label
         A tqdm bar on stderr, and its label.
+    kinds
+        The row kinds the minimised margin is taken over.
 
     Returns
     -------
@@ -194,9 +202,10 @@ def search_worst(space: SearchSpace, controller: str, design: Any, budget: int, 
     executor = None
     if workers > 1:
         executor = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
-                                       initializer=_init_worker, initargs=(space, controller, design, duration_s))
+                                       initializer=_init_worker,
+                                       initargs=(space, controller, design, duration_s, kinds))
     else:
-        _init_worker(space, controller, design, duration_s)
+        _init_worker(space, controller, design, duration_s, kinds)
     bar = None
     if progress:
         from tqdm import tqdm
@@ -294,6 +303,13 @@ def run_falsification(config: FalsifyConfig) -> FalsifyResult:
         raise ConfigError(f"--workers: must be at least 1, got {config.workers}")
     if config.seed < 0:
         raise ConfigError(f"--seed: must be non-negative, got {config.seed}")
+    bad = [k for k in config.objective if k not in ROW_KINDS]
+    if bad or not config.objective:
+        raise ConfigError(f"--objective: expected a comma-separated subset of {','.join(ROW_KINDS)}, got "
+                          f"{','.join(config.objective)!r}")
+    if set(config.objective) == {"tube"} and config.controller not in TUBE_CONTROLLERS:
+        raise ConfigError(f"--objective: tube margins exist for {', '.join(TUBE_CONTROLLERS)} only, "
+                          f"not {config.controller}")
     if config.popsize is not None and config.popsize < 2:
         raise ConfigError(f"--popsize: must be at least 2, got {config.popsize}")
     nominal = load_scenario(config.scenario)
@@ -308,7 +324,8 @@ def run_falsification(config: FalsifyConfig) -> FalsifyResult:
     start = time.perf_counter()
     evaluations, popsize = search_worst(space, config.controller, design, config.budget, config.seed, duration,
                                         workers=config.workers, popsize=config.popsize, sigma0=config.sigma0,
-                                        progress=config.progress, label=f"{config.controller} on {nominal.name}")
+                                        progress=config.progress, label=f"{config.controller} on {nominal.name}",
+                                        kinds=config.objective)
     wall = time.perf_counter() - start
 
     ranked = [e for e in evaluations if e["margin"] is not None]
@@ -316,7 +333,8 @@ def run_falsification(config: FalsifyConfig) -> FalsifyResult:
     worst_scenario = space.scenario_for(np.asarray(worst["x"]), name=f"{nominal.name}-worst-{config.controller}")
     command = (f"auv-drake falsify --scenario {config.scenario} --controller {config.controller} "
                f"--budget {config.budget} --seed {config.seed} --duration {duration:g} --workers {config.workers}"
-               + (f" --popsize {config.popsize}" if config.popsize else ""))
+               + (f" --popsize {config.popsize}" if config.popsize else "")
+               + (f" --objective {','.join(config.objective)}" if tuple(config.objective) != ROW_KINDS else ""))
     header = (f"Worst case found by: {command}\n"
               f"evaluation {worst['index']}, margin {_fmt(worst['margin'])} ({_where(worst)}).\n"
               f"Rerun: auv-drake compare --scenario worst.yaml --duration {duration:g} "
@@ -329,13 +347,15 @@ def run_falsification(config: FalsifyConfig) -> FalsifyResult:
     if config.check_worst and ranked:
         reloaded = load_scenario(out / "worst.yaml")
         checks["yaml_reloads_equal"] = bool(reloaded == worst_scenario)
-        replay = evaluate_scenario(reloaded, config.controller, design, duration, space.certified_fractions)
+        replay = evaluate_scenario(reloaded, config.controller, design, duration, space.certified_fractions,
+                                   config.objective)
         checks["replay_margin"] = replay["margin"]
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             rerun_scenario, rerun_design = resolve_synthesis(reloaded)
         rerun = evaluate_scenario(rerun_scenario, config.controller, rerun_design, duration,
-                                  {c: float(f) for c, f in rerun_design.certified_fractions().items()})
+                                  {c: float(f) for c, f in rerun_design.certified_fractions().items()},
+                                  config.objective)
         checks["rerun_margin"] = rerun["margin"]
         checks["rerun_worst"] = rerun.get("worst")
         checks["rerun_cross_track_max_m"] = rerun.get("cross_track_max_m")
@@ -345,7 +365,7 @@ def run_falsification(config: FalsifyConfig) -> FalsifyResult:
         "command": command,
         "config": {"scenario": config.scenario, "controller": config.controller, "budget": config.budget,
                    "seed": config.seed, "duration_s": duration, "workers": config.workers,
-                   "popsize": popsize, "sigma0": config.sigma0},
+                   "popsize": popsize, "sigma0": config.sigma0, "objective": list(config.objective)},
         "design": {"key": design.key, "certified_fractions": design.certified_fractions(),
                    "speed_cells": len(getattr(design, "speed_cells", ()))},
         "search_space": space.describe(),
@@ -415,7 +435,7 @@ def _summary(result: FalsifyResult, config: FalsifyConfig, command: str, duratio
              f"{per_eval:.1f} s of simulation per evaluation.",
              f"- Design: the offline synthesis of `{space.scenario.name}` (certified fractions "
              + ", ".join(f"{c} {f:.3f}" for c, f in space.certified_fractions.items()) + "); every evaluation uses it.",
-             f"- Objective: {_OBJECTIVE_NOTE}.", "",
+             f"- Objective: {_OBJECTIVE_NOTE}; rows counted: {', '.join(config.objective)}.", "",
              "## Search space (exactly what the design covers)", "",
              "| coordinate | range | unit | note |", "|---|---|---|---|"]
     for c in space.coordinates:
@@ -446,7 +466,7 @@ def _summary(result: FalsifyResult, config: FalsifyConfig, command: str, duratio
                     rows[row] = min(rows.get(row, np.inf), value)
         for row, value in rows.items():
             lines.append(f"| {channel} | {row} | {value:.4f} |")
-    if "preconditions" in worst:
+    if "preconditions" in worst and config.controller in TUBE_CONTROLLERS:
         pre = json.dumps(_json_ready(worst["preconditions"]))
         lines += ["", f"Certificate preconditions on the worst case's tube steps: `{pre}`."]
     if config.controller in TUBE_CONTROLLERS and margin is not None:

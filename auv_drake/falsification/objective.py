@@ -16,7 +16,9 @@ Counted steps: for the tube controllers the tube-mode steps (applied mode rigid 
 start-up before engagement is not certified); for ``mpc`` and ``ilos-pid``, which claim no tube,
 every step with ``t ≥ simulation.tracking_phase_start_s`` (10 s by default, the settling time of
 the start-up from 0.1 m/s), state, input and rate margins only. The run's margin is the smallest
-over the channels (negative = a limit was violated; ``violation = −margin``).
+over the channels (negative = a limit was violated; ``violation = −margin``); ``kinds`` restricts
+it to some of the row kinds (state, input, rate, tube), e.g. to the tube rows, the certificate's
+own invariant, when the state margin of one row dominates every run.
 
 Also the largest cross-track error: the distance from the vehicle's position to the nearest point
 of the reference path (the path sampled every control period over the run plus 20 s, distance to
@@ -33,7 +35,8 @@ from auv_drake.metrics import water_relative_velocity
 from auv_drake.scenario import Scenario, make_path_shape
 from auv_drake.simulation import SimulationLog
 
-__all__ = ["DIVERGED_MARGIN", "CHANNEL_ROWS", "ROW_LABELS", "TUBE_CONTROLLERS", "run_margins", "cross_track_errors"]
+__all__ = ["DIVERGED_MARGIN", "CHANNEL_ROWS", "ROW_KINDS", "ROW_LABELS", "TUBE_CONTROLLERS", "cross_track_errors",
+           "row_kind", "run_margins"]
 
 CHANNEL_ROWS = {"surge": (0,), "heading": (1, 4), "depth": (2, 3)}  # indices into ν = (u, v, w, q, r)
 ROW_LABELS = {
@@ -42,6 +45,8 @@ ROW_LABELS = {
     "depth": ("w", "q", "delta_s", "rate delta_s", "tube"),
 }
 TUBE_CONTROLLERS = ("rtmpc", "atmpc")
+#: Kinds of rows a margin is taken over.
+ROW_KINDS = ("state", "input", "rate", "tube")
 #: Margin given to a non-finite sample (a diverged run): a finite number, so the search can rank it.
 DIVERGED_MARGIN = -10.0
 _INPUT = {"surge": 0, "heading": 1, "depth": 2}
@@ -82,8 +87,17 @@ def _counted_steps(log: SimulationLog, scenario: Scenario) -> np.ndarray:
     return log.time >= scenario.simulation.tracking_phase_start_s - 1e-9
 
 
+def row_kind(label: str) -> str:
+    """``state``, ``input``, ``rate`` or ``tube`` for a row label of :data:`ROW_LABELS`."""
+    if label == "tube":
+        return "tube"
+    if label.startswith("rate"):
+        return "rate"
+    return "input" if label in ("F_x", "delta_r", "delta_s") else "state"
+
+
 def run_margins(log: SimulationLog, scenario: Scenario, synthesis: Any,
-                certified: dict[str, float] | None = None) -> dict[str, Any]:
+                certified: dict[str, float] | None = None, kinds: tuple[str, ...] = ROW_KINDS) -> dict[str, Any]:
     """Margins of one run (module docstring).
 
     Parameters
@@ -98,11 +112,14 @@ def run_margins(log: SimulationLog, scenario: Scenario, synthesis: Any,
     certified
         Certified fraction per channel; a channel with fraction 0 is reported but not counted in
         ``margin``. Default: every channel counts.
+    kinds
+        The row kinds (:data:`ROW_KINDS`) that count in ``margin`` and ``worst`` (the search's
+        objective); every row is reported in ``channels`` either way.
 
     Returns
     -------
     dict
-        ``margin`` (smallest over the counted channels; ``None`` without counted steps),
+        ``margin`` (smallest over the counted channels and kinds; ``None`` without counted steps),
         ``violation`` (``max(0, −margin)``), ``worst`` (channel, row, time of the smallest margin),
         ``channels`` (per channel ``margin`` and per-row ``rows``), ``counted_steps``,
         ``counted_from_s`` (first counted step), ``cross_track_max_m`` (``t ≥`` tracking phase
@@ -148,7 +165,7 @@ def run_margins(log: SimulationLog, scenario: Scenario, synthesis: Any,
             masked = np.where(mask, values, np.inf)
             k = int(np.argmin(masked))
             row_margins[label] = float(masked[k])
-            if masked[k] < channel_min:
+            if row_kind(label) in kinds and masked[k] < channel_min:
                 channel_min, channel_worst = float(masked[k]), {"channel": name, "row": label, "time_s": float(time[k])}
         counts = bool(certified is None or certified.get(name, 1.0) > 0.0)
         channels[name] = {"margin": None if channel_worst is None else channel_min, "rows": row_margins,
