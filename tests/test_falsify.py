@@ -147,8 +147,9 @@ def _log(scenario, velocity, actuation, controller="mpc", signals=None, position
 
 def test_margins_of_a_constructed_run(paper_scenario, paper_design):
     scenario = paper_scenario
-    steps = 400  # 20 s; counted from 10 s for mpc
+    steps = 400  # 20 s; counted for mpc from 7.5 s, when the speed enters the certified range
     velocity = np.tile([1.0, 0.0, 0.0, 0.0, 0.0], (steps, 1))
+    velocity[:150, 0] = 0.5
     actuation = np.tile([5.0, 0.0, 0.0], (steps, 1))
     sway = float(paper_design.channel("heading").tightening.state_upper[0])
     velocity[300, 1] = 0.5 * sway  # inside: margin 0.5
@@ -160,13 +161,14 @@ def test_margins_of_a_constructed_run(paper_scenario, paper_design):
     assert record["margin"] == pytest.approx(-0.25)
     assert record["worst"] == {"channel": "heading", "row": "v", "time_s": pytest.approx(310 * 0.05)}
     assert record["violation"] == pytest.approx(0.25)
-    velocity[100, 1] = 3.0 * sway  # before the settling time: not counted for mpc
+    velocity[100, 1] = 3.0 * sway  # before the speed enters the certified range: not counted for mpc
     assert run_margins(_log(scenario, velocity, actuation), scenario, paper_design)["margin"] == pytest.approx(-0.25)
     # a rate step of 1.5 x the rudder's per-step limit: margin −0.5
     rate = scenario.actuators.rate_per_step()[1]
     actuation[350:, 1] = 1.5 * rate
     record = run_margins(_log(scenario, velocity * 0 + [1.0, 0, 0, 0, 0], actuation), scenario, paper_design)
     assert record["channels"]["heading"]["rows"]["rate delta_r"] == pytest.approx(-0.5)
+    assert record["counted_from_s"] == 0.0
     # a channel with certified fraction 0 is reported, not counted
     record = run_margins(_log(scenario, velocity * 0 + [1.0, 0, 0, 0, 0], actuation), scenario, paper_design,
                          {"surge": 1.0, "heading": 0.0, "depth": 1.0})

@@ -385,8 +385,8 @@ def run_falsification(config: FalsifyConfig) -> FalsifyResult:
 _OBJECTIVE_NOTE = (
     "margin = smallest normalised signed margin over the counted steps and the certified channels: state rows "
     "min(x-lo, hi-x)/half-width of the water-relative velocity, input 1-|cmd|/max, rate 1-|du|/max per step, and "
-    "for rtmpc/atmpc the tube 1-z'Pz/gamma; counted steps: tube mode (rtmpc/atmpc) or t >= "
-    "simulation.tracking_phase_start_s (mpc, ilos-pid); negative = violated")
+    "for rtmpc/atmpc the tube 1-z'Pz/gamma; counted steps: tube mode (rtmpc/atmpc), or from the first step "
+    "with the water-relative surge speed in the certified speed range on (mpc, ilos-pid); negative = violated")
 
 
 def _fmt(value: Any, digits: int = 4) -> str:

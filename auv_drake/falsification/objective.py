@@ -14,8 +14,11 @@ Per certified channel (surge ``u``; heading ``v, r``; depth ``w, q``) and over t
 
 Counted steps: for the tube controllers the tube-mode steps (applied mode rigid or adaptive; the
 start-up before engagement is not certified); for ``mpc`` and ``ilos-pid``, which claim no tube,
-every step with ``t ≥ simulation.tracking_phase_start_s`` (10 s by default, the settling time of
-the start-up from 0.1 m/s), state, input and rate margins only. The run's margin is the smallest
+every step from the first one at which the water-relative surge speed is inside the certified
+speed range (the intersection of the channels' ``speed_range``; 0.90–1.18 m/s on ``paper``, reached
+about 3.5 s after the release at 0.1 m/s) — the settling time ``metrics.json`` counts ``mpc``'s
+violations from, so that the controllers are compared over the same phase as the tube mode —
+state, input and rate margins only. The run's margin is the smallest
 over the channels (negative = a limit was violated; ``violation = −margin``); ``kinds`` restricts
 it to some of the row kinds (state, input, rate, tube), e.g. to the tube rows, the certificate's
 own invariant, when the state margin of one row dominates every run.
@@ -79,12 +82,18 @@ def cross_track_errors(log: SimulationLog, scenario: Scenario, horizon_s: float 
     return out
 
 
-def _counted_steps(log: SimulationLog, scenario: Scenario) -> np.ndarray:
+def _counted_steps(log: SimulationLog, synthesis: Any, velocity: np.ndarray) -> np.ndarray:
+    """Tube-mode steps (tube controllers), else every step from the first one with the
+    water-relative surge speed inside the certified speed range (module docstring)."""
     steps = len(log.time)
     if log.controller in TUBE_CONTROLLERS:
         mode = log.signals.get("mode", np.zeros((steps, 1)))[:, 0].round().astype(int)
         return mode > 0
-    return log.time >= scenario.simulation.tracking_phase_start_s - 1e-9
+    low = max(synthesis.channel(c).speed_range[0] for c in CHANNEL_ROWS)
+    high = min(synthesis.channel(c).speed_range[1] for c in CHANNEL_ROWS)
+    inside = (velocity[:, 0] >= low) & (velocity[:, 0] <= high)
+    first = int(np.argmax(inside)) if inside.any() else steps
+    return np.arange(steps) >= first
 
 
 def row_kind(label: str) -> str:
@@ -126,10 +135,10 @@ def run_margins(log: SimulationLog, scenario: Scenario, synthesis: Any,
         start) and ``cross_track_max_all_m``, ``diverged``.
     """
     steps = len(log.time)
-    counted = _counted_steps(log, scenario)
     finite = np.all(np.isfinite(log.state), axis=1)
     velocity = water_relative_velocity(log, scenario) if finite.all() else np.where(
         finite[:, None], water_relative_velocity_safe(log, scenario, finite), np.nan)
+    counted = _counted_steps(log, synthesis, velocity)
     command = log.signals.get("unsaturated_actuation", log.actuation)
     limits = scenario.actuators.magnitude()
     rate_limits = scenario.actuators.rate_per_step()
