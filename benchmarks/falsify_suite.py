@@ -47,7 +47,7 @@ def _row(scenario: str, controller: str, folder: Path) -> str:
     return (f"| `{scenario}` | {controller} | {len(evaluations)} | "
             f"{'–' if margin is None else f'{margin:.4f}'} | {where.get('channel', '–')} {where.get('row', '')} | "
             f"{'–' if cross is None else f'{cross:.3f}'} | {max(crosses) if crosses else float('nan'):.3f} | "
-            f"{sum(m < 0 for m in margins)} | {data['wall_time_s']:.0f} |")
+            f"{sum(m < -1e-9 for m in margins)} | {data['wall_time_s']:.0f} |")
 
 
 def table_markdown(out: Path, scenarios: tuple[str, ...], controllers: tuple[str, ...]) -> str:

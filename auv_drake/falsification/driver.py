@@ -34,7 +34,13 @@ from typing import Any
 
 import numpy as np
 
-from auv_drake.falsification.objective import DIVERGED_MARGIN, ROW_KINDS, TUBE_CONTROLLERS, run_margins
+from auv_drake.falsification.objective import (
+    DIVERGED_MARGIN,
+    ROW_KINDS,
+    TUBE_CONTROLLERS,
+    VIOLATION_TOLERANCE,
+    run_margins,
+)
 from auv_drake.falsification.space import SearchBounds, SearchSpace, search_space
 from auv_drake.scenario import Scenario
 
@@ -453,8 +459,8 @@ def _summary(result: FalsifyResult, config: FalsifyConfig, command: str, duratio
     lines.append(f"- Largest cross-track error (t ≥ {space.scenario.simulation.tracking_phase_start_s:g} s): worst "
                  f"case {_fmt(worst.get('cross_track_max_m'))} m; over all evaluations "
                  f"{_fmt(max((e.get('cross_track_max_m') or 0.0) for e in ran) if ran else None)} m.")
-    violated = [e for e in evals if e.get("margin") is not None and e["margin"] < 0]
-    lines.append(f"- Evaluations with a violation (margin < 0): {len(violated)} of {len(evals)}; failed runs: "
+    violated = [e for e in evals if e.get("margin") is not None and e["margin"] < -VIOLATION_TOLERANCE]
+    lines.append(f"- Evaluations with a violation (margin < −1e-9): {len(violated)} of {len(evals)}; failed runs: "
                  f"{sum('error' in e for e in evals)}.")
     lines += ["", "Smallest margin per channel and row over all evaluations:", "",
               "| channel | row | smallest margin |", "|---|---|---|"]
@@ -470,7 +476,7 @@ def _summary(result: FalsifyResult, config: FalsifyConfig, command: str, duratio
         pre = json.dumps(_json_ready(worst["preconditions"]))
         lines += ["", f"Certificate preconditions on the worst case's tube steps: `{pre}`."]
     if config.controller in TUBE_CONTROLLERS and margin is not None:
-        if margin < 0:
+        if margin < -VIOLATION_TOLERANCE:
             lines += ["", "**Defect**: a certified channel left its limits or its tube in tube mode "
                       f"({_where(worst)}); the scenario is `worst.yaml`."]
         else:

@@ -38,8 +38,8 @@ from auv_drake.metrics import water_relative_velocity
 from auv_drake.scenario import Scenario, make_path_shape
 from auv_drake.simulation import SimulationLog
 
-__all__ = ["DIVERGED_MARGIN", "CHANNEL_ROWS", "ROW_KINDS", "ROW_LABELS", "TUBE_CONTROLLERS", "cross_track_errors",
-           "row_kind", "run_margins"]
+__all__ = ["DIVERGED_MARGIN", "VIOLATION_TOLERANCE", "CHANNEL_ROWS", "ROW_KINDS", "ROW_LABELS", "TUBE_CONTROLLERS",
+           "cross_track_errors", "row_kind", "run_margins"]
 
 CHANNEL_ROWS = {"surge": (0,), "heading": (1, 4), "depth": (2, 3)}  # indices into ν = (u, v, w, q, r)
 ROW_LABELS = {
@@ -50,6 +50,8 @@ ROW_LABELS = {
 TUBE_CONTROLLERS = ("rtmpc", "atmpc")
 #: Kinds of rows a margin is taken over.
 ROW_KINDS = ("state", "input", "rate", "tube")
+#: A margin above ``−VIOLATION_TOLERANCE`` is not a violation (a rate exactly at its limit gives −1e-16).
+VIOLATION_TOLERANCE = 1e-9
 #: Margin given to a non-finite sample (a diverged run): a finite number, so the search can rank it.
 DIVERGED_MARGIN = -10.0
 _INPUT = {"surge": 0, "heading": 1, "depth": 2}
@@ -129,7 +131,8 @@ def run_margins(log: SimulationLog, scenario: Scenario, synthesis: Any,
     -------
     dict
         ``margin`` (smallest over the counted channels and kinds; ``None`` without counted steps),
-        ``violation`` (``max(0, −margin)``), ``worst`` (channel, row, time of the smallest margin),
+        ``violation`` (``−margin`` when below ``−``:data:`VIOLATION_TOLERANCE`, else 0), ``worst``
+        (channel, row, time of the smallest margin),
         ``channels`` (per channel ``margin`` and per-row ``rows``), ``counted_steps``,
         ``counted_from_s`` (first counted step), ``cross_track_max_m`` (``t ≥`` tracking phase
         start) and ``cross_track_max_all_m``, ``diverged``.
@@ -192,7 +195,7 @@ def run_margins(log: SimulationLog, scenario: Scenario, synthesis: Any,
     first_counted = float(time[int(np.argmax(counted))]) if counted.any() else None
     return {
         "margin": margin,
-        "violation": None if margin is None else float(max(0.0, -margin)),
+        "violation": None if margin is None else (float(-margin) if margin < -VIOLATION_TOLERANCE else 0.0),
         "worst": worst,
         "channels": channels,
         "counted_steps": int(counted.sum()),
