@@ -16,7 +16,7 @@ Counted steps: for the tube controllers the tube-mode steps (applied mode rigid 
 start-up before engagement is not certified); for ``mpc`` and ``ilos-pid``, which claim no tube,
 every step from the first one at which the water-relative surge speed is inside the certified
 speed range (the intersection of the channels' ``speed_range``; 0.90–1.18 m/s on ``paper``, reached
-about 3.5 s after the release at 0.1 m/s) — the settling time ``metrics.json`` counts ``mpc``'s
+about 2 s after the release at 0.1 m/s) — the settling time ``metrics.json`` counts ``mpc``'s
 violations from, so that the controllers are compared over the same phase as the tube mode —
 state, input and rate margins only. The run's margin is the smallest
 over the channels (negative = a limit was violated; ``violation = −margin``); ``kinds`` restricts
