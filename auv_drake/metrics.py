@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 
 from auv_drake.model.dynamics import body_current_velocity, pose_derivative, wrap_angle
+from auv_drake.model.plant_model import plant_spec
 from auv_drake.scenario import Scenario
 from auv_drake.simulation import SimulationLog
 
@@ -278,6 +279,9 @@ def certificate_figures(log: SimulationLog, scenario: Scenario, synthesis: Any, 
       ``V_c`` the scenario's true current and ``V̂_c`` the estimate the controller used at that
       step (the ``current_estimate`` row before it: the estimate reaches the controller one period
       late; zero without the estimator). Trivially 1 for a run without current and estimate.
+    - ``model``: whether the true plant lies in the design's model set (the design's data file and
+      ``|δ_CD| ≤ δ̄``, :func:`auv_drake.model.plant_model.plant_spec`); ``model_note`` gives the reasons
+      when it does not. Without it no bound of the certificate applies to the run (``docs/design.md`` §2.5).
     - ``hold_error``: ``None``; ``note`` says why (the sampled-data argument is by simulation).
 
     A tolerance of 1e-9 is applied to every bound.
@@ -354,6 +358,7 @@ def certificate_figures(log: SimulationLog, scenario: Scenario, synthesis: Any, 
     current_ok = fraction((np.abs(error[:, 0]) <= along_bound + _TOLERANCE)
                           & np.all(np.abs(error[:, 1:]) <= across_bound + _TOLERANCE, axis=1))
     tube_cells = cell[tube]
+    spec = plant_spec(scenario)
     return {
         "tube_steps": n_tube,
         "speed_range_m_s": [float(ranges[:, 0].min()), float(ranges[:, 1].max())],
@@ -369,6 +374,9 @@ def certificate_figures(log: SimulationLog, scenario: Scenario, synthesis: Any, 
             "nominal_box": box,
             "nominal_input": inputs,
             "current_error": current_ok,
+            "model": not spec.beyond_design,
+            "model_note": ("the plant is inside the design's model set" if not spec.beyond_design
+                           else "does not hold: " + "; ".join(spec.reasons)),
             "hold_error": None,
             "note": f"hold_error: {HOLD_ERROR_NOTE}",
         },
@@ -432,7 +440,9 @@ def compute_metrics(log: SimulationLog, scenario: Scenario, synthesis: Any = Non
     """Every ``metrics.json`` key that applies to this run.
 
     Controller-specific entries (step times, violations, containment, trigger counts, fallbacks)
-    come from ``log.controller_stats`` when the controller provides them.
+    come from ``log.controller_stats`` when the controller provides them. ``delta_cd`` is the true
+    plant's; ``plant`` (:meth:`auv_drake.model.plant_model.PlantSpec.to_dict`) names the plant's data
+    file and ``δ_CD``, the design's data file and ``δ̄``, and ``beyond_design`` with its ``reasons``.
     """
     errors = tracking_errors(log)
     finite = np.all(np.isfinite(log.state), axis=1)
@@ -446,7 +456,7 @@ def compute_metrics(log: SimulationLog, scenario: Scenario, synthesis: Any = Non
         "scenario": log.scenario,
         "duration_s": duration,
         "disturbance_scale": float(log.disturbance_scale),
-        "delta_cd": scenario.vehicle.delta_cd,
+        "delta_cd": plant_spec(scenario).delta_cd,
         **deviation_figures(errors, log.time, course),
         "position_deviation_growth": growth_ratio(log.time, np.linalg.norm(errors[:, :3], axis=1)),
         "integral_deviation": {a: float(integral[-1, i]) for i, a in enumerate(_AXES)},
@@ -463,6 +473,7 @@ def compute_metrics(log: SimulationLog, scenario: Scenario, synthesis: Any = Non
         "reference": reference_figures(log),
         "final_state": log.state[-1].tolist(),
         "diverged": bool(not finite.all()),
+        "plant": plant_spec(scenario).to_dict(),
     }
     metrics.update(log.controller_stats)
     synthesis = synthesis if synthesis is not None else log.synthesis

@@ -26,6 +26,8 @@ __all__ = [
     "Scenario",
     "design_current_speed",
     "VehicleConfig",
+    "PlantConfig",
+    "design_uncertainty",
     "ActuatorLimits",
     "InitialState",
     "ReferenceConfig",
@@ -44,10 +46,45 @@ _POSITIVE = {"positive": True}
 
 @dataclass(frozen=True)
 class VehicleConfig:
-    """Which vehicle data file, and the true plant's parametric uncertainty (``docs/design.md`` §2.5)."""
+    """The design model: the vehicle data file the synthesis and the controllers assume, and the
+    uncertainty radius they cover (``docs/design.md`` §2.5).
+
+    ``data``: the design model's data file (``auv_drake/data/NAME.yaml`` or a path).
+    ``delta_cd``: the true plant's ``δ_CD`` (``h`` scaled by ``1 + δ_CD``) when the scenario has no
+    ``plant.delta_cd``; with no ``plant:`` section the plant is ``data`` scaled by ``1 + delta_cd``.
+    ``design_uncertainty``: ``δ̄``, the radius of ``|δ_CD| ≤ δ̄`` the design certifies; unset (the
+    default) it is ``|delta_cd|``. Read it through :func:`design_uncertainty`.
+    """
 
     data: str = "remus100"
     delta_cd: float = 0.2
+    design_uncertainty: float | None = None
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """The true plant, when it is not the design model (``docs/design.md`` §2.5).
+
+    ``data``: the plant's vehicle data file (unset: ``vehicle.data``); a file with terms the design
+    model lacks, such as ``remus100_mss`` (``docs/design.md`` §2.1), is a plant the design did not assume.
+    ``delta_cd``: the plant's ``δ_CD`` (unset: ``vehicle.delta_cd``).
+    The design stays what ``vehicle`` says: a plant beyond it (``|δ_CD| > δ̄`` or another data file)
+    is run as it is and flagged in ``metrics.json`` (``plant.beyond_design``), never re-designed.
+    Resolved by :func:`auv_drake.model.plant_model.plant_spec`.
+    """
+
+    data: str | None = None
+    delta_cd: float | None = None
+
+
+def design_uncertainty(scenario: Scenario) -> float:
+    """``δ̄``: the design's uncertainty radius, ``vehicle.design_uncertainty`` or ``|vehicle.delta_cd|``.
+
+    The one source of the design's ``δ̄`` (``docs/design.md`` §2.5): the mismatch bounds, the path
+    needs and the synthesis cache key read it here, never from the plant.
+    """
+    chosen = scenario.vehicle.design_uncertainty
+    return abs(float(scenario.vehicle.delta_cd)) if chosen is None else float(chosen)
 
 
 @dataclass(frozen=True)
@@ -172,6 +209,7 @@ class Scenario:
     name: str = "unnamed"
     description: str = ""
     vehicle: VehicleConfig = VehicleConfig()
+    plant: PlantConfig = PlantConfig()
     actuators: ActuatorLimits = ActuatorLimits()
     initial: InitialState = InitialState()
     reference: ReferenceConfig = ReferenceConfig()
@@ -309,8 +347,23 @@ def _check_vehicle(scenario: Scenario) -> None:
     from auv_drake.model.vehicle import load_vehicle
 
     try:
-        load_vehicle(scenario.vehicle.data)
+        design = load_vehicle(scenario.vehicle.data)
     except ValueError as error:
         raise ConfigError(str(error).replace("vehicle:", "vehicle.data:", 1)) from None
+    if design.extended_hydrodynamics:
+        raise ConfigError(f"vehicle.data: {scenario.vehicle.data!r} has terms the design models do not carry "
+                          "(linear damping, cross-flow strips or hull lift/drag); use it as plant.data")
     if not -0.9 < scenario.vehicle.delta_cd < 10.0:
         raise ConfigError(f"vehicle.delta_cd: must lie in (-0.9, 10), got {scenario.vehicle.delta_cd}")
+    radius = scenario.vehicle.design_uncertainty
+    if radius is not None and not 0.0 <= radius < 10.0:
+        raise ConfigError(f"vehicle.design_uncertainty: must lie in [0, 10), got {radius}")
+    if scenario.plant.data is not None:
+        try:
+            load_vehicle(scenario.plant.data)
+        except ValueError as error:
+            message = str(error)
+            raise ConfigError(message.replace("vehicle:", "plant.data:", 1) if message.startswith("vehicle:")
+                              else f"plant.data: {message}") from None
+    if scenario.plant.delta_cd is not None and not -0.9 < scenario.plant.delta_cd < 10.0:
+        raise ConfigError(f"plant.delta_cd: must lie in (-0.9, 10), got {scenario.plant.delta_cd}")

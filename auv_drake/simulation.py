@@ -36,7 +36,7 @@ from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import Scenario, design_current_speed, make_path_shape
 from auv_drake.systems.estimator import CurrentEstimatorSystem
 from auv_drake.systems.faults import MeasurementFaults
-from auv_drake.systems.plant import AuvPlant
+from auv_drake.systems.plant import AuvPlant, make_plant
 from auv_drake.systems.sources import CurrentDisturbance, ReferencePath
 
 __all__ = [
@@ -176,10 +176,8 @@ def build_diagram(scenario: Scenario, controller: str = "open-loop", **options: 
         if controller != "open-loop":
             options.setdefault("synthesis", synthesis)
     builder = DiagramBuilder()
-    vehicle = load_vehicle(scenario.vehicle.data)
-    plant = builder.AddSystem(
-        AuvPlant(vehicle, scenario.vehicle.delta_cd, scenario.actuators.magnitude(), scenario.initial.state())
-    )
+    vehicle = load_vehicle(scenario.vehicle.data)  # the design model (the estimator's)
+    plant = builder.AddSystem(make_plant(scenario))  # the true plant (docs/design.md §2.5)
     plant.set_name("auv_plant")
     reference = builder.AddSystem(
         ReferencePath(

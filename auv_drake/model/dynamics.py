@@ -29,6 +29,7 @@ __all__ = [
     "kinematics_matrix",
     "pose_derivative",
     "hydrodynamic_forces",
+    "extended_hydrodynamic_forces",
     "restoring_forces",
     "control_forces",
     "body_current_velocity",
@@ -88,7 +89,7 @@ def hydrodynamic_forces(vehicle: VehicleParameters, velocity: np.ndarray) -> np.
     p = vehicle
     m, zg = p.mass, p.z_g
     u, v, w, q, r = velocity
-    return np.array(
+    forces = np.array(
         [
             p.X_uu * u * abs(u)
             + (p.X_wq - m) * w * q
@@ -113,6 +114,50 @@ def hydrodynamic_forces(vehicle: VehicleParameters, velocity: np.ndarray) -> np.
             p.N_vv * v * abs(v) + p.N_rr * r * abs(r) + p.N_uv * u * v + p.N_ur * u * r,
         ]
     )
+    if p.extended_hydrodynamics:
+        forces = forces + extended_hydrodynamic_forces(p, velocity)
+    return forces
+
+
+def extended_hydrodynamic_forces(vehicle: VehicleParameters, velocity: np.ndarray) -> np.ndarray:
+    """The optional terms of ``h(ν)`` (``docs/design.md`` §2.1): zero for Prestero's data.
+
+    - linear damping ``X_u e^{−k U} u, Y_v e^{−k U} v, …`` with ``U = |(u, v, w)|`` and a fade rate
+      ``k`` per term;
+    - strip-theory cross-flow drag on sway and yaw, ``Y = −c Σ_i |v + x_i r|(v + x_i r) Δx`` and
+      ``N = −c Σ_i x_i |v + x_i r|(v + x_i r) Δx``;
+    - vertical-plane hull lift and drag of a low-aspect-ratio wing (angle of attack
+      ``α = atan2(w, u)``, ``C_L = C_Lα α`` with ``C_Lα = π AR / (1 + √(1 + (AR/2)²))``,
+      ``C_D = C_D0 + C_L² / (π e AR)``), rotated from flow to body axes.
+    """
+    p = vehicle
+    u, v, w, q, r = velocity
+    out = np.zeros(5)
+    if p.X_u or p.Y_v or p.Z_w or p.M_q or p.N_r:
+        speed = float(np.sqrt(u * u + v * v + w * w))
+        for row, (coeff, fade, value) in enumerate(
+            ((p.X_u, p.X_u_fade, u), (p.Y_v, p.Y_v_fade, v), (p.Z_w, p.Z_w_fade, w), (p.M_q, p.M_q_fade, q),
+             (p.N_r, p.N_r_fade, r))
+        ):
+            if coeff:
+                out[row] += coeff * np.exp(-fade * speed) * value
+    if p.crossflow_coefficient:
+        x = np.asarray(p.crossflow_stations)
+        flow = v + x * r
+        drag = np.abs(flow) * flow * p.crossflow_strip_width
+        out[1] -= p.crossflow_coefficient * float(drag.sum())
+        out[4] -= p.crossflow_coefficient * float((x * drag).sum())
+    if p.liftdrag_area:
+        alpha = float(np.arctan2(w, u))
+        aspect = p.liftdrag_span ** 2 / p.liftdrag_area
+        lift_slope = np.pi * aspect / (1.0 + np.sqrt(1.0 + (aspect / 2.0) ** 2))
+        c_lift = lift_slope * alpha
+        c_drag = p.liftdrag_cd0 + c_lift ** 2 / (np.pi * p.liftdrag_oswald * aspect)
+        pressure = 0.5 * p.liftdrag_rho * (u * u + v * v + w * w) * p.liftdrag_area
+        drag, lift = pressure * c_drag, pressure * c_lift
+        out[0] += -np.cos(alpha) * drag + np.sin(alpha) * lift
+        out[2] += -np.sin(alpha) * drag - np.cos(alpha) * lift
+    return out
 
 
 def restoring_forces(vehicle: VehicleParameters, theta: float) -> np.ndarray:
@@ -133,7 +178,7 @@ def control_forces(vehicle: VehicleParameters, surge: float, actuation: np.ndarr
     """``G(u) τ``: thrust and fin lift at surge speed ``u`` (``docs/design.md`` §2.3)."""
     f_x, delta_r, delta_s = actuation
     uu = surge * surge
-    return np.array(
+    forces = np.array(
         [
             f_x,
             vehicle.Y_uudr * uu * delta_r,
@@ -142,6 +187,9 @@ def control_forces(vehicle: VehicleParameters, surge: float, actuation: np.ndarr
             vehicle.N_uudr * uu * delta_r,
         ]
     )
+    if vehicle.fin_drag:  # optional (docs/design.md §2.1): zero for Prestero's data
+        forces[0] += uu * (vehicle.X_uudrdr * delta_r * delta_r + vehicle.X_uudsds * delta_s * delta_s)
+    return forces
 
 
 def body_current_velocity(pose: np.ndarray, current_earth: np.ndarray) -> np.ndarray:
@@ -173,7 +221,8 @@ def velocity_derivative(
     disturbance
         ``τ_d`` (5 generalised forces: N, N, N, N m, N m).
     delta_cd
-        Multiplicative uncertainty on ``h`` (paper: 0.2 in the true plant, 0 in every model).
+        Multiplicative uncertainty on ``h`` (the plant's ``δ_CD``, ``plant.delta_cd`` or
+        ``vehicle.delta_cd``; 0 in every model).
     current_earth
         Earth-frame current velocity ``V_c`` (3, m/s), or ``None`` for still water.
     mass_matrix_inverse

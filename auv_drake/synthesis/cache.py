@@ -1,6 +1,7 @@
 """Per-scenario cache of synthesis results (JSON files).
 
-Key: a hash of the scenario sections the synthesis depends on (``vehicle``, ``actuators``,
+Key: a hash of the scenario sections the synthesis depends on (``vehicle`` as the design model and
+its ``δ̄`` only — never the ``plant`` — ``actuators``,
 ``disturbance``, ``synthesis``, ``controllers``, ``simulation``, ``estimator``, and ``reference``, whose
 speed range sets the surge nominal's need), :data:`SYNTHESIS_VERSION`, and a
 fingerprint of what else decides the result: the source of ``auv_drake/synthesis`` and
@@ -18,7 +19,7 @@ import json
 import os
 from pathlib import Path
 
-from auv_drake.scenario import Scenario
+from auv_drake.scenario import Scenario, design_uncertainty
 from auv_drake.synthesis.results import TubeSynthesis
 
 __all__ = ["cache_dir", "cache_key", "cache_path", "load_cached", "store_cached"]
@@ -45,9 +46,15 @@ def code_fingerprint() -> str:
 
 
 def cache_key(scenario: Scenario) -> str:
+    """The key of ``scenario``'s synthesis: it follows the design, not the plant — the ``vehicle``
+    section enters as the design model and its ``δ̄`` (:func:`auv_drake.scenario.design_uncertainty`),
+    and the ``plant`` section not at all (``docs/design.md`` §2.5)."""
     from auv_drake.synthesis.synthesize import SYNTHESIS_VERSION
 
-    digest = scenario.digest(*SECTIONS)
+    data = scenario.to_dict()
+    chosen = {k: data[k] for k in SECTIONS}
+    chosen["vehicle"] = {"data": scenario.vehicle.data, "design_uncertainty": design_uncertainty(scenario)}
+    digest = hashlib.sha256(json.dumps(chosen, sort_keys=True).encode()).hexdigest()[:16]
     return hashlib.sha256(f"{digest}-v{SYNTHESIS_VERSION}-{code_fingerprint()}".encode()).hexdigest()[:16]
 
 

@@ -30,7 +30,13 @@ import numpy as np
 from auv_drake.model.channels import CHANNEL_ROWS, ChannelModel, channel_model
 from auv_drake.model.dynamics import hydrodynamic_forces
 from auv_drake.model.vehicle import VehicleParameters
-from auv_drake.scenario import Scenario, design_current_speed, make_path_shape, scheduled_speed_range
+from auv_drake.scenario import (
+    Scenario,
+    design_current_speed,
+    design_uncertainty,
+    make_path_shape,
+    scheduled_speed_range,
+)
 from auv_drake.synthesis.config import SynthesisConfig
 from auv_drake.synthesis.path_needs import PathNeeds, path_needs
 
@@ -105,7 +111,7 @@ def channel_setup(vehicle: VehicleParameters, scenario: Scenario, name: str,
     cfg: SynthesisConfig = scenario.synthesis
     limits = scenario.actuators.magnitude()
     rates = scenario.actuators.rate_per_step()
-    delta = abs(scenario.vehicle.delta_cd)
+    delta = design_uncertainty(scenario)
     ctrl = getattr(scenario.controllers, name)
     speeds = scheduled_speed_range(scenario) if schedule is None else (float(schedule[0]), float(schedule[1]))
     if name == "surge":
@@ -159,10 +165,10 @@ def channel_setup(vehicle: VehicleParameters, scenario: Scenario, name: str,
 def scenario_path_needs(vehicle: VehicleParameters, scenario: Scenario,
                         speeds: tuple[float, float] | None = None) -> PathNeeds:
     """The reference's steady-state needs over the run, at the ends of ``speeds`` (default the scheduled
-    speed range) and the design uncertainty ``δ̄ = |vehicle.delta_cd|``
+    speed range) and the design uncertainty ``δ̄`` (:func:`auv_drake.scenario.design_uncertainty`)
     (:func:`auv_drake.synthesis.path_needs.path_needs`)."""
     return path_needs(vehicle, make_path_shape(scenario.reference), scenario.simulation.duration_s,
-                      scheduled_speed_range(scenario) if speeds is None else speeds, abs(scenario.vehicle.delta_cd))
+                      scheduled_speed_range(scenario) if speeds is None else speeds, design_uncertainty(scenario))
 
 
 def ldi_vertices(setup: ChannelSetup, lower: np.ndarray, upper: np.ndarray,
@@ -263,7 +269,7 @@ def acceleration_bounds(vehicle: VehicleParameters, scenario: Scenario) -> np.nd
     lo, hi = full_state_box(scenario)
     nu_max = np.maximum(np.abs(lo), np.abs(hi))
     p = vehicle
-    delta = abs(scenario.vehicle.delta_cd)
+    delta = design_uncertainty(scenario)
     lim = scenario.actuators.magnitude()
     uu = nu_max[0] ** 2
     st = np.sin(np.deg2rad(scenario.synthesis.pitch_max_deg))
@@ -338,7 +344,7 @@ def additive_bound(vehicle: VehicleParameters, scenario: Scenario, setup: Channe
     cfg = scenario.synthesis
     p, m = vehicle, vehicle.mass
     rows = list(CHANNEL_ROWS[setup.name])
-    delta = abs(scenario.vehicle.delta_cd)
+    delta = design_uncertainty(scenario)
     margin = cfg.sampled_bound_margin
     lo, hi = full_state_box(scenario)
     nu_max = np.maximum(np.abs(lo), np.abs(hi))
@@ -438,7 +444,7 @@ def current_bound(vehicle: VehicleParameters, scenario: Scenario, setup: Channel
     if setup.current_model == "none":
         return np.zeros(setup.n)
     along, lateral = setup.along_current, setup.lateral_current
-    delta = abs(scenario.vehicle.delta_cd)
+    delta = design_uncertainty(scenario)
     lo, hi = full_state_box(scenario)
     lim = scenario.actuators.magnitude()
     best = np.zeros(5)

@@ -32,7 +32,7 @@ import numpy as np
 
 from auv_drake.model.channels import CHANNEL_STATES
 from auv_drake.model.vehicle import VehicleParameters, load_vehicle
-from auv_drake.scenario import Scenario, scheduled_speed_range
+from auv_drake.scenario import Scenario, design_uncertainty, scheduled_speed_range
 from auv_drake.synthesis.flexible import certified_table, paper_table
 from auv_drake.synthesis.lmi import VERIFY_INFLATION, RpiProblem, RpiSolution, sample_error_bound, solve_rpi
 from auv_drake.synthesis.mismatch import (
@@ -327,8 +327,8 @@ _PART_CAUSES = {
 }
 _PART_FIXES = {
     "tau_d": "a smaller disturbance",
-    "delta_h_nominal": "a smaller design uncertainty (vehicle.delta_cd) or a narrower speed schedule",
-    "delta_known": "a smaller design uncertainty (vehicle.delta_cd)",
+    "delta_h_nominal": "a smaller design uncertainty (vehicle.design_uncertainty) or a narrower speed schedule",
+    "delta_known": "a smaller design uncertainty (vehicle.design_uncertainty)",
     "coupling": "gentler manoeuvres (the other channels' rates)",
     "speed_hold": "a smaller surge tube or speed_hold: predicted",
     "known_hold": "a shorter control period",
@@ -575,7 +575,7 @@ def _mission_context(scenario: Scenario) -> str:
     speeds = through_water_speeds(scenario)
     current = float(np.linalg.norm(scenario.disturbance.current_velocity_m_s))
     return (f"mission {scenario.name!r}: the path needs {speeds.min():.3g}-{speeds.max():.3g} m/s through the water "
-            f"in a {current:.3g} m/s current, design uncertainty delta_CD = +-{abs(scenario.vehicle.delta_cd):g}, "
+            f"in a {current:.3g} m/s current, design uncertainty delta_CD = +-{design_uncertainty(scenario):g}, "
             f"disturbance scale {scenario.disturbance.scale:g}, water track "
             f"{'on' if scenario.estimator.water_track else 'off'}")
 

@@ -5,6 +5,8 @@ The equations live in :mod:`auv_drake.model.dynamics`; this system only wraps th
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from pydrake.systems.framework import BasicVector, Context, ContinuousState, LeafSystem
 
@@ -16,9 +18,21 @@ from auv_drake.model.dynamics import (
     saturate_actuation,
     state_derivative,
 )
+from auv_drake.model.plant_model import plant_spec
 from auv_drake.model.vehicle import VehicleParameters
 
-__all__ = ["AuvPlant"]
+if TYPE_CHECKING:
+    from auv_drake.scenario import Scenario
+
+__all__ = ["AuvPlant", "make_plant"]
+
+
+def make_plant(scenario: Scenario) -> AuvPlant:
+    """The true plant of ``scenario`` (:func:`auv_drake.model.plant_model.plant_spec`): its data file
+    scaled by ``1 + δ_CD``, saturating at ``actuators``, starting at ``initial``. Every simulation
+    builds its plant here (``docs/design.md`` §2.5)."""
+    spec = plant_spec(scenario)
+    return AuvPlant(spec.vehicle(), spec.delta_cd, scenario.actuators.magnitude(), scenario.initial.state())
 
 
 class AuvPlant(LeafSystem):
@@ -42,7 +56,7 @@ class AuvPlant(LeafSystem):
         Coefficients (:func:`auv_drake.model.vehicle.load_vehicle`).
     delta_cd
         Multiplicative uncertainty on the hydrodynamic terms ``h(ν)`` of the true plant
-        (paper: 0.2).
+        (paper: 0.2; a scenario's plant comes from :func:`make_plant`).
     actuator_limits
         ``|F_x|, |δ_r|, |δ_s|`` limits (N, rad, rad); the plant saturates its ``actuation`` input.
     initial_state
