@@ -4,8 +4,10 @@ Every controller (``mpc``, ``rtmpc``, ``atmpc``, ``ilos-pid``) keeps its design 
 ``vehicle.data = remus100`` (Prestero 2001, ``δ̄`` from the scenario) and runs on the REMUS 100 of
 Fossen's MSS Python Vehicle Simulator (``plant: {data: remus100_mss, delta_cd: 0}``,
 ``docs/design.md`` §2.1) across the scenarios of the default suite, for 100 s each. The table gives
-the steady-phase (t ≥ 30 s) maximum position deviation (and the cross-track error after acquisition
-when the metrics have a ``path_following`` block), whether the path was lost, the state-box
+the steady-phase (t ≥ 30 s) maximum position deviation from the timed reference, the largest
+cross-track error after acquisition (t ≥ 30 s: the distance to the path's curve; from the metrics'
+``path_following`` block when they have one), the along-track lag at the end, whether the path was
+lost (cross-track beyond :data:`LOST_M`), the state-box
 violations after box entry, the tube-mode violations, the lowest run-time certificate precondition
 and the model precondition, and the fallbacks. ``--pair`` adds the run pair of a ``δ̄ = 0.2``
 design against a ``δ_CD = 0.2`` and a ``δ_CD = 0.3`` plant (Prestero's model) on ``paper``::
@@ -28,18 +30,19 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from auv_drake.config import ConfigError
 from auv_drake.metrics import compute_metrics
-from auv_drake.scenario import load_scenario, scenario_directory
+from auv_drake.scenario import load_scenario, make_path_shape, scenario_directory
 from auv_drake.simulation import simulate
 from auv_drake.synthesis.synthesize import synthesize
 
 CONTROLLERS = ("mpc", "rtmpc", "atmpc", "ilos-pid")
 DURATION_S = 100.0
-#: A run whose steady-phase maximum position deviation exceeds this has lost the path (m).
-LOST_M = 2.0
+#: A run whose cross-track error after acquisition (t ≥ the steady-phase start) exceeds this has lost the path (m).
+LOST_M = 1.0
 MSS_PLANT = {"data": "remus100_mss", "delta_cd": 0.0}
 
 
@@ -64,15 +67,48 @@ def _lowest(values: list[float | None]) -> float | None:
     return min(present) if present else None
 
 
-def row(metrics: dict[str, Any]) -> dict[str, Any]:
-    """The table's figures of one run's ``metrics.json``."""
+def path_errors(log: Any, scenario: Any, sample_s: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
+    """Per logged step, the cross-track error (m: the distance from the vehicle to the path's curve,
+    a polyline through the path sampled every ``sample_s`` over the run and 20 s beyond) and the
+    along-track lag (m: the path length from the nearest point of the curve to the reference's point
+    at that time; positive behind)."""
+    shape = make_path_shape(scenario.reference)
+    times = np.arange(0.0, float(log.time[-1]) + 20.0, sample_s)
+    curve = shape.evaluate_many(times)[0][:, :3]
+    segment = np.diff(curve, axis=0)
+    length = np.concatenate([[0.0], np.cumsum(np.linalg.norm(segment, axis=1))])
+    cross = np.full(len(log.time), np.nan)
+    lag = np.full(len(log.time), np.nan)
+    states = np.asarray(log.state)
+    for i, (t, position) in enumerate(zip(log.time, states[:, :3])):
+        if not np.all(np.isfinite(position)):
+            continue
+        offset = position - curve[:-1]
+        along = np.clip(np.einsum("ij,ij->i", offset, segment) / np.maximum(np.einsum("ij,ij->i", segment, segment),
+                                                                               1e-12), 0.0, 1.0)
+        distance = np.linalg.norm(offset - along[:, None] * segment, axis=1)
+        j = int(np.argmin(distance))
+        cross[i] = distance[j]
+        lag[i] = float(np.interp(t, times, length)) - (length[j] + along[j] * (length[j + 1] - length[j]))
+    return cross, lag
+
+
+def row(metrics: dict[str, Any], log: Any = None, scenario: Any = None) -> dict[str, Any]:
+    """The table's figures of one run's ``metrics.json`` (and its log, for the path errors)."""
     steady = metrics["steady_phase"]["max_position_deviation_m"]
     path = metrics.get("path_following") or {}
-    cross = path.get("cross_track_after_acquisition_max_m", path.get("max_cross_track_m"))
+    cross = path.get("cross_track_after_acquisition_max_m")
+    lag = None
+    if cross is None and log is not None:
+        errors, lags = path_errors(log, scenario)
+        after = np.asarray(log.time) >= scenario.simulation.steady_phase_start_s
+        cross = float(np.nanmax(errors[after])) if np.any(np.isfinite(errors[after])) else None
+        lag = float(lags[-1]) if np.isfinite(lags[-1]) else None
     out: dict[str, Any] = {
         "steady_max_m": steady,
         "cross_track_m": cross,
-        "lost": bool(metrics["diverged"] or steady is None or not math.isfinite(steady) or steady > LOST_M),
+        "along_track_lag_m": lag,
+        "lost": bool(metrics["diverged"] or cross is None or not math.isfinite(cross) or cross > LOST_M),
         "after_box_entry": (metrics.get("constraint_violations_after_box_entry") or {}).get("state"),
         "fallbacks": metrics.get("fallbacks"),
         "beyond_design": metrics["plant"]["beyond_design"],
@@ -97,7 +133,45 @@ def run_case(scenario_name: str, overrides: dict[str, Any], controller: str) -> 
         synthesis = None if controller == "ilos-pid" else synthesize(scenario)
         log = simulate(scenario, controller, synthesis=synthesis) if synthesis else simulate(scenario, controller)
     metrics = compute_metrics(log, scenario, synthesis)
-    return {**row(metrics), "wall_s": time.perf_counter() - start}
+    return {**row(metrics, log, scenario), "wall_s": time.perf_counter() - start}
+
+
+def model_distance(scenario_name: str = "paper", points: int = 5) -> dict[str, list[float]]:
+    """How far the MSS plant lies from the design's model set, in the design's force units.
+
+    Over a grid of the synthesis state box ``ν`` (:func:`auv_drake.synthesis.mismatch.full_state_box`,
+    ``points`` per axis), the actuator limits (``F_x ∈ {0, max}``, fins ``{−max, 0, max}``) and level
+    pitch: ``distance`` is, per row ``(X, Y, Z, M, N)``, the largest ``|M_P M_MSS⁻¹ F_MSS − F_P|`` —
+    the force the design model would need to explain the MSS plant's acceleration — and ``covered``
+    the largest ``δ̄ |h_P|``, the part of the design's mismatch bound the parametric uncertainty gives.
+    """
+    import itertools
+
+    from auv_drake.model.dynamics import control_forces, hydrodynamic_forces, restoring_forces
+    from auv_drake.model.vehicle import load_vehicle
+    from auv_drake.scenario import design_uncertainty
+    from auv_drake.synthesis.mismatch import full_state_box
+
+    scenario = load_scenario(scenario_name)
+    design, plant = load_vehicle(scenario.vehicle.data), load_vehicle("remus100_mss")
+    shaping = design.mass_matrix() @ np.linalg.inv(plant.mass_matrix())
+    lower, upper = full_state_box(scenario)
+    limits = scenario.actuators.magnitude()
+    radius = design_uncertainty(scenario)
+    distance, covered = np.zeros(5), np.zeros(5)
+    axes = [np.linspace(lo, hi, points) for lo, hi in zip(lower, upper)]
+    inputs = list(itertools.product((0.0, limits[0]), (-limits[1], 0.0, limits[1]), (-limits[2], 0.0, limits[2])))
+    for nu in itertools.product(*axes):
+        velocity = np.array(nu)
+        h_design = hydrodynamic_forces(design, velocity)
+        covered = np.maximum(covered, radius * np.abs(h_design))
+        for tau in inputs:
+            actuation = np.array(tau)
+            f_design = h_design + restoring_forces(design, 0.0) + control_forces(design, velocity[0], actuation)
+            f_plant = (hydrodynamic_forces(plant, velocity) + restoring_forces(plant, 0.0)
+                       + control_forces(plant, velocity[0], actuation))
+            distance = np.maximum(distance, np.abs(shaping @ f_plant - f_design))
+    return {"rows": ["X", "Y", "Z", "M", "N"], "distance": distance.tolist(), "covered": covered.tolist()}
 
 
 def _fmt(value: Any, digits: int = 3) -> str:
@@ -113,9 +187,9 @@ def _fmt(value: Any, digits: int = 3) -> str:
 def table(results: dict[str, dict[str, dict[str, Any]]]) -> str:
     """Markdown table: one line per case and controller."""
     lines = [
-        "| case | controller | steady max (m) | cross-track (m) | lost | after box entry | tube violations "
-        "| containment (lowest) | preconditions (lowest) | model precondition | fallbacks |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| case | controller | steady max (m) | cross-track (m) | along-track lag (m) | lost | after box entry "
+        "| tube violations | containment (lowest) | preconditions (lowest) | model precondition | fallbacks |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for label, runs in results.items():
         for controller in CONTROLLERS:
@@ -123,10 +197,11 @@ def table(results: dict[str, dict[str, dict[str, Any]]]) -> str:
             if r is None:
                 continue
             if "error" in r:
-                lines.append(f"| {label} | {controller} | error: {r['error']} |" + " |" * 8)
+                lines.append(f"| {label} | {controller} | error: {r['error']} |" + " |" * 9)
                 continue
             lines.append(
                 f"| {label} | {controller} | {_fmt(r['steady_max_m'])} | {_fmt(r['cross_track_m'])} | "
+                f"{_fmt(r.get('along_track_lag_m'), 2)} | "
                 f"{_fmt(r['lost'])} | {_fmt(r['after_box_entry'])} | {_fmt(r.get('tube_violations'))} | "
                 f"{_fmt(r.get('containment'))} | {_fmt(r.get('preconditions'))} | "
                 f"{_fmt(r.get('model_precondition'))} | {_fmt(r['fallbacks'])} |"
@@ -140,7 +215,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--controllers", default=",".join(CONTROLLERS), help="comma-separated (default: all four)")
     parser.add_argument("--json", type=Path, default=None, help="write (and resume from) the figures as JSON")
     parser.add_argument("--table", type=Path, default=None, help="print the table of a stored JSON and exit")
+    parser.add_argument("--distance", action="store_true", help="print how far the MSS plant is from the design")
     args = parser.parse_args(argv)
+    if args.distance:
+        figures = model_distance()
+        print("| row | " + " | ".join(figures["rows"]) + " |\n|---|" + "---|" * 5)
+        print("| MSS − design (force units) | " + " | ".join(f"{v:.3g}" for v in figures["distance"]) + " |")
+        print("| δ̄ max abs(h) of the design | " + " | ".join(f"{v:.3g}" for v in figures["covered"]) + " |")
+        return 0
     if args.table is not None:
         try:
             print(table(json.loads(args.table.read_text())))
