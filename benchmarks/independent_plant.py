@@ -15,6 +15,8 @@ design against a ``δ_CD = 0.2`` and a ``δ_CD = 0.3`` plant (Prestero's model) 
     python benchmarks/independent_plant.py --json results/independent_plant.json          # suite on MSS
     python benchmarks/independent_plant.py --pair --json results/independent_plant.json   # and the pair
     python benchmarks/independent_plant.py --table results/independent_plant.json        # print a stored table
+    python benchmarks/independent_plant.py --feasibility   # the paths' radii against the turning circles
+    python benchmarks/independent_plant.py --distance      # the MSS plant against the design's model set
 
 With ``--json`` every finished run is written at once and runs already in the file are not repeated.
 """
@@ -174,6 +176,49 @@ def model_distance(scenario_name: str = "paper", points: int = 5) -> dict[str, l
     return {"rows": ["X", "Y", "Z", "M", "N"], "distance": distance.tolist(), "covered": covered.tolist()}
 
 
+def steady_turn_radius(data: str, rudder_rad: float, speed: float = 1.0, duration_s: float = 250.0) -> float:
+    """Open-loop steady turning radius ``U / |r|`` (m) of a vehicle data file at a constant rudder,
+    the surge speed held at ``speed`` by a stiff proportional thrust."""
+    from scipy.integrate import solve_ivp
+
+    from auv_drake.model.dynamics import state_derivative
+    from auv_drake.model.vehicle import load_vehicle
+
+    vehicle = load_vehicle(data)
+    surge_mass = vehicle.mass_matrix()[0, 0]
+
+    def rhs(_t: float, x: np.ndarray) -> np.ndarray:
+        return state_derivative(vehicle, x, np.array([20.0 * surge_mass * (speed - x[5]), rudder_rad, 0.0]))
+
+    x0 = np.zeros(10)
+    x0[5] = speed
+    x = solve_ivp(rhs, (0.0, duration_s), x0, max_step=0.5, rtol=1e-7, atol=1e-9).y[:, -1]
+    return float(np.hypot(x[5], x[6]) / abs(x[9]))
+
+
+def path_radius(scenario_name: str) -> float:
+    """The tightest horizontal radius of curvature of the scenario's path over its 100 s (m)."""
+    scenario = load_scenario(scenario_name)
+    shape = make_path_shape(scenario.reference)
+    times = np.arange(0.0, DURATION_S, 0.05)
+    velocity, acceleration = shape.velocity(times), shape.acceleration(times)
+    curvature = np.abs(velocity[0] * acceleration[1] - velocity[1] * acceleration[0]) / np.maximum(
+        np.hypot(velocity[0], velocity[1]) ** 3, 1e-12)
+    return float(1.0 / curvature.max()) if curvature.max() > 0.0 else math.inf
+
+
+def feasibility_table() -> str:
+    """Per suite scenario: the path's tightest radius against the smallest steady circle of each model
+    at the scenario's rudder limit (1 m/s; the radius hardly depends on the speed)."""
+    lines = ["| scenario | path's tightest radius (m) | MSS circle at the rudder limit (m) | Prestero's (m) |",
+             "|---|---|---|---|"]
+    for name in suite_scenarios():
+        rudder = float(load_scenario(name).actuators.magnitude()[1])
+        lines.append(f"| {name} | {path_radius(name):.1f} | {steady_turn_radius('remus100_mss', rudder):.1f} | "
+                     f"{steady_turn_radius('remus100', rudder):.1f} |")
+    return "\n".join(lines)
+
+
 def _fmt(value: Any, digits: int = 3) -> str:
     if value is None:
         return "–"
@@ -216,7 +261,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, default=None, help="write (and resume from) the figures as JSON")
     parser.add_argument("--table", type=Path, default=None, help="print the table of a stored JSON and exit")
     parser.add_argument("--distance", action="store_true", help="print how far the MSS plant is from the design")
+    parser.add_argument("--feasibility", action="store_true", help="print the paths' radii against the turning circles")
     args = parser.parse_args(argv)
+    if args.feasibility:
+        print(feasibility_table())
+        return 0
     if args.distance:
         figures = model_distance()
         print("| row | " + " | ".join(figures["rows"]) + " |\n|---|" + "---|" * 5)
