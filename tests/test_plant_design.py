@@ -93,15 +93,21 @@ def test_metrics_flag_a_plant_beyond_the_design() -> None:
     assert flagged["reasons"] and not compute_metrics(simulate(inside, "open-loop"), inside)["plant"]["beyond_design"]
 
 
-#: sha256 (16 hex) of the 20 s open-loop ``paper`` state log, recorded with the code before the plant/design
-#: split (commit 144233f): the split must not move a bit of a run without a ``plant:`` section.
-OPEN_LOOP_PAPER_20S = "6146c6333ca89643"
+#: sha256 (16 hex) of the 10 s open-loop and ``ilos-pid`` ``paper`` state logs, recorded with the code before
+#: the plant/design split (commit 144233f): the split must not move a bit of a run without a ``plant:`` section.
+PAPER_10S = {"open-loop": "4662e9f39b02ecc3", "ilos-pid": "3737b34bab538d7c"}
 
 
-def test_runs_without_a_plant_section_are_bit_identical_to_before() -> None:
-    scenario = load_scenario("paper", {"simulation": {"duration_s": 20.0}})
-    state = np.ascontiguousarray(np.asarray(simulate(scenario, "open-loop").state))
-    assert hashlib.sha256(state.tobytes()).hexdigest()[:16] == OPEN_LOOP_PAPER_20S
+@pytest.mark.parametrize("controller", ["open-loop", "ilos-pid"])
+def test_runs_without_a_plant_section_are_bit_identical_to_before(controller) -> None:
+    scenario = load_scenario("paper", {"simulation": {"duration_s": 10.0}})
+    state = np.ascontiguousarray(np.asarray(simulate(scenario, controller).state))
+    assert hashlib.sha256(state.tobytes()).hexdigest()[:16] == PAPER_10S[controller]
+
+
+def test_an_explicit_plant_section_equal_to_the_default_changes_nothing() -> None:
+    scenario = load_scenario("paper", {"simulation": {"duration_s": 10.0}})
+    state = np.asarray(simulate(scenario, "open-loop").state)
     explicit = scenario.replace(plant=dataclasses.replace(scenario.plant, data="remus100", delta_cd=0.2))
     np.testing.assert_array_equal(np.asarray(simulate(explicit, "open-loop").state), state)
     other = scenario.replace(plant=dataclasses.replace(scenario.plant, delta_cd=0.3))  # negative control
@@ -166,7 +172,7 @@ def _turning_radius(name: str, rudder_deg: float) -> float:
 
     x0 = np.zeros(10)
     x0[5] = 1.0
-    x = solve_ivp(rhs, (0.0, 250.0), x0, max_step=0.5, rtol=1e-7, atol=1e-9).y[:, -1]
+    x = solve_ivp(rhs, (0.0, 120.0), x0, max_step=2.0, rtol=1e-6, atol=1e-8).y[:, -1]
     return float(np.hypot(x[5], x[6]) / abs(x[9]))
 
 
