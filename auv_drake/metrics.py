@@ -21,6 +21,8 @@ __all__ = [
     "constraint_figures",
     "mode_switches",
     "certificate_figures",
+    "measurement_error_bound",
+    "measurement_error_figures",
     "reference_figures",
     "compute_metrics",
 ]
@@ -279,6 +281,14 @@ def certificate_figures(log: SimulationLog, scenario: Scenario, synthesis: Any, 
       step (the ``current_estimate`` row before it: the estimate reaches the controller one period
       late; zero without the estimator). Trivially 1 for a run without current and estimate.
     - ``hold_error``: ``None``; ``note`` says why (the sampled-data argument is by simulation).
+    - ``measurement_error`` (runs on measured states, ``sensors``: ``docs/design.md`` §7.2): the
+      certificate is for the true state, the synthesis covers no measurement error, so with sensors
+      on this precondition breaks on every step with a nonzero error. Reported: the fraction of
+      tube steps on which every channel row of the measured velocity ``ν̂`` was within the sensors'
+      stated bound ``3σ + |bias| + |s| |ν|`` of the true ``ν`` (rows of sensors that are off: 0),
+      and :func:`measurement_error_figures` (largest error per channel, its ratio to the tube's
+      support, the containment of the *true* error ``(ν − ν_c) − x̄`` in ``Ω``). ``None`` for a run
+      on the true state.
 
     A tolerance of 1e-9 is applied to every bound.
 
@@ -353,6 +363,7 @@ def certificate_figures(log: SimulationLog, scenario: Scenario, synthesis: Any, 
     along_bound, across_bound = min(b[0] for b in bounds), min(b[1] for b in bounds)
     current_ok = fraction((np.abs(error[:, 0]) <= along_bound + _TOLERANCE)
                           & np.all(np.abs(error[:, 1:]) <= across_bound + _TOLERANCE, axis=1))
+    measurement = measurement_error_figures(log, scenario, tube, cell, tubes_of, velocity)
     tube_cells = cell[tube]
     return {
         "tube_steps": n_tube,
@@ -370,9 +381,76 @@ def certificate_figures(log: SimulationLog, scenario: Scenario, synthesis: Any, 
             "nominal_input": inputs,
             "current_error": current_ok,
             "hold_error": None,
-            "note": f"hold_error: {HOLD_ERROR_NOTE}",
+            "measurement_error": None if measurement is None else measurement.pop("fraction"),
+            "note": f"hold_error: {HOLD_ERROR_NOTE}" + ("" if measurement is None else
+                                                        f" measurement_error: {MEASUREMENT_ERROR_NOTE}"),
         },
+        **({} if measurement is None else {"measurement_error": measurement}),
         "nominal_max_abs": peaks,
+    }
+
+
+MEASUREMENT_ERROR_NOTE = (
+    "the certificate is for the true state while the controller sees the measurement: the synthesis "
+    "covers no measurement error, and the feedback K (x_measured - x_nominal) adds K e to the true "
+    "error dynamics; the fraction is of tube steps on which the measured velocity met the sensors' "
+    "stated 3-sigma bound, measurement_error.true_containment says whether the true error stayed in "
+    "the tube (docs/design.md section 7.2)"
+)
+
+
+def measurement_error_bound(log: SimulationLog, scenario: Scenario) -> np.ndarray:
+    """Per step, the sensors' stated bound on ``|ν̂ − ν|`` (5 columns): DVL rows ``3σ + |s| |ν|``,
+    AHRS rate rows ``3σ + |bias|``, zero for the rows of sensors that are off."""
+    config = scenario.sensors
+    bound = np.zeros((len(log.time), 5))
+    if config.dvl.enabled:
+        bound[:, :3] = 3.0 * config.dvl.noise_std_m_s + abs(config.dvl.scale_bias) * np.abs(log.velocity[:, :3])
+    if config.ahrs.enabled:
+        bound[:, 3:] = 3.0 * config.ahrs.noise_std()[2:] + np.abs(config.ahrs.bias()[2:])
+    return bound
+
+
+def measurement_error_figures(log: SimulationLog, scenario: Scenario, tube: np.ndarray, cell: np.ndarray,
+                              tubes_of: Any, velocity: np.ndarray) -> dict[str, Any] | None:
+    """The measurement error the controller ran on (``signals["measured_state"]`` against the true state).
+
+    Returns ``None`` without the signal. Otherwise ``fraction`` (of tube steps within
+    :func:`measurement_error_bound` in every channel row; ``None`` without tube steps), per channel
+    ``max`` (largest ``|ν̂_i − ν_i|`` per row over the tube steps), ``tube_ratio`` (that over the
+    tube's support ``sqrt(γ (P⁻¹)_ii)`` in the row) and ``true_containment`` (fraction of tube steps
+    with the true error ``z = (ν − ν_c) − x̄`` in ``Ω``, against the controller's own measured
+    ``tube_containment``), and ``navigation_error_max_m`` (largest ``|p̂ − p|`` over the run, the
+    dead-reckoning drift with the depth error).
+    """
+    measured = log.signals.get("measured_state")
+    if measured is None:
+        return None
+    error = measured[:, 5:] - log.velocity
+    within = np.abs(error) <= measurement_error_bound(log, scenario) + _TOLERANCE
+    n_tube = int(tube.sum())
+    nominal = log.signals.get("nominal_velocity")
+    channels: dict[str, Any] = {}
+    for name, rows in _CHANNEL_ROWS.items():
+        rows_l = list(rows)
+        if not n_tube:
+            channels[name] = {"max": None, "tube_ratio": None, "true_containment": None}
+            continue
+        peak = np.abs(error[tube][:, rows_l]).max(axis=0)
+        supports = np.array([np.sqrt(tubes_of(j, name).gamma * np.diag(np.linalg.inv(tubes_of(j, name).P)))
+                             for j in range(int(cell.max()) + 1)])
+        ratio = (np.abs(error[:, rows_l]) / supports[cell])[tube].max(axis=0)
+        contained = None
+        if nominal is not None:
+            z = velocity[:, rows_l] - nominal[:, rows_l]
+            level = np.array([zk @ tubes_of(int(j), name).P @ zk / tubes_of(int(j), name).gamma
+                              for zk, j in zip(z[tube], cell[tube], strict=True)])
+            contained = float(np.mean(level <= 1.0 + 1e-6))
+        channels[name] = {"max": peak.tolist(), "tube_ratio": ratio.tolist(), "true_containment": contained}
+    return {
+        "fraction": float(np.mean(np.all(within[tube], axis=1))) if n_tube else None,
+        "channels": channels,
+        "navigation_error_max_m": float(np.linalg.norm(measured[:, :3] - log.state[:, :3], axis=1).max()),
     }
 
 

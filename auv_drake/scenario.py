@@ -20,6 +20,7 @@ import numpy as np
 from auv_drake.config import ConfigError, dataclass_to_dict, load_dataclass, load_yaml_file
 from auv_drake.control.config import ControllersConfig, EstimatorConfig, GuidanceConfig, IlosPidConfig
 from auv_drake.model.reference import PATH_SHAPES, PathShape
+from auv_drake.model.sensors import SensorsConfig
 from auv_drake.synthesis.config import SynthesisConfig
 
 __all__ = [
@@ -184,6 +185,7 @@ class Scenario:
     faults: FaultsConfig = FaultsConfig()
     ilos_pid: IlosPidConfig = IlosPidConfig()
     estimator: EstimatorConfig = EstimatorConfig()
+    sensors: SensorsConfig = SensorsConfig()
 
     def replace(self, **changes: Any) -> Scenario:
         """Copy with top-level sections replaced."""

@@ -15,6 +15,12 @@ The guidance's ``speed_command`` is computed with direct feedthrough from the me
 shifted.
 With ``estimator.water_track`` a ``WaterTrackSensor`` (``water_track_sensor``) feeds the estimator
 the DVL water-track velocity of the true plant state and current, with its noise.
+With any of ``sensors.dvl``, ``ahrs``, ``depth``, ``navigation`` on (``docs/design.md`` §7.2),
+:func:`add_sensors` puts the sensors between the plant and the controllers: ``measured_state`` (the
+``MeasuredState`` system) feeds the guidance, the controllers and the estimator where the true state
+fed them, and is logged as ``signals["measured_state"]`` (not shifted: row ``k`` is what step ``k``
+read). The water-track sensor still samples the true state and current. With every section off
+nothing is added and the diagram is the one without the section.
 The ocean-current estimate (``signals["current_estimate"]``, present when ``estimator.enabled`` and
 the controller is not ``open-loop``) is discrete state of ``current_estimator`` and is shifted the
 same way: row ``k`` is the estimate available at ``t_k``, i.e. given the measurements up to and
@@ -43,6 +49,7 @@ __all__ = [
     "CONTROLLERS",
     "BuiltDiagram",
     "SimulationLog",
+    "add_sensors",
     "build_diagram",
     "simulate",
 ]
@@ -50,7 +57,7 @@ __all__ = [
 CONTROLLERS = ("open-loop", "mpc", "rtmpc", "atmpc", "ilos-pid")
 
 # Controller signals computed with direct feedthrough (sampled at t_k as the step-k value: not shifted)
-_FEEDTHROUGH_SIGNALS = frozenset({"signal:speed_command"})
+_FEEDTHROUGH_SIGNALS = frozenset({"signal:speed_command", "signal:measured_state"})
 
 # Signals a controller may expose (output port name -> log key); sizes come from the ports.
 _CONTROLLER_SIGNALS = {
@@ -77,6 +84,7 @@ class BuiltDiagram:
     scenario: Scenario
     controller_name: str
     estimator: CurrentEstimatorSystem | None = None
+    sensors: dict[str, LeafSystem] = field(default_factory=dict)
 
 
 @dataclass
@@ -154,6 +162,50 @@ def _make_controller(scenario: Scenario, controller: str, builder: DiagramBuilde
     raise ValueError(f"controller: unknown {controller!r} (choose from {', '.join(CONTROLLERS)})")
 
 
+def add_sensors(builder: DiagramBuilder, scenario: Scenario,
+                state: OutputPort) -> tuple[OutputPort, dict[str, LeafSystem]]:
+    """Add the sensors of ``scenario.sensors`` that are on, fed by the true ``state`` port.
+
+    Returns the port the controllers should read (``state`` itself when no sensor is on) and the
+    added systems by name (``dvl_bottom_track``, ``ahrs``, ``depth_sensor``, ``dead_reckoning``,
+    ``measured_state``).
+    """
+    config = scenario.sensors
+    if not config.measured:
+        return state, {}
+    from auv_drake.systems.sensors import Ahrs, DeadReckoning, DepthSensor, DvlBottomTrack, MeasuredState
+
+    period = scenario.simulation.control_period_s
+    initial = scenario.initial.state()
+    systems: dict[str, LeafSystem] = {}
+
+    def add(name: str, system: LeafSystem) -> LeafSystem:
+        systems[name] = builder.AddNamedSystem(name, system)
+        if system.HasInputPort("state"):
+            builder.Connect(state, system.GetInputPort("state"))
+        return systems[name]
+
+    sources: dict[str, OutputPort] = {}  # measured signal -> the port providing it
+    if config.dvl.enabled:
+        sources["velocity"] = add("dvl_bottom_track", DvlBottomTrack(period, config.dvl)).GetOutputPort("velocity")
+    if config.ahrs.enabled:
+        ahrs = add("ahrs", Ahrs(period, config.ahrs))
+        sources["attitude"], sources["rates"] = ahrs.GetOutputPort("attitude"), ahrs.GetOutputPort("rates")
+    if config.depth.enabled:
+        sources["depth"] = add("depth_sensor", DepthSensor(period, config.depth)).GetOutputPort("depth")
+    if config.navigation.enabled:
+        navigation = add("dead_reckoning", DeadReckoning(period, initial[:3], initial[5:8], "velocity" in sources,
+                                                         "attitude" in sources))
+        sources["position"] = navigation.GetOutputPort("position")
+    assembler = add("measured_state", MeasuredState(period, initial[5:8], config.dvl.enabled, config.ahrs.enabled,
+                                                    config.depth.enabled, config.navigation.enabled))
+    for system in (systems.get("dead_reckoning"), assembler):
+        for name, port in sources.items():
+            if system is not None and system.HasInputPort(name):
+                builder.Connect(port, system.GetInputPort(name))
+    return assembler.GetOutputPort("measured_state"), systems
+
+
 def build_diagram(scenario: Scenario, controller: str = "open-loop", **options: object) -> BuiltDiagram:
     """Wire reference, disturbance, controller and plant for ``scenario``.
 
@@ -193,11 +245,11 @@ def build_diagram(scenario: Scenario, controller: str = "open-loop", **options: 
     builder.Connect(disturbance.GetOutputPort("current_velocity"), plant.GetInputPort("current_velocity"))
 
     control = _make_controller(scenario, controller, builder, **options)
-    measured_state = plant.GetOutputPort("state")
+    measured_state, sensors = add_sensors(builder, scenario, plant.GetOutputPort("state"))
     if scenario.faults.windows():
         faults = builder.AddSystem(MeasurementFaults(scenario.faults.windows()))
         faults.set_name("measurement_faults")
-        builder.Connect(plant.GetOutputPort("state"), faults.get_input_port())
+        builder.Connect(measured_state, faults.get_input_port())
         measured_state = faults.GetOutputPort("measured_state")
     for port_name, source in (
         ("state", measured_state),
@@ -232,6 +284,8 @@ def build_diagram(scenario: Scenario, controller: str = "open-loop", **options: 
                     scenario.simulation.control_period_s,
                     scenario.estimator.water_track_noise_std_m_s,
                     scenario.estimator.water_track_seed,
+                    scenario.sensors.water_track.scale_bias,
+                    scenario.sensors.water_track.dropout_probability,
                 )
             )
             sensor.set_name("water_track_sensor")
@@ -261,9 +315,12 @@ def build_diagram(scenario: Scenario, controller: str = "open-loop", **options: 
             log(f"signal:{key}", control.GetOutputPort(port_name))
     if estimator is not None:  # held like the controller signals: row k = estimate given data up to t_k
         log("signal:current_estimate", estimator.GetOutputPort("current_estimate"))
+    if sensors:
+        log("signal:measured_state", sensors["measured_state"].GetOutputPort("measured_state"))
     diagram = builder.Build()
     diagram.set_name(f"auv_{controller}")
-    return BuiltDiagram(diagram, plant, reference, disturbance, control, loggers, scenario, controller, estimator)
+    return BuiltDiagram(diagram, plant, reference, disturbance, control, loggers, scenario, controller, estimator,
+                        sensors)
 
 
 def simulate(
@@ -324,6 +381,9 @@ def simulate(
             signals[name.removeprefix("signal:")] = data
     limits = built.plant.actuator_limits
     stats = getattr(built.controller, "statistics", None)
+    stats = stats(context) if callable(stats) else {}
+    if built.sensors:
+        stats = {**stats, "sensors": _sensor_counters(built, context)}
     return SimulationLog(
         controller=controller,
         scenario=scenario.name,
@@ -335,7 +395,16 @@ def simulate(
         disturbance=read("disturbance"),
         signals=signals,
         wall_time_s=wall,
-        controller_stats=stats(context) if callable(stats) else {},
+        controller_stats=stats,
         synthesis=getattr(built.controller, "synthesis", None),
         disturbance_scale=built.scenario.disturbance.scale,
     )
+
+
+def _sensor_counters(built: BuiltDiagram, context: object) -> dict[str, int]:
+    """Dropped DVL samples and the steps the consumers held the last valid one (``metrics.json``
+    ``sensors``)."""
+    keys = {"dvl_bottom_track": "dvl_dropped_samples", "dead_reckoning": "dead_reckoning_held_steps",
+            "measured_state": "measured_state_held_steps"}
+    return {key: built.sensors[name].dropouts(built.sensors[name].GetMyContextFromRoot(context))
+            for name, key in keys.items() if name in built.sensors and built.scenario.sensors.dvl.enabled}
