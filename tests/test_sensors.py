@@ -185,7 +185,7 @@ def _short(scenario, sensors: dict | None) -> object:
 def test_sensors_off_run_is_identical_and_noiseless_sensors_pass_the_true_state(paper_scenario) -> None:
     built = build_diagram(paper_scenario, "ilos-pid")
     assert not built.sensors
-    names = {built.diagram.GetSubsystemByIndex(i).get_name() for i in range(built.diagram.num_subsystems())}
+    names = {system.get_name() for system in built.diagram.GetSystems()}
     assert "measured_state" not in names
     base = _short(paper_scenario, None)
     assert "measured_state" not in base.signals
