@@ -229,3 +229,46 @@ def test_closed_loop_on_measurements_stays_on_the_path() -> None:
     assert pre["measurement_error"] is not None and 0.9 < pre["measurement_error"] <= 1.0
     assert "measurement_error" in pre["note"]
     assert metrics["certificate"]["measurement_error"]["navigation_error_max_m"] > 0.0
+
+
+def test_measurement_error_precondition_on_a_contrived_log() -> None:
+    from types import SimpleNamespace
+
+    from auv_drake.metrics import certificate_figures
+    from auv_drake.simulation import SimulationLog
+
+    n = 40
+    time = PERIOD * np.arange(n)
+    velocity = np.tile([1.05, 0.0, 0.0, 0.0, 0.01], (n, 1))
+    pose = np.column_stack([1.05 * time, np.zeros((n, 4))])
+    measured = np.hstack([pose, velocity])
+    measured[:, 0] += 0.2  # navigation 0.2 m off
+    measured[12, 6] += 0.05  # sway: beyond 3 σ = 0.03 m/s once in tube mode
+    measured[30, 5] += 0.025  # surge: inside its bound 0.03 + 0.003 · 1.05
+    mode = np.full(n, 2.0)
+    mode[:10] = 0.0
+    log = SimulationLog("atmpc", "contrived", time, np.hstack([pose, velocity]), np.zeros((n, 3)), pose.copy(),
+                        np.zeros((n, 5)), np.zeros((n, 5)),
+                        signals={"mode": mode[:, None], "nominal_velocity": velocity.copy(),
+                                 "measured_state": measured})
+
+    def channel(name: str) -> SimpleNamespace:
+        size = 1 if name == "surge" else 2
+        tightening = SimpleNamespace(state_lower_tightened=np.full(size, -5.0),
+                                     state_upper_tightened=np.full(size, 5.0), input_max_tightened=10.0)
+        return SimpleNamespace(tightening=tightening, speed_range=(0.5, 1.5), P=np.eye(size), gamma=0.04 ** 2)
+
+    scenario = load_scenario("paper", {"sensors": {"dvl": {"enabled": True, "noise_std_m_s": 0.01,
+                                                           "scale_bias": 0.003}}})
+    cert = certificate_figures(log, scenario, SimpleNamespace(channel=channel))
+    assert cert["preconditions"]["measurement_error"] == pytest.approx(29 / 30)
+    figures = cert["measurement_error"]
+    assert figures["channels"]["heading"]["max"][0] == pytest.approx(0.05)
+    assert figures["channels"]["heading"]["tube_ratio"][0] == pytest.approx(0.05 / 0.04)
+    assert figures["channels"]["heading"]["true_containment"] == 1.0  # the true error is zero
+    assert figures["navigation_error_max_m"] == pytest.approx(0.2)
+    assert "true state" in cert["preconditions"]["note"]
+    # negative control: the same log without the measured state reports nothing
+    del log.signals["measured_state"]
+    cert = certificate_figures(log, scenario, SimpleNamespace(channel=channel))
+    assert cert["preconditions"]["measurement_error"] is None and "measurement_error" not in cert
