@@ -12,6 +12,7 @@ precondition and the containment of the true error::
     python benchmarks/sensors.py                                   # the whole table
     python benchmarks/sensors.py --scenarios helix-current --controllers mpc
     python benchmarks/sensors.py --json results/sensors.json
+    python benchmarks/sensors.py --table results/sensors-a.json results/sensors-b.json   # table of saved rows
 """
 
 from __future__ import annotations
@@ -57,6 +58,8 @@ def run_case(name: str, controller: str, duration: float) -> dict[str, object]:
         row[f"{label}_wall_s_per_s"] = wall / duration
         step = metrics.get("step_time_ms")
         row[f"{label}_step_ms"] = step.get("mean") if isinstance(step, dict) else None
+        row[f"{label}_breakdown_ms"] = {k: v.get("mean") for k, v in (metrics.get("breakdown_ms") or {}).items()}
+        row[f"{label}_fallbacks"] = metrics.get("fallbacks")
         if label == "on":
             measured = log.signals["measured_state"][:, :3]
             row["on_navigation_m"] = _steady_max(measured, reference, steady)
@@ -103,7 +106,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--controllers", nargs="+", default=["mpc", "atmpc"], choices=CONTROLLERS)
     parser.add_argument("--duration", type=float, default=100.0, help="simulated time per run (s)")
     parser.add_argument("--json", type=Path, help="write the rows here (rewritten after every case)")
+    parser.add_argument("--table", nargs="+", type=Path, help="print the table of rows saved with --json and exit")
     args = parser.parse_args(argv)
+    if args.table:
+        print(table([row for path in args.table for row in json.loads(path.read_text())]))
+        return 0
     if not args.duration > 30.0:
         print("--duration: must exceed the 30 s steady-phase start", file=sys.stderr)
         return 2
