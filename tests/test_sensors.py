@@ -276,3 +276,19 @@ def test_measurement_error_precondition_on_a_contrived_log() -> None:
     del log.signals["measured_state"]
     cert = certificate_figures(log, scenario, SimpleNamespace(channel=channel))
     assert cert["preconditions"]["measurement_error"] is None and "measurement_error" not in cert
+
+
+def test_dvl_dropouts_in_the_loop_are_held_and_counted(paper_scenario) -> None:
+    sensors = {"dvl": {"enabled": True, "dropout_probability": 0.3}, "ahrs": {"enabled": True},
+               "navigation": {"enabled": True}}
+    log = _short(paper_scenario, sensors)
+    counters = log.controller_stats["sensors"]
+    held = counters["measured_state_held_steps"]
+    assert held > 5  # about 0.3 of the 40 steps
+    # the sample drawn at the last update is never read: at most one more dropped than held
+    assert held <= counters["dvl_dropped_samples"] <= held + 1
+    assert counters["dead_reckoning_held_steps"] == held
+    assert np.all(np.isfinite(log.signals["measured_state"])) and np.all(np.isfinite(log.state))
+    # negative control: without dropouts nothing is held
+    assert _short(paper_scenario, {**sensors, "dvl": {"enabled": True}}).controller_stats["sensors"] == {
+        "dvl_dropped_samples": 0, "dead_reckoning_held_steps": 0, "measured_state_held_steps": 0}
