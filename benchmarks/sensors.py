@@ -12,6 +12,7 @@ precondition and the containment of the true error::
     python benchmarks/sensors.py                                   # the whole table
     python benchmarks/sensors.py --scenarios helix-current --controllers mpc
     python benchmarks/sensors.py --json results/sensors.json
+    python benchmarks/sensors.py --controllers atmpc --dvl-averaging 0.5   # the DVL averaging its pings
     python benchmarks/sensors.py --table results/sensors-a.json results/sensors-b.json   # table of saved rows
 """
 
@@ -107,7 +108,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=100.0, help="simulated time per run (s)")
     parser.add_argument("--json", type=Path, help="write the rows here (rewritten after every case)")
     parser.add_argument("--table", nargs="+", type=Path, help="print the table of rows saved with --json and exit")
+    parser.add_argument("--dvl-averaging", type=float, default=0.0,
+                        help="sensors.dvl.averaging_time_s of the measured runs (s; 0: raw pings)")
     args = parser.parse_args(argv)
+    if not args.dvl_averaging >= 0.0:
+        print("--dvl-averaging: must be a non-negative number of seconds", file=sys.stderr)
+        return 2
+    SENSORS["dvl"] = {**SENSORS["dvl"], "averaging_time_s": args.dvl_averaging}
     if args.table:
         print(table([row for path in args.table for row in json.loads(path.read_text())]))
         return 0

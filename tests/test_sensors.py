@@ -292,3 +292,24 @@ def test_dvl_dropouts_in_the_loop_are_held_and_counted(paper_scenario) -> None:
     # negative control: without dropouts nothing is held
     assert _short(paper_scenario, {**sensors, "dvl": {"enabled": True}}).controller_stats["sensors"] == {
         "dvl_dropped_samples": 0, "dead_reckoning_held_steps": 0, "measured_state_held_steps": 0}
+
+
+def test_dvl_averaging_scales_the_noise_and_lags_a_ramp() -> None:
+    from auv_drake.model.sensors import averaging_weight
+
+    tau = 0.5
+    alpha = averaging_weight(PERIOD, tau)
+    assert alpha == pytest.approx(1.0 - math.exp(-0.1)) and averaging_weight(PERIOD, 0.0) == 1.0
+    config = DvlConfig(enabled=True, noise_std_m_s=0.01, scale_bias=0.0, averaging_time_s=tau, seed=7)
+    rows = _samples(DvlBottomTrack(PERIOD, config), "velocity", 4000)[200:]
+    ratio = (rows - STATE[5:8]).std(axis=0) / 0.01
+    assert np.all(np.abs(ratio / math.sqrt(alpha / (2.0 - alpha)) - 1.0) < 0.15), ratio  # ≈ 0.23, not 1
+    # noiseless ramp: the average lags by T (1 − α)/α ≈ τ once settled; the raw output does not lag
+    ramp = np.tile(STATE, (200, 1))
+    ramp[:, 5] = 1.0 + 0.01 * np.arange(200)
+    quiet = DvlConfig(noise_std_m_s=0.0, scale_bias=0.0, averaging_time_s=tau)
+    averaged = _samples(DvlBottomTrack(PERIOD, quiet), "velocity", 200, ramp)[:, 0]
+    lag_steps = (ramp[-1, 5] - averaged[-1]) / 0.01
+    assert lag_steps * PERIOD == pytest.approx(PERIOD * (1.0 - alpha) / alpha, rel=1e-3)
+    raw = _samples(DvlBottomTrack(PERIOD, dataclass_replace(quiet, averaging_time_s=0.0)), "velocity", 200, ramp)
+    np.testing.assert_array_equal(raw[:, 0], ramp[:, 5])

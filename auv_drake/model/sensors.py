@@ -31,6 +31,7 @@ __all__ = [
     "DepthConfig",
     "NavigationConfig",
     "SensorsConfig",
+    "averaging_weight",
     "sample",
     "bottom_track",
     "ahrs_measurement",
@@ -75,6 +76,11 @@ class DvlConfig:
         Deliver the sample one control period late (the ping's processing latency).
     seed
         Seed of the noise and dropout sequence.
+    averaging_time_s
+        Time constant ``τ`` of the exponential average of the pings the DVL outputs (its ensemble
+        averaging), weight ``α = 1 − e^{−T/τ}`` (:func:`averaging_weight`); 0 (the default): every
+        ping raw. It divides the white noise by ``sqrt((2 − α)/α)`` (4.4 at ``τ = 0.5 s``,
+        ``T = 0.05 s``) and lags the velocity by about ``τ``; the scale bias is unchanged.
     """
 
     enabled: bool = False
@@ -83,6 +89,7 @@ class DvlConfig:
     dropout_probability: float = field(default=0.0, metadata=_NONNEGATIVE)
     delay: bool = False
     seed: int = 101
+    averaging_time_s: float = field(default=0.0, metadata=_NONNEGATIVE)
 
     def __post_init__(self) -> None:
         _check_probability(self.dropout_probability, "sensors.dvl.dropout_probability")
@@ -228,6 +235,14 @@ class SensorsConfig:
     def measured(self) -> bool:
         """Whether the controllers run on a measured state (any of dvl, ahrs, depth, navigation on)."""
         return self.dvl.enabled or self.ahrs.enabled or self.depth.enabled or self.navigation.enabled
+
+
+def averaging_weight(period: float, time_constant: float) -> float:
+    """Weight ``α = 1 − e^{−T/τ}`` of an exponential average with time constant ``τ`` sampled every
+    ``T``; 1 (no averaging) for ``τ = 0``."""
+    if time_constant <= 0.0:
+        return 1.0
+    return float(-np.expm1(-float(period) / float(time_constant)))
 
 
 def sample(seed: int, index: int, size: int) -> tuple[np.ndarray, float]:

@@ -28,6 +28,7 @@ from auv_drake.model.sensors import (
     DepthConfig,
     DvlConfig,
     ahrs_measurement,
+    averaging_weight,
     bottom_track,
     depth_measurement,
     sample,
@@ -48,8 +49,12 @@ class SampledSensor(LeafSystem):
         output_ports:
         - (one port per entry of outputs)
 
-    Discrete state: ``(k, dropped_k, n_k, held measurement, dropout count)``. A dropped sample
-    reads NaN on every output port (the first sample is never dropped).
+    Discrete state: ``(k, dropped_k, n_k, held measurement, dropout count)`` and the running average.
+    A dropped sample reads NaN on every output port (the first sample is never dropped). With
+    ``averaging`` ``α < 1`` the output is the exponential average ``a_k = a_{k−1} + α (m_k − a_{k−1})``
+    of the samples ``m_k`` (``a_0 = m_0``; a dropped sample leaves it unchanged): a DVL's ensemble
+    averaging of its pings, white noise scaled by ``sqrt(α / (2 − α))``, a lag of about
+    ``T (1 − α) / α`` on a ramp.
 
     Parameters
     ----------
@@ -67,10 +72,13 @@ class SampledSensor(LeafSystem):
         Probability that a sample is lost.
     delay
         Deliver each sample one period late.
+    averaging
+        ``α`` in ``(0, 1]``; 1: no averaging.
     """
 
     def __init__(self, period: float, size: int, measure: Callable[[np.ndarray, np.ndarray], np.ndarray],
-                 outputs: dict[str, slice], seed: int, dropout_probability: float = 0.0, delay: bool = False) -> None:
+                 outputs: dict[str, slice], seed: int, dropout_probability: float = 0.0, delay: bool = False,
+                 averaging: float = 1.0) -> None:
         super().__init__()
         if not period > 0.0:
             raise ValueError(f"period: must be positive, got {period!r}")
@@ -82,11 +90,15 @@ class SampledSensor(LeafSystem):
         self._seed = int(seed)
         self._dropout = float(dropout_probability)
         self._delay = bool(delay)
+        if not 0.0 < averaging <= 1.0:
+            raise ValueError(f"averaging: must lie in (0, 1], got {averaging!r}")
+        self._alpha = float(averaging)
         normal, _ = sample(self._seed, 0, self._size)
         initial = np.concatenate([[1.0, 0.0], normal, np.full(self._size, np.nan), [0.0]])
         self._index = self.DeclareDiscreteState(BasicVector(initial))
+        self._average_index = self.DeclareDiscreteState(BasicVector(np.full(self._size, np.nan)))
         self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE)
-        tickets = {self.discrete_state_ticket(self._index)}
+        tickets = {self.discrete_state_ticket(self._index), self.discrete_state_ticket(self._average_index)}
         if not self._delay:
             tickets.add(self.input_port_ticket(self._state_port.get_index()))
         for name, part in outputs.items():
@@ -121,7 +133,13 @@ class SampledSensor(LeafSystem):
             return held.copy()
         if dropped:
             return np.full(self._size, np.nan)
-        return np.asarray(self._measure(self._state_port.Eval(context), normal), float)
+        return self._averaged(context, np.asarray(self._measure(self._state_port.Eval(context), normal), float))
+
+    def _averaged(self, context: Context, raw: np.ndarray) -> np.ndarray:
+        previous = context.get_discrete_state(self._average_index).get_value()
+        if self._alpha >= 1.0 or not np.all(np.isfinite(previous)):
+            return raw
+        return previous + self._alpha * (raw - previous)
 
     def _draw(self, index: int) -> tuple[np.ndarray, bool]:
         normal, uniform = sample(self._seed, index, self._size)
@@ -132,13 +150,19 @@ class SampledSensor(LeafSystem):
         n = self._size
         values[2 + n : 2 + 2 * n] = self._measure(self._state_port.Eval(context), values[2 : 2 + n])
         discrete_state.set_value(self._index, values)
+        discrete_state.set_value(self._average_index, values[2 + n : 2 + 2 * n])
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         index, _, _, _, count = self._split(context.get_discrete_state(self._index).get_value())
+        if not self._delay:  # the average takes in the sample read at t_k
+            read = self.measurement(context)
+            if np.all(np.isfinite(read)):
+                discrete_state.set_value(self._average_index, read)
         normal, dropped = self._draw(index)
         held = np.full(self._size, np.nan)
         if self._delay and not dropped:
-            held = np.asarray(self._measure(self._state_port.Eval(context), normal), float)
+            held = self._averaged(context, np.asarray(self._measure(self._state_port.Eval(context), normal), float))
+            discrete_state.set_value(self._average_index, held)
         values = np.concatenate([[index + 1.0, float(dropped)], normal, held, [count + float(dropped)]])
         discrete_state.set_value(self._index, values)
 
@@ -154,7 +178,8 @@ class DvlBottomTrack(SampledSensor):
     def __init__(self, period: float, config: DvlConfig) -> None:
         s, sigma = config.scale_bias, config.noise_std_m_s
         super().__init__(period, 3, lambda state, n: bottom_track(state[POSE_SIZE:POSE_SIZE + 3], s, sigma, n),
-                         {"velocity": slice(0, 3)}, config.seed, config.dropout_probability, config.delay)
+                         {"velocity": slice(0, 3)}, config.seed, config.dropout_probability, config.delay,
+                         averaging_weight(period, config.averaging_time_s))
         self.config = config
 
 
