@@ -186,8 +186,10 @@ def add_sensors(builder: DiagramBuilder, scenario: Scenario,
         return systems[name]
 
     sources: dict[str, OutputPort] = {}  # measured signal -> the port providing it
+    pings = None  # dead reckoning integrates the DVL's pings, the controllers read its average
     if config.dvl.enabled:
-        sources["velocity"] = add("dvl_bottom_track", DvlBottomTrack(period, config.dvl)).GetOutputPort("velocity")
+        dvl = add("dvl_bottom_track", DvlBottomTrack(period, config.dvl))
+        sources["velocity"], pings = dvl.GetOutputPort("velocity"), dvl.GetOutputPort("ping_velocity")
     if config.ahrs.enabled:
         ahrs = add("ahrs", Ahrs(period, config.ahrs))
         sources["attitude"], sources["rates"] = ahrs.GetOutputPort("attitude"), ahrs.GetOutputPort("rates")
@@ -202,7 +204,8 @@ def add_sensors(builder: DiagramBuilder, scenario: Scenario,
     for system in (systems.get("dead_reckoning"), assembler):
         for name, port in sources.items():
             if system is not None and system.HasInputPort(name):
-                builder.Connect(port, system.GetInputPort(name))
+                use_pings = name == "velocity" and system is systems.get("dead_reckoning")
+                builder.Connect(pings if use_pings else port, system.GetInputPort(name))
     return assembler.GetOutputPort("measured_state"), systems
 
 

@@ -313,3 +313,5 @@ def test_dvl_averaging_scales_the_noise_and_lags_a_ramp() -> None:
     assert lag_steps * PERIOD == pytest.approx(PERIOD * (1.0 - alpha) / alpha, rel=1e-3)
     raw = _samples(DvlBottomTrack(PERIOD, dataclass_replace(quiet, averaging_time_s=0.0)), "velocity", 200, ramp)
     np.testing.assert_array_equal(raw[:, 0], ramp[:, 5])
+    pings = _samples(DvlBottomTrack(PERIOD, quiet), "ping_velocity", 200, ramp)  # what dead reckoning reads
+    np.testing.assert_array_equal(pings[:, 0], ramp[:, 5])

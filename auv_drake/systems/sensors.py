@@ -74,11 +74,13 @@ class SampledSensor(LeafSystem):
         Deliver each sample one period late.
     averaging
         ``α`` in ``(0, 1]``; 1: no averaging.
+    raw_outputs
+        Output port name → slice of the raw samples ``m_k`` (not averaged; NaN when dropped).
     """
 
     def __init__(self, period: float, size: int, measure: Callable[[np.ndarray, np.ndarray], np.ndarray],
                  outputs: dict[str, slice], seed: int, dropout_probability: float = 0.0, delay: bool = False,
-                 averaging: float = 1.0) -> None:
+                 averaging: float = 1.0, raw_outputs: dict[str, slice] | None = None) -> None:
         super().__init__()
         if not period > 0.0:
             raise ValueError(f"period: must be positive, got {period!r}")
@@ -97,13 +99,20 @@ class SampledSensor(LeafSystem):
         initial = np.concatenate([[1.0, 0.0], normal, np.full(self._size, np.nan), [0.0]])
         self._index = self.DeclareDiscreteState(BasicVector(initial))
         self._average_index = self.DeclareDiscreteState(BasicVector(np.full(self._size, np.nan)))
+        self._raw_index = self.DeclareDiscreteState(BasicVector(np.full(self._size, np.nan)))  # delay: m_{k-1}
         self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE)
-        tickets = {self.discrete_state_ticket(self._index), self.discrete_state_ticket(self._average_index)}
+        tickets = {self.discrete_state_ticket(self._index), self.discrete_state_ticket(self._average_index),
+                   self.discrete_state_ticket(self._raw_index)}
         if not self._delay:
             tickets.add(self.input_port_ticket(self._state_port.get_index()))
         for name, part in outputs.items():
             width = len(range(*part.indices(self._size)))
-            self.DeclareVectorOutputPort(name, width, self._make_calc(part), prerequisites_of_calc=tickets)
+            self.DeclareVectorOutputPort(name, width, self._make_calc(part, self.measurement),
+                                         prerequisites_of_calc=tickets)
+        for name, part in (raw_outputs or {}).items():
+            width = len(range(*part.indices(self._size)))
+            self.DeclareVectorOutputPort(name, width, self._make_calc(part, self.raw_measurement),
+                                         prerequisites_of_calc=tickets)
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
         if self._delay:
             self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
@@ -120,11 +129,20 @@ class SampledSensor(LeafSystem):
         n = self._size
         return (int(values[0]), bool(values[1] > 0.5), values[2 : 2 + n], values[2 + n : 2 + 2 * n], values[-1])
 
-    def _make_calc(self, part: slice) -> Callable[[Context, BasicVector], None]:
+    def _make_calc(self, part: slice, read: Callable[[Context], np.ndarray]) -> Callable[[Context, BasicVector], None]:
         def calc(context: Context, output: BasicVector) -> None:
-            output.SetFromVector(self.measurement(context)[part])
+            output.SetFromVector(read(context)[part])
 
         return calc
+
+    def raw_measurement(self, context: Context) -> np.ndarray:
+        """The raw sample ``m_k`` (not averaged) this sensor holds in ``context`` (NaN when dropped)."""
+        _, dropped, normal, _, _ = self._split(context.get_discrete_state(self._index).get_value())
+        if self._delay:
+            return context.get_discrete_state(self._raw_index).get_value().copy()
+        if dropped:
+            return np.full(self._size, np.nan)
+        return np.asarray(self._measure(self._state_port.Eval(context), normal), float)
 
     def measurement(self, context: Context) -> np.ndarray:
         """The whole measurement vector this sensor outputs in ``context`` (NaN for a dropped sample)."""
@@ -133,7 +151,7 @@ class SampledSensor(LeafSystem):
             return held.copy()
         if dropped:
             return np.full(self._size, np.nan)
-        return self._averaged(context, np.asarray(self._measure(self._state_port.Eval(context), normal), float))
+        return self._averaged(context, self.raw_measurement(context))
 
     def _averaged(self, context: Context, raw: np.ndarray) -> np.ndarray:
         previous = context.get_discrete_state(self._average_index).get_value()
@@ -151,6 +169,7 @@ class SampledSensor(LeafSystem):
         values[2 + n : 2 + 2 * n] = self._measure(self._state_port.Eval(context), values[2 : 2 + n])
         discrete_state.set_value(self._index, values)
         discrete_state.set_value(self._average_index, values[2 + n : 2 + 2 * n])
+        discrete_state.set_value(self._raw_index, values[2 + n : 2 + 2 * n])
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         index, _, _, _, count = self._split(context.get_discrete_state(self._index).get_value())
@@ -160,9 +179,13 @@ class SampledSensor(LeafSystem):
                 discrete_state.set_value(self._average_index, read)
         normal, dropped = self._draw(index)
         held = np.full(self._size, np.nan)
-        if self._delay and not dropped:
-            held = self._averaged(context, np.asarray(self._measure(self._state_port.Eval(context), normal), float))
-            discrete_state.set_value(self._average_index, held)
+        if self._delay:
+            raw = np.full(self._size, np.nan)
+            if not dropped:
+                raw = np.asarray(self._measure(self._state_port.Eval(context), normal), float)
+                held = self._averaged(context, raw)
+                discrete_state.set_value(self._average_index, held)
+            discrete_state.set_value(self._raw_index, raw)
         values = np.concatenate([[index + 1.0, float(dropped)], normal, held, [count + float(dropped)]])
         discrete_state.set_value(self._index, values)
 
@@ -172,14 +195,17 @@ class SampledSensor(LeafSystem):
 
 
 class DvlBottomTrack(SampledSensor):
-    """DVL bottom track: ``velocity`` (3, body frame over ground, m/s) ``= (1 + s)(u, v, w) + σ n_k``,
-    NaN for a dropped sample (:class:`auv_drake.model.sensors.DvlConfig`)."""
+    """DVL bottom track: ``ping_velocity`` (3, body frame over ground, m/s) ``= (1 + s)(u, v, w) + σ n_k``
+    and ``velocity``, its average over ``averaging_time_s`` (the same without averaging), both NaN for a
+    dropped sample (:class:`auv_drake.model.sensors.DvlConfig`). Dead reckoning integrates the pings
+    (an average's lag would integrate to a position error ``τ Δv`` after every speed change), the
+    controllers read the average."""
 
     def __init__(self, period: float, config: DvlConfig) -> None:
         s, sigma = config.scale_bias, config.noise_std_m_s
         super().__init__(period, 3, lambda state, n: bottom_track(state[POSE_SIZE:POSE_SIZE + 3], s, sigma, n),
                          {"velocity": slice(0, 3)}, config.seed, config.dropout_probability, config.delay,
-                         averaging_weight(period, config.averaging_time_s))
+                         averaging_weight(period, config.averaging_time_s), {"ping_velocity": slice(0, 3)})
         self.config = config
 
 
