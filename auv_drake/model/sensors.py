@@ -80,7 +80,9 @@ class DvlConfig:
         Time constant ``τ`` of the exponential average of the pings the DVL outputs (its ensemble
         averaging), weight ``α = 1 − e^{−T/τ}`` (:func:`averaging_weight`); 0 (the default): every
         ping raw. It divides the white noise by ``sqrt((2 − α)/α)`` (4.4 at ``τ = 0.5 s``,
-        ``T = 0.05 s``) and lags the velocity by about ``τ``; the scale bias is unchanged.
+        ``T = 0.05 s``) and lags the velocity by about ``τ``; the scale bias is unchanged. The lag
+        is a measurement error the tube does not cover: at 0.5 s ``atmpc`` diverges on
+        ``helix-current`` and ``lawnmower`` (``docs/design.md`` §7.2).
     """
 
     enabled: bool = False
