@@ -271,12 +271,17 @@ def scheduled_speed_range(scenario: Scenario) -> tuple[float, float]:
     cfg = scenario.synthesis
     if len(cfg.speed_schedule_m_s) == 2:
         return float(cfg.speed_schedule_m_s[0]), float(cfg.speed_schedule_m_s[1])
-    if cfg.speed_min is None or cfg.speed_max is None:
-        from auv_drake.synthesis.mission import resolve_design
-
-        return scheduled_speed_range(resolve_design(scenario))
     current = design_current_speed(scenario)
-    return max(float(cfg.speed_min) - current, 1e-3), float(cfg.speed_max) + current
+    if cfg.speed_min is not None and cfg.speed_max is not None:
+        return max(float(cfg.speed_min) - current, 1e-3), float(cfg.speed_max) + current
+    from auv_drake.synthesis.mission import derived_schedule
+
+    low, high = derived_schedule(scenario)  # the side the scenario leaves unset follows the mission
+    if cfg.speed_min is not None:
+        low = max(float(cfg.speed_min) - current, 1e-3)
+    if cfg.speed_max is not None:
+        high = float(cfg.speed_max) + current
+    return low, high
 
 
 def scenario_directory() -> Path:

@@ -88,10 +88,11 @@ def test_flexible_nominal_box_option(scenario):
 
 def test_speed_range_too_narrow_is_a_named_error(scenario):
     """Negative controls: the surge nominal box must leave room for the path speed and the surge tube."""
-    strict = scenario.replace(synthesis=dataclasses.replace(scenario.synthesis, speed_min=1.0, mode="strict"))
+    strict = scenario.replace(synthesis=dataclasses.replace(scenario.synthesis, speed_schedule_m_s=(1.0, 1.18),
+                                                            mode="strict"))
     with pytest.raises(SynthesisError, match=r"^surge: speed range \[1, 1.18\].*too narrow"):
         _quiet(strict)
-    empty = scenario.replace(synthesis=dataclasses.replace(scenario.synthesis, speed_min=1.05, speed_max=1.06))
+    empty = scenario.replace(synthesis=dataclasses.replace(scenario.synthesis, speed_schedule_m_s=(1.05, 1.06)))
     with pytest.raises(SynthesisError, match=r"^surge: speed range \[1.05, 1.06\].*empty"):
         _quiet(empty)
 
@@ -157,9 +158,12 @@ def test_current_estimate_bound(name):
 
 
 def test_the_speed_schedule_widens_with_the_design_current(scenario):
-    """``speed_min``/``speed_max`` describe the path in still water: with a design current ``c̄`` the
-    certificate covers ``[speed_min − c̄, speed_max + c̄]`` through the water, and the surge window
-    follows, so that a path speed plus a following or head current stays inside it."""
+    """``speed_min``/``speed_max`` (the older form of the schedule) describe the path in still water:
+    with a design current ``c̄`` the certificate covers ``[speed_min − c̄, speed_max + c̄]`` through
+    the water, and the surge window follows, so that a path speed plus a following or head current
+    stays inside it."""
+    scenario = scenario.replace(synthesis=dataclasses.replace(scenario.synthesis, speed_schedule_m_s=(),
+                                                              speed_min=0.9, speed_max=1.18))
     assert scheduled_speed_range(scenario) == (scenario.synthesis.speed_min, scenario.synthesis.speed_max)
     current = scenario.replace(disturbance=dataclasses.replace(scenario.disturbance,
                                                                current_velocity_m_s=(0.0, -0.05, 0.0)))

@@ -50,7 +50,7 @@ import numpy as np
 
 from auv_drake.campaign.sampling import COMPONENT_CHANNELS, SamplingBounds
 from auv_drake.config import ConfigError
-from auv_drake.scenario import Scenario, design_current_speed
+from auv_drake.scenario import Scenario, design_current_speed, design_uncertainty
 
 __all__ = ["SearchBounds", "Coordinate", "WaveformGroup", "SearchSpace", "search_space", "ROW_NAMES"]
 
@@ -273,7 +273,7 @@ def search_space(scenario: Scenario, synthesis: Any, bounds: SearchBounds | None
         coords.append(Coordinate("current.azimuth_deg", 0.0, 360.0, "deg", "horizontal direction, from north"))
     else:
         fixed.append("current = 0 (the design covers no current)")
-    delta_bar = abs(float(scenario.vehicle.delta_cd))
+    delta_bar = float(design_uncertainty(scenario))
     if delta_bar > 0.0:
         coords.append(Coordinate("delta_cd", -delta_bar, delta_bar, "-", "inside the design uncertainty"))
     else:

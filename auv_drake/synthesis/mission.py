@@ -47,6 +47,8 @@ __all__ = [
     "resolve_design",
     "design_choices",
     "through_water_speeds",
+    "flyable_speeds",
+    "derived_schedule",
     "water_track_estimate_error",
     "derived_trigger_threshold",
     "mission_feasibility",
@@ -161,11 +163,29 @@ def derived_trigger_threshold(scenario: Scenario, speed_top: float) -> float:
     return float(max(capability, path_part))
 
 
+def flyable_speeds(scenario: Scenario, speeds: np.ndarray) -> np.ndarray:
+    """The through-water speeds the vehicle can give the path: those above the guidance's surge cap
+    (``guidance.underactuated.surge_command_max``) are capped there — where the timetable needs more,
+    the vehicle stays on the path and falls behind (:func:`mission_feasibility` says where)."""
+    return np.minimum(speeds, float(scenario.guidance.underactuated.surge_command_max))
+
+
 def _scheduled_from_speeds(scenario: Scenario, speeds: np.ndarray) -> tuple[float, float]:
+    """The schedule ``[w_lo − below, w_hi + above]`` of the flyable speeds, clipped to the surge box; a
+    schedule clipped at the top is extended below so that it keeps ``below + above`` of width (room
+    for the surge tube on both sides of the path's speeds)."""
     cfg = scenario.synthesis
-    low = max(float(speeds.min()) - cfg.speed_margin_below_m_s, cfg.surge_state_min + 0.05)
-    high = min(float(speeds.max()) + cfg.speed_margin_above_m_s, cfg.surge_state_max)
+    flyable = flyable_speeds(scenario, speeds)
+    width = cfg.speed_margin_below_m_s + cfg.speed_margin_above_m_s
+    high = min(float(flyable.max()) + cfg.speed_margin_above_m_s, cfg.surge_state_max)
+    low = min(float(flyable.min()) - cfg.speed_margin_below_m_s, high - width)
+    low = max(low, cfg.surge_state_min + 0.05)
     return float(low), float(max(high, low + 0.02))
+
+
+def derived_schedule(scenario: Scenario) -> tuple[float, float]:
+    """The speed schedule the mission gives (``synthesis.speed_schedule_m_s`` when unset)."""
+    return _scheduled_from_speeds(scenario, through_water_speeds(scenario))
 
 
 def _derived_values(scenario: Scenario) -> dict[str, dict[str, tuple[object, str]]]:
@@ -174,6 +194,7 @@ def _derived_values(scenario: Scenario) -> dict[str, dict[str, tuple[object, str
     current = float(np.linalg.norm(scenario.disturbance.current_velocity_m_s))
     has_current = current > 0.0 or scenario.estimator.current_speed_max_m_s > 0.0
     lo_w, hi_w = float(speeds.min()), float(speeds.max())
+    flyable = flyable_speeds(scenario, speeds)
     schedule = _scheduled_from_speeds(scenario, speeds)
     cfg = scenario.synthesis
     water_track = scenario.estimator.water_track if scenario.estimator.water_track is not None else has_current
@@ -194,7 +215,8 @@ def _derived_values(scenario: Scenario) -> dict[str, dict[str, tuple[object, str
             "speed_schedule_m_s": (schedule, f"through-water speeds of the path {lo_w:.3f}-{hi_w:.3f} m/s in "
                                              f"the {current:.3g} m/s current, -{cfg.speed_margin_below_m_s:g}/"
                                              f"+{cfg.speed_margin_above_m_s:g} m/s"),
-            "surge_need_speed": ((lo_w, hi_w), "the path's through-water speeds"),
+            "surge_need_speed": ((float(flyable.min()), float(flyable.max())),
+                                 "the path's through-water speeds, up to the guidance's surge cap"),
             "current_estimate_error_m_s": (float(error), error_reason),
         },
         "estimator": {

@@ -395,15 +395,16 @@ def certified_decay(sol: RpiSolution) -> float:
 
 def path_speed_range(scenario: Scenario) -> tuple[float, float]:
     """``synthesis.path_speed``, or the range of the speeds through the water the path needs in the
-    mission's current over the run (:func:`auv_drake.synthesis.mission.through_water_speeds`)."""
+    mission's current over the run, up to the guidance's surge cap
+    (:func:`auv_drake.synthesis.mission.flyable_speeds`)."""
     cfg = scenario.synthesis
     if len(cfg.path_speed) == 2:
         return float(cfg.path_speed[0]), float(cfg.path_speed[1])
     if len(cfg.path_speed) not in (0, 2):
         raise SynthesisError(f"surge: synthesis.path_speed needs two speeds (low, high), got {cfg.path_speed}")
-    from auv_drake.synthesis.mission import through_water_speeds
+    from auv_drake.synthesis.mission import flyable_speeds, through_water_speeds
 
-    speeds = through_water_speeds(scenario)
+    speeds = flyable_speeds(scenario, through_water_speeds(scenario))
     return float(np.min(speeds)), float(np.max(speeds))
 
 
@@ -604,29 +605,24 @@ def _synthesize_mission(scenario: Scenario, requested: Scenario, key: str, start
                 except SynthesisError:
                     if count == 1:
                         raise
+    largest = scenario
     scenario = designed
+    cells: list[SpeedCell] = []
+    while count > 1:
+        try:
+            cells = _cell_tubes(vehicle, scenario, speed_change, surge_tube, count, whole, hints, trials)
+            break
+        except _CellError as error:
+            # a cell the searched box leaves no tube in: that channel keeps its largest box
+            name = error.channel
+            if scenario.synthesis.state_box(name) == largest.synthesis.state_box(name):
+                raise error.error from None
+            field_name = f"{name}_state_max"
+            scenario = scenario.replace(synthesis=replace(scenario.synthesis,
+                                                          **{field_name: getattr(largest.synthesis, field_name)}))
+            whole[name] = hints[name]
     cfg = scenario.synthesis
     heading, depth = whole["heading"], whole["depth"]
-    cells: list[SpeedCell] = []
-    if count > 1:
-        for cell_range in speed_cell_ranges(scenario, surge_tube, count):
-            tubes: dict[str, ChannelTube] = {}
-            for name in ("heading", "depth"):
-                if whole[name].certified_fraction >= 1.0:
-                    # the whole schedule's certificate carries the whole bound and holds in every cell
-                    tubes[name] = whole[name]
-                    continue
-                try:
-                    tubes[name] = trials.get((name, scenario.synthesis.state_box(name), cell_range))
-                    if tubes[name] is None:
-                        with warnings.catch_warnings():
-                            warnings.simplefilter("ignore", CertifiedFractionWarning)
-                            tubes[name] = synthesize_channel(vehicle, scenario, name, speed_change, cell_range,
-                                                             hint=hints[name])[0]
-                except SynthesisError as error:
-                    raise SynthesisError(f"speed cell {cell_range[0]:.4g}-{cell_range[1]:.4g} m/s: {error}") \
-                        from error
-            cells.append(SpeedCell(cell_range, tubes["heading"], tubes["depth"]))
     for tube in (heading, depth) if count <= 1 else [c.channel(n) for c in cells for n in ("heading", "depth")]:
         if tube.certified_fraction < 1.0:
             where = tube.channel if count <= 1 else (f"{tube.channel} (speed cell {tube.speed_range[0]:.4g}-"
@@ -750,6 +746,41 @@ def _design_cells_and_boxes(vehicle: VehicleParameters, scenario: Scenario, spee
     if chosen:
         scenario = scenario.replace(synthesis=replace(cfg, **chosen))
     return scenario, count
+
+
+class _CellError(Exception):
+    """A speed cell's channel has no tube (:func:`_cell_tubes`)."""
+
+    def __init__(self, channel: str, error: SynthesisError) -> None:
+        super().__init__(str(error))
+        self.channel, self.error = channel, error
+
+
+def _cell_tubes(vehicle: VehicleParameters, scenario: Scenario, speed_change: float, surge_tube: float, count: int,
+                whole: dict[str, ChannelTube], hints: dict[str, ChannelTube],
+                trials: dict[tuple[str, tuple[float, float], tuple[float, float]], ChannelTube]) -> list[SpeedCell]:
+    """Heading and depth per speed cell; a channel whose whole-schedule certificate carries the whole
+    bound keeps it in every cell, the search's trials are reused. Raises :class:`_CellError`."""
+    cells = []
+    for cell_range in speed_cell_ranges(scenario, surge_tube, count):
+        tubes: dict[str, ChannelTube] = {}
+        for name in ("heading", "depth"):
+            if whole[name].certified_fraction >= 1.0:
+                tubes[name] = whole[name]  # holds over every cell of its schedule
+                continue
+            tube = trials.get((name, scenario.synthesis.state_box(name), cell_range))
+            if tube is None:
+                try:
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("ignore", CertifiedFractionWarning)
+                        tube = synthesize_channel(vehicle, scenario, name, speed_change, cell_range,
+                                                  hint=hints[name])[0]
+                except SynthesisError as error:
+                    raise _CellError(name, SynthesisError(
+                        f"speed cell {cell_range[0]:.4g}-{cell_range[1]:.4g} m/s: {error}")) from error
+            tubes[name] = tube
+        cells.append(SpeedCell(cell_range, tubes["heading"], tubes["depth"]))
+    return cells
 
 
 def _design_record(requested: Scenario, designed: Scenario, count: int) -> dict[str, Any]:
