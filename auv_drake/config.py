@@ -25,7 +25,7 @@ from typing import Any, TypeVar
 
 import yaml
 
-__all__ = ["ConfigError", "load_dataclass", "load_yaml_file", "dataclass_to_dict"]
+__all__ = ["ConfigError", "load_dataclass", "load_yaml_file", "dataclass_to_dict", "integer_flag", "number_flag"]
 
 T = TypeVar("T")
 
@@ -172,3 +172,22 @@ def dataclass_to_dict(instance: Any) -> Any:
     if isinstance(instance, tuple):
         return [dataclass_to_dict(v) for v in instance]
     return instance
+
+
+def integer_flag(flag: str, text: object) -> int:
+    """A command-line flag's text as an integer, or a :class:`ConfigError` naming the flag."""
+    try:
+        return int(str(text).strip())
+    except ValueError:
+        raise ConfigError(f"{flag}: expected an integer, got {text!r}") from None
+
+
+def number_flag(flag: str, text: object) -> float:
+    """A command-line flag's text as a finite number, or a :class:`ConfigError` naming the flag."""
+    try:
+        value = float(str(text).strip())
+    except ValueError:
+        raise ConfigError(f"{flag}: expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise ConfigError(f"{flag}: must be finite, got {text!r}")
+    return value

@@ -76,6 +76,9 @@ def main() -> None:
         futures = [pool.submit(certify_mission, args.seed, i) for i in range(args.missions)]
         for future in tqdm(futures, desc="missions", unit="mission"):
             rows.append(future.result())
+            if args.json:  # the rows so far, so that an interrupted run keeps them
+                args.json.parent.mkdir(parents=True, exist_ok=True)
+                args.json.write_text(json.dumps({"rows": rows}, indent=2))
     print("| mission | surge / heading / depth | cells | heading box | binds (heading, depth) | time (s) |")
     print("|---|---|---|---|---|---|")
     for r in rows:

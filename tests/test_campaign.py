@@ -139,7 +139,7 @@ def test_budget_uses_the_certified_fraction_when_synthesis_exists(tmp_path: Path
         fraction = np.ones(5)
     else:
         assert manifest["bound"] == "certified" and np.all((fraction > 0) & (fraction <= 1))
-        assert tubes.channel("heading").certified_fraction == tasks[0].parameters["bound_fraction_heading"]
+        assert tubes.certified_fractions()["heading"] == tasks[0].parameters["bound_fraction_heading"]
     assert np.all(amplitude <= fraction * nominal + 1e-12)
     assert np.all(amplitude.max(axis=0) > 0.5 * (1 - SamplingBounds().bias_fraction) * fraction * nominal)
 

@@ -372,7 +372,10 @@ def test_bound_scale_10_strict_raises(scenario):
 
 
 def test_bound_scale_10_auto_warns_and_returns_fraction(scenario):
-    scaled = scenario.replace(synthesis=dataclasses.replace(scenario.synthesis, mode="auto", bound_scale=10.0))
+    # one certificate at the largest boxes: the design the search starts from (no cells, no box search)
+    scaled = scenario.replace(synthesis=dataclasses.replace(scenario.synthesis, mode="auto", bound_scale=10.0,
+                                                            speed_cells=1, heading_state_max=(0.08, 0.18),
+                                                            depth_state_max=(0.02, 0.07)))
     with pytest.warns(CertifiedFractionWarning, match="heading: only"):
         res = synthesize(scaled, use_cache=False)
     for name in CHANNELS:

@@ -13,13 +13,12 @@ maps to exit code 2. See ``docs/campaign.md``.
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 
 from auv_drake.campaign.runner import CampaignConfig, CampaignResult, SanityBounds, run_campaign
 from auv_drake.campaign.sampling import SamplingBounds
-from auv_drake.config import ConfigError
+from auv_drake.config import ConfigError, integer_flag, number_flag
 
 __all__ = [
     "CampaignConfig",
@@ -75,24 +74,6 @@ def add_campaign_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=run_campaign_command)
 
 
-def _integer(flag: str, text: str | None) -> int:
-    try:
-        value = int(str(text).strip())
-    except ValueError:
-        raise ConfigError(f"{flag}: expected an integer, got {text!r}") from None
-    return value
-
-
-def _number(flag: str, text: str | None) -> float:
-    try:
-        value = float(str(text).strip())
-    except ValueError:
-        raise ConfigError(f"{flag}: expected a number, got {text!r}") from None
-    if not math.isfinite(value):
-        raise ConfigError(f"{flag}: must be finite, got {text!r}")
-    return value
-
-
 def config_from_args(args: argparse.Namespace) -> CampaignConfig:
     """Check the flags and build the :class:`CampaignConfig` (scenario loading is checked too).
 
@@ -123,17 +104,17 @@ def config_from_args(args: argparse.Namespace) -> CampaignConfig:
     unknown = [c for c in controllers if c not in CONTROLLERS]
     if unknown:
         raise ConfigError(f"--controllers: unknown {unknown[0]!r} (choose from {', '.join(CONTROLLERS)})")
-    seed = _integer("--seed", args.seed)
+    seed = integer_flag("--seed", args.seed)
     if seed < 0:
         raise ConfigError(f"--seed: must be non-negative, got {seed}")
-    workers = _integer("--workers", args.workers) if args.workers is not None else min(os.cpu_count() or 1, 8)
+    workers = integer_flag("--workers", args.workers) if args.workers is not None else min(os.cpu_count() or 1, 8)
     if missions is not None:
         return CampaignConfig(
-            missions=_integer("--missions", missions),
+            missions=integer_flag("--missions", missions),
             controllers=controllers,
             out=args.out or "results/missions",
             seed=seed,
-            duration_s=_number("--duration", args.duration) if args.duration is not None else None,
+            duration_s=number_flag("--duration", args.duration) if args.duration is not None else None,
             workers=workers,
             scheduler=args.scheduler,
             retry=str(args.retry),
@@ -145,17 +126,17 @@ def config_from_args(args: argparse.Namespace) -> CampaignConfig:
     for flag, text, name in (("--position-offset", getattr(args, "position_offset", None), "position_offset_m"),
                              ("--yaw-offset", getattr(args, "yaw_offset", None), "yaw_offset_deg")):
         if text is not None:
-            offsets[name] = _number(flag, text)
+            offsets[name] = number_flag(flag, text)
             if offsets[name] < 0:
                 raise ConfigError(f"{flag}: must be non-negative, got {text!r}")
     return CampaignConfig(
-        runs=_integer("--runs", args.runs),
+        runs=integer_flag("--runs", args.runs),
         controllers=controllers,
         out=args.out or f"results/campaign/{scenario.name}",
         scenario=str(scenario_name),
         seed=seed,
-        scale=_number("--scale", "1" if args.scale is None else args.scale),
-        duration_s=_number("--duration", args.duration) if args.duration is not None else None,
+        scale=number_flag("--scale", "1" if args.scale is None else args.scale),
+        duration_s=number_flag("--duration", args.duration) if args.duration is not None else None,
         workers=workers,
         scheduler=args.scheduler,
         retry=str(args.retry),

@@ -14,9 +14,8 @@ See ``docs/falsify.md``. Wiring into :mod:`auv_drake.cli` (two lines in ``build_
 from __future__ import annotations
 
 import argparse
-import math
 
-from auv_drake.config import ConfigError
+from auv_drake.config import ConfigError, integer_flag, number_flag
 from auv_drake.falsification.driver import (
     FALSIFY_CONTROLLERS,
     FalsifyConfig,
@@ -61,23 +60,6 @@ def add_falsify_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=run_falsify_command)
 
 
-def _integer(flag: str, text: object) -> int:
-    try:
-        return int(str(text).strip())
-    except ValueError:
-        raise ConfigError(f"{flag}: expected an integer, got {text!r}") from None
-
-
-def _number(flag: str, text: object) -> float:
-    try:
-        value = float(str(text).strip())
-    except ValueError:
-        raise ConfigError(f"{flag}: expected a number, got {text!r}") from None
-    if not math.isfinite(value):
-        raise ConfigError(f"{flag}: must be finite, got {text!r}")
-    return value
-
-
 def config_from_args(args: argparse.Namespace) -> FalsifyConfig:
     """Check the flags and build the :class:`FalsifyConfig`.
 
@@ -93,15 +75,15 @@ def config_from_args(args: argparse.Namespace) -> FalsifyConfig:
         parts = str(args.frequency_range).split(",")
         if len(parts) != 2:
             raise ConfigError(f"--frequency-range: expected LOW,HIGH, got {args.frequency_range!r}")
-        changes["frequency_rad_s"] = tuple(_number("--frequency-range", v) for v in parts)
+        changes["frequency_rad_s"] = tuple(number_flag("--frequency-range", v) for v in parts)
     for flag, text, name in (("--position-offset", args.position_offset, "position_offset_m"),
                              ("--pitch-offset", args.pitch_offset, "pitch_offset_deg"),
                              ("--yaw-offset", args.yaw_offset, "yaw_offset_deg")):
         if text is not None:
-            changes[name] = _number(flag, text)
+            changes[name] = number_flag(flag, text)
     duration = None
     if args.duration is not None:
-        duration = _number("--duration", args.duration)
+        duration = number_flag("--duration", args.duration)
         if duration <= 0:
             raise ConfigError(f"--duration: must be positive, got {args.duration!r}")
     objective = {}
@@ -111,13 +93,13 @@ def config_from_args(args: argparse.Namespace) -> FalsifyConfig:
         **objective,
         scenario=str(args.scenario),
         controller=str(args.controller),
-        budget=_integer("--budget", args.budget),
-        seed=_integer("--seed", args.seed),
+        budget=integer_flag("--budget", args.budget),
+        seed=integer_flag("--seed", args.seed),
         duration_s=duration,
         out=args.out,
-        workers=_integer("--workers", args.workers) if args.workers is not None else default_workers(),
+        workers=integer_flag("--workers", args.workers) if args.workers is not None else default_workers(),
         bounds=SearchBounds(**changes),
-        popsize=_integer("--popsize", args.popsize) if args.popsize is not None else None,
+        popsize=integer_flag("--popsize", args.popsize) if args.popsize is not None else None,
         check_worst=not args.no_check,
         progress=not args.no_progress,
     )
