@@ -14,11 +14,11 @@ import pytest
 from auv_drake.model.channels import CHANNELS, channel_model
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import design_current_speed, load_scenario, scheduled_speed_range
-from auv_drake.synthesis.certificate import verify_channel, verify_synthesis
+from auv_drake.synthesis.certificate import designed_scenario, verify_channel, verify_synthesis
 from auv_drake.synthesis.lmi import verify_rpi
 from auv_drake.synthesis.mismatch import channel_setup, ldi_vertices, tau_d_direction
 from auv_drake.synthesis.results import SynthesisError
-from auv_drake.synthesis.synthesize import synthesize
+from auv_drake.synthesis.synthesize import synthesize, synthesize_channel
 from auv_drake.synthesis.terminal import nearest_steady_state, terminal_level
 
 VEHICLE = load_vehicle()
@@ -81,7 +81,7 @@ def test_flexible_nominal_box_option(scenario):
     res = _quiet(flex)
     assert verify_synthesis(res, flex) == []
     for name in ("heading", "depth"):  # surge keeps its speed window
-        assert verify_channel(res.channel(name), flex, clipped=False) == []
+        assert verify_channel(res.channel(name), designed_scenario(res, flex), clipped=False) == []
     assert res.heading.nominal_box_mode == "flexible"
     assert res.heading.certified_fraction < 1.0  # the price of the larger box (docs/decisions-synthesis.md)
 
@@ -217,9 +217,13 @@ def test_terminal_level_off_centre(result, scenario, name):
         assert worst <= 1.0 + 1e-6, f"{name}: V/level = {worst:.8f}"
 
 
-def test_surge_lipschitz_correction_rederived(result, scenario):
-    """λ₀ = λ − 2L‖P‖/α_min(P) with L computed independently from ``X_uu u|u|`` over the surge box."""
-    tube = result.surge
+def test_surge_lipschitz_correction_rederived(scenario):
+    """λ₀ = λ − 2L‖P‖/α_min(P) with L computed independently from ``X_uu u|u|`` over the surge box.
+
+    The surge need 0.9–1.12 m/s (the older hand-set need, wider than the paper path's own speeds) is
+    where the Lipschitz form is the better of the two; with the derived need the vertex form wins."""
+    wide_need = scenario.replace(synthesis=dataclasses.replace(scenario.synthesis, surge_need_speed=(0.9, 1.12)))
+    tube, _ = synthesize_channel(VEHICLE, wide_need, "surge")
     assert tube.form == "lipschitz"
     p = VEHICLE
     m_x = p.mass - p.X_udot

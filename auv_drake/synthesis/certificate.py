@@ -100,8 +100,23 @@ def verify_channel(tube: ChannelTube, scenario: Scenario, vehicle: VehicleParame
     return problems
 
 
+def designed_scenario(result: TubeSynthesis, scenario: Scenario) -> Scenario:
+    """``scenario`` with the state boxes the synthesis chose for it (``docs/design.md`` §14): the
+    scenario the stored certificates were computed for, so that they can be re-derived."""
+    import dataclasses
+
+    from auv_drake.synthesis.mission import resolve_design
+
+    scenario = resolve_design(scenario)
+    boxes = {f"{name}_state_max": tuple(float(b) for b in result.channel(name).tightening.state_upper)
+             for name in ("heading", "depth")}
+    return scenario.replace(synthesis=dataclasses.replace(scenario.synthesis, **boxes))
+
+
 def verify_synthesis(result: TubeSynthesis, scenario: Scenario, *, clipped: bool = True) -> list[str]:
-    """:func:`verify_channel` for every channel plus the speed-range precondition (``docs/design.md`` §11, 2)."""
+    """:func:`verify_channel` for every channel plus the speed-range precondition (``docs/design.md`` §11, 2),
+    against the scenario with the state boxes the synthesis chose (:func:`designed_scenario`)."""
+    scenario = designed_scenario(result, scenario)
     vehicle = load_vehicle(scenario.vehicle.data)
     problems = [p for n in CHANNELS for p in verify_channel(result.channel(n), scenario, vehicle,
                                                             clipped=clipped)]
