@@ -594,7 +594,7 @@ def compute_metrics(log: SimulationLog, scenario: Scenario, synthesis: Any = Non
     synthesis = synthesis if synthesis is not None else log.synthesis
     if synthesis is not None and log.controller in ("mpc", "rtmpc", "atmpc"):
         metrics.update(constraint_figures(log, scenario, synthesis))
-    if synthesis is not None and log.controller in ("rtmpc", "atmpc"):
+    if log.controller in ("rtmpc", "atmpc") and hasattr(synthesis, "certified_fractions"):  # a TubeSynthesis
         metrics["certificate_binding"] = binding_figures(synthesis)
         metrics["design"] = dict(getattr(synthesis, "design", {}))
     return metrics

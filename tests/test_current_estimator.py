@@ -41,8 +41,8 @@ def _straight_line(delta_cd: float, current: np.ndarray, scale: float = 1.0, est
         "reference": {"shape": "straight_line", "parameters": {"direction": [1.0, 0.0, 0.0], "speed_m_s": 1.0}},
         "initial": {"yaw_deg": 0.0},
     }
-    if estimator is not None:
-        overrides["estimator"] = estimator
+    # the hydrodynamics-only filter unless the test asks for the water track (a current would turn it on)
+    overrides["estimator"] = {"water_track": False, **(estimator or {})}
     return load_scenario("paper", overrides=overrides)
 
 

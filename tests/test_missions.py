@@ -21,6 +21,7 @@ from auv_drake.campaign.missions import FAMILIES, draw_mission, mission_summary
 from auv_drake.campaign.runner import MissionDesign, RunTask, SanityBounds, make_tasks, run_task, synthesize_mission
 from auv_drake.config import load_dataclass
 from auv_drake.scenario import DisturbanceConfig, Scenario, load_scenario, make_path_shape
+from auv_drake.synthesis.mission import resolve_design
 
 PAPER_AMPLITUDE = np.abs(np.array(DisturbanceConfig().amplitude))
 N_DRAWN = 200
@@ -93,7 +94,7 @@ def test_every_drawn_mission_loads_and_respects_the_ranges(drawn: list[dict], tm
     for index in range(0, N_DRAWN, 20):  # through a written YAML, as `auv-drake compare --scenario` loads it
         path = tmp_path / f"m{index}.yaml"
         path.write_text(yaml.safe_dump(drawn[index], sort_keys=False, allow_unicode=True), encoding="utf-8")
-        assert load_scenario(path) == load_dataclass(Scenario, drawn[index])
+        assert load_scenario(path) == resolve_design(load_dataclass(Scenario, drawn[index]))
 
 
 def test_the_range_check_catches_out_of_range_missions(drawn: list[dict]) -> None:
@@ -183,7 +184,9 @@ def test_mission_tasks_keep_runs_mode_unchanged(tmp_path: Path) -> None:
     assert [p.name for p in paths] == ["mission-0000.yaml", "mission-0001.yaml", "mission-0002.yaml"]
     loaded = load_scenario(paths[1])
     assert loaded.name == draw_mission(5, 1)["name"] and loaded.simulation.duration_s == 12.0
-    assert loaded.synthesis == Scenario().synthesis and loaded.estimator == Scenario().estimator
+    # no design section: every design knob is the one the mission itself gives
+    assert not {"synthesis", "estimator", "controllers"} & set(yaml.safe_load(paths[1].read_text()))
+    assert loaded == resolve_design(load_dataclass(Scenario, yaml.safe_load(paths[1].read_text())))
     runs_tasks, runs_manifest, _ = make_tasks(CampaignConfig(runs=2, controllers=("open-loop",), bound="scenario"))
     assert "mode" not in runs_manifest and len(runs_tasks) == 2 and not runs_tasks[0].keep_strings
 

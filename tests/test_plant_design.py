@@ -94,8 +94,9 @@ def test_metrics_flag_a_plant_beyond_the_design() -> None:
 
 
 #: sha256 (16 hex) of the 10 s open-loop and ``ilos-pid`` ``paper`` state logs, recorded with the code before
-#: the plant/design split (commit 144233f): the split must not move a bit of a run without a ``plant:`` section.
-PAPER_10S = {"open-loop": "4662e9f39b02ecc3", "ilos-pid": "3737b34bab538d7c"}
+#: the plant/design split (the ``ilos-pid`` one after the baseline took the MPC controllers' bounds, which
+#: changed its runs): the split must not move a bit of a run without a ``plant:`` section.
+PAPER_10S = {"open-loop": "4662e9f39b02ecc3", "ilos-pid": "5caae2c5e75d3db4"}
 
 
 @pytest.mark.parametrize("controller", ["open-loop", "ilos-pid"])

@@ -178,10 +178,13 @@ def test_a_following_current_takes_the_vehicle_down_through_the_cells():
     guidance then asks it to stop, and it must move down the cells to the 0.91 m/s through the
     water the path needs. (A switch that required surge's terminal constraint to be met, as the
     first engagement does, was refused under that stop command, and the vehicle ran 20 m ahead.)"""
-    scenario = load_scenario("line-cross-current")
+    # five cells over a schedule wide enough for the current from any direction (0.78-1.26 m/s; the
+    # derived design of this mission is one cell over its own through-water speeds)
+    scenario = load_scenario("line-cross-current", overrides={"synthesis": {
+        "speed_min": 0.88, "speed_max": 1.16, "speed_cells": 5}})
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        _, synthesis = resolve_synthesis(scenario)  # the certificate does not depend on the current's direction
+        _, synthesis = resolve_synthesis(scenario)  # this schedule covers the current's every direction
         following = scenario.replace(disturbance=dataclasses.replace(
             scenario.disturbance, current_velocity_m_s=(0.0868, -0.0496, 0.0)))
         log = simulate(following, "rtmpc", 40.0, synthesis=synthesis)

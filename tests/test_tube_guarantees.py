@@ -266,7 +266,7 @@ def test_cross_current_estimate_error_stays_in_the_covered_bound(water_track, ho
         log = simulate(run, "atmpc", 20.0, synthesis=synthesis)
         metrics = compute_metrics(log, run, synthesis)
     cert = metrics["certificate"]
-    assert cert["tube_steps"] > 300
+    assert cert["tube_steps"] > 150  # the tube engages once the speed enters the schedule (about 10 s)
     assert cert["current_error_bound_m_s"] == pytest.approx([covered, covered])
     if holds:
         assert cert["preconditions"]["current_error"] == 1.0, cert["current_error_max_m_s"]

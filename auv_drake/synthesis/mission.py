@@ -197,7 +197,8 @@ def _derived_values(scenario: Scenario) -> dict[str, dict[str, tuple[object, str
     flyable = flyable_speeds(scenario, speeds)
     schedule = _scheduled_from_speeds(scenario, speeds)
     cfg = scenario.synthesis
-    water_track = scenario.estimator.water_track if scenario.estimator.water_track is not None else has_current
+    water_track = (scenario.estimator.water_track if scenario.estimator.water_track is not None
+                   else has_current and scenario.estimator.enabled)
     est = scenario.estimator
     if water_track:
         error = water_track_estimate_error(est.water_track_noise_std_m_s,

@@ -709,7 +709,7 @@ def _design_cells_and_boxes(vehicle: VehicleParameters, scenario: Scenario, spee
             boxes_tried: list[tuple[float, ...] | None] = (
                 [tuple(float(b) for b in scale * largest) for scale in sorted(cfg.state_box_scales, reverse=True)]
                 if searched else [None])
-            if previous_boxes.get(name) in boxes_tried:  # the previous layout's choice first: it usually holds
+            if name in previous_boxes and previous_boxes[name] in boxes_tried:  # the previous choice first
                 boxes_tried.remove(previous_boxes[name])
                 boxes_tried.insert(0, previous_boxes[name])
             best_box: tuple[float, tuple[float, ...] | None] = (-1.0, None)

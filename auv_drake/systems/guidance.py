@@ -264,5 +264,6 @@ def guidance_limits(scenario: Scenario, controller: str = "mpc",
         cells = range(max(1, len(getattr(synthesis, "speed_cells", ()))))
         tube = min(float(synthesis.cell_channel("heading", c).rigid_state_bounds()[1][1]) for c in cells)
         bound = min(bound, tube)
-        floor = float(synthesis.channel("surge").rigid_state_bounds()[0][0])
+        window = synthesis.channel("surge").rigid_state_bounds()[0]
+        floor = float(window[0]) if np.size(window) else None
     return bound, floor
