@@ -162,8 +162,9 @@ def test_the_speed_schedule_widens_with_the_design_current(scenario):
     with a design current ``c̄`` the certificate covers ``[speed_min − c̄, speed_max + c̄]`` through
     the water, and the surge window follows, so that a path speed plus a following or head current
     stays inside it."""
-    scenario = scenario.replace(synthesis=dataclasses.replace(scenario.synthesis, speed_schedule_m_s=(),
-                                                              speed_min=0.9, speed_max=1.18))
+    scenario = scenario.replace(synthesis=dataclasses.replace(  # one certificate at the largest boxes: no search
+        scenario.synthesis, speed_schedule_m_s=(), speed_min=0.9, speed_max=1.18, speed_cells=1,
+        heading_state_max=(0.08, 0.18), depth_state_max=(0.02, 0.07)))
     assert scheduled_speed_range(scenario) == (scenario.synthesis.speed_min, scenario.synthesis.speed_max)
     current = scenario.replace(disturbance=dataclasses.replace(scenario.disturbance,
                                                                current_velocity_m_s=(0.0, -0.05, 0.0)))

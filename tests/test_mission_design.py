@@ -164,7 +164,8 @@ def test_a_mission_no_tube_fits_is_refused_naming_the_limit_and_the_mission(tmp_
 
 def test_the_binding_row_is_reported_for_a_partly_certified_channel():
     paper = load_scenario("paper")
-    scaled = paper.replace(synthesis=dataclasses.replace(paper.synthesis, bound_scale=3.0))
+    scaled = paper.replace(synthesis=dataclasses.replace(paper.synthesis, bound_scale=3.0, speed_cells=1,
+                                                         heading_state_max=(0.08, 0.18), depth_state_max=(0.02, 0.07)))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         result = synthesize(scaled)
