@@ -190,7 +190,7 @@ def test_a_strong_cross_current_mission_runs_inside_its_certificate(tmp_path):
         synthesis = synthesize(scenario)
         metrics = compute_metrics(simulate(scenario, "atmpc", 40.0, synthesis=synthesis), scenario)
     assert not metrics["diverged"]
-    assert metrics["trigger"]["startup_steps"] < metrics["controlled_steps"]  # the tube engaged
+    assert metrics["controlled_steps"] > 200  # the tube engaged (tube-mode steps) for more than 10 s
     assert metrics["constraint_violations"] == {"state": 0, "input": 0, "rate": 0}
     assert all(v == 1.0 for v in metrics["tube_containment"].values())
     for name, held in metrics["certificate"]["preconditions"].items():
