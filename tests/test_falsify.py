@@ -18,7 +18,7 @@ import pytest
 
 from auv_drake.cli import main
 from auv_drake.falsification.driver import search_worst, write_scenario_yaml
-from auv_drake.falsification.objective import cross_track_errors, run_margins
+from auv_drake.falsification.objective import VIOLATION_TOLERANCE, cross_track_errors, run_margins
 from auv_drake.falsification.space import SearchBounds, search_space
 from auv_drake.scenario import load_scenario, make_path_shape
 from auv_drake.simulation import SimulationLog
@@ -262,7 +262,8 @@ def test_negative_control_broken_tube_is_falsified(paper_scenario, paper_design)
         found[label] = min(evaluations, key=lambda e: e["margin"] if e["margin"] is not None else np.inf)
     assert found["broken"]["margin"] < 0, found["broken"]["worst"]
     assert found["broken"]["worst"]["row"] == "tube"
-    assert found["sound"]["margin"] >= 0, found["sound"]["worst"]
+    # a rate row exactly at its limit gives a margin of −1e-16: not a violation (VIOLATION_TOLERANCE)
+    assert found["sound"]["margin"] >= -VIOLATION_TOLERANCE, found["sound"]["worst"]
     assert found["sound"]["tube_containment"] == {"surge": 1.0, "heading": 1.0, "depth": 1.0}
 
 
