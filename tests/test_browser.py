@@ -34,7 +34,8 @@ from auv_drake.viz.recording import LEGEND_ID, legend_box, record_runs
 from auv_drake.viz.samples import fake_closed_loop
 
 BROWSER = find_browser()
-pytestmark = pytest.mark.skipif(BROWSER is None, reason="no Chromium browser installed")
+# the whole module is the slow tier: each Chromium run takes 30–130 s on a loaded 2-core machine
+pytestmark = [pytest.mark.skipif(BROWSER is None, reason="no Chromium browser installed"), pytest.mark.slow]
 
 CONTROLLERS = ("mpc", "rtmpc", "atmpc", "ilos-pid")
 #: Smallest share of the frame each controller's colour must cover (0.05 %: ≈ 290 pixels here).

@@ -321,6 +321,7 @@ _CHILD = textwrap.dedent(
 )
 
 
+@pytest.mark.slow
 def test_campaign_killed_with_sigkill_resumes(tmp_path: Path, client) -> None:
     script = tmp_path / "child.py"
     script.write_text(_CHILD)
@@ -346,6 +347,7 @@ def _worker_pids(client) -> dict[str, int]:
     return client.run(os.getpid)
 
 
+@pytest.mark.slow
 def test_worker_killed_mid_campaign_every_row_once(tmp_path: Path) -> None:
     with (
         distributed.LocalCluster(
@@ -369,6 +371,7 @@ def test_worker_killed_mid_campaign_every_row_once(tmp_path: Path) -> None:
         assert (result.table["status"] == "ok").all(), result.table[["run_id", "status", "error"]]
 
 
+@pytest.mark.slow
 def test_killed_worker_error_is_a_failed_row_and_retried_on_resume(tmp_path: Path) -> None:
     import dask
 

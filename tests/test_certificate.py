@@ -75,6 +75,7 @@ def test_enlarged_nominal_box_is_reported(result, scenario):
     assert any("surge: rigid" in p for p in verify_channel(result.surge, scenario, clipped=False))
 
 
+@pytest.mark.slow
 def test_flexible_nominal_box_option(scenario):
     """``nominal_box: flexible`` covers every raw flexible box (no clipping) at a measured cost."""
     flex = scenario.replace(synthesis=dataclasses.replace(scenario.synthesis, nominal_box="flexible"))
@@ -118,6 +119,7 @@ def test_tau_d_direction_needs_a_common_waveform(result, scenario):
 
 
 @pytest.mark.parametrize("name", ["line-cross-current", "helix-current"])
+@pytest.mark.slow
 def test_current_estimate_bound(name):
     """With the estimator only the estimation error enters: with the water track (the shipped current
     scenarios) ``current_estimate_error_m_s`` in every body component; without it the cross-body
@@ -157,6 +159,7 @@ def test_current_estimate_bound(name):
     assert channel_setup(VEHICLE, declared, "heading").current_model == "estimate"
 
 
+@pytest.mark.slow
 def test_the_speed_schedule_widens_with_the_design_current(scenario):
     """``speed_min``/``speed_max`` (the older form of the schedule) describe the path in still water:
     with a design current ``c̄`` the certificate covers ``[speed_min − c̄, speed_max + c̄]`` through
@@ -177,6 +180,7 @@ def test_the_speed_schedule_widens_with_the_design_current(scenario):
 
 
 @pytest.mark.parametrize("name", CHANNELS)
+@pytest.mark.slow
 def test_terminal_level_off_centre(result, scenario, name):
     """``terminal_level`` for an off-centre steady state: the shrunk set lies in the tightened box and
     the input bound, and the nominal model under the sampled terminal law stays in it."""

@@ -88,6 +88,7 @@ def _check_certified_guarantees(paper_certified, controller: str, duration: floa
 
 
 @pytest.mark.parametrize("controller", ["rtmpc", "atmpc"])
+@pytest.mark.slow
 def test_paper_certified_tube_guarantees_hold_for_35_s(paper_certified, controller: str) -> None:
     """35 s on ``paper-certified`` (the tube engages after ≈ 16.5 s, once the measured speed and the
     thrust are inside their nominal bounds): in tube mode the actual system violates no state,
@@ -187,6 +188,7 @@ def _check_summary(text: str, metrics: dict) -> None:
     assert "Both are tenths of a degree" not in text and "≈ 0.05 rad/s" not in text
 
 
+@pytest.mark.slow
 def test_compare_shorter_than_the_steady_phase_writes_a_measured_summary(paper, tmp_path) -> None:
     """20 s (the steady phase starts at 30 s), with ``ilos-pid``, which has no tube entries: the
     comparison finishes and every sentence about a phase the run does not reach says so."""

@@ -174,6 +174,7 @@ def test_short_closed_loop_tracks_and_never_falls_back(variant, policy):
         assert (modes == TubeMode.STARTUP).sum() > 0
 
 
+@pytest.mark.slow
 def test_tube_on_synthesised_tubes_at_the_certified_fraction():
     """atmpc on the synthesis of the paper scenario, disturbance scaled to the certified fraction, 30 s:
     no fallback, the error stays in Ω in every tube-mode step, no state/input/rate violation of the

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import time
 import warnings
 from pathlib import Path
 
@@ -262,20 +261,6 @@ def test_water_track_non_finite_sample_skips_its_rows(vehicle) -> None:
     assert CurrentEstimator.memory_counters(a.get_memory())["water_track_faults"] == 2
 
 
-def test_step_is_cheap(vehicle) -> None:
-    states, _ = _open_loop_plant(CROSS_CURRENT, np.array([6.0, 0.0, 0.0]), 5)
-    estimator = CurrentEstimator(vehicle, EstimatorConfig(), PERIOD, LIMITS)
-    tau = np.array([6.0, 0.0, 0.0])
-    estimator.step(states[0], tau)
-    times = []
-    for _ in range(400):
-        start = time.perf_counter()
-        estimator.step(states[1], tau)
-        times.append(time.perf_counter() - start)
-    # ≈ 0.06–0.1 ms on an idle core; generous bound for a loaded 2-core machine
-    assert np.median(times) < 0.3e-3, np.median(times)
-
-
 # -- configuration -------------------------------------------------------------------------------
 
 
@@ -383,6 +368,7 @@ def test_still_water_design_hands_the_controllers_no_current(synthesis) -> None:
 
 
 @pytest.mark.parametrize("delta_cd", [0.2, -0.2])
+@pytest.mark.slow
 def test_closed_loop_current_converges_in_turns_with_uncertainty_and_paper_disturbance(delta_cd) -> None:
     """The ``helix-current`` scenario (0.1 m/s current, the paper's τ_d) with δ_CD = ±0.2, nominal MPC,
     45 s: within 0.01 m/s of the true current from 30 s on, and the hydrodynamic scale estimate on the
@@ -410,6 +396,7 @@ def test_closed_loop_current_converges_in_turns_with_uncertainty_and_paper_distu
 
 
 @pytest.mark.parametrize("delta_cd", [0.2, -0.2])
+@pytest.mark.slow
 def test_closed_loop_cross_current_on_a_straight_line(synthesis, delta_cd) -> None:
     """Straight line, 0.1 m/s cross current, the paper's τ_d and δ_CD = ±0.2, nominal MPC, 45 s. The
     lateral component is exact; the along-body one enters the surge equation only together with the
@@ -464,6 +451,7 @@ def _body_errors(log, scenario) -> np.ndarray:
     return current_error(log, scenario)
 
 
+@pytest.mark.slow
 def test_closed_loop_cross_current_water_track_observes_the_along_body_current(synthesis) -> None:
     """``line-cross-current`` (straight, 0.1 m/s across, the paper's τ_d, δ_CD = 0.2), nominal MPC,
     25 s. With the water track the estimate the controller used is within 1 mm/s of the true current

@@ -31,6 +31,7 @@ def paper():
 
 
 @pytest.mark.parametrize(("controller", "seconds"), [("mpc", 3.0), ("atmpc", 5.0), ("rtmpc", 11.0)])
+@pytest.mark.slow
 def test_same_first_inputs_on_a_recorded_closed_loop_sequence(paper, controller, seconds):
     """Record the controller's OCP calls over a closed-loop run (start-up, engagement, tube modes),
     replay each from its recorded memory through our objects and the cvxpy twins: the first inputs

@@ -30,6 +30,7 @@ def test_notebook_is_committed_without_outputs(name: str) -> None:
 
 
 @pytest.mark.parametrize("name", sorted(DURATIONS))
+@pytest.mark.slow
 def test_notebook_executes(name: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("AUV_DRAKE_NB_DURATION", str(DURATIONS[name]))
     monkeypatch.setenv("AUV_DRAKE_NB_OUT", str(tmp_path / "out"))

@@ -156,6 +156,7 @@ def test_one_compiled_signature_takes_any_layout() -> None:
         assert len(kernel.signatures) == 1, kernel
 
 
+@pytest.mark.slow
 def test_closed_loop_with_the_kernel_equals_the_reference() -> None:
     """``atmpc`` on ``paper`` for 20 s (guarded start-up until ≈ 15.8 s, then flexible steps from the
     measured ``s_0 > 0``): the kernel and the numpy reference give the same actuation and trajectory

@@ -101,6 +101,7 @@ def test_linear_prediction_matches_the_exact_kinematics_near_the_path(vehicle):
         assert np.abs(linear - exact).max() < 0.02
 
 
+@pytest.mark.slow
 def test_default_guidance_does_not_drift_on_the_helix_where_the_papers_does():
     """Helix, no current, nominal MPC below: the paper's literal LMPC (commanding sway and heave)
     lets the cross-track error grow; the default guidance converges and stays within 10 cm."""
@@ -114,6 +115,7 @@ def test_default_guidance_does_not_drift_on_the_helix_where_the_papers_does():
     assert last > 0.5
 
 
+@pytest.mark.slow
 def test_straight_line_in_a_cross_current_is_held_within_3_cm():
     """0.1 m/s across the line: the vehicle crabs (its yaw leaves the tangent), its course does not."""
     log = simulate(load_scenario("line-cross-current"), "atmpc", duration_s=100.0)
@@ -158,6 +160,7 @@ def test_surge_command_through_the_water_is_capped_in_a_head_current(vehicle):
 
 
 @pytest.mark.parametrize("pitch_max_deg, keeps_box", [(None, True), (90.0, False)])
+@pytest.mark.slow
 def test_a_climb_from_a_depth_offset_keeps_the_heave_bound(pitch_max_deg, keeps_box):
     """Released 1 m below the path, level and at rest, the vehicle climbs at the guidance's pitch
     bound: the trim heave of that attitude stays inside the depth channel's heave bound on every
@@ -297,11 +300,57 @@ def test_turn_rate_command_follows_the_vehicles_capability(vehicle):
     assert np.abs(_released_off_a_line(fixed)[:, 4]).max() <= fixed_box + 1e-12
 
 
-def test_catch_up_reference_sits_along_track_error_max_ahead_of_a_lagging_vehicle(vehicle):
+def test_approach_bound_until_the_path_is_acquired_then_the_tube_bound(vehicle):
+    """Released off a line, a guidance given a tighter (tube) yaw-rate bound and a wider approach
+    bound turns at the approach bound, with the surge floor of that turn only; on the path (errors
+    and course within the acquisition limits) it latches acquisition, and from then on keeps the
+    tube bound and the certified surge floor — through a memory round trip as the Drake system
+    does it. Negative control: without an approach bound it never exceeds the tube bound."""
+    scenario = load_scenario("helix")
+    law = scenario.guidance.underactuated
+    rudder_max = float(scenario.actuators.magnitude()[1])
+    approach = law.turn_box_fraction * scenario.synthesis.state_box("heading")[1]
+    tube_bound, floor = 0.6 * approach, 1.0
+    period = scenario.simulation.control_period_s
+
+    def guidance(approach_bound):
+        return UnderactuatedGuidance(scenario.guidance, vehicle, period, initial_speed=np.array([0.1, 0, 0, 0, 0]),
+                                     yaw_rate_max=tube_bound, rudder_max=rudder_max, surge_min=floor,
+                                     approach_yaw_rate_max=approach_bound)
+
+    approaching = guidance(approach)
+    commands = _released_off_a_line(approaching)
+    assert not approaching.path_acquired
+    assert np.abs(commands[:, 4]).max() > tube_bound + 0.01
+    assert np.abs(commands[:, 4]).max() <= approach + 1e-12
+    assert np.abs(_released_off_a_line(guidance(None))[:, 4]).max() <= tube_bound + 1e-12
+    # on the path, aligned: acquired at the first step, the tube bound and floor from then on
+    restored = guidance(approach)
+    memory = restored.get_memory()
+    restored.set_memory(memory)
+    preview = np.zeros((restored.horizon + 1, 6))
+    preview[:, 0], preview[:, 5] = 0.5 * np.arange(restored.horizon + 1), 1.0
+    on_path = np.zeros(10)
+    on_path[5] = 1.0
+    restored.step(on_path, preview)
+    assert restored.path_acquired
+    latched = restored.get_memory()
+    fresh = guidance(approach)
+    fresh.set_memory(latched)
+    assert fresh.path_acquired
+    off_path = np.zeros(10)
+    off_path[1], off_path[4], off_path[5] = -5.0, math.radians(-45.0), 1.0
+    commands = np.array([fresh.step(off_path, preview) for _ in range(60)])
+    assert fresh.path_acquired  # latched: leaving the path does not return to the approach bound
+    assert np.abs(commands[:, 4]).max() <= tube_bound + 1e-12
+    assert commands[-1, 0] >= floor - 1e-12  # the surge ramps up to the certified floor
+
+
+def test_catch_up_reference_is_abeam_of_a_lagging_vehicle(vehicle):
     """The vehicle held at the start of a northbound line while the timed point moves on at 1 m/s:
     up to ``along_track_error_max_m`` behind the guidance uses the timed reference; beyond it, the
-    reference from the point that far ahead (the lag is the timed point's lead less that distance),
-    so the along-track term stays bounded and the cross-track term leads."""
+    reference from the vehicle's projection onto the path (the lag is the timed point's whole lead),
+    with the along-track term held at its bound."""
     scenario = load_scenario("helix")
     period = scenario.simulation.control_period_s
     limit = scenario.guidance.underactuated.along_track_error_max_m
@@ -319,7 +368,7 @@ def test_catch_up_reference_sits_along_track_error_max_ahead_of_a_lagging_vehicl
     lags = np.array(lags)
     assert np.all(lags[times <= limit - 1e-9] == 0.0)
     ahead = times > limit + 1e-9
-    np.testing.assert_allclose(lags[ahead], times[ahead] - limit, atol=1e-9)
+    np.testing.assert_allclose(lags[ahead], times[ahead], atol=1e-9)
     assert guidance.qp_failures == 0
 
 

@@ -45,6 +45,7 @@ def test_steady_turn_is_a_steady_state_of_the_heading_model(yaw_rate):
     np.testing.assert_allclose(model.f(np.array([v, yaw_rate]), rudder, -0.2), 0.0, atol=1e-10)
 
 
+@pytest.mark.slow
 def test_the_certified_nominal_box_contains_the_path_trim():
     """A helix descending at 5 cm/s needs more heave than the configured floor: the certified depth
     nominal box is widened to the trim times the margin; with a margin of almost nothing it is not
@@ -63,6 +64,7 @@ def test_the_certified_nominal_box_contains_the_path_trim():
     assert floor_only.depth.nominal_box_upper[0] < need.depth_state[0]
 
 
+@pytest.mark.slow
 def test_a_steep_descent_is_tracked_when_the_nominal_box_holds_its_trim():
     """Closed loop, a vehicle with 20 % less drag than modelled (it needs more heave than the model
     for the same trim): with the trim inside the nominal box the tube controller follows the

@@ -43,6 +43,7 @@ def _run(diagram, logger, duration):
 
 
 @pytest.mark.parametrize("delta_cd", [-0.2, 0.0, 0.2])
+@pytest.mark.slow
 def test_constant_thrust_reaches_drag_balance_speed(vehicle: VehicleParameters, delta_cd: float) -> None:
     """Constant F_x → u_ss = sqrt(F_x / (−X_uu (1 + δ_CD))) within 1 %.
 

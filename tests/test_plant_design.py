@@ -178,6 +178,7 @@ def _turning_radius(name: str, rudder_deg: float) -> float:
 
 
 @pytest.mark.parametrize("rudder_deg", [15.0, 20.0])
+@pytest.mark.slow
 def test_the_mss_plant_turns_four_to_seven_times_wider(rudder_deg) -> None:
     ratio = _turning_radius("remus100_mss", rudder_deg) / _turning_radius("remus100", rudder_deg)
     assert 4.0 <= ratio <= 7.0

@@ -64,6 +64,7 @@ def test_dvl_noise_and_scale_bias_match_the_configuration() -> None:
     assert not np.allclose(other, rows[:50] / 1.05)
 
 
+@pytest.mark.slow
 def test_ahrs_and_depth_noise_and_bias_match_the_configuration() -> None:
     config = AhrsConfig(enabled=True, pitch_noise_deg=0.1, heading_noise_deg=0.5, rate_noise_deg_s=0.05,
                         heading_bias_deg=1.0, seed=9)
@@ -182,6 +183,7 @@ def _short(scenario, sensors: dict | None) -> object:
     return simulate(scenario, "ilos-pid", duration_s=2.0)
 
 
+@pytest.mark.slow
 def test_sensors_off_run_is_identical_and_noiseless_sensors_pass_the_true_state(paper_scenario) -> None:
     built = build_diagram(paper_scenario, "ilos-pid")
     assert not built.sensors
@@ -294,6 +296,7 @@ def test_dvl_dropouts_in_the_loop_are_held_and_counted(paper_scenario) -> None:
         "dvl_dropped_samples": 0, "dead_reckoning_held_steps": 0, "measured_state_held_steps": 0}
 
 
+@pytest.mark.slow
 def test_dvl_averaging_scales_the_noise_and_lags_a_ramp() -> None:
     from auv_drake.model.sensors import averaging_weight
 

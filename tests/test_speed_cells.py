@@ -94,6 +94,7 @@ def celled_run(celled):
     return scenario, synthesis, log, compute_metrics(log, scenario, synthesis)
 
 
+@pytest.mark.slow
 def test_closed_loop_switches_cells_and_keeps_every_precondition(celled_run):
     """60 s of ``helix-current`` with ``rtmpc``: the speed through the water swings with the heading
     against the current, the controller changes cell, and every precondition holds on every tube
@@ -158,6 +159,7 @@ def test_a_switch_waits_for_the_surge_nominal_to_enter_the_neighbour_window(cell
     np.testing.assert_allclose(info["nominal_velocity"][[1, 4]], [0.01, 0.005])
 
 
+@pytest.mark.slow
 def test_every_cell_passes_the_independent_check_and_a_gap_between_windows_is_caught(celled):
     """:func:`verify_synthesis` re-derives each cell's certificate over the cell's own range; cells
     moved apart (their surge windows no longer overlap) are reported (negative control)."""
@@ -172,6 +174,7 @@ def test_every_cell_passes_the_independent_check_and_a_gap_between_windows_is_ca
     assert any("cannot switch cells" in p for p in problems), problems
 
 
+@pytest.mark.slow
 def test_a_following_current_takes_the_vehicle_down_through_the_cells():
     """``line-cross-current`` with the current turned to follow the path (0.087 m/s along it, 0.05
     across): the vehicle overshoots in the fast cell while it catches up after start-up, the

@@ -48,6 +48,7 @@ def result(scenario):
 # certificates re-checked from the numbers
 # --------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("name", CHANNELS)
+@pytest.mark.slow
 def test_rpi_certificate_rechecked(result, scenario, name):
     """Eq. (31) at every LDI vertex over the state box, from the returned K, P, μ, decay alone."""
     tube: ChannelTube = result.channel(name)
@@ -348,6 +349,7 @@ def _full_plant_run(result, scenario, delta, rng, duration=20.0, substeps=4):
 
 
 @pytest.mark.parametrize("delta_sign", [1.0, -1.0])
+@pytest.mark.slow
 def test_full_plant_invariance(result, scenario, delta_sign):
     """The full 5-DOF plant (δ_CD at both extremes, τ_d at the certified fraction) keeps each
     channel's error inside its Ω, from states inside the tightened nominal box."""
@@ -371,6 +373,7 @@ def test_bound_scale_10_strict_raises(scenario):
             synthesize(bad, use_cache=False)
 
 
+@pytest.mark.slow
 def test_bound_scale_10_auto_warns_and_returns_fraction(scenario):
     # one certificate at the largest boxes: the design the search starts from (no cells, no box search)
     scaled = scenario.replace(synthesis=dataclasses.replace(scenario.synthesis, mode="auto", bound_scale=10.0,

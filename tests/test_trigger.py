@@ -17,6 +17,16 @@ def test_startup_until_speed_enters_certified_range_then_latched():
     assert trig.step(1.0, 0.5) == TubeMode.FLEXIBLE
 
 
+def test_tube_engages_only_once_the_path_is_acquired():
+    """In the certified speed range but off the path the mode stays start-up; the first step with
+    the path acquired engages (and latches)."""
+    trig = EventTrigger(0.05, (0.9, 1.15))
+    assert [trig.step(1.0, 1.0, path_acquired=False) for _ in range(3)] == [TubeMode.STARTUP] * 3
+    assert not trig.engaged_now
+    assert trig.step(1.0, 1.0, path_acquired=True) == TubeMode.FLEXIBLE and trig.engaged_now
+    assert trig.step(1.0, 1.0, path_acquired=False) == TubeMode.FLEXIBLE
+
+
 def test_threshold_switches_between_flexible_and_rigid():
     trig = EventTrigger(0.05, (0.0, 2.0))
     assert trig.step(1.0, 1.0) == TubeMode.FLEXIBLE        # first step: no previous command

@@ -111,6 +111,7 @@ def _shift_check(ocp: ChannelOcp, tube, rng, samples: int) -> tuple[int, int]:
 
 
 @pytest.mark.parametrize("name", ["surge", "heading", "depth"])
+@pytest.mark.slow
 def test_flexible_ocp_is_recursively_feasible_under_the_certified_disturbance(certified, name):
     """From a feasible flexible QP (terminal constraint met, ``z_0 ∈ s_0 Ω``), after one period of
     the linearised error dynamics under a disturbance in the certified set (vertices and interior),
@@ -132,6 +133,7 @@ def test_flexible_ocp_is_recursively_feasible_under_the_certified_disturbance(ce
     assert bad == 0, f"{bad} of {feasible} shifted plans infeasible"
 
 
+@pytest.mark.slow
 def test_rate_floor_bounds_the_feedback_change_measured_on_the_error_dynamics(certified):
     """``|K (z_1 − z_0)| ≤ ē₀ + (ē − ē₀) s`` for ``z_0`` on the boundary of ``sΩ`` and disturbance
     vertices (2000 samples per channel); the table's ``ē s`` alone is exceeded at small ``s``."""
@@ -208,6 +210,7 @@ def lawnmower_run():
     return scenario, synthesis, log, metrics
 
 
+@pytest.mark.slow
 def test_lawnmower_switches_rigid_and_flexible_and_keeps_the_guarantees(lawnmower_run):
     """300 s of ``lawnmower`` with ``atmpc``: the trigger switches ≥ 10 times each way, and on every
     tube step (so across every switch): no state, input or rate violation, the error inside the
@@ -231,6 +234,7 @@ def test_lawnmower_switches_rigid_and_flexible_and_keeps_the_guarantees(lawnmowe
         assert np.all(nominal[:, rows] >= box.lower - 1e-9) and np.all(nominal[:, rows] <= box.upper + 1e-9), name
 
 
+@pytest.mark.slow
 def test_lawnmower_speed_precondition_fails_without_the_speed_hold():
     """Negative control: with the scenario's default speed range (0.96–1.16 m/s, which the 0.8 m/s
     legs leave) and the speed hold off, the measured speed leaves the range in tube mode."""

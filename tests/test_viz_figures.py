@@ -41,6 +41,7 @@ def test_open_loop_figures(tmp_path: Path, paper_scenario: Scenario, open_loop_l
         _check_png(path)
 
 
+@pytest.mark.slow
 def test_closed_loop_figures_with_synthesis(tmp_path: Path, paper_scenario: Scenario,
                                             open_loop_log: SimulationLog) -> None:
     logs = [fake_closed_loop(open_loop_log, name, 0.2 * i) for i, name in enumerate(("mpc", "rtmpc", "atmpc"))]

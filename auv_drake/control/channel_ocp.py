@@ -24,7 +24,8 @@ reference it is tested against (``reference=True`` runs them).
 
 Modes (the controller's vocabulary, :class:`~auv_drake.control.trigger.TubeMode`): ``startup``
 (the original boxes: the ``mpc`` baseline), ``guarded`` (the start-up of the tube controllers: the
-original input and rate bounds, the state rows of the rigid tube's box ``X ⊖ Ω``), ``rigid``
+original input and rate bounds, the state rows ``X ⊖ s_1 Ω`` at stage 1 (one step of the flexible
+tube from ``z_0 = 0``) and ``X`` beyond, :func:`~auv_drake.control.ocp.bounds.startup_guard`), ``rigid``
 (eq. 14), ``flexible`` (eq. 38). In the tube modes the state rows are intersected with the
 :class:`~auv_drake.control.ocp.bounds.NominalBox` (the box the additive mismatch bound covers; for
 surge also the scheduled speed window), and the flexible rate rows carry the non-shrinking part
@@ -51,6 +52,7 @@ from auv_drake.control.ocp.bounds import (
     StageBounds,
     StartupBounds,
     flexible_levels,
+    startup_guard,
 )
 from auv_drake.control.ocp.bounds import rate_floor as _rate_floor
 from auv_drake.control.ocp.condenser import Condenser, LinearisedModel
@@ -179,7 +181,7 @@ class ChannelOcp:
         tube, n, N = self.tube, self.n, self.horizon
         tt = tube.tightening
         self.nominal_box = box
-        guard = (np.asarray(tt.state_lower_tightened, float), np.asarray(tt.state_upper_tightened, float))
+        guard = startup_guard(tt, tube.tube_table, n, N)
         self.mode_bounds = {
             "startup": StartupBounds(tt, n, N),
             "guarded": StartupBounds(tt, n, N, guard),
@@ -209,7 +211,7 @@ class ChannelOcp:
     empty_bounds = property(lambda self: self._counter("empty_bounds"), doc="Calls with an empty tightened set.")
     warm_hits = property(lambda self: self._counter("warm_hits"), doc="Calls solved by the active-set warm start.")
     guard_relaxed = property(lambda self: self._counter("guard_relaxed"),
-                             doc="``guarded`` calls whose X ⊖ Ω state rows were infeasible (solved on X).")
+                             doc="``guarded`` calls whose stage-1 X ⊖ s_1 Ω rows were infeasible (solved on X).")
 
     # ------------------------------------------------------------------ memory
     @property

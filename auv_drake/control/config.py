@@ -53,6 +53,9 @@ class UnderactuatedGuidanceConfig:
     ``u``) and ``|r| ≤ f_box r̄`` (``r̄`` the heading state box). ``along_track_error_max_m``: beyond this
     lag behind the timed point the guidance tracks the path from the point that far ahead of the vehicle
     (m; "Catch-up"), from the past reference samples of the last ``catch_up_history_s`` seconds.
+    ``acquired_error_max_m`` and ``acquired_course_error_max_deg``: the path counts as acquired (and
+    latched so) once the cross-track and vertical errors and the course error are all within these
+    ("Acquisition"); until then the yaw-rate command may use the approach bound.
     """
 
     prediction_period_s: float = field(default=0.5, metadata={"positive": True})
@@ -76,6 +79,8 @@ class UnderactuatedGuidanceConfig:
     along_track_error_max_m: float = field(default=1.5, metadata={"positive": True})
     approach_error_max_m: float = field(default=3.0, metadata={"positive": True})
     catch_up_history_s: float = field(default=10.0, metadata={"nonnegative": True})
+    acquired_error_max_m: float = field(default=0.25, metadata={"positive": True})
+    acquired_course_error_max_deg: float = field(default=5.0, metadata={"positive": True})
 
 
 @dataclass(frozen=True)

@@ -86,16 +86,31 @@ the turn that aligns the vehicle with the path, and an unbounded error makes it 
 overshoot.
 
 Catch-up: when the timetable is out of reach (the vehicle more than ``along_track_error_max_m``
-behind its timed point, e.g. after a release far off the path, while it already runs at the surge
-cap), the QP does not chase the timed point — on a curve that cuts the corner, since the cross-track
-error in the frame of a point metres ahead is not the distance to the path — but tracks the path
-from the point ``along_track_error_max_m`` ahead of the vehicle: the preview is re-sampled at
-``t − λ + kh``, ``λ`` the lag that puts the point there (the guidance keeps the past reference
-samples ``η_r(t − jT)``, ``catch_up_history_s`` of them, in its memory, and the along-track error
-to each), interpolated linearly between samples. The along-track term is then bounded while the
-cross-track and course terms are those to the nearby path, and the surge stays at its cap as long as
-the vehicle is behind, so it catches up along the path. Within ``along_track_error_max_m`` (every
-shipped scenario after its start-up) the timed reference is used unchanged.
+behind its timed point, e.g. after a release far off the path, or a timetable faster than the surge
+cap through the water in the current), the QP does not chase the timed point — on a curve that cuts
+the corner, since the cross-track error in the frame of a point metres ahead is not the distance to
+the path — but tracks the path from the vehicle's own projection onto it: the preview is re-sampled
+at ``t − λ + kh``, ``λ`` the lag of the past reference sample abeam of the vehicle (zero along-track
+error; the guidance keeps the past reference samples ``η_r(t − jT)``, ``catch_up_history_s`` of
+them, in its memory, and the along-track error to each), interpolated linearly between samples. The
+cross-track and course errors are then those to the path itself (in the frame of a point ``d``
+ahead a vehicle on a curve of radius ``R`` reads ``d²/2R`` of cross-track it does not have, and the
+integral action, which needs every error component small, would stay off), and the along-track term
+is held at ``−along_track_error_max_m`` (a constant shift over the horizon, as for the approach), so
+the surge stays at its cap as long as the vehicle is behind and it catches up along the path. Within
+``along_track_error_max_m`` (every shipped scenario after its start-up) the timed reference is used
+unchanged.
+
+Acquisition: a tube controller keeps its nominal yaw rate inside the heading tube's nominal box, a
+tighter turn than the nominal MPC's, so released off the path it would take a wider arc to reach it.
+The guidance is therefore given two yaw-rate bounds: ``approach_yaw_rate_max`` until the path is
+acquired (the cross-track and vertical errors within ``acquired_error_max_m`` and the course error
+within ``acquired_course_error_max_deg``, in the frame the QP uses), then ``yaw_rate_max``; and the
+surge floor ``surge_min`` (the tube's certified speed range) applies from acquisition on, the
+approach keeping only the turn speed of its own bound (a slower vehicle turns tighter). The flag
+is latched in the memory and is an output (:attr:`path_acquired`): the event trigger engages the tube
+only once it is set, so the approach runs under the start-up OCP and the tube, with its certificate,
+from the acquired path on (``docs/design.md`` §6.2).
 
 Output ``v_d = (u_0, k_v r_0 + v_c, k_w q_0 + w_c, q_0, r_0)``: the sway and heave a channel tracker
 should expect at the commanded rates (the channel models' steady states plus the body-frame
@@ -104,7 +119,7 @@ current), so that the heading and depth OCPs are not asked for a ``v`` or ``w`` 
 Memory (flat, for a Drake discrete state; :meth:`UnderactuatedGuidance.get_memory`)::
 
     [a_prev (3), v_d (5), σ (3), plan surge (N), active set (rows), reference history (6 H), count (1),
-     initialised (1)]
+     initialised (1), path acquired (1)]
 """
 
 from __future__ import annotations
@@ -186,11 +201,15 @@ class UnderactuatedGuidance:
     surge_min
         A higher floor of the surge command (m/s), with the capability limits: the tube controllers'
         certified speed range (:func:`~auv_drake.systems.guidance.guidance_limits`).
+    approach_yaw_rate_max
+        The yaw-rate bound until the path is acquired (rad/s; module docstring, "Acquisition"), at
+        least ``yaw_rate_max``; ``None`` (the default) is ``yaw_rate_max`` throughout.
     """
 
     def __init__(self, config: GuidanceConfig, vehicle: VehicleParameters, period: float,
                  initial_speed: np.ndarray | None = None, yaw_rate_max: float | None = None,
-                 rudder_max: float | None = None, surge_min: float | None = None) -> None:
+                 rudder_max: float | None = None, surge_min: float | None = None,
+                 approach_yaw_rate_max: float | None = None) -> None:
         self.config = config
         law = config.underactuated
         self.period = float(period)
@@ -225,7 +244,17 @@ class UnderactuatedGuidance:
             self._a_min[2], self._a_max[2] = -self._turn_box, self._turn_box
             floor = self._turn_box / self._turn_per_speed if surge_min is None else max(
                 self._turn_box / self._turn_per_speed, float(surge_min))
-            self._a_min[0] = max(self._a_min[0], min(floor, self._a_max[0]))
+            self._surge_floor = max(self._a_min[0], min(floor, self._a_max[0]))
+            self._a_min[0] = self._surge_floor
+        if self._capability:  # the approach: the turn speed of its bound, no certified-range floor
+            self._approach_turn_box = (self._turn_box if approach_yaw_rate_max is None
+                                       else max(float(approach_yaw_rate_max), self._turn_box))
+            configured_floor = float(np.asarray(config.speed_min, float)[idx][0])
+            self._approach_surge_floor = (self._surge_floor if approach_yaw_rate_max is None else max(
+                configured_floor, min(self._approach_turn_box / self._turn_per_speed, self._a_max[0])))
+        self._acquired_error_max = float(law.acquired_error_max_m)
+        self._acquired_course_max = math.radians(float(law.acquired_course_error_max_deg))
+        self._acquired = False
         # catch-up: past reference samples (η_r, u_sr) at the control period, newest first
         self._along_max = float(law.along_track_error_max_m)
         self._approach_max = float(law.approach_error_max_m)
@@ -282,6 +311,7 @@ class UnderactuatedGuidance:
         self._forced0[:, 5:, :nz] = self._lag[:, None] * self._blocking.reshape(n, 3, nz)
         self._scale = np.concatenate([np.maximum(np.maximum(np.abs(self._lo), np.abs(self._hi)), 1e-3),
                                       np.full(n, self._pitch_max)])
+        self._set_turn_box()
         self._warm = ActiveSetWarmStart(self._cost, self._z, self._n_rows) if config.active_set else None
         nu0 = np.zeros(5) if initial_speed is None else np.asarray(initial_speed, float)
         self._a_prev = nu0[idx].copy()
@@ -295,7 +325,24 @@ class UnderactuatedGuidance:
     # ------------------------------------------------------------------ memory
     @property
     def memory_size(self) -> int:
-        return 3 + 5 + 3 + self.horizon + self._n_rows + 6 * self._history_len + 1 + 1
+        return 3 + 5 + 3 + self.horizon + self._n_rows + 6 * self._history_len + 1 + 1 + 1
+
+    @property
+    def path_acquired(self) -> bool:
+        """Whether the path has been acquired (latched; module docstring, "Acquisition")."""
+        return self._acquired
+
+    def _set_turn_box(self) -> None:
+        """The yaw-rate and surge-floor entries of the command box: the approach's until the path is
+        acquired (module docstring, "Acquisition")."""
+        if not self._capability:
+            return
+        bound = self._turn_box if self._acquired else self._approach_turn_box
+        floor = self._surge_floor if self._acquired else self._approach_surge_floor
+        self._a_min[2], self._a_max[2] = -bound, bound
+        self._lo[2::3], self._hi[2::3] = -bound, bound
+        self._a_min[0] = floor
+        self._lo[0::3] = floor
 
     def get_memory(self) -> np.ndarray:
         """Flat memory ``[a_prev (3), v_d (5), σ (3), plan surge (N), active set (n_z + N),
@@ -303,7 +350,7 @@ class UnderactuatedGuidance:
         active = self._warm.get_memory() if self._warm is not None else np.zeros(self._n_rows)
         return np.concatenate([self._a_prev, self._v_d, self._sigma, self._plan_u, active,
                                self._history.reshape(-1), [float(self._history_count)],
-                               [1.0 if self._initialised else 0.0]])
+                               [1.0 if self._initialised else 0.0], [1.0 if self._acquired else 0.0]])
 
     def set_memory(self, memory: np.ndarray) -> None:
         """Restore the memory written by :meth:`get_memory`."""
@@ -317,8 +364,12 @@ class UnderactuatedGuidance:
         if self._warm is not None:
             self._warm.set_memory(m[11 + n:start])
         self._history = m[start:start + 6 * self._history_len].reshape(self._history_len, 6).copy()
-        self._history_count = int(m[-2])
-        self._initialised = bool(m[-1] > 0.5)
+        self._history_count = int(m[-3])
+        self._initialised = bool(m[-2] > 0.5)
+        acquired = bool(m[-1] > 0.5)
+        if acquired != self._acquired:
+            self._acquired = acquired
+            self._set_turn_box()
 
     def initial_memory(self, initial_speed: np.ndarray) -> np.ndarray:
         """The memory of a guidance that has not run yet, with ``ν_0 = initial_speed``."""
@@ -326,7 +377,7 @@ class UnderactuatedGuidance:
         a = nu0[list(_COMMANDED)]
         plan = np.full(self.horizon, max(float(nu0[0]), _MIN_LINEARISATION_SPEED))
         return np.concatenate([a, nu0, np.zeros(3), plan, np.zeros(self._n_rows),
-                               np.zeros(6 * self._history_len), [0.0], [0.0]])
+                               np.zeros(6 * self._history_len), [0.0], [0.0], [0.0]])
 
     # ------------------------------------------------------------------ model
     def reference_frame_errors(self, state: np.ndarray, reference_pose: np.ndarray) -> np.ndarray:
@@ -445,10 +496,12 @@ class UnderactuatedGuidance:
         current = np.zeros(3) if current is None else np.asarray(current, float)
         if not self._initialised:
             self._plan_u[:] = max(float(state[5]), _MIN_LINEARISATION_SPEED)
-        preview = self._catch_up_preview(state, preview)
+        preview, along_shift = self._catch_up_preview(state, preview)
         Y, y0, a_ref, e0, pitch = self.prediction(state, preview, current)
         nu_c = body_current_velocity(state[:5], current)  # (u_c, v_c, w_c, 0, 0) in body axes
         self._cap_surge_through_the_water(float(nu_c[0]))
+        if not self._acquired:
+            self._latch_acquisition(state, e0)
 
         # integral states: σ̇ = e_p (conditional integration, clipped)
         if np.all(np.abs(e0[:3]) < self._sigma_error_limit) and self._kappa > 0.0:
@@ -465,6 +518,7 @@ class UnderactuatedGuidance:
         # it can still turn out of (module docstring, "Approach")
         excess = e0[1:3] - np.clip(e0[1:3], -self._approach_max, self._approach_max)
         offset[1:3] -= excess
+        offset[0] += along_shift  # catch-up: the along-track term held at its bound ("Catch-up")
         target = y0 + np.tile(offset, self.horizon)
         YW = Y.T * self._W
         H = 2.0 * (YW @ Y) + self._H_moves
@@ -476,6 +530,7 @@ class UnderactuatedGuidance:
             z = self._warm.solve(H, b, rows, lo, hi, self._scale)
         if z is None:  # the Drake program gets the cost and the bounds only when Clarabel runs
             self._cost_eval.UpdateCoefficients(H, b)
+            self._box.evaluator().UpdateLowerBound(self._lo)
             self._box.evaluator().UpdateUpperBound(self._hi)
             pitch = slice(self._nz, self._nz + self.horizon)
             self._pitch_rows.evaluator().UpdateCoefficients(rows[pitch], lo[pitch], hi[pitch])
@@ -501,10 +556,21 @@ class UnderactuatedGuidance:
         self._v_d = v_d
         return v_d
 
-    def _catch_up_preview(self, state: np.ndarray, preview: np.ndarray) -> np.ndarray:
-        """Record ``preview[0]`` in the reference history and return the preview the QP uses: the
-        timed one, or, when the vehicle is more than ``along_track_error_max_m`` behind its timed
-        point, the path from the point that far ahead of the vehicle (module docstring, "Catch-up")."""
+    def _latch_acquisition(self, state: np.ndarray, e0: np.ndarray) -> None:
+        """Set the acquired flag once the cross-track and vertical errors and the course error
+        ``e_ψ + v/u`` are within their limits (module docstring, "Acquisition")."""
+        speed = max(float(state[5]), _MIN_LINEARISATION_SPEED)
+        course = math.remainder(float(e0[4]) + float(state[6]) / speed, 2.0 * math.pi)
+        if (abs(float(e0[1])) <= self._acquired_error_max and abs(float(e0[2])) <= self._acquired_error_max
+                and abs(course) <= self._acquired_course_max):
+            self._acquired = True
+            self._set_turn_box()
+
+    def _catch_up_preview(self, state: np.ndarray, preview: np.ndarray) -> tuple[np.ndarray, float]:
+        """Record ``preview[0]`` in the reference history and return the preview the QP uses with the
+        shift of its along-track term: the timed preview and 0, or, when the vehicle is more than
+        ``along_track_error_max_m`` behind its timed point, the path from the vehicle's projection
+        onto it and ``−along_track_error_max_m`` (module docstring, "Catch-up")."""
         self._history[1:] = self._history[:-1]
         self._history[0] = preview[0]
         self._history_count = min(self._history_count + 1, self._history_len)
@@ -515,13 +581,13 @@ class UnderactuatedGuidance:
         tangent = np.stack([ct * np.cos(past[:, 4]), ct * np.sin(past[:, 4]), -np.sin(past[:, 3])], axis=1)
         along = np.einsum("ki,ki->k", tangent, state[:3] - past[:, :3])  # e_x to each past point
         if along[0] >= -self._along_max:
-            return preview
-        ahead = np.flatnonzero(along >= -self._along_max)
+            return preview, 0.0
+        ahead = np.flatnonzero(along >= 0.0)
         if ahead.size == 0:
             lag_steps = float(count - 1)
         else:
             j = int(ahead[0])
-            lag_steps = j - 1 + (-self._along_max - along[j - 1]) / (along[j] - along[j - 1])
+            lag_steps = j - 1 + (0.0 - along[j - 1]) / (along[j] - along[j - 1])
         lag = lag_steps * self.period
         self.catch_up_lag_s = lag
         # the samples at t − lag + kh from the history (past) and the preview (future), interpolated
@@ -534,7 +600,7 @@ class UnderactuatedGuidance:
         for column in range(6):
             out[:, column] = np.interp(wanted, times, values[:, column])
         out[:, 4] = wrap_angle(out[:, 4])
-        return out
+        return out, -self._along_max
 
     def _cap_surge_through_the_water(self, surge_current: float) -> None:
         """Bound the surge command over ground so that the command through the water,

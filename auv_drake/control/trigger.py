@@ -4,11 +4,14 @@ One vocabulary for the controller modes, used by the trigger, the tube controlle
 OCPs and the logs (:class:`TubeMode`; the OCP mode is :attr:`TubeMode.label`):
 
 - ``startup`` (0) until the measured surge speed first enters the certified range
-  ``ChannelTube.speed_range`` (``[lo, hi]``, from the heading/depth synthesis): the tube is not
-  certified below it; the controller runs the nominal MPC from the measured state on the original
-  boxes (eq. 3). The mode is latched: once the tube has engaged it stays engaged (leaving the
-  range later is reported by the tube's containment metrics, not by switching back — switching
-  would re-initialise the nominal state and hide tube violations).
+  ``ChannelTube.speed_range`` (``[lo, hi]``, from the heading/depth synthesis) with the path
+  acquired (the guidance's latched flag, :mod:`~auv_drake.control.path_guidance` "Acquisition";
+  always true for a guidance without it): the tube is not certified below the range, and the
+  approach to a path released off it needs the turn the tube's nominal box does not give; the
+  controller runs the start-up OCP from the measured state. The mode is latched: once the tube has
+  engaged it stays engaged (leaving the range later is reported by the tube's containment metrics,
+  not by switching back — switching would re-initialise the nominal state and hide tube
+  violations).
 - ``rigid`` (1) when ``Δu_s = |u_sd,k − u_sd,k−1| > Δū_s`` (paper: 0.05): offline tightening (14);
 - ``flexible`` (2) when ``Δu_s ≤ Δū_s``: the flexible tube (38)–(39).
 
@@ -108,8 +111,9 @@ class EventTrigger:
         self._has_prev = bool(memory[1] > 0.5)
         self._engaged = bool(memory[2] > 0.5)
 
-    def step(self, surge_command: float, measured_surge: float) -> TubeMode:
-        """Mode at this step from ``u_sd,k`` and the measured surge speed ``u_k``."""
+    def step(self, surge_command: float, measured_surge: float, path_acquired: bool = True) -> TubeMode:
+        """Mode at this step from ``u_sd,k``, the measured surge speed ``u_k`` and whether the
+        guidance has acquired the path."""
         u_sd = float(surge_command)
         change = abs(u_sd - self._u_prev) if self._has_prev else 0.0
         self.last_step_change = change
@@ -118,7 +122,7 @@ class EventTrigger:
         self.engaged_now = False
         if self.policy != "startup" and not self._engaged:
             lo, hi = self.speed_range
-            if lo <= measured_surge <= hi:
+            if path_acquired and lo <= measured_surge <= hi:
                 self._engaged = True
                 self.engaged_now = True
         if not self._engaged:

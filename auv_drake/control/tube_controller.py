@@ -5,7 +5,7 @@ trigger (``mode``) of the *same* step — no sample delay::
 
     for each channel c (surge first, then heading and depth):
         x_c     = measured channel state            (surge u; heading (v, r); depth (w, q))
-        mode    = startup  → OCP "guarded"  from x̄ := x_c      (original input/rate, X ⊖ Ω states)
+        mode    = startup  → OCP "guarded"  from x̄ := x_c      (original input/rate, X ⊖ s_1 Ω at stage 1)
                   rigid    → OCP "rigid"    from x̄              (eq. 14, offline tightening)
                   flexible → OCP "flexible" from x̄              (eq. 38 fast path)
         τ_c     = sat(ū_0 + K (x_c − x̄))                        (Algorithm 2, line 8)
@@ -24,8 +24,10 @@ Preconditions the loop keeps (``docs/design.md`` §9, §11):
 - *speed range* (``config.hold_speed_range``): the surge nominal is kept in the heading/depth
   ``speed_range`` shrunk by the support of the surge tube ``h_u = sqrt(γ (P⁻¹)_uu)``, so that the
   measured speed ``x̄ + z`` stays in the range while ``z ∈ Ω``;
-- *start-up*: the tube controllers' start-up OCP keeps the state rows in ``X ⊖ Ω`` (``guarded``),
-  so a start-up step from ``x̄ = x`` (``z_0 = 0``) ends inside ``X``.
+- *start-up*: the tube controllers' start-up OCP keeps its stage-1 state rows in ``X ⊖ s_1 Ω``
+  (``guarded``, :func:`~auv_drake.control.ocp.bounds.startup_guard`), so a start-up step from
+  ``x̄ = x`` (``z_0 = 0``) ends inside ``X``; the tube engages once the guidance has acquired the
+  path and the measured speed is in the certified range (:mod:`~auv_drake.control.trigger`).
 
 ``tube_level`` (info and the Drake signal) is the error level relative to the *active* tube: in
 rigid mode ``sqrt(z'Pz/γ)`` (Ω), in flexible mode ``sqrt(z'Pz/γ) / s_1`` with ``s_1`` the level the

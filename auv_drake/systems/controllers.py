@@ -56,13 +56,15 @@ class EventTriggerSystem(LeafSystem):
         input_ports:
         - speed_command
         - state
+        - path_acquired (optional)
         output_ports:
         - mode
         - step_result
 
     ``mode`` is a :class:`~auv_drake.control.trigger.TubeMode` as a float (0 startup, 1 rigid,
     2 flexible), computed with direct feedthrough from the step-``k`` speed command and the
-    measured surge speed. ``step_result`` is a :data:`TriggerStep` (the mode and the new memory).
+    measured surge speed; ``path_acquired`` (the guidance's flag, taken as 1 when unconnected) gates
+    the engagement. ``step_result`` is a :data:`TriggerStep` (the mode and the new memory).
     The trigger's step time goes to ``stats`` (``"trigger.step"``), reset at initialization.
     """
 
@@ -73,6 +75,7 @@ class EventTriggerSystem(LeafSystem):
         self._memory_index = self.DeclareDiscreteState(trigger.get_memory())
         self._command_port = self.DeclareVectorInputPort("speed_command", 5)
         self._state_port = self.DeclareVectorInputPort("state", 10)
+        self._acquired_port = self.DeclareVectorInputPort("path_acquired", 1)
         self._result_port = self.DeclareVectorOutputPort(
             "step_result",
             len(TriggerStep.get_fields()),
@@ -96,7 +99,8 @@ class EventTriggerSystem(LeafSystem):
         start = self.stats.clock()
         trigger = self._trigger
         trigger.set_memory(context.get_discrete_state(self._memory_index).get_value())
-        mode = trigger.step(self._command_port.Eval(context)[0], self._state_port.Eval(context)[5])
+        acquired = (not self._acquired_port.HasValue(context)) or self._acquired_port.Eval(context)[0] > 0.5
+        mode = trigger.step(self._command_port.Eval(context)[0], self._state_port.Eval(context)[5], acquired)
         output.SetFromVector(np.concatenate([[float(mode)], trigger.get_memory()]))
         self.stats.record("trigger.step", start)
 
@@ -297,6 +301,8 @@ class PathTrackingController(Diagram):
             builder.AddNamedSystem("event_trigger", trigger)
             builder.Connect(channel_command, trigger.GetInputPort("speed_command"))
             builder.Connect(trigger.GetOutputPort("mode"), tube_mpc.GetInputPort("mode"))
+            if guidance.HasOutputPort("path_acquired"):
+                builder.Connect(guidance.GetOutputPort("path_acquired"), trigger.GetInputPort("path_acquired"))
             if relative is not None:
                 builder.Connect(channel_state, trigger.GetInputPort("state"))
             else:

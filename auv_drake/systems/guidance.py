@@ -9,6 +9,7 @@ per period and the chain guidance → trigger → tube MPC adds no sample delay.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -20,7 +21,8 @@ from auv_drake.control.statistics import Statistics
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import Scenario
 
-__all__ = ["LmpcGuidanceSystem", "UnderactuatedGuidanceSystem", "guidance_limits", "make_guidance_system"]
+__all__ = ["GuidanceLimits", "LmpcGuidanceSystem", "UnderactuatedGuidanceSystem", "guidance_limits",
+           "make_guidance_system"]
 
 
 class LmpcGuidanceSystem(LeafSystem):
@@ -67,6 +69,12 @@ class LmpcGuidanceSystem(LeafSystem):
             "speed_command",
             5,
             self._calc_command,
+            prerequisites_of_calc={self.cache_entry_ticket(self._result_port.cache_entry().cache_index())},
+        )
+        self.DeclareVectorOutputPort(
+            "path_acquired",
+            1,
+            lambda context, output: output.SetAtIndex(0, float(self._result_port.Eval(context).path_acquired)),
             prerequisites_of_calc={self.cache_entry_ticket(self._result_port.cache_entry().cache_index())},
         )
         self.DeclarePeriodicDiscreteUpdateEvent(guidance.period, 0.0, self._update)
@@ -124,6 +132,7 @@ class _GuidanceStepResult:
     memory: np.ndarray = field(default_factory=lambda: np.zeros(0))
     non_finite_measurement: bool = False
     solver_exception: bool = False
+    path_acquired: bool = False
 
 
 class UnderactuatedGuidanceSystem(LeafSystem):
@@ -138,14 +147,17 @@ class UnderactuatedGuidanceSystem(LeafSystem):
         - current_estimate (optional)
         output_ports:
         - speed_command
+        - path_acquired
         - step_result
 
     ``state`` is the measured plant state (10); ``reference_preview`` the
     :class:`~auv_drake.systems.sources.ReferencePath` ``preview`` on the guidance grid (η_r and u_sr
     at ``t + kh``); ``current_estimate`` the earth-frame current estimate (zero when unconnected).
-    ``speed_command`` is ``v_d``, computed with direct feedthrough; ``step_result`` is the step as
-    a Python object (the command, the new memory, fault flags), read by the periodic update. The
-    guidance memory and the fault counters are two named discrete-state groups.
+    ``speed_command`` is ``v_d``, computed with direct feedthrough; ``path_acquired`` is 1 once the
+    guidance has acquired the path (latched, :attr:`UnderactuatedGuidance.path_acquired`), read by
+    the event trigger; ``step_result`` is the step as a Python object (the command, the new memory,
+    fault flags), read by the periodic update. The guidance memory and the fault counters are two
+    named discrete-state groups.
     """
 
     def __init__(self, guidance: UnderactuatedGuidance, initial_speed: np.ndarray) -> None:
@@ -169,6 +181,12 @@ class UnderactuatedGuidanceSystem(LeafSystem):
             "speed_command",
             5,
             lambda context, output: output.SetFromVector(self._result_port.Eval(context).command),
+            prerequisites_of_calc={self.cache_entry_ticket(self._result_port.cache_entry().cache_index())},
+        )
+        self.DeclareVectorOutputPort(
+            "path_acquired",
+            1,
+            lambda context, output: output.SetAtIndex(0, float(self._result_port.Eval(context).path_acquired)),
             prerequisites_of_calc={self.cache_entry_ticket(self._result_port.cache_entry().cache_index())},
         )
         self.DeclarePeriodicDiscreteUpdateEvent(guidance.period, 0.0, self._update)
@@ -201,6 +219,7 @@ class UnderactuatedGuidanceSystem(LeafSystem):
         if result.non_finite_measurement or result.solver_exception:
             guidance.set_memory(memory)
             result.command = guidance.held_command()
+        result.path_acquired = guidance.path_acquired
         output.set_value(result)
         self._last_step_time = self.stats.clock() - start
 
@@ -218,14 +237,25 @@ class UnderactuatedGuidanceSystem(LeafSystem):
         return {"non_finite_measurements": int(values[0]), "solver_exceptions": int(values[1])}
 
 
+class GuidanceLimits(NamedTuple):
+    """The underactuated guidance's limits for one channel controller (:func:`guidance_limits`)."""
+
+    yaw_rate_max: float
+    """Yaw-rate bound once the path is acquired (rad/s)."""
+    surge_min: float | None
+    """Surge floor (m/s), or ``None`` for the rudder's turn speed only."""
+    approach_yaw_rate_max: float
+    """Yaw-rate bound until the path is acquired (rad/s)."""
+
+
 def make_guidance_system(
-    scenario: Scenario, limits: tuple[float, float | None] | None = None
+    scenario: Scenario, limits: GuidanceLimits | None = None
 ) -> LmpcGuidanceSystem | UnderactuatedGuidanceSystem:
     """The guidance of ``scenario.guidance.model``: ``underactuated`` (default) or ``paper`` (eqs. 24–30).
 
     The underactuated guidance gets its turn and speed limits from the vehicle (``docs/design.md``
-    §6.2): the rudder limit of ``scenario.actuators`` and ``limits`` = (yaw-rate bound, surge floor)
-    of the channel controller, by default :func:`guidance_limits` of the nominal MPC
+    §6.2): the rudder limit of ``scenario.actuators`` and ``limits`` of the channel controller, by
+    default :func:`guidance_limits` of the nominal MPC
     (:func:`~auv_drake.systems.controllers.make_path_tracking_controller` passes the tube
     controllers' own).
     """
@@ -234,17 +264,18 @@ def make_guidance_system(
     if scenario.guidance.model == "paper":
         return LmpcGuidanceSystem(LmpcGuidance(scenario.guidance, period, initial_speed=initial_speed), initial_speed)
     vehicle = load_vehicle(scenario.vehicle.data)
-    yaw_rate_max, surge_min = guidance_limits(scenario) if limits is None else limits
+    limits = guidance_limits(scenario) if limits is None else limits
     guidance = UnderactuatedGuidance(
         scenario.guidance, vehicle, period, initial_speed=initial_speed,
-        yaw_rate_max=yaw_rate_max, rudder_max=float(scenario.actuators.magnitude()[1]), surge_min=surge_min,
+        yaw_rate_max=limits.yaw_rate_max, rudder_max=float(scenario.actuators.magnitude()[1]),
+        surge_min=limits.surge_min, approach_yaw_rate_max=limits.approach_yaw_rate_max,
     )
     return UnderactuatedGuidanceSystem(guidance, initial_speed)
 
 
 def guidance_limits(scenario: Scenario, controller: str = "mpc",
-                    synthesis: object | None = None) -> tuple[float, float | None]:
-    """The underactuated guidance's yaw-rate bound (rad/s) and surge floor (m/s, or ``None``) for
+                    synthesis: object | None = None) -> GuidanceLimits:
+    """The underactuated guidance's yaw-rate bounds (rad/s) and surge floor (m/s, or ``None``) for
     ``controller`` (``docs/design.md`` §6.2).
 
     Yaw rate: ``turn_box_fraction`` of the heading state box's yaw-rate bound (the box the synthesis
@@ -255,10 +286,13 @@ def guidance_limits(scenario: Scenario, controller: str = "mpc",
     Surge floor: for the tube controllers the low end of the surge nominal's window (the certified
     speed range less the surge tube), so the guidance never asks for a speed the heading and depth
     certificates do not cover; for ``mpc`` none beyond the turn speed of the rudder.
+    Approach (until the path is acquired, when the tube controllers have not engaged and run the
+    start-up OCP): the nominal MPC's bound for every controller.
     """
     box = (float(synthesis.channel("heading").tightening.state_upper[1]) if synthesis is not None
            else scenario.synthesis.state_box("heading")[1])  # the box the synthesis chose, else the largest
     bound = float(scenario.guidance.underactuated.turn_box_fraction * box)
+    approach = bound
     floor = None
     if controller in ("rtmpc", "atmpc") and synthesis is not None:
         cells = range(max(1, len(getattr(synthesis, "speed_cells", ()))))
@@ -266,4 +300,4 @@ def guidance_limits(scenario: Scenario, controller: str = "mpc",
         bound = min(bound, tube)
         window = synthesis.channel("surge").rigid_state_bounds()[0]
         floor = float(window[0]) if np.size(window) else None
-    return bound, floor
+    return GuidanceLimits(bound, floor, approach)

@@ -22,8 +22,8 @@ import numpy as np
 from auv_drake.control.ocp import kernels
 from auv_drake.synthesis.results import Tightening, TubeTable
 
-__all__ = ["StageBounds", "StartupBounds", "RigidBounds", "FlexibleBounds", "NominalBox", "flexible_levels",
-           "tube_recursion", "rate_floor"]
+__all__ = ["StageBounds", "StartupBounds", "startup_guard", "RigidBounds", "FlexibleBounds", "NominalBox",
+           "flexible_levels", "tube_recursion", "rate_floor"]
 
 
 def tube_recursion(rho: float, const: float, coeffs: tuple[float, ...], s0: float, steps: int) -> list[float]:
@@ -75,6 +75,28 @@ class StageBounds:
         return self.x_lo, self.x_hi, self.u_max, self.du_max, self.s
 
 
+def startup_guard(tightening: Tightening, table: TubeTable, n: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
+    """The state rows of the tube controllers' start-up OCP, ``(lower, upper)`` per stage ``(N+1, n)``.
+
+    ``X`` at every stage but the first, which is ``X ⊖ s_1 Ω``: ``s_1`` the level one step of the
+    flexible tube of eqs. (38)–(39) reaches from ``s_0 = 0`` (the synthesis' ``TubeTable``), never
+    tighter than the rigid ``X ⊖ Ω`` (the rigid box where the table is not certified). Only the
+    first stage is applied before the next step re-plans from the measurement (:class:`StartupBounds`).
+    """
+    lo = np.asarray(tightening.state_lower, float).reshape(n)
+    hi = np.asarray(tightening.state_upper, float).reshape(n)
+    rigid_hi = hi - np.asarray(tightening.state_upper_tightened, float).reshape(n)
+    rigid_lo = np.asarray(tightening.state_lower_tightened, float).reshape(n) - lo
+    rows = np.asarray(table.row_tightening, float)
+    if table.certified and rows.ndim == 2 and rows.shape[0] >= 2 and rows.shape[1] >= n:
+        rigid_hi, rigid_lo = np.minimum(rows[1, :n], rigid_hi), np.minimum(rows[1, :n], rigid_lo)
+    lower, upper = np.tile(lo, (horizon + 1, 1)), np.tile(hi, (horizon + 1, 1))
+    stage1 = min(1, horizon)
+    lower[stage1] += rigid_lo
+    upper[stage1] -= rigid_hi
+    return lower, upper
+
+
 class StartupBounds:
     """The original sets of eq. (3) at every stage — relaxed when the measured state is outside.
 
@@ -86,13 +108,18 @@ class StartupBounds:
     measured value plus 5 % of the box width on every stage: the problem stays feasible, the
     tracking cost pulls the state back, and the bound returns to the box with the measurement.
 
-    ``guard`` (``(lower, upper)``, the start-up of the tube controllers): the state rows of stages
-    ``1 … N`` are this box (the rigid tube's box, ``X ⊖ Ω``) instead of ``X``; inputs and rates keep
-    the original bounds (the applied input is ``ū_0`` itself). Because ``x̄_0 = x`` every step, a
-    start-up step is a tube step from ``z_0 = 0`` (held feedback ``K z_0 = 0``), so ``z_1 ∈ Ω`` and
-    ``x_1 = x̄_1 + z_1 ∈ (X ⊖ Ω) ⊕ Ω ⊆ X``: the actual state stays in ``X`` whenever it starts there.
-    A measured state between the guard and ``X`` relaxes the violated bound to ``X``'s; outside ``X``
-    to the measurement plus the 5 % margin, as without a guard.
+    ``guard`` (``(lower, upper)``, each ``(n,)`` or per stage ``(N+1, n)``; the start-up of the tube
+    controllers): the state rows of stage ``k`` are the guard's instead of ``X``'s; inputs and rates
+    keep the original bounds (the applied input is ``ū_0`` itself). The tube controllers pass
+    :func:`startup_guard`, ``X ⊖ s_1 Ω`` at stage 1 and ``X`` beyond: because ``x̄_0 = x`` every step,
+    a start-up step is a tube step from ``z_0 = 0`` (held feedback ``K z_0 = 0``), so ``z_1 ∈ s_1 Ω``
+    (one step of eq. 39) and ``x_1 = x̄_1 + z_1 ∈ (X ⊖ s_1 Ω) ⊕ s_1 Ω ⊆ X``: the actual state stays
+    in ``X`` whenever it starts there and the one-step error stays within the bound. The later
+    stages are re-planned from the next measurement; tightening them as well (by ``Ω``, as before)
+    held the approach turn to the tube's nominal yaw rate, since a 0.45 s horizon cannot bring the
+    yaw rate down to a tighter tail bound. A measured state outside the stage-1 guard relaxes the
+    violated bound to ``X``'s on every stage; outside ``X`` to the measurement plus the 5 % margin,
+    as without a guard.
     """
 
     def __init__(self, tightening: Tightening, n: int, horizon: int,
@@ -101,14 +128,21 @@ class StartupBounds:
         self.x_hi = np.asarray(tightening.state_upper, float).reshape(n)
         self.horizon = horizon
         self._margin = 0.05 * (self.x_hi - self.x_lo)
+        stages = (horizon + 1, n)
         if guard is None:
-            self.g_lo, self.g_hi = self.x_lo, self.x_hi
+            g_lo, g_hi = np.broadcast_to(self.x_lo, stages), np.broadcast_to(self.x_hi, stages)
         else:
-            self.g_lo = np.maximum(np.asarray(guard[0], float).reshape(n), self.x_lo)
-            self.g_hi = np.minimum(np.asarray(guard[1], float).reshape(n), self.x_hi)
-        self._box = StageBounds.constant(self.g_lo, self.g_hi, float(tightening.input_max),
-                                         float(tightening.rate_max), 0.0, horizon)
-        self._g_lo_list, self._g_hi_list = self.g_lo.tolist(), self.g_hi.tolist()
+            g_lo = np.maximum(np.broadcast_to(np.asarray(guard[0], float), stages), self.x_lo)
+            g_hi = np.minimum(np.broadcast_to(np.asarray(guard[1], float), stages), self.x_hi)
+        self.g_lo, self.g_hi = np.array(g_lo), np.array(g_hi)
+        for a in (self.g_lo, self.g_hi):
+            a.setflags(write=False)
+        box = StageBounds.constant(self.x_lo, self.x_hi, float(tightening.input_max),
+                                   float(tightening.rate_max), 0.0, horizon)
+        self._box = StageBounds(self.g_lo, self.g_hi, box.u_max, box.du_max, box.s,
+                                bool(np.all(self.g_lo <= self.g_hi)) and box.feasible)
+        stage1 = min(1, horizon)
+        self._g_lo_list, self._g_hi_list = self.g_lo[stage1].tolist(), self.g_hi[stage1].tolist()
 
     def __call__(self, s0: float = 0.0, x0: np.ndarray | None = None) -> StageBounds:
         """The (guard) box, or the box relaxed around a measured state ``x0`` outside it."""
@@ -120,11 +154,12 @@ class StartupBounds:
         return self._box
 
     def _relaxed(self, x0: np.ndarray) -> StageBounds:
-        N, box = self.horizon, self._box
-        x_hi = np.where(x0 > self.g_hi, np.maximum(self.x_hi, x0 + self._margin), self.g_hi)
-        x_lo = np.where(x0 < self.g_lo, np.minimum(self.x_lo, x0 - self._margin), self.g_lo)
-        return StageBounds(np.tile(x_lo, (N + 1, 1)), np.tile(x_hi, (N + 1, 1)), box.u_max, box.du_max, box.s,
-                           box.feasible)
+        box = self._box
+        stage1 = min(1, self.horizon)
+        above, below = x0 > self.g_hi[stage1], x0 < self.g_lo[stage1]
+        x_hi = np.where(above, np.maximum(self.x_hi, x0 + self._margin), self.g_hi)
+        x_lo = np.where(below, np.minimum(self.x_lo, x0 - self._margin), self.g_lo)
+        return StageBounds(x_lo, x_hi, box.u_max, box.du_max, box.s, box.feasible)
 
 
 class RigidBounds:
