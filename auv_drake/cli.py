@@ -7,13 +7,13 @@ Exit codes: 0 success; 2 bad input (a one-line message naming the field or file,
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import traceback
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import NoReturn
 
+from auv_drake.analysis.json_io import write_json
 from auv_drake.config import ConfigError
 
 __all__ = ["main", "build_parser"]
@@ -41,21 +41,6 @@ def _positive_float(name: str) -> Callable[[str], float]:
         return value
 
     return parse
-
-
-def _write_json(path: Path, data: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(data, indent=2, default=_json_default) + "\n")
-
-
-def _json_default(value: Any) -> Any:
-    import numpy as np
-
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
 def _progress_bar(total: float, description: str):
@@ -99,7 +84,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     metrics["warnings"] = run_warnings + feasibility_warnings(scenario, run_warnings)
     for text in metrics["warnings"]:
         print(f"warning: {text}", file=sys.stderr)
-    _write_json(out / "metrics.json", metrics)
+    write_json(out / "metrics.json", metrics)
     if getattr(args, "record", False):
         from auv_drake.viz.recording import record_runs
 
@@ -130,7 +115,7 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
     print(format_synthesis_table(result))
     print(format_design(result))
     if args.out:
-        _write_json(Path(args.out), synthesis_to_json(result))
+        write_json(Path(args.out), synthesis_to_json(result))
         print(f"wrote {args.out}")
     return EXIT_OK
 

@@ -11,7 +11,6 @@ says what is missing.
 from __future__ import annotations
 
 import contextlib
-import json
 import time
 import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -20,9 +19,11 @@ from typing import Any
 
 import numpy as np
 
+from auv_drake.analysis.json_io import write_json
 from auv_drake.metrics import compute_metrics
 from auv_drake.scenario import Scenario
 from auv_drake.simulation import SimulationLog, simulate
+from auv_drake.synthesis.certified_scenario import resolve_synthesis
 
 __all__ = ["PAPER_TABLE_5", "PAPER_TABLE_6", "analysis_notes", "run_comparison", "summary_markdown"]
 
@@ -41,26 +42,6 @@ TUBE_CONTROLLERS = ("rtmpc", "atmpc")
 CHANNELS = ("surge", "heading", "depth")
 EARLY_PEAK_S = 2.0  # a phase maximum this close to the phase start counts as "at its start"
 BOUND_TOLERANCE = 1e-3  # relative: a peak within 0.1 % of its bound is "on the bound"
-
-
-def _json_ready(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _json_ready(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_ready(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    if isinstance(value, float) and not np.isfinite(value):
-        return None
-    return value
-
-
-def write_json(path: Path, data: Any) -> None:
-    """Write ``data`` as indented JSON (NumPy values converted, non-finite floats as ``null``)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(_json_ready(data), indent=2) + "\n")
 
 
 def _fmt(value: Any, digits: int = 3) -> str:
@@ -430,17 +411,6 @@ def warnings_section(warning_texts: Sequence[str]) -> list[str]:
     if not warning_texts:
         return []
     return ["", "## Warnings", "", *[f"- {text}" for text in warning_texts]]
-
-
-def resolve_synthesis(scenario: Scenario) -> tuple[Scenario, Any]:
-    """The scenario as run (certified disturbance scale resolved) and its offline synthesis."""
-    if scenario.disturbance.scale_to_certified:
-        from auv_drake.synthesis.certified_scenario import certify_disturbance
-
-        return certify_disturbance(scenario)
-    from auv_drake.synthesis.synthesize import synthesize
-
-    return scenario, synthesize(scenario)
 
 
 def _bound_text(peak: float, bound: float, unit: str, digits: int = 3) -> str:

@@ -225,9 +225,9 @@ def build_diagram(scenario: Scenario, controller: str = "open-loop", **options: 
 
     scenario = resolve_design(scenario)  # a scenario built in code may leave design knobs to the mission
     if scenario.disturbance.scale_to_certified:
-        from auv_drake.synthesis.certified_scenario import certify_disturbance
+        from auv_drake.synthesis.certified_scenario import resolve_synthesis
 
-        scenario, synthesis = certify_disturbance(scenario)
+        scenario, synthesis = resolve_synthesis(scenario)
         if controller != "open-loop":
             options.setdefault("synthesis", synthesis)
     builder = DiagramBuilder()

@@ -105,7 +105,8 @@ def run_suite(
     progress: Callable[[str, str, float], None] | None = None,
 ) -> dict[str, Any]:
     """Run every scenario of ``suite`` with every controller; write ``suite.md``, ``suite.json``, ``suite.png``."""
-    from auv_drake.compare import run_comparison, write_json
+    from auv_drake.analysis.json_io import write_json
+    from auv_drake.compare import run_comparison
 
     out_dir = Path(out_dir)
     duration = suite.duration_s if duration_s is None else float(duration_s)

@@ -1,7 +1,7 @@
 """``auv-drake bench``: controller timing on the closed-loop paper scenario (``docs/performance.md``).
 
 For each controller the scenario runs through :func:`auv_drake.simulation.simulate` with the
-synthesis of :func:`auv_drake.compare.resolve_synthesis`. Every figure is read from the
+synthesis of :func:`auv_drake.synthesis.certified_scenario.resolve_synthesis`. Every figure is read from the
 controller's :class:`~auv_drake.control.statistics.Statistics` (``PathTrackingController.stats``,
 reset by the systems at initialization): nothing is wrapped or patched. Reported per control step:
 
@@ -265,8 +265,8 @@ def run_bench(scenario_name: str = "paper", steps: int = 2000, controllers=("mpc
     """Run the benchmark; returns the JSON-ready report (see the module docstring)."""
     import warnings
 
-    from auv_drake.compare import resolve_synthesis
     from auv_drake.scenario import load_scenario
+    from auv_drake.synthesis.certified_scenario import resolve_synthesis
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -357,7 +357,7 @@ def format_report(report: dict[str, Any]) -> str:
 
 
 def write_report(report: dict[str, Any], path: str | Path) -> None:
-    from auv_drake.compare import write_json
+    from auv_drake.analysis.json_io import write_json
 
     write_json(Path(path), report)
 

@@ -11,7 +11,6 @@ absent), and every other column starting with one of :data:`FIGURE_PREFIXES` is 
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Mapping
 from pathlib import Path
@@ -19,6 +18,8 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+
+from auv_drake.analysis.json_io import json_text
 
 __all__ = [
     "PATH_FIGURES",
@@ -301,22 +302,6 @@ def _markdown(rows: pd.DataFrame, summary: Mapping[str, Any], manifest: Mapping[
     return "\n".join(lines) + "\n"
 
 
-def _json_ready(value: Any) -> Any:
-    if isinstance(value, Mapping):
-        return {str(k): _json_ready(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_ready(v) for v in value]
-    if value is pd.NA or value is None:
-        return None
-    if isinstance(value, (np.bool_, bool)):
-        return bool(value)
-    if isinstance(value, (np.integer, int)):
-        return int(value)
-    if isinstance(value, (np.floating, float)):
-        return float(value) if math.isfinite(value) else None
-    return value if isinstance(value, str) else str(value)
-
-
 def write_mission_table(table: pd.DataFrame, out: Path, manifest: Mapping[str, Any]) -> Path:
     """Write ``out/missions.md``, ``out/missions.json`` (rows and aggregate) and ``out/missions.parquet``
     (the rows); returns the Markdown path."""
@@ -334,7 +319,7 @@ def write_mission_table(table: pd.DataFrame, out: Path, manifest: Mapping[str, A
     data = {"manifest": dict(manifest), "aggregate": summary, "rows": rows.to_dict("records")}
     atomic_write_bytes(out / "missions.md", lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
     atomic_write_bytes(out / "missions.json",
-                       lambda tmp: Path(tmp).write_text(json.dumps(_json_ready(data), indent=1) + "\n"))
+                       lambda tmp: Path(tmp).write_text(json_text(data, indent=1, fallback=str)))
     frame = _normalise(rows.copy())
     atomic_write_bytes(out / "missions.parquet", lambda tmp: frame.to_parquet(tmp, index=False))
     return out / "missions.md"

@@ -26,6 +26,7 @@ from typing import Any
 
 import pandas as pd
 
+from auv_drake.analysis.json_io import json_text
 from auv_drake.config import ConfigError
 
 __all__ = [
@@ -164,7 +165,7 @@ class RowStore:
                             f"({previous.get(name)!r} vs {value!r}); choose another --out"
                         )
                 return
-        text = json.dumps(dict(manifest), indent=2, sort_keys=True) + "\n"
+        text = json_text(dict(manifest), indent=2, sort_keys=True)
         atomic_write_bytes(path, lambda tmp: Path(tmp).write_text(text))
 
     def add(self, row: Mapping[str, Any]) -> None:

@@ -20,8 +20,6 @@ synthesis), and writes both to ``falsify.md``.
 
 from __future__ import annotations
 
-import json
-import math
 import os
 import sys
 import time
@@ -34,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from auv_drake.analysis.json_io import json_text, write_json
 from auv_drake.falsification.objective import (
     DIVERGED_MARGIN,
     ROW_KINDS,
@@ -265,21 +264,6 @@ def write_scenario_yaml(scenario: Scenario, path: Path, header: str = "") -> Non
     path.write_text(comment + text)
 
 
-def _json_ready(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _json_ready(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_ready(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _json_ready(value.tolist())
-    if isinstance(value, (np.floating, float)):
-        v = float(value)
-        return v if math.isfinite(v) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    return value
-
-
 def _default_out(scenario: str, controller: str) -> Path:
     return Path("results/falsify") / f"{Path(scenario).stem}-{controller}"
 
@@ -297,9 +281,9 @@ def run_falsification(config: FalsifyConfig) -> FalsifyResult:
     ConfigError
         Bad configuration values, naming the flag.
     """
-    from auv_drake.compare import resolve_synthesis
     from auv_drake.config import ConfigError
     from auv_drake.scenario import load_scenario
+    from auv_drake.synthesis.certified_scenario import resolve_synthesis
 
     if config.controller not in FALSIFY_CONTROLLERS:
         raise ConfigError(f"--controller: unknown {config.controller!r} (choose from {', '.join(FALSIFY_CONTROLLERS)})")
@@ -381,7 +365,7 @@ def run_falsification(config: FalsifyConfig) -> FalsifyResult:
         "checks": checks,
         "evaluations": evaluations,
     }
-    (out / "evaluations.json").write_text(json.dumps(_json_ready(data), indent=1) + "\n")
+    write_json(out / "evaluations.json", data, indent=1)
     _convergence_plot(evaluations, out / "convergence.png", f"{config.controller} on {nominal.name}")
     result = FalsifyResult(out, space, tuple(evaluations), worst, worst_scenario, wall, checks)
     (out / "falsify.md").write_text(_summary(result, config, command, duration, data["config"]["popsize"]))
@@ -473,7 +457,7 @@ def _summary(result: FalsifyResult, config: FalsifyConfig, command: str, duratio
         for row, value in rows.items():
             lines.append(f"| {channel} | {row} | {value:.4f} |")
     if "preconditions" in worst and config.controller in TUBE_CONTROLLERS:
-        pre = json.dumps(_json_ready(worst["preconditions"]))
+        pre = json_text(worst["preconditions"], indent=None)
         lines += ["", f"Certificate preconditions on the worst case's tube steps: `{pre}`."]
     if config.controller in TUBE_CONTROLLERS and margin is not None:
         if margin < -VIOLATION_TOLERANCE:

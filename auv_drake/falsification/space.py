@@ -221,7 +221,7 @@ def search_space(scenario: Scenario, synthesis: Any, bounds: SearchBounds | None
     ----------
     scenario
         The nominal scenario (with ``disturbance.scale`` already resolved when it asks for
-        ``scale_to_certified``: :func:`auv_drake.compare.resolve_synthesis`).
+        ``scale_to_certified``: :func:`auv_drake.synthesis.certified_scenario.resolve_synthesis`).
     synthesis
         Its offline synthesis (``TubeSynthesis``).
     bounds

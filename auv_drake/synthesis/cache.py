@@ -19,6 +19,7 @@ import json
 import os
 from pathlib import Path
 
+from auv_drake.analysis.json_io import json_text
 from auv_drake.scenario import Scenario, design_uncertainty
 from auv_drake.synthesis.results import TubeSynthesis
 
@@ -80,7 +81,7 @@ def store_cached(result: TubeSynthesis) -> None:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(json.dumps(synthesis_to_json(result)))
+        tmp.write_text(json_text(synthesis_to_json(result), indent=None))
         tmp.replace(path)
     except OSError:
         pass

@@ -17,7 +17,7 @@ from auv_drake.scenario import Scenario
 from auv_drake.synthesis.results import TubeSynthesis
 from auv_drake.synthesis.synthesize import synthesize
 
-__all__ = ["certify_disturbance"]
+__all__ = ["certify_disturbance", "resolve_synthesis"]
 
 
 def _at_scale(scenario: Scenario, scale: float) -> Scenario:
@@ -60,3 +60,15 @@ def certify_disturbance(scenario: Scenario, tolerance: float = 0.005) -> tuple[S
         else:
             high = middle
     return _at_scale(scenario, low), best
+
+
+def resolve_synthesis(scenario: Scenario) -> tuple[Scenario, TubeSynthesis]:
+    """The scenario as run and its offline synthesis: the one resolver of
+    ``disturbance.scale_to_certified`` (``compare``, ``simulate``, ``falsify``, ``bench``).
+
+    With ``scale_to_certified`` the certified disturbance scale is resolved
+    (:func:`certify_disturbance`); otherwise the scenario is returned as it is with its synthesis.
+    """
+    if scenario.disturbance.scale_to_certified:
+        return certify_disturbance(scenario)
+    return scenario, synthesize(scenario)
