@@ -63,9 +63,13 @@ def _progress_bar(total: float, description: str):
     return bar, update
 
 
+def _or_nan(value: float | None) -> float:
+    return float("nan") if value is None else value
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from auv_drake.compare import feasibility_warnings, recorded_warnings
-    from auv_drake.metrics import compute_metrics
+    from auv_drake.metrics import run_metrics
     from auv_drake.scenario import load_scenario
     from auv_drake.simulation import simulate
 
@@ -80,9 +84,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     log.save_npz(str(out / "log.npz"))
     log.save_csv(str(out / "log.csv"))
     with recorded_warnings(run_warnings):
-        metrics = compute_metrics(log, scenario)
-    metrics["warnings"] = run_warnings + feasibility_warnings(scenario, run_warnings)
-    for text in metrics["warnings"]:
+        record = run_metrics(log, scenario)
+    metrics = record.with_values(warnings=run_warnings + feasibility_warnings(scenario, run_warnings))
+    for text in metrics.warnings:
         print(f"warning: {text}", file=sys.stderr)
     write_json(out / "metrics.json", metrics)
     if getattr(args, "record", False):
@@ -90,9 +94,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
         record_runs([log], scenario, out / "recording.html")
     print(
-        f"{args.controller} on {scenario.name}: {metrics['duration_s']:.1f} s simulated in "
-        f"{log.wall_time_s:.2f} s ({metrics['realtime_factor']:.0f}x real time); "
-        f"max position deviation {metrics.get('max_position_deviation_m', float('nan')):.3f} m; "
+        f"{args.controller} on {scenario.name}: {metrics.duration_s:.1f} s simulated in "
+        f"{log.wall_time_s:.2f} s ({metrics.realtime_factor:.0f}x real time); "
+        f"max position deviation {_or_nan(metrics.max_position_deviation_m):.3f} m; "
         f"wrote {out}/metrics.json, log.npz, log.csv"
     )
     return EXIT_OK

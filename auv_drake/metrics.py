@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 
 from auv_drake.analysis.path_following import path_following_figures, project_onto_path
+from auv_drake.analysis.records import RunMetrics
 from auv_drake.model.dynamics import body_current_velocity, pose_derivative, wrap_angle
 from auv_drake.model.plant_model import plant_spec
 from auv_drake.scenario import Scenario, make_path_shape
@@ -28,6 +29,7 @@ __all__ = [
     "reference_figures",
     "path_following_metrics",
     "compute_metrics",
+    "run_metrics",
 ]
 
 _CHANNEL_ROWS = {"surge": (0,), "heading": (1, 4), "depth": (2, 3)}  # indices into ν = (u, v, w, q, r)
@@ -550,7 +552,19 @@ def path_following_metrics(log: SimulationLog, scenario: Scenario) -> dict[str, 
     ).to_dict()
 
 
+def run_metrics(log: SimulationLog, scenario: Scenario, synthesis: Any = None) -> RunMetrics:
+    """The run's metrics as a typed record (:class:`auv_drake.analysis.records.RunMetrics`), whose
+    ``to_json_dict()`` is ``metrics.json`` (:func:`compute_metrics`)."""
+    return RunMetrics.from_json_dict(_metric_figures(log, scenario, synthesis))
+
+
 def compute_metrics(log: SimulationLog, scenario: Scenario, synthesis: Any = None) -> dict[str, Any]:
+    """Every ``metrics.json`` key that applies to this run, as plain data
+    (``run_metrics(log, scenario, synthesis).to_json_dict()``; see :func:`_metric_figures`)."""
+    return run_metrics(log, scenario, synthesis).to_json_dict()
+
+
+def _metric_figures(log: SimulationLog, scenario: Scenario, synthesis: Any = None) -> dict[str, Any]:
     """Every ``metrics.json`` key that applies to this run.
 
     Controller-specific entries (step times, violations, containment, trigger counts, fallbacks)

@@ -19,11 +19,12 @@ the acquisition time (from which the cross-track stays ≤ ``simulation.acquisit
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from auv_drake.analysis.records import ChannelFigures, PathFollowing, Record, RunMetrics, ViolationCounts
 from auv_drake.config import ConfigError, load_dataclass, load_yaml_file
 from auv_drake.scenario import available_scenarios, load_scenario, scenario_directory
 
@@ -73,27 +74,35 @@ def load_suite(name_or_path: str | Path = "default") -> SuiteConfig:
     return suite
 
 
-def _row(metrics: dict[str, Any]) -> dict[str, Any]:
-    steady = metrics.get("steady_phase", {})
-    containment = [v for v in (metrics.get("tube_containment") or {}).values() if v is not None]
-    path = metrics.get("path_following") or {}
+def _row(metrics: Mapping[str, Any] | RunMetrics) -> dict[str, Any]:
+    m = RunMetrics.from_json_dict(metrics)
+    steady = m.phase("steady_phase")
+    containment = [v for v in (m.tube_containment or ChannelFigures()).values() if v is not None]
+    path = m.path_following or PathFollowing()
+
+    def state(counts: ViolationCounts | None) -> int | None:
+        return None if counts is None else counts.state
+
+    def plain(record: Record | None) -> dict[str, Any] | None:
+        return None if record is None else record.to_json_dict()
+
     return {
-        "steady_max_position_deviation_m": steady.get("max_position_deviation_m"),
-        "position_deviation_growth": metrics.get("position_deviation_growth"),
-        "steady_max_yaw_deviation_deg": steady.get("max_yaw_deviation_deg"),
-        "steady_max_course_deviation_deg": steady.get("max_course_deviation_deg"),
-        "constraint_violations": metrics.get("constraint_violations"),
-        "state_violations_all_steps": (metrics.get("constraint_violations_all_steps") or {}).get("state"),
-        "state_violations_after_box_entry": (metrics.get("constraint_violations_after_box_entry") or {}).get("state"),
+        "steady_max_position_deviation_m": steady.max_position_deviation_m,
+        "position_deviation_growth": m.position_deviation_growth,
+        "steady_max_yaw_deviation_deg": steady.max_yaw_deviation_deg,
+        "steady_max_course_deviation_deg": steady.max_course_deviation_deg,
+        "constraint_violations": plain(m.constraint_violations),
+        "state_violations_all_steps": state(m.constraint_violations_all_steps),
+        "state_violations_after_box_entry": state(m.constraint_violations_after_box_entry),
         "tube_containment_min": min(containment) if containment else None,
-        "fallbacks": metrics.get("fallbacks"),
-        "step_time_median_ms": (metrics.get("step_time_ms") or {}).get("median"),
-        "trigger": metrics.get("trigger"),
-        "cross_track_steady_max_m": path.get("cross_track_steady_max_m"),
-        "along_track_lag_steady_max_m": path.get("along_track_lag_steady_max_m"),
-        "along_track_lag_final_m": path.get("along_track_lag_final_m"),
-        "acquisition_time_s": path.get("acquisition_time_s"),
-        "lost_path": path.get("lost_path"),
+        "fallbacks": m.fallbacks,
+        "step_time_median_ms": None if m.step_time_ms is None else m.step_time_ms.median,
+        "trigger": plain(m.trigger),
+        "cross_track_steady_max_m": path.cross_track_steady_max_m,
+        "along_track_lag_steady_max_m": path.along_track_lag_steady_max_m,
+        "along_track_lag_final_m": path.along_track_lag_final_m,
+        "acquisition_time_s": path.acquisition_time_s,
+        "lost_path": path.lost_path,
     }
 
 

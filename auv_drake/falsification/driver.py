@@ -124,7 +124,7 @@ def evaluate_scenario(scenario: Scenario, controller: str, design: Any, duration
     ``path_following`` block when the metrics provide one. A simulation that raises is recorded
     with ``error`` and the margin :data:`~auv_drake.falsification.objective.DIVERGED_MARGIN`.
     """
-    from auv_drake.metrics import compute_metrics
+    from auv_drake.metrics import run_metrics
     from auv_drake.simulation import simulate
 
     start = time.perf_counter()
@@ -134,17 +134,19 @@ def evaluate_scenario(scenario: Scenario, controller: str, design: Any, duration
             warnings.simplefilter("ignore")
             log = simulate(scenario, controller, duration_s, **options)
             record = run_margins(log, scenario, design, certified, kinds)
-            metrics = compute_metrics(log, scenario, design)
+            metrics = run_metrics(log, scenario, design)
     except Exception as error:  # noqa: BLE001 - a failed run is a result of the search, recorded
         return {"margin": DIVERGED_MARGIN, "violation": -DIVERGED_MARGIN, "worst": {"channel": "all", "row": "error",
                 "time_s": None}, "error": f"{type(error).__name__}: {error}",
                 "wall_time_s": time.perf_counter() - start}
     record["wall_time_s"] = time.perf_counter() - start
-    for key in ("constraint_violations", "tube_containment", "path_following"):
-        if key in metrics:
-            record[key] = metrics[key]
-    if "certificate" in metrics:
-        pre = dict(metrics["certificate"]["preconditions"])
+    for key, section in (("constraint_violations", metrics.constraint_violations),
+                         ("tube_containment", metrics.tube_containment),
+                         ("path_following", metrics.path_following)):
+        if section is not None:
+            record[key] = section.to_json_dict()
+    if metrics.certificate is not None:
+        pre = metrics.certificate.preconditions.to_json_dict()
         pre.pop("note", None)
         record["preconditions"] = pre
     return record
