@@ -238,3 +238,27 @@ def test_reference_figures_and_compute_metrics_on_a_synthetic_log(scenario, tmp_
     assert metrics["certificate"]["tube_steps"] == 25
     write_json(tmp_path / "metrics.json", metrics)  # serialisable
     assert "certificate" not in compute_metrics(dataclasses.replace(log, controller="ilos-pid"), scenario)
+
+
+def test_tube_containment_is_the_fraction_of_tube_steps_inside_the_tube(scenario) -> None:
+    """30 tube-mode steps, 3 of them with the heading error outside its tube (``tube_level`` 1.2 > 1)
+    and one start-up step far outside (not counted): heading containment 27/30, the others 1."""
+    log = _log(_tube_mode(n=40, startup=10))
+    log.signals["tube_level"][[20, 21, 22], 1] = 1.2
+    log.signals["tube_level"][3, :] = 5.0  # start-up: no tube
+    containment = constraint_figures(log, scenario, _synthesis())["tube_containment"]
+    assert containment == {"surge": 1.0, "heading": pytest.approx(27 / 30), "depth": 1.0}
+
+
+def test_tube_mode_violations_are_counted_on_the_tube_steps(scenario) -> None:
+    """Sway 0.2 m/s (the heading box is |v| ≤ 0.06) on 4 tube-mode steps and 2 start-up steps, and a
+    commanded surge force above the actuator limit on 2 tube-mode steps: the tube-mode counts are
+    4 state and 2 input violations, the all-steps state count 6."""
+    log = _log(_tube_mode(n=40, startup=10))
+    log.state[[12, 13, 30, 31], 6] = 0.2
+    log.state[[1, 2], 6] = 0.2
+    log.signals["unsaturated_actuation"][[25, 26], 0] = 10.0 * scenario.actuators.magnitude()[0]
+    figures = constraint_figures(log, scenario, _synthesis())
+    assert figures["controlled_steps"] == 30
+    assert figures["constraint_violations"] == {"state": 4, "input": 2, "rate": 0}
+    assert figures["constraint_violations_all_steps"]["state"] == 6

@@ -348,3 +348,42 @@ def test_released_off_a_helix_the_mpc_reaches_the_path_no_later_than_ilos_pid():
         reached[controller] = np.inf if outside[-1] == len(distance) - 1 else log.time[outside[-1] + 1]
     assert reached["mpc"] < 45.0
     assert reached["mpc"] <= reached["ilos-pid"]
+
+
+def _held_offset_run(vehicle, integral_gain: float, offset_m: float = 0.02, steps: int = 200):
+    """The guidance on a northbound line with the vehicle held ``offset_m`` east of it, on time, its
+    yaw and pitch rates following the commands (so the anti-windup lets the error integrate), no
+    current (the estimator off). Returns the guidance and the commands ``v_d`` per step."""
+    import dataclasses
+
+    scenario = load_scenario("helix")
+    period = scenario.simulation.control_period_s
+    law = dataclasses.replace(scenario.guidance.underactuated, integral_gain=integral_gain)
+    guidance = UnderactuatedGuidance(dataclasses.replace(scenario.guidance, underactuated=law), vehicle, period,
+                                     initial_speed=np.array([1.0, 0, 0, 0, 0]))
+    v_d = np.array([1.0, 0.0, 0.0, 0.0, 0.0])
+    commands = []
+    for k in range(steps):
+        t = k * period
+        state = np.zeros(10)
+        state[0], state[1], state[5] = t, offset_m, 1.0
+        state[8], state[9] = v_d[3], v_d[4]
+        preview = np.zeros((guidance.horizon + 1, 6))
+        preview[:, 0], preview[:, 5] = t + 0.5 * np.arange(guidance.horizon + 1), 1.0
+        v_d = guidance.step(state, preview)
+        commands.append(v_d)
+    return guidance, np.array(commands), period
+
+
+def test_integral_state_integrates_a_constant_cross_track_offset(vehicle):
+    """A constant 2 cm cross-track offset (a bias the proportional law leaves): the integral state
+    σ_y grows by ``period × 0.02`` per step (200 steps: 0.2 m s), σ_x and σ_z stay 0, and the
+    integral term turns the yaw-rate command further toward the path than the same law without
+    it (κ = 0: σ stays 0)."""
+    guidance, commands, period = _held_offset_run(vehicle, integral_gain=0.1)
+    sigma = guidance.get_memory()[8:11]
+    np.testing.assert_allclose(np.abs(sigma), [0.0, 200 * period * 0.02, 0.0], atol=1e-12)
+    plain, plain_commands, _ = _held_offset_run(vehicle, integral_gain=0.0)
+    np.testing.assert_array_equal(plain.get_memory()[8:11], np.zeros(3))
+    assert commands[-1, 4] < plain_commands[-1, 4] - 1e-4
+    assert guidance.qp_failures == 0
