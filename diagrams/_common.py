@@ -1,4 +1,5 @@
-"""Plumbing shared by the examples in this folder; the wiring itself is in each example.
+"""Plumbing shared by the examples in this folder; the wiring itself is in each example (the two
+tube examples, `rtmpc.py` and `atmpc.py`, share theirs: `_tube_loop.py`).
 
 - :func:`parse_args`: the common command line (``--duration``, ``--scenario``, ``--out``, ``--svg``);
 - :func:`load`: the scenario and, for the MPC controllers, its offline tube synthesis;

@@ -20,99 +20,26 @@ plays offline), ``log.npz`` and ``diagrams/atmpc.svg`` (needs Graphviz ``dot``).
 from __future__ import annotations
 
 import sys
-import time
 
-from _common import add_logger, add_water_track, load, parse_args, report
-from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import Diagram, DiagramBuilder
+from _tube_loop import build_tube_loop, run_example
+from pydrake.systems.framework import Diagram
 from pydrake.systems.primitives import VectorLogSink
 
-from auv_drake.control.current_estimator import CurrentEstimator
-from auv_drake.control.trigger import EventTrigger
-from auv_drake.control.tube_controller import TubeController
-from auv_drake.model.vehicle import load_vehicle
-from auv_drake.scenario import Scenario, design_current_speed, make_path_shape
+from auv_drake.scenario import Scenario
 from auv_drake.synthesis.results import TubeSynthesis
-from auv_drake.systems.controllers import EventTriggerSystem, TubeMpcSystem
-from auv_drake.systems.estimator import CurrentEstimatorSystem
-from auv_drake.systems.guidance import guidance_limits, make_guidance_system
-from auv_drake.systems.plant import AuvPlant
-from auv_drake.systems.relative_velocity import WaterRelativeVelocity
-from auv_drake.systems.sources import CurrentDisturbance, ReferencePath
+
+POLICY = "event"  # the trigger: start-up, then the rigid or the flexible tube as the events say
 
 
 def build(scenario: Scenario, synthesis: TubeSynthesis) -> tuple[Diagram, dict[str, VectorLogSink]]:
-    """The closed loop with the event-triggered tube MPC, and its loggers by signal name."""
-    builder = DiagramBuilder()
-    period = scenario.simulation.control_period_s
-    vehicle = load_vehicle(scenario.vehicle.data)
-    limits = scenario.actuators.magnitude()
-
-    # The vehicle (true model: delta_CD uncertainty), its environment and the path to follow.
-    plant = builder.AddNamedSystem(
-        "auv_plant", AuvPlant(vehicle, scenario.vehicle.delta_cd, limits, scenario.initial.state()))
-    disturbance = builder.AddNamedSystem("current_disturbance", CurrentDisturbance(scenario.disturbance))
-    reference = builder.AddNamedSystem(
-        "reference_path", ReferencePath(make_path_shape(scenario.reference), *scenario.guidance.preview_grid(period)))
-    builder.Connect(disturbance.GetOutputPort("generalized_force"), plant.GetInputPort("disturbance"))
-    builder.Connect(disturbance.GetOutputPort("current_velocity"), plant.GetInputPort("current_velocity"))
-
-    # The controller, built as make_path_tracking_controller(scenario, "atmpc") builds it.
-    tube = TubeController(vehicle, synthesis, scenario.controllers, period, limits,
-                          scenario.actuators.rate_per_step(), variant="tube")
-    trigger_law = EventTrigger.from_tubes(synthesis, scenario.controllers.trigger_surge_step, "event")
-    guidance = builder.AddNamedSystem(
-        "lmpc_guidance", make_guidance_system(scenario, guidance_limits(scenario, "atmpc", synthesis)))
-    relative = builder.AddNamedSystem("water_relative_velocity", WaterRelativeVelocity())
-    trigger = builder.AddNamedSystem("event_trigger", EventTriggerSystem(trigger_law, period, tube.stats))
-    tube_mpc = builder.AddNamedSystem("tube_mpc", TubeMpcSystem(tube))
-    estimator = builder.AddNamedSystem(
-        "current_estimator", CurrentEstimatorSystem(CurrentEstimator(vehicle, scenario.estimator, period, limits),
-                                                   design_current_speed(scenario)))
-
-    state = plant.GetOutputPort("state")
-    for system in (guidance, relative, estimator):
-        builder.Connect(state, system.GetInputPort("state"))
-    builder.Connect(reference.GetOutputPort("preview"), guidance.GetInputPort("reference_preview"))
-    builder.Connect(guidance.GetOutputPort("speed_command"), relative.GetInputPort("speed_command"))
-    # The channel controllers see water-relative velocities and commands.
-    for system in (trigger, tube_mpc):
-        builder.Connect(relative.GetOutputPort("relative_state"), system.GetInputPort("state"))
-        builder.Connect(relative.GetOutputPort("relative_speed_command"), system.GetInputPort("speed_command"))
-    builder.Connect(trigger.GetOutputPort("mode"), tube_mpc.GetInputPort("mode"))
-    builder.Connect(tube_mpc.GetOutputPort("actuation"), plant.GetInputPort("actuation"))
-    builder.Connect(tube_mpc.GetOutputPort("actuation"), estimator.GetInputPort("actuation"))
-    add_water_track(builder, scenario, plant, disturbance, estimator)  # the DVL, when the scenario fuses it
-    if scenario.estimator.enabled and guidance.HasInputPort("current_estimate"):  # (not in "paper" model)
-        for system in (guidance, relative):
-            builder.Connect(estimator.GetOutputPort("current_estimate"), system.GetInputPort("current_estimate"))
-
-    loggers: dict[str, VectorLogSink] = {}
-    log_period = scenario.simulation.log_period_s
-    for name, port in (("state", state), ("actuation", tube_mpc.GetOutputPort("actuation")),
-                       ("reference_pose", reference.GetOutputPort("pose")),
-                       ("reference_velocity", reference.GetOutputPort("velocity")),
-                       ("disturbance", disturbance.GetOutputPort("generalized_force")),
-                       ("speed_command", guidance.GetOutputPort("speed_command")),
-                       ("nominal_velocity", tube_mpc.GetOutputPort("nominal_velocity")),
-                       ("mode", tube_mpc.GetOutputPort("mode")),
-                       ("current_estimate", estimator.GetOutputPort("current_estimate"))):
-        add_logger(builder, loggers, name, port, log_period)
-    diagram = builder.Build()
-    diagram.set_name("auv_atmpc")
-    return diagram, loggers
+    """The closed loop with the event-triggered tube MPC, and its loggers by signal name (the wiring is
+    :func:`_tube_loop.build_tube_loop`, shared with the other tube example)."""
+    return build_tube_loop(scenario, synthesis, "atmpc", POLICY)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Build, run for ``--duration`` seconds, report; returns the exit code."""
-    args = parse_args("atmpc", __doc__, argv)
-    scenario, synthesis = load(args.scenario, synthesis=True)
-    diagram, loggers = build(scenario, synthesis)
-    simulator = Simulator(diagram)
-    simulator.get_mutable_integrator().set_target_accuracy(scenario.simulation.integrator_accuracy)
-    start = time.perf_counter()
-    simulator.AdvanceTo(args.duration)
-    return report(args, "atmpc", scenario, diagram, simulator.get_context(), loggers, time.perf_counter() - start)
+    return run_example("atmpc", __doc__, build, argv)
 
 
 if __name__ == "__main__":

@@ -474,7 +474,7 @@ _EMBEDDED = re.compile(r"data:application/octet-binary;base64,([A-Za-z0-9+/=]+)"
 
 def _rewrite_commands(text: str, rewrite: Callable[[dict[str, Any]], dict[str, Any] | None]) -> str:
     """Apply ``rewrite`` to every embedded command; ``None`` keeps a command unchanged."""
-    import umsgpack  # a dependency of the meshcat package
+    import umsgpack  # u-msgpack-python, declared in pyproject.toml (meshcat uses it too)
 
     def replace(match: re.Match[str]) -> str:
         command = umsgpack.unpackb(base64.b64decode(match.group(1)))
@@ -728,7 +728,7 @@ def recording_commands(html: str | Path) -> list[dict[str, Any]]:
         One msgpack-decoded command per embedded message (``set_object``, ``set_transform``,
         ``set_property``, ``set_animation``, ``set_target`` …), in file order.
     """
-    import umsgpack  # a dependency of the meshcat package
+    import umsgpack  # u-msgpack-python, declared in pyproject.toml (meshcat uses it too)
 
     text = html.read_text() if isinstance(html, Path) else html
     return [umsgpack.unpackb(base64.b64decode(data)) for data in _EMBEDDED.findall(text)]
