@@ -7,8 +7,8 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from auv_drake.control.ocp.bounds import NominalBox, RigidBounds
-from auv_drake.synthesis.results import Tightening
+from auv_drake.control.ocp.bounds import NominalBox, RigidBounds, StartupBounds, startup_guard
+from auv_drake.synthesis.results import Tightening, TubeTable
 
 HORIZON = 4
 TIGHTENING = Tightening(state_lower=np.array([-0.10, -0.20]), state_upper=np.array([0.10, 0.20]),
@@ -39,3 +39,33 @@ def test_nominal_box_of_a_tube_that_publishes_none_is_the_tightened_box() -> Non
     np.testing.assert_array_equal(box.lower, [-0.06, -0.15])
     np.testing.assert_array_equal(box.upper, [0.07, 0.16])
     assert box.input_max == 0.3
+
+
+def _table(certified: bool) -> TubeTable:
+    """A flexible tube whose stage-``k`` tightening is ``k`` hundredths on each state row."""
+    rows = np.array([[0.01 * k, 0.01 * k, 0.0, 0.0] for k in range(HORIZON + 1)])
+    return TubeTable(rho=0.5, c_w=0.1, c_delta_u=1.0, a=np.zeros(0), s=np.linspace(0.0, 0.9, HORIZON + 1),
+                     row_coefficients=np.ones(4), row_tightening=rows, certified=certified)
+
+
+def test_startup_guard_tightens_the_first_stage_by_one_flexible_step_only() -> None:
+    lower, upper = startup_guard(TIGHTENING, _table(True), 2, HORIZON)
+    np.testing.assert_allclose(upper[1], [0.09, 0.19])
+    np.testing.assert_allclose(lower[1], [-0.09, -0.19])
+    for stage in (0, 2, 3, 4):
+        np.testing.assert_array_equal(upper[stage], [0.10, 0.20])
+        np.testing.assert_array_equal(lower[stage], [-0.10, -0.20])
+    # an uncertified table: the rigid box X ⊖ Ω at stage 1
+    lower, upper = startup_guard(TIGHTENING, _table(False), 2, HORIZON)
+    np.testing.assert_allclose(upper[1], [0.07, 0.16])
+    np.testing.assert_allclose(lower[1], [-0.06, -0.15])
+
+
+def test_guarded_startup_relaxes_a_row_the_measurement_leaves_at_stage_one() -> None:
+    provider = StartupBounds(TIGHTENING, 2, HORIZON, startup_guard(TIGHTENING, _table(True), 2, HORIZON))
+    inside = provider(0.0, np.array([0.0, 0.0]))
+    np.testing.assert_allclose(inside.x_hi[1], [0.09, 0.19])
+    between = provider(0.0, np.array([0.095, 0.0]))  # outside the stage-1 guard, inside X
+    # the violated row: at least X's on every stage, with 5 % of the box width above the measurement
+    np.testing.assert_allclose(between.x_hi[:, 0], np.full(HORIZON + 1, max(0.10, 0.095 + 0.05 * 0.20)))
+    np.testing.assert_allclose(between.x_hi[1, 1], 0.19)
