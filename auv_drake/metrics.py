@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from auv_drake.analysis.path_following import path_following_figures, project_onto_path
+from auv_drake.analysis.path_following import course_aligned, path_following_figures, project_onto_path
 from auv_drake.analysis.records import RunMetrics
 from auv_drake.model.dynamics import body_current_velocity, pose_derivative, wrap_angle
 from auv_drake.model.plant_model import plant_spec
@@ -542,13 +542,15 @@ def path_following_metrics(log: SimulationLog, scenario: Scenario) -> dict[str, 
         ``along_track_lag_at_tracking_start_m``, ``lost_path``.
     """
     sim = scenario.simulation
-    projection = project_onto_path(make_path_shape(scenario.reference), log.time, log.pose[:, :3])
+    shape = make_path_shape(scenario.reference)
+    projection = project_onto_path(shape, log.time, log.pose[:, :3])
     return path_following_figures(
         log.time, projection.cross_track_m, projection.along_track_lag_m,
         acquisition_threshold_m=sim.acquisition_threshold_m,
         steady_after_acquisition_s=sim.steady_after_acquisition_s,
         lost_path_cross_track_m=sim.lost_path_cross_track_m,
         tracking_phase_start_s=sim.tracking_phase_start_s,
+        aligned=course_aligned(shape, projection, log.pose[:, :3], sim.reached_course_error_max_deg),
     ).to_dict()
 
 

@@ -181,7 +181,10 @@ class SimulationConfig:
     The path-following figures (``docs/metrics.md``) count the path as acquired from the first time
     after which the cross-track distance stays ≤ ``acquisition_threshold_m`` to the end of the run;
     their steady phase starts ``steady_after_acquisition_s`` later; the path is lost when the
-    cross-track exceeds ``lost_path_cross_track_m`` after it was first reached.
+    cross-track exceeds ``lost_path_cross_track_m`` after it was first reached; it is reached at the
+    first sample within ``acquisition_threshold_m`` whose ground track is within
+    ``reached_course_error_max_deg`` of the path's direction (crossing the path in a turn is not
+    reaching it).
     """
 
     ORDERED_PAIRS = (("acquisition_threshold_m", "lost_path_cross_track_m"),)
@@ -195,6 +198,7 @@ class SimulationConfig:
     acquisition_threshold_m: float = field(default=0.1, metadata=_POSITIVE)
     steady_after_acquisition_s: float = field(default=10.0, metadata={"nonnegative": True})
     lost_path_cross_track_m: float = field(default=1.0, metadata=_POSITIVE)
+    reached_course_error_max_deg: float = field(default=15.0, metadata=_POSITIVE)
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ from scipy.integrate import quad
 
 from auv_drake.analysis.path_following import (
     acquisition_index,
+    course_aligned,
     path_following_figures,
     project_onto_path,
 )
@@ -201,6 +202,32 @@ def test_a_late_excursion_moves_the_acquisition_and_above_1_m_loses_the_path() -
     assert large.acquisition_time_s == pytest.approx(41.05)
     assert large.lost_path is True
     assert large.cross_track_max_after_acquisition_m == pytest.approx(1.5, abs=1e-3)
+
+
+def test_crossing_the_path_in_a_turn_is_not_reaching_it() -> None:
+    """Released 2 m off a line and crossing it square-on (at 1 m/s across it), the vehicle overshoots
+    3 m before it turns back and converges along the path: the square-on crossing is within the
+    threshold but not along the path, so the path is reached only on the final approach and not
+    lost. Negative control: without the course check the same run counts as lost."""
+    shape, tangent, normal = _line()
+    times = PERIOD * np.arange(1201)  # 60 s
+    across = np.where(times < 5.0, 2.0 - times, -3.0 + 3.0 * np.clip((times - 5.0) / 30.0, 0.0, 1.0) ** 0.5)
+    across = np.where(times >= 35.0, 0.0, across)
+    positions = shape.position(times).T + across[:, None] * normal
+    projection = project_onto_path(shape, times, positions)
+    aligned = course_aligned(shape, projection, positions, SimulationConfig().reached_course_error_max_deg)
+    crossing = np.argmin(np.abs(across[times < 5.0]))
+    assert not aligned[crossing] and aligned[-1]
+    sim = SimulationConfig()
+    kwargs = dict(acquisition_threshold_m=sim.acquisition_threshold_m,
+                  steady_after_acquisition_s=sim.steady_after_acquisition_s,
+                  lost_path_cross_track_m=sim.lost_path_cross_track_m,
+                  tracking_phase_start_s=sim.tracking_phase_start_s)
+    checked = path_following_figures(times, projection.cross_track_m, projection.along_track_lag_m,
+                                     aligned=aligned, **kwargs)
+    unchecked = path_following_figures(times, projection.cross_track_m, projection.along_track_lag_m, **kwargs)
+    assert checked.lost_path is False and checked.cross_track_max_after_acquisition_m < 0.2
+    assert unchecked.lost_path is True
 
 
 def test_never_or_late_acquired_runs_have_no_steady_phase() -> None:

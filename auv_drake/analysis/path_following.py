@@ -40,6 +40,7 @@ __all__ = [
     "PARAMETER_TOLERANCE_S",
     "PathProjection",
     "PathFollowingFigures",
+    "course_aligned",
     "curve_window",
     "project_onto_path",
     "acquisition_index",
@@ -369,6 +370,30 @@ def _max(values: np.ndarray) -> float | None:
     return float(values.max()) if values.size else None
 
 
+def course_aligned(shape: PathShape, projection: PathProjection, positions: np.ndarray,
+                   course_error_max_deg: float) -> np.ndarray:
+    """Whether each sample's ground track (the finite-difference velocity of the logged positions)
+    points along the path at its nearest point, within ``course_error_max_deg`` (3-D angle).
+
+    A sample with a non-finite position or nearest point, or at rest, is not aligned.
+    """
+    positions = np.asarray(positions, float)
+    time = np.asarray(projection.time, float)
+    if positions.shape[0] < 2:
+        return np.zeros(positions.shape[0], bool)
+    ground = np.gradient(positions, time, axis=0)
+    tau = np.asarray(projection.nearest_parameter, float)
+    tangent = np.full_like(ground, np.nan)
+    finite = np.isfinite(tau)
+    if np.any(finite):
+        tangent[finite] = np.asarray(shape.velocity(tau[finite]), float).reshape(3, -1).T
+    dot = np.einsum("ki,ki->k", ground, tangent)
+    norms = np.linalg.norm(ground, axis=1) * np.linalg.norm(tangent, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cosine = dot / norms
+    return np.isfinite(cosine) & (cosine >= np.cos(np.radians(course_error_max_deg)))
+
+
 def path_following_figures(
     time: np.ndarray,
     cross_track_m: np.ndarray,
@@ -378,6 +403,7 @@ def path_following_figures(
     steady_after_acquisition_s: float,
     lost_path_cross_track_m: float,
     tracking_phase_start_s: float,
+    aligned: np.ndarray | None = None,
 ) -> PathFollowingFigures:
     """Acquisition, steady-phase and lost-path figures from per-sample cross-track and lag.
 
@@ -387,6 +413,10 @@ def path_following_figures(
         (N,) per sample (:func:`project_onto_path`).
     acquisition_threshold_m, steady_after_acquisition_s, lost_path_cross_track_m, tracking_phase_start_s
         The scenario's ``simulation`` fields of the same names.
+    aligned
+        (N,) whether each sample's ground track is along the path (:func:`course_aligned`); the path
+        is reached at the first sample within the threshold that is also aligned. ``None``: every
+        sample counts as aligned.
 
     Returns
     -------
@@ -400,7 +430,8 @@ def path_following_figures(
     steady_start = None
     if acquisition is not None and acquisition + steady_after_acquisition_s <= time[-1]:
         steady_start = acquisition + steady_after_acquisition_s
-    reached = np.flatnonzero(cross <= acquisition_threshold_m)
+    near = cross <= acquisition_threshold_m
+    reached = np.flatnonzero(near if aligned is None else near & np.asarray(aligned, bool))
     after = cross[reached[0]:] if reached.size else np.zeros(0)
     max_after = _max(after) if reached.size else None
     lost = bool(reached.size and np.any(~(after <= lost_path_cross_track_m)))  # NaN after reaching: lost
