@@ -588,7 +588,7 @@ def compute_metrics(log: SimulationLog, scenario: Scenario, synthesis: Any = Non
         "reference": reference_figures(log),
         "final_state": log.state[-1].tolist(),
         "diverged": bool(not finite.all()),
-        "plant": plant_spec(scenario).to_dict(),
+        "plant": {**plant_spec(scenario).to_dict(), "disturbance_scale": float(scenario.plant.disturbance_scale)},
     }
     metrics.update(log.controller_stats)
     synthesis = synthesis if synthesis is not None else log.synthesis

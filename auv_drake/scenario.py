@@ -69,6 +69,13 @@ class PlantConfig:
     ``data``: the plant's vehicle data file (unset: ``vehicle.data``); a file with terms the design
     model lacks, such as ``remus100_mss`` (``docs/design.md`` §2.1), is a plant the design did not assume.
     ``delta_cd``: the plant's ``δ_CD`` (unset: ``vehicle.delta_cd``).
+    ``disturbance_scale``: ``k ≥ 0`` multiplying the whole ``τ_d(t)`` the plant receives (the
+    sinusoid and the bias; not the current), on top of ``disturbance.scale``: the plant runs at
+    ``k · scale · a ⊙ sin(ω t + φ) + k · bias``. Default 1 (the disturbance the scenario names).
+    Only the plant's disturbance source reads it — the synthesis, its cache key, the falsifier's
+    search space and ``disturbance.scale_to_certified`` do not — so ``k > 1`` runs the plant beyond
+    the disturbance the design assumed (``docs/beyond_the_bound.md``); it is recorded in
+    ``metrics.json`` as ``plant.disturbance_scale``.
     The design stays what ``vehicle`` says: a plant beyond it (``|δ_CD| > δ̄`` or another data file)
     is run as it is and flagged in ``metrics.json`` (``plant.beyond_design``), never re-designed.
     Resolved by :func:`auv_drake.model.plant_model.plant_spec`.
@@ -76,6 +83,7 @@ class PlantConfig:
 
     data: str | None = None
     delta_cd: float | None = None
+    disturbance_scale: float = field(default=1.0, metadata={"nonnegative": True})
 
 
 def design_uncertainty(scenario: Scenario) -> float:

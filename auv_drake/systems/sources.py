@@ -25,15 +25,20 @@ class CurrentDisturbance(LeafSystem):
     ``generalized_force`` is ``τ_d(t) = s · a ⊙ sin(ω t + φ) + b`` (5: N, N, N, N m, N m; see
     :func:`auv_drake.model.disturbance.sinusoidal_disturbance`); ``current_velocity`` is the
     constant NED current ``V_c`` (3, m/s), which the plant turns into a relative velocity.
+    ``plant_scale`` (``plant.disturbance_scale``, default 1) multiplies the whole ``τ_d(t)``, the
+    bias included: the plant's disturbance beyond (or below) the one the design read from ``config``.
     """
 
-    def __init__(self, config: DisturbanceConfig) -> None:
+    def __init__(self, config: DisturbanceConfig, plant_scale: float = 1.0) -> None:
         super().__init__()
+        plant_scale = float(plant_scale)
+        if not (np.isfinite(plant_scale) and plant_scale >= 0.0):
+            raise ValueError(f"plant.disturbance_scale: must be finite and >= 0, got {plant_scale!r}")
         self._amplitude = np.asarray(config.amplitude, float)
         self._frequency = np.asarray(config.angular_frequency_rad_s, float)
         self._phase = np.asarray(config.phase_rad, float)
-        self._bias = np.asarray(config.bias, float)
-        self._scale = float(config.scale)
+        self._bias = plant_scale * np.asarray(config.bias, float)
+        self._scale = plant_scale * float(config.scale)
         self._current = np.asarray(config.current_velocity_m_s, float)
         time_only = {self.time_ticket()}
         self.DeclareVectorOutputPort("generalized_force", 5, self._calc_force, prerequisites_of_calc=time_only)
