@@ -9,7 +9,7 @@ import numpy as np
 from auv_drake.analysis.path_following import path_following_figures, project_onto_path
 from auv_drake.model.dynamics import body_current_velocity, pose_derivative, wrap_angle
 from auv_drake.model.plant_model import plant_spec
-from auv_drake.scenario import Scenario, make_path_shape
+from auv_drake.scenario import Scenario, make_path_shape, plant_disturbance
 from auv_drake.simulation import SimulationLog
 
 __all__ = [
@@ -71,7 +71,7 @@ def water_relative_velocity(log: SimulationLog, scenario: Scenario) -> np.ndarra
     """The plant's body velocity relative to the water, ``ν − (R(η)ᵀ V_c, 0, 0)``, with the scenario's
     true current ``V_c``: the velocity the channel state boxes constrain (hydrodynamic sideslip and
     heave, not the drift over ground)."""
-    current = np.asarray(scenario.disturbance.current_velocity_m_s, float)
+    current = np.asarray(plant_disturbance(scenario).current_velocity_m_s, float)
     if not np.any(current):
         return log.velocity
     return np.array([s[5:] - body_current_velocity(s[:5], current) for s in log.state])
@@ -85,7 +85,7 @@ def current_error(log: SimulationLog, scenario: Scenario) -> np.ndarray:
     uses row ``k − 1`` of ``signals["current_estimate"]`` (row 0 at step 0); without the signal the
     estimate is zero (the controller runs on ground-relative velocities).
     """
-    true = np.asarray(scenario.disturbance.current_velocity_m_s, float)
+    true = np.asarray(plant_disturbance(scenario).current_velocity_m_s, float)
     estimate = log.signals.get("current_estimate")
     if estimate is None:
         used = np.zeros((len(log.time), 3))

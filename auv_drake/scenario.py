@@ -29,6 +29,7 @@ __all__ = [
     "VehicleConfig",
     "PlantConfig",
     "design_uncertainty",
+    "plant_disturbance",
     "ActuatorLimits",
     "InitialState",
     "ReferenceConfig",
@@ -76,6 +77,11 @@ class PlantConfig:
     search space and ``disturbance.scale_to_certified`` do not — so ``k > 1`` runs the plant beyond
     the disturbance the design assumed (``docs/beyond_the_bound.md``); it is recorded in
     ``metrics.json`` as ``plant.disturbance_scale``.
+    ``disturbance``: the plant's own ``τ_d`` waveform and current (a whole ``disturbance`` section),
+    when they differ from the design's ``disturbance`` (unset: the plant sees that one). Like
+    ``disturbance_scale`` it is read only by the plant's side (the disturbance source, the true
+    current of the metrics; :func:`plant_disturbance`), never by the synthesis: ``auv-drake
+    falsify`` writes its worst case this way, so the YAML reruns on the design the search used.
     The design stays what ``vehicle`` says: a plant beyond it (``|δ_CD| > δ̄`` or another data file)
     is run as it is and flagged in ``metrics.json`` (``plant.beyond_design``), never re-designed.
     Resolved by :func:`auv_drake.model.plant_model.plant_spec`.
@@ -84,6 +90,13 @@ class PlantConfig:
     data: str | None = None
     delta_cd: float | None = None
     disturbance_scale: float = field(default=1.0, metadata={"nonnegative": True})
+    disturbance: DisturbanceConfig | None = None
+
+
+def plant_disturbance(scenario: Scenario) -> DisturbanceConfig:
+    """The disturbance the plant receives (before ``plant.disturbance_scale``): ``plant.disturbance``
+    or, unset, the design's ``disturbance``."""
+    return scenario.disturbance if scenario.plant.disturbance is None else scenario.plant.disturbance
 
 
 def design_uncertainty(scenario: Scenario) -> float:
@@ -390,5 +403,8 @@ def _check_vehicle(scenario: Scenario) -> None:
             message = str(error)
             raise ConfigError(message.replace("vehicle:", "plant.data:", 1) if message.startswith("vehicle:")
                               else f"plant.data: {message}") from None
+    if scenario.plant.disturbance is not None and scenario.plant.disturbance.scale_to_certified:
+        raise ConfigError("plant.disturbance.scale_to_certified: the plant's disturbance is not designed for; "
+                          "set disturbance.scale_to_certified (the design's) instead")
     if scenario.plant.delta_cd is not None and not -0.9 < scenario.plant.delta_cd < 10.0:
         raise ConfigError(f"plant.delta_cd: must lie in (-0.9, 10), got {scenario.plant.delta_cd}")

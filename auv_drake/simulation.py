@@ -39,7 +39,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem, Outpu
 from pydrake.systems.primitives import ConstantVectorSource, VectorLogSink
 
 from auv_drake.model.vehicle import load_vehicle
-from auv_drake.scenario import Scenario, design_current_speed, make_path_shape
+from auv_drake.scenario import Scenario, design_current_speed, make_path_shape, plant_disturbance
 from auv_drake.systems.estimator import CurrentEstimatorSystem
 from auv_drake.systems.faults import MeasurementFaults
 from auv_drake.systems.plant import AuvPlant, make_plant
@@ -240,8 +240,8 @@ def build_diagram(scenario: Scenario, controller: str = "open-loop", **options: 
         )
     )
     reference.set_name("reference_path")
-    # the plant's τ_d: the design's disturbance times plant.disturbance_scale (read nowhere else)
-    disturbance = builder.AddSystem(CurrentDisturbance(scenario.disturbance, scenario.plant.disturbance_scale))
+    # the plant's τ_d and current: plant.disturbance (or the design's) times plant.disturbance_scale
+    disturbance = builder.AddSystem(CurrentDisturbance(plant_disturbance(scenario), scenario.plant.disturbance_scale))
     disturbance.set_name("current_disturbance")
     builder.Connect(disturbance.GetOutputPort("generalized_force"), plant.GetInputPort("disturbance"))
     builder.Connect(disturbance.GetOutputPort("current_velocity"), plant.GetInputPort("current_velocity"))

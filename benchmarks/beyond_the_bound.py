@@ -53,14 +53,16 @@ def suite_scenarios() -> list[str]:
     return list(yaml.safe_load((scenario_directory() / "suites" / "default.yaml").read_text())["scenarios"])
 
 
-def design_of(scenario_name: str, duration_s: float) -> dict[str, Any]:
-    """The scenario's design, synthesised once at its own disturbance (the run's duration: the cache
-    key reads the ``simulation`` section): cache key, certified fractions per channel, ``β_min``, ``δ̄``."""
+def design_of(scenario_name: str) -> dict[str, Any]:
+    """The scenario's design, synthesised once at its own disturbance: cache key, certified fractions
+    per channel, ``β_min``, ``δ̄``. The scenario is loaded as shipped (the run's shorter duration is
+    passed to ``simulate``, not written into the scenario, whose ``simulation`` section the cache key
+    reads), so this is the cached design ``compare`` uses."""
     from auv_drake.scenario import design_uncertainty, load_scenario
     from auv_drake.synthesis.cache import cache_key
     from auv_drake.synthesis.synthesize import synthesize
 
-    scenario = load_scenario(scenario_name, {"simulation": {"duration_s": duration_s}})
+    scenario = load_scenario(scenario_name)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         synthesis = synthesize(scenario)
@@ -117,12 +119,13 @@ def run_one(scenario_name: str, overrides: dict[str, Any], controller: str, dura
 
     start = time.perf_counter()
     try:
-        scenario = load_scenario(scenario_name, {**overrides, "simulation": {"duration_s": duration_s}})
+        scenario = load_scenario(scenario_name, overrides)
         key = cache_key(scenario)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             synthesis = None if controller == "ilos-pid" else synthesize(scenario)
-            log = simulate(scenario, controller, synthesis=synthesis) if synthesis else simulate(scenario, controller)
+            options = {"synthesis": synthesis} if synthesis else {}
+            log = simulate(scenario, controller, duration_s, **options)
             metrics = compute_metrics(log, scenario, synthesis)
         projection = project_onto_path(make_path_shape(scenario.reference), log.time, log.pose[:, :3])
         cross = np.asarray(projection.cross_track_m, float)
@@ -266,7 +269,7 @@ def main(argv: list[str] | None = None) -> int:
                     "end_window_s": END_WINDOW_S})
     tasks = []
     for name in scenarios:
-        design = results["designs"].get(name) or design_of(name, args.duration)
+        design = results["designs"].get(name) or design_of(name)
         results["designs"][name] = design
         for label, overrides in cases(design, multiples, args.delta_factor or None):
             for controller in controllers:

@@ -86,11 +86,11 @@ def test_an_invalid_plant_disturbance_scale_names_the_field(value) -> None:
 @pytest.mark.parametrize("controller", ["mpc", "atmpc"])
 def test_three_times_the_certified_disturbance_is_graceful(controller: str) -> None:
     duration = 30.0
-    at_one = load_scenario("paper", {"simulation": {"duration_s": duration}})
-    scenario = load_scenario("paper", {"simulation": {"duration_s": duration}, "plant": {"disturbance_scale": 3.0}})
+    at_one = load_scenario("paper")  # as shipped: its cached design (the duration is simulate's, not the key's)
+    scenario = load_scenario("paper", {"plant": {"disturbance_scale": 3.0}})
     design = _synthesize(at_one)
     assert design.certified_fractions() == {"surge": 1.0, "heading": 1.0, "depth": 1.0}  # 3 = 3× the certified
-    log = simulate(scenario, controller, synthesis=_synthesize(scenario))  # raises nothing
+    log = simulate(scenario, controller, duration, synthesis=_synthesize(scenario))  # raises nothing
     metrics = compute_metrics(log, scenario)
     # the design was not re-synthesised for the larger disturbance
     used = log.synthesis

@@ -288,3 +288,39 @@ def test_cli_end_to_end_is_reproducible(tmp_path, paper_scenario, paper_design):
     again, _ = search_worst(space, "mpc", paper_design, budget=4, seed=5, duration_s=12.0, popsize=4)
     assert [e["x"] for e in again] == [e["x"] for e in data["evaluations"]]
     assert [e["margin"] for e in again] == pytest.approx([e["margin"] for e in data["evaluations"]], abs=1e-12)
+
+
+@pytest.mark.parametrize("name", ["paper", "line-cross-current"])
+def test_worst_yaml_pins_the_nominal_design(tmp_path, name):
+    """``worst.yaml`` (:meth:`SearchSpace.pinned_scenario_for`) keeps every section the synthesis reads
+    (its cache key is the nominal design's) and puts the found plant in the ``plant`` section: the
+    YAML as ``compare`` runs it (its own synthesis) reproduces the evaluation on the nominal design."""
+    from auv_drake.metrics import water_relative_velocity
+    from auv_drake.model.plant_model import plant_spec
+    from auv_drake.simulation import build_diagram, simulate
+    from auv_drake.synthesis.cache import cache_key
+
+    nominal = load_scenario(name)
+    design = _synthesis(nominal)
+    space = search_space(nominal, design)
+    for k, x in enumerate(_vectors(space.dimension, 3)):
+        evaluated, pinned = space.scenario_for(x), space.pinned_scenario_for(x)
+        assert cache_key(pinned) == cache_key(nominal) == design.key
+        assert pinned.disturbance == nominal.disturbance and pinned.estimator == nominal.estimator
+        assert plant_spec(pinned).delta_cd == plant_spec(evaluated).delta_cd
+        assert not plant_spec(pinned).beyond_design
+        source_e = build_diagram(evaluated, "open-loop").disturbance
+        source_p = build_diagram(pinned, "open-loop").disturbance
+        for t in (0.0, 1.3, 7.7):
+            np.testing.assert_array_equal(source_p.force(t), source_e.force(t))
+        path = tmp_path / f"worst{k}.yaml"
+        write_scenario_yaml(pinned, path)
+        assert load_scenario(path) == pinned
+    evaluated, reloaded = space.scenario_for(x), load_scenario(path)  # the last vector's
+    rerun_design = _synthesis(reloaded)
+    assert rerun_design.key == design.key
+    searched = simulate(evaluated, "mpc", 3.0, synthesis=design)
+    rerun = simulate(reloaded, "mpc", 3.0, synthesis=rerun_design)
+    np.testing.assert_array_equal(rerun.state, searched.state)
+    np.testing.assert_array_equal(water_relative_velocity(rerun, reloaded),
+                                  water_relative_velocity(searched, evaluated))

@@ -11,11 +11,15 @@ from ``numpy.random.default_rng(seed)`` and CMA-ES is seeded with ``seed + 1`` (
 seed of 0 as "from the clock"); the simulations are deterministic, so the same seed, budget and
 population size give the same evaluations in the same order whatever the number of workers.
 
-A scenario YAML cannot carry a design: ``auv-drake compare --scenario worst.yaml`` re-synthesises
-the tubes for the YAML's own disturbance amplitudes, ``|δ_CD|`` and current. The driver therefore
-checks the worst case twice after the search: *replay* (the YAML reloaded, the nominal design:
-must reproduce the evaluation exactly) and *rerun* (the YAML as ``compare`` runs it, its own
-synthesis), and writes both to ``falsify.md``.
+A scenario YAML cannot carry a design, but it can pin one: ``worst.yaml`` is
+:meth:`SearchSpace.pinned_scenario_for` — the nominal scenario's design sections (``vehicle`` with
+``δ̄`` written out as ``design_uncertainty``, ``disturbance``, ``estimator``, …) and the found plant
+in the ``plant`` section (``plant.delta_cd``, ``plant.disturbance``: the evaluated ``τ_d`` and
+current), so ``auv-drake compare --scenario worst.yaml`` synthesises the nominal design (the same
+cache key) and reruns the found case. The driver checks it after the search: *replay* (the YAML
+reloaded, the nominal design passed in) and *rerun* (the YAML as ``compare`` runs it, its own
+synthesis, which must be the nominal design), both must reproduce the evaluation's margin, and
+writes both to ``falsify.md``.
 """
 
 from __future__ import annotations
@@ -336,7 +340,8 @@ def run_falsification(config: FalsifyConfig) -> FalsifyResult:
 
     ranked = [e for e in evaluations if e["margin"] is not None]
     worst = min(ranked, key=lambda e: e["margin"]) if ranked else evaluations[0]
-    worst_scenario = space.scenario_for(np.asarray(worst["x"]), name=f"{nominal.name}-worst-{config.controller}")
+    worst_scenario = space.pinned_scenario_for(np.asarray(worst["x"]),
+                                               name=f"{nominal.name}-worst-{config.controller}")
     command = (f"auv-drake falsify --scenario {config.scenario} --controller {config.controller} "
                f"--budget {config.budget} --seed {config.seed} --duration {duration:g} --workers {config.workers}"
                + (f" --popsize {config.popsize}" if config.popsize else "")
@@ -345,8 +350,8 @@ def run_falsification(config: FalsifyConfig) -> FalsifyResult:
               f"evaluation {worst['index']}, margin {_fmt(worst['margin'])} ({_where(worst)}).\n"
               f"Rerun: auv-drake compare --scenario worst.yaml --duration {duration:g} "
               f"--controllers {config.controller}\n"
-              "(compare re-synthesises the tubes for this file's own disturbance, |delta_cd| and current;\n"
-              f" the search evaluated it on the design of '{config.scenario}', see falsify.md).")
+              f"(the design is that of '{config.scenario}': the plant's delta_cd, disturbance and current are in\n"
+              " the plant section, which the synthesis does not read; see falsify.md).")
     write_scenario_yaml(worst_scenario, out / "worst.yaml", header)
 
     checks: dict[str, Any] = {}
@@ -366,6 +371,7 @@ def run_falsification(config: FalsifyConfig) -> FalsifyResult:
         checks["rerun_worst"] = rerun.get("worst")
         checks["rerun_cross_track_max_m"] = rerun.get("cross_track_max_m")
         checks["rerun_certified_fractions"] = rerun_design.certified_fractions()
+        checks["rerun_design_is_nominal"] = bool(rerun_design.key == design.key)
 
     data = {
         "command": command,
@@ -485,13 +491,14 @@ def _summary(result: FalsifyResult, config: FalsifyConfig, command: str, duratio
     lines += [f"| `{k}` | {v:.6g} |" for k, v in worst.get("parameters", {}).items()]
     checks = result.checks
     lines += ["", "## Reproduce", "",
-              f"`worst.yaml` is the evaluated scenario (`load_scenario` reloads it equal: "
-              f"{checks.get('yaml_reloads_equal', 'not checked')}).",
+              "`worst.yaml` is the evaluated plant on the nominal design (the found δ_CD, τ_d and current in its "
+              f"`plant` section; `load_scenario` reloads it equal: {checks.get('yaml_reloads_equal', 'not checked')}).",
               f"- Replay on the design of `{config.scenario}` (what the search evaluated): margin "
               f"{_fmt(checks.get('replay_margin'))}.",
               f"- `auv-drake compare --scenario worst.yaml --duration {duration:g} --controllers {config.controller}`: "
-              "compare re-synthesises the tubes for the file's own disturbance amplitudes, |δ_CD| and current "
-              f"(certified fractions {checks.get('rerun_certified_fractions')}); margin "
+              "compare synthesises the file's design, the nominal one "
+              f"({checks.get('rerun_design_is_nominal', 'not checked')}; certified fractions "
+              f"{checks.get('rerun_certified_fractions')}); margin "
               f"{_fmt(checks.get('rerun_margin'))}"
               + (f" ({checks['rerun_worst'].get('channel')} {checks['rerun_worst'].get('row')})"
                  if checks.get("rerun_worst") else "") + ".",

@@ -37,6 +37,14 @@ coordinates are read from the nominal scenario and its offline synthesis
   from the campaign's :class:`~auv_drake.campaign.sampling.SamplingBounds`.
 
 Coordinates of zero width are fixed and listed in :meth:`SearchSpace.describe`.
+
+:meth:`SearchSpace.scenario_for` is the scenario an evaluation runs (on the nominal design, passed
+as ``synthesis=``); :meth:`SearchSpace.pinned_scenario_for` is the same plant written so that the
+design is the nominal one by construction — the nominal ``vehicle`` (``δ̄`` written out as
+``vehicle.design_uncertainty``), ``disturbance`` and ``estimator``, with the evaluated ``δ_CD`` as
+``plant.delta_cd`` and the evaluated ``τ_d`` and current as ``plant.disturbance`` — the form
+``worst.yaml`` takes, so ``auv-drake compare`` on it synthesises (reads from the cache) the very
+design the search used and reproduces the evaluation.
 """
 
 from __future__ import annotations
@@ -50,6 +58,7 @@ import numpy as np
 
 from auv_drake.campaign.sampling import COMPONENT_CHANNELS, SamplingBounds
 from auv_drake.config import ConfigError
+from auv_drake.model.plant_model import plant_spec
 from auv_drake.scenario import Scenario, design_current_speed, design_uncertainty
 
 __all__ = ["SearchBounds", "Coordinate", "WaveformGroup", "SearchSpace", "search_space", "ROW_NAMES"]
@@ -176,6 +185,10 @@ class SearchSpace:
         if self.design_current_m_s > estimator.current_speed_max_m_s:
             estimator = dataclasses.replace(estimator, current_speed_max_m_s=float(self.design_current_m_s))
         vehicle = dataclasses.replace(base.vehicle, delta_cd=float(p.get("delta_cd", base.vehicle.delta_cd)))
+        # the plant sees this disturbance and δ_CD even when the nominal has a plant section of its own
+        plant = base.plant if base.plant.delta_cd is None else dataclasses.replace(
+            base.plant, delta_cd=float(p.get("delta_cd", base.plant.delta_cd)))
+        plant = dataclasses.replace(plant, disturbance=None)
         init = base.initial
         initial = dataclasses.replace(
             init,
@@ -184,8 +197,21 @@ class SearchSpace:
             pitch_deg=float(init.pitch_deg + p.get("initial.pitch_offset_deg", 0.0)),
             yaw_deg=float(init.yaw_deg + p.get("initial.yaw_offset_deg", 0.0)),
         )
-        return base.replace(name=name or f"{base.name}-falsified", vehicle=vehicle, disturbance=disturbance,
-                            estimator=estimator, initial=initial)
+        return base.replace(name=name or f"{base.name}-falsified", vehicle=vehicle, plant=plant,
+                            disturbance=disturbance, estimator=estimator, initial=initial)
+
+    def pinned_scenario_for(self, x: np.ndarray, name: str | None = None) -> Scenario:
+        """The plant of :meth:`scenario_for` on the nominal design: the nominal scenario with the
+        evaluated ``δ_CD`` as ``plant.delta_cd``, the evaluated ``τ_d`` and current as
+        ``plant.disturbance``, the evaluated release, and ``δ̄`` written out as
+        ``vehicle.design_uncertainty``; every section the synthesis reads is the nominal one, so its
+        cache key is the nominal design's. Runs exactly as :meth:`scenario_for` on that design."""
+        evaluated = self.scenario_for(x, name)
+        base = self.scenario
+        vehicle = dataclasses.replace(base.vehicle, design_uncertainty=float(design_uncertainty(base)))
+        plant = dataclasses.replace(base.plant, delta_cd=plant_spec(evaluated).delta_cd,
+                                    disturbance=evaluated.disturbance)
+        return base.replace(name=evaluated.name, vehicle=vehicle, plant=plant, initial=evaluated.initial)
 
     def describe(self) -> dict[str, Any]:
         """Plain-data description of the search space (written to ``evaluations.json``)."""
