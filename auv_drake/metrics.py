@@ -390,6 +390,7 @@ def certificate_figures(log: SimulationLog, scenario: Scenario, synthesis: Any, 
             "model": not spec.beyond_design,
             "model_note": ("the plant is inside the design's model set" if not spec.beyond_design
                            else "does not hold: " + "; ".join(spec.reasons)),
+            **_plant_disturbance_precondition(scenario),
             "hold_error": None,
             "measurement_error": None if measurement is None else measurement.pop("fraction"),
             "note": f"hold_error: {HOLD_ERROR_NOTE}" + ("" if measurement is None else
@@ -548,6 +549,18 @@ def path_following_metrics(log: SimulationLog, scenario: Scenario) -> dict[str, 
         lost_path_cross_track_m=sim.lost_path_cross_track_m,
         tracking_phase_start_s=sim.tracking_phase_start_s,
     ).to_dict()
+
+
+def _plant_disturbance_precondition(scenario: Scenario) -> dict[str, Any]:
+    """Whether the plant's ``τ_d`` is no larger than the design's (``plant.disturbance_scale ≤ 1``;
+    ``docs/beyond_the_bound.md``): beyond it the certificate's bounds are not claims about the run."""
+    scale = float(scenario.plant.disturbance_scale)
+    holds = scale <= 1.0 + 1e-12
+    note = ("the plant's tau_d is the design's" + (f" times {scale:g}" if scale != 1.0 else "") if holds else
+            f"does not hold: the plant's tau_d is {scale:g} x the design's (plant.disturbance_scale)")
+    if scenario.plant.disturbance is not None:
+        note += "; plant.disturbance gives the plant its own waveform and current (not checked against the set)"
+    return {"plant_disturbance": holds, "plant_disturbance_note": note}
 
 
 def compute_metrics(log: SimulationLog, scenario: Scenario, synthesis: Any = None) -> dict[str, Any]:

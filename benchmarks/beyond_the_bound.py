@@ -214,6 +214,48 @@ def table(results: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def degradation(results: dict[str, Any]) -> str:
+    """Markdown: per case and controller, the worst over the scenarios (the largest cross-track and
+    deviation, the summed violations, QP failures and fallbacks, the lowest containment, the
+    divergences and exceptions)."""
+    lines = [
+        "| case | controller | runs | cross-track after acq. max (m) | steady cross-track max (m) "
+        "| steady max deviation (m) | tube-mode violations s/i/r | state after box entry | containment (lowest) "
+        "| QP failures | fallbacks | diverged | raised |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    labels: list[str] = []
+    for runs in results["runs"].values():
+        labels += [label for label in runs if label not in labels]
+
+    def worst(values: list[Any], pick: Any = max) -> float | None:
+        present = [float(v) for v in values if v is not None]
+        return pick(present) if present else None
+
+    for label in labels:
+        for controller in CONTROLLERS:
+            rows = [runs[label][controller] for runs in results["runs"].values()
+                    if controller in runs.get(label, {})]
+            if not rows:
+                continue
+            done = [r for r in rows if "exception" not in r]
+            counts = [r["constraint_violations"] for r in done if r.get("constraint_violations")]
+            violations = ("–" if not counts else
+                          "/".join(str(sum(c.get(k, 0) for c in counts)) for k in ("state", "input", "rate")))
+            after = [(r.get("violations_after_box_entry") or {}).get("state") for r in done]
+            after_sum = None if all(v is None for v in after) else sum(v or 0 for v in after)
+            diverged = sum(r["diverged"] for r in done)
+            lines.append(
+                f"| {label} | {controller} | {len(rows)} | "
+                f"{_fmt(worst([r['cross_track_after_acquisition_max_m'] for r in done]))} | "
+                f"{_fmt(worst([r['cross_track_steady_max_m'] for r in done]))} | "
+                f"{_fmt(worst([r['max_position_deviation_steady_m'] for r in done]))} | {violations} | "
+                f"{_fmt(after_sum)} | {_fmt(worst([r['containment_lowest'] for r in done], min))} | "
+                f"{sum(r['qp_failures'] or 0 for r in done)} | {sum(r['fallbacks'] or 0 for r in done)} | "
+                f"{'**' + str(diverged) + '**' if diverged else 0} | {len(rows) - len(done)} |")
+    return "\n".join(lines)
+
+
 def summary(results: dict[str, Any]) -> str:
     """Counts over every run: exceptions, divergences, design changes."""
     runs = [r for by_case in results["runs"].values() for by_c in by_case.values() for r in by_c.values()]
@@ -224,6 +266,12 @@ def summary(results: dict[str, Any]) -> str:
     return (f"{len(runs)} runs: {exceptions} raised, {diverged} diverged, {changed} with a design other than the "
             f"scenario's own; QP failures {sum(r['qp_failures'] or 0 for r in done)}, fallbacks "
             f"{sum(r['fallbacks'] or 0 for r in done)} in all.")
+
+
+def report(results: dict[str, Any]) -> str:
+    """The summary line, the degradation table (worst over the scenarios) and the table of every run."""
+    return (summary(results) + "\n\nWorst over the scenarios:\n\n" + degradation(results)
+            + "\n\nEvery run:\n\n" + table(results))
 
 
 def _parse_multiples(text: str) -> list[float]:
@@ -250,7 +298,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.table is not None:
         results = json.loads(args.table.read_text())
-        print(summary(results) + "\n\n" + table(results))
+        print(report(results))
         return 0
     multiples = _parse_multiples(args.multiples)
     controllers = [c for c in args.controllers.split(",") if c]
@@ -299,7 +347,7 @@ def main(argv: list[str] | None = None) -> int:
                     bar.update()
     results["wall_time_s"] = results.get("wall_time_s", 0.0) + (time.perf_counter() - start)
     path.write_text(json.dumps(results, indent=1))
-    text = summary(results) + "\n\n" + table(results)
+    text = report(results)
     (args.out / "beyond_the_bound.md").write_text(text + "\n")
     print(text)
     raised = any("exception" in r for c in results["runs"].values() for by in c.values() for r in by.values())

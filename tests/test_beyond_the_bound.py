@@ -50,6 +50,17 @@ def test_plant_disturbance_scale_multiplies_the_plants_tau_d_bias_included() -> 
     assert np.all(CurrentDisturbance(DisturbanceConfig(), 0.0).force(1.3) == 0.0)
 
 
+def test_metrics_flag_a_plant_disturbance_beyond_the_designs() -> None:
+    short = {"simulation": {"duration_s": 0.5}}
+    for scale, holds in ((1.0, True), (0.5, True), (3.0, False)):
+        scenario = load_scenario("paper", {**short, "plant": {"disturbance_scale": scale}})
+        synthesis = _synthesize(load_scenario("paper"))
+        metrics = compute_metrics(simulate(scenario, "mpc", synthesis=synthesis), scenario, synthesis)
+        pre = metrics["certificate"]["preconditions"]
+        assert pre["plant_disturbance"] is holds and pre["model"] is True
+        assert ("does not hold" in pre["plant_disturbance_note"]) is not holds
+
+
 def test_the_synthesis_does_not_see_plant_disturbance_scale() -> None:
     base = load_scenario("paper")
     beyond = load_scenario("paper", {"plant": {"disturbance_scale": 3.0}})
