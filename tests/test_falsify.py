@@ -284,6 +284,9 @@ def test_cli_end_to_end_is_reproducible(tmp_path, paper_scenario, paper_design):
     worst = data["evaluations"][data["worst_index"]]
     assert data["checks"]["yaml_reloads_equal"] is True
     assert data["checks"]["replay_margin"] == pytest.approx(worst["margin"], abs=1e-12)
+    # worst.yaml pins the design: compare's rerun (its own synthesis) is the nominal design, the same run
+    assert data["checks"]["rerun_design_is_nominal"] is True
+    assert data["checks"]["rerun_margin"] == pytest.approx(worst["margin"], abs=1e-12)
     space = search_space(paper_scenario, paper_design)
     again, _ = search_worst(space, "mpc", paper_design, budget=4, seed=5, duration_s=12.0, popsize=4)
     assert [e["x"] for e in again] == [e["x"] for e in data["evaluations"]]
