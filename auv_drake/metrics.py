@@ -10,7 +10,7 @@ from auv_drake.analysis.path_following import course_aligned, path_following_fig
 from auv_drake.analysis.records import RunMetrics
 from auv_drake.model.dynamics import body_current_velocity, pose_derivative, wrap_angle
 from auv_drake.model.plant_model import plant_spec
-from auv_drake.scenario import Scenario, make_path_shape
+from auv_drake.scenario import Scenario, make_path_shape, plant_disturbance
 from auv_drake.simulation import SimulationLog
 
 __all__ = [
@@ -73,7 +73,7 @@ def water_relative_velocity(log: SimulationLog, scenario: Scenario) -> np.ndarra
     """The plant's body velocity relative to the water, ``ν − (R(η)ᵀ V_c, 0, 0)``, with the scenario's
     true current ``V_c``: the velocity the channel state boxes constrain (hydrodynamic sideslip and
     heave, not the drift over ground)."""
-    current = np.asarray(scenario.disturbance.current_velocity_m_s, float)
+    current = np.asarray(plant_disturbance(scenario).current_velocity_m_s, float)
     if not np.any(current):
         return log.velocity
     return np.array([s[5:] - body_current_velocity(s[:5], current) for s in log.state])
@@ -87,7 +87,7 @@ def current_error(log: SimulationLog, scenario: Scenario) -> np.ndarray:
     uses row ``k − 1`` of ``signals["current_estimate"]`` (row 0 at step 0); without the signal the
     estimate is zero (the controller runs on ground-relative velocities).
     """
-    true = np.asarray(scenario.disturbance.current_velocity_m_s, float)
+    true = np.asarray(plant_disturbance(scenario).current_velocity_m_s, float)
     estimate = log.signals.get("current_estimate")
     if estimate is None:
         used = np.zeros((len(log.time), 3))
@@ -392,6 +392,7 @@ def certificate_figures(log: SimulationLog, scenario: Scenario, synthesis: Any, 
             "model": not spec.beyond_design,
             "model_note": ("the plant is inside the design's model set" if not spec.beyond_design
                            else "does not hold: " + "; ".join(spec.reasons)),
+            **_plant_disturbance_precondition(scenario),
             "hold_error": None,
             "measurement_error": None if measurement is None else measurement.pop("fraction"),
             "note": f"hold_error: {HOLD_ERROR_NOTE}" + ("" if measurement is None else
@@ -554,6 +555,18 @@ def path_following_metrics(log: SimulationLog, scenario: Scenario) -> dict[str, 
     ).to_dict()
 
 
+def _plant_disturbance_precondition(scenario: Scenario) -> dict[str, Any]:
+    """Whether the plant's ``τ_d`` is no larger than the design's (``plant.disturbance_scale ≤ 1``;
+    ``docs/beyond_the_bound.md``): beyond it the certificate's bounds are not claims about the run."""
+    scale = float(scenario.plant.disturbance_scale)
+    holds = scale <= 1.0 + 1e-12
+    note = ("the plant's tau_d is the design's" + (f" times {scale:g}" if scale != 1.0 else "") if holds else
+            f"does not hold: the plant's tau_d is {scale:g} x the design's (plant.disturbance_scale)")
+    if scenario.plant.disturbance is not None:
+        note += "; plant.disturbance gives the plant its own waveform and current (not checked against the set)"
+    return {"plant_disturbance": holds, "plant_disturbance_note": note}
+
+
 def run_metrics(log: SimulationLog, scenario: Scenario, synthesis: Any = None) -> RunMetrics:
     """The run's metrics as a typed record (:class:`auv_drake.analysis.records.RunMetrics`), whose
     ``to_json_dict()`` is ``metrics.json`` (:func:`compute_metrics`)."""
@@ -604,7 +617,7 @@ def _metric_figures(log: SimulationLog, scenario: Scenario, synthesis: Any = Non
         "reference": reference_figures(log),
         "final_state": log.state[-1].tolist(),
         "diverged": bool(not finite.all()),
-        "plant": plant_spec(scenario).to_dict(),
+        "plant": {**plant_spec(scenario).to_dict(), "disturbance_scale": float(scenario.plant.disturbance_scale)},
     }
     metrics.update(log.controller_stats)
     synthesis = synthesis if synthesis is not None else log.synthesis
