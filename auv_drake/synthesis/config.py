@@ -25,7 +25,7 @@ class SynthesisConfig:
     ----------
     mode
         ``auto``: certify the largest fraction of the bound (warn when below 1); ``strict``: raise
-        :class:`~auv_drake.synthesis.errors.SynthesisError` unless the whole bound is certified.
+        :class:`~auv_drake.synthesis.results.SynthesisError` unless the whole bound is certified.
     bound_scale
         Multiplies the computed additive mismatch bound (1 = the computed bound).
     speed_schedule_m_s

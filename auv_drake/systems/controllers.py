@@ -4,12 +4,15 @@ Each system wraps a plain numerical object from :mod:`auv_drake.control` and kee
 memory in its own discrete state, so a context fully describes the controller.
 
 Timing semantics: the chain LMPC → trigger → tube MPC must not add a sample of delay per
-stage. ``LmpcGuidanceSystem`` and ``EventTriggerSystem`` therefore compute their outputs with
-*direct feedthrough* from their inputs and their (pre-update) memory; the result of the step,
-including the new memory, is one cached output (``step_result``) that both the public output ports
-and the system's own periodic discrete update read, so every QP is solved once per period. The
-``TubeMpcSystem`` (and ``NominalMpcSystem``) update their discrete state at ``t_k`` from the
-measurement at ``t_k`` and the step-``k`` speed command and mode; the plant reads the actuation
+stage. The guidance systems (``UnderactuatedGuidanceSystem``, ``LmpcGuidanceSystem``) and
+``EventTriggerSystem`` therefore compute their outputs with *direct feedthrough* from their inputs
+and their (pre-update) memory; the result of the step, including the new memory, is one cached
+output (``step_result``) that both the public output ports and the system's own periodic discrete
+update read, so every QP is solved once per period, plus a trial solve of the channel OCPs when the
+tube engages (or tries to) or the speed cell switches (:class:`~auv_drake.control.tube_controller.TubeController`
+checks that the tube OCPs are feasible from there, then restores its memory). The
+``TubeMpcSystem`` (also the nominal MPC: variant ``mpc``) updates its discrete state at ``t_k`` from
+the measurement at ``t_k`` and the step-``k`` speed command and mode; the plant reads the actuation
 from that state, so ``τ`` on ``[t_k, t_{k+1})`` is computed from the step-``k`` measurement.
 """
 
