@@ -1,10 +1,11 @@
-"""Regenerate the suite table of ``docs/results.md`` from ``docs/suite/suite.json``.
+"""Regenerate the suite table of ``docs/results.md`` and ``README.md`` from ``docs/suite/suite.json``.
 
-``auv-drake compare --suite --out docs/suite`` writes ``docs/suite/suite.json``; this script reads
-it (no simulation) and rewrites, in each target file, the text between the marker comments
-``<!-- suite:begin -->`` and ``<!-- suite:end -->``: per scenario the steady-phase (t ≥ 30 s)
-maximum position deviation to the timed reference of every controller (m) and the largest growth
-ratio over the controllers (last third / middle third of the run)::
+``auv-drake compare --suite`` writes ``suite.json`` (the committed copy: ``docs/suite/``, beside
+``suite.md`` and ``suite.png``); this script reads it (no simulation) and rewrites, in each target
+file, the text between the marker comments ``<!-- suite:begin -->`` and ``<!-- suite:end -->``:
+per scenario the steady-phase (t ≥ 30 s) maximum position deviation to the timed reference of
+every controller (m) and the largest growth ratio over the controllers (last third / middle third
+of the run)::
 
     python docs/make_results.py            # rewrite the sections
     python docs/make_results.py --check    # exit 1 if a section differs from the JSON
@@ -19,7 +20,7 @@ from pathlib import Path
 
 DOCS = Path(__file__).resolve().parent
 SUITE_JSON = DOCS / "suite" / "suite.json"
-TARGETS = (DOCS / "results.md",)
+TARGETS = (DOCS / "results.md", DOCS.parent / "README.md")
 BEGIN = "<!-- suite:begin -->"
 END = "<!-- suite:end -->"
 

@@ -1,5 +1,5 @@
-"""The generated suite table of ``docs/results.md`` (``docs/make_results.py``) matches the committed
-``docs/suite/suite.json``, and the relative links of the README and ``docs/results.md`` resolve.
+"""The generated suite table of ``docs/results.md`` and ``README.md`` (``docs/make_results.py``) matches the
+committed ``docs/suite/suite.json``, and the relative links of the README and ``docs/results.md`` resolve.
 No simulation: the script only reads the JSON."""
 
 from __future__ import annotations
