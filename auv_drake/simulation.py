@@ -264,7 +264,7 @@ def build_diagram(scenario: Scenario, controller: str = "open-loop", **options: 
     builder.Connect(actuation_port, plant.GetInputPort("actuation"))
     estimator = None
     if scenario.estimator.enabled and controller != "open-loop":
-        from auv_drake.control.current_estimator import CurrentEstimator
+        from auv_drake.control.estimation.current_estimator import CurrentEstimator
 
         estimator = builder.AddSystem(
             CurrentEstimatorSystem(

@@ -27,9 +27,9 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import VectorLogSink
 
-from auv_drake.control.current_estimator import CurrentEstimator
-from auv_drake.control.trigger import EventTrigger
-from auv_drake.control.tube_controller import TubeController
+from auv_drake.control.estimation.current_estimator import CurrentEstimator
+from auv_drake.control.tube.trigger import EventTrigger
+from auv_drake.control.tube.tube_controller import TubeController
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import Scenario, design_current_speed, make_path_shape
 from auv_drake.synthesis.results import TubeSynthesis

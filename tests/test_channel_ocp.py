@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from pydrake.solvers import OsqpSolver
 
-from auv_drake.control.channel_ocp import ChannelOcp, flexible_levels
+from auv_drake.bench.flexible_nlp import FlexibleTubeNlp
+from auv_drake.bench.stand_in import CHANNEL_BOXES, stand_in_tube
 from auv_drake.control.config import ControllersConfig, SolverConfig
-from auv_drake.control.flexible_nlp import FlexibleTubeNlp
-from auv_drake.control.ocp.bounds import NominalBox
-from auv_drake.control.stand_in import CHANNEL_BOXES, stand_in_tube
+from auv_drake.control.tube.channel_ocp import ChannelOcp, flexible_levels
+from auv_drake.control.tube.ocp.bounds import NominalBox
 from auv_drake.model.vehicle import load_vehicle
 
 T = 0.05

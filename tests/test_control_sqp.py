@@ -23,9 +23,9 @@ import numpy as np
 import pytest
 from pydrake.solvers import IpoptSolver, MathematicalProgram, SolverOptions
 
-from auv_drake.control.channel_ocp import ChannelOcp
+from auv_drake.bench.stand_in import stand_in_tube
 from auv_drake.control.config import ControllersConfig
-from auv_drake.control.stand_in import stand_in_tube
+from auv_drake.control.tube.channel_ocp import ChannelOcp
 from auv_drake.model.channels import channel_model
 from auv_drake.model.vehicle import load_vehicle
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from auv_drake.control.lmpc import LmpcGuidance
-from auv_drake.control.stand_in import stand_in_tube
-from auv_drake.control.trigger import EventTrigger, TubeMode
-from auv_drake.control.tube_controller import TubeController
+from auv_drake.bench.stand_in import stand_in_tube
+from auv_drake.control.guidance.lmpc import LmpcGuidance
+from auv_drake.control.tube.trigger import EventTrigger, TubeMode
+from auv_drake.control.tube.tube_controller import TubeController
 from auv_drake.model.disturbance import sinusoidal_disturbance
 from auv_drake.model.dynamics import state_derivative, wrap_angle
 from auv_drake.model.vehicle import load_vehicle
@@ -222,7 +222,7 @@ def test_nominal_velocity_for_the_lmpc():
 
 def test_known_terms_match_the_model_library():
     """The controller's precomputed known terms equal ``channel_known_term`` (the fast path)."""
-    from auv_drake.control.tube_controller import KnownTerms
+    from auv_drake.control.tube.tube_controller import KnownTerms
     from auv_drake.model.channels import channel_known_term
     from auv_drake.model.vehicle import load_vehicle
 

@@ -14,7 +14,7 @@ from scipy.integrate import solve_ivp
 from auv_drake.cli import main
 from auv_drake.config import ConfigError
 from auv_drake.control.config import EstimatorConfig
-from auv_drake.control.current_estimator import CurrentEstimator, bounded_current, hydrodynamic_jacobian
+from auv_drake.control.estimation.current_estimator import CurrentEstimator, bounded_current, hydrodynamic_jacobian
 from auv_drake.model.dynamics import hydrodynamic_forces, state_derivative
 from auv_drake.scenario import load_scenario
 from auv_drake.simulation import build_diagram, simulate

@@ -10,9 +10,9 @@ import pytest
 
 from auv_drake.bench.cvxpy_reference import CvxpyChannelOcp, CvxpyLmpc
 from auv_drake.bench.runner import instrument, replay_against_cvxpy
-from auv_drake.control.channel_ocp import ChannelOcp
+from auv_drake.bench.stand_in import CHANNEL_BOXES, stand_in_tube
 from auv_drake.control.config import ControllersConfig
-from auv_drake.control.stand_in import CHANNEL_BOXES, stand_in_tube
+from auv_drake.control.tube.channel_ocp import ChannelOcp
 from auv_drake.model.vehicle import load_vehicle
 
 T = 0.05
@@ -85,7 +85,7 @@ def test_channel_twin_agrees_in_every_mode_with_stage0_rows(name):
 
 def test_lmpc_twin_is_dpp_and_rejects_other_jacobians():
     from auv_drake.control.config import GuidanceConfig
-    from auv_drake.control.lmpc import LmpcGuidance
+    from auv_drake.control.guidance.lmpc import LmpcGuidance
 
     twin = CvxpyLmpc(LmpcGuidance(GuidanceConfig(), T))
     assert twin.problem.is_dpp()

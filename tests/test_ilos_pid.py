@@ -10,7 +10,7 @@ from pydrake.systems.analysis import Simulator
 
 from auv_drake.cli import main
 from auv_drake.config import ConfigError
-from auv_drake.control.ilos_pid import (
+from auv_drake.control.baselines.ilos_pid import (
     IlosPid,
     ilos_angle,
     ilos_integral_rate,

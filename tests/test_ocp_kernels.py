@@ -1,4 +1,4 @@
-"""The compiled assembly of the channel QP (:mod:`auv_drake.control.ocp.kernels`) against its numpy
+"""The compiled assembly of the channel QP (:mod:`auv_drake.control.tube.ocp.kernels`) against its numpy
 reference (the parts' own methods, ``ChannelOcp(reference=True)``): the same QP to 1e-12 relative
 in every channel and mode, with and without the stage-0 rows, and the same closed loop."""
 
@@ -9,11 +9,11 @@ import warnings
 import numpy as np
 import pytest
 
-from auv_drake.control.channel_ocp import MODES, ChannelOcp
+from auv_drake.bench.stand_in import CHANNEL_BOXES, stand_in_tube
 from auv_drake.control.config import ControllersConfig
-from auv_drake.control.ocp import kernels
-from auv_drake.control.ocp.bounds import FlexibleBounds, NominalBox
-from auv_drake.control.stand_in import CHANNEL_BOXES, stand_in_tube
+from auv_drake.control.tube.channel_ocp import MODES, ChannelOcp
+from auv_drake.control.tube.ocp import kernels
+from auv_drake.control.tube.ocp.bounds import FlexibleBounds, NominalBox
 from auv_drake.model.vehicle import load_vehicle
 
 T = 0.05

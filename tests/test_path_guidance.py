@@ -1,4 +1,4 @@
-"""Tests of the underactuated path-following guidance (``auv_drake.control.path_guidance``).
+"""Tests of the underactuated path-following guidance (``auv_drake.control.guidance.path_guidance``).
 
 The closed-loop tests use the comparison the project's no-drift criterion is built on: on a 100 s
 run, the maximum position deviation over [65, 100] s may exceed that over [30, 65] s by at most 10 %.
@@ -13,7 +13,11 @@ import numpy as np
 import pytest
 
 from auv_drake.config import ConfigError
-from auv_drake.control.path_guidance import UnderactuatedGuidance, steady_sideslip_ratios, steady_turn_rate_per_speed
+from auv_drake.control.guidance.path_guidance import (
+    UnderactuatedGuidance,
+    steady_sideslip_ratios,
+    steady_turn_rate_per_speed,
+)
 from auv_drake.metrics import water_relative_velocity
 from auv_drake.model.channels import channel_model
 from auv_drake.model.dynamics import kinematics_matrix

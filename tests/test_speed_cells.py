@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 
 from auv_drake.compare import resolve_synthesis
-from auv_drake.control.trigger import TubeMode
-from auv_drake.control.tube_controller import TubeController
+from auv_drake.control.tube.trigger import TubeMode
+from auv_drake.control.tube.tube_controller import TubeController
 from auv_drake.metrics import certificate_figures, compute_metrics
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import load_scenario, scheduled_speed_range

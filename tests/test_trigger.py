@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from auv_drake.control.trigger import EventTrigger, TubeMode
+from auv_drake.control.tube.trigger import EventTrigger, TubeMode
 
 
 def test_startup_until_speed_enters_certified_range_then_latched():

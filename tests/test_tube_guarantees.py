@@ -23,10 +23,10 @@ import pytest
 from scipy.linalg import expm
 
 from auv_drake.compare import resolve_synthesis
-from auv_drake.control.channel_ocp import ChannelOcp
 from auv_drake.control.config import ControllersConfig
-from auv_drake.control.ocp.bounds import NominalBox, rate_floor
-from auv_drake.control.tube_controller import TubeController
+from auv_drake.control.tube.channel_ocp import ChannelOcp
+from auv_drake.control.tube.ocp.bounds import NominalBox, rate_floor
+from auv_drake.control.tube.tube_controller import TubeController
 from auv_drake.metrics import compute_metrics, water_relative_velocity
 from auv_drake.model.channels import channel_model
 from auv_drake.model.vehicle import load_vehicle

@@ -1,7 +1,7 @@
 """The online OCPs written a second time, in cvxpy with parameters (``docs/performance.md``): the benchmark's reference.
 
-Same problems as :class:`~auv_drake.control.lmpc.LmpcGuidance` (``jacobian = "current_pose"``) and
-:class:`~auv_drake.control.channel_ocp.ChannelOcp` (nominal, rigid and flexible modes, soft terminal
+Same problems as :class:`~auv_drake.control.guidance.lmpc.LmpcGuidance` (``jacobian = "current_pose"``) and
+:class:`~auv_drake.control.tube.channel_ocp.ChannelOcp` (nominal, rigid and flexible modes, soft terminal
 polytope with the linear exact penalty, stage-0 rows on the actual input), formulated the way a
 cvxpy user would: *not* condensed — the predicted states are variables tied by the dynamics — with
 every step-dependent number a ``cvxpy.Parameter`` so that the problem is DPP and compiled once.
@@ -22,8 +22,8 @@ import time
 import cvxpy as cp
 import numpy as np
 
-from auv_drake.control.channel_ocp import ChannelOcp
-from auv_drake.control.lmpc import LmpcGuidance, unwrap_reference
+from auv_drake.control.guidance.lmpc import LmpcGuidance, unwrap_reference
+from auv_drake.control.tube.channel_ocp import ChannelOcp
 
 __all__ = ["CvxpyChannelOcp", "CvxpyLmpc"]
 

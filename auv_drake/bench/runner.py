@@ -114,7 +114,7 @@ class Recorder:
 
     def add_lmpc_calls(self, log) -> None:
         """The LMPC call of every step, from its initial memory, the logged poses and the reference."""
-        from auv_drake.control.lmpc import LmpcGuidance
+        from auv_drake.control.guidance.lmpc import LmpcGuidance
 
         system = self.built.controller.guidance
         guidance = system.guidance
@@ -150,8 +150,8 @@ def replay_against_cvxpy(recorder: Recorder, scenario, synthesis, max_steps: int
     Returns medians, the ratio and the largest first-input difference.
     """
     from auv_drake.bench.cvxpy_reference import CvxpyChannelOcp, CvxpyLmpc
-    from auv_drake.control.channel_ocp import ChannelOcp
-    from auv_drake.control.lmpc import LmpcGuidance
+    from auv_drake.control.guidance.lmpc import LmpcGuidance
+    from auv_drake.control.tube.channel_ocp import ChannelOcp
     from auv_drake.model.vehicle import load_vehicle
 
     period = scenario.simulation.control_period_s

@@ -26,7 +26,7 @@ __all__ = [
 
 @dataclass(frozen=True)
 class UnderactuatedGuidanceConfig:
-    """The path-following LMPC for an underactuated vehicle (:mod:`auv_drake.control.path_guidance`).
+    """The path-following LMPC for an underactuated vehicle (:mod:`auv_drake.control.guidance.path_guidance`).
 
     ``prediction_period_s`` is the guidance grid ``h`` and ``move_blocks`` the number of grid steps
     each of the piecewise-constant commands lasts: the defaults span 6 s (a REMUS turn at
@@ -48,7 +48,7 @@ class UnderactuatedGuidanceConfig:
     ``surge_command_max`` caps the surge command through the water (m/s), below the surge state bound;
     the ``ilos-pid`` baseline caps its speed at the same value.
     ``turn_rudder_fraction`` ``f_δ`` and ``turn_box_fraction`` ``f_box`` set the yaw-rate limits from
-    the vehicle's capability (:mod:`~auv_drake.control.path_guidance`, "Capability"):
+    the vehicle's capability (:mod:`~auv_drake.control.guidance.path_guidance`, "Capability"):
     ``|r| ≤ c_r f_δ δ̄ u`` (the steady turn the rudder holds at ``f_δ`` of its limit ``δ̄`` and speed
     ``u``) and ``|r| ≤ f_box r̄`` (``r̄`` the heading state box). ``along_track_error_max_m``: beyond this
     lag behind the timed point the guidance tracks the path from the point that far ahead of the vehicle
@@ -282,7 +282,7 @@ class IlosPidConfig:
 
     The guidance is the integral LOS law of Børhaug, Pavlov & Pettersen (2008) in the horizontal
     plane and the same law in the vertical plane (Caharija et al. 2012), written in the path frame
-    of the timed reference point (:mod:`auv_drake.control.ilos_pid`). Fin gains are given at the
+    of the timed reference point (:mod:`auv_drake.control.baselines.ilos_pid`). Fin gains are given at the
     scheduling speed ``schedule_speed_m_s`` and multiplied by ``(schedule_speed_m_s / u)²``
     (fin lift grows with ``u²``); ``u`` is clipped below at ``schedule_min_speed_m_s``. Defaults
     were tuned in closed loop (paper scenario, helix with a current, straight line with a cross
@@ -373,7 +373,7 @@ class IlosPidConfig:
 
 @dataclass(frozen=True)
 class EstimatorConfig:
-    """The online ocean-current estimator (:mod:`auv_drake.control.current_estimator`).
+    """The online ocean-current estimator (:mod:`auv_drake.control.estimation.current_estimator`).
 
     A discrete EKF at the control period on the kinetic model with state ``(ν, V_c, b, s)``: body
     velocity, NED current, body-frame generalised force biases and the hydrodynamic scale error

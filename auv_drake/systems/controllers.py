@@ -20,8 +20,8 @@ from pydrake.common.containers import namedview
 from pydrake.systems.framework import BasicVector, Context, Diagram, DiagramBuilder, DiscreteValues, LeafSystem
 
 from auv_drake.control.statistics import Statistics
-from auv_drake.control.trigger import EventTrigger
-from auv_drake.control.tube_controller import TubeController
+from auv_drake.control.tube.trigger import EventTrigger
+from auv_drake.control.tube.tube_controller import TubeController
 from auv_drake.model.channels import CHANNELS
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import Scenario
@@ -48,7 +48,7 @@ __all__ = [
 
 
 class EventTriggerSystem(LeafSystem):
-    """Event trigger with start-up mode (paper Algorithm 2, line 3; :mod:`auv_drake.control.trigger`).
+    """Event trigger with start-up mode (paper Algorithm 2, line 3; :mod:`auv_drake.control.tube.trigger`).
 
     .. pydrake_system::
 
@@ -60,7 +60,7 @@ class EventTriggerSystem(LeafSystem):
         - mode
         - step_result
 
-    ``mode`` is a :class:`~auv_drake.control.trigger.TubeMode` as a float (0 startup, 1 rigid,
+    ``mode`` is a :class:`~auv_drake.control.tube.trigger.TubeMode` as a float (0 startup, 1 rigid,
     2 flexible), computed with direct feedthrough from the step-``k`` speed command and the
     measured surge speed. ``step_result`` is a :data:`TriggerStep` (the mode and the new memory).
     The trigger's step time goes to ``stats`` (``"trigger.step"``), reset at initialization.
@@ -159,7 +159,7 @@ class TubeMpcSystem(LeafSystem):
     not connected (the ``mpc`` baseline) the controller runs its nominal variant.
 
     Discrete state, one group each: ``memory`` (the controller's, :meth:`TubeController.get_memory
-    <auv_drake.control.tube_controller.TubeController.get_memory>`), one group per signal of
+    <auv_drake.control.tube.tube_controller.TubeController.get_memory>`), one group per signal of
     :data:`SIGNALS`, ``counters`` (:data:`TubeMpcCounters`) and ``faults`` (:data:`TubeMpcFaults`).
     Per-step times go to the controller's :class:`~auv_drake.control.statistics.Statistics`
     (:attr:`stats`), reset at initialization; they are diagnostics, not state.

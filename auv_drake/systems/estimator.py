@@ -1,6 +1,6 @@
 """``CurrentEstimatorSystem``: the online ocean-current EKF as a Drake ``LeafSystem``.
 
-The filter lives in :mod:`auv_drake.control.current_estimator`; this system keeps its memory as
+The filter lives in :mod:`auv_drake.control.estimation.current_estimator`; this system keeps its memory as
 discrete state and runs one filter step per control period.
 """
 
@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 
-from auv_drake.control.current_estimator import CurrentEstimator, bounded_current
+from auv_drake.control.estimation.current_estimator import CurrentEstimator, bounded_current
 from auv_drake.model.dynamics import ACTUATION_SIZE, STATE_SIZE
 
 __all__ = ["CurrentEstimatorSystem"]

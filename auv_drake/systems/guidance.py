@@ -14,8 +14,8 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
-from auv_drake.control.lmpc import LmpcGuidance
-from auv_drake.control.path_guidance import UnderactuatedGuidance
+from auv_drake.control.guidance.lmpc import LmpcGuidance
+from auv_drake.control.guidance.path_guidance import UnderactuatedGuidance
 from auv_drake.control.statistics import Statistics
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import Scenario
@@ -127,7 +127,7 @@ class _GuidanceStepResult:
 
 
 class UnderactuatedGuidanceSystem(LeafSystem):
-    """Path-following LMPC for an underactuated vehicle (:mod:`auv_drake.control.path_guidance`).
+    """Path-following LMPC for an underactuated vehicle (:mod:`auv_drake.control.guidance.path_guidance`).
 
     .. pydrake_system::
 

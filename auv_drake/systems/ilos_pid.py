@@ -1,6 +1,6 @@
 """``IlosPidController``: the integral-LOS + PID baseline (``ilos-pid``) as a Drake ``LeafSystem``.
 
-The numerical law is :class:`auv_drake.control.ilos_pid.IlosPid`; this system keeps its memory
+The numerical law is :class:`auv_drake.control.baselines.ilos_pid.IlosPid`; this system keeps its memory
 (integrators, previous actuation) in discrete state and updates it by a periodic discrete update at
 the control period. The ``actuation`` output is that held state, so — like ``TubeMpcSystem`` — the
 ``τ`` applied on ``[t_k, t_{k+1})`` is computed from the measurement at ``t_k`` (no sample delay).
@@ -13,7 +13,7 @@ import time
 import numpy as np
 from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 
-from auv_drake.control.ilos_pid import IlosPid
+from auv_drake.control.baselines.ilos_pid import IlosPid
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import Scenario
 

@@ -1,19 +1,19 @@
 """Compiled assembly of the channel QP: one numba kernel per step (paper eqs. 12, 13/37, 15, 38–39).
 
-:func:`assemble` does in one call what the numpy parts of :mod:`auv_drake.control.ocp` do in about
-forty (:meth:`Condenser.linearise_along <auv_drake.control.ocp.condenser.Condenser.linearise_along>`,
-:meth:`Condenser.condense <auv_drake.control.ocp.condenser.Condenser.condense>`,
-:meth:`TrackingCost.steady_state <auv_drake.control.ocp.cost.TrackingCost.steady_state>`,
-:meth:`TrackingCost.assemble <auv_drake.control.ocp.cost.TrackingCost.assemble>`,
-:meth:`RowLayout.write <auv_drake.control.ocp.layout.RowLayout.write>`); those stay the reference
+:func:`assemble` does in one call what the numpy parts of :mod:`auv_drake.control.tube.ocp` do in about
+forty (:meth:`Condenser.linearise_along <auv_drake.control.tube.ocp.condenser.Condenser.linearise_along>`,
+:meth:`Condenser.condense <auv_drake.control.tube.ocp.condenser.Condenser.condense>`,
+:meth:`TrackingCost.steady_state <auv_drake.control.tube.ocp.cost.TrackingCost.steady_state>`,
+:meth:`TrackingCost.assemble <auv_drake.control.tube.ocp.cost.TrackingCost.assemble>`,
+:meth:`RowLayout.write <auv_drake.control.tube.ocp.layout.RowLayout.write>`); those stay the reference
 the kernel is tested against (``tests/test_ocp_kernels.py``). :func:`flexible_bounds` is the
-arithmetic of :class:`~auv_drake.control.ocp.bounds.FlexibleBounds` from ``s_0 > 0``;
+arithmetic of :class:`~auv_drake.control.tube.ocp.bounds.FlexibleBounds` from ``s_0 > 0``;
 :func:`assemble_flexible` is both in one call (the flexible mode from a measured ``s_0``).
 
 The arithmetic is the same, stage by stage, in loops over ``n ≤ 2`` states and ``N`` stages
 (< 5 000 flops per channel): the stage features ``φ_k`` times the coefficients ``C_f`` of
 ``Y = [X | B T | c T]`` (:attr:`Condenser.coefficients
-<auv_drake.control.ocp.condenser.Condenser.coefficients>`, the array the numpy path's product is
+<auv_drake.control.tube.ocp.condenser.Condenser.coefficients>`, the array the numpy path's product is
 built from), Horner on ``Y`` for the fifth-order ZOH, forward substitution of the unit lower
 block-bidiagonal system of eq. (15) in place of ``dtrsm``, the Gram blocks of eq. (13) with the
 block-diagonal weight, the rows. Results equal the numpy path to rounding (different
@@ -174,7 +174,7 @@ def _steady_state(lin: np.ndarray, x_d: np.ndarray, Q: np.ndarray, u_lim: float,
     """``x_s``: the steady state of the terminal-stage model nearest ``x_d`` (Q metric), ``|u| ≤ u_lim``.
 
     ``x = d u + e`` with ``d = (I − A)⁻¹B``, ``e = (I − A)⁻¹c``; ``u = d'Q(x_d − e) / d'Qd``, clipped
-    (:meth:`TrackingCost.steady_state <auv_drake.control.ocp.cost.TrackingCost.steady_state>`).
+    (:meth:`TrackingCost.steady_state <auv_drake.control.tube.ocp.cost.TrackingCost.steady_state>`).
     """
     N, n = lin.shape[0], lin.shape[1]
     last = N - 1
@@ -254,8 +254,8 @@ def _write_rows(E: np.ndarray, x_s: np.ndarray, u_prev: float, x_lo: np.ndarray,
                 u_max: np.ndarray, du_max: np.ndarray, F: np.ndarray, f: np.ndarray, offsets: np.ndarray,
                 has_stage0: bool, u0_lo: float, u0_hi: float, du0_lo: float, du0_hi: float,
                 A: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:  # pragma: no cover - compiled
-    """The rows of :class:`~auv_drake.control.ocp.layout.RowLayout` (its :meth:`write
-    <auv_drake.control.ocp.layout.RowLayout.write>`); ``False`` if a stage-0 row is empty.
+    """The rows of :class:`~auv_drake.control.tube.ocp.layout.RowLayout` (its :meth:`write
+    <auv_drake.control.tube.ocp.layout.RowLayout.write>`); ``False`` if a stage-0 row is empty.
 
     ``offsets``: the first row of the states, facets, inputs and rates; ``(u0_lo, u0_hi, du0_lo,
     du0_hi)`` the stage-0 bounds on ``ū_0`` and ``Δū_0`` when ``has_stage0``.
@@ -305,12 +305,12 @@ def _assemble_step(coefficients: np.ndarray, features: np.ndarray, scheduled: bo
     ----------
     coefficients, features, scheduled
         ``C_f`` of ``Y = Σ_f φ_f C_f`` (``(n_f, n, n + 2)``), the offsets of the features in ``φ``,
-        and whether the speed features enter (:class:`~auv_drake.control.ocp.condenser.Condenser`).
+        and whether the speed features enter (:class:`~auv_drake.control.tube.ocp.condenser.Condenser`).
     Q, weights, two_r
         Cost (eqs. 13/37): the diagonal of ``Q``, the stage blocks of ``2W`` and ``2R``
-        (:class:`~auv_drake.control.ocp.cost.TrackingCost`).
+        (:class:`~auv_drake.control.tube.ocp.cost.TrackingCost`).
     F, f, offsets
-        Terminal facets and the first row of each row group (:class:`~auv_drake.control.ocp.layout.RowLayout`).
+        Terminal facets and the first row of each row group (:class:`~auv_drake.control.tube.ocp.layout.RowLayout`).
     u_abs, du_abs
         The original input and rate bounds (of the stage-0 rows on the actual input).
     x0, plan_x, shift, speeds, known
@@ -321,10 +321,10 @@ def _assemble_step(coefficients: np.ndarray, features: np.ndarray, scheduled: bo
         ``ū_{−1}`` and the target.
     has_stage0, feedback, applied_prev
         The exact stage-0 rows on the actual input ``τ_0 = ū_0 + feedback``
-        (:meth:`ChannelOcp.solve <auv_drake.control.channel_ocp.ChannelOcp.solve>`): ``|τ_0| ≤ u_abs``,
+        (:meth:`ChannelOcp.solve <auv_drake.control.tube.channel_ocp.ChannelOcp.solve>`): ``|τ_0| ≤ u_abs``,
         ``|τ_0 − applied_prev| ≤ du_abs`` and ``|ū_0| ≤ u_max[0]``.
     x_lo, x_hi, u_max, du_max
-        The mode's stage bounds (:class:`~auv_drake.control.ocp.bounds.StageBounds`); the steady
+        The mode's stage bounds (:class:`~auv_drake.control.tube.ocp.bounds.StageBounds`); the steady
         state's input bound is ``u_max[N − 1]``.
     x_s, E, H, b, A, lo, hi
         Outputs: the steady state, ``[x_free | G]`` ``(n N, N + 1)``, and the QP (``H[:N, :N]``,
@@ -418,7 +418,7 @@ assemble = _jit(_bool(*_MODEL, *_CALL, *_BOUNDS, *_QP))(_assemble_step)
 
 tube_levels = _jit(types.none(_f64, _f64, _f64, _in1, _out1))(_tube_levels)
 """Eq. (39) from ``s_0`` (:func:`_tube_levels`, typed: compiled at import); the one recursion of the
-flexible tube, also behind :func:`~auv_drake.control.ocp.bounds.tube_recursion`."""
+flexible tube, also behind :func:`~auv_drake.control.tube.ocp.bounds.tube_recursion`."""
 
 
 @_jit(_bool(_f64, *_TUBE, *_TUBE_OUT))
@@ -428,12 +428,12 @@ def flexible_bounds(s0: float, rho: float, const: float, powers: np.ndarray, coe
                     du_out: np.ndarray) -> bool:  # pragma: no cover - compiled
     """Eqs. (38)–(39) from ``s_0``: the levels ``s`` and the stage bounds; ``True`` iff non-empty.
 
-    ``s_{k+1} = ρ s_k + const + Σ_i a_i s_k^{i+1}`` (:func:`~auv_drake.control.ocp.bounds.tube_recursion`,
+    ``s_{k+1} = ρ s_k + const + Σ_i a_i s_k^{i+1}`` (:func:`~auv_drake.control.tube.ocp.bounds.tube_recursion`,
     ``powers`` the ``a_i``); every column is ``base + coefficient · s_k``: ``x_lo + c_x s``,
     ``x_hi − c_x s``, ``u_max − c_u s``, the rate tightening ``c_Δ s`` and its floor
     ``ē₀ + (ē − ē₀) s`` (taken when ``floored``); with ``clamped`` the state rows are intersected
     with ``[lower, upper[:n]]`` and the input bound with ``upper[n]``
-    (:class:`~auv_drake.control.ocp.bounds.FlexibleBounds`, whose ``kernel_constants`` are the
+    (:class:`~auv_drake.control.tube.ocp.bounds.FlexibleBounds`, whose ``kernel_constants`` are the
     arguments from ``rho`` to ``upper``).
     """
     return _flexible_bounds(s0, rho, const, powers, coefficients, base, du_max, floored, clamped, lower, upper,

@@ -1,6 +1,6 @@
 """Per-step solve times of the online QPs, OSQP against Clarabel (measured to choose the order of the solver chain).
 
-``python -m auv_drake.control.timing`` runs each channel OCP (every mode) and the LMPC along a
+``python -m auv_drake.bench.timing`` runs each channel OCP (every mode) and the LMPC along a
 short closed-loop-like sequence (the nominal model driven by its own solution towards changing
 set points) with each solver as the only solver, and prints median / p90 / max wall times and the
 failure counts. Used for ``docs/decisions-control.md``; not part of the control loop.
@@ -13,10 +13,10 @@ import time
 
 import numpy as np
 
-from auv_drake.control.channel_ocp import ChannelOcp
+from auv_drake.bench.stand_in import stand_in_tube
 from auv_drake.control.config import ControllersConfig, GuidanceConfig, SolverConfig
-from auv_drake.control.lmpc import LmpcGuidance
-from auv_drake.control.stand_in import stand_in_tube
+from auv_drake.control.guidance.lmpc import LmpcGuidance
+from auv_drake.control.tube.channel_ocp import ChannelOcp
 from auv_drake.model.reference import PaperSinePath
 from auv_drake.model.vehicle import load_vehicle
 

@@ -3,7 +3,7 @@
 Channels (:mod:`auv_drake.model.channels`): surge ``x = u``, input ``F_x``; heading ``x = (v, r)``,
 input ``δ_r``; depth ``x = (w, q)``, input ``δ_s``.
 
-:class:`ChannelOcp` is the composition of the parts in :mod:`auv_drake.control.ocp`, one step::
+:class:`ChannelOcp` is the composition of the parts in :mod:`auv_drake.control.tube.ocp`, one step::
 
     (x̂, û)      the linearisation point: the shifted previous plan, stage 0 at x̄_0
     bounds       {startup, rigid, flexible}[mode](s_0, x_0)   eqs. (3), (14), (38)–(39)
@@ -17,18 +17,18 @@ input ``δ_r``; depth ``x = (w, q)``, input ``δ_s``.
 The next nominal state is the QP's own prediction ``x̄_1`` — the same model the QP used.
 
 Assembly: the steps from ``lin`` to ``rows`` run as one compiled call,
-:func:`~auv_drake.control.ocp.kernels.assemble`, on the coefficients and buffers of the parts; in
+:func:`~auv_drake.control.tube.ocp.kernels.assemble`, on the coefficients and buffers of the parts; in
 the flexible mode from ``s_0 > 0`` the same call computes the bounds first
-(:func:`~auv_drake.control.ocp.kernels.assemble_flexible`). The parts' numpy methods are the
+(:func:`~auv_drake.control.tube.ocp.kernels.assemble_flexible`). The parts' numpy methods are the
 reference it is tested against (``reference=True`` runs them).
 
-Modes (the controller's vocabulary, :class:`~auv_drake.control.trigger.TubeMode`): ``startup``
+Modes (the controller's vocabulary, :class:`~auv_drake.control.tube.trigger.TubeMode`): ``startup``
 (the original boxes: the ``mpc`` baseline), ``guarded`` (the start-up of the tube controllers: the
 original input and rate bounds, the state rows of the rigid tube's box ``X ⊖ Ω``), ``rigid``
 (eq. 14), ``flexible`` (eq. 38). In the tube modes the state rows are intersected with the
-:class:`~auv_drake.control.ocp.bounds.NominalBox` (the box the additive mismatch bound covers; for
+:class:`~auv_drake.control.tube.ocp.bounds.NominalBox` (the box the additive mismatch bound covers; for
 surge also the scheduled speed window), and the flexible rate rows carry the non-shrinking part
-``ē₀`` of the feedback change (:func:`~auv_drake.control.ocp.bounds.rate_floor`).
+``ē₀`` of the feedback change (:func:`~auv_drake.control.tube.ocp.bounds.rate_floor`).
 
 Memory (Drake discrete state): ``[plan_x ((N+1)·n), plan_u (N), active set (one ±1/0 per QP row:
 n·N states, facets, N inputs, N+1 box), valid (1)]`` (:meth:`ChannelOcp.get_memory`). Everything
@@ -43,8 +43,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from auv_drake.control.config import ChannelMpcConfig
-from auv_drake.control.ocp import kernels
-from auv_drake.control.ocp.bounds import (
+from auv_drake.control.statistics import Statistics
+from auv_drake.control.tube.ocp import kernels
+from auv_drake.control.tube.ocp.bounds import (
     FlexibleBounds,
     NominalBox,
     RigidBounds,
@@ -52,12 +53,11 @@ from auv_drake.control.ocp.bounds import (
     StartupBounds,
     flexible_levels,
 )
-from auv_drake.control.ocp.bounds import rate_floor as _rate_floor
-from auv_drake.control.ocp.condenser import Condenser, LinearisedModel
-from auv_drake.control.ocp.cost import TrackingCost
-from auv_drake.control.ocp.layout import RowLayout, terminal_facets
-from auv_drake.control.ocp.solvers import SolverChain
-from auv_drake.control.statistics import Statistics
+from auv_drake.control.tube.ocp.bounds import rate_floor as _rate_floor
+from auv_drake.control.tube.ocp.condenser import Condenser, LinearisedModel
+from auv_drake.control.tube.ocp.cost import TrackingCost
+from auv_drake.control.tube.ocp.layout import RowLayout, terminal_facets
+from auv_drake.control.tube.ocp.solvers import SolverChain
 from auv_drake.model.channels import CHANNEL_STATES, channel_model
 from auv_drake.model.vehicle import VehicleParameters
 from auv_drake.synthesis.results import ChannelTube
@@ -65,7 +65,7 @@ from auv_drake.synthesis.results import ChannelTube
 __all__ = ["ChannelOcp", "ChannelSolution", "MODES", "flexible_levels", "LinearisedModel"]
 
 MODES = ("startup", "guarded", "rigid", "flexible")
-"""OCP modes: :class:`~auv_drake.control.trigger.TubeMode` labels plus ``guarded`` (start-up of a tube)."""
+"""OCP modes: :class:`~auv_drake.control.tube.trigger.TubeMode` labels plus ``guarded`` (start-up of a tube)."""
 
 _COUNTERS = ("solves", "qp_failures", "secondary_solves", "fallbacks", "empty_bounds", "warm_hits", "guard_relaxed")
 
@@ -258,11 +258,11 @@ class ChannelOcp:
     # ------------------------------------------------------------------ parts
     def linearise(self, x_hat: np.ndarray, u_hat: np.ndarray, speeds: np.ndarray,
                   known: np.ndarray) -> LinearisedModel:
-        """:meth:`Condenser.linearise <auv_drake.control.ocp.condenser.Condenser.linearise>`."""
+        """:meth:`Condenser.linearise <auv_drake.control.tube.ocp.condenser.Condenser.linearise>`."""
         return self.condenser.linearise(x_hat, u_hat, speeds, known)
 
     def steady_state(self, x_d: np.ndarray, model: LinearisedModel, u_lim: float) -> np.ndarray:
-        """:meth:`TrackingCost.steady_state <auv_drake.control.ocp.cost.TrackingCost.steady_state>`."""
+        """:meth:`TrackingCost.steady_state <auv_drake.control.tube.ocp.cost.TrackingCost.steady_state>`."""
         return self.cost.steady_state(x_d, model, u_lim)
 
     def bounds(self, mode: str, s0: float = 0.0, x0: np.ndarray | None = None
@@ -270,7 +270,7 @@ class ChannelOcp:
         """Per-stage ``(x_lo (N+1, n), x_hi, u_max (N), du_max (N), s (N+1))`` of ``mode``.
 
         ``x0``: the initial state; in ``startup``/``guarded`` mode a state outside the box relaxes the
-        violated bounds (:class:`~auv_drake.control.ocp.bounds.StartupBounds`).
+        violated bounds (:class:`~auv_drake.control.tube.ocp.bounds.StartupBounds`).
         """
         return self._stage_bounds(mode, s0, x0).as_tuple()
 
@@ -316,10 +316,10 @@ class ChannelOcp:
                   speeds: np.ndarray | None, known: np.ndarray, shift: bool, feedback: float,
                   applied_prev: float | None) -> tuple[np.ndarray, bool, np.ndarray, bool]:
         """``(s, bounds non-empty, x_s, rows ok)`` of one step by the compiled kernel; ``E``, ``H``,
-        ``b`` and the rows are written into the buffers (:func:`~auv_drake.control.ocp.kernels.assemble`).
+        ``b`` and the rows are written into the buffers (:func:`~auv_drake.control.tube.ocp.kernels.assemble`).
 
         Flexible bounds from ``s_0 > 0`` are computed in the same call, into scratch arrays (only the
-        levels ``s`` leave it; :func:`~auv_drake.control.ocp.kernels.assemble_flexible`); the other
+        levels ``s`` leave it; :func:`~auv_drake.control.tube.ocp.kernels.assemble_flexible`); the other
         providers return cached arrays (``measured``: the state that may relax the
         ``startup``/``guarded`` box).
         """

@@ -2,7 +2,7 @@
 
 Decision variables: the input increments ``Δū_0 … Δū_{N−1}``, the terminal slack ``σ``, the tube
 sizes ``s_1 … s_N`` and the tube increments ``w_0 … w_{N−1}``. With the *same* condensed prediction
-``x̄_k = x_free,k + G_k Δ`` the fast QP uses (:class:`~auv_drake.control.channel_ocp.ChannelOcp`)::
+``x̄_k = x_free,k + G_k Δ`` the fast QP uses (:class:`~auv_drake.control.tube.channel_ocp.ChannelOcp`)::
 
     min  J(Δ, σ) + ε Σ_k s_k
     s.t. s_{k+1} = ρ s_k + w_k,  s_0 given (0 in the paper)                  (38)
@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.solvers import ClarabelSolver, IpoptSolver, MathematicalProgram, SolverOptions
 
-from auv_drake.control.channel_ocp import ChannelOcp
+from auv_drake.control.tube.channel_ocp import ChannelOcp
 
 __all__ = ["FlexibleTubeNlp"]
 

@@ -1,6 +1,6 @@
 """Path-following LMPC guidance for an underactuated AUV (the default ``guidance.model``).
 
-The paper's kinematic LMPC (eqs. 24–30, :mod:`auv_drake.control.lmpc`) commands all five body
+The paper's kinematic LMPC (eqs. 24–30, :mod:`auv_drake.control.guidance.lmpc`) commands all five body
 speeds, sway ``v`` and heave ``w`` included. REMUS cannot produce them: they follow from the turn
 and the pitch (sideslip in a turn, heave under pitch) and from the current. A commanded ``v_d`` is
 never realised, so the lateral and vertical errors it was meant to remove stay and integrate, and a

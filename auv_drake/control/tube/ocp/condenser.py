@@ -34,7 +34,7 @@ import numpy as np
 from numpy.lib.stride_tricks import as_strided
 from scipy.linalg import blas
 
-from auv_drake.control.ocp.kernels import HORNER as _TAYLOR
+from auv_drake.control.tube.ocp.kernels import HORNER as _TAYLOR
 from auv_drake.model.channels import ChannelModel
 
 __all__ = ["LinearisedModel", "Condenser"]
@@ -69,7 +69,7 @@ class _Features:
         always = (self.one, self.speed, self.speed2, self.abs, self.xabs, self.known)
         self.offsets = np.array([block.start for block in always]
                                 + [-1 if block is None else block.start for block in (self.x, self.xx)], dtype=np.int64)
-        """First column of each feature block, in the order of :func:`~auv_drake.control.ocp.kernels.assemble`
+        """First column of each feature block, in the order of :func:`~auv_drake.control.tube.ocp.kernels.assemble`
         (``one, speed, speed2, abs, xabs, known, x, xx``; −1: absent)."""
         self.offsets.setflags(write=False)
 

@@ -1,6 +1,6 @@
 """Tracking cost of the channel OCP (paper eqs. 13 and 37) and its steady-state target.
 
-Cost, in the decision vector ``z = (Δ, σ)`` of :mod:`auv_drake.control.ocp.layout`::
+Cost, in the decision vector ``z = (Δ, σ)`` of :mod:`auv_drake.control.tube.ocp.layout`::
 
     Σ_{k=1}^{N−1} ‖x̄_k − x_d‖²_Q + R Σ_k Δ_k² + ‖x̄_N − x_s‖²_{P_T} + ρ_σ σ   =   ½ z'Hz + b'z + const
 
@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from auv_drake.control.ocp.condenser import LinearisedModel
+from auv_drake.control.tube.ocp.condenser import LinearisedModel
 
 __all__ = ["TrackingCost"]
 

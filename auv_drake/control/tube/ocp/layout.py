@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from auv_drake.control.ocp.bounds import StageBounds
+from auv_drake.control.tube.ocp.bounds import StageBounds
 
 __all__ = ["RowLayout", "terminal_facets"]
 

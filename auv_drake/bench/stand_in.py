@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm, solve_discrete_are
 
-from auv_drake.control.channel_ocp import flexible_levels
+from auv_drake.control.tube.channel_ocp import flexible_levels
 from auv_drake.model.channels import channel_model
 from auv_drake.model.vehicle import VehicleParameters
 from auv_drake.synthesis.results import ChannelTube, TerminalSet, Tightening, TubeTable

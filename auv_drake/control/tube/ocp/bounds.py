@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from auv_drake.control.ocp import kernels
+from auv_drake.control.tube.ocp import kernels
 from auv_drake.synthesis.results import Tightening, TubeTable
 
 __all__ = ["StageBounds", "StartupBounds", "RigidBounds", "FlexibleBounds", "NominalBox", "flexible_levels",
@@ -28,7 +28,7 @@ __all__ = ["StageBounds", "StartupBounds", "RigidBounds", "FlexibleBounds", "Nom
 
 def tube_recursion(rho: float, const: float, coeffs: tuple[float, ...], s0: float, steps: int) -> list[float]:
     """``s_0 … s_steps`` of eq. (39), ``s_{k+1} = ρ s_k + const + Σ_i a_i s_k^{i+1}``, as plain floats
-    (:func:`~auv_drake.control.ocp.kernels.tube_levels`, the recursion the compiled bounds use)."""
+    (:func:`~auv_drake.control.tube.ocp.kernels.tube_levels`, the recursion the compiled bounds use)."""
     s = np.empty(steps + 1)
     kernels.tube_levels(float(s0), float(rho), float(const), np.asarray(coeffs, float).reshape(-1), s)
     return s.tolist()
@@ -203,7 +203,7 @@ class FlexibleBounds:
 
     The set is non-empty iff every stage's state rows, input and rate bounds are.
 
-    From ``s_0 > 0`` the bounds are computed by :func:`~auv_drake.control.ocp.kernels.flexible_bounds`
+    From ``s_0 > 0`` the bounds are computed by :func:`~auv_drake.control.tube.ocp.kernels.flexible_bounds`
     (``compiled``, the default) or by the numpy reference :meth:`_from_levels` of :meth:`levels`;
     both give the same values.
     """
@@ -237,7 +237,7 @@ class FlexibleBounds:
                                  self._floored, box is not None,
                                  np.full(n, -np.inf) if box is None else np.ascontiguousarray(box.lower, float),
                                  np.full(n + 1, np.inf) if box is None else self._upper_clamp)
-        """The arguments of :func:`~auv_drake.control.ocp.kernels.flexible_bounds` after ``s0``."""
+        """The arguments of :func:`~auv_drake.control.tube.ocp.kernels.flexible_bounds` after ``s0``."""
 
     def rate_tightening(self, s: np.ndarray) -> np.ndarray:
         """``max(c_Δ s, ē₀ + (ē − ē₀) s)`` per stage: the bound of ``|K Δz|`` for ``z ∈ sΩ``."""

@@ -20,7 +20,7 @@ from pydrake.solvers import ClarabelSolver, MathematicalProgram, OsqpSolver, Sol
 
 from auv_drake.control.active_set import ActiveSetWarmStart
 from auv_drake.control.config import SolverConfig
-from auv_drake.control.ocp.layout import RowLayout
+from auv_drake.control.tube.ocp.layout import RowLayout
 
 __all__ = ["SolverChain"]
 

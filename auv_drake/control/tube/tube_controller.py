@@ -19,7 +19,7 @@ the measured state and ``τ = ū_0`` (no tube, no feedback term), whatever ``mod
 Preconditions the loop keeps (``docs/design.md`` §9, §11):
 
 - *nominal box*: in the tube modes every channel's nominal state rows are intersected with the box
-  the additive mismatch bound covers (:class:`~auv_drake.control.ocp.bounds.NominalBox`), and the
+  the additive mismatch bound covers (:class:`~auv_drake.control.tube.ocp.bounds.NominalBox`), and the
   tube engages only from a measured state inside it (``x̄_0 = x``);
 - *speed range* (``config.hold_speed_range``): the surge nominal is kept in the heading/depth
   ``speed_range`` shrunk by the support of the surge tube ``h_u = sqrt(γ (P⁻¹)_uu)``, so that the
@@ -83,11 +83,11 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from auv_drake.control.channel_ocp import ChannelOcp, ChannelSolution
 from auv_drake.control.config import ControllersConfig
-from auv_drake.control.ocp.bounds import NominalBox
 from auv_drake.control.statistics import Statistics
-from auv_drake.control.trigger import TubeMode
+from auv_drake.control.tube.channel_ocp import ChannelOcp, ChannelSolution
+from auv_drake.control.tube.ocp.bounds import NominalBox
+from auv_drake.control.tube.trigger import TubeMode
 from auv_drake.model.channels import CHANNEL_ROWS, CHANNELS
 from auv_drake.model.vehicle import VehicleParameters
 from auv_drake.synthesis.results import ChannelTube

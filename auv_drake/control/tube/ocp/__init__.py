@@ -1,4 +1,4 @@
-"""The parts of the channel OCP, composed by :class:`auv_drake.control.channel_ocp.ChannelOcp`.
+"""The parts of the channel OCP, composed by :class:`auv_drake.control.tube.channel_ocp.ChannelOcp`.
 
 - :mod:`.condenser`: linearised ZOH prediction model and condensing (eqs. 12, 15);
 - :mod:`.bounds`: per-stage bounds, one provider per mode — ``startup`` (eq. 3), ``rigid``

@@ -1,0 +1,9 @@
+"""Baselines: controllers compared against the paper's, not part of its architecture.
+
+- :mod:`.ilos_pid`: :class:`~.ilos_pid.IlosPid`, integral LOS guidance with PID autopilots (the
+  ``ilos-pid`` controller of ``auv-drake compare``).
+
+May import :mod:`auv_drake.model`, :mod:`auv_drake.control.config` and
+:mod:`auv_drake.control.memory`; not the other control folders, the synthesis or
+:mod:`auv_drake.systems`. Re-exports nothing.
+"""

@@ -1,0 +1,9 @@
+"""Estimation (paper Fig. 2, the measurement path): the ocean-current EKF.
+
+- :mod:`.current_estimator`: :class:`~.current_estimator.CurrentEstimator`, the earth-frame current,
+  force bias and hydrodynamic scale from the measured state and the applied actuation.
+
+May import :mod:`auv_drake.model`, :mod:`auv_drake.control.config` and
+:mod:`auv_drake.control.memory`; not the other control folders, the synthesis or
+:mod:`auv_drake.systems`. Re-exports nothing.
+"""
