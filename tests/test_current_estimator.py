@@ -178,7 +178,9 @@ def test_memory_round_trip_and_nan_handling(vehicle) -> None:
     held = a.step(np.full(10, np.nan), tau)
     assert np.array_equal(held, before[CurrentEstimator.memory_current_slice()])
     assert a.faults == 1
-    assert np.array_equal(a.get_memory()[:-3], before[:-3])  # filter state and covariance untouched
+    layout = CurrentEstimator.memory_layout
+    for name in ("x", "P", "previous_pose", "water_track_faults"):  # filter state and covariance untouched
+        assert np.array_equal(layout.get(a.get_memory(), name), layout.get(before, name))
     bad_tau = a.step(states[11], np.array([np.inf, 0.0, 0.0]))
     assert np.array_equal(bad_tau, held) and a.faults == 2
     # the next finite measurement re-seeds the velocity (no prediction across the gap), then filtering resumes

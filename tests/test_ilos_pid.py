@@ -106,10 +106,10 @@ def test_los_law_turns_towards_the_path() -> None:
     assert psi_d == pytest.approx(-np.arctan(0.05 / cfg.lookahead_m))
     assert theta_d == pytest.approx(np.arctan(0.05 / cfg.vertical_lookahead_m))
     # The integrators moved by T Δ e / (e² + Δ²) (forward Euler of eq. 10).
-    memory = law.get_memory()
+    memory = law.memory_layout.unpack(law.get_memory())
     expected = law.period * cfg.lookahead_m * 0.05 / (0.0025 + cfg.lookahead_m**2)
-    assert memory[0] == pytest.approx(expected)
-    assert memory[1] == pytest.approx(
+    assert memory["y_int"] == pytest.approx(expected)
+    assert memory["z_int"] == pytest.approx(
         law.period * cfg.vertical_lookahead_m * 0.05 / (0.0025 + cfg.vertical_lookahead_m**2)
     )
 

@@ -218,14 +218,13 @@ def _pose_mismatch_bound(cfg):
 
 
 def _lmpc_solution(lmpc, pose, v_prev, ref, usr, plan=None, speeds=None):
-    memory = lmpc.get_memory()
-    memory[:5] = v_prev
-    memory[-1] = 1.0
+    memory, layout = lmpc.get_memory(), lmpc.memory_layout
+    layout.set(memory, "v_prev", v_prev)
+    layout.set(memory, "initialised", 1.0)
     if plan is not None:
-        memory[5:5 + plan.size] = plan.reshape(-1)
+        layout.set(memory, "plan", plan)
     if speeds is not None:
-        i = 5 + 5 * (lmpc.horizon + 1)
-        memory[i:i + speeds.size] = speeds.reshape(-1)
+        layout.set(memory, "speeds", speeds)
     lmpc.set_memory(memory)
     lmpc.step(0.0, pose, ref, usr)
     assert lmpc.last_result.success

@@ -54,10 +54,10 @@ def _step(rng: np.random.Generator, name: str, ocp: ChannelOcp, mode: str, stage
         u_prev = rng.uniform(-0.5, 0.5) * LIMITS[name][0]
     plan_x = x0 + rng.normal(0.0, 0.05, (N + 1, n)) * (hi - lo)
     plan_u = u_prev + np.cumsum(rng.normal(0.0, 0.2, N)) * LIMITS[name][1]
-    memory = ocp.get_memory()
-    memory[:(N + 1) * n] = plan_x.reshape(-1)
-    memory[(N + 1) * n:(N + 1) * n + N] = plan_u
-    memory[-1] = 1.0
+    memory, layout = ocp.get_memory(), ocp.memory_layout
+    layout.set(memory, "plan_x", plan_x)
+    layout.set(memory, "plan_u", plan_u)
+    layout.set(memory, "valid", 1.0)
     speeds = rng.uniform(0.9, 1.15, N)
     args = dict(x0=x0, u_prev=u_prev, x_d=x_d, speeds=speeds if rng.uniform() < 0.8 else float(speeds[0]),
                 known=rng.normal(0.0, 0.002, n), mode=mode,

@@ -148,7 +148,7 @@ def test_a_switch_waits_for_the_surge_nominal_to_enter_the_neighbour_window(cell
     # put the surge nominal into the overlap of the two windows
     overlap = 0.5 * (windows[2][0] + windows[1][1])
     memory = ctl.get_memory()
-    memory[1] = overlap
+    ctl.memory_layout.set(memory, "surge.x_bar", overlap)
     ctl.set_memory(memory)
     state[5] = overlap
     state[6], state[9] = 0.01, 0.005  # sway and yaw rate the re-engaged heading nominal must start from

@@ -23,6 +23,7 @@ from auv_drake.control.statistics import Statistics
 from auv_drake.control.tube.trigger import EventTrigger
 from auv_drake.control.tube.tube_controller import TubeController
 from auv_drake.model.channels import CHANNELS
+from auv_drake.model.dynamics import STATE_SIZE
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import Scenario
 from auv_drake.synthesis.results import TubeSynthesis
@@ -72,7 +73,7 @@ class EventTriggerSystem(LeafSystem):
         self.stats = Statistics() if stats is None else stats
         self._memory_index = self.DeclareDiscreteState(trigger.get_memory())
         self._command_port = self.DeclareVectorInputPort("speed_command", 5)
-        self._state_port = self.DeclareVectorInputPort("state", 10)
+        self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE)
         self._result_port = self.DeclareVectorOutputPort(
             "step_result",
             len(TriggerStep.get_fields()),
@@ -179,7 +180,7 @@ class TubeMpcSystem(LeafSystem):
             self.DeclareStateOutputPort(name, index)
         self._counter_index = self.DeclareDiscreteState(np.zeros(len(TubeMpcCounters.get_fields())))
         self._fault_index = self.DeclareDiscreteState(np.zeros(len(TubeMpcFaults.get_fields())))
-        self._state_port = self.DeclareVectorInputPort("state", 10)
+        self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE)
         self._command_port = self.DeclareVectorInputPort("speed_command", 5)
         self._mode_port = self.DeclareVectorInputPort("mode", 1)
         self.DeclarePeriodicDiscreteUpdateEvent(controller.period, 0.0, self._update)

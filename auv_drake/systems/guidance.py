@@ -16,7 +16,9 @@ from pydrake.systems.framework import BasicVector, Context, DiscreteValues, Leaf
 
 from auv_drake.control.guidance.lmpc import LmpcGuidance
 from auv_drake.control.guidance.path_guidance import UnderactuatedGuidance
+from auv_drake.control.memory import MemoryLayout
 from auv_drake.control.statistics import Statistics
+from auv_drake.model.dynamics import STATE_SIZE
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import Scenario
 
@@ -47,15 +49,16 @@ class LmpcGuidanceSystem(LeafSystem):
         n = guidance.horizon
         guidance.set_memory(np.zeros(guidance.memory_size))
         memory = guidance.get_memory()
-        memory[:5] = initial_speed
-        self._memory_size = memory.size
+        guidance.memory_layout.set(memory, "v_prev", initial_speed)
+        # step_result: the command, the new memory and the two fault flags of the step
+        self._result = MemoryLayout([("v_d", 5), ("memory", memory.size), ("flags", 2)])
         self._memory_index = self.DeclareDiscreteState(memory)
         self._fault_index = self.DeclareDiscreteState(np.zeros(2))
-        self._state_port = self.DeclareVectorInputPort("state", 10)
+        self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE)
         self._preview_port = self.DeclareVectorInputPort("reference_preview", 6 * (n + 1))
         self._result_port = self.DeclareVectorOutputPort(
             "step_result",
-            5 + self._memory_size + 2,
+            self._result.size,
             self._calc_step,
             prerequisites_of_calc={
                 self.all_input_ports_ticket(),
@@ -96,17 +99,17 @@ class LmpcGuidanceSystem(LeafSystem):
             except Exception:  # noqa: BLE001 - a failing solver must not stop the run
                 flags[1] = 1.0
         if flags.any():
-            v_d = memory[:5].copy()  # the previous command
-        output.SetFromVector(np.concatenate([v_d, memory, flags]))
+            v_d = guidance.memory_layout.get(memory, "v_prev")  # the previous command
+        output.SetFromVector(self._result.pack(v_d=v_d, memory=memory, flags=flags))
         self._last_step_time = self.stats.clock() - start
 
     def _calc_command(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(self._result_port.Eval(context)[:5])
+        output.SetFromVector(self._result.view(self._result_port.Eval(context), "v_d"))
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         result = self._result_port.Eval(context)
-        discrete_state.set_value(self._memory_index, result[5:-2])
-        faults = context.get_discrete_state(self._fault_index).get_value() + result[-2:]
+        discrete_state.set_value(self._memory_index, self._result.view(result, "memory"))
+        faults = context.get_discrete_state(self._fault_index).get_value() + self._result.view(result, "flags")
         discrete_state.set_value(self._fault_index, faults)
         self.stats.add("guidance.step", self._last_step_time)
 
@@ -153,7 +156,7 @@ class UnderactuatedGuidanceSystem(LeafSystem):
         self._guidance = guidance
         self._memory_index = self.DeclareDiscreteState(guidance.initial_memory(initial_speed))
         self._fault_index = self.DeclareDiscreteState(np.zeros(2))  # non-finite, solver exception
-        self._state_port = self.DeclareVectorInputPort("state", 10)
+        self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE)
         self._preview_port = self.DeclareVectorInputPort("reference_preview", 6 * (guidance.horizon + 1))
         self._current_port = self.DeclareVectorInputPort("current_estimate", 3)
         self._result_port = self.DeclareAbstractOutputPort(

@@ -14,6 +14,7 @@ import numpy as np
 from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 
 from auv_drake.control.baselines.ilos_pid import IlosPid
+from auv_drake.model.dynamics import STATE_SIZE
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import Scenario
 
@@ -58,11 +59,11 @@ class IlosPidController(LeafSystem):
         self._law = law
         memory = law.initial_memory(initial_actuation)
         signals = np.zeros(6)
-        signals[:3] = memory[7:10]
+        signals[:3] = law.memory_layout.view(memory, "actuation")
         self._memory_index = self.DeclareDiscreteState(memory)
         self._signal_index = self.DeclareDiscreteState(signals)
         self._fault_index = self.DeclareDiscreteState(np.zeros(2))
-        self._state_port = self.DeclareVectorInputPort("state", 10)
+        self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE)
         self._pose_port = self.DeclareVectorInputPort("reference_pose", 5)
         self._velocity_port = self.DeclareVectorInputPort("reference_velocity", 5)
         self._current_port = self.DeclareVectorInputPort("current_estimate", 3)

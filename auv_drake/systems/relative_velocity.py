@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
-from auv_drake.model.dynamics import body_current_velocity
+from auv_drake.model.dynamics import STATE_SIZE, body_current_velocity
 
 __all__ = ["WaterRelativeVelocity"]
 
@@ -39,10 +39,10 @@ class WaterRelativeVelocity(LeafSystem):
 
     def __init__(self) -> None:
         super().__init__()
-        self._state_port = self.DeclareVectorInputPort("state", 10)
+        self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE)
         self._command_port = self.DeclareVectorInputPort("speed_command", 5)
         self._current_port = self.DeclareVectorInputPort("current_estimate", 3)
-        self.DeclareVectorOutputPort("relative_state", 10, self._calc_state,
+        self.DeclareVectorOutputPort("relative_state", STATE_SIZE, self._calc_state,
                                      prerequisites_of_calc={self.all_input_ports_ticket()})
         self.DeclareVectorOutputPort("relative_speed_command", 5, self._calc_command,
                                      prerequisites_of_calc={self.all_input_ports_ticket()})

@@ -77,7 +77,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from auv_drake.control.config import IlosPidConfig
-from auv_drake.model.dynamics import rotation_earth_from_body, wrap_angle
+from auv_drake.control.memory import MemoryLayout
+from auv_drake.model.dynamics import ACTUATION_SIZE, rotation_earth_from_body, wrap_angle
 from auv_drake.model.vehicle import VehicleParameters
 
 __all__ = [
@@ -90,18 +91,20 @@ __all__ = [
     "IlosPid",
 ]
 
-# Layout of the controller memory (one vector, the Drake system's discrete state).
-_MEMORY = {
-    "y_int": 0,
-    "z_int": 1,
-    "heading_int": 2,
-    "pitch_int": 3,
-    "along_int": 4,
-    "previous_surge_speed": 5,
-    "has_previous": 6,
-    "actuation": slice(7, 10),
-}
-MEMORY_SIZE = 10
+MEMORY = MemoryLayout([
+    ("y_int", ()),
+    ("z_int", ()),
+    ("heading_int", ()),
+    ("pitch_int", ()),
+    ("along_int", ()),
+    ("previous_surge_speed", ()),
+    ("has_previous", ()),
+    ("actuation", ACTUATION_SIZE),
+])
+"""Layout of the controller memory (one vector, the Drake system's discrete state)."""
+MEMORY_SIZE = MEMORY.size
+# where each field lies (an index for the one-number fields), for the per-step reads and writes
+_MEMORY = {name: (MEMORY.slice(name) if MEMORY.shape(name) else MEMORY.slice(name).start) for name in MEMORY.names}
 
 
 @dataclass(frozen=True)
@@ -254,6 +257,8 @@ class IlosPid:
     """
 
     memory_size = MEMORY_SIZE
+    memory_layout = MEMORY
+    """The fields of :meth:`get_memory` (:data:`MEMORY`)."""
 
     def __init__(
         self,
@@ -278,15 +283,13 @@ class IlosPid:
         self.magnitude = np.asarray(magnitude, float)
         self.rate = np.asarray(rate, float)
         self._surge_mass = vehicle.mass - vehicle.X_udot
-        self._memory = np.zeros(MEMORY_SIZE)
-        if initial_actuation is not None:
-            self._memory[_MEMORY["actuation"]] = initial_actuation
+        self._memory = self.initial_memory(initial_actuation)
 
     def initial_memory(self, initial_actuation: np.ndarray | None = None) -> np.ndarray:
         """A fresh memory vector (integrators zero, previous actuation ``initial_actuation``)."""
-        memory = np.zeros(MEMORY_SIZE)
+        memory = MEMORY.zeros()
         if initial_actuation is not None:
-            memory[_MEMORY["actuation"]] = initial_actuation
+            MEMORY.set(memory, "actuation", initial_actuation)
         return memory
 
     def get_memory(self) -> np.ndarray:

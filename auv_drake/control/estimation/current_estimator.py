@@ -135,6 +135,7 @@ import math
 import numpy as np
 
 from auv_drake.control.config import EstimatorConfig
+from auv_drake.control.memory import MemoryLayout
 from auv_drake.model.dynamics import (
     ACTUATION_SIZE,
     POSE_SIZE,
@@ -157,16 +158,20 @@ _SLICE_B = slice(_NV + _NC, _NV + _NC + _NB)
 _I_S = _N - 1  # the hydrodynamic scale error s
 _NW = 3  # water-track rows (u_r, v_r, w_r)
 _WATER_TRACK_NOISE_FLOOR = 1.0e-6  # m/s: the filter's water-track noise for a noiseless sensor
-# Memory layout: x̂ (14), P (14 x 14), previous pose (5), water-track fault count, has-previous flag,
-# fault count, step count.
-_OFF_X = 0
-_OFF_P = _N
-_OFF_POSE = _OFF_P + _N * _N
-_OFF_WT_FAULTS = _OFF_POSE + POSE_SIZE
-_OFF_FLAG = _OFF_WT_FAULTS + 1
-_OFF_FAULTS = _OFF_FLAG + 1
-_OFF_STEPS = _OFF_FAULTS + 1
-MEMORY_SIZE = _OFF_STEPS + 1
+MEMORY = MemoryLayout([
+    ("x", _N),  # x̂ = (ν, V_c, b, s)
+    ("P", (_N, _N)),  # covariance, row-major
+    ("previous_pose", POSE_SIZE),
+    ("water_track_faults", ()),  # steps whose water-track rows were skipped
+    ("has_previous", ()),  # 0: the next finite measurement seeds the filter
+    ("faults", ()),
+    ("steps", ()),
+])
+"""Layout of the estimator memory (one vector, the Drake system's discrete state)."""
+MEMORY_SIZE = MEMORY.size
+# the counters' indices, for the in-place increments of the hot path
+_I_WT_FAULTS, _I_FLAG, _I_FAULTS, _I_STEPS = (
+    MEMORY.slice(name).start for name in ("water_track_faults", "has_previous", "faults", "steps"))
 
 
 def _wrap(angle: float) -> float:
@@ -247,7 +252,7 @@ class CurrentEstimator:
     can keep it as discrete state; :meth:`step` is the whole per-period update. Layout
     (:attr:`memory_size` = 219 numbers): ``x̂ = (ν, V_c, b, s)`` (14), ``P`` (14 x 14, row-major),
     the previous pose (5), the count of skipped water-track samples, a has-previous flag, the fault
-    count and the step count;
+    count and the step count (:attr:`memory_layout` names them);
     :meth:`memory_current_slice` locates ``V̂_c``.
 
     Parameters
@@ -264,6 +269,8 @@ class CurrentEstimator:
     """
 
     memory_size = MEMORY_SIZE
+    memory_layout = MEMORY
+    """The fields of :meth:`get_memory` (:data:`MEMORY`)."""
 
     def __init__(
         self,
@@ -308,10 +315,10 @@ class CurrentEstimator:
         self._phi = np.eye(_N)  # rows 5.. stay identity (random walks)
         self._eye = np.eye(_N)
         self._eye5 = np.eye(_NV)
-        self._memory = np.zeros(MEMORY_SIZE)
-        self._x = self._memory[_OFF_X:_OFF_P]
-        self._p = self._memory[_OFF_P:_OFF_POSE].reshape(_N, _N)
-        self._pose = self._memory[_OFF_POSE:_OFF_WT_FAULTS]
+        self._memory = MEMORY.zeros()
+        self._x = MEMORY.view(self._memory, "x")
+        self._p = MEMORY.view(self._memory, "P")
+        self._pose = MEMORY.view(self._memory, "previous_pose")
         self.reset()
 
     # -- memory ---------------------------------------------------------------------------------
@@ -334,10 +341,7 @@ class CurrentEstimator:
 
     def set_memory(self, memory: np.ndarray) -> None:
         """Overwrite the memory with a vector from :meth:`get_memory`."""
-        memory = np.asarray(memory, dtype=float)
-        if memory.shape != (MEMORY_SIZE,):
-            raise ValueError(f"memory: expected {MEMORY_SIZE} numbers, got shape {memory.shape}")
-        np.copyto(self._memory, memory)
+        np.copyto(self._memory, MEMORY.check(memory))
 
     # -- read-outs ------------------------------------------------------------------------------
 
@@ -386,17 +390,17 @@ class CurrentEstimator:
     @property
     def faults(self) -> int:
         """Steps held because the measurement or the actuation was not finite (or the update failed)."""
-        return int(self._memory[_OFF_FAULTS])
+        return int(self._memory[_I_FAULTS])
 
     @property
     def steps(self) -> int:
         """Accepted measurements."""
-        return int(self._memory[_OFF_STEPS])
+        return int(self._memory[_I_STEPS])
 
     @property
     def water_track_faults(self) -> int:
         """Steps whose water-track sample was missing or not finite (its rows skipped, ``ν`` used)."""
-        return int(self._memory[_OFF_WT_FAULTS])
+        return int(self._memory[_I_WT_FAULTS])
 
     @property
     def water_track(self) -> bool:
@@ -407,16 +411,13 @@ class CurrentEstimator:
     def memory_counters(memory: np.ndarray) -> dict[str, int]:
         """``faults``, ``steps`` and ``water_track_faults`` read from a memory vector (as the
         properties of the same names)."""
-        return {
-            "faults": int(memory[_OFF_FAULTS]),
-            "steps": int(memory[_OFF_STEPS]),
-            "water_track_faults": int(memory[_OFF_WT_FAULTS]),
-        }
+        return {name: int(MEMORY.get(memory, name)) for name in ("faults", "steps", "water_track_faults")}
 
     @staticmethod
     def memory_current_slice() -> slice:
         """Where ``V̂_c`` lives in the flat memory (for systems that output it from their state)."""
-        return slice(_OFF_X + _NV, _OFF_X + _NV + _NC)
+        start = MEMORY.slice("x").start
+        return slice(start + _SLICE_C.start, start + _SLICE_C.stop)
 
     # -- model ----------------------------------------------------------------------------------
 
@@ -537,10 +538,10 @@ class CurrentEstimator:
                 raise ValueError(f"step: expected a water-track sample of {_NW}, got shape {water.shape}")
         mem = self._memory
         if not math.isfinite(float(measured_state.sum()) + float(actuation.sum())):
-            mem[_OFF_FAULTS] += 1.0
-            mem[_OFF_FLAG] = 0.0  # no prediction across the gap
+            mem[_I_FAULTS] += 1.0
+            mem[_I_FLAG] = 0.0  # no prediction across the gap
             return self._x[_SLICE_C].copy()
-        if mem[_OFF_FLAG] == 0.0:
+        if mem[_I_FLAG] == 0.0:
             self._seed(measured_state)
             return self._x[_SLICE_C].copy()
         x, p, phi, t = self._x, self._p, self._phi, self._period
@@ -563,7 +564,7 @@ class CurrentEstimator:
         theta, psi = float(pose_k[3]), float(pose_k[4])
         use_water = water is not None and math.isfinite(float(water.sum()))
         if self._water_track and not use_water:
-            mem[_OFF_WT_FAULTS] += 1.0  # the water-track rows are skipped for this step
+            mem[_I_WT_FAULTS] += 1.0  # the water-track rows are skipped for this step
         schmidt = not self._config.update_along_body
         rotation = rotation_earth_from_body(theta, psi) if (use_water or schmidt) else None
         if use_water:
@@ -603,10 +604,10 @@ class CurrentEstimator:
         if not (math.isfinite(float(x.sum())) and math.isfinite(float(p.sum()))):
             x[:] = x_old
             p[...] = p_old
-            mem[_OFF_FAULTS] += 1.0
+            mem[_I_FAULTS] += 1.0
             return self._x[_SLICE_C].copy()
         pose[:] = pose_k
-        mem[_OFF_STEPS] += 1.0
+        mem[_I_STEPS] += 1.0
         return self._x[_SLICE_C].copy()
 
     def _seed(self, measured_state: np.ndarray) -> None:
@@ -616,5 +617,5 @@ class CurrentEstimator:
         self._p[:, _SLICE_NU] = 0.0
         self._p[_SLICE_NU, _SLICE_NU] = self._r
         self._pose[:] = measured_state[:POSE_SIZE]
-        self._memory[_OFF_FLAG] = 1.0
-        self._memory[_OFF_STEPS] += 1.0
+        self._memory[_I_FLAG] = 1.0
+        self._memory[_I_STEPS] += 1.0

@@ -50,6 +50,7 @@ from pydrake.solvers import (
 
 from auv_drake.control.active_set import ActiveSetWarmStart
 from auv_drake.control.config import GuidanceConfig
+from auv_drake.control.memory import MemoryLayout
 from auv_drake.model.dynamics import kinematics_matrix, wrap_angle
 
 __all__ = ["LmpcGuidance", "LmpcResult", "ReferenceFunction", "unwrap_reference"]
@@ -180,6 +181,9 @@ class LmpcGuidance:
             self._osqp_options.SetOption(self._osqp.solver_id(), key, value)
         self._clarabel_options = SolverOptions()
         self._warm = (ActiveSetWarmStart(self._cost, self._x, 2 * self._n_dec) if config.active_set else None)
+        self.memory_layout = MemoryLayout([("v_prev", nv), ("plan", (n + 1, 5)), ("speeds", (n, nv)),
+                                           ("nominal_pose", 5), ("active_set", 2 * self._n_dec), ("initialised", ())])
+        """The fields of :meth:`get_memory`."""
         self._v_prev = np.zeros(nv) if initial_speed is None else np.asarray(initial_speed, float).copy()
         self._plan = np.zeros((n + 1, 5))
         self._speeds = np.zeros((n, 5))
@@ -192,28 +196,27 @@ class LmpcGuidance:
     # ------------------------------------------------------------------ memory
     @property
     def memory_size(self) -> int:
-        return 5 + 5 * (self.horizon + 1) + 5 * self.horizon + 5 + 2 * self._n_dec + 1
+        return self.memory_layout.size
 
     def get_memory(self) -> np.ndarray:
         """Flat memory ``[v_prev (5), plan (5(N+1)), speeds (5N), nominal_pose (5), active set (10N),
-        initialised (1)]``; the active set (±1/0 per speed row and increment bound) is the warm start
-        of the next QP (:mod:`auv_drake.control.active_set`)."""
+        initialised (1)]`` (:attr:`memory_layout`); the active set (±1/0 per speed row and increment
+        bound) is the warm start of the next QP (:mod:`auv_drake.control.active_set`)."""
         active = self._warm.get_memory() if self._warm is not None else np.zeros(2 * self._n_dec)
-        return np.concatenate([self._v_prev, self._plan.reshape(-1), self._speeds.reshape(-1),
-                               self._nominal_pose, active, [1.0 if self._initialised else 0.0]])
+        return self.memory_layout.pack(v_prev=self._v_prev, plan=self._plan, speeds=self._speeds,
+                                       nominal_pose=self._nominal_pose, active_set=active,
+                                       initialised=1.0 if self._initialised else 0.0)
 
     def set_memory(self, memory: np.ndarray) -> None:
         """Restore the memory written by :meth:`get_memory`."""
-        m = np.asarray(memory, float)
-        n = self.horizon
-        self._v_prev = m[:5].copy()
-        i = 5 + 5 * (n + 1)
-        self._plan = m[5:i].reshape(n + 1, 5).copy()
-        self._speeds = m[i:i + 5 * n].reshape(n, 5).copy()
-        self._nominal_pose = m[i + 5 * n:i + 5 * n + 5].copy()
+        m, layout = np.asarray(memory, float), self.memory_layout
+        self._v_prev = layout.get(m, "v_prev")
+        self._plan = layout.get(m, "plan")
+        self._speeds = layout.get(m, "speeds")
+        self._nominal_pose = layout.get(m, "nominal_pose")
         if self._warm is not None:
-            self._warm.set_memory(m[i + 5 * n + 5:i + 5 * n + 5 + 2 * self._n_dec])
-        self._initialised = bool(m[-1] > 0.5)
+            self._warm.set_memory(layout.view(m, "active_set"))
+        self._initialised = layout.get(m, "initialised") > 0.5
 
     def reset(self, pose: np.ndarray, speed: np.ndarray) -> None:
         """Start from ``pose`` with ``v̄_{−1} = speed`` (the nominal pose too)."""

@@ -116,8 +116,15 @@ from pydrake.solvers import ClarabelSolver, MathematicalProgram, SolverOptions
 
 from auv_drake.control.active_set import ActiveSetWarmStart
 from auv_drake.control.config import GuidanceConfig
+from auv_drake.control.memory import MemoryLayout
 from auv_drake.model.channels import channel_model
-from auv_drake.model.dynamics import body_current_velocity, rotation_earth_from_body, wrap_angle
+from auv_drake.model.dynamics import (
+    POSE_SIZE,
+    STATE_SIZE,
+    body_current_velocity,
+    rotation_earth_from_body,
+    wrap_angle,
+)
 from auv_drake.model.vehicle import VehicleParameters
 
 __all__ = ["UnderactuatedGuidance", "steady_sideslip_ratios", "steady_turn_rate_per_speed"]
@@ -283,6 +290,10 @@ class UnderactuatedGuidance:
         self._scale = np.concatenate([np.maximum(np.maximum(np.abs(self._lo), np.abs(self._hi)), 1e-3),
                                       np.full(n, self._pitch_max)])
         self._warm = ActiveSetWarmStart(self._cost, self._z, self._n_rows) if config.active_set else None
+        self.memory_layout = MemoryLayout([("a_prev", 3), ("v_d", 5), ("sigma", 3), ("plan_u", n),
+                                           ("active_set", self._n_rows), ("history", (self._history_len, 6)),
+                                           ("history_count", ()), ("initialised", ())])
+        """The fields of :meth:`get_memory`."""
         nu0 = np.zeros(5) if initial_speed is None else np.asarray(initial_speed, float)
         self._a_prev = nu0[idx].copy()
         self._v_d = nu0.copy()
@@ -295,38 +306,38 @@ class UnderactuatedGuidance:
     # ------------------------------------------------------------------ memory
     @property
     def memory_size(self) -> int:
-        return 3 + 5 + 3 + self.horizon + self._n_rows + 6 * self._history_len + 1 + 1
+        return self.memory_layout.size
 
     def get_memory(self) -> np.ndarray:
         """Flat memory ``[a_prev (3), v_d (5), σ (3), plan surge (N), active set (n_z + N),
-        reference history (6 H), history count (1), initialised (1)]``."""
+        reference history (6 H), history count (1), initialised (1)]`` (:attr:`memory_layout`)."""
         active = self._warm.get_memory() if self._warm is not None else np.zeros(self._n_rows)
-        return np.concatenate([self._a_prev, self._v_d, self._sigma, self._plan_u, active,
-                               self._history.reshape(-1), [float(self._history_count)],
-                               [1.0 if self._initialised else 0.0]])
+        return self.memory_layout.pack(a_prev=self._a_prev, v_d=self._v_d, sigma=self._sigma, plan_u=self._plan_u,
+                                       active_set=active, history=self._history,
+                                       history_count=float(self._history_count),
+                                       initialised=1.0 if self._initialised else 0.0)
 
     def set_memory(self, memory: np.ndarray) -> None:
         """Restore the memory written by :meth:`get_memory`."""
-        m = np.asarray(memory, float)
-        n = self.horizon
-        self._a_prev = m[0:3].copy()
-        self._v_d = m[3:8].copy()
-        self._sigma = m[8:11].copy()
-        self._plan_u = m[11:11 + n].copy()
-        start = 11 + n + self._n_rows
+        m, layout = np.asarray(memory, float), self.memory_layout
+        self._a_prev = layout.get(m, "a_prev")
+        self._v_d = layout.get(m, "v_d")
+        self._sigma = layout.get(m, "sigma")
+        self._plan_u = layout.get(m, "plan_u")
         if self._warm is not None:
-            self._warm.set_memory(m[11 + n:start])
-        self._history = m[start:start + 6 * self._history_len].reshape(self._history_len, 6).copy()
-        self._history_count = int(m[-2])
-        self._initialised = bool(m[-1] > 0.5)
+            self._warm.set_memory(layout.view(m, "active_set"))
+        self._history = layout.get(m, "history")
+        self._history_count = int(layout.get(m, "history_count"))
+        self._initialised = layout.get(m, "initialised") > 0.5
 
     def initial_memory(self, initial_speed: np.ndarray) -> np.ndarray:
         """The memory of a guidance that has not run yet, with ``ν_0 = initial_speed``."""
         nu0 = np.asarray(initial_speed, float)
-        a = nu0[list(_COMMANDED)]
-        plan = np.full(self.horizon, max(float(nu0[0]), _MIN_LINEARISATION_SPEED))
-        return np.concatenate([a, nu0, np.zeros(3), plan, np.zeros(self._n_rows),
-                               np.zeros(6 * self._history_len), [0.0], [0.0]])
+        memory = self.memory_layout.zeros()
+        self.memory_layout.set(memory, "a_prev", nu0[list(_COMMANDED)])
+        self.memory_layout.set(memory, "v_d", nu0)
+        self.memory_layout.set(memory, "plan_u", max(float(nu0[0]), _MIN_LINEARISATION_SPEED))
+        return memory
 
     # ------------------------------------------------------------------ model
     def reference_frame_errors(self, state: np.ndarray, reference_pose: np.ndarray) -> np.ndarray:
@@ -360,7 +371,7 @@ class UnderactuatedGuidance:
         pitch_rate = d_theta / h
         yaw_rate = d_psi / h
         cos_theta = np.cos(ref[:n, 3])
-        u_m, v_m, w_m, q_m, r_m = (float(x) for x in state[5:10])
+        u_m, v_m, w_m, q_m, r_m = (float(x) for x in state[POSE_SIZE:STATE_SIZE])
         psi_m = float(state[4])
         cp, sp = math.cos(psi_m), math.sin(psi_m)
         u_c = cp * current[0] + sp * current[1]  # body-frame surge component of the current

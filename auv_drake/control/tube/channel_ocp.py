@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from auv_drake.control.config import ChannelMpcConfig
+from auv_drake.control.memory import MemoryLayout
 from auv_drake.control.statistics import Statistics
 from auv_drake.control.tube.ocp import kernels
 from auv_drake.control.tube.ocp.bounds import (
@@ -147,6 +148,9 @@ class ChannelOcp:
         self._plan_x = np.zeros((N + 1, n))
         self._plan_u = np.zeros(N)
         self._valid = False
+        self.memory_layout = MemoryLayout([("plan_x", (N + 1, n)), ("plan_u", N), ("active_set", self.layout.size),
+                                           ("valid", ())])
+        """The fields of :meth:`get_memory`."""
         self.last: ChannelSolution | None = None
         self._last_condensed: tuple | None = None
         # the compiled assembly's constant arguments (the parts' own arrays) and its buffers
@@ -214,25 +218,25 @@ class ChannelOcp:
     # ------------------------------------------------------------------ memory
     @property
     def memory_size(self) -> int:
-        return (self.horizon + 1) * self.n + self.horizon + self.layout.size + 1
+        return self.memory_layout.size
 
     def get_memory(self) -> np.ndarray:
-        """``[plan_x ((N+1)·n), plan_u (N), active set (rows of the QP, ±1/0), valid]``.
+        """``[plan_x ((N+1)·n), plan_u (N), active set (rows of the QP, ±1/0), valid]``
+        (:attr:`memory_layout`).
 
         The active set of the last solution is the warm start of the next step
         (:mod:`auv_drake.control.active_set`); keeping it in the memory keeps the step a
         deterministic function of (memory, inputs).
         """
-        return np.concatenate([self._plan_x.reshape(-1), self._plan_u, self.solvers.get_memory(),
-                               [1.0 if self._valid else 0.0]])
+        return self.memory_layout.pack(plan_x=self._plan_x, plan_u=self._plan_u, active_set=self.solvers.get_memory(),
+                                       valid=1.0 if self._valid else 0.0)
 
     def set_memory(self, memory: np.ndarray) -> None:
-        m = np.asarray(memory, float)
-        k = (self.horizon + 1) * self.n
-        self._plan_x = m[:k].reshape(self.horizon + 1, self.n).copy()
-        self._plan_u = m[k:k + self.horizon].copy()
-        self.solvers.set_memory(m[k + self.horizon:k + self.horizon + self.layout.size])
-        self._valid = bool(m[-1] > 0.5)
+        m, layout = np.asarray(memory, float), self.memory_layout
+        self._plan_x = layout.get(m, "plan_x")
+        self._plan_u = layout.get(m, "plan_u")
+        self.solvers.set_memory(layout.view(m, "active_set"))
+        self._valid = layout.get(m, "valid") > 0.5
 
     def reset(self, x0: np.ndarray, u_prev: float) -> None:
         """Forget the plan: the next linearisation is about ``(x0, u_prev)`` held."""

@@ -30,6 +30,8 @@ from enum import IntEnum
 
 import numpy as np
 
+from auv_drake.control.memory import MemoryLayout
+
 __all__ = ["TubeMode", "EventTrigger", "POLICIES"]
 
 POLICIES = ("event", "rigid", "flexible", "startup")
@@ -93,20 +95,23 @@ class EventTrigger:
             raise ValueError(f"the channels' certified speed ranges do not overlap: {ranges}")
         return cls(threshold, (lo, hi), policy)
 
-    MEMORY_FIELDS = ("u_sd_prev", "has_prev", "engaged")
+    MEMORY = MemoryLayout([("u_sd_prev", ()), ("has_prev", ()), ("engaged", ())])
+    """Layout of the memory (:meth:`get_memory`)."""
+    MEMORY_FIELDS = MEMORY.names
     """Names of the memory entries (:meth:`get_memory`)."""
 
     @property
     def memory_size(self) -> int:
-        return len(self.MEMORY_FIELDS)
+        return self.MEMORY.size
 
     def get_memory(self) -> np.ndarray:
-        return np.array([self._u_prev, float(self._has_prev), float(self._engaged)])
+        return self.MEMORY.pack(u_sd_prev=self._u_prev, has_prev=float(self._has_prev), engaged=float(self._engaged))
 
     def set_memory(self, memory: np.ndarray) -> None:
-        self._u_prev = float(memory[0])
-        self._has_prev = bool(memory[1] > 0.5)
-        self._engaged = bool(memory[2] > 0.5)
+        get = self.MEMORY.get
+        self._u_prev = get(memory, "u_sd_prev")
+        self._has_prev = get(memory, "has_prev") > 0.5
+        self._engaged = get(memory, "engaged") > 0.5
 
     def step(self, surge_command: float, measured_surge: float) -> TubeMode:
         """Mode at this step from ``u_sd,k`` and the measured surge speed ``u_k``."""

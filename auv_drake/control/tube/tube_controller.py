@@ -84,6 +84,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from auv_drake.control.config import ControllersConfig
+from auv_drake.control.memory import MemoryLayout
 from auv_drake.control.statistics import Statistics
 from auv_drake.control.tube.channel_ocp import ChannelOcp, ChannelSolution
 from auv_drake.control.tube.ocp.bounds import NominalBox
@@ -145,6 +146,19 @@ class TubeController:
             {"surge": surge_ocp, **{name: ChannelOcp(name, vehicle, tube_set[name], getattr(config, name), period,
                                                       self.stats) for name in ("heading", "depth")}}
             for tube_set in self.cell_tubes]
+        sizes = {tuple(ocps[c].memory_size for c in CHANNELS) for ocps in self.cell_ocps}
+        if len(sizes) != 1:
+            raise ValueError(f"the speed cells' channel OCPs differ in memory size {sorted(sizes)}: the "
+                             "controller memory is one Drake discrete state of a fixed size")
+        ocp_sizes = dict(zip(CHANNELS, sizes.pop(), strict=True))
+        self.memory_layout = MemoryLayout(
+            [("last_mode", ()),
+             *((f"{c}{part}", shape) for c in CHANNELS
+               for part, shape in ((".x_bar", len(CHANNEL_ROWS[c])), (".u_prev", ()), (".ocp", ocp_sizes[c]))),
+             ("tau_prev", 3), ("active_level", len(CHANNELS)), ("speed_cell", ())])
+        """The fields of :meth:`get_memory`: ``last_mode`` (−1 before the first step), per channel
+        ``"<channel>.x_bar"``, ``"<channel>.u_prev"`` and ``"<channel>.ocp"`` (the active cell's
+        :meth:`ChannelOcp.get_memory`), ``tau_prev``, ``active_level`` (per channel) and ``speed_cell``."""
         # per cell, once: the feedback K, the RPI set (P, γ) and the covered nominal boxes
         self._cell_feedback = [
             ({c: np.asarray(t[c].K, float).reshape(-1) for c in CHANNELS},
@@ -206,37 +220,33 @@ class TubeController:
     # ------------------------------------------------------------------ memory
     @property
     def memory_size(self) -> int:
-        return 1 + sum(len(CHANNEL_ROWS[c]) + 1 + self.ocps[c].memory_size for c in CHANNELS) + 3 + len(CHANNELS) + 1
+        return self.memory_layout.size
 
     def get_memory(self) -> np.ndarray:
-        """The flat memory vector (layout in the module docstring)."""
-        parts = [np.array([float(self._last_mode) if self._started else -1.0])]
+        """The flat memory vector (layout in the module docstring, fields in :attr:`memory_layout`)."""
+        record = {"last_mode": float(self._last_mode) if self._started else -1.0}
         for c in CHANNELS:
-            parts += [self._x_bar[c], [self._u_prev[c]], self.ocps[c].get_memory()]
-        parts.append(self._tau_prev)
-        parts.append([self._active[c] for c in CHANNELS])
-        parts.append([float(self._cell)])
-        return np.concatenate(parts)
+            record |= {f"{c}.x_bar": self._x_bar[c], f"{c}.u_prev": self._u_prev[c],
+                       f"{c}.ocp": self.ocps[c].get_memory()}
+        record |= {"tau_prev": self._tau_prev, "active_level": [self._active[c] for c in CHANNELS],
+                   "speed_cell": float(self._cell)}
+        return self.memory_layout.pack(record)
 
     def set_memory(self, memory: np.ndarray) -> None:
-        m = np.asarray(memory, float)
-        cell = int(round(m[-1]))
+        m, layout = np.asarray(memory, float), self.memory_layout
+        cell = int(round(layout.get(m, "speed_cell")))
         if cell != self._cell:
             self._activate(cell)
-        self._started = m[0] >= 0.0
-        self._last_mode = TubeMode(int(m[0])) if self._started else TubeMode.STARTUP
-        i = 1
+        last_mode = layout.get(m, "last_mode")
+        self._started = last_mode >= 0.0
+        self._last_mode = TubeMode(int(last_mode)) if self._started else TubeMode.STARTUP
         for c in CHANNELS:
-            n = len(CHANNEL_ROWS[c])
-            self._x_bar[c] = m[i:i + n].copy()
-            self._u_prev[c] = float(m[i + n])
-            i += n + 1
-            k = self.ocps[c].memory_size
-            self.ocps[c].set_memory(m[i:i + k])
-            i += k
-        self._tau_prev = m[i:i + 3].copy()
-        for j, c in enumerate(CHANNELS):
-            self._active[c] = float(m[i + 3 + j])
+            self._x_bar[c] = layout.get(m, f"{c}.x_bar")
+            self._u_prev[c] = layout.get(m, f"{c}.u_prev")
+            self.ocps[c].set_memory(layout.view(m, f"{c}.ocp"))
+        self._tau_prev = layout.get(m, "tau_prev")
+        for c, level in zip(CHANNELS, layout.get(m, "active_level"), strict=True):
+            self._active[c] = float(level)
 
     # ------------------------------------------------------------------ counters
     @property
