@@ -53,3 +53,14 @@ def test_fixed_layouts_keep_their_flat_order() -> None:
     assert ESTIMATOR_MEMORY.size == 219
     assert [ESTIMATOR_MEMORY.slice(n).start for n in ("P", "previous_pose", "steps")] == [14, 210, 218]
     assert EventTrigger.MEMORY_FIELDS == ("u_sd_prev", "has_prev", "engaged")
+
+
+def test_pack_names_the_field_of_a_wrong_shape() -> None:
+    layout = MemoryLayout([("a", 2), ("b", ()), ("c", (2, 2))])
+    np.testing.assert_array_equal(layout.pack(a=[1.0, 2.0], b=3.0, c=np.arange(4.0)), [1, 2, 3, 0, 1, 2, 3])
+    with pytest.raises(ValueError, match="'a' is a vector, got shape \\(1, 2\\)"):
+        layout.pack(a=[[1.0, 2.0]], b=3.0, c=np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="'a' takes 2 numbers, got 1"):
+        layout.pack(a=1.0, b=3.0, c=np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="unknown fields \\['d'\\]"):
+        layout.pack(a=[1.0, 2.0], b=3.0, c=np.zeros((2, 2)), d=0.0)

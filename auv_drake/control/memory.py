@@ -54,6 +54,9 @@ class MemoryLayout:
             self._shapes[name] = shape
             self._slices[name] = slice(offset, offset + size)
             offset += size
+        self._sizes = [part.stop - part.start for part in self._slices.values()]
+        # how pack lays a value out: 0 one number, 1 a vector (as given), 2 an array (flattened)
+        self._kinds = [(name, min(len(shape), 2)) for name, shape in self._shapes.items()]
         self.size = offset
 
     # ------------------------------------------------------------------ description
@@ -85,22 +88,37 @@ class MemoryLayout:
     def pack(self, values: Mapping[str, object] | None = None, /, **fields: object) -> np.ndarray:
         """The flat vector of a record: every field, by name (a mapping and/or keywords).
 
-        Each value is converted to floats and must have the field's number of entries (its shape
-        is not checked beyond that, so an ``(n, 5)`` plan and its flattened ``5n`` both fit).
+        A one-number field takes a number; a vector field a sequence of its length; an array field
+        an array of its shape (or anything of its number of entries, flattened row-major). The
+        result is the concatenation of the fields as floats.
         """
-        record = dict(values or {}, **fields)
+        record = fields if values is None else {**values, **fields}
+        parts: list = []
+        try:
+            for name, kind in self._kinds:
+                value = record[name]
+                parts.append((value,) if kind == 0 else value if kind == 1
+                             else value.reshape(-1) if isinstance(value, np.ndarray) else np.ravel(value))
+            sizes = list(map(len, parts))
+        except (KeyError, TypeError):  # a field missing, or a number given for a vector field
+            sizes = None
+        if sizes != self._sizes or len(record) != len(self._kinds):
+            self._raise_for(record)
+        return np.concatenate(parts, dtype=float) if parts else np.zeros(0)
+
+    def _raise_for(self, record: Mapping[str, object]) -> None:
+        """The named error of a record that does not fit (:meth:`pack`)."""
         missing = [name for name in self._shapes if name not in record]
         unknown = [name for name in record if name not in self._shapes]
         if missing or unknown:
             raise ValueError(f"memory layout: missing fields {missing}, unknown fields {unknown}")
-        out = np.empty(self.size)
-        for name, part in self._slices.items():
-            value = np.asarray(record[name], dtype=float).reshape(-1)
-            if value.size != part.stop - part.start:
-                raise ValueError(f"memory layout: field {name!r} takes {part.stop - part.start} numbers, "
-                                 f"got {value.size}")
-            out[part] = value
-        return out
+        for (name, kind), size in zip(self._kinds, self._sizes, strict=True):
+            value = record[name]
+            if np.size(value) != size:
+                raise ValueError(f"memory layout: field {name!r} takes {size} numbers, got {np.size(value)}")
+            if np.ndim(value) != kind:
+                raise ValueError(f"memory layout: field {name!r} is {'a number' if kind == 0 else 'a vector'}, "
+                                 f"got shape {np.shape(value)}")
 
     def check(self, memory: np.ndarray) -> np.ndarray:
         """``memory`` as a float array, checked to be one flat vector of :attr:`size`."""

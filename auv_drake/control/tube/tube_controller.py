@@ -151,10 +151,11 @@ class TubeController:
             raise ValueError(f"the speed cells' channel OCPs differ in memory size {sorted(sizes)}: the "
                              "controller memory is one Drake discrete state of a fixed size")
         ocp_sizes = dict(zip(CHANNELS, sizes.pop(), strict=True))
+        self._memory_keys = {c: (f"{c}.x_bar", f"{c}.u_prev", f"{c}.ocp") for c in CHANNELS}
         self.memory_layout = MemoryLayout(
             [("last_mode", ()),
-             *((f"{c}{part}", shape) for c in CHANNELS
-               for part, shape in ((".x_bar", len(CHANNEL_ROWS[c])), (".u_prev", ()), (".ocp", ocp_sizes[c]))),
+             *(field for c, keys in self._memory_keys.items()
+               for field in zip(keys, (len(CHANNEL_ROWS[c]), (), ocp_sizes[c]), strict=True)),
              ("tau_prev", 3), ("active_level", len(CHANNELS)), ("speed_cell", ())])
         """The fields of :meth:`get_memory`: ``last_mode`` (−1 before the first step), per channel
         ``"<channel>.x_bar"``, ``"<channel>.u_prev"`` and ``"<channel>.ocp"`` (the active cell's
@@ -224,12 +225,11 @@ class TubeController:
 
     def get_memory(self) -> np.ndarray:
         """The flat memory vector (layout in the module docstring, fields in :attr:`memory_layout`)."""
-        record = {"last_mode": float(self._last_mode) if self._started else -1.0}
-        for c in CHANNELS:
-            record |= {f"{c}.x_bar": self._x_bar[c], f"{c}.u_prev": self._u_prev[c],
-                       f"{c}.ocp": self.ocps[c].get_memory()}
-        record |= {"tau_prev": self._tau_prev, "active_level": [self._active[c] for c in CHANNELS],
-                   "speed_cell": float(self._cell)}
+        record = {"last_mode": float(self._last_mode) if self._started else -1.0,
+                  "tau_prev": self._tau_prev, "active_level": [self._active[c] for c in CHANNELS],
+                  "speed_cell": float(self._cell)}
+        for c, (x_bar, u_prev, ocp) in self._memory_keys.items():
+            record[x_bar], record[u_prev], record[ocp] = self._x_bar[c], self._u_prev[c], self.ocps[c].get_memory()
         return self.memory_layout.pack(record)
 
     def set_memory(self, memory: np.ndarray) -> None:
@@ -240,10 +240,10 @@ class TubeController:
         last_mode = layout.get(m, "last_mode")
         self._started = last_mode >= 0.0
         self._last_mode = TubeMode(int(last_mode)) if self._started else TubeMode.STARTUP
-        for c in CHANNELS:
-            self._x_bar[c] = layout.get(m, f"{c}.x_bar")
-            self._u_prev[c] = layout.get(m, f"{c}.u_prev")
-            self.ocps[c].set_memory(layout.view(m, f"{c}.ocp"))
+        for c, (x_bar, u_prev, ocp) in self._memory_keys.items():
+            self._x_bar[c] = layout.get(m, x_bar)
+            self._u_prev[c] = layout.get(m, u_prev)
+            self.ocps[c].set_memory(layout.view(m, ocp))
         self._tau_prev = layout.get(m, "tau_prev")
         for c, level in zip(CHANNELS, layout.get(m, "active_level"), strict=True):
             self._active[c] = float(level)
