@@ -18,6 +18,7 @@ from auv_drake.control.baselines.ilos_pid import (
     rate_limited,
     steady_turn_feedforward,
 )
+from auv_drake.model.dynamics import STATE_SIZE
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import load_scenario
 from auv_drake.simulation import CONTROLLERS, build_diagram, simulate
@@ -59,7 +60,7 @@ def test_ilos_angle_with_integral_state() -> None:
 
 
 def test_path_frame_errors_on_hand_computed_cases() -> None:
-    state = np.zeros(10)
+    state = np.zeros(STATE_SIZE)
     state[:3] = (1.0, 2.0, 3.0)
     # Path along north: e = p - p_r directly.
     errors = path_frame_errors(state, np.zeros(5), np.array([1.0, 0, 0, 0, 0]))

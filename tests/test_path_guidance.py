@@ -20,7 +20,7 @@ from auv_drake.control.guidance.path_guidance import (
 )
 from auv_drake.metrics import water_relative_velocity
 from auv_drake.model.channels import channel_model
-from auv_drake.model.dynamics import kinematics_matrix
+from auv_drake.model.dynamics import STATE_SIZE, kinematics_matrix
 from auv_drake.model.reference import HelixPath
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import load_scenario
@@ -90,7 +90,7 @@ def test_linear_prediction_matches_the_exact_kinematics_near_the_path(vehicle):
     preview = np.column_stack([poses, speeds[:, 0]])
     rng = np.random.default_rng(3)
     for _ in range(5):
-        state = np.zeros(10)
+        state = np.zeros(STATE_SIZE)
         state[:3] = poses[0, :3] + rng.uniform(-0.3, 0.3, 3)
         state[3] = poses[0, 3] + math.radians(rng.uniform(-2, 2))
         state[4] = poses[0, 4] + math.radians(rng.uniform(-3, 3))
@@ -148,7 +148,7 @@ def test_surge_command_through_the_water_is_capped_in_a_head_current(vehicle):
     times = 2.0 + 0.5 * np.arange(13)
     preview = np.zeros((13, 6))
     preview[:, 0], preview[:, 5] = times, 1.0  # along +x (north) at 1 m/s
-    state = np.zeros(10)
+    state = np.zeros(STATE_SIZE)
     state[0], state[5] = -5.0, 1.0  # 7 m behind the reference, heading north at 1 m/s
     ground_max = scenario.guidance.speed_max[0]
     for current, through_water in ((np.zeros(3), cap), (np.array([-0.1, 0.0, 0.0]), cap),
@@ -190,7 +190,7 @@ def test_pitch_rows_stay_feasible_beyond_the_bound(vehicle):
     times = 0.5 * np.arange(guidance.horizon + 1)
     preview = np.zeros((guidance.horizon + 1, 6))
     preview[:, 0], preview[:, 5] = times, 1.0
-    state = np.zeros(10)
+    state = np.zeros(STATE_SIZE)
     state[3], state[5], state[8] = math.radians(8.0), 1.0, 0.02
     for _ in range(20):
         v_d = guidance.step(state, preview)
@@ -270,7 +270,7 @@ def _released_off_a_line(guidance, steps: int = 30) -> np.ndarray:
     port at 0.1 m/s (the measurement held); returns every command (steps, 5)."""
     preview = np.zeros((guidance.horizon + 1, 6))
     preview[:, 0], preview[:, 5] = 0.5 * np.arange(guidance.horizon + 1), 1.0
-    state = np.zeros(10)
+    state = np.zeros(STATE_SIZE)
     state[1], state[4], state[5] = -5.0, math.radians(-45.0), 0.1
     return np.array([guidance.step(state, preview) for _ in range(steps)])
 
@@ -310,7 +310,7 @@ def test_catch_up_reference_sits_along_track_error_max_ahead_of_a_lagging_vehicl
     period = scenario.simulation.control_period_s
     limit = scenario.guidance.underactuated.along_track_error_max_m
     guidance = UnderactuatedGuidance(scenario.guidance, vehicle, period, initial_speed=np.array([1.0, 0, 0, 0, 0]))
-    state = np.zeros(10)
+    state = np.zeros(STATE_SIZE)
     state[5] = 1.0
     lags = []
     for k in range(int(round(6.0 / period)) + 1):

@@ -9,6 +9,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Adder, ConstantVectorSource, MatrixGain, VectorLogSink
 from scipy.spatial.transform import Rotation
 
+from auv_drake.model.dynamics import STATE_SIZE
 from auv_drake.model.vehicle import VehicleParameters
 from auv_drake.systems.plant import AuvPlant
 
@@ -52,7 +53,7 @@ def test_constant_thrust_reaches_drag_balance_speed(vehicle: VehicleParameters, 
     surge_force = 5.0
     feedback = np.zeros((3, 10))
     feedback[2, 3], feedback[2, 8] = 0.5, 1.0  # δ_s = 0.5 θ + 1.0 q
-    initial = np.zeros(10)
+    initial = np.zeros(STATE_SIZE)
     initial[5] = 0.1
     diagram, _, logger = _plant_diagram(vehicle, delta_cd, [surge_force, 0, 0], initial, feedback)
     _, states = _run(diagram, logger, 120.0)
@@ -126,7 +127,7 @@ def test_linearisation_at_cruise_matches_analytic_model(vehicle: VehicleParamete
     builder.ExportInput(plant.GetInputPort("disturbance"), "disturbance")
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
-    trim_state = np.zeros(10)
+    trim_state = np.zeros(STATE_SIZE)
     trim_state[5] = u
     trim_input = np.array([trim_force, 0.0, 0.0])
     diagram.get_input_port(1).FixValue(context, np.zeros(5))
@@ -223,7 +224,7 @@ def test_cruise_poles_match_the_coefficients(vehicle: VehicleParameters) -> None
     builder.ExportInput(plant.GetInputPort("disturbance"), "disturbance")
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
-    trim = np.zeros(10)
+    trim = np.zeros(STATE_SIZE)
     trim[5] = u
     diagram.get_input_port(0).FixValue(context, np.array([-vehicle.X_uu * u * u, 0.0, 0.0]))
     diagram.get_input_port(1).FixValue(context, np.zeros(5))
@@ -248,7 +249,7 @@ def test_cruise_poles_match_the_coefficients(vehicle: VehicleParameters) -> None
 
 def test_plant_saturates_actuation(vehicle: VehicleParameters) -> None:
     """An actuation beyond the limits acts exactly like the limit itself."""
-    initial = np.zeros(10)
+    initial = np.zeros(STATE_SIZE)
     initial[5] = 1.0
     limits = np.array([15.0, 0.35, 0.25])
     outputs = []

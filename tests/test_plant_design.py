@@ -12,6 +12,7 @@ from scipy.integrate import solve_ivp
 from auv_drake.config import ConfigError
 from auv_drake.metrics import compute_metrics
 from auv_drake.model.dynamics import (
+    STATE_SIZE,
     extended_hydrodynamic_forces,
     hydrodynamic_forces,
     state_derivative,
@@ -171,7 +172,7 @@ def _turning_radius(name: str, rudder_deg: float) -> float:
     def rhs(_t: float, x: np.ndarray) -> np.ndarray:
         return state_derivative(vehicle, x, np.array([20.0 * surge_mass * (1.0 - x[5]), np.deg2rad(rudder_deg), 0.0]))
 
-    x0 = np.zeros(10)
+    x0 = np.zeros(STATE_SIZE)
     x0[5] = 1.0
     x = solve_ivp(rhs, (0.0, 120.0), x0, max_step=2.0, rtol=1e-6, atol=1e-8).y[:, -1]
     return float(np.hypot(x[5], x[6]) / abs(x[9]))

@@ -22,6 +22,7 @@ from auv_drake.compare import resolve_synthesis
 from auv_drake.control.tube.trigger import TubeMode
 from auv_drake.control.tube.tube_controller import TubeController
 from auv_drake.metrics import certificate_figures, compute_metrics
+from auv_drake.model.dynamics import STATE_SIZE
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import load_scenario, scheduled_speed_range
 from auv_drake.simulation import simulate
@@ -134,7 +135,7 @@ def test_a_switch_waits_for_the_surge_nominal_to_enter_the_neighbour_window(cell
     windows = ctl.cell_windows
     speed = 0.5 * (windows[1][0] + windows[1][1])  # inside cell 1's window only
     assert not windows[2][0] <= speed <= windows[2][1]
-    state = np.zeros(10)
+    state = np.zeros(STATE_SIZE)
     state[5] = speed
     v_d = np.array([speed, 0.0, 0.0, 0.0, 0.0])
     with warnings.catch_warnings():

@@ -6,6 +6,11 @@ The CLI wires it with::
     add_bench_parser(commands)          # in build_parser(); the handler is run_bench_command
 
 ``run_bench_command(args) -> int`` prints the tables and writes the JSON report (``--out``).
+
+Also here, because the tests and benchmarks use them and the control loop never does:
+:mod:`.cvxpy_reference` (the online OCPs in cvxpy), :mod:`.flexible_nlp` (the flexible-tube OCP of
+eq. 38 written out, the reference of the fast QP), :mod:`.stand_in` (made-up channel tubes) and
+:mod:`.timing` (``python -m auv_drake.bench.timing``: OSQP against Clarabel per OCP).
 """
 
 from __future__ import annotations

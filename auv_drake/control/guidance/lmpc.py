@@ -209,14 +209,12 @@ class LmpcGuidance:
 
     def set_memory(self, memory: np.ndarray) -> None:
         """Restore the memory written by :meth:`get_memory`."""
-        m, layout = np.asarray(memory, float), self.memory_layout
-        self._v_prev = layout.get(m, "v_prev")
-        self._plan = layout.get(m, "plan")
-        self._speeds = layout.get(m, "speeds")
-        self._nominal_pose = layout.get(m, "nominal_pose")
+        f = self.memory_layout.unpack(memory)
+        self._v_prev, self._plan, self._speeds, self._nominal_pose = (f["v_prev"], f["plan"], f["speeds"],
+                                                                      f["nominal_pose"])
         if self._warm is not None:
-            self._warm.set_memory(layout.view(m, "active_set"))
-        self._initialised = layout.get(m, "initialised") > 0.5
+            self._warm.set_memory(f["active_set"])
+        self._initialised = f["initialised"] > 0.5
 
     def reset(self, pose: np.ndarray, speed: np.ndarray) -> None:
         """Start from ``pose`` with ``v̄_{−1} = speed`` (the nominal pose too)."""

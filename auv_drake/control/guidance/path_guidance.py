@@ -319,16 +319,12 @@ class UnderactuatedGuidance:
 
     def set_memory(self, memory: np.ndarray) -> None:
         """Restore the memory written by :meth:`get_memory`."""
-        m, layout = np.asarray(memory, float), self.memory_layout
-        self._a_prev = layout.get(m, "a_prev")
-        self._v_d = layout.get(m, "v_d")
-        self._sigma = layout.get(m, "sigma")
-        self._plan_u = layout.get(m, "plan_u")
+        f = self.memory_layout.unpack(memory)
+        self._a_prev, self._v_d, self._sigma, self._plan_u = f["a_prev"], f["v_d"], f["sigma"], f["plan_u"]
         if self._warm is not None:
-            self._warm.set_memory(layout.view(m, "active_set"))
-        self._history = layout.get(m, "history")
-        self._history_count = int(layout.get(m, "history_count"))
-        self._initialised = layout.get(m, "initialised") > 0.5
+            self._warm.set_memory(f["active_set"])
+        self._history, self._history_count = f["history"], int(f["history_count"])
+        self._initialised = f["initialised"] > 0.5
 
     def initial_memory(self, initial_speed: np.ndarray) -> np.ndarray:
         """The memory of a guidance that has not run yet, with ``ν_0 = initial_speed``."""
