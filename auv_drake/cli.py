@@ -7,13 +7,13 @@ Exit codes: 0 success; 2 bad input (a one-line message naming the field or file,
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import traceback
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import NoReturn
 
+from auv_drake.analysis.json_io import write_json
 from auv_drake.config import ConfigError
 
 __all__ = ["main", "build_parser"]
@@ -43,21 +43,6 @@ def _positive_float(name: str) -> Callable[[str], float]:
     return parse
 
 
-def _write_json(path: Path, data: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(data, indent=2, default=_json_default) + "\n")
-
-
-def _json_default(value: Any) -> Any:
-    import numpy as np
-
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
-
-
 def _progress_bar(total: float, description: str):
     from tqdm import tqdm
 
@@ -78,9 +63,13 @@ def _progress_bar(total: float, description: str):
     return bar, update
 
 
+def _or_nan(value: float | None) -> float:
+    return float("nan") if value is None else value
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from auv_drake.compare import feasibility_warnings, recorded_warnings
-    from auv_drake.metrics import compute_metrics
+    from auv_drake.metrics import run_metrics
     from auv_drake.scenario import load_scenario
     from auv_drake.simulation import simulate
 
@@ -95,19 +84,19 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     log.save_npz(str(out / "log.npz"))
     log.save_csv(str(out / "log.csv"))
     with recorded_warnings(run_warnings):
-        metrics = compute_metrics(log, scenario)
-    metrics["warnings"] = run_warnings + feasibility_warnings(scenario, run_warnings)
-    for text in metrics["warnings"]:
+        record = run_metrics(log, scenario)
+    metrics = record.with_values(warnings=run_warnings + feasibility_warnings(scenario, run_warnings))
+    for text in metrics.warnings:
         print(f"warning: {text}", file=sys.stderr)
-    _write_json(out / "metrics.json", metrics)
+    write_json(out / "metrics.json", metrics)
     if getattr(args, "record", False):
         from auv_drake.viz.recording import record_runs
 
         record_runs([log], scenario, out / "recording.html")
     print(
-        f"{args.controller} on {scenario.name}: {metrics['duration_s']:.1f} s simulated in "
-        f"{log.wall_time_s:.2f} s ({metrics['realtime_factor']:.0f}x real time); "
-        f"max position deviation {metrics.get('max_position_deviation_m', float('nan')):.3f} m; "
+        f"{args.controller} on {scenario.name}: {metrics.duration_s:.1f} s simulated in "
+        f"{log.wall_time_s:.2f} s ({metrics.realtime_factor:.0f}x real time); "
+        f"max position deviation {_or_nan(metrics.max_position_deviation_m):.3f} m; "
         f"wrote {out}/metrics.json, log.npz, log.csv"
     )
     return EXIT_OK
@@ -130,7 +119,7 @@ def _cmd_synthesize(args: argparse.Namespace) -> int:
     print(format_synthesis_table(result))
     print(format_design(result))
     if args.out:
-        _write_json(Path(args.out), synthesis_to_json(result))
+        write_json(Path(args.out), synthesis_to_json(result))
         print(f"wrote {args.out}")
     return EXIT_OK
 
