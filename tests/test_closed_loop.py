@@ -204,3 +204,13 @@ def test_compare_shorter_than_the_steady_phase_writes_a_measured_summary(paper, 
     atmpc = summary["metrics"]["atmpc"]
     assert set(atmpc["certificate"]["preconditions"]) >= {"speed_range", "nominal_box", "hold_error", "note"}
     assert {"switches", "switches_to_rigid", "switches_to_adaptive"} <= set(atmpc["trigger"])
+
+
+def test_the_papers_guidance_drives_the_tube_controller_without_an_acquisition_signal() -> None:
+    """``guidance.model: paper`` (eqs. 24–30) has no path-acquired output: the trigger takes the
+    path as acquired and engages on the speed range alone, as the paper's Algorithm 2 does."""
+    scenario, synthesis = resolve_synthesis(load_scenario("paper", overrides={"guidance": {"model": "paper"}}))
+    built = build_diagram(scenario, "atmpc", synthesis=synthesis)
+    assert not built.controller.guidance.HasOutputPort("path_acquired")
+    log = simulate(scenario, "atmpc", duration_s=1.0, built=built)
+    assert np.all(np.isfinite(log.state))

@@ -10,7 +10,7 @@ from pydrake.systems.analysis import Simulator
 
 from auv_drake.cli import main
 from auv_drake.config import ConfigError
-from auv_drake.control.ilos_pid import (
+from auv_drake.control.baselines.ilos_pid import (
     IlosPid,
     ilos_angle,
     ilos_integral_rate,
@@ -18,6 +18,7 @@ from auv_drake.control.ilos_pid import (
     rate_limited,
     steady_turn_feedforward,
 )
+from auv_drake.model.dynamics import STATE_SIZE
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import load_scenario
 from auv_drake.simulation import CONTROLLERS, build_diagram, simulate
@@ -59,7 +60,7 @@ def test_ilos_angle_with_integral_state() -> None:
 
 
 def test_path_frame_errors_on_hand_computed_cases() -> None:
-    state = np.zeros(10)
+    state = np.zeros(STATE_SIZE)
     state[:3] = (1.0, 2.0, 3.0)
     # Path along north: e = p - p_r directly.
     errors = path_frame_errors(state, np.zeros(5), np.array([1.0, 0, 0, 0, 0]))
@@ -106,10 +107,10 @@ def test_los_law_turns_towards_the_path() -> None:
     assert psi_d == pytest.approx(-np.arctan(0.05 / cfg.lookahead_m))
     assert theta_d == pytest.approx(np.arctan(0.05 / cfg.vertical_lookahead_m))
     # The integrators moved by T Δ e / (e² + Δ²) (forward Euler of eq. 10).
-    memory = law.get_memory()
+    memory = law.memory_layout.unpack(law.get_memory())
     expected = law.period * cfg.lookahead_m * 0.05 / (0.0025 + cfg.lookahead_m**2)
-    assert memory[0] == pytest.approx(expected)
-    assert memory[1] == pytest.approx(
+    assert memory["y_int"] == pytest.approx(expected)
+    assert memory["z_int"] == pytest.approx(
         law.period * cfg.vertical_lookahead_m * 0.05 / (0.0025 + cfg.vertical_lookahead_m**2)
     )
 

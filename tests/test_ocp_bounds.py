@@ -1,4 +1,4 @@
-"""The stage bounds of the channel OCP (:mod:`auv_drake.control.ocp.bounds`) on a hand-built
+"""The stage bounds of the channel OCP (:mod:`auv_drake.control.tube.ocp.bounds`) on a hand-built
 tightening: the rigid tube's box is the offline tightened one (eq. 14), not the original box."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from auv_drake.control.ocp.bounds import NominalBox, RigidBounds, StartupBounds, startup_guard
+from auv_drake.control.tube.ocp.bounds import NominalBox, RigidBounds, StartupBounds, startup_guard
 from auv_drake.synthesis.results import Tightening, TubeTable
 
 HORIZON = 4

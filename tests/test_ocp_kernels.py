@@ -1,4 +1,4 @@
-"""The compiled assembly of the channel QP (:mod:`auv_drake.control.ocp.kernels`) against its numpy
+"""The compiled assembly of the channel QP (:mod:`auv_drake.control.tube.ocp.kernels`) against its numpy
 reference (the parts' own methods, ``ChannelOcp(reference=True)``): the same QP to 1e-12 relative
 in every channel and mode, with and without the stage-0 rows, and the same closed loop."""
 
@@ -9,11 +9,11 @@ import warnings
 import numpy as np
 import pytest
 
-from auv_drake.control.channel_ocp import MODES, ChannelOcp
+from auv_drake.bench.stand_in import CHANNEL_BOXES, stand_in_tube
 from auv_drake.control.config import ControllersConfig
-from auv_drake.control.ocp import kernels
-from auv_drake.control.ocp.bounds import FlexibleBounds, NominalBox
-from auv_drake.control.stand_in import CHANNEL_BOXES, stand_in_tube
+from auv_drake.control.tube.channel_ocp import MODES, ChannelOcp
+from auv_drake.control.tube.ocp import kernels
+from auv_drake.control.tube.ocp.bounds import FlexibleBounds, NominalBox
 from auv_drake.model.vehicle import load_vehicle
 
 T = 0.05
@@ -54,10 +54,10 @@ def _step(rng: np.random.Generator, name: str, ocp: ChannelOcp, mode: str, stage
         u_prev = rng.uniform(-0.5, 0.5) * LIMITS[name][0]
     plan_x = x0 + rng.normal(0.0, 0.05, (N + 1, n)) * (hi - lo)
     plan_u = u_prev + np.cumsum(rng.normal(0.0, 0.2, N)) * LIMITS[name][1]
-    memory = ocp.get_memory()
-    memory[:(N + 1) * n] = plan_x.reshape(-1)
-    memory[(N + 1) * n:(N + 1) * n + N] = plan_u
-    memory[-1] = 1.0
+    memory, layout = ocp.get_memory(), ocp.memory_layout
+    layout.set(memory, "plan_x", plan_x)
+    layout.set(memory, "plan_u", plan_u)
+    layout.set(memory, "valid", 1.0)
     speeds = rng.uniform(0.9, 1.15, N)
     args = dict(x0=x0, u_prev=u_prev, x_d=x_d, speeds=speeds if rng.uniform() < 0.8 else float(speeds[0]),
                 known=rng.normal(0.0, 0.002, n), mode=mode,

@@ -1,4 +1,4 @@
-"""Tests of the underactuated path-following guidance (``auv_drake.control.path_guidance``).
+"""Tests of the underactuated path-following guidance (``auv_drake.control.guidance.path_guidance``).
 
 The closed-loop tests use the comparison the project's no-drift criterion is built on: on a 100 s
 run, the maximum position deviation over [65, 100] s may exceed that over [30, 65] s by at most 10 %.
@@ -13,10 +13,14 @@ import numpy as np
 import pytest
 
 from auv_drake.config import ConfigError
-from auv_drake.control.path_guidance import UnderactuatedGuidance, steady_sideslip_ratios, steady_turn_rate_per_speed
+from auv_drake.control.guidance.path_guidance import (
+    UnderactuatedGuidance,
+    steady_sideslip_ratios,
+    steady_turn_rate_per_speed,
+)
 from auv_drake.metrics import water_relative_velocity
 from auv_drake.model.channels import channel_model
-from auv_drake.model.dynamics import kinematics_matrix
+from auv_drake.model.dynamics import STATE_SIZE, kinematics_matrix
 from auv_drake.model.reference import HelixPath
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import load_scenario
@@ -86,7 +90,7 @@ def test_linear_prediction_matches_the_exact_kinematics_near_the_path(vehicle):
     preview = np.column_stack([poses, speeds[:, 0]])
     rng = np.random.default_rng(3)
     for _ in range(5):
-        state = np.zeros(10)
+        state = np.zeros(STATE_SIZE)
         state[:3] = poses[0, :3] + rng.uniform(-0.3, 0.3, 3)
         state[3] = poses[0, 3] + math.radians(rng.uniform(-2, 2))
         state[4] = poses[0, 4] + math.radians(rng.uniform(-3, 3))
@@ -146,7 +150,7 @@ def test_surge_command_through_the_water_is_capped_in_a_head_current(vehicle):
     times = 2.0 + 0.5 * np.arange(13)
     preview = np.zeros((13, 6))
     preview[:, 0], preview[:, 5] = times, 1.0  # along +x (north) at 1 m/s
-    state = np.zeros(10)
+    state = np.zeros(STATE_SIZE)
     state[0], state[5] = -5.0, 1.0  # 7 m behind the reference, heading north at 1 m/s
     ground_max = scenario.guidance.speed_max[0]
     for current, through_water in ((np.zeros(3), cap), (np.array([-0.1, 0.0, 0.0]), cap),
@@ -189,7 +193,7 @@ def test_pitch_rows_stay_feasible_beyond_the_bound(vehicle):
     times = 0.5 * np.arange(guidance.horizon + 1)
     preview = np.zeros((guidance.horizon + 1, 6))
     preview[:, 0], preview[:, 5] = times, 1.0
-    state = np.zeros(10)
+    state = np.zeros(STATE_SIZE)
     state[3], state[5], state[8] = math.radians(8.0), 1.0, 0.02
     for _ in range(20):
         v_d = guidance.step(state, preview)
@@ -269,7 +273,7 @@ def _released_off_a_line(guidance, steps: int = 30) -> np.ndarray:
     port at 0.1 m/s (the measurement held); returns every command (steps, 5)."""
     preview = np.zeros((guidance.horizon + 1, 6))
     preview[:, 0], preview[:, 5] = 0.5 * np.arange(guidance.horizon + 1), 1.0
-    state = np.zeros(10)
+    state = np.zeros(STATE_SIZE)
     state[1], state[4], state[5] = -5.0, math.radians(-45.0), 0.1
     return np.array([guidance.step(state, preview) for _ in range(steps)])
 
@@ -330,7 +334,7 @@ def test_approach_bound_until_the_path_is_acquired_then_the_tube_bound(vehicle):
     restored.set_memory(memory)
     preview = np.zeros((restored.horizon + 1, 6))
     preview[:, 0], preview[:, 5] = 0.5 * np.arange(restored.horizon + 1), 1.0
-    on_path = np.zeros(10)
+    on_path = np.zeros(STATE_SIZE)
     on_path[5] = 1.0
     restored.step(on_path, preview)
     assert restored.path_acquired
@@ -338,7 +342,7 @@ def test_approach_bound_until_the_path_is_acquired_then_the_tube_bound(vehicle):
     fresh = guidance(approach)
     fresh.set_memory(latched)
     assert fresh.path_acquired
-    off_path = np.zeros(10)
+    off_path = np.zeros(STATE_SIZE)
     off_path[1], off_path[4], off_path[5] = -5.0, math.radians(-45.0), 1.0
     commands = np.array([fresh.step(off_path, preview) for _ in range(60)])
     assert fresh.path_acquired  # latched: leaving the path does not return to the approach bound
@@ -355,7 +359,7 @@ def test_catch_up_reference_is_abeam_of_a_lagging_vehicle(vehicle):
     period = scenario.simulation.control_period_s
     limit = scenario.guidance.underactuated.along_track_error_max_m
     guidance = UnderactuatedGuidance(scenario.guidance, vehicle, period, initial_speed=np.array([1.0, 0, 0, 0, 0]))
-    state = np.zeros(10)
+    state = np.zeros(STATE_SIZE)
     state[5] = 1.0
     lags = []
     for k in range(int(round(6.0 / period)) + 1):
@@ -414,7 +418,7 @@ def _held_offset_run(vehicle, integral_gain: float, offset_m: float = 0.02, step
     commands = []
     for k in range(steps):
         t = k * period
-        state = np.zeros(10)
+        state = np.zeros(STATE_SIZE)
         state[0], state[1], state[5] = t, offset_m, 1.0
         state[8], state[9] = v_d[3], v_d[4]
         preview = np.zeros((guidance.horizon + 1, 6))
@@ -430,9 +434,9 @@ def test_integral_state_integrates_a_constant_cross_track_offset(vehicle):
     integral term turns the yaw-rate command further toward the path than the same law without
     it (κ = 0: σ stays 0)."""
     guidance, commands, period = _held_offset_run(vehicle, integral_gain=0.1)
-    sigma = guidance.get_memory()[8:11]
+    sigma = guidance.memory_layout.get(guidance.get_memory(), "sigma")
     np.testing.assert_allclose(np.abs(sigma), [0.0, 200 * period * 0.02, 0.0], atol=1e-12)
     plain, plain_commands, _ = _held_offset_run(vehicle, integral_gain=0.0)
-    np.testing.assert_array_equal(plain.get_memory()[8:11], np.zeros(3))
+    np.testing.assert_array_equal(plain.memory_layout.get(plain.get_memory(), "sigma"), np.zeros(3))
     assert commands[-1, 4] < plain_commands[-1, 4] - 1e-4
     assert guidance.qp_failures == 0

@@ -19,9 +19,10 @@ import numpy as np
 import pytest
 
 from auv_drake.compare import resolve_synthesis
-from auv_drake.control.trigger import TubeMode
-from auv_drake.control.tube_controller import TubeController
+from auv_drake.control.tube.trigger import TubeMode
+from auv_drake.control.tube.tube_controller import TubeController
 from auv_drake.metrics import certificate_figures, compute_metrics
+from auv_drake.model.dynamics import STATE_SIZE
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import load_scenario, scheduled_speed_range
 from auv_drake.simulation import simulate
@@ -135,7 +136,7 @@ def test_a_switch_waits_for_the_surge_nominal_to_enter_the_neighbour_window(cell
     windows = ctl.cell_windows
     speed = 0.5 * (windows[1][0] + windows[1][1])  # inside cell 1's window only
     assert not windows[2][0] <= speed <= windows[2][1]
-    state = np.zeros(10)
+    state = np.zeros(STATE_SIZE)
     state[5] = speed
     v_d = np.array([speed, 0.0, 0.0, 0.0, 0.0])
     with warnings.catch_warnings():
@@ -149,7 +150,7 @@ def test_a_switch_waits_for_the_surge_nominal_to_enter_the_neighbour_window(cell
     # put the surge nominal into the overlap of the two windows
     overlap = 0.5 * (windows[2][0] + windows[1][1])
     memory = ctl.get_memory()
-    memory[1] = overlap
+    ctl.memory_layout.set(memory, "surge.x_bar", overlap)
     ctl.set_memory(memory)
     state[5] = overlap
     state[6], state[9] = 0.01, 0.005  # sway and yaw rate the re-engaged heading nominal must start from

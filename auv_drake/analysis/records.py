@@ -198,7 +198,7 @@ class TriggerCounts(Record):
     """``trigger``: steps per applied mode and the switches between rigid and adaptive.
 
     The paper's name for mode 2 is *adaptive*; the code calls that tube *flexible*
-    (:mod:`auv_drake.control.flexible_nlp`). The file keeps ``adaptive_steps`` and
+    (:mod:`auv_drake.bench.flexible_nlp`). The file keeps ``adaptive_steps`` and
     ``switches_to_adaptive`` and adds ``flexible_steps`` and ``switches_to_flexible`` with the
     same values (``docs/metrics.md``).
     """

@@ -9,7 +9,7 @@ stage. The guidance systems (``UnderactuatedGuidanceSystem``, ``LmpcGuidanceSyst
 and their (pre-update) memory; the result of the step, including the new memory, is one cached
 output (``step_result``) that both the public output ports and the system's own periodic discrete
 update read, so every QP is solved once per period, plus a trial solve of the channel OCPs when the
-tube engages (or tries to) or the speed cell switches (:class:`~auv_drake.control.tube_controller.TubeController`
+tube engages (or tries to) or the speed cell switches (:class:`~auv_drake.control.tube.tube_controller.TubeController`
 checks that the tube OCPs are feasible from there, then restores its memory). The
 ``TubeMpcSystem`` (also the nominal MPC: variant ``mpc``) updates its discrete state at ``t_k`` from
 the measurement at ``t_k`` and the step-``k`` speed command and mode; the plant reads the actuation
@@ -23,9 +23,10 @@ from pydrake.common.containers import namedview
 from pydrake.systems.framework import BasicVector, Context, Diagram, DiagramBuilder, DiscreteValues, LeafSystem
 
 from auv_drake.control.statistics import Statistics
-from auv_drake.control.trigger import EventTrigger
-from auv_drake.control.tube_controller import TubeController
+from auv_drake.control.tube.trigger import EventTrigger
+from auv_drake.control.tube.tube_controller import TubeController
 from auv_drake.model.channels import CHANNELS
+from auv_drake.model.dynamics import STATE_SIZE
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import Scenario
 from auv_drake.synthesis.results import TubeSynthesis
@@ -51,7 +52,7 @@ __all__ = [
 
 
 class EventTriggerSystem(LeafSystem):
-    """Event trigger with start-up mode (paper Algorithm 2, line 3; :mod:`auv_drake.control.trigger`).
+    """Event trigger with start-up mode (paper Algorithm 2, line 3; :mod:`auv_drake.control.tube.trigger`).
 
     .. pydrake_system::
 
@@ -64,7 +65,7 @@ class EventTriggerSystem(LeafSystem):
         - mode
         - step_result
 
-    ``mode`` is a :class:`~auv_drake.control.trigger.TubeMode` as a float (0 startup, 1 rigid,
+    ``mode`` is a :class:`~auv_drake.control.tube.trigger.TubeMode` as a float (0 startup, 1 rigid,
     2 flexible), computed with direct feedthrough from the step-``k`` speed command and the
     measured surge speed; ``path_acquired`` (the guidance's flag, taken as 1 when unconnected) gates
     the engagement. ``step_result`` is a :data:`TriggerStep` (the mode and the new memory).
@@ -77,7 +78,7 @@ class EventTriggerSystem(LeafSystem):
         self.stats = Statistics() if stats is None else stats
         self._memory_index = self.DeclareDiscreteState(trigger.get_memory())
         self._command_port = self.DeclareVectorInputPort("speed_command", 5)
-        self._state_port = self.DeclareVectorInputPort("state", 10)
+        self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE)
         self._acquired_port = self.DeclareVectorInputPort("path_acquired", 1)
         self._result_port = self.DeclareVectorOutputPort(
             "step_result",
@@ -166,7 +167,7 @@ class TubeMpcSystem(LeafSystem):
     not connected (the ``mpc`` baseline) the controller runs its nominal variant.
 
     Discrete state, one group each: ``memory`` (the controller's, :meth:`TubeController.get_memory
-    <auv_drake.control.tube_controller.TubeController.get_memory>`), one group per signal of
+    <auv_drake.control.tube.tube_controller.TubeController.get_memory>`), one group per signal of
     :data:`SIGNALS`, ``counters`` (:data:`TubeMpcCounters`) and ``faults`` (:data:`TubeMpcFaults`).
     Per-step times go to the controller's :class:`~auv_drake.control.statistics.Statistics`
     (:attr:`stats`), reset at initialization; they are diagnostics, not state.
@@ -186,7 +187,7 @@ class TubeMpcSystem(LeafSystem):
             self.DeclareStateOutputPort(name, index)
         self._counter_index = self.DeclareDiscreteState(np.zeros(len(TubeMpcCounters.get_fields())))
         self._fault_index = self.DeclareDiscreteState(np.zeros(len(TubeMpcFaults.get_fields())))
-        self._state_port = self.DeclareVectorInputPort("state", 10)
+        self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE)
         self._command_port = self.DeclareVectorInputPort("speed_command", 5)
         self._mode_port = self.DeclareVectorInputPort("mode", 1)
         self.DeclarePeriodicDiscreteUpdateEvent(controller.period, 0.0, self._update)

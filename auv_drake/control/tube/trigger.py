@@ -5,7 +5,7 @@ OCPs and the logs (:class:`TubeMode`; the OCP mode is :attr:`TubeMode.label`):
 
 - ``startup`` (0) until the measured surge speed first enters the certified range
   ``ChannelTube.speed_range`` (``[lo, hi]``, from the heading/depth synthesis) with the path
-  acquired (the guidance's latched flag, :mod:`~auv_drake.control.path_guidance` "Acquisition";
+  acquired (the guidance's latched flag, :mod:`~auv_drake.control.guidance.path_guidance` "Acquisition";
   always true for a guidance without it): the tube is not certified below the range, and the
   approach to a path released off it needs the turn the tube's nominal box does not give; the
   controller runs the start-up OCP from the measured state. The mode is latched: once the tube has
@@ -32,6 +32,8 @@ from __future__ import annotations
 from enum import IntEnum
 
 import numpy as np
+
+from auv_drake.control.memory import MemoryLayout
 
 __all__ = ["TubeMode", "EventTrigger", "POLICIES"]
 
@@ -96,20 +98,23 @@ class EventTrigger:
             raise ValueError(f"the channels' certified speed ranges do not overlap: {ranges}")
         return cls(threshold, (lo, hi), policy)
 
-    MEMORY_FIELDS = ("u_sd_prev", "has_prev", "engaged")
+    MEMORY = MemoryLayout([("u_sd_prev", ()), ("has_prev", ()), ("engaged", ())])
+    """Layout of the memory (:meth:`get_memory`)."""
+    MEMORY_FIELDS = MEMORY.names
     """Names of the memory entries (:meth:`get_memory`)."""
 
     @property
     def memory_size(self) -> int:
-        return len(self.MEMORY_FIELDS)
+        return self.MEMORY.size
 
     def get_memory(self) -> np.ndarray:
-        return np.array([self._u_prev, float(self._has_prev), float(self._engaged)])
+        return self.MEMORY.pack(u_sd_prev=self._u_prev, has_prev=float(self._has_prev), engaged=float(self._engaged))
 
     def set_memory(self, memory: np.ndarray) -> None:
-        self._u_prev = float(memory[0])
-        self._has_prev = bool(memory[1] > 0.5)
-        self._engaged = bool(memory[2] > 0.5)
+        get = self.MEMORY.get
+        self._u_prev = get(memory, "u_sd_prev")
+        self._has_prev = get(memory, "has_prev") > 0.5
+        self._engaged = get(memory, "engaged") > 0.5
 
     def step(self, surge_command: float, measured_surge: float, path_acquired: bool = True) -> TubeMode:
         """Mode at this step from ``u_sd,k``, the measured surge speed ``u_k`` and whether the

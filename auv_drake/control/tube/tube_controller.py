@@ -19,15 +19,15 @@ the measured state and ``τ = ū_0`` (no tube, no feedback term), whatever ``mod
 Preconditions the loop keeps (``docs/design.md`` §9, §11):
 
 - *nominal box*: in the tube modes every channel's nominal state rows are intersected with the box
-  the additive mismatch bound covers (:class:`~auv_drake.control.ocp.bounds.NominalBox`), and the
+  the additive mismatch bound covers (:class:`~auv_drake.control.tube.ocp.bounds.NominalBox`), and the
   tube engages only from a measured state inside it (``x̄_0 = x``);
 - *speed range* (``config.hold_speed_range``): the surge nominal is kept in the heading/depth
   ``speed_range`` shrunk by the support of the surge tube ``h_u = sqrt(γ (P⁻¹)_uu)``, so that the
   measured speed ``x̄ + z`` stays in the range while ``z ∈ Ω``;
 - *start-up*: the tube controllers' start-up OCP keeps its stage-1 state rows in ``X ⊖ s_1 Ω``
-  (``guarded``, :func:`~auv_drake.control.ocp.bounds.startup_guard`), so a start-up step from
+  (``guarded``, :func:`~auv_drake.control.tube.ocp.bounds.startup_guard`), so a start-up step from
   ``x̄ = x`` (``z_0 = 0``) ends inside ``X``; the tube engages once the guidance has acquired the
-  path and the measured speed is in the certified range (:mod:`~auv_drake.control.trigger`).
+  path and the measured speed is in the certified range (:mod:`~auv_drake.control.tube.trigger`).
 
 ``tube_level`` (info and the Drake signal) is the error level relative to the *active* tube: in
 rigid mode ``sqrt(z'Pz/γ)`` (Ω), in flexible mode ``sqrt(z'Pz/γ) / s_1`` with ``s_1`` the level the
@@ -85,11 +85,12 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from auv_drake.control.channel_ocp import ChannelOcp, ChannelSolution
 from auv_drake.control.config import ControllersConfig
-from auv_drake.control.ocp.bounds import NominalBox
+from auv_drake.control.memory import MemoryLayout
 from auv_drake.control.statistics import Statistics
-from auv_drake.control.trigger import TubeMode
+from auv_drake.control.tube.channel_ocp import ChannelOcp, ChannelSolution
+from auv_drake.control.tube.ocp.bounds import NominalBox
+from auv_drake.control.tube.trigger import TubeMode
 from auv_drake.model.channels import CHANNEL_ROWS, CHANNELS
 from auv_drake.model.vehicle import VehicleParameters
 from auv_drake.synthesis.results import ChannelTube
@@ -147,6 +148,20 @@ class TubeController:
             {"surge": surge_ocp, **{name: ChannelOcp(name, vehicle, tube_set[name], getattr(config, name), period,
                                                       self.stats) for name in ("heading", "depth")}}
             for tube_set in self.cell_tubes]
+        sizes = {tuple(ocps[c].memory_size for c in CHANNELS) for ocps in self.cell_ocps}
+        if len(sizes) != 1:
+            raise ValueError(f"the speed cells' channel OCPs differ in memory size {sorted(sizes)}: the "
+                             "controller memory is one Drake discrete state of a fixed size")
+        ocp_sizes = dict(zip(CHANNELS, sizes.pop(), strict=True))
+        self._memory_keys = {c: (f"{c}.x_bar", f"{c}.u_prev", f"{c}.ocp") for c in CHANNELS}
+        self.memory_layout = MemoryLayout(
+            [("last_mode", ()),
+             *(field for c, keys in self._memory_keys.items()
+               for field in zip(keys, (len(CHANNEL_ROWS[c]), (), ocp_sizes[c]), strict=True)),
+             ("tau_prev", 3), ("active_level", len(CHANNELS)), ("speed_cell", ())])
+        """The fields of :meth:`get_memory`: ``last_mode`` (−1 before the first step), per channel
+        ``"<channel>.x_bar"``, ``"<channel>.u_prev"`` and ``"<channel>.ocp"`` (the active cell's
+        :meth:`ChannelOcp.get_memory`), ``tau_prev``, ``active_level`` (per channel) and ``speed_cell``."""
         # per cell, once: the feedback K, the RPI set (P, γ) and the covered nominal boxes
         self._cell_feedback = [
             ({c: np.asarray(t[c].K, float).reshape(-1) for c in CHANNELS},
@@ -208,37 +223,32 @@ class TubeController:
     # ------------------------------------------------------------------ memory
     @property
     def memory_size(self) -> int:
-        return 1 + sum(len(CHANNEL_ROWS[c]) + 1 + self.ocps[c].memory_size for c in CHANNELS) + 3 + len(CHANNELS) + 1
+        return self.memory_layout.size
 
     def get_memory(self) -> np.ndarray:
-        """The flat memory vector (layout in the module docstring)."""
-        parts = [np.array([float(self._last_mode) if self._started else -1.0])]
-        for c in CHANNELS:
-            parts += [self._x_bar[c], [self._u_prev[c]], self.ocps[c].get_memory()]
-        parts.append(self._tau_prev)
-        parts.append([self._active[c] for c in CHANNELS])
-        parts.append([float(self._cell)])
-        return np.concatenate(parts)
+        """The flat memory vector (layout in the module docstring, fields in :attr:`memory_layout`)."""
+        record = {"last_mode": float(self._last_mode) if self._started else -1.0,
+                  "tau_prev": self._tau_prev, "active_level": [self._active[c] for c in CHANNELS],
+                  "speed_cell": float(self._cell)}
+        for c, (x_bar, u_prev, ocp) in self._memory_keys.items():
+            record[x_bar], record[u_prev], record[ocp] = self._x_bar[c], self._u_prev[c], self.ocps[c].get_memory()
+        return self.memory_layout.pack(record)
 
     def set_memory(self, memory: np.ndarray) -> None:
-        m = np.asarray(memory, float)
-        cell = int(round(m[-1]))
+        m, layout = np.asarray(memory, float), self.memory_layout
+        cell = int(round(layout.get(m, "speed_cell")))
         if cell != self._cell:
             self._activate(cell)
-        self._started = m[0] >= 0.0
-        self._last_mode = TubeMode(int(m[0])) if self._started else TubeMode.STARTUP
-        i = 1
-        for c in CHANNELS:
-            n = len(CHANNEL_ROWS[c])
-            self._x_bar[c] = m[i:i + n].copy()
-            self._u_prev[c] = float(m[i + n])
-            i += n + 1
-            k = self.ocps[c].memory_size
-            self.ocps[c].set_memory(m[i:i + k])
-            i += k
-        self._tau_prev = m[i:i + 3].copy()
-        for j, c in enumerate(CHANNELS):
-            self._active[c] = float(m[i + 3 + j])
+        last_mode = layout.get(m, "last_mode")
+        self._started = last_mode >= 0.0
+        self._last_mode = TubeMode(int(last_mode)) if self._started else TubeMode.STARTUP
+        for c, (x_bar, u_prev, ocp) in self._memory_keys.items():
+            self._x_bar[c] = layout.get(m, x_bar)
+            self._u_prev[c] = layout.get(m, u_prev)
+            self.ocps[c].set_memory(layout.view(m, ocp))
+        self._tau_prev = layout.get(m, "tau_prev")
+        for c, level in zip(CHANNELS, layout.get(m, "active_level"), strict=True):
+            self._active[c] = float(level)
 
     # ------------------------------------------------------------------ counters
     @property

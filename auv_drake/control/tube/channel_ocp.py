@@ -3,7 +3,7 @@
 Channels (:mod:`auv_drake.model.channels`): surge ``x = u``, input ``F_x``; heading ``x = (v, r)``,
 input ``δ_r``; depth ``x = (w, q)``, input ``δ_s``.
 
-:class:`ChannelOcp` is the composition of the parts in :mod:`auv_drake.control.ocp`, one step::
+:class:`ChannelOcp` is the composition of the parts in :mod:`auv_drake.control.tube.ocp`, one step::
 
     (x̂, û)      the linearisation point: the shifted previous plan, stage 0 at x̄_0
     bounds       {startup, rigid, flexible}[mode](s_0, x_0)   eqs. (3), (14), (38)–(39)
@@ -17,19 +17,19 @@ input ``δ_r``; depth ``x = (w, q)``, input ``δ_s``.
 The next nominal state is the QP's own prediction ``x̄_1`` — the same model the QP used.
 
 Assembly: the steps from ``lin`` to ``rows`` run as one compiled call,
-:func:`~auv_drake.control.ocp.kernels.assemble`, on the coefficients and buffers of the parts; in
+:func:`~auv_drake.control.tube.ocp.kernels.assemble`, on the coefficients and buffers of the parts; in
 the flexible mode from ``s_0 > 0`` the same call computes the bounds first
-(:func:`~auv_drake.control.ocp.kernels.assemble_flexible`). The parts' numpy methods are the
+(:func:`~auv_drake.control.tube.ocp.kernels.assemble_flexible`). The parts' numpy methods are the
 reference it is tested against (``reference=True`` runs them).
 
-Modes (the controller's vocabulary, :class:`~auv_drake.control.trigger.TubeMode`): ``startup``
+Modes (the controller's vocabulary, :class:`~auv_drake.control.tube.trigger.TubeMode`): ``startup``
 (the original boxes: the ``mpc`` baseline), ``guarded`` (the start-up of the tube controllers: the
 original input and rate bounds, the state rows ``X ⊖ s_1 Ω`` at stage 1 (one step of the flexible
-tube from ``z_0 = 0``) and ``X`` beyond, :func:`~auv_drake.control.ocp.bounds.startup_guard`), ``rigid``
+tube from ``z_0 = 0``) and ``X`` beyond, :func:`~auv_drake.control.tube.ocp.bounds.startup_guard`), ``rigid``
 (eq. 14), ``flexible`` (eq. 38). In the tube modes the state rows are intersected with the
-:class:`~auv_drake.control.ocp.bounds.NominalBox` (the box the additive mismatch bound covers; for
+:class:`~auv_drake.control.tube.ocp.bounds.NominalBox` (the box the additive mismatch bound covers; for
 surge also the scheduled speed window), and the flexible rate rows carry the non-shrinking part
-``ē₀`` of the feedback change (:func:`~auv_drake.control.ocp.bounds.rate_floor`).
+``ē₀`` of the feedback change (:func:`~auv_drake.control.tube.ocp.bounds.rate_floor`).
 
 Memory (Drake discrete state): ``[plan_x ((N+1)·n), plan_u (N), active set (one ±1/0 per QP row:
 n·N states, facets, N inputs, N+1 box), valid (1)]`` (:meth:`ChannelOcp.get_memory`). Everything
@@ -44,8 +44,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from auv_drake.control.config import ChannelMpcConfig
-from auv_drake.control.ocp import kernels
-from auv_drake.control.ocp.bounds import (
+from auv_drake.control.memory import MemoryLayout
+from auv_drake.control.statistics import Statistics
+from auv_drake.control.tube.ocp import kernels
+from auv_drake.control.tube.ocp.bounds import (
     FlexibleBounds,
     NominalBox,
     RigidBounds,
@@ -54,12 +56,11 @@ from auv_drake.control.ocp.bounds import (
     flexible_levels,
     startup_guard,
 )
-from auv_drake.control.ocp.bounds import rate_floor as _rate_floor
-from auv_drake.control.ocp.condenser import Condenser, LinearisedModel
-from auv_drake.control.ocp.cost import TrackingCost
-from auv_drake.control.ocp.layout import RowLayout, terminal_facets
-from auv_drake.control.ocp.solvers import SolverChain
-from auv_drake.control.statistics import Statistics
+from auv_drake.control.tube.ocp.bounds import rate_floor as _rate_floor
+from auv_drake.control.tube.ocp.condenser import Condenser, LinearisedModel
+from auv_drake.control.tube.ocp.cost import TrackingCost
+from auv_drake.control.tube.ocp.layout import RowLayout, terminal_facets
+from auv_drake.control.tube.ocp.solvers import SolverChain
 from auv_drake.model.channels import CHANNEL_STATES, channel_model
 from auv_drake.model.vehicle import VehicleParameters
 from auv_drake.synthesis.results import ChannelTube
@@ -67,7 +68,7 @@ from auv_drake.synthesis.results import ChannelTube
 __all__ = ["ChannelOcp", "ChannelSolution", "MODES", "flexible_levels", "LinearisedModel"]
 
 MODES = ("startup", "guarded", "rigid", "flexible")
-"""OCP modes: :class:`~auv_drake.control.trigger.TubeMode` labels plus ``guarded`` (start-up of a tube)."""
+"""OCP modes: :class:`~auv_drake.control.tube.trigger.TubeMode` labels plus ``guarded`` (start-up of a tube)."""
 
 _COUNTERS = ("solves", "qp_failures", "secondary_solves", "fallbacks", "empty_bounds", "warm_hits", "guard_relaxed")
 
@@ -149,6 +150,9 @@ class ChannelOcp:
         self._plan_x = np.zeros((N + 1, n))
         self._plan_u = np.zeros(N)
         self._valid = False
+        self.memory_layout = MemoryLayout([("plan_x", (N + 1, n)), ("plan_u", N), ("active_set", self.layout.size),
+                                           ("valid", ())])
+        """The fields of :meth:`get_memory`."""
         self.last: ChannelSolution | None = None
         self._last_condensed: tuple | None = None
         # the compiled assembly's constant arguments (the parts' own arrays) and its buffers
@@ -216,25 +220,25 @@ class ChannelOcp:
     # ------------------------------------------------------------------ memory
     @property
     def memory_size(self) -> int:
-        return (self.horizon + 1) * self.n + self.horizon + self.layout.size + 1
+        return self.memory_layout.size
 
     def get_memory(self) -> np.ndarray:
-        """``[plan_x ((N+1)·n), plan_u (N), active set (rows of the QP, ±1/0), valid]``.
+        """``[plan_x ((N+1)·n), plan_u (N), active set (rows of the QP, ±1/0), valid]``
+        (:attr:`memory_layout`).
 
         The active set of the last solution is the warm start of the next step
         (:mod:`auv_drake.control.active_set`); keeping it in the memory keeps the step a
         deterministic function of (memory, inputs).
         """
-        return np.concatenate([self._plan_x.reshape(-1), self._plan_u, self.solvers.get_memory(),
-                               [1.0 if self._valid else 0.0]])
+        return self.memory_layout.pack(plan_x=self._plan_x, plan_u=self._plan_u, active_set=self.solvers.get_memory(),
+                                       valid=1.0 if self._valid else 0.0)
 
     def set_memory(self, memory: np.ndarray) -> None:
-        m = np.asarray(memory, float)
-        k = (self.horizon + 1) * self.n
-        self._plan_x = m[:k].reshape(self.horizon + 1, self.n).copy()
-        self._plan_u = m[k:k + self.horizon].copy()
-        self.solvers.set_memory(m[k + self.horizon:k + self.horizon + self.layout.size])
-        self._valid = bool(m[-1] > 0.5)
+        m, layout = np.asarray(memory, float), self.memory_layout
+        self._plan_x = layout.get(m, "plan_x")
+        self._plan_u = layout.get(m, "plan_u")
+        self.solvers.set_memory(layout.view(m, "active_set"))
+        self._valid = layout.get(m, "valid") > 0.5
 
     def reset(self, x0: np.ndarray, u_prev: float) -> None:
         """Forget the plan: the next linearisation is about ``(x0, u_prev)`` held."""
@@ -260,11 +264,11 @@ class ChannelOcp:
     # ------------------------------------------------------------------ parts
     def linearise(self, x_hat: np.ndarray, u_hat: np.ndarray, speeds: np.ndarray,
                   known: np.ndarray) -> LinearisedModel:
-        """:meth:`Condenser.linearise <auv_drake.control.ocp.condenser.Condenser.linearise>`."""
+        """:meth:`Condenser.linearise <auv_drake.control.tube.ocp.condenser.Condenser.linearise>`."""
         return self.condenser.linearise(x_hat, u_hat, speeds, known)
 
     def steady_state(self, x_d: np.ndarray, model: LinearisedModel, u_lim: float) -> np.ndarray:
-        """:meth:`TrackingCost.steady_state <auv_drake.control.ocp.cost.TrackingCost.steady_state>`."""
+        """:meth:`TrackingCost.steady_state <auv_drake.control.tube.ocp.cost.TrackingCost.steady_state>`."""
         return self.cost.steady_state(x_d, model, u_lim)
 
     def bounds(self, mode: str, s0: float = 0.0, x0: np.ndarray | None = None
@@ -272,7 +276,7 @@ class ChannelOcp:
         """Per-stage ``(x_lo (N+1, n), x_hi, u_max (N), du_max (N), s (N+1))`` of ``mode``.
 
         ``x0``: the initial state; in ``startup``/``guarded`` mode a state outside the box relaxes the
-        violated bounds (:class:`~auv_drake.control.ocp.bounds.StartupBounds`).
+        violated bounds (:class:`~auv_drake.control.tube.ocp.bounds.StartupBounds`).
         """
         return self._stage_bounds(mode, s0, x0).as_tuple()
 
@@ -318,10 +322,10 @@ class ChannelOcp:
                   speeds: np.ndarray | None, known: np.ndarray, shift: bool, feedback: float,
                   applied_prev: float | None) -> tuple[np.ndarray, bool, np.ndarray, bool]:
         """``(s, bounds non-empty, x_s, rows ok)`` of one step by the compiled kernel; ``E``, ``H``,
-        ``b`` and the rows are written into the buffers (:func:`~auv_drake.control.ocp.kernels.assemble`).
+        ``b`` and the rows are written into the buffers (:func:`~auv_drake.control.tube.ocp.kernels.assemble`).
 
         Flexible bounds from ``s_0 > 0`` are computed in the same call, into scratch arrays (only the
-        levels ``s`` leave it; :func:`~auv_drake.control.ocp.kernels.assemble_flexible`); the other
+        levels ``s`` leave it; :func:`~auv_drake.control.tube.ocp.kernels.assemble_flexible`); the other
         providers return cached arrays (``measured``: the state that may relax the
         ``startup``/``guarded`` box).
         """
