@@ -88,7 +88,7 @@ def test_example_wires_leaf_systems_by_hand(name: str, paper_scenario: Scenario)
         assert {"lmpc_guidance", "water_relative_velocity", "event_trigger", "tube_mpc"} <= names
 
 
-@pytest.mark.parametrize("name", ["atmpc", "ilos_pid"])
+@pytest.mark.parametrize("name", [pytest.param("atmpc", marks=pytest.mark.slow), "ilos_pid"])
 def test_example_with_the_water_track_matches_the_library(name: str) -> None:
     """On ``helix-current`` (the estimator fuses the DVL water track) the hand-wired example adds the
     sensor as the library does: same state and current estimate."""

@@ -106,6 +106,7 @@ def test_direction_structure_shares_one_waveform(paper_scenario, paper_design):
         assert tau_d_direction(space.scenario_for(x), [2, 3]) is not None
 
 
+@pytest.mark.slow
 def test_box_structure_searches_each_row(paper_scenario):
     scenario = paper_scenario.replace(
         synthesis=dataclasses.replace(paper_scenario.synthesis, disturbance_structure="box"))
@@ -293,7 +294,7 @@ def test_cli_end_to_end_is_reproducible(tmp_path, paper_scenario, paper_design):
     assert [e["margin"] for e in again] == pytest.approx([e["margin"] for e in data["evaluations"]], abs=1e-12)
 
 
-@pytest.mark.parametrize("name", ["paper", "line-cross-current"])
+@pytest.mark.parametrize("name", ["paper", pytest.param("line-cross-current", marks=pytest.mark.slow)])
 def test_worst_yaml_pins_the_nominal_design(tmp_path, name):
     """``worst.yaml`` (:meth:`SearchSpace.pinned_scenario_for`) keeps every section the synthesis reads
     (its cache key is the nominal design's) and puts the found plant in the ``plant`` section: the
