@@ -308,19 +308,19 @@ def test_approach_bound_until_the_path_is_acquired_then_the_tube_bound(vehicle):
     """Released off a line, a guidance given a tighter (tube) yaw-rate bound and a wider approach
     bound turns at the approach bound, with the surge floor of that turn only; on the path (errors
     and course within the acquisition limits) it latches acquisition, and from then on keeps the
-    tube bound and the certified surge floor — through a memory round trip as the Drake system
+    tube bound and the certified surge window — through a memory round trip as the Drake system
     does it. Negative control: without an approach bound it never exceeds the tube bound."""
     scenario = load_scenario("helix")
     law = scenario.guidance.underactuated
     rudder_max = float(scenario.actuators.magnitude()[1])
     approach = law.turn_box_fraction * scenario.synthesis.state_box("heading")[1]
-    tube_bound, floor = 0.6 * approach, 1.0
+    tube_bound, floor, cap = 0.6 * approach, 1.0, 1.05
     period = scenario.simulation.control_period_s
 
     def guidance(approach_bound):
         return UnderactuatedGuidance(scenario.guidance, vehicle, period, initial_speed=np.array([0.1, 0, 0, 0, 0]),
                                      yaw_rate_max=tube_bound, rudder_max=rudder_max, surge_min=floor,
-                                     approach_yaw_rate_max=approach_bound)
+                                     approach_yaw_rate_max=approach_bound, surge_max=cap)
 
     approaching = guidance(approach)
     commands = _released_off_a_line(approaching)
@@ -348,6 +348,7 @@ def test_approach_bound_until_the_path_is_acquired_then_the_tube_bound(vehicle):
     assert fresh.path_acquired  # latched: leaving the path does not return to the approach bound
     assert np.abs(commands[:, 4]).max() <= tube_bound + 1e-12
     assert commands[-1, 0] >= floor - 1e-12  # the surge ramps up to the certified floor
+    assert commands[:, 0].max() <= cap + 1e-12  # and stays below the certified window's top (no current)
 
 
 def test_catch_up_reference_is_abeam_of_a_lagging_vehicle(vehicle):

@@ -243,6 +243,8 @@ class GuidanceLimits(NamedTuple):
     """Surge floor (m/s), or ``None`` for the rudder's turn speed only."""
     approach_yaw_rate_max: float
     """Yaw-rate bound until the path is acquired (rad/s)."""
+    surge_max: float | None = None
+    """Surge cap through the water once the path is acquired (m/s), or ``None`` for the guidance's own."""
 
 
 def make_guidance_system(
@@ -266,6 +268,7 @@ def make_guidance_system(
         scenario.guidance, vehicle, period, initial_speed=initial_speed,
         yaw_rate_max=limits.yaw_rate_max, rudder_max=float(scenario.actuators.magnitude()[1]),
         surge_min=limits.surge_min, approach_yaw_rate_max=limits.approach_yaw_rate_max,
+        surge_max=limits.surge_max,
     )
     return UnderactuatedGuidanceSystem(guidance, initial_speed)
 
@@ -280,9 +283,11 @@ def guidance_limits(scenario: Scenario, controller: str = "mpc",
     (the nominal MPC constrains the measured state: the fraction leaves room for its overshoot); for
     the tube controllers (``rtmpc``, ``atmpc``) at most the heading tube's nominal bound on ``r``, the
     smallest over the speed cells (the nominal keeps it in tube mode: a faster turn is not followed).
-    Surge floor: for the tube controllers the low end of the surge nominal's window (the certified
-    speed range less the surge tube), so the guidance never asks for a speed the heading and depth
-    certificates do not cover; for ``mpc`` none beyond the turn speed of the rudder.
+    Surge floor and cap: for the tube controllers the ends of the surge nominal's window (the
+    certified speed range less the surge tube), so that once the path is acquired the guidance never
+    asks for a speed the heading and depth certificates do not cover (a vehicle behind its timetable
+    at the guidance's own cap would stay above the range, and the tube would never engage); for
+    ``mpc`` no floor beyond the turn speed of the rudder and the guidance's own cap.
     Approach (until the path is acquired, when the tube controllers have not engaged and run the
     start-up OCP): the nominal MPC's bound for every controller.
     """
@@ -290,11 +295,12 @@ def guidance_limits(scenario: Scenario, controller: str = "mpc",
            else scenario.synthesis.state_box("heading")[1])  # the box the synthesis chose, else the largest
     bound = float(scenario.guidance.underactuated.turn_box_fraction * box)
     approach = bound
-    floor = None
+    floor = ceiling = None
     if controller in ("rtmpc", "atmpc") and synthesis is not None:
         cells = range(max(1, len(getattr(synthesis, "speed_cells", ()))))
         tube = min(float(synthesis.cell_channel("heading", c).rigid_state_bounds()[1][1]) for c in cells)
         bound = min(bound, tube)
         window = synthesis.channel("surge").rigid_state_bounds()[0]
         floor = float(window[0]) if np.size(window) else None
-    return GuidanceLimits(bound, floor, approach)
+        ceiling = float(synthesis.channel("surge").rigid_state_bounds()[1][0]) if np.size(window) else None
+    return GuidanceLimits(bound, floor, approach, ceiling)

@@ -106,8 +106,9 @@ tighter turn than the nominal MPC's, so released off the path it would take a wi
 The guidance is therefore given two yaw-rate bounds: ``approach_yaw_rate_max`` until the path is
 acquired (the cross-track and vertical errors within ``acquired_error_max_m`` and the course error
 within ``acquired_course_error_max_deg``, in the frame the QP uses), then ``yaw_rate_max``; and the
-surge floor ``surge_min`` (the tube's certified speed range) applies from acquisition on, the
-approach keeping only the turn speed of its own bound (a slower vehicle turns tighter). The flag
+surge floor ``surge_min`` and cap ``surge_max`` (the tube's certified speed window) apply from
+acquisition on, the approach keeping only the turn speed of its own bound (a slower vehicle turns
+tighter) and ``surge_command_max``. The flag
 is latched in the memory and is an output (:attr:`path_acquired`): the event trigger engages the tube
 only once it is set, so the approach runs under the start-up OCP and the tube, with its certificate,
 from the acquired path on (``docs/design.md`` §6.2).
@@ -211,12 +212,15 @@ class UnderactuatedGuidance:
     approach_yaw_rate_max
         The yaw-rate bound until the path is acquired (rad/s; module docstring, "Acquisition"), at
         least ``yaw_rate_max``; ``None`` (the default) is ``yaw_rate_max`` throughout.
+    surge_max
+        A lower cap of the surge command through the water once the path is acquired (m/s): the top
+        of the tube controllers' certified speed window; ``None``: ``surge_command_max`` throughout.
     """
 
     def __init__(self, config: GuidanceConfig, vehicle: VehicleParameters, period: float,
                  initial_speed: np.ndarray | None = None, yaw_rate_max: float | None = None,
                  rudder_max: float | None = None, surge_min: float | None = None,
-                 approach_yaw_rate_max: float | None = None) -> None:
+                 approach_yaw_rate_max: float | None = None, surge_max: float | None = None) -> None:
         self.config = config
         law = config.underactuated
         self.period = float(period)
@@ -259,6 +263,8 @@ class UnderactuatedGuidance:
             configured_floor = float(np.asarray(config.speed_min, float)[idx][0])
             self._approach_surge_floor = (self._surge_floor if approach_yaw_rate_max is None else max(
                 configured_floor, min(self._approach_turn_box / self._turn_per_speed, self._a_max[0])))
+        self._acquired_surge_cap = (self._surge_command_max if surge_max is None
+                                    else min(float(surge_max), self._surge_command_max))
         self._acquired_error_max = float(law.acquired_error_max_m)
         self._acquired_course_max = math.radians(float(law.acquired_course_error_max_deg))
         self._acquired = False
@@ -616,7 +622,8 @@ class UnderactuatedGuidance:
         ``u_d − u_c``, stays at most ``surge_command_max`` (``u_c`` the body-frame surge component
         of the current estimate): the channel controllers receive ``u_d − u_c``, and a head current
         would otherwise raise it above the cap that keeps start-up inside the surge state box."""
-        high = min(self._surge_speed_max, self._surge_command_max + surge_current)
+        cap = self._acquired_surge_cap if self._acquired else self._surge_command_max
+        high = min(self._surge_speed_max, cap + surge_current)
         self._hi[0::3] = max(high, float(self._a_min[0]))  # the Drake box gets it when Clarabel runs
 
     def _set_pitch_rows(self, pitch_gain: np.ndarray, pitch_free: np.ndarray,
