@@ -90,7 +90,7 @@ def _check_certified_guarantees(paper_certified, controller: str, duration: floa
 @pytest.mark.parametrize("controller", ["rtmpc", "atmpc"])
 @pytest.mark.slow
 def test_paper_certified_tube_guarantees_hold_for_35_s(paper_certified, controller: str) -> None:
-    """35 s on ``paper-certified`` (the tube engages after ≈ 16.5 s, once the measured speed and the
+    """35 s on ``paper-certified`` (the tube engages after ≈ 3 s, once the measured speed and the
     thrust are inside their nominal bounds): in tube mode the actual system violates no state,
     input or rate constraint, the error stays in the active tube on ≥ 99 % of tube-mode steps per
     channel, and nothing falls back; over all steps no state constraint is violated."""
@@ -103,7 +103,7 @@ def test_paper_certified_tube_guarantees_hold_in_simulation(paper_certified, con
     """Full 100 s on ``paper-certified``: in tube mode the actual system violates no state, input or
     rate constraint, the error stays in Ω on ≥ 99 % of tube-mode steps per channel, and nothing
     falls back; ``atmpc`` runs the adaptive tube on most steps after start-up."""
-    # the tube engages once the measured speed and thrust are inside their nominal bounds (≈ 16 s)
+    # the tube engages once the measured speed and thrust are inside their nominal bounds (≈ 3 s)
     _check_certified_guarantees(paper_certified, controller, 100.0, 1600)
 
 

@@ -55,6 +55,10 @@ def test_startup_guard_tightens_the_first_stage_by_one_flexible_step_only() -> N
     for stage in (0, 2, 3, 4):
         np.testing.assert_array_equal(upper[stage], [0.10, 0.20])
         np.testing.assert_array_equal(lower[stage], [-0.10, -0.20])
+    # surge: the rigid box X ⊖ Ω at every stage
+    lower, upper = startup_guard(TIGHTENING, _table(True), 2, HORIZON, first_stage_only=False)
+    np.testing.assert_allclose(upper, np.tile([0.07, 0.16], (HORIZON + 1, 1)))
+    np.testing.assert_allclose(lower, np.tile([-0.06, -0.15], (HORIZON + 1, 1)))
     # an uncertified table: the rigid box X ⊖ Ω at stage 1
     lower, upper = startup_guard(TIGHTENING, _table(False), 2, HORIZON)
     np.testing.assert_allclose(upper[1], [0.07, 0.16])

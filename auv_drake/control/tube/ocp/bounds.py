@@ -75,18 +75,22 @@ class StageBounds:
         return self.x_lo, self.x_hi, self.u_max, self.du_max, self.s
 
 
-def startup_guard(tightening: Tightening, table: TubeTable, n: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
+def startup_guard(tightening: Tightening, table: TubeTable, n: int, horizon: int,
+                  first_stage_only: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """The state rows of the tube controllers' start-up OCP, ``(lower, upper)`` per stage ``(N+1, n)``.
 
-    ``X`` at every stage but the first, which is ``X ⊖ s_1 Ω``: ``s_1`` the level one step of the
-    flexible tube of eqs. (38)–(39) reaches from ``s_0 = 0`` (the synthesis' ``TubeTable``), never
-    tighter than the rigid ``X ⊖ Ω`` (the rigid box where the table is not certified). Only the
-    first stage is applied before the next step re-plans from the measurement (:class:`StartupBounds`).
+    ``first_stage_only`` (heading and depth): ``X`` at every stage but the first, which is
+    ``X ⊖ s_1 Ω``, ``s_1`` the level one step of the flexible tube of eqs. (38)–(39) reaches from
+    ``s_0 = 0`` (the synthesis' ``TubeTable``), never tighter than the rigid ``X ⊖ Ω`` (the rigid
+    box where the table is not certified). Otherwise (surge) the rigid ``X ⊖ Ω`` at every stage
+    (:class:`StartupBounds` says why each).
     """
     lo = np.asarray(tightening.state_lower, float).reshape(n)
     hi = np.asarray(tightening.state_upper, float).reshape(n)
     rigid_hi = hi - np.asarray(tightening.state_upper_tightened, float).reshape(n)
     rigid_lo = np.asarray(tightening.state_lower_tightened, float).reshape(n) - lo
+    if not first_stage_only:
+        return np.tile(lo + rigid_lo, (horizon + 1, 1)), np.tile(hi - rigid_hi, (horizon + 1, 1))
     rows = np.asarray(table.row_tightening, float)
     if table.certified and rows.ndim == 2 and rows.shape[0] >= 2 and rows.shape[1] >= n:
         rigid_hi, rigid_lo = np.minimum(rows[1, :n], rigid_hi), np.minimum(rows[1, :n], rigid_lo)
@@ -111,15 +115,22 @@ class StartupBounds:
     ``guard`` (``(lower, upper)``, each ``(n,)`` or per stage ``(N+1, n)``; the start-up of the tube
     controllers): the state rows of stage ``k`` are the guard's instead of ``X``'s; inputs and rates
     keep the original bounds (the applied input is ``ū_0`` itself). The tube controllers pass
-    :func:`startup_guard`, ``X ⊖ s_1 Ω`` at stage 1 and ``X`` beyond: because ``x̄_0 = x`` every step,
-    a start-up step is a tube step from ``z_0 = 0`` (held feedback ``K z_0 = 0``), so ``z_1 ∈ s_1 Ω``
-    (one step of eq. 39) and ``x_1 = x̄_1 + z_1 ∈ (X ⊖ s_1 Ω) ⊕ s_1 Ω ⊆ X``: the actual state stays
-    in ``X`` whenever it starts there and the one-step error stays within the bound. The later
-    stages are re-planned from the next measurement; tightening them as well (by ``Ω``, as before)
-    held the approach turn to the tube's nominal yaw rate, since a 0.45 s horizon cannot bring the
-    yaw rate down to a tighter tail bound. A measured state outside the stage-1 guard relaxes the
-    violated bound to ``X``'s on every stage; outside ``X`` to the measurement plus the 5 % margin,
-    as without a guard.
+    :func:`startup_guard`. Because ``x̄_0 = x`` every step, a start-up step is a tube step from
+    ``z_0 = 0`` (held feedback ``K z_0 = 0``), so ``z_1 ∈ s_1 Ω`` (one step of eq. 39) and a nominal
+    with ``x̄_1 ∈ X ⊖ s_1 Ω`` gives ``x_1 = x̄_1 + z_1 ∈ X``: the actual state stays in ``X`` whenever
+    it starts there and the one-step error stays within the bound.
+
+    - Heading and depth: ``X ⊖ s_1 Ω`` at stage 1 and ``X`` beyond. Their start-up is the approach
+      to the path; a tail bound ``X ⊖ Ω`` held the approach turn to the tube's nominal yaw rate (a
+      0.45 s horizon cannot bring the yaw rate down to a tighter tail bound in time).
+    - Surge: ``X ⊖ Ω`` at every stage. Its start-up accelerates towards a command near the top of
+      the box, where the plan rides the tail bound; with ``X`` there the measured speed crossed the
+      stage-1 guard, the relaxation below lifted the row above ``X``, and the speed overshot the box
+      (1.206 m/s against 1.2 on ``paper-certified``).
+
+    A measured state outside the stage-1 guard relaxes the violated bound to ``X``'s on every stage
+    (or the measurement plus 5 % of the box width, if higher); outside ``X`` to the measurement plus
+    the 5 % margin, as without a guard.
     """
 
     def __init__(self, tightening: Tightening, n: int, horizon: int,
