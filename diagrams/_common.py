@@ -26,9 +26,12 @@ from pydrake.systems.framework import Context, Diagram, DiagramBuilder, LeafSyst
 from pydrake.systems.primitives import VectorLogSink
 
 from auv_drake.config import ConfigError
-from auv_drake.scenario import Scenario, load_scenario
+from auv_drake.model.vehicle import VehicleParameters
+from auv_drake.scenario import Scenario, load_scenario, make_path_shape
 from auv_drake.simulation import SimulationLog
 from auv_drake.synthesis.results import TubeSynthesis
+from auv_drake.systems.plant import AuvPlant
+from auv_drake.systems.sources import CurrentDisturbance, ReferencePath
 from auv_drake.systems.water_track import WaterTrackSensor
 from auv_drake.viz.diagram_graph import GraphvizNotFoundError, render_diagram_svg
 from auv_drake.viz.recording import record_runs
@@ -38,6 +41,22 @@ __all__ = ["FEEDTHROUGH", "add_logger", "add_water_track", "load", "parse_args",
 HERE = Path(__file__).resolve().parent
 FEEDTHROUGH = frozenset({"speed_command"})
 """Logged signals computed with direct feedthrough from the step-``k`` measurement: not shifted."""
+
+
+def add_vehicle_and_environment(builder: DiagramBuilder, scenario: Scenario,
+                                vehicle: VehicleParameters) -> tuple[AuvPlant, CurrentDisturbance, ReferencePath]:
+    """Add the vehicle (the true model, with the scenario's ``delta_CD``), the disturbance and current
+    source and the reference path, named ``auv_plant``, ``current_disturbance`` and
+    ``reference_path``, with the disturbance and the current wired into the plant."""
+    period = scenario.simulation.control_period_s
+    plant = builder.AddNamedSystem("auv_plant", AuvPlant(vehicle, scenario.vehicle.delta_cd,
+                                                         scenario.actuators.magnitude(), scenario.initial.state()))
+    disturbance = builder.AddNamedSystem("current_disturbance", CurrentDisturbance(scenario.disturbance))
+    reference = builder.AddNamedSystem(
+        "reference_path", ReferencePath(make_path_shape(scenario.reference), *scenario.guidance.preview_grid(period)))
+    builder.Connect(disturbance.GetOutputPort("generalized_force"), plant.GetInputPort("disturbance"))
+    builder.Connect(disturbance.GetOutputPort("current_velocity"), plant.GetInputPort("current_velocity"))
+    return plant, disturbance, reference
 
 
 def add_water_track(builder: DiagramBuilder, scenario: Scenario, plant: LeafSystem, disturbance: LeafSystem,

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import time
 
-from _common import add_logger, add_water_track, load, parse_args, report
+from _common import add_logger, add_vehicle_and_environment, add_water_track, load, parse_args, report
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import VectorLogSink
@@ -21,14 +21,12 @@ from auv_drake.control.estimation.current_estimator import CurrentEstimator
 from auv_drake.control.tube.trigger import EventTrigger
 from auv_drake.control.tube.tube_controller import TubeController
 from auv_drake.model.vehicle import load_vehicle
-from auv_drake.scenario import Scenario, design_current_speed, make_path_shape
+from auv_drake.scenario import Scenario, design_current_speed
 from auv_drake.synthesis.results import TubeSynthesis
 from auv_drake.systems.controllers import EventTriggerSystem, TubeMpcSystem
 from auv_drake.systems.estimator import CurrentEstimatorSystem
 from auv_drake.systems.guidance import guidance_limits, make_guidance_system
-from auv_drake.systems.plant import AuvPlant
 from auv_drake.systems.relative_velocity import WaterRelativeVelocity
-from auv_drake.systems.sources import CurrentDisturbance, ReferencePath
 
 __all__ = ["build_tube_loop", "run_example"]
 
@@ -43,13 +41,7 @@ def build_tube_loop(scenario: Scenario, synthesis: TubeSynthesis, controller: st
     limits = scenario.actuators.magnitude()
 
     # The vehicle (true model: delta_CD uncertainty), its environment and the path to follow.
-    plant = builder.AddNamedSystem(
-        "auv_plant", AuvPlant(vehicle, scenario.vehicle.delta_cd, limits, scenario.initial.state()))
-    disturbance = builder.AddNamedSystem("current_disturbance", CurrentDisturbance(scenario.disturbance))
-    reference = builder.AddNamedSystem(
-        "reference_path", ReferencePath(make_path_shape(scenario.reference), *scenario.guidance.preview_grid(period)))
-    builder.Connect(disturbance.GetOutputPort("generalized_force"), plant.GetInputPort("disturbance"))
-    builder.Connect(disturbance.GetOutputPort("current_velocity"), plant.GetInputPort("current_velocity"))
+    plant, disturbance, reference = add_vehicle_and_environment(builder, scenario, vehicle)
 
     # The controller, built as make_path_tracking_controller(scenario, controller) builds it.
     tube = TubeController(vehicle, synthesis, scenario.controllers, period, limits,
@@ -74,6 +66,8 @@ def build_tube_loop(scenario: Scenario, synthesis: TubeSynthesis, controller: st
         builder.Connect(relative.GetOutputPort("relative_state"), system.GetInputPort("state"))
         builder.Connect(relative.GetOutputPort("relative_speed_command"), system.GetInputPort("speed_command"))
     builder.Connect(trigger.GetOutputPort("mode"), tube_mpc.GetInputPort("mode"))
+    if guidance.HasOutputPort("path_acquired"):  # the tube engages once the guidance has the path
+        builder.Connect(guidance.GetOutputPort("path_acquired"), trigger.GetInputPort("path_acquired"))
     builder.Connect(tube_mpc.GetOutputPort("actuation"), plant.GetInputPort("actuation"))
     builder.Connect(tube_mpc.GetOutputPort("actuation"), estimator.GetInputPort("actuation"))
     add_water_track(builder, scenario, plant, disturbance, estimator)  # the DVL, when the scenario fuses it

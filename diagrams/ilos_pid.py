@@ -22,7 +22,7 @@ from __future__ import annotations
 import sys
 import time
 
-from _common import add_logger, add_water_track, load, parse_args, report
+from _common import add_logger, add_vehicle_and_environment, add_water_track, load, parse_args, report
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import VectorLogSink
@@ -30,11 +30,9 @@ from pydrake.systems.primitives import VectorLogSink
 from auv_drake.control.baselines.ilos_pid import IlosPid
 from auv_drake.control.estimation.current_estimator import CurrentEstimator
 from auv_drake.model.vehicle import load_vehicle
-from auv_drake.scenario import Scenario, design_current_speed, make_path_shape
+from auv_drake.scenario import Scenario, design_current_speed
 from auv_drake.systems.estimator import CurrentEstimatorSystem
 from auv_drake.systems.ilos_pid import IlosPidController
-from auv_drake.systems.plant import AuvPlant
-from auv_drake.systems.sources import CurrentDisturbance, ReferencePath
 
 
 def build(scenario: Scenario) -> tuple[Diagram, dict[str, VectorLogSink]]:
@@ -45,13 +43,7 @@ def build(scenario: Scenario) -> tuple[Diagram, dict[str, VectorLogSink]]:
     limits = scenario.actuators.magnitude()
 
     # The vehicle (true model: delta_CD uncertainty), its environment and the path to follow.
-    plant = builder.AddNamedSystem(
-        "auv_plant", AuvPlant(vehicle, scenario.vehicle.delta_cd, limits, scenario.initial.state()))
-    disturbance = builder.AddNamedSystem("current_disturbance", CurrentDisturbance(scenario.disturbance))
-    reference = builder.AddNamedSystem(
-        "reference_path", ReferencePath(make_path_shape(scenario.reference), *scenario.guidance.preview_grid(period)))
-    builder.Connect(disturbance.GetOutputPort("generalized_force"), plant.GetInputPort("disturbance"))
-    builder.Connect(disturbance.GetOutputPort("current_velocity"), plant.GetInputPort("current_velocity"))
+    plant, disturbance, reference = add_vehicle_and_environment(builder, scenario, vehicle)
 
     # The controller, built as make_ilos_pid_controller(scenario) builds it: nominal vehicle model, the
     # guidance's surge cap and the synthesis' heading and depth rate bounds less the margin.

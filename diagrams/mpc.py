@@ -23,7 +23,7 @@ from __future__ import annotations
 import sys
 import time
 
-from _common import add_logger, load, parse_args, report
+from _common import add_logger, add_vehicle_and_environment, load, parse_args, report
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import VectorLogSink
@@ -31,14 +31,12 @@ from pydrake.systems.primitives import VectorLogSink
 from auv_drake.control.estimation.current_estimator import CurrentEstimator
 from auv_drake.control.tube.tube_controller import TubeController
 from auv_drake.model.vehicle import load_vehicle
-from auv_drake.scenario import Scenario, design_current_speed, make_path_shape
+from auv_drake.scenario import Scenario, design_current_speed
 from auv_drake.synthesis.results import TubeSynthesis
 from auv_drake.systems.controllers import TubeMpcSystem
 from auv_drake.systems.estimator import CurrentEstimatorSystem
 from auv_drake.systems.guidance import make_guidance_system
-from auv_drake.systems.plant import AuvPlant
 from auv_drake.systems.relative_velocity import WaterRelativeVelocity
-from auv_drake.systems.sources import CurrentDisturbance, ReferencePath
 
 
 def build(scenario: Scenario, synthesis: TubeSynthesis) -> tuple[Diagram, dict[str, VectorLogSink]]:
@@ -49,13 +47,7 @@ def build(scenario: Scenario, synthesis: TubeSynthesis) -> tuple[Diagram, dict[s
     limits = scenario.actuators.magnitude()
 
     # The vehicle (true model: delta_CD uncertainty), its environment and the path to follow.
-    plant = builder.AddNamedSystem(
-        "auv_plant", AuvPlant(vehicle, scenario.vehicle.delta_cd, limits, scenario.initial.state()))
-    disturbance = builder.AddNamedSystem("current_disturbance", CurrentDisturbance(scenario.disturbance))
-    reference = builder.AddNamedSystem(
-        "reference_path", ReferencePath(make_path_shape(scenario.reference), *scenario.guidance.preview_grid(period)))
-    builder.Connect(disturbance.GetOutputPort("generalized_force"), plant.GetInputPort("disturbance"))
-    builder.Connect(disturbance.GetOutputPort("current_velocity"), plant.GetInputPort("current_velocity"))
+    plant, disturbance, reference = add_vehicle_and_environment(builder, scenario, vehicle)
 
     # The controller, built as make_path_tracking_controller(scenario, "mpc") builds it. The MPC
     # uses only the synthesis' original bounds and terminal weights.

@@ -22,17 +22,15 @@ from __future__ import annotations
 import sys
 import time
 
-from _common import add_logger, load, parse_args, report
+from _common import add_logger, add_vehicle_and_environment, load, parse_args, report
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, VectorLogSink
 
 from auv_drake.control.estimation.current_estimator import CurrentEstimator
 from auv_drake.model.vehicle import load_vehicle
-from auv_drake.scenario import Scenario, design_current_speed, make_path_shape
+from auv_drake.scenario import Scenario, design_current_speed
 from auv_drake.systems.estimator import CurrentEstimatorSystem
-from auv_drake.systems.plant import AuvPlant
-from auv_drake.systems.sources import CurrentDisturbance, ReferencePath
 
 
 def build(scenario: Scenario) -> tuple[Diagram, dict[str, VectorLogSink]]:
@@ -42,14 +40,8 @@ def build(scenario: Scenario) -> tuple[Diagram, dict[str, VectorLogSink]]:
     vehicle = load_vehicle(scenario.vehicle.data)
     limits = scenario.actuators.magnitude()
 
-    # The vehicle (true model: delta_CD uncertainty), its environment and the path.
-    plant = builder.AddNamedSystem(
-        "auv_plant", AuvPlant(vehicle, scenario.vehicle.delta_cd, limits, scenario.initial.state()))
-    disturbance = builder.AddNamedSystem("current_disturbance", CurrentDisturbance(scenario.disturbance))
-    reference = builder.AddNamedSystem(
-        "reference_path", ReferencePath(make_path_shape(scenario.reference), *scenario.guidance.preview_grid(period)))
-    builder.Connect(disturbance.GetOutputPort("generalized_force"), plant.GetInputPort("disturbance"))
-    builder.Connect(disturbance.GetOutputPort("current_velocity"), plant.GetInputPort("current_velocity"))
+    # The vehicle (true model: delta_CD uncertainty), its environment and the path to follow.
+    plant, disturbance, reference = add_vehicle_and_environment(builder, scenario, vehicle)
 
     # Constant (F_x, delta_r, delta_s); a ConstantVectorSource's one output port is named "y0".
     actuation = builder.AddNamedSystem("open_loop_actuation", ConstantVectorSource(scenario.open_loop.actuation()))
