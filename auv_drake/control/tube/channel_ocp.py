@@ -24,8 +24,8 @@ reference it is tested against (``reference=True`` runs them).
 
 Modes (the controller's vocabulary, :class:`~auv_drake.control.tube.trigger.TubeMode`): ``startup``
 (the original boxes: the ``mpc`` baseline), ``guarded`` (the start-up of the tube controllers: the
-original input and rate bounds; the state rows of heading and depth ``X ⊖ s_1 Ω`` at stage 1 (one
-step of the flexible tube from ``z_0 = 0``) and ``X`` beyond, of surge ``X ⊖ Ω`` at every stage,
+original input and rate bounds; the state rows of heading ``X ⊖ s_1 Ω`` at stage 1 (one step of
+the flexible tube from ``z_0 = 0``) and ``X`` beyond, of surge and depth ``X ⊖ Ω`` at every stage,
 :func:`~auv_drake.control.tube.ocp.bounds.startup_guard`), ``rigid``
 (eq. 14), ``flexible`` (eq. 38). In the tube modes the state rows are intersected with the
 :class:`~auv_drake.control.tube.ocp.bounds.NominalBox` (the box the additive mismatch bound covers; for
@@ -186,7 +186,7 @@ class ChannelOcp:
         tube, n, N = self.tube, self.n, self.horizon
         tt = tube.tightening
         self.nominal_box = box
-        guard = startup_guard(tt, tube.tube_table, n, N, first_stage_only=self.name != "surge")
+        guard = startup_guard(tt, tube.tube_table, n, N, first_stage_only=self.name == "heading")
         self.mode_bounds = {
             "startup": StartupBounds(tt, n, N),
             "guarded": StartupBounds(tt, n, N, guard),

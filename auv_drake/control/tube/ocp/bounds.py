@@ -79,10 +79,10 @@ def startup_guard(tightening: Tightening, table: TubeTable, n: int, horizon: int
                   first_stage_only: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """The state rows of the tube controllers' start-up OCP, ``(lower, upper)`` per stage ``(N+1, n)``.
 
-    ``first_stage_only`` (heading and depth): ``X`` at every stage but the first, which is
+    ``first_stage_only`` (heading): ``X`` at every stage but the first, which is
     ``X ⊖ s_1 Ω``, ``s_1`` the level one step of the flexible tube of eqs. (38)–(39) reaches from
     ``s_0 = 0`` (the synthesis' ``TubeTable``), never tighter than the rigid ``X ⊖ Ω`` (the rigid
-    box where the table is not certified). Otherwise (surge) the rigid ``X ⊖ Ω`` at every stage
+    box where the table is not certified). Otherwise (surge, depth) the rigid ``X ⊖ Ω`` at every stage
     (:class:`StartupBounds` says why each).
     """
     lo = np.asarray(tightening.state_lower, float).reshape(n)
@@ -120,13 +120,14 @@ class StartupBounds:
     with ``x̄_1 ∈ X ⊖ s_1 Ω`` gives ``x_1 = x̄_1 + z_1 ∈ X``: the actual state stays in ``X`` whenever
     it starts there and the one-step error stays within the bound.
 
-    - Heading and depth: ``X ⊖ s_1 Ω`` at stage 1 and ``X`` beyond. Their start-up is the approach
-      to the path; a tail bound ``X ⊖ Ω`` held the approach turn to the tube's nominal yaw rate (a
-      0.45 s horizon cannot bring the yaw rate down to a tighter tail bound in time).
-    - Surge: ``X ⊖ Ω`` at every stage. Its start-up accelerates towards a command near the top of
-      the box, where the plan rides the tail bound; with ``X`` there the measured speed crossed the
-      stage-1 guard, the relaxation below lifted the row above ``X``, and the speed overshot the box
-      (1.206 m/s against 1.2 on ``paper-certified``).
+    - Heading: ``X ⊖ s_1 Ω`` at stage 1 and ``X`` beyond. Its start-up is the approach turn to
+      the path; a tail bound ``X ⊖ Ω`` held the turn to the tube's nominal yaw rate (a 0.45 s
+      horizon cannot bring the yaw rate down to a tighter tail bound in time).
+    - Surge and depth: ``X ⊖ Ω`` at every stage. Their start-up drives the state towards a command
+      near the edge of the box (the surge cap, the heave of a climb), where the plan rides the tail
+      bound; with ``X`` there the measured state crossed the stage-1 guard, the relaxation below
+      lifted the row above ``X``, and the state overshot the box (surge 1.206 m/s against 1.2 on
+      ``paper-certified``, heave 0.0229 m/s against 0.02 in a climb from 1 m below the path).
 
     A measured state outside the stage-1 guard relaxes the violated bound to ``X``'s on every stage
     (or the measurement plus 5 % of the box width, if higher); outside ``X`` to the measurement plus
