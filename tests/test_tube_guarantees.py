@@ -255,7 +255,7 @@ def test_lawnmower_speed_precondition_fails_without_the_speed_hold():
 
 @pytest.mark.parametrize("water_track, holds", [(True, True), (False, False)])
 def test_cross_current_estimate_error_stays_in_the_covered_bound(water_track, holds):
-    """``line-cross-current`` with ``atmpc`` for 20 s (the tube engages at ≈ 3.4 s): with the DVL
+    """``line-cross-current`` with ``atmpc`` for 25 s (the tube engages at ≈ 13 s): with the DVL
     water track the estimate the controllers use stays within the covered 1 mm/s in every body
     component on every tube step (largest 0.78 mm/s along the body). Negative control: the same
     certificate run with the estimator deprived of its water track: the along-body current is no
@@ -267,10 +267,10 @@ def test_cross_current_estimate_error_stays_in_the_covered_bound(water_track, ho
         warnings.simplefilter("ignore")
         scenario, synthesis = resolve_synthesis(scenario)
         run = scenario.replace(estimator=dataclasses.replace(scenario.estimator, water_track=water_track))
-        log = simulate(run, "atmpc", 20.0, synthesis=synthesis)
+        log = simulate(run, "atmpc", 25.0, synthesis=synthesis)
         metrics = compute_metrics(log, run, synthesis)
     cert = metrics["certificate"]
-    assert cert["tube_steps"] > 150  # the tube engages once the speed enters the schedule (about 10 s)
+    assert cert["tube_steps"] > 150  # the tube engages once the speed is in the certified range (≈ 13 s)
     assert cert["current_error_bound_m_s"] == pytest.approx([covered, covered])
     if holds:
         assert cert["preconditions"]["current_error"] == 1.0, cert["current_error_max_m_s"]
