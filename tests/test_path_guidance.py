@@ -344,11 +344,12 @@ def test_approach_bound_until_the_path_is_acquired_then_the_tube_bound(vehicle):
     assert fresh.path_acquired
     off_path = np.zeros(STATE_SIZE)
     off_path[1], off_path[4], off_path[5] = -5.0, math.radians(-45.0), 1.0
+    off_path[0] = -5.0  # 5 m behind its timed point: catch-up
     commands = np.array([fresh.step(off_path, preview) for _ in range(60)])
     assert fresh.path_acquired  # latched: leaving the path does not return to the approach bound
     assert np.abs(commands[:, 4]).max() <= tube_bound + 1e-12
     assert commands[-1, 0] >= floor - 1e-12  # the surge ramps up to the certified floor
-    assert commands[:, 0].max() <= cap + 1e-12  # and stays below the certified window's top (no current)
+    assert commands[:, 0].max() <= cap + 1e-12  # in catch-up, below the certified window's top (no current)
 
 
 def test_catch_up_reference_is_abeam_of_a_lagging_vehicle(vehicle):

@@ -283,13 +283,12 @@ def guidance_limits(scenario: Scenario, controller: str = "mpc",
     (the nominal MPC constrains the measured state: the fraction leaves room for its overshoot); for
     the tube controllers (``rtmpc``, ``atmpc``) at most the heading tube's nominal bound on ``r``, the
     smallest over the speed cells (the nominal keeps it in tube mode: a faster turn is not followed).
-    Surge floor and cap: for the tube controllers the low end of the surge nominal's window (the
-    certified speed range less the surge tube), so the guidance never asks for a speed the heading
-    and depth certificates do not cover, and, once the path is acquired, the top of the certified
-    speed range the event trigger engages in (a vehicle behind its timetable at the guidance's own
-    cap would stay above the range, and the tube would never engage; in tube mode the surge nominal
-    is held in its window below that); for ``mpc`` no floor beyond the turn speed of the rudder and
-    the guidance's own cap.
+    Surge floor and cap: for the tube controllers the ends of the surge nominal's window (the
+    certified speed range less the surge tube). The floor keeps the guidance from asking for a speed
+    the heading and depth certificates do not cover; the cap applies in catch-up once the path is
+    acquired (a vehicle far behind its timetable at the guidance's own cap stays outside the window,
+    and the tube, which engages only from a measured state inside its nominal box, never would). For
+    ``mpc`` no floor beyond the turn speed of the rudder and the guidance's own cap.
     Approach (until the path is acquired, when the tube controllers have not engaged and run the
     start-up OCP): the nominal MPC's bound for every controller.
     """
@@ -304,6 +303,5 @@ def guidance_limits(scenario: Scenario, controller: str = "mpc",
         bound = min(bound, tube)
         window = synthesis.channel("surge").rigid_state_bounds()[0]
         floor = float(window[0]) if np.size(window) else None
-        # the top of the speed range the trigger engages in (the channels' certified speed ranges)
-        ceiling = min(float(synthesis.channel(c).speed_range[1]) for c in ("surge", "heading", "depth"))
+        ceiling = float(synthesis.channel("surge").rigid_state_bounds()[1][0]) if np.size(window) else None
     return GuidanceLimits(bound, floor, approach, ceiling)

@@ -106,9 +106,10 @@ tighter turn than the nominal MPC's, so released off the path it would take a wi
 The guidance is therefore given two yaw-rate bounds: ``approach_yaw_rate_max`` until the path is
 acquired (the cross-track and vertical errors within ``acquired_error_max_m`` and the course error
 within ``acquired_course_error_max_deg``, in the frame the QP uses), then ``yaw_rate_max``; and the
-surge floor ``surge_min`` and cap ``surge_max`` (the tube's certified speed window) apply from
-acquisition on, the approach keeping only the turn speed of its own bound (a slower vehicle turns
-tighter) and ``surge_command_max``. The flag
+surge floor ``surge_min`` (the tube's certified speed window) applies from acquisition on, the
+approach keeping only the turn speed of its own bound (a slower vehicle turns tighter); in catch-up
+after acquisition the surge is capped at the window's top ``surge_max``, so that a vehicle far
+behind its timetable enters the window and the tube engages (the timetable is out of reach anyway). The flag
 is latched in the memory and is an output (:attr:`path_acquired`): the event trigger engages the tube
 only once it is set, so the approach runs under the start-up OCP and the tube, with its certificate,
 from the acquired path on (``docs/design.md`` §6.2).
@@ -213,8 +214,9 @@ class UnderactuatedGuidance:
         The yaw-rate bound until the path is acquired (rad/s; module docstring, "Acquisition"), at
         least ``yaw_rate_max``; ``None`` (the default) is ``yaw_rate_max`` throughout.
     surge_max
-        A lower cap of the surge command through the water once the path is acquired (m/s): the top
-        of the tube controllers' certified speed window; ``None``: ``surge_command_max`` throughout.
+        A lower cap of the surge command through the water in catch-up once the path is acquired
+        (m/s): the top of the tube controllers' certified speed window; ``None``:
+        ``surge_command_max`` throughout.
     """
 
     def __init__(self, config: GuidanceConfig, vehicle: VehicleParameters, period: float,
@@ -622,7 +624,8 @@ class UnderactuatedGuidance:
         ``u_d − u_c``, stays at most ``surge_command_max`` (``u_c`` the body-frame surge component
         of the current estimate): the channel controllers receive ``u_d − u_c``, and a head current
         would otherwise raise it above the cap that keeps start-up inside the surge state box."""
-        cap = self._acquired_surge_cap if self._acquired else self._surge_command_max
+        # in catch-up once acquired: the certified window's top, so that the tube can engage
+        cap = self._acquired_surge_cap if self._acquired and self.catch_up_lag_s > 0.0 else self._surge_command_max
         high = min(self._surge_speed_max, cap + surge_current)
         self._hi[0::3] = max(high, float(self._a_min[0]))  # the Drake box gets it when Clarabel runs
 
