@@ -301,7 +301,7 @@ def guidance_limits(scenario: Scenario, controller: str = "mpc",
         cells = range(max(1, len(getattr(synthesis, "speed_cells", ()))))
         tube = min(float(synthesis.cell_channel("heading", c).rigid_state_bounds()[1][1]) for c in cells)
         bound = min(bound, tube)
-        window = synthesis.channel("surge").rigid_state_bounds()[0]
-        floor = float(window[0]) if np.size(window) else None
-        ceiling = float(synthesis.channel("surge").rigid_state_bounds()[1][0]) if np.size(window) else None
+        window_low, window_high = synthesis.channel("surge").rigid_state_bounds()
+        if np.size(window_low):
+            floor, ceiling = float(window_low[0]), float(window_high[0])
     return GuidanceLimits(bound, floor, approach, ceiling)
