@@ -16,11 +16,18 @@ input ``δ_r``; depth ``x = (w, q)``, input ``δ_s``.
 
 The next nominal state is the QP's own prediction ``x̄_1`` — the same model the QP used.
 
-Assembly: the steps from ``lin`` to ``rows`` run as one compiled call,
-:func:`~auv_drake.control.tube.ocp.kernels.assemble`, on the coefficients and buffers of the parts; in
-the flexible mode from ``s_0 > 0`` the same call computes the bounds first
-(:func:`~auv_drake.control.tube.ocp.kernels.assemble_flexible`). The parts' numpy methods are the
-reference it is tested against (``reference=True`` runs them).
+Assembly: the steps from ``lin`` to ``rows`` are done by an injected assembler
+(:mod:`auv_drake.control.tube.ocp.assembly`): by default
+:class:`~auv_drake.control.tube.ocp.assembly.CompiledAssembler`, one compiled call
+(:func:`~auv_drake.control.tube.ocp.kernels.assemble`; in the flexible mode from ``s_0 > 0`` the
+same call computes the bounds first, :func:`~auv_drake.control.tube.ocp.kernels.assemble_flexible`),
+or :class:`~auv_drake.control.tube.ocp.assembly.NumpyAssembler`, the parts' numpy methods, the
+reference it is tested against (``reference=True`` picks it).
+
+Rigid retry (``solve(rigid_retry=True)``): when the flexible QP fails (its tightened set is empty
+or no solver finds a solution), the same step is solved once more with the rigid tube's bounds
+(eq. 14) from the same ``x̄_0``; only if that fails too is the shifted plan used (a counted
+fallback). :attr:`ChannelSolution.mode` is the mode that answered.
 
 Modes (the controller's vocabulary, :class:`~auv_drake.control.tube.trigger.TubeMode`): ``startup``
 (the original boxes: the ``mpc`` baseline), ``guarded`` (the start-up of the tube controllers: the
@@ -34,20 +41,28 @@ surge also the scheduled speed window), and the flexible rate rows carry the non
 
 Memory (Drake discrete state): ``[plan_x ((N+1)·n), plan_u (N), active set (one ±1/0 per QP row:
 n·N states, facets, N inputs, N+1 box), valid (1)]`` (:meth:`ChannelOcp.get_memory`). Everything
-else is deterministic. Counters and per-part times go to the shared
+else is deterministic. Counters (:class:`ChannelCounters`) and per-part times go to the shared
 :class:`~auv_drake.control.statistics.Statistics` under ``"<channel>.<key>"``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from auv_drake.control.config import ChannelMpcConfig
 from auv_drake.control.memory import MemoryLayout
 from auv_drake.control.statistics import Statistics
-from auv_drake.control.tube.ocp import kernels
+from auv_drake.control.tube.ocp.assembly import (
+    AssembledQp,
+    AssemblerFactory,
+    BoundsProvider,
+    CompiledAssembler,
+    NumpyAssembler,
+    QpAssembler,
+    stage0_rows,
+)
 from auv_drake.control.tube.ocp.bounds import (
     FlexibleBounds,
     NominalBox,
@@ -66,17 +81,22 @@ from auv_drake.model.channels import CHANNEL_STATES, channel_model
 from auv_drake.model.vehicle import VehicleParameters
 from auv_drake.synthesis.results import ChannelTube
 
-__all__ = ["ChannelOcp", "ChannelSolution", "MODES", "flexible_levels", "LinearisedModel"]
+__all__ = ["ChannelOcp", "ChannelSolution", "ChannelCounters", "MODES", "flexible_levels", "LinearisedModel"]
 
 MODES = ("startup", "guarded", "rigid", "flexible")
 """OCP modes: :class:`~auv_drake.control.tube.trigger.TubeMode` labels plus ``guarded`` (start-up of a tube)."""
 
-_COUNTERS = ("solves", "qp_failures", "secondary_solves", "fallbacks", "empty_bounds", "warm_hits", "guard_relaxed")
+_COUNTERS = ("solves", "qp_failures", "secondary_solves", "fallbacks", "empty_bounds", "warm_hits", "guard_relaxed",
+             "rigid_retries")
+
+_Call = tuple[np.ndarray, float, np.ndarray, "np.ndarray | None", np.ndarray, bool, float, "float | None"]
+"""One solve's normalised inputs ``(x0, u_prev, x_d, speeds, known, shift, feedback, applied_prev)``."""
 
 
 @dataclass
 class ChannelSolution:
-    """Result of one channel step."""
+    """Result of one channel step; ``mode`` is the mode whose QP answered (``rigid`` after a rigid
+    retry of a failed flexible QP, :meth:`ChannelOcp.solve`)."""
 
     u0: float
     plan_u: np.ndarray
@@ -86,9 +106,34 @@ class ChannelSolution:
     slack: float
     x_s: np.ndarray
     s: np.ndarray
+    mode: str = "startup"
 
 
-class ChannelOcp:
+class ChannelCounters:
+    """The counters of a channel OCP, read from its :class:`Statistics` (keys ``"<channel>.<counter>"``)."""
+
+    stats: Statistics
+    _keys: dict[str, str]
+
+    def _counter(self, key: str) -> int:
+        return self.stats.counts.get(self._keys[key], 0)
+
+    solves = property(lambda self: self._counter("solves"), doc="OCP solves (every call).")
+    qp_failures = property(lambda self: self._counter("qp_failures"),
+                           doc="QPs whose primary solver failed, or whose tightened set is empty (a rigid "
+                               "retry is a QP of its own).")
+    secondary_solves = property(lambda self: self._counter("secondary_solves"),
+                                doc="QPs solved by the fallback solver.")
+    fallbacks = property(lambda self: self._counter("fallbacks"), doc="Calls answered with the shifted plan.")
+    empty_bounds = property(lambda self: self._counter("empty_bounds"), doc="QPs with an empty tightened set.")
+    warm_hits = property(lambda self: self._counter("warm_hits"), doc="QPs solved by the active-set warm start.")
+    guard_relaxed = property(lambda self: self._counter("guard_relaxed"),
+                             doc="``guarded`` calls whose stage-1 X ⊖ s_1 Ω rows were infeasible (solved on X).")
+    rigid_retries = property(lambda self: self._counter("rigid_retries"),
+                             doc="Flexible calls whose QP failed and that were solved again with the rigid tube.")
+
+
+class ChannelOcp(ChannelCounters):
     """The nominal OCP of one channel, built once, updated in place each step (module docstring).
 
     Parameters
@@ -113,18 +158,21 @@ class ChannelOcp:
     rate_floor
         ``ē₀`` of the flexible rate rows; default :func:`rate_floor` of the tube.
     reference
-        Assemble each QP with the parts' numpy methods instead of the compiled kernel
-        (:attr:`reference`; the same QP to rounding).
+        Without ``assembler``: assemble each QP with the parts' numpy methods
+        (:class:`~auv_drake.control.tube.ocp.assembly.NumpyAssembler`) instead of the compiled kernel
+        (:class:`~auv_drake.control.tube.ocp.assembly.CompiledAssembler`); the same QP to rounding.
+    assembler
+        Builds the assembler on the OCP's parts (:data:`~auv_drake.control.tube.ocp.assembly.AssemblerFactory`);
+        overrides ``reference``.
     """
 
     def __init__(self, name: str, vehicle: VehicleParameters, tube: ChannelTube,
                  config: ChannelMpcConfig, period: float, stats: Statistics | None = None,
                  nominal_box: NominalBox | None = None, rate_floor: float | None = None,
-                 reference: bool = False) -> None:
+                 reference: bool = False, assembler: AssemblerFactory | None = None) -> None:
         if name not in CHANNEL_STATES:
             raise ValueError(f"unknown channel {name!r}")
         self.name, self.tube, self.config = name, tube, config
-        self._reference = bool(reference)
         self.period = float(period)
         self.model = channel_model(vehicle, name, 1.0)
         n, N = self.model.n, config.horizon
@@ -142,6 +190,8 @@ class ChannelOcp:
         F, f = terminal_facets(P_T, float(tube.terminal.level), config.terminal_facets)
         self.layout = RowLayout(n, N, F, f, np.maximum(np.abs(x_hi), np.abs(x_lo)), u_max, du_max)
         self.rate_floor = _rate_floor(tube, self.model, self.period) if rate_floor is None else float(rate_floor)
+        self.assembler: QpAssembler = self._build_assembler(
+            assembler or (NumpyAssembler if reference else CompiledAssembler))
         self.set_nominal_box(NominalBox.of(tube, n) if nominal_box is None else nominal_box)
         self.solvers = SolverChain(self.layout, config.solver, name)
         self.stats = Statistics() if stats is None else stats
@@ -156,29 +206,22 @@ class ChannelOcp:
         """The fields of :meth:`get_memory`."""
         self.last: ChannelSolution | None = None
         self._last_condensed: tuple | None = None
-        # the compiled assembly's constant arguments (the parts' own arrays) and its buffers
-        cost, layout, condenser = self.cost, self.layout, self.condenser
-        self._no_speeds = np.zeros(N)
-        self._no_speeds.setflags(write=False)
-        self._model = (condenser.coefficients, condenser.feature_offsets, condenser.scheduled,
-                       np.asarray(cost.Q, float), cost.weights, 2.0 * cost.R, layout.F, layout.f, layout.offsets,
-                       *self.base_bounds[2:])
-        self._E = np.empty((n * N, N + 1))
-        self._buffers = (self._E, cost.H, cost.b, layout.A, layout.lo, layout.hi)
-        self._flexible_scratch = (np.empty((N + 1, n)), np.empty((N + 1, n)), np.empty(N), np.empty(N))
+
+    def _build_assembler(self, factory: AssemblerFactory) -> QpAssembler:
+        return factory(self.condenser, self.cost, self.layout, self.base_bounds)
 
     @property
     def reference(self) -> bool:
-        """Whether each QP is assembled by the parts' numpy methods (else by the compiled kernel).
+        """Whether each QP is assembled by the parts' numpy methods (the assembler's ``reference``).
 
-        Setting it rebuilds the mode bounds (:meth:`set_nominal_box`): the flexible provider has a
-        compiled and a numpy path as well.
+        Setting it injects the other assembler and rebuilds the mode bounds (:meth:`set_nominal_box`):
+        the flexible provider has a compiled and a numpy path as well.
         """
-        return self._reference
+        return bool(self.assembler.reference)
 
     @reference.setter
     def reference(self, value: bool) -> None:
-        self._reference = bool(value)
+        self.assembler = self._build_assembler(NumpyAssembler if value else CompiledAssembler)
         self.set_nominal_box(self.nominal_box)
 
     def set_nominal_box(self, box: NominalBox) -> None:
@@ -187,12 +230,13 @@ class ChannelOcp:
         tt = tube.tightening
         self.nominal_box = box
         guard = startup_guard(tt, tube.tube_table, n, N, first_stage_only=self.name == "heading")
-        self.mode_bounds = {
+        self.mode_bounds: dict[str, BoundsProvider] = {
             "startup": StartupBounds(tt, n, N),
             "guarded": StartupBounds(tt, n, N, guard),
             "rigid": RigidBounds(tt, n, N, box),
             "flexible": FlexibleBounds(tt, tube.tube_table, n, N, box, self.rate_floor,
-                                       float(getattr(tube, "sample_error", 0.0)), compiled=not self._reference),
+                                       float(getattr(tube, "sample_error", 0.0)),
+                                       compiled=not self.assembler.reference),
         }
 
     def nominal_box_state(self) -> tuple[NominalBox, dict]:
@@ -203,20 +247,6 @@ class ChannelOcp:
     def restore_nominal_box(self, state: tuple[NominalBox, dict]) -> None:
         """Make a box saved by :meth:`nominal_box_state` the nominal box again."""
         self.nominal_box, self.mode_bounds = state
-
-    # ------------------------------------------------------------------ counters
-    def _counter(self, key: str) -> int:
-        return self.stats.counts.get(self._keys[key], 0)
-
-    solves = property(lambda self: self._counter("solves"), doc="OCP solves (every call).")
-    qp_failures = property(lambda self: self._counter("qp_failures"),
-                           doc="Calls whose primary solver failed, or whose tightened set is empty.")
-    secondary_solves = property(lambda self: self._counter("secondary_solves"), doc="Calls solved by the fallback.")
-    fallbacks = property(lambda self: self._counter("fallbacks"), doc="Calls answered with the shifted plan.")
-    empty_bounds = property(lambda self: self._counter("empty_bounds"), doc="Calls with an empty tightened set.")
-    warm_hits = property(lambda self: self._counter("warm_hits"), doc="Calls solved by the active-set warm start.")
-    guard_relaxed = property(lambda self: self._counter("guard_relaxed"),
-                             doc="``guarded`` calls whose stage-1 X ⊖ s_1 Ω rows were infeasible (solved on X).")
 
     # ------------------------------------------------------------------ memory
     @property
@@ -281,7 +311,7 @@ class ChannelOcp:
         """
         return self._stage_bounds(mode, s0, x0).as_tuple()
 
-    def _provider(self, mode: str) -> StartupBounds | RigidBounds | FlexibleBounds:
+    def _provider(self, mode: str) -> BoundsProvider:
         try:
             return self.mode_bounds[mode]
         except KeyError:
@@ -302,69 +332,11 @@ class ChannelOcp:
         G[1:] = E[:, 1:].reshape(N, n, N)
         return x_free, G, x_s, u_prev, x_d
 
-    # ------------------------------------------------------------------ assembly
-    def _stage0(self, bounds: StageBounds, u_prev: float, feedback: float,
-                applied_prev: float | None) -> tuple[float, float, float, float] | None:
-        """``(ū_0 lo, ū_0 hi, Δū_0 lo, Δū_0 hi)`` of the exact stage-0 rows (:meth:`solve`), or ``None``.
-
-        The actual input ``τ_0 = ū_0 + feedback`` meets the original input and rate bounds, and the
-        nominal input stays inside its own bound (the box of the mismatch bound).
-        """
-        if applied_prev is None:
-            return None
-        fb = float(feedback)
-        _, _, u_abs, du_abs = self.base_bounds
-        u_nominal = float(bounds.u_max[0])
-        return (max(-u_abs - fb, -u_nominal), min(u_abs - fb, u_nominal),
-                applied_prev - du_abs - fb - u_prev, applied_prev + du_abs - fb - u_prev)
-
-    def _assemble(self, provider: StartupBounds | RigidBounds | FlexibleBounds, s0: float,
-                  measured: np.ndarray | None, x0: np.ndarray, u_prev: float, x_d: np.ndarray,
-                  speeds: np.ndarray | None, known: np.ndarray, shift: bool, feedback: float,
-                  applied_prev: float | None) -> tuple[np.ndarray, bool, np.ndarray, bool]:
-        """``(s, bounds non-empty, x_s, rows ok)`` of one step by the compiled kernel; ``E``, ``H``,
-        ``b`` and the rows are written into the buffers (:func:`~auv_drake.control.tube.ocp.kernels.assemble`).
-
-        Flexible bounds from ``s_0 > 0`` are computed in the same call, into scratch arrays (only the
-        levels ``s`` leave it; :func:`~auv_drake.control.tube.ocp.kernels.assemble_flexible`); the other
-        providers return cached arrays (``measured``: the state that may relax the
-        ``startup``/``guarded`` box).
-        """
-        x_s = np.empty(self.n)
-        call = (x0, self._plan_x, shift, self._no_speeds if speeds is None else speeds, known, u_prev, x_d,
-                applied_prev is not None, float(feedback), 0.0 if applied_prev is None else float(applied_prev))
-        if isinstance(provider, FlexibleBounds) and provider.compiled and provider.computes(s0):
-            s = np.empty(self.horizon + 1)
-            feasible, rows_ok = kernels.assemble_flexible(*provider.kernel_constants, *self._model, float(s0), *call,
-                                                          s, *self._flexible_scratch, x_s, *self._buffers)
-            return s, feasible, x_s, rows_ok
-        bounds = provider(s0, measured)
-        rows_ok = kernels.assemble(*self._model, *call, bounds.x_lo, bounds.x_hi, bounds.u_max, bounds.du_max, x_s,
-                                   *self._buffers)
-        return bounds.s, bounds.feasible, x_s, rows_ok
-
-    def _assemble_reference(self, x0: np.ndarray, u_prev: float, x_d: np.ndarray, speeds: np.ndarray | None,
-                            known: np.ndarray, shift: bool, bounds: StageBounds, feedback: float,
-                            applied_prev: float | None
-                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
-        """``(E, x_s, H, b, rows ok)`` of one step by the parts' numpy methods (the kernel's reference).
-
-        Linearised along ``x̂ = (x̄_0, shifted plan)`` (eq. 12; affine in the input: ``û`` does not
-        enter), condensed (eq. 15), the steady state and the cost (eqs. 13/37), the rows.
-        """
-        N, px = self.horizon, self._plan_x
-        lin = self.condenser.linearise_along(x0, px[2:N + 1] if shift else px[1:N], speeds, known)
-        E = self.condenser.condense(lin, x0, u_prev)
-        x_s = self.cost.steady_state(x_d, lin, float(bounds.u_max[-1]))
-        H, b = self.cost.assemble(E, x_d, x_s)
-        rows_ok = self.layout.write(E, bounds, x_s, u_prev, self._stage0(bounds, u_prev, feedback, applied_prev))
-        return E, x_s, H, b, rows_ok
-
     # ------------------------------------------------------------------ step
     def solve(self, x0: np.ndarray, u_prev: float, x_d: np.ndarray, speeds: np.ndarray | float,
               known: np.ndarray | None = None, mode: str = "startup", s0: float = 0.0,
-              shift: bool = True, feedback: float = 0.0, applied_prev: float | None = None
-              ) -> ChannelSolution:
+              shift: bool = True, feedback: float = 0.0, applied_prev: float | None = None,
+              rigid_retry: bool = False) -> ChannelSolution:
         """Solve the channel OCP from ``x̄_0 = x0`` and update the plan (memory).
 
         Parameters
@@ -397,67 +369,93 @@ class ChannelOcp:
             previous solution still satisfies these rows whenever ``z_k`` is in the tube and
             ``|KΔz| ≤ ē`` (its ``ū_0`` met the nominal input row of stage 1 of the previous
             step), so recursive feasibility is kept.
+        rigid_retry
+            In ``flexible`` mode: when the QP fails, solve the step again with the rigid tube's
+            bounds (eq. 14, counted in :attr:`rigid_retries`) before falling back to the shifted
+            plan; the result's ``mode`` is then ``rigid``.
         """
-        stats, keys = self.stats, self._keys
-        t_start = t = stats.clock()
+        stats = self.stats
+        t_start = stats.clock()
         if stats.calls is not None:
             stats.calls.append((self.name, self.get_memory(), (x0, u_prev, x_d, speeds, known, mode, s0),
                                 {"shift": shift, "feedback": feedback, "applied_prev": applied_prev}))
+        call = self._normalised_call(x0, u_prev, x_d, speeds, known, shift, feedback, applied_prev)
+        if not self._valid:
+            self.reset(call[0], call[1])
+        stats.count(self._keys["solves"])
+        qp, z, solver = self._solve_qp(mode, s0, call)
+        if z is None and rigid_retry and mode == "flexible":
+            stats.count(self._keys["rigid_retries"])
+            mode = "rigid"
+            qp, z, solver = self._solve_qp(mode, s0, call)
+        result = self._advance_plan(qp, z, solver, mode, call[0], call[1])
+        stats.record(self._keys["total"], t_start)
+        return result
+
+    def _normalised_call(self, x0: np.ndarray, u_prev: float, x_d: np.ndarray, speeds: np.ndarray | float,
+                         known: np.ndarray | None, shift: bool, feedback: float,
+                         applied_prev: float | None) -> _Call:
+        """The inputs of :meth:`solve` as arrays of the channel's shapes (``speeds`` ``None`` for surge,
+        whose model does not depend on the speed; ``known`` zeros when omitted)."""
         N, n = self.horizon, self.n
-        x0 = np.asarray(x0, float).reshape(n)
-        x_d = np.asarray(x_d, float).reshape(n)
         if not isinstance(speeds, float | int) and np.ndim(speeds) != 0:
             speeds = np.asarray(speeds, float).reshape(N)
         elif self.condenser.scheduled:
             speeds = np.full(N, float(speeds))
         else:
-            speeds = None  # surge: the model does not depend on the speed
+            speeds = None
         known = self._zeros_n if known is None else np.asarray(known, float).reshape(n)
-        u_prev = float(u_prev)
-        if not self._valid:
-            self.reset(x0, u_prev)
-        provider = self._provider(mode)
+        return (np.asarray(x0, float).reshape(n), float(u_prev), np.asarray(x_d, float).reshape(n), speeds, known,
+                shift, feedback, applied_prev)
+
+    def _solve_qp(self, mode: str, s0: float, call: _Call) -> tuple[AssembledQp, np.ndarray | None, str]:
+        """Assemble the QP of ``mode`` and solve it: ``(qp, z or None, solver)``.
+
+        ``guarded``: the ``X ⊖ Ω`` state rows first; if they cannot be met from this state, the
+        original box (counted ``guard_relaxed``). An empty tightened set is infeasible without
+        asking a solver (``qp_failures``, ``empty_bounds``).
+        """
+        stats, keys = self.stats, self._keys
+        t = stats.clock()
+        x0, u_prev, x_d, speeds, known, shift, feedback, applied_prev = call
         measured = x0 if mode in ("startup", "guarded") else None
-        if self._reference:
-            bounds = provider(s0, measured)
-            levels, feasible = bounds.s, bounds.feasible
-            E, x_s, H, b, rows_ok = self._assemble_reference(x0, u_prev, x_d, speeds, known, shift, bounds,
-                                                             feedback, applied_prev)
-        else:  # the same, in one compiled call
-            E, H, b = self._E, self.cost.H, self.cost.b
-            levels, feasible, x_s, rows_ok = self._assemble(provider, s0, measured, x0, u_prev, x_d, speeds, known,
-                                                            shift, feedback, applied_prev)
-        self._last_condensed = (x0, E, x_s, u_prev, x_d)
+        qp = self.assembler.assemble(self._provider(mode), s0, measured, x0, self._plan_x, u_prev, x_d, speeds,
+                                     known, shift, feedback, applied_prev)
+        self._last_condensed = (x0, qp.E, qp.x_s, u_prev, x_d)
         t = stats.record(keys["update"], t)
-        stats.count(keys["solves"])
-        if mode == "guarded" and feasible and rows_ok:
-            # the X ⊖ Ω state rows first; if they cannot be met from this state, the original box
-            z, solver, _ = self.solvers.solve(H, b)
+        z, solver = None, "none"
+        if mode == "guarded" and qp.feasible and qp.rows_ok:
+            z, solver, _ = self.solvers.solve(qp.H, qp.b)
             if z is None:
                 stats.count(keys["guard_relaxed"])
                 bounds = self._stage_bounds("startup", s0, x0)
-                levels, feasible = bounds.s, bounds.feasible
-                stage0 = self._stage0(bounds, u_prev, feedback, applied_prev)
-                rows_ok = self.layout.write(E, bounds, x_s, u_prev, stage0)
+                stage0 = stage0_rows(self.base_bounds, bounds, u_prev, feedback, applied_prev)
+                rows_ok = self.layout.write(qp.E, bounds, qp.x_s, u_prev, stage0)
+                qp = replace(qp, levels=bounds.s, feasible=bounds.feasible, rows_ok=rows_ok)
             elif solver == "active_set":
                 stats.count(keys["warm_hits"])
-        else:
-            z = None
-        if z is None and feasible and rows_ok:
-            z, solver, secondary = self.solvers.solve(H, b)
+        if z is None and qp.feasible and qp.rows_ok:
+            z, solver, secondary = self.solvers.solve(qp.H, qp.b)
             if solver == "active_set":
                 stats.count(keys["warm_hits"])
             if secondary:
                 stats.count(keys["qp_failures"])
                 if z is not None:
                     stats.count(keys["secondary_solves"])
-        elif z is None:  # the tightened set is empty: infeasible without asking a solver
+        elif z is None:
             solver = "none"
             stats.count(keys["qp_failures"])
             stats.count(keys["empty_bounds"])
         stats.record(keys["solve"], t)
+        return qp, z, solver
+
+    def _advance_plan(self, qp: AssembledQp, z: np.ndarray | None, solver: str, mode: str, x0: np.ndarray,
+                      u_prev: float) -> ChannelSolution:
+        """The new plan ``ū_k = ū_{−1} + Σ_{j≤k} Δ_j``, ``x̄ = x_free + G Δ`` (eq. 15) from the QP's
+        solution, or from the shifted previous plan when there is none (a counted fallback)."""
+        N, n = self.horizon, self.n
         if z is None:
-            stats.count(keys["fallbacks"])
+            self.stats.count(self._keys["fallbacks"])
             plan_u = self.solvers.shifted_plan(self._plan_u, u_prev)
             dv = np.diff(plan_u, prepend=u_prev)
             slack, success = np.nan, False
@@ -466,12 +464,12 @@ class ChannelOcp:
             plan_u = dv.cumsum()
             plan_u += u_prev
             slack, success = float(z[N]), True
+        E = qp.E
         plan_x = np.empty((N + 1, n))
         plan_x[0] = x0
         np.add((E[:, 1:] @ dv).reshape(N, n), E[:, 0].reshape(N, n), out=plan_x[1:])
         self._plan_x, self._plan_u, self._valid = plan_x, plan_u, True
         result = ChannelSolution(u0=float(plan_u[0]), plan_u=plan_u, plan_x=plan_x, success=success,
-                                 solver=solver, slack=slack, x_s=x_s, s=levels)
+                                 solver=solver, slack=slack, x_s=qp.x_s, s=qp.levels, mode=mode)
         self.last = result
-        stats.record(keys["total"], t_start)
         return result
