@@ -47,7 +47,7 @@ def test_feedback_law_and_nominal_advance():
     v_d = np.array([1.0, -0.01, 0.0, 0.0, 0.02])
     ctl.step(0.0, _state(), v_d, TubeMode.STARTUP)
     tau0, info0 = ctl.step(T, _state(), v_d, TubeMode.FLEXIBLE)  # engages: x̄ = x
-    assert info0["engaged_now"] and all(info0["success"].values())
+    assert info0.engaged_now and all(info0.success.values())
     nominal = ctl.nominal_states()
     # next step in tube mode from a perturbed measurement: τ = ū_0 + K (x − x̄), x̄ the QP's prediction
     x = _state(u=1.01, v=0.002, w=-0.001, q=0.001, r=0.003)
@@ -55,14 +55,14 @@ def test_feedback_law_and_nominal_advance():
     for c in nominal:
         assert np.allclose(nominal[c], predicted[c])
     tau, info = ctl.step(2 * T, x, v_d, TubeMode.FLEXIBLE)
-    assert not info["engaged_now"]
+    assert not info.engaged_now
     for i, c in enumerate(("surge", "heading", "depth")):
         rows = {"surge": [5], "heading": [6, 9], "depth": [7, 8]}[c]
         z = x[rows] - nominal[c]
-        expected = info["nominal_input"][i] + float(np.asarray(ctl.tubes[c].K).reshape(-1) @ z)
-        assert info["tau_unsaturated"][i] == pytest.approx(expected)
+        expected = info.nominal_input[i] + float(np.asarray(ctl.tubes[c].K).reshape(-1) @ z)
+        assert info.tau_unsaturated[i] == pytest.approx(expected)
         assert tau[i] == pytest.approx(np.clip(expected, -MAG[i], MAG[i]))
-        assert np.allclose(info["z"][c], z)
+        assert np.allclose(info.z[c], z)
 
 
 def test_input_depends_on_the_same_step_measurement():
@@ -96,8 +96,8 @@ def test_engagement_resets_nominal_to_measurement():
     ctl.step(0.0, _state(u=0.9), v_d, TubeMode.STARTUP)
     x = _state(u=1.0, v=0.01)
     _, info = ctl.step(T, x, v_d, TubeMode.FLEXIBLE)
-    assert info["engaged_now"]
-    assert all(np.allclose(z, 0.0) for z in info["z"].values())
+    assert info.engaged_now
+    assert all(np.allclose(z, 0.0) for z in info.z.values())
 
 
 def test_engagement_deferred_while_the_surge_window_is_out_of_reach():
@@ -111,12 +111,12 @@ def test_engagement_deferred_while_the_surge_window_is_out_of_reach():
     assert ctl.speed_window == pytest.approx((0.96, 1.19))
     ctl.step(0.0, _state(u=0.8), v_d, TubeMode.STARTUP)
     _, info = ctl.step(T, _state(u=0.95, v=0.01), v_d, TubeMode.FLEXIBLE)
-    assert not info["engaged_now"] and info["mode"] == TubeMode.STARTUP
+    assert not info.engaged_now and info.mode == TubeMode.STARTUP
     free = TubeController(VEHICLE, _tubes(), dataclasses.replace(SCENARIO.controllers, hold_speed_range=False), T,
                           MAG, RATE, "tube")
     free.step(0.0, _state(u=0.8), v_d, TubeMode.STARTUP)
     _, info = free.step(T, _state(u=0.95, v=0.01), v_d, TubeMode.FLEXIBLE)
-    assert info["engaged_now"]
+    assert info.engaged_now
 
 
 def _simulate(variant, policy, duration, tubes=None, scale=1.0, trigger=None, log_info=None):
@@ -191,14 +191,14 @@ def test_tube_on_synthesised_tubes_at_the_certified_fraction():
     errors, modes, taus, ctl = _simulate("tube", "event", 30.0, tubes=synthesis, scale=synthesis.certified_fraction,
                                          trigger=trigger, log_info=records)
     assert ctl.fallbacks == 0
-    applied = np.array([r[0]["mode"] for r in records])
+    applied = np.array([r[0].mode for r in records])
     tube = applied > 0
     # engagement waits for the thrust to come inside its nominal bound and the speed into the surge
     # window (docs/design.md §9): ≈ 11 s of start-up on this path
     assert tube.sum() > 0.6 * len(applied)
     assert np.mean(applied[tube] == TubeMode.FLEXIBLE) > 0.9
     for c in ("surge", "heading", "depth"):
-        assert all(r[0]["in_tube"][c] for r, m in zip(records, tube) if m)
+        assert all(r[0].in_tube[c] for r, m in zip(records, tube) if m)
     nu = np.array([r[1][5:] for r in records])[tube]
     assert np.all(nu[:, 0] >= 0.0) and np.all(nu[:, 0] <= 1.2)
     assert np.all(np.abs(nu[:, 1:]) <= np.array([0.06, 0.02, 0.07, 0.11]))

@@ -143,10 +143,10 @@ def test_a_switch_waits_for_the_surge_nominal_to_enter_the_neighbour_window(cell
         warnings.simplefilter("ignore")
         for _ in range(5):
             _, info = ctl.step(0.0, state, v_d, TubeMode.RIGID)
-    assert info["mode"] == int(TubeMode.RIGID) and ctl.speed_cell == 1
+    assert info.mode == int(TubeMode.RIGID) and ctl.speed_cell == 1
     v_d[0] = windows[2][1]  # a command inside the next cell
     _, info = ctl.step(0.0, state, v_d, TubeMode.RIGID)
-    assert not info["cell_switched"] and ctl.speed_cell == 1
+    assert not info.cell_switched and ctl.speed_cell == 1
     # put the surge nominal into the overlap of the two windows
     overlap = 0.5 * (windows[2][0] + windows[1][1])
     memory = ctl.get_memory()
@@ -155,9 +155,9 @@ def test_a_switch_waits_for_the_surge_nominal_to_enter_the_neighbour_window(cell
     state[5] = overlap
     state[6], state[9] = 0.01, 0.005  # sway and yaw rate the re-engaged heading nominal must start from
     _, info = ctl.step(0.0, state, v_d, TubeMode.RIGID)
-    assert info["cell_switched"] and ctl.speed_cell == 2 and info["speed_cell"] == 2
-    np.testing.assert_allclose(info["z"]["heading"], 0.0, atol=1e-12)
-    np.testing.assert_allclose(info["nominal_velocity"][[1, 4]], [0.01, 0.005])
+    assert info.cell_switched and ctl.speed_cell == 2 and info.speed_cell == 2
+    np.testing.assert_allclose(info.z["heading"], 0.0, atol=1e-12)
+    np.testing.assert_allclose(info.nominal_velocity[[1, 4]], [0.01, 0.005])
 
 
 @pytest.mark.slow

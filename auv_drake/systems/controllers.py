@@ -233,10 +233,10 @@ class TubeMpcSystem(LeafSystem):
             self.stats.record("tube.step", start)
             return
         counters = context.get_discrete_state(self._counter_index).get_value() + self._counter_values() - before
-        signals = {"actuation": tau, "nominal_velocity": info["nominal_velocity"],
-                   "nominal_actuation": info["nominal_input"], "mode": [info["mode"]],
-                   "tube_level": [info["tube_level"][c] for c in CHANNELS],
-                   "unsaturated_actuation": info["tau_unsaturated"], "speed_cell": [info["speed_cell"]]}
+        signals = {"actuation": tau, "nominal_velocity": info.nominal_velocity,
+                   "nominal_actuation": info.nominal_input, "mode": [info.mode],
+                   "tube_level": [info.tube_level[c] for c in CHANNELS],
+                   "unsaturated_actuation": info.tau_unsaturated, "speed_cell": [info.speed_cell]}
         discrete_state.set_value(self._memory_index, controller.get_memory())
         for name, index in self._signal_index.items():
             discrete_state.set_value(index, signals[name])

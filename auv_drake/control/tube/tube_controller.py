@@ -29,10 +29,10 @@ Preconditions the loop keeps (``docs/design.md`` §9, §11):
   ``x̄ = x`` (``z_0 = 0``) ends inside ``X``; the tube engages once the guidance has acquired the
   path and the measured speed is in the certified range (:mod:`~auv_drake.control.tube.trigger`).
 
-``tube_level`` (info and the Drake signal) is the error level relative to the *active* tube: in
-rigid mode ``sqrt(z'Pz/γ)`` (Ω), in flexible mode ``sqrt(z'Pz/γ) / s_1`` with ``s_1`` the level the
-previous step's QP tightened its stage 1 for (eq. 38) — ``≤ 1`` means inside the tube the QP relied
-on. ``omega_level`` is ``sqrt(z'Pz/γ)`` in rigid-tube units.
+``tube_level`` (:class:`~auv_drake.control.tube.step_info.TubeStepInfo` and the Drake signal) is
+the error level relative to the *active* tube: in rigid mode ``sqrt(z'Pz/γ)`` (Ω), in flexible
+mode ``sqrt(z'Pz/γ) / s_1`` with ``s_1`` the level the previous step's QP tightened its stage 1 for
+(eq. 38) — ``≤ 1`` means inside the tube the QP relied on. ``omega_level`` is ``sqrt(z'Pz/γ)`` in rigid-tube units.
 
 When the mode leaves ``startup`` the tube engages with the nominal state equal to the measured one (``z
 = 0``). In flexible mode the tube starts each step at the measured level ``s_0 = sqrt(z'Pz/γ)``
@@ -40,8 +40,11 @@ When the mode leaves ``startup`` the tube engages with the nominal state equal t
 (the step runs as start-up) while the tube OCP from the measured state is infeasible in some channel
 — typically the previous nominal input lies outside the tightened input set and the tightened rate
 limit cannot bring it back in the first stage (surge at full thrust at the moment the speed enters
-the certified range). ``info["mode"]`` is the mode actually applied; metrics should count it, not
-the trigger's request. Once engaged, an infeasible OCP is a counted fallback.
+the certified range). ``info.mode`` is the mode actually applied; metrics should count it, not
+the trigger's request. Once engaged, an infeasible OCP is a counted fallback — in flexible mode
+only after the channel's rigid retry failed too: a failed flexible QP is solved once more with the
+rigid tube (eq. 14) from the same nominal, for that step (counted ``rigid_retries``; the channel's
+active level is then 1, the rigid tube).
 
 Speed cells (``synthesis.speed_cells > 1``, ``docs/design.md`` §11.1): heading and depth have one
 tube and one OCP per cell of the surge-speed schedule, surge one tube whose nominal is held in the
@@ -49,10 +52,13 @@ active cell's window. Before engagement the cell follows the measured speed; in 
 controller moves to the neighbouring cell the surge command points to once the surge nominal is
 inside that cell's window and the tube can re-engage there (:meth:`TubeController._maybe_switch_cell`):
 heading and depth restart from ``x̄ = x`` under the new cell's certificates, surge keeps its
-nominal. ``info["speed_cell"]`` is the cell the step ran in.
+nominal. ``info.speed_cell`` is the cell the step ran in. The cells' tubes, OCPs and the active
+cell are a :class:`~auv_drake.control.tube.speed_cells.SpeedCells` (:attr:`TubeController.cells`).
 
-Scheduling: the heading and depth models at stage ``k`` use the *measured* surge speed propagated
-with the change the surge channel's nominal plan of the same step predicts,
+Scheduling (:func:`~auv_drake.control.tube.channel_pass.run_channel_pass`, the one channel pass of
+both the step and the trial solve before an engagement): the heading and depth models at stage
+``k`` use the *measured* surge speed propagated with the change the surge channel's nominal plan of
+the same step predicts,
 ``ū_k = u_meas + (x̄_surge,k − x̄_surge,0)`` (propagated with the predicted surge speed; the
 synthesis' ``speed_hold = "predicted"`` bound and its ``speed_range`` refer to the measured
 speed, ``docs/decisions-synthesis.md``). Known
@@ -60,7 +66,8 @@ terms (:func:`~auv_drake.model.channels.channel_known_term`: restoring moment at
 pitch, cross-plane Coriolis, the surge–pitch inertial coupling with the surge force just computed)
 are evaluated from the measurement and held over the horizon.
 
-Memory (explicit, flat; :meth:`TubeController.get_memory`)::
+Memory (explicit, flat; :meth:`TubeController.get_memory`,
+:class:`~auv_drake.control.tube.tube_memory.TubeMemory`)::
 
     [last_mode (1),
      surge:   x̄ (1), ū_prev (1), OCP memory (ChannelOcp.memory_size),
@@ -73,29 +80,30 @@ Memory (explicit, flat; :meth:`TubeController.get_memory`)::
 The heading and depth OCP memory slots hold the active speed cell's OCPs; a cell switch hands the
 new cell's OCPs the plans and warm starts of the old ones, so an inactive cell's memory never matters.
 
-Counters (``qp_failures``, ``fallbacks`` per channel and in total) and per-part times live in the
-controller's :class:`~auv_drake.control.statistics.Statistics` (:attr:`TubeController.stats`:
+Counters (``qp_failures``, ``fallbacks``, ``rigid_retries`` per channel and in total) and per-part
+times live in the controller's :class:`~auv_drake.control.statistics.Statistics` (:attr:`TubeController.stats`:
 ``"tube.step"``, ``"<channel>.step"`` per step, and the channel OCPs' own keys).
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 
 import numpy as np
 
 from auv_drake.control.config import ControllersConfig
-from auv_drake.control.memory import MemoryLayout
 from auv_drake.control.statistics import Statistics
 from auv_drake.control.tube.channel_ocp import ChannelOcp, ChannelSolution
-from auv_drake.control.tube.ocp.bounds import NominalBox
+from auv_drake.control.tube.channel_pass import ChannelStart, KnownTerms, inside_nominal_boxes, run_channel_pass
+from auv_drake.control.tube.ocp.assembly import AssemblerFactory
+from auv_drake.control.tube.speed_cells import SpeedCells
+from auv_drake.control.tube.step_info import StepRecorder, TubeStepInfo
 from auv_drake.control.tube.trigger import TubeMode
+from auv_drake.control.tube.tube_memory import TubeMemory
 from auv_drake.model.channels import CHANNEL_ROWS, CHANNELS
 from auv_drake.model.vehicle import VehicleParameters
-from auv_drake.synthesis.results import ChannelTube
 
-__all__ = ["TubeController", "VARIANTS", "KnownTerms"]
+__all__ = ["TubeController", "VARIANTS", "KnownTerms", "TubeStepInfo"]
 
 VARIANTS = ("tube", "mpc")
 
@@ -122,146 +130,70 @@ class TubeController:
         ``τ`` assumed applied before the first step (default zeros).
     stats
         Counters and timing samples (shared with the rest of the controller); new if omitted.
+    assembler
+        The channel OCPs' QP assembler (:class:`~auv_drake.control.tube.channel_ocp.ChannelOcp`);
+        default the compiled kernel.
     """
 
     def __init__(self, vehicle: VehicleParameters, tubes, config: ControllersConfig, period: float,
                  actuator_magnitude: np.ndarray, actuator_rate: np.ndarray, variant: str = "tube",
-                 initial_input: np.ndarray | None = None, stats: Statistics | None = None) -> None:
+                 initial_input: np.ndarray | None = None, stats: Statistics | None = None,
+                 assembler: AssemblerFactory | None = None) -> None:
         if variant not in VARIANTS:
             raise ValueError(f"variant must be one of {', '.join(VARIANTS)}; got {variant!r}")
-        self.vehicle = vehicle
-        self.variant = variant
-        self.config = config
-        self.period = float(period)
+        self.vehicle, self.variant, self.config, self.period = vehicle, variant, config, float(period)
         self.magnitude = np.asarray(actuator_magnitude, float).reshape(3)
         self.rate = np.asarray(actuator_rate, float).reshape(3)
-        get = tubes.channel if hasattr(tubes, "channel") else (lambda name: tubes[name])
-        whole = {name: get(name) for name in CHANNELS}
-        cells = tuple(getattr(tubes, "speed_cells", ())) if variant == "tube" else ()
         self.stats = Statistics() if stats is None else stats
-        surge_ocp = ChannelOcp("surge", vehicle, whole["surge"], config.surge, period, self.stats)
-        # one tube set per speed cell: surge shared, heading and depth per cell (docs/design.md §11.1)
-        self.cell_tubes: list[dict[str, ChannelTube]] = (
-            [{"surge": whole["surge"], "heading": cell.heading, "depth": cell.depth} for cell in cells] or [whole])
-        self.cell_ranges: list[tuple[float, float] | None] = [tuple(cell.speed_range) for cell in cells] or [None]
-        self.cell_ocps: list[dict[str, ChannelOcp]] = [
-            {"surge": surge_ocp, **{name: ChannelOcp(name, vehicle, tube_set[name], getattr(config, name), period,
-                                                      self.stats) for name in ("heading", "depth")}}
-            for tube_set in self.cell_tubes]
-        sizes = {tuple(ocps[c].memory_size for c in CHANNELS) for ocps in self.cell_ocps}
-        if len(sizes) != 1:
-            raise ValueError(f"the speed cells' channel OCPs differ in memory size {sorted(sizes)}: the "
-                             "controller memory is one Drake discrete state of a fixed size")
-        ocp_sizes = dict(zip(CHANNELS, sizes.pop(), strict=True))
-        self._memory_keys = {c: (f"{c}.x_bar", f"{c}.u_prev", f"{c}.ocp") for c in CHANNELS}
-        self.memory_layout = MemoryLayout(
-            [("last_mode", ()),
-             *(field for c, keys in self._memory_keys.items()
-               for field in zip(keys, (len(CHANNEL_ROWS[c]), (), ocp_sizes[c]), strict=True)),
-             ("tau_prev", 3), ("active_level", len(CHANNELS)), ("speed_cell", ())])
-        """The fields of :meth:`get_memory`: ``last_mode`` (−1 before the first step), per channel
-        ``"<channel>.x_bar"``, ``"<channel>.u_prev"`` and ``"<channel>.ocp"`` (the active cell's
-        :meth:`ChannelOcp.get_memory`), ``tau_prev``, ``active_level`` (per channel) and ``speed_cell``."""
-        # per cell, once: the feedback K, the RPI set (P, γ) and the covered nominal boxes
-        self._cell_feedback = [
-            ({c: np.asarray(t[c].K, float).reshape(-1) for c in CHANNELS},
-             {c: np.asarray(t[c].P, float) for c in CHANNELS},
-             {c: float(t[c].gamma) for c in CHANNELS},
-             {c: NominalBox.of(t[c], len(CHANNEL_ROWS[c])) for c in CHANNELS})
-            for t in self.cell_tubes]
-        self._step_keys = {c: f"{c}.step" for c in CHANNELS}
+        self.cells = SpeedCells(vehicle, tubes, config, self.period, self.stats, variant == "tube", assembler)
+        """The speed cells: per-cell tubes and OCPs and the active cell (one cell without cells)."""
         tau0 = np.zeros(3) if initial_input is None else np.asarray(initial_input, float).reshape(3)
-        self._x_bar = {name: np.zeros(len(CHANNEL_ROWS[name])) for name in CHANNELS}
-        self._u_prev = {name: float(tau0[i]) for i, name in enumerate(CHANNELS)}
-        self._tau_prev = tau0.copy()
-        self._last_mode = TubeMode.STARTUP
-        self._started = False
+        self._memory = TubeMemory(self.cells.memory_sizes(), tau0)
+        self.memory_layout = self._memory.layout
+        """The fields of :meth:`get_memory` (:class:`~auv_drake.control.tube.tube_memory.TubeMemory`)."""
+        self._step_keys = {c: f"{c}.step" for c in CHANNELS}
         self._rows_idx = {c: np.array(CHANNEL_ROWS[c], dtype=np.intp) for c in CHANNELS}
-        self._magnitude = self.magnitude.tolist()
-        self._rate = self.rate.tolist()
+        self._magnitude, self._rate = self.magnitude.tolist(), self.rate.tolist()
         self._known = KnownTerms(vehicle)
-        self._active = {c: 1.0 for c in CHANNELS}
-        self._cell = 0
-        self.cell_windows: list[tuple[float, float]] | None = None
-        self._surge_boxes: list[tuple] = []
-        self._activate(0)
-        if variant == "tube" and config.hold_speed_range:
-            surge_box = NominalBox.of(whole["surge"], 1)
-            self.cell_windows = [self.surge_speed_window(j) for j in range(len(self.cell_tubes))]
-            for lo, hi in self.cell_windows:
-                surge_ocp.set_nominal_box(surge_box.intersect(np.array([lo]), np.array([hi])))
-                self._surge_boxes.append(surge_ocp.nominal_box_state())
-            self._activate(0)
 
-    @property
-    def speed_cell(self) -> int:
-        """Index of the active speed cell (0 without cells)."""
-        return self._cell
+    # ------------------------------------------------------------------ speed cells
+    speed_cell = property(lambda self: self.cells.index, doc="Index of the active speed cell (0 without cells).")
+    speed_window = property(lambda self: self.cells.window,
+                            doc="The surge nominal's window of the active speed cell (``None`` unless "
+                                "``hold_speed_range``).")
+    cell_tubes = property(lambda self: self.cells.tubes, doc="Per speed cell, the channel tubes.")
+    cell_ranges = property(lambda self: self.cells.ranges, doc="Per speed cell, its speed range ([None]: no cells).")
+    cell_windows = property(lambda self: self.cells.windows, doc="Per speed cell, the surge nominal's window.")
 
-    @property
-    def speed_window(self) -> tuple[float, float] | None:
-        """The surge nominal's window of the active speed cell (``None`` unless ``hold_speed_range``)."""
-        return None if self.cell_windows is None else self.cell_windows[self._cell]
+    tubes = property(lambda self: self.cells.active_tubes, doc="The active speed cell's channel tubes.")
+    ocps = property(lambda self: self.cells.active_ocps, doc="The active speed cell's channel OCPs.")
 
-    def _activate(self, cell: int) -> None:
-        """Make ``cell``'s tubes and OCPs the active ones (no memory is moved)."""
-        self._cell = int(cell)
-        self.tubes: dict[str, ChannelTube] = self.cell_tubes[self._cell]
-        self.ocps: dict[str, ChannelOcp] = self.cell_ocps[self._cell]
-        self._K, self._P, self._gamma, self.covered_boxes = self._cell_feedback[self._cell]
-        if self._surge_boxes:
-            self.ocps["surge"].restore_nominal_box(self._surge_boxes[self._cell])
-
-    def _switch_cell(self, cell: int) -> None:
-        """Activate ``cell`` handing its heading and depth OCPs the current plans and warm starts."""
-        previous = self.ocps
-        self._activate(cell)
-        for c in ("heading", "depth"):
-            if self.ocps[c] is not previous[c]:
-                self.ocps[c].set_memory(previous[c].get_memory())
+    def surge_speed_window(self, cell: int | None = None) -> tuple[float, float]:
+        """The surge nominal's window of speed cell ``cell`` (default the active one,
+        :meth:`~auv_drake.control.tube.speed_cells.SpeedCells.surge_speed_window`)."""
+        return self.cells.surge_speed_window(cell)
 
     # ------------------------------------------------------------------ memory
-    @property
-    def memory_size(self) -> int:
-        return self.memory_layout.size
+    memory_size = property(lambda self: self.memory_layout.size, doc="Size of :meth:`get_memory`.")
 
     def get_memory(self) -> np.ndarray:
         """The flat memory vector (layout in the module docstring, fields in :attr:`memory_layout`)."""
-        record = {"last_mode": float(self._last_mode) if self._started else -1.0,
-                  "tau_prev": self._tau_prev, "active_level": [self._active[c] for c in CHANNELS],
-                  "speed_cell": float(self._cell)}
-        for c, (x_bar, u_prev, ocp) in self._memory_keys.items():
-            record[x_bar], record[u_prev], record[ocp] = self._x_bar[c], self._u_prev[c], self.ocps[c].get_memory()
-        return self.memory_layout.pack(record)
+        return self._memory.pack(self.cells)
 
     def set_memory(self, memory: np.ndarray) -> None:
-        m, layout = np.asarray(memory, float), self.memory_layout
-        cell = int(round(layout.get(m, "speed_cell")))
-        if cell != self._cell:
-            self._activate(cell)
-        last_mode = layout.get(m, "last_mode")
-        self._started = last_mode >= 0.0
-        self._last_mode = TubeMode(int(last_mode)) if self._started else TubeMode.STARTUP
-        for c, (x_bar, u_prev, ocp) in self._memory_keys.items():
-            self._x_bar[c] = layout.get(m, x_bar)
-            self._u_prev[c] = layout.get(m, u_prev)
-            self.ocps[c].set_memory(layout.view(m, ocp))
-        self._tau_prev = layout.get(m, "tau_prev")
-        for c, level in zip(CHANNELS, layout.get(m, "active_level"), strict=True):
-            self._active[c] = float(level)
+        self._memory.unpack(memory, self.cells)
 
     # ------------------------------------------------------------------ counters
-    @property
-    def qp_failures(self) -> int:
-        return sum(o.qp_failures for o in self.ocps.values())
-
-    @property
-    def fallbacks(self) -> int:
-        return sum(o.fallbacks for o in self.ocps.values())
+    qp_failures = property(lambda self: sum(o.qp_failures for o in self.ocps.values()),
+                           doc="Failed channel QPs of the active cell's OCPs.")
+    fallbacks = property(lambda self: sum(o.fallbacks for o in self.ocps.values()),
+                         doc="Channel steps answered with the shifted plan.")
+    rigid_retries = property(lambda self: sum(o.rigid_retries for o in self.ocps.values()),
+                             doc="Failed flexible channel QPs retried with the rigid tube.")
 
     # ------------------------------------------------------------------ step
     def step(self, t: float, measured_state: np.ndarray, v_d: np.ndarray,
-             mode: TubeMode | int = TubeMode.STARTUP) -> tuple[np.ndarray, dict]:
+             mode: TubeMode | int = TubeMode.STARTUP) -> tuple[np.ndarray, TubeStepInfo]:
         """One control step (paper Algorithm 2, lines 3–8).
 
         Parameters
@@ -281,11 +213,8 @@ class TubeController:
             ``(F_x, δ_r, δ_s)``, saturated to the actuator magnitude (and rate, if
             ``rate_saturation``).
         info
-            ``mode``, ``nominal_velocity`` (5, ν layout; measured entries where not a channel
-            state), ``nominal_input`` (3), ``tau_unsaturated`` (3), ``z`` (per channel), ``in_tube``
-            (inside the active tube), ``tube_level`` (relative to the active tube, module
-            docstring), ``omega_level`` (``sqrt(z'Pz/γ)``), ``s0``, ``success``, ``solver``,
-            ``slack``, ``engaged_now``. Times: :attr:`stats` (``"tube.step"``, ``"<channel>.step"``).
+            The step's :class:`~auv_drake.control.tube.step_info.TubeStepInfo`. Times: :attr:`stats`
+            (``"tube.step"``, ``"<channel>.step"``).
         """
         stats = self.stats
         t_start = stats.clock()
@@ -295,137 +224,93 @@ class TubeController:
         pose, nu = state[:5], state[5:]
         v_d = np.asarray(v_d, float)
         requested = TubeMode(int(mode)) if self.variant == "tube" else TubeMode.STARTUP
-        engaged_now = requested != TubeMode.STARTUP and (not self._started or self._last_mode == TubeMode.STARTUP)
+        memory = self._memory
+        engaged_now = requested != TubeMode.STARTUP and memory.in_startup
         cell_switched = False
-        if len(self.cell_tubes) > 1:
+        if len(self.cells) > 1:
             if engaged_now or requested == TubeMode.STARTUP:
-                self._select_cell_for(float(nu[0]))
+                self.cells.select_for(float(nu[0]))
             else:
                 cell_switched = self._maybe_switch_cell(state, v_d, requested)
         if engaged_now and not self._tube_feasible_from(state, v_d, requested):
             requested, engaged_now = TubeMode.STARTUP, False  # engagement deferred (docstring)
         mode = requested
-        tau = np.zeros(3)
-        tau_raw = np.zeros(3)
-        u_nom = np.zeros(3)
-        nu_bar = nu.copy()
-        info: dict = {"t": t, "mode": int(mode), "engaged_now": engaged_now, "speed_cell": self._cell,
-                      "cell_switched": cell_switched, "z": {}, "in_tube": {},
-                      "tube_level": {}, "omega_level": {}, "s0": {}, "success": {}, "solver": {}, "slack": {}}
-        speeds = None
         startup = mode == TubeMode.STARTUP
-        reinit = startup or engaged_now or not self._started
         ocp_mode = "guarded" if startup and self.variant == "tube" else mode.label
-        known_terms = self._known
-        sched_cache: dict[int, np.ndarray] = {}
-        for i, c in enumerate(CHANNELS):
-            rows = self._rows_idx[c]
-            x = nu[rows]
-            ocp = self.ocps[c]
-            if reinit or (cell_switched and c != "surge"):  # a cell switch re-engages heading and depth
-                self._x_bar[c] = x.copy()
-                self._active[c] = 1.0
-            x_bar = self._x_bar[c]
-            z = x - x_bar
-            gamma = self._gamma[c]
-            level = float(np.sqrt(max(float(z @ self._P[c] @ z), 0.0) / gamma)) if gamma > 0 else 0.0
-            active = self._active[c]
-            relative = level / active if active > 1e-12 else (0.0 if level == 0.0 else np.inf)
-            s0 = level if (ocp_mode == "flexible" and ocp.config.flexible_initial_level == "measured") else 0.0
-            x_d = v_d[rows]
-            known = known_terms.term(c, pose, nu, tau[0] if c == "depth" else 0.0)
-            if speeds is None:
-                sched = 1.0
-            else:
-                sched = sched_cache.get(ocp.horizon)
-                if sched is None:
-                    sched = sched_cache[ocp.horizon] = self._stage_speeds(speeds, ocp.horizon)
-            fb = 0.0 if startup else float(self._K[c] @ z)
-            prev = float(self._tau_prev[i])
-            t0 = stats.clock()
-            sol: ChannelSolution = ocp.solve(x_bar, self._u_prev[c], x_d, sched, known, ocp_mode, s0,
-                                             feedback=fb, applied_prev=prev)
-            for _ in range(1, ocp.config.sqp_iterations):
-                sol = ocp.solve(x_bar, self._u_prev[c], x_d, sched, known, ocp_mode, s0, shift=False,
-                                feedback=fb, applied_prev=prev)
-            stats.record(self._step_keys[c], t0)
-            if c == "surge":  # measured speed, propagated with the nominal plan's predicted change
-                speeds = nu[0] + (sol.plan_x[:, 0] - sol.plan_x[0, 0])
-            u0 = sol.u0
-            u_nom[i] = u0
-            raw = u0 if startup else u0 + fb
-            tau_raw[i] = raw
-            mag = self._magnitude[i]
-            value = min(max(raw, -mag), mag)
-            if self.config.rate_saturation:
-                value = min(max(value, prev - self._rate[i]), prev + self._rate[i])
-            tau[i] = value
-            # memory update: the QP's own prediction; ū_{k−1} ← ū_0
-            self._x_bar[c] = sol.plan_x[1].copy()
-            self._u_prev[c] = u0
-            self._active[c] = float(sol.s[1]) if ocp_mode == "flexible" else 1.0
-            nu_bar[rows] = x_bar
-            info["z"][c] = z
-            info["in_tube"][c] = relative <= 1.0 + 1e-9
-            info["tube_level"][c] = relative
-            info["omega_level"][c] = level
-            info["s0"][c] = s0
-            info["success"][c] = sol.success
-            info["solver"][c] = sol.solver
-            info["slack"][c] = sol.slack
-        self._tau_prev = tau.copy()
-        self._last_mode = mode
-        self._started = True
-        info["nominal_velocity"] = nu_bar
-        info["nominal_input"] = u_nom
-        info["tau_unsaturated"] = tau_raw
+        reinit = startup or engaged_now or not memory.started
+        restart = {c: reinit or (cell_switched and c != "surge") for c in CHANNELS}  # a switch re-engages h/d
+        record = StepRecorder(nu)
+
+        def start(i: int, c: str, ocp: ChannelOcp) -> ChannelStart:
+            return self._start_channel(i, c, ocp, nu, ocp_mode, startup, restart[c], record)
+
+        def settle(i: int, c: str, begin: ChannelStart, sol: ChannelSolution) -> float:
+            return self._settle_channel(i, c, begin, sol, startup, record)
+
+        run_channel_pass(self.ocps, self._known, pose, nu, v_d, ocp_mode, start, settle, sqp_iterations=True,
+                         rigid_retry=False, timing=(stats, self._step_keys))
+        memory.tau_prev, memory.last_mode, memory.started = record.tau.copy(), mode, True
+        info = record.info(t, mode, engaged_now, self.cells.index, cell_switched)
         stats.record("tube.step", t_start)
-        return tau, info
+        return record.tau, info
 
-    def _select_cell_for(self, speed: float) -> None:
-        """Before the tube engages: the cell whose surge window contains ``speed`` (the active one if
-        it does; else the nearest window)."""
-        windows = self.cell_windows or [tuple(r) for r in self.cell_ranges]
+    def _start_channel(self, i: int, c: str, ocp: ChannelOcp, nu: np.ndarray, ocp_mode: str, startup: bool,
+                       restart: bool, record: StepRecorder) -> ChannelStart:
+        """Channel ``c``'s OCP start of this step: ``x̄ = x`` when (re-)engaging, the error level
+        ``sqrt(z'Pz/γ)`` (rigid units) and relative to the active tube, ``s_0``, the feedback ``K z``."""
+        x, memory = nu[self._rows_idx[c]], self._memory
+        if restart:
+            memory.x_bar[c] = x.copy()
+            memory.active[c] = 1.0
+        x_bar = memory.x_bar[c]
+        z = x - x_bar
+        K, P, gamma, _ = self.cells.feedback
+        level = float(np.sqrt(max(float(z @ P[c] @ z), 0.0) / gamma[c])) if gamma[c] > 0 else 0.0
+        active = memory.active[c]
+        relative = level / active if active > 1e-12 else (0.0 if level == 0.0 else np.inf)
+        s0 = level if (ocp_mode == "flexible" and ocp.config.flexible_initial_level == "measured") else 0.0
+        record.start(c, z, relative, level, s0)
+        feedback = 0.0 if startup else float(K[c] @ z)
+        return ChannelStart(x_bar, memory.u_prev[c], float(memory.tau_prev[i]), s0, feedback)
 
-        def distance(j: int) -> float:
-            lo, hi = windows[j]
-            return max(lo - speed, speed - hi, 0.0)
-
-        if distance(self._cell) > 0.0:
-            best = min(range(len(windows)), key=distance)
-            if best != self._cell:
-                self._switch_cell(best)
+    def _settle_channel(self, i: int, c: str, begin: ChannelStart, sol: ChannelSolution, startup: bool,
+                        record: StepRecorder) -> float:
+        """``τ_c = sat(ū_0 + K z)`` (Algorithm 2, line 8) and the memory update: ``x̄ ← x̄_1`` of the
+        QP's own prediction, ``ū_{k−1} ← ū_0``, the active level ``s_1`` (1 after a rigid step)."""
+        u0 = sol.u0
+        raw = u0 if startup else u0 + begin.feedback
+        mag = self._magnitude[i]
+        value = min(max(raw, -mag), mag)
+        if self.config.rate_saturation:
+            value = min(max(value, begin.applied_prev - self._rate[i]), begin.applied_prev + self._rate[i])
+        memory = self._memory
+        memory.x_bar[c] = sol.plan_x[1].copy()
+        memory.u_prev[c] = u0
+        memory.active[c] = float(sol.s[1]) if sol.mode == "flexible" else 1.0
+        record.settle(i, c, self._rows_idx[c], begin.x_bar, raw, value, sol)
+        return value
 
     def _maybe_switch_cell(self, state: np.ndarray, v_d: np.ndarray, mode: TubeMode) -> bool:
-        """In tube mode: move to the neighbouring cell the surge command points to, if the surge
-        nominal is already inside that cell's window and the tube can re-engage there.
+        """In tube mode: move to the neighbouring cell the surge command points to
+        (:meth:`SpeedCells.switch_target <auv_drake.control.tube.speed_cells.SpeedCells.switch_target>`)
+        if the tube can re-engage there.
 
-        The surge nominal is held in the active cell's window; when the command ``v_d[0]`` lies
-        beyond it, the nominal presses against the window's edge, which lies inside the neighbour's
-        window (cells overlap by twice the surge tube plus a margin). Then heading and depth
-        re-engage under the neighbour's certificates with ``x̄ = x`` (the same checks as the first
-        engagement, :meth:`_tube_feasible_from`); the surge nominal is kept, so the measured speed
-        ``x̄_u + z_u`` stays inside the new cell's range. Otherwise the cell is kept (the measured
-        speed stays in the old cell's range by the same argument). Without ``hold_speed_range`` there
-        are no windows and no switch in tube mode (the speed precondition is then only reported).
+        Heading and depth re-engage under the neighbour's certificates with ``x̄ = x`` (the same
+        checks as the first engagement, :meth:`_tube_feasible_from`); the surge nominal is kept, so
+        the measured speed ``x̄_u + z_u`` stays inside the new cell's range. Otherwise the cell is
+        kept (the measured speed stays in the old cell's range by the same argument). Without
+        ``hold_speed_range`` there are no windows and no switch in tube mode (the speed
+        precondition is then only reported).
         """
-        if self.cell_windows is None:
+        target = self.cells.switch_target(float(v_d[0]), float(self._memory.x_bar["surge"][0]))
+        if target is None:
             return False
-        lo, hi = self.cell_windows[self._cell]
-        command = float(v_d[0])
-        target = self._cell + 1 if command > hi else (self._cell - 1 if command < lo else self._cell)
-        if target == self._cell or not 0 <= target < len(self.cell_tubes):
-            return False
-        nominal_speed = float(self._x_bar["surge"][0])
-        t_lo, t_hi = self.cell_windows[target]
-        if not t_lo - 1e-12 <= nominal_speed <= t_hi + 1e-12:
-            return False
-        previous = self._cell
-        self._switch_cell(target)
+        previous = self.cells.index
+        self.cells.switch_to(target)
         # the trial restores the memory and the counters itself; the old cell's OCPs were not touched
-        if self._tube_feasible_from(state, v_d, mode, surge_start=self._x_bar["surge"]):
+        if self._tube_feasible_from(state, v_d, mode, surge_start=self._memory.x_bar["surge"]):
             return True
-        self._activate(previous)
+        self.cells.activate(previous)
         return False
 
     def _tube_feasible_from(self, state: np.ndarray, v_d: np.ndarray, mode: TubeMode,
@@ -438,64 +323,28 @@ class TubeController:
 
         ``surge_start``: start surge from this nominal instead of the measurement (a speed-cell
         switch re-engages heading and depth only; surge must then be feasible, its terminal
-        constraint may stay relaxed)."""
+        constraint may stay relaxed: its slack measures a command it cannot reach, e.g. a stop
+        command while the vehicle is ahead of the path, in either cell). No rigid retry here."""
         pose, nu = state[:5], state[5:]
         starts = {c: nu[self._rows_idx[c]] for c in CHANNELS}
         if surge_start is not None:
             starts["surge"] = np.asarray(surge_start, float)
-        for i, c in enumerate(CHANNELS):
-            x = starts[c]
-            box = self.ocps[c].nominal_box
-            if np.any(x < box.lower) or np.any(x > box.upper) or abs(self._tau_prev[i]) > box.input_max:
-                return False
+        memory = self._memory
+        if not inside_nominal_boxes(self.ocps, starts, memory.tau_prev):
+            return False
         saved, counters = self.get_memory(), self.stats.counters()
-        ok = True
-        speeds = None
-        for c in CHANNELS:
-            ocp = self.ocps[c]
-            x = starts[c]
-            known = self._known.term(c, pose, nu, 0.0)
-            sched = 1.0 if speeds is None else self._stage_speeds(speeds, ocp.horizon)
-            sol = ocp.solve(x, self._u_prev[c], v_d[list(CHANNEL_ROWS[c])], sched, known, mode.label,
-                            applied_prev=float(self._tau_prev[CHANNELS.index(c)]))
-            if c == "surge":
-                speeds = nu[0] + (sol.plan_x[:, 0] - sol.plan_x[0, 0])
-            # feasible, with the terminal constraint met; surge kept through a cell switch only needs to
-            # stay feasible in its new window (its terminal slack measures a command it cannot reach,
-            # e.g. a stop command while the vehicle is ahead of the path, in either cell)
+
+        def start(i: int, c: str, ocp: ChannelOcp) -> ChannelStart:
+            return ChannelStart(starts[c], memory.u_prev[c], float(memory.tau_prev[i]))
+
+        def settle(i: int, c: str, begin: ChannelStart, sol: ChannelSolution) -> float | None:
             relaxed = c == "surge" and surge_start is not None
-            if not sol.success or (sol.slack > 1e-6 and not relaxed):
-                ok = False
-                break
+            return 0.0 if sol.success and (relaxed or not sol.slack > 1e-6) else None  # input 0: trial known terms
+
+        ok = run_channel_pass(self.ocps, self._known, pose, nu, v_d, mode.label, start, settle)
         self.set_memory(saved)
         self.stats.restore_counters(counters)
         return ok
-
-    def surge_speed_window(self, cell: int | None = None) -> tuple[float, float]:
-        """``[lo + h_u, hi − h_u]``: the heading/depth ``speed_range`` intersection of speed cell ``cell``
-        (default the active one) shrunk by the surge tube's speed support ``h_u = sqrt(γ (P⁻¹)_uu)``
-        (the surge nominal's window in tube modes).
-
-        Raises ``ValueError`` when the window is empty (a speed range narrower than the surge tube).
-        """
-        tubes = self.cell_tubes[self._cell if cell is None else cell]
-        lo = max(float(tubes[c].speed_range[0]) for c in ("heading", "depth"))
-        hi = min(float(tubes[c].speed_range[1]) for c in ("heading", "depth"))
-        P_inv = np.linalg.inv(self._P["surge"])
-        h = float(np.sqrt(max(self._gamma["surge"] * P_inv[0, 0], 0.0)))
-        if lo + h > hi - h:
-            raise ValueError(f"surge speed window empty: speed range {lo:g}-{hi:g} m/s is narrower than "
-                             f"twice the surge tube's speed support {h:g} m/s")
-        return lo + h, hi - h
-
-    @staticmethod
-    def _stage_speeds(surge_plan: np.ndarray, horizon: int) -> np.ndarray:
-        """Scheduled speed per stage: the surge plan, extended by its last value (floored at 0.05)."""
-        out = np.empty(horizon)
-        m = min(horizon, surge_plan.size)
-        out[:m] = surge_plan[:m]
-        out[m:] = surge_plan[-1]
-        return np.maximum(out, 0.05)
 
     def nominal_velocity(self, measured_velocity: np.ndarray) -> np.ndarray:
         """``ν̄_k`` (5, ν layout) the next :meth:`step` will start from, given the measured ``ν_k``.
@@ -504,42 +353,8 @@ class TubeController:
         the measured ones. Use it as ``LmpcGuidance.step(previous_speed=…)`` for the paper's
         reading of eq. (29) (``v̄_{0|t}`` = the nominal speed of the tube).
         """
-        nu = np.asarray(measured_velocity, float).copy()
-        if self.variant == "mpc" or not self._started or self._last_mode == TubeMode.STARTUP:
-            return nu
-        for c in CHANNELS:
-            nu[list(CHANNEL_ROWS[c])] = self._x_bar[c]
-        return nu
+        return self._memory.nominal_velocity(measured_velocity, measured=self.variant == "mpc")
 
     def nominal_states(self) -> Mapping[str, np.ndarray]:
         """The current nominal channel states ``x̄`` (for the next step)."""
-        return {c: v.copy() for c, v in self._x_bar.items()}
-
-
-class KnownTerms:
-    """:func:`~auv_drake.model.channels.channel_known_term` with the constants precomputed.
-
-    The same formulas (tested equal), evaluated with plain floats and a cached ``M_c⁻¹``: the library
-    function rebuilds the inertia matrix and solves with it on every call (≈ 30 µs each).
-    """
-
-    def __init__(self, vehicle: VehicleParameters) -> None:
-        p, m = vehicle, vehicle.mass
-        self._c = (p.X_wq - m, p.X_qq, p.X_vr + m, p.X_rr, p.weight - p.buoyancy, m * p.z_g,
-                   p.z_g * p.weight, p.X_uu, m - p.X_udot)
-        mass = vehicle.mass_matrix()
-        self._minv = {c: np.linalg.inv(mass[np.ix_(CHANNEL_ROWS[c], CHANNEL_ROWS[c])]) for c in CHANNELS}
-
-    def term(self, name: str, pose: np.ndarray, velocity: np.ndarray, thrust: float = 0.0) -> np.ndarray:
-        """``M_c⁻¹ d`` of channel ``name`` (as ``channel_known_term``)."""
-        xwq, xqq, xvr, xrr, wmb, mzg, zgw, xuu, mx = self._c
-        u, v, w, q, r = velocity.tolist()
-        theta = float(pose[3])
-        if name == "heading":
-            return self._minv[name][:, 0] * (-mzg * q * r)
-        surge_force = xwq * w * q + xqq * q * q + xvr * v * r + xrr * r * r - wmb * math.sin(theta)
-        if name == "surge":
-            return self._minv[name][:, 0] * surge_force
-        a_x = (xuu * u * abs(u) + surge_force + thrust) / mx
-        force = np.array([wmb * math.cos(theta), -zgw * math.sin(theta) + mzg * v * r - mzg * a_x])
-        return self._minv[name] @ force
+        return {c: v.copy() for c, v in self._memory.x_bar.items()}
