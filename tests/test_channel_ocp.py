@@ -307,3 +307,24 @@ def test_flexible_bounds_from_levels_equal_the_reference_build():
             for a, b in zip(fast.as_tuple(), ref.as_tuple()):
                 assert np.array_equal(a, b)
             assert fast.feasible == ref.feasible
+
+
+@pytest.mark.parametrize("name", ["surge", "heading", "depth"])
+def test_rigid_retry_answers_a_flexible_qp_with_empty_bounds(name):
+    """From an ``s_0`` past the last level with a non-empty flexible set (eqs. 38–39) the flexible QP
+    fails; with ``rigid_retry`` the same call is answered by the rigid OCP (eq. 14): the same plan
+    as a rigid solve from the same memory, counted as a retry and not as a fallback."""
+    ocp, rigid = _ocp(name), _ocp(name)
+    s0 = next(s for s in np.linspace(0.0, 50.0, 1001) if not ocp.mode_bounds["flexible"](s).feasible)
+    x0 = np.array([1.0]) if name == "surge" else np.zeros(2)
+    u_prev = 0.0
+    for o in (ocp, rigid):
+        o.reset(x0, u_prev)
+    plain = ocp.solve(x0, u_prev, x0, 1.0, mode="flexible", s0=s0)
+    assert not plain.success and plain.mode == "flexible" and ocp.fallbacks == 1 and ocp.rigid_retries == 0
+    ocp.reset(x0, u_prev)
+    retried = ocp.solve(x0, u_prev, x0, 1.0, mode="flexible", s0=s0, rigid_retry=True)
+    expected = rigid.solve(x0, u_prev, x0, 1.0, mode="rigid")
+    assert retried.success and retried.mode == "rigid" and ocp.rigid_retries == 1 and ocp.fallbacks == 1
+    assert retried.u0 == expected.u0 and np.array_equal(retried.plan_x, expected.plan_x)
+    assert np.array_equal(retried.s, expected.s)

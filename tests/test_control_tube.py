@@ -237,3 +237,63 @@ def test_known_terms_match_the_model_library():
         for c in ("surge", "heading", "depth"):
             np.testing.assert_allclose(known.term(c, pose, nu, thrust),
                                        channel_known_term(vehicle, c, pose, nu, thrust), rtol=1e-12, atol=1e-15)
+
+
+def _engaged_in_flexible_mode():
+    """A tube controller engaged in flexible mode at 1 m/s (``x̄ = x``), and its command."""
+    ctl = _controller()
+    v_d = np.array([1.0, 0.0, 0.0, 0.0, 0.0])
+    ctl.step(0.0, _state(), v_d, TubeMode.STARTUP)
+    _, info = ctl.step(T, _state(), v_d, TubeMode.FLEXIBLE)
+    assert info.engaged_now and info.mode == TubeMode.FLEXIBLE
+    return ctl, v_d
+
+
+def test_failed_flexible_qp_is_retried_with_the_rigid_tube():
+    """A surge error of 0.25 m/s puts the measured level ``s_0 = sqrt(z'Pz/γ)`` past the level from
+    which the flexible tube's tightened set is empty (eqs. 38–39): the flexible QP fails, the rigid
+    OCP of the same channel (eq. 14) from the same nominal answers, no fallback is counted and the
+    channel's active tube is the rigid one at the next step."""
+    ctl, v_d = _engaged_in_flexible_mode()
+    surge = ctl.ocps["surge"]
+    x_bar = ctl.nominal_states()["surge"][0]
+    z = 0.25
+    s0 = float(np.sqrt(np.asarray(ctl.tubes["surge"].P).item() * z * z / ctl.tubes["surge"].gamma))
+    assert not surge.mode_bounds["flexible"](s0).feasible and surge.mode_bounds["rigid"]().feasible
+    failures = ctl.qp_failures
+    tau, info = ctl.step(2 * T, _state(u=x_bar + z), v_d, TubeMode.FLEXIBLE)
+    assert info.mode == TubeMode.FLEXIBLE and info.s0["surge"] == pytest.approx(s0)
+    assert info.channel_mode == {"surge": "rigid", "heading": "flexible", "depth": "flexible"}
+    assert info.rigid_retries == ("surge",) and all(info.success.values())
+    assert ctl.rigid_retries == surge.rigid_retries == 1
+    assert ctl.qp_failures == failures + 1 and surge.empty_bounds == 1  # the flexible QP, not the retry
+    assert ctl.fallbacks == 0
+    assert np.all(np.abs(tau) <= MAG + 1e-12)
+    # the next step measures the surge error against the rigid tube (active level 1)
+    assert ctl.memory_layout.get(ctl.get_memory(), "active_level")[0] == 1.0
+
+
+def test_fallback_is_counted_when_the_rigid_retry_fails_too():
+    """Negative: a surge error of 2 m/s asks a feedback ``K z`` beyond the thrust limit, so the stage-0
+    rows of the applied input are empty in every mode: the flexible QP and its rigid retry fail, the
+    shifted plan answers and the fallback is counted (once, besides the retry)."""
+    ctl, v_d = _engaged_in_flexible_mode()
+    x_bar = ctl.nominal_states()["surge"][0]
+    tau, info = ctl.step(2 * T, _state(u=x_bar + 2.0), v_d, TubeMode.FLEXIBLE)
+    assert not info.success["surge"] and info.channel_mode["surge"] == "rigid" and info.solver["surge"] == "none"
+    assert ctl.rigid_retries == 1 and ctl.fallbacks == 1 and ctl.ocps["surge"].fallbacks == 1
+    assert ctl.qp_failures == 2  # the flexible QP and the rigid retry
+    assert np.all(np.abs(tau) <= MAG + 1e-12)
+
+
+def test_no_rigid_retry_outside_the_flexible_mode():
+    """The retry is for flexible steps only: the same 2 m/s error in rigid mode is one failed QP and
+    one fallback, no retry."""
+    ctl = _controller()
+    v_d = np.array([1.0, 0.0, 0.0, 0.0, 0.0])
+    ctl.step(0.0, _state(), v_d, TubeMode.STARTUP)
+    ctl.step(T, _state(), v_d, TubeMode.RIGID)
+    x_bar = ctl.nominal_states()["surge"][0]
+    _, info = ctl.step(2 * T, _state(u=x_bar + 2.0), v_d, TubeMode.RIGID)
+    assert info.channel_mode["surge"] == "rigid" and not info.success["surge"] and info.rigid_retries == ()
+    assert ctl.rigid_retries == 0 and ctl.fallbacks == 1 and ctl.qp_failures == 1

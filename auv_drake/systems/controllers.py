@@ -129,9 +129,10 @@ SIGNALS = {
     "unsaturated_actuation": len(CHANNELS),
     "speed_cell": 1,
 }
-_COUNTERS = ("qp_failures", "fallbacks", "solves")
+_COUNTERS = ("qp_failures", "fallbacks", "solves", "rigid_retries")
 TubeMpcCounters = namedview("TubeMpcCounters", [f"{name}_{c}" for name in _COUNTERS for c in CHANNELS])
-"""Layout of the TubeMpcSystem's ``counters`` group: QP failures, fallbacks and solves per channel."""
+"""Layout of the TubeMpcSystem's ``counters`` group: QP failures, fallbacks, solves and rigid retries
+(failed flexible QPs solved again with the rigid tube) per channel."""
 TubeMpcFaults = namedview("TubeMpcFaults", ["non_finite_measurements", "solver_exceptions"])
 """Layout of the TubeMpcSystem's ``faults`` group: steps held because of a fault."""
 
@@ -248,7 +249,7 @@ class TubeMpcSystem(LeafSystem):
         return {name: int(getattr(values, name)) for name in TubeMpcFaults.get_fields()}
 
     def counters(self, context: Context) -> dict[str, dict[str, int]]:
-        """Counted QP failures, fallbacks and solves per channel (from this system's context)."""
+        """Counted QP failures, fallbacks, solves and rigid retries per channel (from this system's context)."""
         values = TubeMpcCounters(context.get_discrete_state(self._counter_index).get_value())
         return {name: {c: int(getattr(values, f"{name}_{c}")) for c in CHANNELS} for name in _COUNTERS}
 
@@ -336,7 +337,7 @@ class PathTrackingController(Diagram):
             trigger.stats = self.stats
 
     def statistics(self, root_context: Context) -> dict[str, object]:
-        """Controller figures for ``metrics.json``: step times, QP failures, fallbacks."""
+        """Controller figures for ``metrics.json``: step times, QP failures, fallbacks, rigid retries."""
         context = self.tube_mpc.GetMyContextFromRoot(root_context)
         counters = self.tube_mpc.counters(context)
         tube_faults = self.tube_mpc.faults(context)
@@ -357,9 +358,11 @@ class PathTrackingController(Diagram):
             },
             "qp_failures": sum(counters["qp_failures"].values()) + guidance.qp_failures,
             "fallbacks": sum(counters["fallbacks"].values()) + guidance.fallbacks + exceptions,
+            "rigid_retries": sum(counters["rigid_retries"].values()),
             "faults": {"lmpc": lmpc_faults, "tube_mpc": tube_faults},
             "qp_failures_by_channel": {**counters["qp_failures"], "lmpc": guidance.qp_failures},
             "fallbacks_by_channel": {**counters["fallbacks"], "lmpc": guidance.fallbacks},
+            "rigid_retries_by_channel": dict(counters["rigid_retries"]),
             "certified_fraction": self.synthesis.certified_fractions(),
             "speed_cells": self._speed_cell_figures(),
         }

@@ -248,7 +248,7 @@ class TubeController:
             return self._settle_channel(i, c, begin, sol, startup, record)
 
         run_channel_pass(self.ocps, self._known, pose, nu, v_d, ocp_mode, start, settle, sqp_iterations=True,
-                         rigid_retry=False, timing=(stats, self._step_keys))
+                         rigid_retry=ocp_mode == "flexible", timing=(stats, self._step_keys))
         memory.tau_prev, memory.last_mode, memory.started = record.tau.copy(), mode, True
         info = record.info(t, mode, engaged_now, self.cells.index, cell_switched)
         stats.record("tube.step", t_start)
