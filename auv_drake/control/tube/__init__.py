@@ -1,8 +1,11 @@
 """Tube control (paper Fig. 2, "event trigger" and "tube MPC"): the per-channel tube MPC and its trigger.
 
 - :mod:`.tube_controller`: :class:`~.tube_controller.TubeController`, the three channel OCPs plus
-  the ancillary feedback ``ū + K z`` (Algorithm 2), including the speed cells (one certificate per
-  cell of the surge schedule, ``docs/design.md`` §11.1);
+  the ancillary feedback ``ū + K z`` (Algorithm 2), composed of
+  :mod:`.speed_cells` (:class:`~.speed_cells.SpeedCells`: one certificate per cell of the surge
+  schedule, ``docs/design.md`` §11.1), :mod:`.channel_pass` (the pass over the channels shared by
+  the step and the trial solve), :mod:`.tube_memory` (the memory vector) and :mod:`.step_info`
+  (:class:`~.step_info.TubeStepInfo`, what a step reports);
 - :mod:`.trigger`: the event trigger (:class:`~.trigger.EventTrigger`) and the modes
   (:class:`~.trigger.TubeMode`);
 - :mod:`.channel_ocp`: the condensed channel QP (eqs. 13–15, 38), composed of the parts in

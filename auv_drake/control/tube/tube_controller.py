@@ -7,7 +7,8 @@ trigger (``mode``) of the *same* step — no sample delay::
         x_c     = measured channel state            (surge u; heading (v, r); depth (w, q))
         mode    = startup  → OCP "guarded"  from x̄ := x_c      (original input/rate, X ⊖ s_1 Ω at stage 1)
                   rigid    → OCP "rigid"    from x̄              (eq. 14, offline tightening)
-                  flexible → OCP "flexible" from x̄              (eq. 38 fast path)
+                  flexible → OCP "flexible" from x̄              (eq. 38 fast path; if it fails,
+                             OCP "rigid" from x̄, the rigid retry)
         τ_c     = sat(ū_0 + K (x_c − x̄))                        (Algorithm 2, line 8)
                   (stage-0 input/rate rows of the OCP imposed exactly on this τ_c, see
                   ChannelOcp.solve(feedback, applied_prev))
@@ -107,6 +108,9 @@ __all__ = ["TubeController", "VARIANTS", "KnownTerms", "TubeStepInfo"]
 
 VARIANTS = ("tube", "mpc")
 
+_ROWS = {c: np.array(CHANNEL_ROWS[c], dtype=np.intp) for c in CHANNELS}
+_STEP_KEYS = {c: f"{c}.step" for c in CHANNELS}
+
 
 class TubeController:
     """The tube MPC (``rtmpc``/``atmpc``) or the nominal MPC baseline (``mpc``).
@@ -151,8 +155,6 @@ class TubeController:
         self._memory = TubeMemory(self.cells.memory_sizes(), tau0)
         self.memory_layout = self._memory.layout
         """The fields of :meth:`get_memory` (:class:`~auv_drake.control.tube.tube_memory.TubeMemory`)."""
-        self._step_keys = {c: f"{c}.step" for c in CHANNELS}
-        self._rows_idx = {c: np.array(CHANNEL_ROWS[c], dtype=np.intp) for c in CHANNELS}
         self._magnitude, self._rate = self.magnitude.tolist(), self.rate.tolist()
         self._known = KnownTerms(vehicle)
 
@@ -248,7 +250,7 @@ class TubeController:
             return self._settle_channel(i, c, begin, sol, startup, record)
 
         run_channel_pass(self.ocps, self._known, pose, nu, v_d, ocp_mode, start, settle, sqp_iterations=True,
-                         rigid_retry=ocp_mode == "flexible", timing=(stats, self._step_keys))
+                         rigid_retry=ocp_mode == "flexible", timing=(stats, _STEP_KEYS))
         memory.tau_prev, memory.last_mode, memory.started = record.tau.copy(), mode, True
         info = record.info(t, mode, engaged_now, self.cells.index, cell_switched)
         stats.record("tube.step", t_start)
@@ -258,7 +260,7 @@ class TubeController:
                        restart: bool, record: StepRecorder) -> ChannelStart:
         """Channel ``c``'s OCP start of this step: ``x̄ = x`` when (re-)engaging, the error level
         ``sqrt(z'Pz/γ)`` (rigid units) and relative to the active tube, ``s_0``, the feedback ``K z``."""
-        x, memory = nu[self._rows_idx[c]], self._memory
+        x, memory = nu[_ROWS[c]], self._memory
         if restart:
             memory.x_bar[c] = x.copy()
             memory.active[c] = 1.0
@@ -287,7 +289,7 @@ class TubeController:
         memory.x_bar[c] = sol.plan_x[1].copy()
         memory.u_prev[c] = u0
         memory.active[c] = float(sol.s[1]) if sol.mode == "flexible" else 1.0
-        record.settle(i, c, self._rows_idx[c], begin.x_bar, raw, value, sol)
+        record.settle(i, c, _ROWS[c], begin.x_bar, raw, value, sol)
         return value
 
     def _maybe_switch_cell(self, state: np.ndarray, v_d: np.ndarray, mode: TubeMode) -> bool:
@@ -326,7 +328,7 @@ class TubeController:
         constraint may stay relaxed: its slack measures a command it cannot reach, e.g. a stop
         command while the vehicle is ahead of the path, in either cell). No rigid retry here."""
         pose, nu = state[:5], state[5:]
-        starts = {c: nu[self._rows_idx[c]] for c in CHANNELS}
+        starts = {c: nu[_ROWS[c]] for c in CHANNELS}
         if surge_start is not None:
             starts["surge"] = np.asarray(surge_start, float)
         memory = self._memory

@@ -7,5 +7,7 @@
 - :mod:`.layout`: the stacked rows of the QP and the terminal polytope;
 - :mod:`.solvers`: the solver chain (active set → Clarabel → OSQP → shifted plan);
 - :mod:`.kernels`: the compiled assembly (linearisation to rows in one numba call, and the flexible
-  bounds), tested against the numpy methods of the parts above.
+  bounds), tested against the numpy methods of the parts above;
+- :mod:`.assembly`: the two assemblers a channel OCP is given, the compiled kernel and the numpy
+  reference.
 """
