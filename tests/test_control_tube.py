@@ -47,7 +47,7 @@ def test_feedback_law_and_nominal_advance():
     v_d = np.array([1.0, -0.01, 0.0, 0.0, 0.02])
     ctl.step(0.0, _state(), v_d, TubeMode.STARTUP)
     tau0, info0 = ctl.step(T, _state(), v_d, TubeMode.FLEXIBLE)  # engages: x̄ = x
-    assert info0["engaged_now"] and all(info0["success"].values())
+    assert info0.engaged_now and all(info0.success.values())
     nominal = ctl.nominal_states()
     # next step in tube mode from a perturbed measurement: τ = ū_0 + K (x − x̄), x̄ the QP's prediction
     x = _state(u=1.01, v=0.002, w=-0.001, q=0.001, r=0.003)
@@ -55,14 +55,14 @@ def test_feedback_law_and_nominal_advance():
     for c in nominal:
         assert np.allclose(nominal[c], predicted[c])
     tau, info = ctl.step(2 * T, x, v_d, TubeMode.FLEXIBLE)
-    assert not info["engaged_now"]
+    assert not info.engaged_now
     for i, c in enumerate(("surge", "heading", "depth")):
         rows = {"surge": [5], "heading": [6, 9], "depth": [7, 8]}[c]
         z = x[rows] - nominal[c]
-        expected = info["nominal_input"][i] + float(np.asarray(ctl.tubes[c].K).reshape(-1) @ z)
-        assert info["tau_unsaturated"][i] == pytest.approx(expected)
+        expected = info.nominal_input[i] + float(np.asarray(ctl.tubes[c].K).reshape(-1) @ z)
+        assert info.tau_unsaturated[i] == pytest.approx(expected)
         assert tau[i] == pytest.approx(np.clip(expected, -MAG[i], MAG[i]))
-        assert np.allclose(info["z"][c], z)
+        assert np.allclose(info.z[c], z)
 
 
 def test_input_depends_on_the_same_step_measurement():
@@ -96,8 +96,8 @@ def test_engagement_resets_nominal_to_measurement():
     ctl.step(0.0, _state(u=0.9), v_d, TubeMode.STARTUP)
     x = _state(u=1.0, v=0.01)
     _, info = ctl.step(T, x, v_d, TubeMode.FLEXIBLE)
-    assert info["engaged_now"]
-    assert all(np.allclose(z, 0.0) for z in info["z"].values())
+    assert info.engaged_now
+    assert all(np.allclose(z, 0.0) for z in info.z.values())
 
 
 def test_engagement_deferred_while_the_surge_window_is_out_of_reach():
@@ -111,12 +111,12 @@ def test_engagement_deferred_while_the_surge_window_is_out_of_reach():
     assert ctl.speed_window == pytest.approx((0.96, 1.19))
     ctl.step(0.0, _state(u=0.8), v_d, TubeMode.STARTUP)
     _, info = ctl.step(T, _state(u=0.95, v=0.01), v_d, TubeMode.FLEXIBLE)
-    assert not info["engaged_now"] and info["mode"] == TubeMode.STARTUP
+    assert not info.engaged_now and info.mode == TubeMode.STARTUP
     free = TubeController(VEHICLE, _tubes(), dataclasses.replace(SCENARIO.controllers, hold_speed_range=False), T,
                           MAG, RATE, "tube")
     free.step(0.0, _state(u=0.8), v_d, TubeMode.STARTUP)
     _, info = free.step(T, _state(u=0.95, v=0.01), v_d, TubeMode.FLEXIBLE)
-    assert info["engaged_now"]
+    assert info.engaged_now
 
 
 def _simulate(variant, policy, duration, tubes=None, scale=1.0, trigger=None, log_info=None):
@@ -191,14 +191,14 @@ def test_tube_on_synthesised_tubes_at_the_certified_fraction():
     errors, modes, taus, ctl = _simulate("tube", "event", 30.0, tubes=synthesis, scale=synthesis.certified_fraction,
                                          trigger=trigger, log_info=records)
     assert ctl.fallbacks == 0
-    applied = np.array([r[0]["mode"] for r in records])
+    applied = np.array([r[0].mode for r in records])
     tube = applied > 0
     # engagement waits for the thrust to come inside its nominal bound and the speed into the surge
     # window (docs/design.md §9): ≈ 11 s of start-up on this path
     assert tube.sum() > 0.6 * len(applied)
     assert np.mean(applied[tube] == TubeMode.FLEXIBLE) > 0.9
     for c in ("surge", "heading", "depth"):
-        assert all(r[0]["in_tube"][c] for r, m in zip(records, tube) if m)
+        assert all(r[0].in_tube[c] for r, m in zip(records, tube) if m)
     nu = np.array([r[1][5:] for r in records])[tube]
     assert np.all(nu[:, 0] >= 0.0) and np.all(nu[:, 0] <= 1.2)
     assert np.all(np.abs(nu[:, 1:]) <= np.array([0.06, 0.02, 0.07, 0.11]))
@@ -237,3 +237,63 @@ def test_known_terms_match_the_model_library():
         for c in ("surge", "heading", "depth"):
             np.testing.assert_allclose(known.term(c, pose, nu, thrust),
                                        channel_known_term(vehicle, c, pose, nu, thrust), rtol=1e-12, atol=1e-15)
+
+
+def _engaged_in_flexible_mode():
+    """A tube controller engaged in flexible mode at 1 m/s (``x̄ = x``), and its command."""
+    ctl = _controller()
+    v_d = np.array([1.0, 0.0, 0.0, 0.0, 0.0])
+    ctl.step(0.0, _state(), v_d, TubeMode.STARTUP)
+    _, info = ctl.step(T, _state(), v_d, TubeMode.FLEXIBLE)
+    assert info.engaged_now and info.mode == TubeMode.FLEXIBLE
+    return ctl, v_d
+
+
+def test_failed_flexible_qp_is_retried_with_the_rigid_tube():
+    """A surge error of 0.25 m/s puts the measured level ``s_0 = sqrt(z'Pz/γ)`` past the level from
+    which the flexible tube's tightened set is empty (eqs. 38–39): the flexible QP fails, the rigid
+    OCP of the same channel (eq. 14) from the same nominal answers, no fallback is counted and the
+    channel's active tube is the rigid one at the next step."""
+    ctl, v_d = _engaged_in_flexible_mode()
+    surge = ctl.ocps["surge"]
+    x_bar = ctl.nominal_states()["surge"][0]
+    z = 0.25
+    s0 = float(np.sqrt(np.asarray(ctl.tubes["surge"].P).item() * z * z / ctl.tubes["surge"].gamma))
+    assert not surge.mode_bounds["flexible"](s0).feasible and surge.mode_bounds["rigid"]().feasible
+    failures = ctl.qp_failures
+    tau, info = ctl.step(2 * T, _state(u=x_bar + z), v_d, TubeMode.FLEXIBLE)
+    assert info.mode == TubeMode.FLEXIBLE and info.s0["surge"] == pytest.approx(s0)
+    assert info.channel_mode == {"surge": "rigid", "heading": "flexible", "depth": "flexible"}
+    assert info.rigid_retries == ("surge",) and all(info.success.values())
+    assert ctl.rigid_retries == surge.rigid_retries == 1
+    assert ctl.qp_failures == failures + 1 and surge.empty_bounds == 1  # the flexible QP, not the retry
+    assert ctl.fallbacks == 0
+    assert np.all(np.abs(tau) <= MAG + 1e-12)
+    # the next step measures the surge error against the rigid tube (active level 1)
+    assert ctl.memory_layout.get(ctl.get_memory(), "active_level")[0] == 1.0
+
+
+def test_fallback_is_counted_when_the_rigid_retry_fails_too():
+    """Negative: a surge error of 2 m/s asks a feedback ``K z`` beyond the thrust limit, so the stage-0
+    rows of the applied input are empty in every mode: the flexible QP and its rigid retry fail, the
+    shifted plan answers and the fallback is counted (once, besides the retry)."""
+    ctl, v_d = _engaged_in_flexible_mode()
+    x_bar = ctl.nominal_states()["surge"][0]
+    tau, info = ctl.step(2 * T, _state(u=x_bar + 2.0), v_d, TubeMode.FLEXIBLE)
+    assert not info.success["surge"] and info.channel_mode["surge"] == "rigid" and info.solver["surge"] == "none"
+    assert ctl.rigid_retries == 1 and ctl.fallbacks == 1 and ctl.ocps["surge"].fallbacks == 1
+    assert ctl.qp_failures == 2  # the flexible QP and the rigid retry
+    assert np.all(np.abs(tau) <= MAG + 1e-12)
+
+
+def test_no_rigid_retry_outside_the_flexible_mode():
+    """The retry is for flexible steps only: the same 2 m/s error in rigid mode is one failed QP and
+    one fallback, no retry."""
+    ctl = _controller()
+    v_d = np.array([1.0, 0.0, 0.0, 0.0, 0.0])
+    ctl.step(0.0, _state(), v_d, TubeMode.STARTUP)
+    ctl.step(T, _state(), v_d, TubeMode.RIGID)
+    x_bar = ctl.nominal_states()["surge"][0]
+    _, info = ctl.step(2 * T, _state(u=x_bar + 2.0), v_d, TubeMode.RIGID)
+    assert info.channel_mode["surge"] == "rigid" and not info.success["surge"] and info.rigid_retries == ()
+    assert ctl.rigid_retries == 0 and ctl.fallbacks == 1 and ctl.qp_failures == 1
