@@ -328,3 +328,26 @@ def test_rigid_retry_answers_a_flexible_qp_with_empty_bounds(name):
     assert retried.success and retried.mode == "rigid" and ocp.rigid_retries == 1 and ocp.fallbacks == 1
     assert retried.u0 == expected.u0 and np.array_equal(retried.plan_x, expected.plan_x)
     assert np.array_equal(retried.s, expected.s)
+
+
+@pytest.mark.parametrize("name", ["heading", "depth"])
+def test_relaxed_input_rows_answer_a_feedback_jump_beyond_the_rate_limit(name):
+    """A feedback ``K z`` that jumps by ten rate limits in one step (measurement noise in ``z``)
+    makes the stage-0 rows on the actual input infeasible (``|ū_0 + K z − τ_{k−1}| ≤ Δu_max`` needs
+    ``ū_0`` outside its bound); the QP is then solved with the nominal's own stage-0 rows: the plan
+    of a solve without ``applied_prev``, counted in ``input_rows_relaxed`` and not as a fallback.
+    With ``relax_input_rows`` off the same call is a fallback (the negative control)."""
+    ocp, plain = _ocp(name), _ocp(name)
+    cfg = dataclasses.replace(getattr(ControllersConfig(), name), relax_input_rows=False)
+    strict = ChannelOcp(name, VEHICLE, _tube(name), cfg, T)
+    x0, u_prev = np.zeros(2), 0.0
+    jump = 10.0 * LIMITS[name][1]
+    for o in (ocp, plain, strict):
+        o.reset(x0, u_prev)
+    refused = strict.solve(x0, u_prev, x0, 1.0, mode="rigid", feedback=jump, applied_prev=0.0)
+    assert not refused.success and strict.fallbacks == 1 and strict.input_rows_relaxed == 0
+    relaxed = ocp.solve(x0, u_prev, x0, 1.0, mode="rigid", feedback=jump, applied_prev=0.0)
+    expected = plain.solve(x0, u_prev, x0, 1.0, mode="rigid")
+    assert relaxed.success and relaxed.input_rows_relaxed and ocp.input_rows_relaxed == 1 and ocp.fallbacks == 0
+    assert relaxed.u0 == expected.u0 and np.array_equal(relaxed.plan_x, expected.plan_x)
+    assert not expected.input_rows_relaxed and plain.input_rows_relaxed == 0

@@ -282,8 +282,9 @@ class RunMetrics(Record):
     """One run's ``metrics.json``.
 
     The whole-run deviation figures sit at the top level of the file, as today; the controller's
-    entries (``step_time_ms``, ``qp_failures``, ``fallbacks``, ``rigid_retries``, ``certified_fraction``) and the
-    constraint entries are present only for the controllers that provide them (``None`` here).
+    entries (``step_time_ms``, ``qp_failures``, ``fallbacks``, ``rigid_retries``, ``input_rows_relaxed``,
+    ``certified_fraction``) and the constraint entries are present only for the controllers that
+    provide them (``None`` here).
     """
 
     controller: str | None = None
@@ -312,6 +313,7 @@ class RunMetrics(Record):
     qp_failures: int | None = None
     fallbacks: int | None = None
     rigid_retries: int | None = None
+    input_rows_relaxed: int | None = None
     certified_fraction: ChannelFigures | None = None
     constraint_violations: ViolationCounts | None = None
     constraint_violations_all_steps: ViolationCounts | None = None

@@ -24,7 +24,7 @@ KEY_FIGURES: tuple[str, ...] = (
 )
 _CONTAINMENT = ("tube_containment_surge", "tube_containment_heading", "tube_containment_depth")
 _VIOLATIONS = ("constraint_violations_state", "constraint_violations_input", "constraint_violations_rate")
-_EVENTS = ("fallbacks", "qp_failures", "rigid_retries")
+_EVENTS = ("fallbacks", "qp_failures", "rigid_retries", "input_rows_relaxed")
 _PERCENTILES = (50, 90, 99)
 #: Path-following figures (``docs/metrics.md``; ``metrics.json`` ``path_following`` flattened by
 #: ``flatten_metrics``) reported as median and 95th percentile over the runs that have them.

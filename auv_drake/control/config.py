@@ -199,6 +199,10 @@ class ChannelMpcConfig:
     decide'; the certified recursion bounds the error only when started from the actual level)
     or ``zero`` (eq. 38 literally, ``s_{0|t} = 0`` at every step, which under-tightens the first
     stages whenever ``z ≠ 0``; closed-loop figures are the same to 1 cm / 0.01°).
+    ``relax_input_rows``: when a tube-mode QP is infeasible with its stage-0 input and rate rows on
+    the actual input ``ū_0 + K z`` (measurement noise in ``z`` can move ``K z`` by more than the rate
+    limit in one step), solve it again with the nominal's own stage-0 rows and clip the actual input
+    to the magnitude and rate limits, instead of the shifted-plan fallback (``docs/design.md`` §7.2).
     """
 
     horizon: int = field(default=9, metadata={"positive": True})
@@ -209,6 +213,7 @@ class ChannelMpcConfig:
     terminal_facets: int = field(default=8, metadata={"positive": True})
     sqp_iterations: int = field(default=1, metadata={"positive": True})
     flexible_initial_level: str = field(default="measured", metadata={"choices": ("zero", "measured")})
+    relax_input_rows: bool = True
     solver: SolverConfig = SolverConfig()
 
 

@@ -129,10 +129,11 @@ SIGNALS = {
     "unsaturated_actuation": len(CHANNELS),
     "speed_cell": 1,
 }
-_COUNTERS = ("qp_failures", "fallbacks", "solves", "rigid_retries")
+_COUNTERS = ("qp_failures", "fallbacks", "solves", "rigid_retries", "input_rows_relaxed")
 TubeMpcCounters = namedview("TubeMpcCounters", [f"{name}_{c}" for name in _COUNTERS for c in CHANNELS])
-"""Layout of the TubeMpcSystem's ``counters`` group: QP failures, fallbacks, solves and rigid retries
-(failed flexible QPs solved again with the rigid tube) per channel."""
+"""Layout of the TubeMpcSystem's ``counters`` group: QP failures, fallbacks, solves, rigid retries
+(failed flexible QPs solved again with the rigid tube) and relaxed input rows (tube-mode QPs solved
+again with the nominal's own stage-0 rows) per channel."""
 TubeMpcFaults = namedview("TubeMpcFaults", ["non_finite_measurements", "solver_exceptions"])
 """Layout of the TubeMpcSystem's ``faults`` group: steps held because of a fault."""
 
@@ -359,10 +360,12 @@ class PathTrackingController(Diagram):
             "qp_failures": sum(counters["qp_failures"].values()) + guidance.qp_failures,
             "fallbacks": sum(counters["fallbacks"].values()) + guidance.fallbacks + exceptions,
             "rigid_retries": sum(counters["rigid_retries"].values()),
+            "input_rows_relaxed": sum(counters["input_rows_relaxed"].values()),
             "faults": {"lmpc": lmpc_faults, "tube_mpc": tube_faults},
             "qp_failures_by_channel": {**counters["qp_failures"], "lmpc": guidance.qp_failures},
             "fallbacks_by_channel": {**counters["fallbacks"], "lmpc": guidance.fallbacks},
             "rigid_retries_by_channel": dict(counters["rigid_retries"]),
+            "input_rows_relaxed_by_channel": dict(counters["input_rows_relaxed"]),
             "certified_fraction": self.synthesis.certified_fractions(),
             "speed_cells": self._speed_cell_figures(),
         }

@@ -87,7 +87,7 @@ MODES = ("startup", "guarded", "rigid", "flexible")
 """OCP modes: :class:`~auv_drake.control.tube.trigger.TubeMode` labels plus ``guarded`` (start-up of a tube)."""
 
 _COUNTERS = ("solves", "qp_failures", "secondary_solves", "fallbacks", "empty_bounds", "warm_hits", "guard_relaxed",
-             "rigid_retries")
+             "rigid_retries", "input_rows_relaxed")
 
 _Call = tuple[np.ndarray, float, np.ndarray, "np.ndarray | None", np.ndarray, bool, float, "float | None"]
 """One solve's normalised inputs ``(x0, u_prev, x_d, speeds, known, shift, feedback, applied_prev)``."""
@@ -107,6 +107,7 @@ class ChannelSolution:
     x_s: np.ndarray
     s: np.ndarray
     mode: str = "startup"
+    input_rows_relaxed: bool = False
 
 
 class ChannelCounters:
@@ -129,6 +130,9 @@ class ChannelCounters:
     warm_hits = property(lambda self: self._counter("warm_hits"), doc="QPs solved by the active-set warm start.")
     guard_relaxed = property(lambda self: self._counter("guard_relaxed"),
                              doc="``guarded`` calls whose stage-1 X ⊖ s_1 Ω rows were infeasible (solved on X).")
+    input_rows_relaxed = property(lambda self: self._counter("input_rows_relaxed"),
+                                  doc="Tube-mode QPs infeasible with the stage-0 rows on the actual input, "
+                                      "answered with the nominal's own stage-0 rows (:meth:`ChannelOcp.solve`).")
     rigid_retries = property(lambda self: self._counter("rigid_retries"),
                              doc="Flexible calls whose QP failed and that were solved again with the rigid tube.")
 
@@ -388,7 +392,13 @@ class ChannelOcp(ChannelCounters):
             stats.count(self._keys["rigid_retries"])
             mode = "rigid"
             qp, z, solver = self._solve_qp(mode, s0, call)
-        result = self._advance_plan(qp, z, solver, mode, call[0], call[1])
+        relaxed = False
+        if z is None and call[7] is not None and mode in ("rigid", "flexible") and self.config.relax_input_rows:
+            stats.count(self._keys["input_rows_relaxed"])
+            call = (*call[:7], None)  # stage 0 keeps the nominal's rows; the caller clips the actual input
+            qp, z, solver = self._solve_qp(mode, s0, call)
+            relaxed = z is not None
+        result = self._advance_plan(qp, z, solver, mode, call[0], call[1], relaxed)
         stats.record(self._keys["total"], t_start)
         return result
 
@@ -450,7 +460,7 @@ class ChannelOcp(ChannelCounters):
         return qp, z, solver
 
     def _advance_plan(self, qp: AssembledQp, z: np.ndarray | None, solver: str, mode: str, x0: np.ndarray,
-                      u_prev: float) -> ChannelSolution:
+                      u_prev: float, relaxed: bool = False) -> ChannelSolution:
         """The new plan ``ū_k = ū_{−1} + Σ_{j≤k} Δ_j``, ``x̄ = x_free + G Δ`` (eq. 15) from the QP's
         solution, or from the shifted previous plan when there is none (a counted fallback)."""
         N, n = self.horizon, self.n
@@ -470,6 +480,7 @@ class ChannelOcp(ChannelCounters):
         np.add((E[:, 1:] @ dv).reshape(N, n), E[:, 0].reshape(N, n), out=plan_x[1:])
         self._plan_x, self._plan_u, self._valid = plan_x, plan_u, True
         result = ChannelSolution(u0=float(plan_u[0]), plan_u=plan_u, plan_x=plan_x, success=success,
-                                 solver=solver, slack=slack, x_s=qp.x_s, s=qp.levels, mode=mode)
+                                 solver=solver, slack=slack, x_s=qp.x_s, s=qp.levels, mode=mode,
+                                 input_rows_relaxed=relaxed)
         self.last = result
         return result

@@ -283,7 +283,7 @@ class TubeController:
         raw = u0 if startup else u0 + begin.feedback
         mag = self._magnitude[i]
         value = min(max(raw, -mag), mag)
-        if self.config.rate_saturation:
+        if self.config.rate_saturation or sol.input_rows_relaxed:
             value = min(max(value, begin.applied_prev - self._rate[i]), begin.applied_prev + self._rate[i])
         memory = self._memory
         memory.x_bar[c] = sol.plan_x[1].copy()
