@@ -21,9 +21,11 @@ unwrapping the reference angles next to the current pose before they enter the Q
 (eq. 30): ``v_d = v̄_{t−1} + Δv̄*_0``.
 
 The decision vector is ``Δ = (Δv̄_0, …, Δv̄_{N−1})`` (5N). The condensed cost ``½ Δ'HΔ + b'Δ``
-and the speed-constraint offsets are recomputed with a few small numpy products each step and
-written into the program in place (``UpdateCoefficients``/``set_bounds``); the
-``MathematicalProgram`` is built once.
+and the speed-constraint offsets are recomputed with a few small numpy products each step; the
+``MathematicalProgram`` is built once and solved through the shared
+:class:`~auv_drake.control.solvers.SolverChain` (active set, then ``config.solver``, then the
+other of Clarabel and OSQP), which writes the step's cost and bounds into it in place
+(``UpdateCoefficients``/``set_bounds``) only when a Drake solver runs.
 
 Memory (explicit, for a Drake discrete state): :meth:`LmpcGuidance.get_memory` returns the flat
 vector ``[v_prev (5), plan (5(N+1)), speeds (5N), nominal_pose (5), active set (10N: ±1/0 per speed
@@ -36,21 +38,16 @@ row and increment bound, the warm start of :mod:`auv_drake.control.active_set`),
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.solvers import (
-    ClarabelSolver,
-    MathematicalProgram,
-    OsqpSolver,
-    SolverOptions,
-)
+from pydrake.solvers import MathematicalProgram
 
-from auv_drake.control.active_set import ActiveSetWarmStart
 from auv_drake.control.config import GuidanceConfig
 from auv_drake.control.memory import MemoryLayout
+from auv_drake.control.solvers import SolverChain, solver_order
+from auv_drake.control.statistics import Statistics
 from auv_drake.model.dynamics import kinematics_matrix, wrap_angle
 
 __all__ = ["LmpcGuidance", "LmpcResult", "ReferenceFunction", "unwrap_reference"]
@@ -63,7 +60,12 @@ _ANGLES = (3, 4)
 
 @dataclass
 class LmpcResult:
-    """One LMPC step: the command and what the QP predicted."""
+    """One LMPC step: the command and what the QP predicted.
+
+    ``setup_time_s`` (the condensing) and ``solve_time_s`` (the solver chain) are measured only when
+    the guidance's :class:`~auv_drake.control.statistics.Statistics` times (``stats.timing``);
+    zero otherwise.
+    """
 
     v_d: np.ndarray
     increments: np.ndarray
@@ -111,6 +113,10 @@ class LmpcGuidance:
     initial_speed
         ``v̄_{−1}``, the speed assumed commanded before the first step (default: zero; the
         systems engineer should pass the initial body velocity ``ν_0``).
+    stats
+        Where the step's update (``"guidance.update"``) and solve (``"guidance.solve"``) times go
+        when it times (:attr:`Statistics.timing <auv_drake.control.statistics.Statistics.timing>`);
+        ``None``: a private, untimed object. Settable (:attr:`stats`).
     """
 
     def __init__(
@@ -119,6 +125,7 @@ class LmpcGuidance:
         period: float,
         reference: ReferenceFunction | None = None,
         initial_speed: np.ndarray | None = None,
+        stats: Statistics | None = None,
     ) -> None:
         self.config = config
         self.period = float(period)
@@ -173,14 +180,14 @@ class LmpcGuidance:
                                                np.full(self._n_dec, 1.0), self._x)
         self.prog = prog
         self._cost_eval = self._cost.evaluator()
-        self._osqp = OsqpSolver()
-        self._clarabel = ClarabelSolver()
-        self._osqp_options = SolverOptions()
-        for key, value in (("eps_abs", 1e-7), ("eps_rel", 1e-7), ("max_iter", 4000),
-                           ("polishing", 1), ("verbose", 0)):
-            self._osqp_options.SetOption(self._osqp.solver_id(), key, value)
-        self._clarabel_options = SolverOptions()
-        self._warm = (ActiveSetWarmStart(self._cost, self._x, 2 * self._n_dec) if config.active_set else None)
+        self.chain = SolverChain(prog, self._cost, self._x, 2 * self._n_dec, solver_order(config.solver),
+                                 osqp_options={"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iter": 4000, "polishing": 1,
+                                               "verbose": 0},
+                                 active_set=config.active_set, name="guidance", stats=stats)
+        """The QP's solvers (active set → ``config.solver`` → the other), counters and solve times."""
+        self._warm = self.chain.warm
+        self._H: np.ndarray | None = None
+        self._b: np.ndarray | None = None
         self.memory_layout = MemoryLayout([("v_prev", nv), ("plan", (n + 1, 5)), ("speeds", (n, nv)),
                                            ("nominal_pose", 5), ("active_set", 2 * self._n_dec), ("initialised", ())])
         """The fields of :meth:`get_memory`."""
@@ -189,9 +196,20 @@ class LmpcGuidance:
         self._speeds = np.zeros((n, 5))
         self._nominal_pose = np.zeros(5)
         self._initialised = False
-        self.qp_failures = 0
-        self.fallbacks = 0
         self.last_result: LmpcResult | None = None
+
+    # ------------------------------------------------------------------ diagnostics
+    qp_failures = property(lambda self: self.chain.qp_failures, doc="Steps whose primary solver failed.")
+    fallbacks = property(lambda self: self.chain.fallbacks, doc="Steps that held the previous command.")
+
+    @property
+    def stats(self) -> Statistics:
+        """The statistics the step times go to (shared with the solver chain)."""
+        return self.chain.stats
+
+    @stats.setter
+    def stats(self, stats: Statistics) -> None:
+        self.chain.stats = stats
 
     # ------------------------------------------------------------------ memory
     @property
@@ -370,7 +388,8 @@ class LmpcGuidance:
             state" (clipped into the speed box V). Omitted: the nominal speed (the last command),
             the tube variants.
         """
-        t0 = time.perf_counter()
+        stats = self.chain.stats
+        t0 = stats.clock()
         pose = np.asarray(pose, float)
         if not self._initialised:
             self._nominal_pose = pose.copy()
@@ -393,38 +412,18 @@ class LmpcGuidance:
             else:
                 jacobians, affine = self._jacobians(pose), None
             H, b, M, c = self.condensed(pose, v_prev, reference_poses, reference_surge, jacobians, affine)
-        self._cost_eval.UpdateCoefficients(H, b)
         v0 = self._E @ v_prev
         nd = self._n_dec
         lo, hi = self._lo_all, self._hi_all
         np.subtract(self._v_lo_all, v0, out=lo[:nd])
         np.subtract(self._v_hi_all, v0, out=hi[:nd])
-        t1 = time.perf_counter()
-        dv = None
-        name = "none"
-        if self._warm is not None:
-            dv = self._warm.solve(H, b, self._rows_all, lo, hi, self._scale_all)
-            if dv is not None:
-                name = "active_set"
-        if dv is None:
-            self._speed.evaluator().set_bounds(lo[:nd], hi[:nd])
-            primary, secondary = ((self._osqp, self._clarabel) if self.config.solver == "osqp"
-                                  else (self._clarabel, self._osqp))
-            result = self._solve(primary)
-            name = "osqp" if primary is self._osqp else "clarabel"
-            if not result.is_success():
-                self.qp_failures += 1
-                result = self._solve(secondary)
-                name = "clarabel" if name == "osqp" else "osqp"
-            if result.is_success():
-                dv = result.get_x_val()
-                if self._warm is not None:
-                    dv = self._warm.observe(dv, H, b, self._rows_all, lo, hi, self._scale_all)
-        t2 = time.perf_counter()
+        t1 = stats.record("guidance.update", t0)
+        self._H, self._b = H, b
+        dv, name, _ = self.chain.solve(H, b, self._rows_all, lo, hi, self._scale_all, self._write_program)
+        t2 = stats.clock()
         if dv is not None:
             success = True
         else:  # hold the previous command (the shifted plan's first speed is v_prev)
-            self.fallbacks += 1
             dv = np.zeros(self._n_dec)
             success = False
         increments = dv.reshape(self.horizon, 5)
@@ -446,7 +445,8 @@ class LmpcGuidance:
                                       solve_time_s=t2 - t1, setup_time_s=t1 - t0)
         return v_d
 
-    def _solve(self, solver):
-        if solver is self._osqp:
-            return solver.Solve(self.prog, None, self._osqp_options)
-        return solver.Solve(self.prog, None, self._clarabel_options)
+    def _write_program(self) -> None:
+        """The step's cost and speed bounds into the Drake program (only when a Drake solver runs)."""
+        nd = self._n_dec
+        self._cost_eval.UpdateCoefficients(self._H, self._b)
+        self._speed.evaluator().set_bounds(self._lo_all[:nd], self._hi_all[:nd])
