@@ -158,7 +158,7 @@ def _make_controller(scenario: Scenario, controller: str, builder: DiagramBuilde
     if controller == "ilos-pid":
         from auv_drake.systems.ilos_pid import make_ilos_pid_controller
 
-        return builder.AddSystem(make_ilos_pid_controller(scenario))
+        return builder.AddSystem(make_ilos_pid_controller(scenario, timing=bool(options.get("timing", True))))
     raise ValueError(f"controller: unknown {controller!r} (choose from {', '.join(CONTROLLERS)})")
 
 
@@ -219,7 +219,8 @@ def build_diagram(scenario: Scenario, controller: str = "open-loop", **options: 
     controller
         One of :data:`CONTROLLERS`.
     **options
-        Passed to the controller factory (e.g. a precomputed ``synthesis``).
+        Passed to the controller factory (e.g. a precomputed ``synthesis``; ``timing=False`` drops
+        the per-step wall times, and with them the step-time figures of ``metrics.json``).
     """
     from auv_drake.synthesis.mission import resolve_design
 

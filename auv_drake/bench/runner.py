@@ -9,7 +9,8 @@ reset by the systems at initialization): nothing is wrapped or patched. Reported
   system's step including its port evaluation and memory, plus ``TubeController.step``) —
   median/p99/max;
 - ``breakdown_ms``: guidance (system step), trigger, per channel the OCP update (linearise,
-  condense, bounds, cost, rows) and solve (the solver chain), the tube glue (the tube step less its
+  condense, bounds, cost, rows) and solve (the solver chain), the guidance's own update (everything
+  but its solver chain) and solve, the tube glue (the tube step less its
   channel calls), and the mean Drake framework overhead per step (wall time less the open-loop
   plant run less the controller);
 - ``realtime_factor``: simulated time / wall time of the whole run;
@@ -232,6 +233,7 @@ def _run_one(scenario, synthesis, controller: str, steps: int, record: bool) -> 
     channel_steps = [np.asarray(samples[f"{c}.step"], float) for c in rec.tube.ocps]
     breakdown = {
         "lmpc": _stats(samples["guidance.step"]),
+        "guidance": {part: _stats(samples[f"guidance.{part}"]) for part in ("update", "solve")},
         "trigger": _stats(samples["trigger.step"]),
         "tube_step": _stats(tube),
         **{c: {part: _stats(samples[f"{c}.{part}"]) for part in ("update", "solve", "total")} for c in rec.tube.ocps},

@@ -44,6 +44,7 @@ def measure_channel_solvers(steps: int = 150, tubes: dict | None = None, period:
                 u = 0.0
                 ocp.reset(x, u)
                 ocp.stats.reset()
+                ocp.stats.timing = True  # the solve and total samples read below
                 fails = 0
                 for k in range(steps):
                     target = np.array(_TARGETS[name][(k // 50) % 3])

@@ -12,6 +12,13 @@ Keys are dotted ``"<part>.<what>"`` strings, e.g. ``"heading.update"`` (samples,
     t = stats.clock()
     ...                                   # the work
     t = stats.record("heading.update", t)  # appends the span, returns the new start
+
+Timing is off unless asked for (``Statistics(timing=True)`` or :attr:`Statistics.timing`): then
+:meth:`~Statistics.clock` reads nothing and returns 0.0, and :meth:`~Statistics.record` and
+:meth:`~Statistics.add` keep no sample, so the online code pays one flag test per site when nobody
+reads the times. The counters are kept either way. The closed-loop runs that report step times
+(``auv-drake simulate``/``compare``, the bench) switch it on; timing on or off gives the same
+numbers.
 """
 
 from __future__ import annotations
@@ -23,12 +30,17 @@ __all__ = ["Statistics"]
 
 
 class Statistics:
-    """Counters (``counts``) and wall-time samples in seconds (``samples``) keyed by part."""
+    """Counters (``counts``) and wall-time samples in seconds (``samples``) keyed by part.
 
-    clock = staticmethod(perf_counter)
-    """The clock of every sample (``time.perf_counter``)."""
+    Parameters
+    ----------
+    timing
+        Keep wall-time samples (module docstring); off by default.
+    """
 
-    def __init__(self) -> None:
+    def __init__(self, timing: bool = False) -> None:
+        self.timing = bool(timing)
+        """Whether :meth:`clock` reads ``time.perf_counter`` and the spans are kept."""
         self.counts: defaultdict[str, int] = defaultdict(int)
         self.samples: defaultdict[str, list[float]] = defaultdict(list)
         self.calls: list[tuple] | None = None
@@ -48,15 +60,23 @@ class Statistics:
         """
         self.calls = [] if enabled else None
 
+    def clock(self) -> float:
+        """``time.perf_counter()`` when timing, else 0.0 (the start of a span)."""
+        return perf_counter() if self.timing else 0.0
+
     def record(self, part: str, since: float) -> float:
-        """Append ``clock() − since`` to ``samples[part]``; returns the current clock reading."""
+        """Append ``clock() − since`` to ``samples[part]``; returns the current clock reading
+        (nothing is kept, and 0.0 returned, when not timing)."""
+        if not self.timing:
+            return 0.0
         now = perf_counter()
         self.samples[part].append(now - since)
         return now
 
     def add(self, part: str, seconds: float) -> None:
-        """Append one sample (seconds) to ``samples[part]``."""
-        self.samples[part].append(seconds)
+        """Append one sample (seconds) to ``samples[part]`` (when timing)."""
+        if self.timing:
+            self.samples[part].append(seconds)
 
     def count(self, key: str, increment: int = 1) -> None:
         """Increase the counter ``key``."""

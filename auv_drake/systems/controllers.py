@@ -387,7 +387,7 @@ _POLICY = {"mpc": "startup", "rtmpc": "rigid", "atmpc": "event"}
 
 
 def make_path_tracking_controller(
-    scenario: Scenario, controller: str, synthesis: TubeSynthesis | None = None
+    scenario: Scenario, controller: str, synthesis: TubeSynthesis | None = None, timing: bool = True
 ) -> PathTrackingController:
     """The ``mpc``, ``rtmpc`` or ``atmpc`` controller for ``scenario``.
 
@@ -402,6 +402,11 @@ def make_path_tracking_controller(
         Offline tube data; computed (or read from the cache) with
         :func:`auv_drake.synthesis.synthesize.synthesize` when omitted. The ``mpc`` baseline uses
         only its original (untightened) bounds and terminal weights.
+    timing
+        Keep the per-part wall times of every step (:attr:`Statistics.timing
+        <auv_drake.control.statistics.Statistics.timing>`): the step-time figures of
+        :meth:`PathTrackingController.statistics` (``metrics.json``) and of the bench; off, those
+        figures are empty and the controller's numbers are the same.
     """
     if controller not in _POLICY:
         raise ValueError(f"controller: unknown {controller!r} (choose from {', '.join(_POLICY)})")
@@ -426,6 +431,7 @@ def make_path_tracking_controller(
             EventTrigger.from_tubes(synthesis, scenario.controllers.trigger_surge_step, _POLICY[controller]), period,
             tube.stats,
         )
+    tube.stats.timing = bool(timing)
     return PathTrackingController(
         controller,
         make_guidance_system(scenario, guidance_limits(scenario, controller, synthesis)),

@@ -82,6 +82,17 @@ class LmpcGuidanceSystem(LeafSystem):
     def guidance(self) -> LmpcGuidance:
         return self._guidance
 
+    @property
+    def stats(self) -> Statistics:
+        """The statistics of ``"guidance.step"`` (this system) and of the guidance's own update and
+        solve (``"guidance.update"``, ``"guidance.solve"``): setting it sets the guidance's too."""
+        return self._stats
+
+    @stats.setter
+    def stats(self, stats: Statistics) -> None:
+        self._stats = stats
+        self._guidance.stats = stats
+
     def _calc_step(self, context: Context, output: BasicVector) -> None:
         """One LMPC step; a non-finite measurement or a solver exception holds the previous command
         (memory unchanged) and is flagged in the last two entries (counted by the update)."""
@@ -193,6 +204,17 @@ class UnderactuatedGuidanceSystem(LeafSystem):
     @property
     def guidance(self) -> UnderactuatedGuidance:
         return self._guidance
+
+    @property
+    def stats(self) -> Statistics:
+        """The statistics of ``"guidance.step"`` (this system) and of the guidance's own update and
+        solve (``"guidance.update"``, ``"guidance.solve"``): setting it sets the guidance's too."""
+        return self._stats
+
+    @stats.setter
+    def stats(self, stats: Statistics) -> None:
+        self._stats = stats
+        self._guidance.stats = stats
 
     def _calc_step(self, context: Context, output: AbstractValue) -> None:
         """One guidance step; a non-finite measurement or a solver exception holds the previous

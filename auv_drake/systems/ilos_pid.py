@@ -44,7 +44,8 @@ class IlosPidController(LeafSystem):
 
     Faults never stop the run: with a non-finite measurement or reference the previous command is
     held, the memory is left as it was, and the event is counted (:meth:`faults`). Per-step wall
-    times are kept on the Python object (:attr:`step_times`) for the metrics.
+    times are kept on the Python object (:attr:`step_times`, emptied at initialization) for the
+    metrics when ``timing`` is set.
 
     Parameters
     ----------
@@ -52,9 +53,11 @@ class IlosPidController(LeafSystem):
         The numerical controller.
     initial_actuation
         ``τ`` before the first update (default zero).
+    timing
+        Keep the per-step wall times (:attr:`step_times`); off, the step-time figures are empty.
     """
 
-    def __init__(self, law: IlosPid, initial_actuation: np.ndarray | None = None) -> None:
+    def __init__(self, law: IlosPid, initial_actuation: np.ndarray | None = None, timing: bool = True) -> None:
         super().__init__()
         self._law = law
         memory = law.initial_memory(initial_actuation)
@@ -77,7 +80,9 @@ class IlosPidController(LeafSystem):
                 prerequisites_of_calc={self.discrete_state_ticket(self._signal_index)},
             )
         self.DeclarePeriodicDiscreteUpdateEvent(law.period, 0.0, self._update)
+        self.timing = bool(timing)
         self.step_times: list[float] = []
+        self.DeclareInitializationPublishEvent(lambda context: self.step_times.clear())
 
     @property
     def law(self) -> IlosPid:
@@ -86,7 +91,7 @@ class IlosPidController(LeafSystem):
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         """One control step at ``t_k`` from the step-``k`` measurement and reference."""
-        start = time.perf_counter()
+        start = time.perf_counter() if self.timing else 0.0
         state = self._state_port.Eval(context)
         pose = self._pose_port.Eval(context)
         velocity = self._velocity_port.Eval(context)
@@ -97,14 +102,16 @@ class IlosPidController(LeafSystem):
             faults = context.get_discrete_state(self._fault_index).get_value().copy()
             faults[0] += 1
             discrete_state.set_value(self._fault_index, faults)
-            self.step_times.append(time.perf_counter() - start)
+            if self.timing:
+                self.step_times.append(time.perf_counter() - start)
             return
         law = self._law
         law.set_memory(context.get_discrete_state(self._memory_index).get_value())
         tau, info = law.step(state, pose, velocity, current)
         discrete_state.set_value(self._memory_index, law.get_memory())
         discrete_state.set_value(self._signal_index, np.concatenate([tau, info["unsaturated"]]))
-        self.step_times.append(time.perf_counter() - start)
+        if self.timing:
+            self.step_times.append(time.perf_counter() - start)
 
     def faults(self, context: Context) -> dict[str, int]:
         """Steps held because of a non-finite input (from this system's context)."""
@@ -132,7 +139,7 @@ class IlosPidController(LeafSystem):
         }
 
 
-def make_ilos_pid_controller(scenario: Scenario) -> IlosPidController:
+def make_ilos_pid_controller(scenario: Scenario, timing: bool = True) -> IlosPidController:
     """The ``ilos-pid`` baseline for ``scenario``: gains ``scenario.ilos_pid``, the scenario's actuator
     limits and control period, and the nominal vehicle model (no δ_CD, no disturbance).
 
@@ -153,6 +160,6 @@ def make_ilos_pid_controller(scenario: Scenario) -> IlosPidController:
         yaw_rate_max=margin * scenario.synthesis.state_box("heading")[1],
         pitch_rate_max=margin * scenario.synthesis.state_box("depth")[1],
     )
-    controller = IlosPidController(law)
+    controller = IlosPidController(law, timing=timing)
     controller.set_name("ilos_pid")
     return controller
