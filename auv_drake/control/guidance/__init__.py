@@ -1,9 +1,11 @@
 """Guidance (paper Fig. 2, "LMPC guidance"): from the reference path to the speed command ``v_d``.
 
 - :mod:`.lmpc`: the paper's kinematic LMPC (eqs. 26–30), :class:`~.lmpc.LmpcGuidance`;
-- :mod:`.path_guidance`: the underactuated path guidance, :class:`~.path_guidance.UnderactuatedGuidance`.
+- :mod:`.path_guidance`: the underactuated path guidance, :class:`~.path_guidance.UnderactuatedGuidance`;
+- :mod:`.kernels`: the path guidance's compiled per-step update.
 
-May import :mod:`auv_drake.model`, :mod:`auv_drake.control.config`, :mod:`auv_drake.control.active_set`
-and :mod:`auv_drake.control.memory`; must not import ``control.tube`` (the guidance does not know
+May import :mod:`auv_drake.model`, :mod:`auv_drake.control.config`, :mod:`auv_drake.control.active_set`,
+:mod:`auv_drake.control.solvers` (the shared solver chain), :mod:`auv_drake.control.statistics` and
+:mod:`auv_drake.control.memory`; must not import ``control.tube`` (the guidance does not know
 the tubes), the synthesis or :mod:`auv_drake.systems`. Re-exports nothing.
 """

@@ -118,6 +118,15 @@ Output ``v_d = (u_0, k_v r_0 + v_c, k_w q_0 + w_c, q_0, r_0)``: the sway and hea
 should expect at the commanded rates (the channel models' steady states plus the body-frame
 current), so that the heading and depth OCPs are not asked for a ``v`` or ``w`` they cannot hold.
 
+Solvers and update: the QP is built once and solved through the shared
+:class:`~auv_drake.control.solvers.SolverChain` — the exact active-set warm start, then
+``config.solver`` (Clarabel by default), then the other of Clarabel and OSQP — which owns the
+failure counters; if every solver fails the previous command is held. The per-step update (the
+prediction, the integral states, the cost and the pitch rows) is one compiled call
+(:mod:`auv_drake.control.guidance.kernels`); ``reference=True`` runs the numpy path it is tested
+against (:meth:`UnderactuatedGuidance.prediction`). The Drake program gets the cost and the rows
+only when a Drake solver runs.
+
 Memory (flat, for a Drake discrete state; :meth:`UnderactuatedGuidance.get_memory`)::
 
     [a_prev (3), v_d (5), σ (3), plan surge (N), active set (rows), reference history (6 H), count (1),
@@ -129,11 +138,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from pydrake.solvers import ClarabelSolver, MathematicalProgram, SolverOptions
+from pydrake.solvers import MathematicalProgram
 
-from auv_drake.control.active_set import ActiveSetWarmStart
 from auv_drake.control.config import GuidanceConfig
+from auv_drake.control.guidance.kernels import assemble_path_qp, finish_path_step, path_qp_constants
 from auv_drake.control.memory import MemoryLayout
+from auv_drake.control.solvers import SolverChain, solver_order
+from auv_drake.control.statistics import Statistics
 from auv_drake.model.channels import channel_model
 from auv_drake.model.dynamics import (
     POSE_SIZE,
@@ -217,12 +228,21 @@ class UnderactuatedGuidance:
         A lower cap of the surge command through the water in catch-up once the path is acquired
         (m/s): the top of the tube controllers' certified speed window; ``None``:
         ``surge_command_max`` throughout.
+    stats
+        Where the step's update (``"guidance.update"``: everything but the solver chain) and solve
+        (``"guidance.solve"``) times go when it times (:attr:`Statistics.timing
+        <auv_drake.control.statistics.Statistics.timing>`); ``None``: a private, untimed object.
+        Settable (:attr:`stats`).
+    reference
+        Update the QP with the numpy methods (:meth:`prediction` …) instead of the compiled kernel
+        (the same numbers to rounding; for tests).
     """
 
     def __init__(self, config: GuidanceConfig, vehicle: VehicleParameters, period: float,
                  initial_speed: np.ndarray | None = None, yaw_rate_max: float | None = None,
                  rudder_max: float | None = None, surge_min: float | None = None,
-                 approach_yaw_rate_max: float | None = None, surge_max: float | None = None) -> None:
+                 approach_yaw_rate_max: float | None = None, surge_max: float | None = None,
+                 stats: Statistics | None = None, reference: bool = False) -> None:
         self.config = config
         law = config.underactuated
         self.period = float(period)
@@ -250,6 +270,7 @@ class UnderactuatedGuidance:
         self._a_step = np.asarray(config.increment_max, float)[idx]
         # capability: |r| ≤ r_max, and u ≥ r_max / (c_r f_δ δ̄), the speed at which the rudder holds that turn
         self._capability = yaw_rate_max is not None and rudder_max is not None
+        self._turn_per_speed = 0.0  # (rad/s per m/s) the turn the reached speed holds, with the capability limits
         if self._capability:
             self._turn_box = float(yaw_rate_max)
             self._turn_per_speed = steady_turn_rate_per_speed(vehicle) * float(law.turn_rudder_fraction) * float(
@@ -303,8 +324,6 @@ class UnderactuatedGuidance:
         self._pitch_rows = prog.AddLinearConstraint(np.zeros((n, self._nz)), -np.ones(n), np.ones(n), self._z)
         self.prog = prog
         self._cost_eval = self._cost.evaluator()
-        self._clarabel = ClarabelSolver()
-        self._options = SolverOptions()
         self._n_rows = self._nz + n
         self._rows = np.zeros((self._n_rows, self._nz))
         self._rows[:self._nz] = np.eye(self._nz)
@@ -327,7 +346,30 @@ class UnderactuatedGuidance:
         self._scale = np.concatenate([np.maximum(np.maximum(np.abs(self._lo), np.abs(self._hi)), 1e-3),
                                       np.full(n, self._pitch_max)])
         self._set_turn_box()
-        self._warm = ActiveSetWarmStart(self._cost, self._z, self._n_rows) if config.active_set else None
+        self.chain = SolverChain(prog, self._cost, self._z, self._n_rows, solver_order(config.solver),
+                                 osqp_options={"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iter": 4000, "polishing": 1,
+                                               "verbose": 0},
+                                 active_set=config.active_set, name="guidance", stats=stats)
+        """The QP's solvers (active set → ``config.solver`` → the other), counters and solve times."""
+        self._warm = self.chain.warm
+        self.reference = bool(reference)
+        # the compiled update's constants and buffers (allocated once)
+        self._kernel_constants = path_qp_constants(
+            {"step_length": self.step_length, "period": self.period, "k_v": self.k_v, "k_w": self.k_w,
+             "integral_gain": self._kappa, "integral_limit": self._sigma_limit,
+             "integral_error_limit": self._sigma_error_limit, "approach_error_max": self._approach_max,
+             "pitch_max": self._pitch_max, "surge_speed_max": self._surge_speed_max,
+             "along_track_error_max": self._along_max},
+            self._lag, self._tracking_tolerance, self._W, self._pitch_rate_trials)
+        self._cost_maps = np.ascontiguousarray(np.hstack([self._H_moves, self._blocking_Ra, self._D_Rd[:, :3]]))
+        self._H = np.empty((self._nz, self._nz))
+        self._kernel_out = np.empty(self._nz + 11)  # b, e_0, ν_c, σ
+        self._b = self._kernel_out[:self._nz]
+        self._e0 = self._kernel_out[self._nz:self._nz + 5]
+        self._nu_c = self._kernel_out[self._nz + 5:self._nz + 8]
+        self._stage_move_index = np.ascontiguousarray(self._stage_move, dtype=np.int64)
+        self._finish_constants = np.array([*self._a_step, float(self._capability), self._turn_per_speed,
+                                           self.k_v, self.k_w])
         self.memory_layout = MemoryLayout([("a_prev", 3), ("v_d", 5), ("sigma", 3), ("plan_u", n),
                                            ("active_set", self._n_rows), ("history", (self._history_len, 6)),
                                            ("history_count", ()), ("initialised", ()), ("acquired", ())])
@@ -338,8 +380,19 @@ class UnderactuatedGuidance:
         self._sigma = np.zeros(3)
         self._plan_u = np.full(n, max(nu0[0], _MIN_LINEARISATION_SPEED))
         self._initialised = False
-        self.qp_failures = 0
-        self.fallbacks = 0
+
+    # ------------------------------------------------------------------ diagnostics
+    qp_failures = property(lambda self: self.chain.qp_failures, doc="Steps whose primary solver failed.")
+    fallbacks = property(lambda self: self.chain.fallbacks, doc="Steps that held the previous command.")
+
+    @property
+    def stats(self) -> Statistics:
+        """The statistics the step times go to (shared with the solver chain)."""
+        return self.chain.stats
+
+    @stats.setter
+    def stats(self, stats: Statistics) -> None:
+        self.chain.stats = stats
 
     # ------------------------------------------------------------------ memory
     @property
@@ -506,6 +559,8 @@ class UnderactuatedGuidance:
         current
             Earth-frame current estimate (3, m/s); zero when omitted.
         """
+        stats = self.chain.stats
+        start = stats.clock()
         state = np.asarray(state, float)
         preview = np.asarray(preview, float).reshape(-1, 6)
         if preview.shape[0] != self.horizon + 1:
@@ -513,13 +568,58 @@ class UnderactuatedGuidance:
         current = np.zeros(3) if current is None else np.asarray(current, float)
         if not self._initialised:
             self._plan_u[:] = max(float(state[5]), _MIN_LINEARISATION_SPEED)
-        preview, along_shift = self._catch_up_preview(state, preview)
+        if self.reference:
+            preview, along_shift = self._catch_up_preview(state, preview)
+            H, b, e0, nu_c = self._assemble_reference(state, preview, current, along_shift)
+            self._cap_surge_through_the_water(float(nu_c[0]))
+        else:  # the same, in one compiled call (history, surge cap through the water included)
+            H, b, e0, nu_c, out = self._H, self._b, self._e0, self._nu_c, self._kernel_out
+            self._history_count = min(self._history_count + 1, self._history_len)
+            self.catch_up_lag_s = 0.0
+            record, along_shift = True, 0.0
+            while not assemble_path_qp(state, preview, current, self._plan_u, self._a_prev, self._sigma,
+                                       self._history, record, along_shift, self._surge_cap(),
+                                       self._kernel_constants, self._stage_move_index, self._cost_maps, self._lo,
+                                       self._hi, self._rows, self._row_lo, self._row_hi, H, out):
+                # catch-up: the history is recorded; the QP on the re-sampled preview
+                preview, along_shift = self._catch_up_from_history(state, preview)
+                record = False
+            self._sigma = out[self._nz + 8:]  # σ (a view; the memory takes copies)
+        nz = self._nz
+        if self.reference or not self._acquired:
+            if not self._acquired:
+                self._latch_acquisition(state, e0)
+            self._row_lo[:nz], self._row_hi[:nz] = self._lo, self._hi  # the command box (after cap and latch)
+        self._step_H, self._step_b = H, b
+        solve_start = stats.clock()
+        z, _, _ = self.chain.solve(H, b, self._rows, self._row_lo, self._row_hi, self._scale, self._write_program)
+        solve_end = stats.clock()
+        if z is None:  # every solver failed: hold the previous command
+            z = np.tile(self._a_prev, self.n_moves)
+        v_d = np.empty(5)  # the plan's surge and the command in place (the memory's own arrays)
+        finish_path_step(z, self._a_prev, self._finish_constants, self._stage_move_index, nu_c, self._a_prev,
+                         self._plan_u, v_d)
+        self._initialised = True
+        self._v_d = v_d
+        if stats.timing:
+            stats.add("guidance.update", (solve_start - start) + (stats.clock() - solve_end))
+        return v_d
+
+    def _write_program(self) -> None:
+        """The step's cost, command box and pitch rows into the Drake program (only when a Drake
+        solver runs)."""
+        self._cost_eval.UpdateCoefficients(self._step_H, self._step_b)
+        self._box.evaluator().UpdateLowerBound(self._lo)
+        self._box.evaluator().UpdateUpperBound(self._hi)
+        pitch = slice(self._nz, self._nz + self.horizon)
+        self._pitch_rows.evaluator().UpdateCoefficients(self._rows[pitch], self._row_lo[pitch], self._row_hi[pitch])
+
+    def _assemble_reference(self, state: np.ndarray, preview: np.ndarray, current: np.ndarray,
+                            along_shift: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The numpy path of the step's update: ``(H, b, e_0, ν_c)``, ``σ`` and the pitch rows
+        updated (what :func:`~auv_drake.control.guidance.kernels.assemble_path_qp` computes)."""
         Y, y0, a_ref, e0, pitch = self.prediction(state, preview, current)
         nu_c = body_current_velocity(state[:5], current)  # (u_c, v_c, w_c, 0, 0) in body axes
-        self._cap_surge_through_the_water(float(nu_c[0]))
-        if not self._acquired:
-            self._latch_acquisition(state, e0)
-
         # integral states: σ̇ = e_p (conditional integration, clipped)
         if np.all(np.abs(e0[:3]) < self._sigma_error_limit) and self._kappa > 0.0:
             # anti-windup: an error component integrates only while the command that corrects it
@@ -541,37 +641,7 @@ class UnderactuatedGuidance:
         H = 2.0 * (YW @ Y) + self._H_moves
         b = 2.0 * (YW @ target - self._blocking_Ra @ a_ref - self._D_Rd[:, :3] @ self._a_prev)
         self._set_pitch_rows(*pitch, preview[1:, 3])
-        rows, lo, hi = self._rows, self._row_lo, self._row_hi
-        z = None
-        if self._warm is not None:
-            z = self._warm.solve(H, b, rows, lo, hi, self._scale)
-        if z is None:  # the Drake program gets the cost and the bounds only when Clarabel runs
-            self._cost_eval.UpdateCoefficients(H, b)
-            self._box.evaluator().UpdateLowerBound(self._lo)
-            self._box.evaluator().UpdateUpperBound(self._hi)
-            pitch = slice(self._nz, self._nz + self.horizon)
-            self._pitch_rows.evaluator().UpdateCoefficients(rows[pitch], lo[pitch], hi[pitch])
-            result = self._clarabel.Solve(self.prog, None, self._options)
-            if result.is_success():
-                z = result.get_x_val()
-                if self._warm is not None:
-                    z = self._warm.observe(z, H, b, rows, lo, hi, self._scale)
-            else:
-                self.qp_failures += 1
-        if z is None:  # hold the previous command
-            self.fallbacks += 1
-            z = np.tile(self._a_prev, self.n_moves)
-        moves = z.reshape(self.n_moves, 3)
-        a = self._a_prev + np.clip(moves[0] - self._a_prev, -self._a_step, self._a_step)
-        if self._capability:  # the ramped command keeps the turn the speed it reached can hold
-            turn = self._turn_per_speed * max(float(a[0]), 0.0)
-            a[2] = min(max(a[2], -turn), turn)
-        self._plan_u = np.maximum(moves[self._stage_move, 0], _MIN_LINEARISATION_SPEED)
-        self._a_prev = a
-        self._initialised = True
-        v_d = np.array([a[0], self.k_v * a[2] + nu_c[1], self.k_w * a[1] + nu_c[2], a[1], a[2]])
-        self._v_d = v_d
-        return v_d
+        return H, b, e0, nu_c[:3]
 
     def _latch_acquisition(self, state: np.ndarray, e0: np.ndarray) -> None:
         """Set the acquired flag once the cross-track and vertical errors and the course error
@@ -592,6 +662,10 @@ class UnderactuatedGuidance:
         self._history[0] = preview[0]
         self._history_count = min(self._history_count + 1, self._history_len)
         self.catch_up_lag_s = 0.0
+        return self._catch_up_from_history(state, preview)
+
+    def _catch_up_from_history(self, state: np.ndarray, preview: np.ndarray) -> tuple[np.ndarray, float]:
+        """:meth:`_catch_up_preview` once ``preview[0]`` is recorded in the history."""
         count = self._history_count
         past = self._history[:count]
         ct = np.cos(past[:, 3])
@@ -624,14 +698,17 @@ class UnderactuatedGuidance:
         ``u_d − u_c``, stays at most ``surge_command_max`` (``u_c`` the body-frame surge component
         of the current estimate): the channel controllers receive ``u_d − u_c``, and a head current
         would otherwise raise it above the cap that keeps start-up inside the surge state box."""
-        # in catch-up once acquired: the certified window's top, so that the tube can engage
-        cap = self._acquired_surge_cap if self._acquired and self.catch_up_lag_s > 0.0 else self._surge_command_max
-        high = min(self._surge_speed_max, cap + surge_current)
-        self._hi[0::3] = max(high, float(self._a_min[0]))  # the Drake box gets it when Clarabel runs
+        high = min(self._surge_speed_max, self._surge_cap() + surge_current)
+        self._hi[0::3] = max(high, float(self._a_min[0]))  # the Drake box gets it when a Drake solver runs
+
+    def _surge_cap(self) -> float:
+        """The cap of the surge command through the water: ``surge_command_max``, or in catch-up once
+        acquired the certified window's top, so that the tube can engage."""
+        return self._acquired_surge_cap if self._acquired and self.catch_up_lag_s > 0.0 else self._surge_command_max
 
     def _set_pitch_rows(self, pitch_gain: np.ndarray, pitch_free: np.ndarray,
                         reference_pitch: np.ndarray) -> None:
-        """Fill the QP's rows: the command box, then ``θ_k = θ_r,k + g0_k + G_k z`` within
+        """Fill the QP's rows (numpy path): the command box, then ``θ_k = θ_r,k + g0_k + G_k z`` within
         ``±max(θ_max, |θ_r,k| + θ_max/2)`` on every stage, each relaxed to admit the constant pitch-rate
         command (41 trials across the pitch-rate box) whose largest violation is least."""
         nz, n = self._nz, self.horizon
