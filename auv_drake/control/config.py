@@ -94,7 +94,7 @@ class GuidanceConfig:
     starts from the measured pose) or ``nominal`` (the paper's literal reading: the pose is
     integrated open loop from the nominal speeds). ``solver``: ``clarabel`` (default: measured
     median 0.38 ms, max 8.6 ms per step) or ``osqp`` (0.42 ms median, 76 ms max); the other is the
-    fallback.
+    fallback (both guidance laws, after the active-set warm start: :mod:`auv_drake.control.solvers`).
 
     Defaults are Table 1 except two REMUS changes (measured in closed loop on the ``paper``
     scenario, ``docs/decisions-control.md``):
