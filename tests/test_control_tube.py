@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -34,8 +36,13 @@ def _tubes(fraction=None):
             for i, c in enumerate(("surge", "heading", "depth"))}
 
 
-def _controller(variant="tube", tubes=None):
-    return TubeController(VEHICLE, tubes or _tubes(), SCENARIO.controllers, T, MAG, RATE, variant)
+def _controller(variant="tube", tubes=None, relax_input_rows=True):
+    controllers = SCENARIO.controllers
+    if not relax_input_rows:
+        strict = {c: dataclasses.replace(getattr(controllers, c), relax_input_rows=False)
+                  for c in ("surge", "heading", "depth")}
+        controllers = dataclasses.replace(controllers, **strict)
+    return TubeController(VEHICLE, tubes or _tubes(), controllers, T, MAG, RATE, variant)
 
 
 def _state(u=1.0, v=0.0, w=0.0, q=0.0, r=0.0):
@@ -239,9 +246,9 @@ def test_known_terms_match_the_model_library():
                                        channel_known_term(vehicle, c, pose, nu, thrust), rtol=1e-12, atol=1e-15)
 
 
-def _engaged_in_flexible_mode():
+def _engaged_in_flexible_mode(relax_input_rows=True):
     """A tube controller engaged in flexible mode at 1 m/s (``x̄ = x``), and its command."""
-    ctl = _controller()
+    ctl = _controller(relax_input_rows=relax_input_rows)
     v_d = np.array([1.0, 0.0, 0.0, 0.0, 0.0])
     ctl.step(0.0, _state(), v_d, TubeMode.STARTUP)
     _, info = ctl.step(T, _state(), v_d, TubeMode.FLEXIBLE)
@@ -276,8 +283,9 @@ def test_failed_flexible_qp_is_retried_with_the_rigid_tube():
 def test_fallback_is_counted_when_the_rigid_retry_fails_too():
     """Negative: a surge error of 2 m/s asks a feedback ``K z`` beyond the thrust limit, so the stage-0
     rows of the applied input are empty in every mode: the flexible QP and its rigid retry fail, the
-    shifted plan answers and the fallback is counted (once, besides the retry)."""
-    ctl, v_d = _engaged_in_flexible_mode()
+    shifted plan answers and the fallback is counted (once, besides the retry). With the relaxed
+    stage-0 rows off (``relax_input_rows``), which would otherwise answer this step."""
+    ctl, v_d = _engaged_in_flexible_mode(relax_input_rows=False)
     x_bar = ctl.nominal_states()["surge"][0]
     tau, info = ctl.step(2 * T, _state(u=x_bar + 2.0), v_d, TubeMode.FLEXIBLE)
     assert not info.success["surge"] and info.channel_mode["surge"] == "rigid" and info.solver["surge"] == "none"
@@ -286,10 +294,24 @@ def test_fallback_is_counted_when_the_rigid_retry_fails_too():
     assert np.all(np.abs(tau) <= MAG + 1e-12)
 
 
+def test_feedback_beyond_the_input_limits_is_answered_with_the_relaxed_stage0_rows():
+    """The same 2 m/s surge error with the default ``relax_input_rows``: after the flexible QP and its
+    rigid retry, the rigid QP with the nominal's own stage-0 rows answers (no fallback), and the
+    actual thrust ``ū_0 + K z`` is clipped to the magnitude and to the rate limit around the
+    previous thrust."""
+    ctl, v_d = _engaged_in_flexible_mode()
+    x_bar = ctl.nominal_states()["surge"][0]
+    tau_prev = ctl.memory_layout.get(ctl.get_memory(), "tau_prev")[0]
+    tau, info = ctl.step(2 * T, _state(u=x_bar + 2.0), v_d, TubeMode.FLEXIBLE)
+    assert info.success["surge"] and info.channel_mode["surge"] == "rigid"
+    assert ctl.fallbacks == 0 and ctl.rigid_retries == 1 and ctl.ocps["surge"].input_rows_relaxed == 1
+    assert abs(tau[0] - tau_prev) <= RATE[0] + 1e-12 and abs(tau[0]) <= MAG[0] + 1e-12
+
+
 def test_no_rigid_retry_outside_the_flexible_mode():
     """The retry is for flexible steps only: the same 2 m/s error in rigid mode is one failed QP and
     one fallback, no retry."""
-    ctl = _controller()
+    ctl = _controller(relax_input_rows=False)
     v_d = np.array([1.0, 0.0, 0.0, 0.0, 0.0])
     ctl.step(0.0, _state(), v_d, TubeMode.STARTUP)
     ctl.step(T, _state(), v_d, TubeMode.RIGID)

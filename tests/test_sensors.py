@@ -214,12 +214,12 @@ BENCH_SENSORS = {"dvl": {"enabled": True, "noise_std_m_s": 0.01, "scale_bias": 0
 
 @pytest.mark.slow
 def test_closed_loop_on_measurements_stays_on_the_path() -> None:
-    """``atmpc`` on the benchmark sensors with the DVL at its 3 mm/s specification (at 1 cm/s the
-    heave noise exceeds the depth tube and the depth QPs fail: ``docs/design.md`` §7.2)."""
+    """``atmpc`` on the benchmark sensors (DVL 1 cm/s per axis): the noise in ``K z`` moves the fins
+    by more than their rate limit on some steps, where the tube QPs are answered with the nominal's
+    own stage-0 rows (``input_rows_relaxed``) instead of the shifted plan (``docs/design.md`` §7.2)."""
     from auv_drake.metrics import compute_metrics
 
-    sensors = {**BENCH_SENSORS, "dvl": {**BENCH_SENSORS["dvl"], "noise_std_m_s": 0.003}}
-    scenario = load_scenario("helix-current", {"sensors": sensors})
+    scenario = load_scenario("helix-current", {"sensors": BENCH_SENSORS})
     log = simulate(scenario, "atmpc", duration_s=40.0)
     steady = log.time >= 20.0
     measured = log.signals["measured_state"]
@@ -234,6 +234,8 @@ def test_closed_loop_on_measurements_stays_on_the_path() -> None:
     assert pre["measurement_error"] is not None and 0.9 < pre["measurement_error"] <= 1.0
     assert "measurement_error" in pre["note"]
     assert metrics["fallbacks"] < 0.05 * len(log.time)
+    assert metrics["input_rows_relaxed"] > 0  # the noise did need the relaxed rows
+    assert metrics["constraint_violations"]["rate"] == 0  # the clipped actual input keeps the rate limit
     assert metrics["certificate"]["measurement_error"]["navigation_error_max_m"] > 0.0
 
 
