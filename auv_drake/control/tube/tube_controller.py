@@ -277,13 +277,14 @@ class TubeController:
 
     def _settle_channel(self, i: int, c: str, begin: ChannelStart, sol: ChannelSolution, startup: bool,
                         record: StepRecorder) -> float:
-        """``τ_c = sat(ū_0 + K z)`` (Algorithm 2, line 8) and the memory update: ``x̄ ← x̄_1`` of the
+        """``τ_c = sat(ū_0 + K z)`` (Algorithm 2, line 8; also rate-limited around ``τ_{k−1}`` where no
+        QP row on the actual input held it: a relaxed or a fallback step) and the memory update: ``x̄ ← x̄_1`` of the
         QP's own prediction, ``ū_{k−1} ← ū_0``, the active level ``s_1`` (1 after a rigid step)."""
         u0 = sol.u0
         raw = u0 if startup else u0 + begin.feedback
         mag = self._magnitude[i]
         value = min(max(raw, -mag), mag)
-        if self.config.rate_saturation or sol.input_rows_relaxed:
+        if self.config.rate_saturation or sol.input_rows_relaxed or not sol.success:  # no QP row held it
             value = min(max(value, begin.applied_prev - self._rate[i]), begin.applied_prev + self._rate[i])
         memory = self._memory
         memory.x_bar[c] = sol.plan_x[1].copy()
