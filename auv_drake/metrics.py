@@ -35,6 +35,7 @@ __all__ = [
 _CHANNEL_ROWS = {"surge": (0,), "heading": (1, 4), "depth": (2, 3)}  # indices into ν = (u, v, w, q, r)
 _CHANNEL_INPUT = {"surge": 0, "heading": 1, "depth": 2}
 _TOLERANCE = 1e-9
+_TUBE_CONTROLLERS = ("rtmpc", "atmpc")
 
 _AXES = ("x", "y", "z", "theta", "psi")
 
@@ -129,8 +130,9 @@ def constraint_figures(log: SimulationLog, scenario: Scenario, synthesis: Any) -
     """Constraint violations of the actual system, tube containment and trigger counts.
 
     Steps counted (``controlled`` steps): for ``rtmpc``/``atmpc`` the tube-mode steps (the applied
-    ``mode`` signal is rigid or adaptive); for ``mpc``, which has no tube, every step from the first
-    time the measured surge speed enters the certified speed range, so the three controllers are
+    ``mode`` signal is rigid or adaptive; none when the tube never engaged, whose steps are in the
+    ``all_steps`` figures); for ``mpc`` and ``ilos-pid``, which have no tube, every step from the
+    first time the measured surge speed enters the certified speed range, so the controllers are
     counted over comparable phases. A step violates
 
     - *state* when any channel state of the plant leaves its original box (``docs/design.md`` §4),
@@ -174,7 +176,7 @@ def constraint_figures(log: SimulationLog, scenario: Scenario, synthesis: Any) -
     steps = len(log.time)
     mode = signals.get("mode", np.zeros((steps, 1)))[:, 0].round().astype(int)
     velocity = water_relative_velocity(log, scenario)
-    if log.controller == "mpc" or not np.any(mode > 0):
+    if log.controller not in _TUBE_CONTROLLERS:
         low, high = (
             max(synthesis.channel(c).speed_range[0] for c in _CHANNEL_ROWS),
             min(synthesis.channel(c).speed_range[1] for c in _CHANNEL_ROWS),
@@ -623,7 +625,7 @@ def _metric_figures(log: SimulationLog, scenario: Scenario, synthesis: Any = Non
     synthesis = synthesis if synthesis is not None else log.synthesis
     if synthesis is not None and log.controller in ("mpc", "rtmpc", "atmpc"):
         metrics.update(constraint_figures(log, scenario, synthesis))
-    if log.controller in ("rtmpc", "atmpc") and hasattr(synthesis, "certified_fractions"):  # a TubeSynthesis
+    if log.controller in _TUBE_CONTROLLERS and hasattr(synthesis, "certified_fractions"):  # a TubeSynthesis
         metrics["certificate_binding"] = binding_figures(synthesis)
         metrics["design"] = dict(getattr(synthesis, "design", {}))
     return metrics

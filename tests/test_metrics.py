@@ -262,3 +262,19 @@ def test_tube_mode_violations_are_counted_on_the_tube_steps(scenario) -> None:
     assert figures["controlled_steps"] == 30
     assert figures["constraint_violations"] == {"state": 4, "input": 2, "rate": 0}
     assert figures["constraint_violations_all_steps"]["state"] == 6
+
+
+def test_a_tube_controller_that_never_engaged_has_no_tube_mode_steps(scenario) -> None:
+    """A tube controller in start-up for the whole run (its guidance never acquired the path): no
+    tube-mode steps and no tube-mode violations, its violations are in the all-steps figures; the
+    same log as ``mpc`` counts them from the speed-range entry on (the negative control)."""
+    log = _log(np.zeros(40))
+    log.state[[12, 13, 30], 6] = 0.2
+    figures = constraint_figures(log, scenario, _synthesis())
+    assert figures["controlled_steps"] == 0 and figures["constraint_violations"]["state"] == 0
+    assert figures["constraint_violations_all_steps"]["state"] == 3
+    as_mpc = constraint_figures(_log(np.zeros(40), controller="mpc"), scenario, _synthesis())
+    assert as_mpc["controlled_steps"] == 40
+    log_mpc = _log(np.zeros(40), controller="mpc")
+    log_mpc.state[[12, 13, 30], 6] = 0.2
+    assert constraint_figures(log_mpc, scenario, _synthesis())["constraint_violations"]["state"] == 3
