@@ -52,7 +52,10 @@ class UnderactuatedGuidanceConfig:
     ``|r| ≤ c_r f_δ δ̄ u`` (the steady turn the rudder holds at ``f_δ`` of its limit ``δ̄`` and speed
     ``u``) and ``|r| ≤ f_box r̄`` (``r̄`` the heading state box). ``along_track_error_max_m``: beyond this
     lag behind the timed point the guidance tracks the path from the point that far ahead of the vehicle
-    (m; "Catch-up"), from the past reference samples of the last ``catch_up_history_s`` seconds.
+    (m; "Catch-up"), from the past reference samples of the last ``catch_up_history_s`` seconds (a
+    vehicle further behind tracks from the oldest sample, a point ahead of it: 40 s covers the lag of
+    a release 5 m and 90° off a 15 m helix; 10 s did not, and the vehicle flew straight outside the
+    circle).
     ``acquired_error_max_m`` and ``acquired_course_error_max_deg``: the path counts as acquired (and
     latched so) once the cross-track and vertical errors and the course error are all within these
     ("Acquisition"); until then the yaw-rate command may use the approach bound.
@@ -78,7 +81,7 @@ class UnderactuatedGuidanceConfig:
     turn_box_fraction: float = field(default=0.8, metadata={"positive": True})
     along_track_error_max_m: float = field(default=1.5, metadata={"positive": True})
     approach_error_max_m: float = field(default=3.0, metadata={"positive": True})
-    catch_up_history_s: float = field(default=10.0, metadata={"nonnegative": True})
+    catch_up_history_s: float = field(default=40.0, metadata={"nonnegative": True})
     acquired_error_max_m: float = field(default=0.25, metadata={"positive": True})
     acquired_course_error_max_deg: float = field(default=5.0, metadata={"positive": True})
 
