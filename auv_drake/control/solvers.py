@@ -36,7 +36,7 @@ from pydrake.solvers import ClarabelSolver, MathematicalProgram, OsqpSolver, Sol
 from auv_drake.control.active_set import ActiveSetWarmStart
 from auv_drake.control.statistics import Statistics
 
-__all__ = ["COUNTERS", "QpSolution", "SolverChain", "solver_order"]
+__all__ = ["COUNTERS", "QpSolution", "SolverChain", "SolverChainOwner", "solver_order"]
 
 COUNTERS = ("solves", "warm_hits", "qp_failures", "secondary_solves", "fallbacks")
 """The counters of :attr:`SolverChain.counts`."""
@@ -188,3 +188,21 @@ class SolverChain:
         r = A @ z
         viol = np.maximum(lo - r, r - hi) / scale
         return bool(np.max(viol) <= self.row_tolerance)
+
+
+class SolverChainOwner:
+    """The diagnostics of a QP owner whose one :class:`SolverChain` is ``self.chain`` (the guidance
+    laws): its failure counters and the statistics it shares with the chain."""
+
+    chain: SolverChain
+    qp_failures = property(lambda self: self.chain.qp_failures, doc="Steps whose primary solver failed.")
+    fallbacks = property(lambda self: self.chain.fallbacks, doc="Steps that held the previous command.")
+
+    @property
+    def stats(self) -> Statistics:
+        """The statistics the step times go to (shared with the solver chain)."""
+        return self.chain.stats
+
+    @stats.setter
+    def stats(self, stats: Statistics) -> None:
+        self.chain.stats = stats

@@ -27,7 +27,25 @@ __all__ = ["GuidanceLimits", "LmpcGuidanceSystem", "UnderactuatedGuidanceSystem"
            "make_guidance_system"]
 
 
-class LmpcGuidanceSystem(LeafSystem):
+class _GuidanceStatistics:
+    """The ``stats`` of a guidance system: ``"guidance.step"`` (the system) and the guidance's own
+    update and solve (``"guidance.update"``, ``"guidance.solve"``); setting it sets the guidance's too."""
+
+    _stats: Statistics
+    _guidance: LmpcGuidance | UnderactuatedGuidance
+
+    @property
+    def stats(self) -> Statistics:
+        """The statistics this system and its guidance record into."""
+        return self._stats
+
+    @stats.setter
+    def stats(self, stats: Statistics) -> None:
+        self._stats = stats
+        self._guidance.stats = stats
+
+
+class LmpcGuidanceSystem(_GuidanceStatistics, LeafSystem):
     """Kinematic LMPC guidance (paper eqs. 24–30).
 
     .. pydrake_system::
@@ -82,17 +100,6 @@ class LmpcGuidanceSystem(LeafSystem):
     def guidance(self) -> LmpcGuidance:
         return self._guidance
 
-    @property
-    def stats(self) -> Statistics:
-        """The statistics of ``"guidance.step"`` (this system) and of the guidance's own update and
-        solve (``"guidance.update"``, ``"guidance.solve"``): setting it sets the guidance's too."""
-        return self._stats
-
-    @stats.setter
-    def stats(self, stats: Statistics) -> None:
-        self._stats = stats
-        self._guidance.stats = stats
-
     def _calc_step(self, context: Context, output: BasicVector) -> None:
         """One LMPC step; a non-finite measurement or a solver exception holds the previous command
         (memory unchanged) and is flagged in the last two entries (counted by the update)."""
@@ -143,7 +150,7 @@ class _GuidanceStepResult:
     path_acquired: bool = False
 
 
-class UnderactuatedGuidanceSystem(LeafSystem):
+class UnderactuatedGuidanceSystem(_GuidanceStatistics, LeafSystem):
     """Path-following LMPC for an underactuated vehicle (:mod:`auv_drake.control.guidance.path_guidance`).
 
     .. pydrake_system::
@@ -204,17 +211,6 @@ class UnderactuatedGuidanceSystem(LeafSystem):
     @property
     def guidance(self) -> UnderactuatedGuidance:
         return self._guidance
-
-    @property
-    def stats(self) -> Statistics:
-        """The statistics of ``"guidance.step"`` (this system) and of the guidance's own update and
-        solve (``"guidance.update"``, ``"guidance.solve"``): setting it sets the guidance's too."""
-        return self._stats
-
-    @stats.setter
-    def stats(self, stats: Statistics) -> None:
-        self._stats = stats
-        self._guidance.stats = stats
 
     def _calc_step(self, context: Context, output: AbstractValue) -> None:
         """One guidance step; a non-finite measurement or a solver exception holds the previous

@@ -46,7 +46,7 @@ from pydrake.solvers import MathematicalProgram
 
 from auv_drake.control.config import GuidanceConfig
 from auv_drake.control.memory import MemoryLayout
-from auv_drake.control.solvers import SolverChain, solver_order
+from auv_drake.control.solvers import SolverChain, SolverChainOwner, solver_order
 from auv_drake.control.statistics import Statistics
 from auv_drake.model.dynamics import kinematics_matrix, wrap_angle
 
@@ -98,7 +98,7 @@ def unwrap_reference(pose: np.ndarray, reference_poses: np.ndarray) -> np.ndarra
     return out
 
 
-class LmpcGuidance:
+class LmpcGuidance(SolverChainOwner):
     """The LMPC of paper eqs. 24–30; one QP built at construction.
 
     Parameters
@@ -197,19 +197,6 @@ class LmpcGuidance:
         self._nominal_pose = np.zeros(5)
         self._initialised = False
         self.last_result: LmpcResult | None = None
-
-    # ------------------------------------------------------------------ diagnostics
-    qp_failures = property(lambda self: self.chain.qp_failures, doc="Steps whose primary solver failed.")
-    fallbacks = property(lambda self: self.chain.fallbacks, doc="Steps that held the previous command.")
-
-    @property
-    def stats(self) -> Statistics:
-        """The statistics the step times go to (shared with the solver chain)."""
-        return self.chain.stats
-
-    @stats.setter
-    def stats(self, stats: Statistics) -> None:
-        self.chain.stats = stats
 
     # ------------------------------------------------------------------ memory
     @property

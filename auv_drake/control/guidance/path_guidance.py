@@ -143,7 +143,7 @@ from pydrake.solvers import MathematicalProgram
 from auv_drake.control.config import GuidanceConfig
 from auv_drake.control.guidance.kernels import assemble_path_qp, finish_path_step, path_qp_constants
 from auv_drake.control.memory import MemoryLayout
-from auv_drake.control.solvers import SolverChain, solver_order
+from auv_drake.control.solvers import SolverChain, SolverChainOwner, solver_order
 from auv_drake.control.statistics import Statistics
 from auv_drake.model.channels import channel_model
 from auv_drake.model.dynamics import (
@@ -198,7 +198,7 @@ def steady_sideslip_ratios(vehicle: VehicleParameters, speed: float = 1.0) -> tu
     return ratios[0], ratios[1]
 
 
-class UnderactuatedGuidance:
+class UnderactuatedGuidance(SolverChainOwner):
     """The path-following LMPC of the module docstring; one QP built at construction.
 
     Parameters
@@ -380,19 +380,6 @@ class UnderactuatedGuidance:
         self._sigma = np.zeros(3)
         self._plan_u = np.full(n, max(nu0[0], _MIN_LINEARISATION_SPEED))
         self._initialised = False
-
-    # ------------------------------------------------------------------ diagnostics
-    qp_failures = property(lambda self: self.chain.qp_failures, doc="Steps whose primary solver failed.")
-    fallbacks = property(lambda self: self.chain.fallbacks, doc="Steps that held the previous command.")
-
-    @property
-    def stats(self) -> Statistics:
-        """The statistics the step times go to (shared with the solver chain)."""
-        return self.chain.stats
-
-    @stats.setter
-    def stats(self, stats: Statistics) -> None:
-        self.chain.stats = stats
 
     # ------------------------------------------------------------------ memory
     @property

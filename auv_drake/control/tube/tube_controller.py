@@ -67,16 +67,8 @@ terms (:func:`~auv_drake.model.channels.channel_known_term`: restoring moment at
 pitch, cross-plane Coriolis, the surge–pitch inertial coupling with the surge force just computed)
 are evaluated from the measurement and held over the horizon.
 
-Memory (explicit, flat; :meth:`TubeController.get_memory`,
-:class:`~auv_drake.control.tube.tube_memory.TubeMemory`)::
-
-    [last_mode (1),
-     surge:   x̄ (1), ū_prev (1), OCP memory (ChannelOcp.memory_size),
-     heading: x̄ (2), ū_prev (1), OCP memory,
-     depth:   x̄ (2), ū_prev (1), OCP memory,
-     tau_prev (3),
-     active tube level per channel (3: s_1 of the last flexible QP, 1 after a rigid step),
-     active speed cell (1)]
+Memory (explicit, flat; :meth:`TubeController.get_memory`): the layout of
+:class:`~auv_drake.control.tube.tube_memory.TubeMemory` (its module docstring).
 
 The heading and depth OCP memory slots hold the active speed cell's OCPs; a cell switch hands the
 new cell's OCPs the plans and warm starts of the old ones, so an inactive cell's memory never matters.
