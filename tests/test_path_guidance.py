@@ -163,6 +163,36 @@ def test_surge_command_through_the_water_is_capped_in_a_head_current(vehicle):
         assert v_d[0] - current[0] == pytest.approx(through_water, abs=1e-9), current
 
 
+@pytest.mark.parametrize("reference", [False, True])
+def test_surge_floor_is_through_the_water_in_a_current(vehicle, reference):
+    """A vehicle ahead of its timetable slows to the surge floor, and the floor (the certified
+    window's bottom, the rudder's turn speed) is a speed through the water: over ground the command
+    settles at ``floor + u_c``, below the floor in a head current and above it in a following one,
+    in the compiled update and in the numpy reference. The yaw-rate command keeps to what the rudder
+    holds at the speed through the water. Negative control: with the current at zero the command is
+    the floor itself, so a floor over ground would hold the vehicle 0.1 m/s faster through a head
+    current than certified."""
+    scenario = load_scenario("helix")
+    law = scenario.guidance.underactuated
+    rudder_max = float(scenario.actuators.magnitude()[1])
+    yaw_rate_max = 0.6 * law.turn_box_fraction * scenario.synthesis.state_box("heading")[1]
+    floor = 1.0
+    slope = steady_turn_rate_per_speed(vehicle) * law.turn_rudder_fraction * rudder_max
+    preview = np.zeros((13, 6))
+    preview[:, 0], preview[:, 5] = 0.5 * np.arange(13), 1.0  # along +x (north) at 1 m/s
+    state = np.zeros(STATE_SIZE)
+    state[0], state[5] = 1.0, 1.0  # 1 m ahead of the reference, on the path, heading north
+    for along_body in (-0.1, 0.0, 0.08):
+        current = np.array([along_body, 0.0, 0.0])
+        guidance = UnderactuatedGuidance(scenario.guidance, vehicle, scenario.simulation.control_period_s,
+                                         initial_speed=np.array([1.0, 0, 0, 0, 0]), yaw_rate_max=yaw_rate_max,
+                                         rudder_max=rudder_max, surge_min=floor, reference=reference)
+        commands = np.array([guidance.step(state, preview, current) for _ in range(60)])
+        assert guidance.path_acquired
+        assert commands[-1, 0] - along_body == pytest.approx(floor, abs=1e-9), along_body
+        assert np.all(np.abs(commands[:, 4]) <= slope * (commands[:, 0] - along_body) + 1e-9)
+
+
 @pytest.mark.parametrize("pitch_max_deg, keeps_box", [(None, True), (90.0, False)])
 @pytest.mark.slow
 def test_a_climb_from_a_depth_offset_keeps_the_heave_bound(pitch_max_deg, keeps_box):

@@ -62,7 +62,7 @@ def _rotation(theta: float, psi: float, out: np.ndarray) -> None:
 
 
 CONSTANTS = ("step_length", "period", "k_v", "k_w", "integral_gain", "integral_limit", "integral_error_limit",
-             "approach_error_max", "pitch_max", "surge_speed_max", "along_track_error_max")
+             "approach_error_max", "pitch_max", "surge_speed_min", "surge_speed_max", "along_track_error_max")
 """The scalars at the start of :func:`assemble_path_qp`'s ``constants``; then the lags ``α`` (3), the
 integral tracking tolerances (3), the output weights ``W`` (5N) and the pitch-rate trials."""
 
@@ -109,7 +109,7 @@ def _weighted_gram(Yt, weights, target, gram, linear):
 
 @_jit
 def assemble_path_qp(state, preview, current, plan_u, a_prev, sigma_in, history, record_history, along_shift,
-                     surge_cap, constants, stage_move, cost_maps, box_lo, box_hi,
+                     surge_floor, surge_cap, constants, stage_move, cost_maps, box_lo, box_hi,
                      rows, row_lo, row_hi, H, out):
     """One step's QP of the path guidance into ``H``, ``out`` and the rows (module docstring).
 
@@ -125,11 +125,12 @@ def assemble_path_qp(state, preview, current, plan_u, a_prev, sigma_in, history,
         and, when the vehicle is more than ``along_track_error_max`` behind it, return ``False`` at
         once (nothing else written: the caller re-samples the preview for the catch-up and calls
         again without ``record_history``). ``along_shift``: the catch-up shift of the along-track term.
-    surge_cap, box_lo, box_hi
-        The surge cap through the water and the command box (``n_z`` each); its surge entries
-        ``box_hi[0::3]`` are written: ``max(min(surge_speed_max, cap + u_c), box_lo[0])`` (the floor)
-        with ``u_c`` the body-frame surge component of the current (the cap through the
-        water, ``UnderactuatedGuidance._cap_surge_through_the_water``).
+    surge_floor, surge_cap, box_lo, box_hi
+        The surge floor and cap through the water and the command box (``n_z`` each, over ground);
+        its surge entries are written: ``box_lo[0::3] = max(surge_speed_min, floor + u_c)`` and
+        ``box_hi[0::3] = max(min(surge_speed_max, cap + u_c), box_lo[0])``, with ``u_c`` the
+        body-frame surge component of the current (the limits through the water,
+        ``UnderactuatedGuidance._limit_surge_through_the_water``).
     constants, stage_move, cost_maps
         The guidance's constants (:func:`path_qp_constants`), the move of each stage (N) and
         ``[H_moves | B_lᵀR_a | (DᵀR_Δ)[:, :3]]`` (``n_z × (n_z + 3N + 3)``: the move part of ``H``,
@@ -147,13 +148,13 @@ def assemble_path_qp(state, preview, current, plan_u, a_prev, sigma_in, history,
     n = plan_u.shape[0]
     nz = H.shape[0]
     (step_length, period, k_v, k_w, kappa, sigma_limit, sigma_error_limit, approach_max, pitch_max,
-     surge_speed_max, along_max) = (constants[0], constants[1], constants[2], constants[3], constants[4],
-                                    constants[5], constants[6], constants[7], constants[8], constants[9],
-                                    constants[10])
-    lag = constants[11:14]
-    tracking_tolerance = constants[14:17]
-    weights = constants[17:17 + 5 * n]
-    pitch_rate_trials = constants[17 + 5 * n:]
+     surge_speed_min, surge_speed_max, along_max) = (constants[0], constants[1], constants[2], constants[3],
+                                                     constants[4], constants[5], constants[6], constants[7],
+                                                     constants[8], constants[9], constants[10], constants[11])
+    lag = constants[12:15]
+    tracking_tolerance = constants[15:18]
+    weights = constants[18:18 + 5 * n]
+    pitch_rate_trials = constants[18 + 5 * n:]
     H_moves = cost_maps[:, :nz]
     blocking_Ra = cost_maps[:, nz:nz + 3 * n]
     D_Rd_prev = cost_maps[:, nz + 3 * n:]
@@ -190,8 +191,10 @@ def assemble_path_qp(state, preview, current, plan_u, a_prev, sigma_in, history,
     _rotation(state[3], state[4], body)
     for i in range(3):
         nu_c[i] = body[0, i] * current[0] + body[1, i] * current[1] + body[2, i] * current[2]
-    high = max(min(surge_speed_max, surge_cap + nu_c[0]), box_lo[0])
+    low = max(surge_speed_min, surge_floor + nu_c[0])
+    high = max(min(surge_speed_max, surge_cap + nu_c[0]), low)
     for j in range(0, nz, 3):
+        box_lo[j] = low
         box_hi[j] = high
     for j in range(nz):
         row_lo[j], row_hi[j] = box_lo[j], box_hi[j]
@@ -366,8 +369,8 @@ def finish_path_step(z, a_prev, constants, stage_move, nu_c, a_out, plan_u_out, 
     turn_per_speed, k_v, k_w = constants[4], constants[5], constants[6]
     for i in range(3):
         a_out[i] = a_prev[i] + min(max(z[i] - a_prev[i], -a_step[i]), a_step[i])
-    if capability:
-        turn = turn_per_speed * max(a_out[0], 0.0)
+    if capability:  # the turn the reached speed through the water holds
+        turn = turn_per_speed * max(a_out[0] - nu_c[0], 0.0)
         a_out[2] = min(max(a_out[2], -turn), turn)
     for k in range(stage_move.shape[0]):
         plan_u_out[k] = max(z[3 * stage_move[k]], _MIN_LINEARISATION_SPEED)

@@ -75,7 +75,10 @@ surge command is at least ``yaw_rate_max / (c_r f_δ δ̄)``, the speed at which
 turn_rudder_fraction`` of the rudder limit ``δ̄`` holds that turn (the rest of the rudder is left to
 the channel controller for the disturbance and the uncertainty), or ``surge_min`` if higher; the
 applied (ramped) command keeps ``|r| ≤ c_r f_δ δ̄ u`` at the speed it has reached, so a start from
-rest turns as the speed builds up. Without the floor the QP, released pointing away from the path,
+rest turns as the speed builds up. Both limits are on the speed through the water, ``u − u_c``
+(the rudder turns with it, the tube is certified on it): over ground the floor is shifted by the
+current's surge component ``u_c``, as the cap is, so a head current does not hold the vehicle
+faster than its timetable. Without the floor the QP, released pointing away from the path,
 plans to turn on the spot (its kinematic prediction lets it) and the vehicle stands still, or slows
 to turn tighter, out of the tube controllers' certified speed range. The surge cap stays
 ``surge_command_max`` through the water (below the surge state bound ``synthesis.surge_state_max``).
@@ -263,6 +266,7 @@ class UnderactuatedGuidance(SolverChainOwner):
         idx = np.asarray(_COMMANDED)
         self._a_min = np.asarray(config.speed_min, float)[idx]
         self._a_max = np.asarray(config.speed_max, float)[idx]
+        self._surge_speed_min = float(self._a_min[0])  # over ground; a_min[0] becomes the floor through the water
         self._surge_command_max = float(law.surge_command_max)
         self._pitch_max = math.radians(float(law.pitch_max_deg))
         self._surge_speed_max = float(self._a_max[0])
@@ -358,7 +362,8 @@ class UnderactuatedGuidance(SolverChainOwner):
             {"step_length": self.step_length, "period": self.period, "k_v": self.k_v, "k_w": self.k_w,
              "integral_gain": self._kappa, "integral_limit": self._sigma_limit,
              "integral_error_limit": self._sigma_error_limit, "approach_error_max": self._approach_max,
-             "pitch_max": self._pitch_max, "surge_speed_max": self._surge_speed_max,
+             "pitch_max": self._pitch_max, "surge_speed_min": self._surge_speed_min,
+             "surge_speed_max": self._surge_speed_max,
              "along_track_error_max": self._along_max},
             self._lag, self._tracking_tolerance, self._W, self._pitch_rate_trials)
         self._cost_maps = np.ascontiguousarray(np.hstack([self._H_moves, self._blocking_Ra, self._D_Rd[:, :3]]))
@@ -558,14 +563,14 @@ class UnderactuatedGuidance(SolverChainOwner):
         if self.reference:
             preview, along_shift = self._catch_up_preview(state, preview)
             H, b, e0, nu_c = self._assemble_reference(state, preview, current, along_shift)
-            self._cap_surge_through_the_water(float(nu_c[0]))
-        else:  # the same, in one compiled call (history, surge cap through the water included)
+            self._limit_surge_through_the_water(float(nu_c[0]))
+        else:  # the same, in one compiled call (history, surge limits through the water included)
             H, b, e0, nu_c, out = self._H, self._b, self._e0, self._nu_c, self._kernel_out
             self._history_count = min(self._history_count + 1, self._history_len)
             self.catch_up_lag_s = 0.0
             record, along_shift = True, 0.0
             while not assemble_path_qp(state, preview, current, self._plan_u, self._a_prev, self._sigma,
-                                       self._history, record, along_shift, self._surge_cap(),
+                                       self._history, record, along_shift, float(self._a_min[0]), self._surge_cap(),
                                        self._kernel_constants, self._stage_move_index, self._cost_maps, self._lo,
                                        self._hi, self._rows, self._row_lo, self._row_hi, H, out):
                 # catch-up: the history is recorded; the QP on the re-sampled preview
@@ -680,13 +685,18 @@ class UnderactuatedGuidance(SolverChainOwner):
         out[:, 4] = wrap_angle(out[:, 4])
         return out, -self._along_max
 
-    def _cap_surge_through_the_water(self, surge_current: float) -> None:
-        """Bound the surge command over ground so that the command through the water,
-        ``u_d − u_c``, stays at most ``surge_command_max`` (``u_c`` the body-frame surge component
-        of the current estimate): the channel controllers receive ``u_d − u_c``, and a head current
-        would otherwise raise it above the cap that keeps start-up inside the surge state box."""
+    def _limit_surge_through_the_water(self, surge_current: float) -> None:
+        """Bound the surge command over ground so that the command through the water, ``u_d − u_c``
+        (``u_c`` the body-frame surge component of the current estimate), stays between the floor
+        (the turn speed of the rudder, the tube's certified window) and the cap
+        (``surge_command_max``): the channel controllers receive ``u_d − u_c``, the rudder turns with
+        the speed through the water, and a head current would otherwise raise the speed through the
+        water above the cap that keeps start-up inside the surge state box, or a floor over ground
+        hold the vehicle faster than the path needs."""
+        low = max(self._surge_speed_min, float(self._a_min[0]) + surge_current)
         high = min(self._surge_speed_max, self._surge_cap() + surge_current)
-        self._hi[0::3] = max(high, float(self._a_min[0]))  # the Drake box gets it when a Drake solver runs
+        self._lo[0::3] = low  # the Drake box gets them when a Drake solver runs
+        self._hi[0::3] = max(high, low)
 
     def _surge_cap(self) -> float:
         """The cap of the surge command through the water: ``surge_command_max``, or in catch-up once
