@@ -193,6 +193,34 @@ def test_surge_floor_is_through_the_water_in_a_current(vehicle, reference):
         assert np.all(np.abs(commands[:, 4]) <= slope * (commands[:, 0] - along_body) + 1e-9)
 
 
+@pytest.mark.parametrize("reference", [False, True])
+def test_acquisition_step_keeps_the_command_box_valid_in_a_head_current(vehicle, reference):
+    """On the step the path is acquired the surge floor rises to the certified window's bottom; in
+    a head current that floor over ground (``floor + u_c``) is below the cap over ground
+    (``cap + u_c``), but the floor through the water alone is above it. The box the QP receives on
+    that step must be the shifted one: no QP failure, no held command, and the command through the
+    water at least the floor. (Before, the latch wrote the unshifted floor, the box was empty and
+    every solver failed: one guidance fallback per run in a head current.)"""
+    scenario = load_scenario("helix")
+    law = scenario.guidance.underactuated
+    rudder_max = float(scenario.actuators.magnitude()[1])
+    approach = law.turn_box_fraction * scenario.synthesis.state_box("heading")[1]
+    floor, cap, head = 1.1, 1.15, -0.2
+    guidance = UnderactuatedGuidance(scenario.guidance, vehicle, scenario.simulation.control_period_s,
+                                     initial_speed=np.array([1.0, 0, 0, 0, 0]), yaw_rate_max=0.6 * approach,
+                                     rudder_max=rudder_max, surge_min=floor, approach_yaw_rate_max=approach,
+                                     surge_max=cap, reference=reference)
+    preview = np.zeros((13, 6))
+    preview[:, 0], preview[:, 5] = 0.5 * np.arange(13), 1.0  # along +x (north) at 1 m/s
+    state = np.zeros(STATE_SIZE)
+    state[5] = 1.0  # on the path, aligned: acquired at the first step
+    current = np.array([head, 0.0, 0.0])
+    commands = np.array([guidance.step(state, preview, current) for _ in range(40)])
+    assert guidance.path_acquired
+    assert guidance.qp_failures == 0 and guidance.fallbacks == 0
+    assert np.all(commands[:, 0] - head >= floor - 1e-9)
+
+
 @pytest.mark.parametrize("pitch_max_deg, keeps_box", [(None, True), (90.0, False)])
 @pytest.mark.slow
 def test_a_climb_from_a_depth_offset_keeps_the_heave_bound(pitch_max_deg, keeps_box):

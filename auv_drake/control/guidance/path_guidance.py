@@ -581,6 +581,8 @@ class UnderactuatedGuidance(SolverChainOwner):
         if self.reference or not self._acquired:
             if not self._acquired:
                 self._latch_acquisition(state, e0)
+                if self._acquired:  # the acquired floor, through the water as the update's
+                    self._limit_surge_through_the_water(float(nu_c[0]))
             self._row_lo[:nz], self._row_hi[:nz] = self._lo, self._hi  # the command box (after cap and latch)
         self._step_H, self._step_b = H, b
         solve_start = stats.clock()
