@@ -287,9 +287,8 @@ class UnderactuatedGuidance(SolverChainOwner):
         if self._capability:  # the approach: the turn speed of its bound, no certified-range floor
             self._approach_turn_box = (self._turn_box if approach_yaw_rate_max is None
                                        else max(float(approach_yaw_rate_max), self._turn_box))
-            configured_floor = float(np.asarray(config.speed_min, float)[idx][0])
             self._approach_surge_floor = (self._surge_floor if approach_yaw_rate_max is None else max(
-                configured_floor, min(self._approach_turn_box / self._turn_per_speed, self._a_max[0])))
+                self._surge_speed_min, min(self._approach_turn_box / self._turn_per_speed, self._a_max[0])))
         self._acquired_surge_cap = (self._surge_command_max if surge_max is None
                                     else min(float(surge_max), self._surge_command_max))
         self._acquired_error_max = float(law.acquired_error_max_m)
@@ -397,7 +396,7 @@ class UnderactuatedGuidance(SolverChainOwner):
         return self._acquired
 
     def _set_turn_box(self) -> None:
-        """The yaw-rate and surge-floor entries of the command box: the approach's until the path is
+        """The yaw-rate entries of the command box and the surge floor: the approach's until the path is
         acquired (module docstring, "Acquisition")."""
         if not self._capability:
             return
@@ -405,8 +404,7 @@ class UnderactuatedGuidance(SolverChainOwner):
         floor = self._surge_floor if self._acquired else self._approach_surge_floor
         self._a_min[2], self._a_max[2] = -bound, bound
         self._lo[2::3], self._hi[2::3] = -bound, bound
-        self._a_min[0] = floor
-        self._lo[0::3] = floor
+        self._a_min[0] = floor  # through the water: each step writes the box's surge entries from it
 
     def get_memory(self) -> np.ndarray:
         """Flat memory ``[a_prev (3), v_d (5), σ (3), plan surge (N), active set (n_z + N),
