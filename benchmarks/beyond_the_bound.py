@@ -110,7 +110,7 @@ def _lowest(values: Any) -> float | None:
 def run_one(scenario_name: str, overrides: dict[str, Any], controller: str, duration_s: float,
             design_key: str) -> dict[str, Any]:
     """One controller on one case: its figures, or the exception it raised (never swallowed)."""
-    from auv_drake.analysis.path_following import project_onto_path
+    from auv_drake.analysis.path_projection import project_onto_path
     from auv_drake.metrics import compute_metrics
     from auv_drake.scenario import load_scenario, make_path_shape
     from auv_drake.simulation import simulate

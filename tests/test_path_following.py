@@ -16,8 +16,8 @@ from auv_drake.analysis.path_following import (
     acquisition_index,
     course_aligned,
     path_following_figures,
-    project_onto_path,
 )
+from auv_drake.analysis.path_projection import project_onto_path
 from auv_drake.cli import main
 from auv_drake.metrics import compute_metrics, tracking_errors
 from auv_drake.model.reference import PATH_SHAPES, HelixPath, LawnmowerPath, StraightLinePath

@@ -1,2 +1,3 @@
-"""Pure numerical analysis of logged runs (no Drake): path-following figures
+"""Pure numerical analysis of logged runs (no Drake): the projection onto the path
+(:mod:`auv_drake.analysis.path_projection`) and the path-following figures
 (:mod:`auv_drake.analysis.path_following`)."""

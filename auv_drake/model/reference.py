@@ -45,7 +45,7 @@ class PathShape:
     Parameters: ClassVar[type]
     #: Whether ``p(t)`` for ``t < 0`` continues the same geometry (a line, a sine, a helix), so that
     #: the path as a set includes it; false where the path begins at ``t = 0`` (the lawn-mower's
-    #: first leg). Used by the path-following figures (``auv_drake.analysis.path_following``).
+    #: first leg). Used by the path-following figures (``auv_drake.analysis.path_projection``).
     extends_before_start: ClassVar[bool] = True
 
     def __init__(self, parameters: object, constant_surge_speed: float | None = None) -> None:
@@ -65,7 +65,7 @@ class PathShape:
 
     def speed_breakpoints(self, start_s: float, stop_s: float) -> np.ndarray:
         """Times in ``[start_s, stop_s]`` at which the path speed ``|ṗ|`` jumps (none for a smooth
-        shape); arc-length integrations put a node there (``auv_drake.analysis.path_following``)."""
+        shape); arc-length integrations put a node there (``auv_drake.analysis.path_projection``)."""
         return np.zeros(0)
 
     def evaluate(self, t: float) -> ReferencePoint:
