@@ -35,7 +35,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from auv_drake.metrics import compute_metrics, water_relative_velocity
+from auv_drake.metrics import compute_metrics
+from auv_drake.metrics_signals import water_relative_velocity
 from auv_drake.scenario import ConfigError, load_scenario, make_path_shape
 from auv_drake.simulation import simulate
 from auv_drake.synthesis.synthesize import synthesize

@@ -31,7 +31,7 @@ def certify_mission(seed: int, index: int) -> dict[str, Any]:
     """Synthesise mission ``index`` of ``seed``; a refusal is a row with its message."""
     from auv_drake.campaign.missions import draw_mission
     from auv_drake.config import ConfigError
-    from auv_drake.metrics import binding_figures
+    from auv_drake.metrics_certificate import binding_figures
     from auv_drake.scenario import load_scenario
     from auv_drake.synthesis.results import SynthesisError
     from auv_drake.synthesis.synthesize import synthesize

@@ -448,7 +448,7 @@ def test_closed_loop_nan_measurements_are_held_and_counted(synthesis) -> None:
 
 
 def _body_errors(log, scenario) -> np.ndarray:
-    from auv_drake.metrics import current_error
+    from auv_drake.metrics_signals import current_error
 
     return current_error(log, scenario)
 

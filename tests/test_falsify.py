@@ -299,7 +299,7 @@ def test_worst_yaml_pins_the_nominal_design(tmp_path, name):
     """``worst.yaml`` (:meth:`SearchSpace.pinned_scenario_for`) keeps every section the synthesis reads
     (its cache key is the nominal design's) and puts the found plant in the ``plant`` section: the
     YAML as ``compare`` runs it (its own synthesis) reproduces the evaluation on the nominal design."""
-    from auv_drake.metrics import water_relative_velocity
+    from auv_drake.metrics_signals import water_relative_velocity
     from auv_drake.model.plant_model import plant_spec
     from auv_drake.simulation import build_diagram, simulate
     from auv_drake.synthesis.cache import cache_key

@@ -11,13 +11,9 @@ import numpy as np
 import pytest
 
 from auv_drake.compare import write_json
-from auv_drake.metrics import (
-    certificate_figures,
-    compute_metrics,
-    constraint_figures,
-    mode_switches,
-    reference_figures,
-)
+from auv_drake.metrics import compute_metrics, reference_figures
+from auv_drake.metrics_certificate import certificate_figures
+from auv_drake.metrics_constraints import constraint_figures, mode_switches
 from auv_drake.scenario import load_scenario
 from auv_drake.simulation import SimulationLog
 

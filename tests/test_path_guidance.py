@@ -18,7 +18,7 @@ from auv_drake.control.guidance.path_guidance import (
     steady_sideslip_ratios,
     steady_turn_rate_per_speed,
 )
-from auv_drake.metrics import water_relative_velocity
+from auv_drake.metrics_signals import water_relative_velocity
 from auv_drake.model.channels import channel_model
 from auv_drake.model.dynamics import STATE_SIZE, kinematics_matrix
 from auv_drake.model.reference import HelixPath

@@ -242,7 +242,7 @@ def test_closed_loop_on_measurements_stays_on_the_path() -> None:
 def test_measurement_error_precondition_on_a_contrived_log() -> None:
     from types import SimpleNamespace
 
-    from auv_drake.metrics import certificate_figures
+    from auv_drake.metrics_certificate import certificate_figures
     from auv_drake.simulation import SimulationLog
 
     n = 40

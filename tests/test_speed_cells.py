@@ -21,7 +21,8 @@ import pytest
 from auv_drake.compare import resolve_synthesis
 from auv_drake.control.tube.trigger import TubeMode
 from auv_drake.control.tube.tube_controller import TubeController
-from auv_drake.metrics import certificate_figures, compute_metrics
+from auv_drake.metrics import compute_metrics
+from auv_drake.metrics_certificate import certificate_figures
 from auv_drake.model.dynamics import STATE_SIZE
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import load_scenario, scheduled_speed_range

@@ -27,7 +27,8 @@ from auv_drake.control.config import ControllersConfig
 from auv_drake.control.tube.channel_ocp import ChannelOcp
 from auv_drake.control.tube.ocp.bounds import NominalBox, rate_floor
 from auv_drake.control.tube.tube_controller import TubeController
-from auv_drake.metrics import compute_metrics, water_relative_velocity
+from auv_drake.metrics import compute_metrics
+from auv_drake.metrics_signals import water_relative_velocity
 from auv_drake.model.channels import channel_model
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import load_scenario

@@ -422,7 +422,7 @@ def design_section(synthesis: Any) -> list[str]:
             shown = str(value)
         how = choice["reason"] if choice["derived"] else "override (set in the scenario)"
         lines.append(f"| `{choice['field']}` | {shown} | {how} |")
-    from auv_drake.metrics import binding_figures
+    from auv_drake.metrics_certificate import binding_figures
 
     lines += ["", "What binds each certificate (the smallest fraction over the speed cells):", ""]
     for name, entry in binding_figures(synthesis).items():

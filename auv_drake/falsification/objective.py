@@ -3,7 +3,7 @@
 Per certified channel (surge ``u``; heading ``v, r``; depth ``w, q``) and over the *counted* steps:
 
 - **state** row ``i``: ``min(x_i − lo_i, hi_i − x_i) / ((hi_i − lo_i)/2)`` with ``x`` the plant's
-  water-relative velocity (:func:`auv_drake.metrics.water_relative_velocity`) and ``[lo, hi]`` the
+  water-relative velocity (:func:`auv_drake.metrics_signals.water_relative_velocity`) and ``[lo, hi]`` the
   channel's original state box (``Tightening.state_lower/upper``): 1 at the centre, 0 on the
   boundary, negative outside;
 - **input**: ``1 − |τ_cmd| / τ_max`` with the commanded (unsaturated) input when the controller
@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from auv_drake.metrics import water_relative_velocity
+from auv_drake.metrics_signals import water_relative_velocity
 from auv_drake.scenario import Scenario, make_path_shape
 from auv_drake.simulation import SimulationLog
 
@@ -212,7 +212,8 @@ def _nanmax(values: np.ndarray) -> float | None:
 
 
 def water_relative_velocity_safe(log: SimulationLog, scenario: Scenario, finite: np.ndarray) -> np.ndarray:
-    """:func:`auv_drake.metrics.water_relative_velocity` on the finite rows of a diverged run (NaN elsewhere)."""
+    """:func:`auv_drake.metrics_signals.water_relative_velocity` on the finite rows of a diverged run
+    (NaN elsewhere)."""
     out = np.full((len(log.time), 5), np.nan)
     state = np.where(finite[:, None], log.state, 0.0)
     clean = SimulationLog(log.controller, log.scenario, log.time, state, log.actuation, log.reference_pose,
