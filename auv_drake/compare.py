@@ -2,8 +2,9 @@
 scenario and write ``summary.json``, ``summary.md`` (Tables 5–6 analogues beside the paper's),
 per-controller ``metrics.json``, the Fig. 3–7 analogues and ``recording.html``.
 
-This module runs the controllers; the sentences and tables of ``summary.md`` are written by
-:mod:`auv_drake.analysis.report` (``summary_markdown`` and ``analysis_notes``, re-exported here).
+This module runs the controllers; the tables of ``summary.md`` are written by
+:mod:`auv_drake.analysis.report` (``summary_markdown``) and its sentences by
+:mod:`auv_drake.analysis.report_notes` (``analysis_notes``), both re-exported here.
 """
 
 from __future__ import annotations
@@ -17,14 +18,9 @@ from typing import Any
 
 from auv_drake.analysis.json_io import write_json
 from auv_drake.analysis.records import RunMetrics
-from auv_drake.analysis.report import (
-    PAPER_TABLE_5,
-    PAPER_TABLE_6,
-    analysis_notes,
-    design_section,
-    summary_markdown,
-    warnings_section,
-)
+from auv_drake.analysis.report import design_section, summary_markdown, warnings_section
+from auv_drake.analysis.report_notes import analysis_notes
+from auv_drake.analysis.report_values import PAPER_TABLE_5, PAPER_TABLE_6
 from auv_drake.metrics import run_metrics
 from auv_drake.scenario import Scenario
 from auv_drake.simulation import SimulationLog, simulate
