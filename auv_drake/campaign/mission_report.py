@@ -231,17 +231,7 @@ def _markdown(rows: pd.DataFrame, summary: Mapping[str, Any], manifest: Mapping[
         "## Missions",
         "",
     ]
-    body = []
-    for _, m in missions.iterrows():
-        synthesis = m.get("synthesis_status")
-        if synthesis == "ok":
-            text = "certified " + " / ".join(_cell(m.get(f"synthesis_certified_fraction_{c}"))
-                                             for c in ("surge", "heading", "depth"))
-        elif isinstance(synthesis, str) and synthesis:
-            text = f"{synthesis}: {_cell(m.get('synthesis_message'))[:300]}"
-        else:
-            text = "not run (no controller needs it)"
-        body.append([str(int(m["mission"])), _cell(m.get("mission_name")), _cell(m.get("mission_description")), text])
+    body = [_mission_row(m) for _, m in missions.iterrows()]
     lines += _table(["#", "name", "mission", "synthesis (surge / heading / depth)"], body)
 
     lines += ["", "## Path following", ""]
@@ -251,16 +241,7 @@ def _markdown(rows: pd.DataFrame, summary: Mapping[str, Any], manifest: Mapping[
 
     lines += ["", "## Certificate and tube (`constraint_violations`: tube-mode steps)", ""]
     header = ["#", "controller", *(_short(c) for c in certificate)]
-    body = []
-    for _, r in rows.iterrows():
-        cells = []
-        for c in certificate:
-            cell = _cell(r.get(c))
-            if c == "certificate_preconditions_lowest" and cell != "n/a" and float(r.get(c)) < 1.0:
-                cell += f" ({_cell(r.get('certificate_preconditions_lowest_name'))})"
-            cells.append(cell)
-        body.append([str(int(r["mission"])), r["controller"], *cells])
-    lines += _table(header, body)
+    lines += _table(header, [_certificate_row(r, certificate) for _, r in rows.iterrows()])
 
     not_ok = rows[rows["status"] != "ok"]
     lines += ["", "## Refusals and failures", ""]
@@ -270,8 +251,38 @@ def _markdown(rows: pd.DataFrame, summary: Mapping[str, Any], manifest: Mapping[
                          for _, r in not_ok.iterrows()])
     else:
         lines.append("None: every row ran and passed the sanity check.")
+    lines += _aggregate_lines(summary, controllers, path + certificate)
+    return "\n".join(lines) + "\n"
 
-    lines += ["", "## Aggregate over missions", ""]
+
+def _mission_row(m: pd.Series) -> list[str]:
+    """A row of the missions table: number, name, description and the synthesis' outcome."""
+    synthesis = m.get("synthesis_status")
+    if synthesis == "ok":
+        text = "certified " + " / ".join(_cell(m.get(f"synthesis_certified_fraction_{c}"))
+                                         for c in ("surge", "heading", "depth"))
+    elif isinstance(synthesis, str) and synthesis:
+        text = f"{synthesis}: {_cell(m.get('synthesis_message'))[:300]}"
+    else:
+        text = "not run (no controller needs it)"
+    return [str(int(m["mission"])), _cell(m.get("mission_name")), _cell(m.get("mission_description")), text]
+
+
+def _certificate_row(r: pd.Series, certificate: list[str]) -> list[str]:
+    """A row of the certificate table; the lowest precondition below 1 names which one it is."""
+    cells = []
+    for c in certificate:
+        cell = _cell(r.get(c))
+        if c == "certificate_preconditions_lowest" and cell != "n/a" and float(r.get(c)) < 1.0:
+            cell += f" ({_cell(r.get('certificate_preconditions_lowest_name'))})"
+        cells.append(cell)
+    return [str(int(r["mission"])), r["controller"], *cells]
+
+
+def _aggregate_lines(summary: Mapping[str, Any], controllers: list[str], figures: list[str]) -> list[str]:
+    """The aggregate section: per controller the goal fraction, the synthesis medians, and per figure
+    the median (p10–p90; max) over the missions."""
+    lines = ["", "## Aggregate over missions", ""]
     goal_cells = []
     for c in controllers:
         entry = summary["controllers"].get(c, {})
@@ -289,7 +300,7 @@ def _markdown(rows: pd.DataFrame, summary: Mapping[str, Any], manifest: Mapping[
     lines += ["", "Per figure over the missions each controller ran (status ok or diverged): median (p10–p90; max) "
               "[missions]; figures no controller reports are left out, except the path-following ones:", ""]
     body = []
-    for name in path + certificate:
+    for name in figures:
         cells = []
         for c in controllers:
             figure = summary["controllers"].get(c, {}).get("figures", {}).get(name)
@@ -299,7 +310,7 @@ def _markdown(rows: pd.DataFrame, summary: Mapping[str, Any], manifest: Mapping[
         if name in PATH_FIGURES or any(cell != "n/a" for cell in cells):
             body.append([_short(name), *cells])
     lines += _table(["figure", *controllers], body)
-    return "\n".join(lines) + "\n"
+    return lines
 
 
 def write_mission_table(table: pd.DataFrame, out: Path, manifest: Mapping[str, Any]) -> Path:
