@@ -123,7 +123,7 @@ def summary_markdown(scenario: Scenario, metrics: Mapping[str, Mapping[str, Any]
         ``metrics.json`` per controller, as mappings or :class:`RunMetrics` (any subset of ``mpc``,
         ``rtmpc``, ``atmpc``, ``ilos-pid``; figures a run lacks are shown as ``–``).
     notes
-        Analysis lines (:func:`analysis_notes`), appended under "Analysis".
+        Analysis lines (:func:`auv_drake.analysis.report_notes.analysis_notes`), appended under "Analysis".
 
     Returns
     -------
