@@ -26,7 +26,8 @@ from auv_drake.simulation import simulate
 from auv_drake.viz.browser import screenshot, write_recording_images
 from auv_drake.viz.common import controller_color
 from auv_drake.viz.figures import make_figures
-from auv_drake.viz.recording import LEGEND_ID, legend_box, record_runs
+from auv_drake.viz.recording import record_runs
+from auv_drake.viz.recording_page import LEGEND_ID, legend_box
 
 SNAPSHOT_S = 50.0
 PAIR_PLAYBACK_S = 5.0

@@ -30,7 +30,8 @@ from auv_drake.scenario import Scenario
 from auv_drake.simulation import simulate
 from auv_drake.viz.browser import LOAD_PLAYBACK_S, colour_coverage, find_browser, run_headless, screenshot
 from auv_drake.viz.common import controller_color
-from auv_drake.viz.recording import LEGEND_ID, legend_box, record_runs
+from auv_drake.viz.recording import record_runs
+from auv_drake.viz.recording_page import LEGEND_ID, legend_box
 from auv_drake.viz.samples import fake_closed_loop
 
 BROWSER = find_browser()

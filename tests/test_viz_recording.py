@@ -13,15 +13,10 @@ from auv_drake.scenario import Scenario
 from auv_drake.simulation import SimulationLog, simulate
 from auv_drake.viz.browser import colour_coverage, hue_deg
 from auv_drake.viz.common import CONTROLLER_COLORS, controller_color
-from auv_drake.viz.recording import (
-    FIN_NAMES,
-    LEGEND_ID,
-    MODE_LAMPS,
-    display_pose,
-    lane_offsets,
-    record_runs,
-    recording_commands,
-)
+from auv_drake.viz.recording import record_runs
+from auv_drake.viz.recording_camera import lane_offsets
+from auv_drake.viz.recording_page import LEGEND_ID, recording_commands
+from auv_drake.viz.recording_scene import FIN_NAMES, MODE_LAMPS, display_pose
 from auv_drake.viz.samples import fake_closed_loop
 
 DURATION_S = 6.0

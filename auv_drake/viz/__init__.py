@@ -10,4 +10,5 @@
 Submodules are imported on use, so ``import auv_drake.viz`` stays cheap.
 """
 
-__all__ = ["browser", "common", "diagram_graph", "figures", "recording", "samples"]
+__all__ = ["browser", "common", "diagram_graph", "figures", "recording", "recording_camera", "recording_page",
+           "recording_scene", "samples"]
