@@ -11,15 +11,10 @@ from matplotlib.image import imread
 from auv_drake.scenario import Scenario
 from auv_drake.simulation import SimulationLog, simulate
 from auv_drake.viz.common import nominal_pose, signal
-from auv_drake.viz.figures import (
-    DPI,
-    FIGURE_NAMES,
-    ellipse_axes,
-    input_tube_halfwidth,
-    make_figures,
-    plot_tube_sets,
-)
+from auv_drake.viz.figure_layout import DPI
+from auv_drake.viz.figures import FIGURE_NAMES, make_figures
 from auv_drake.viz.samples import fake_closed_loop, hand_made_channel, hand_made_synthesis
+from auv_drake.viz.tube_figures import ellipse_axes, input_tube_halfwidth, plot_tube_sets
 
 
 @pytest.fixture(scope="module")

@@ -10,5 +10,5 @@
 Submodules are imported on use, so ``import auv_drake.viz`` stays cheap.
 """
 
-__all__ = ["browser", "common", "diagram_graph", "figures", "recording", "recording_camera", "recording_page",
-           "recording_scene", "samples"]
+__all__ = ["browser", "common", "diagram_graph", "figure_layout", "figures", "recording", "recording_camera",
+           "recording_page", "recording_scene", "samples", "tube_figures"]

@@ -17,6 +17,8 @@ and skips the rest, so the same call serves ``open-loop`` logs and the tube cont
 
 Figures are built on :class:`matplotlib.figure.Figure` objects with the Agg canvas, never through
 ``pyplot``'s global state, so the module is safe in tests, notebooks and headless CI alike.
+The shared scaffolding is in :mod:`auv_drake.viz.figure_layout`, the tube sets in
+:mod:`auv_drake.viz.tube_figures`.
 """
 
 from __future__ import annotations
@@ -25,19 +27,25 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-from matplotlib.patches import Ellipse, Rectangle
 
 from auv_drake.metrics import integral_deviation, tracking_errors
 from auv_drake.scenario import Scenario
 from auv_drake.simulation import SimulationLog
-from auv_drake.synthesis.results import ChannelTube, TubeSynthesis
+from auv_drake.synthesis.results import TubeSynthesis
 from auv_drake.viz.common import controller_color, nominal_pose, signal
+from auv_drake.viz.figure_layout import (
+    axes_legend,
+    figure_legend,
+    mark_tracking_phase,
+    new_figure,
+    run_label,
+    save_figure,
+)
+from auv_drake.viz.tube_figures import input_tube_halfwidth, plot_tube_sets
 
 __all__ = [
-    "DPI",
     "FIGURE_NAMES",
     "make_figures",
     "plot_trajectory",
@@ -46,13 +54,8 @@ __all__ = [
     "plot_speeds",
     "plot_inputs",
     "plot_trigger_mode",
-    "plot_tube_sets",
-    "ellipse_axes",
-    "input_tube_halfwidth",
 ]
 
-#: Resolution of every PNG (print quality).
-DPI = 200
 #: Files :func:`make_figures` always writes (``tube_sets.png`` is added with a synthesis result).
 FIGURE_NAMES = (
     "fig3_trajectory.png",
@@ -77,45 +80,6 @@ _TUBE_CONTROLLERS = ("rtmpc", "atmpc")
 _MODE_NAMES = {0: "start-up", 1: "rigid", 2: "adaptive"}
 
 
-def _figure(rows: int, columns: int = 1, height: float = 1.9, width: float = 7.0) -> tuple[Figure, np.ndarray]:
-    figure = Figure(figsize=(width, max(2.8, height * rows)), layout="constrained")
-    FigureCanvasAgg(figure)
-    axes = figure.subplots(rows, columns, sharex=columns == 1, squeeze=False)
-    return figure, axes.ravel()
-
-
-def _label(log: SimulationLog) -> str:
-    return log.controller.upper() if log.controller in ("mpc", "rtmpc", "atmpc") else log.controller
-
-
-def _mark_tracking_phase(ax: Axes, scenario: Scenario, logs: Sequence[SimulationLog]) -> None:
-    start = scenario.simulation.tracking_phase_start_s
-    if any(len(log.time) and log.time[-1] > start for log in logs):
-        ax.axvline(start, color="0.6", linewidth=0.8, linestyle=":", zorder=0)
-
-
-def _finish(figure: Figure, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=DPI)
-    return path
-
-
-def _legend(ax: Axes, **kwargs: object) -> None:
-    handles, labels = ax.get_legend_handles_labels()
-    if handles:
-        ax.legend(fontsize=7, **kwargs)
-
-
-def _figure_legend(figure: Figure, axes: Sequence[Axes], columns: int = 4) -> None:
-    """One legend below all panels (unique labels, in order of appearance)."""
-    seen: dict[str, object] = {}
-    for ax in axes:
-        for handle, label in zip(*ax.get_legend_handles_labels()):
-            seen.setdefault(label, handle)
-    if seen:
-        figure.legend(list(seen.values()), list(seen), loc="outside lower center", ncols=columns, fontsize=7)
-
-
 def plot_trajectory(logs: Sequence[SimulationLog], scenario: Scenario, path: Path) -> Path:
     """Paper Fig. 3: 3-D paths (NED, depth axis pointing down), reference and nominal paths."""
     figure = Figure(figsize=(7.5, 5.5), layout="constrained")
@@ -126,61 +90,61 @@ def plot_trajectory(logs: Sequence[SimulationLog], scenario: Scenario, path: Pat
     ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], color="k", linestyle="--", linewidth=1.2, label="reference")
     for index, log in enumerate(logs):
         color = controller_color(log.controller, index)
-        ax.plot(log.pose[:, 0], log.pose[:, 1], log.pose[:, 2], color=color, linewidth=1.4, label=_label(log))
+        ax.plot(log.pose[:, 0], log.pose[:, 1], log.pose[:, 2], color=color, linewidth=1.4, label=run_label(log))
         nominal = nominal_pose(log)
         if nominal is not None:
             ax.plot(nominal[:, 0], nominal[:, 1], nominal[:, 2], color=color, linewidth=0.6, linestyle=":",
-                    label=f"{_label(log)} nominal")
+                    label=f"{run_label(log)} nominal")
     ax.set_xlabel("x (north) [m]")
     ax.set_ylabel("y (east) [m]")
     ax.set_zlabel("z (depth) [m]")
     ax.invert_zaxis()  # NED: z is depth, drawn downwards
     ax.set_title(f"Trajectories — scenario {scenario.name}")
-    _legend(ax, loc="upper left")
-    return _finish(figure, path)
+    axes_legend(ax, loc="upper left")
+    return save_figure(figure, path)
 
 
 def plot_deviation(logs: Sequence[SimulationLog], scenario: Scenario, path: Path) -> Path:
     """Paper Fig. 4: position (m) and attitude (deg) deviations ``η − η_r`` over time."""
-    figure, axes = _figure(5)
+    figure, axes = new_figure(5)
     for index, log in enumerate(logs):
         errors = tracking_errors(log)
         color = controller_color(log.controller, index)
         for i, (_, _, factor) in enumerate(_POSE_LABELS):
-            axes[i].plot(log.time, errors[:, i] * factor, color=color, linewidth=1.0, label=_label(log))
+            axes[i].plot(log.time, errors[:, i] * factor, color=color, linewidth=1.0, label=run_label(log))
     for i, (name, unit, _) in enumerate(_POSE_LABELS):
         axes[i].set_ylabel(f"e_{name} [{unit}]")
         axes[i].axhline(0.0, color="0.3", linewidth=0.5)
         axes[i].grid(alpha=0.3)
-        _mark_tracking_phase(axes[i], scenario, logs)
+        mark_tracking_phase(axes[i], scenario, logs)
     axes[-1].set_xlabel("time [s]")
     axes[0].set_title("Deviations from the reference (dotted line: start of the tracking phase)")
-    _figure_legend(figure, axes[:1])
-    return _finish(figure, path)
+    figure_legend(figure, axes[:1])
+    return save_figure(figure, path)
 
 
 def plot_integral_deviation(logs: Sequence[SimulationLog], scenario: Scenario, path: Path) -> Path:
     """Paper Fig. 5: ``Se(t) = ∫_0^t |e| dτ`` per axis (eq. 40)."""
-    figure, axes = _figure(5)
+    figure, axes = new_figure(5)
     for index, log in enumerate(logs):
         errors = tracking_errors(log)
         finite = np.all(np.isfinite(errors), axis=1)
         integral = integral_deviation(log.time[finite], errors[finite])
         color = controller_color(log.controller, index)
         for i, (_, _, factor) in enumerate(_POSE_LABELS):
-            axes[i].plot(log.time[finite], integral[:, i] * factor, color=color, linewidth=1.1, label=_label(log))
+            axes[i].plot(log.time[finite], integral[:, i] * factor, color=color, linewidth=1.1, label=run_label(log))
     for i, (name, unit, _) in enumerate(_POSE_LABELS):
         axes[i].set_ylabel(f"∫|e_{name}|dt [{unit}·s]")
         axes[i].grid(alpha=0.3)
     axes[-1].set_xlabel("time [s]")
     axes[0].set_title("Integral deviations (paper eq. 40)")
-    _figure_legend(figure, axes[:1])
-    return _finish(figure, path)
+    figure_legend(figure, axes[:1])
+    return save_figure(figure, path)
 
 
 def plot_speeds(logs: Sequence[SimulationLog], scenario: Scenario, path: Path) -> Path:
     """Paper Fig. 6: body speeds ``ν`` against the guidance commands ``v_d`` (when logged)."""
-    figure, axes = _figure(5)
+    figure, axes = new_figure(5)
     longest = max(logs, key=lambda log: log.time[-1])
     for i in range(5):
         axes[i].plot(longest.time, longest.reference_velocity[:, i], color="k", linewidth=0.8, linestyle="--",
@@ -189,32 +153,18 @@ def plot_speeds(logs: Sequence[SimulationLog], scenario: Scenario, path: Path) -
         color = controller_color(log.controller, index)
         command = signal(log, "speed_command", 5)
         for i in range(5):
-            axes[i].plot(log.time, log.velocity[:, i], color=color, linewidth=1.1, label=_label(log))
+            axes[i].plot(log.time, log.velocity[:, i], color=color, linewidth=1.1, label=run_label(log))
             if command is not None:
                 axes[i].plot(log.time, command[:, i], color=color, linewidth=0.8, linestyle=":",
-                             label=f"{_label(log)} command v_d")
+                             label=f"{run_label(log)} command v_d")
     for i, (name, unit) in enumerate(_SPEED_LABELS):
         axes[i].set_ylabel(f"{name} [{unit}]")
         axes[i].grid(alpha=0.3)
-        _mark_tracking_phase(axes[i], scenario, logs)
+        mark_tracking_phase(axes[i], scenario, logs)
     axes[-1].set_xlabel("time [s]")
     axes[0].set_title("Body speeds (solid), guidance commands v_d (dotted), reference (dashed)")
-    _figure_legend(figure, axes[:1], columns=3)
-    return _finish(figure, path)
-
-
-def input_tube_halfwidth(tube: ChannelTube) -> float:
-    """Half-width of the rigid tube in the channel's input: ``sqrt(γ K P⁻¹ K')`` (eq. 11).
-
-    The synthesis records it as ``tightening.input_tube``; when that is absent (zero) it is
-    computed here from ``K``, ``P`` and ``γ``.
-    """
-    recorded = float(getattr(tube.tightening, "input_tube", 0.0) or 0.0)
-    if recorded > 0.0:
-        return recorded
-    K = np.atleast_2d(np.asarray(tube.K, dtype=float))
-    P = np.atleast_2d(np.asarray(tube.P, dtype=float))
-    return float(np.sqrt(max(0.0, tube.gamma * (K @ np.linalg.solve(P, K.T)).item())))
+    figure_legend(figure, axes[:1], columns=3)
+    return save_figure(figure, path)
 
 
 def _inset_window(time: np.ndarray, scenario: Scenario) -> tuple[float, float] | None:
@@ -236,24 +186,24 @@ def plot_inputs(
     signal, read in rigid-tube units (``s = 1`` is Ω), scales it step by step. Without a synthesis
     result the band and the tightened bounds are omitted.
     """
-    figure, axes = _figure(3, height=2.4)
+    figure, axes = new_figure(3, height=2.4)
     limits = scenario.actuators.magnitude()
     for index, log in enumerate(logs):
         color = controller_color(log.controller, index)
         nominal = signal(log, "nominal_actuation", 3)
         level = signal(log, "tube_level", 3)
         for j, (_, _, factor) in enumerate(_INPUT_LABELS):
-            axes[j].plot(log.time, log.actuation[:, j] * factor, color=color, linewidth=1.0, label=_label(log))
+            axes[j].plot(log.time, log.actuation[:, j] * factor, color=color, linewidth=1.0, label=run_label(log))
             if nominal is None:
                 continue
             axes[j].plot(log.time, nominal[:, j] * factor, color=color, linewidth=0.6, linestyle="--",
-                         label=f"{_label(log)} nominal τ̄")
+                         label=f"{run_label(log)} nominal τ̄")
             if synthesis is not None and (level is not None or log.controller in _TUBE_CONTROLLERS):
                 width = input_tube_halfwidth(synthesis.channel(_INPUT_CHANNELS[j]))
                 scale = np.ones(len(log.time)) if level is None else np.nan_to_num(level[:, j], nan=1.0)
                 axes[j].fill_between(log.time, (nominal[:, j] - width * scale) * factor,
                                      (nominal[:, j] + width * scale) * factor, color=color, alpha=0.18,
-                                     linewidth=0, label=f"{_label(log)} tube band")
+                                     linewidth=0, label=f"{run_label(log)} tube band")
     for j, (name, unit, factor) in enumerate(_INPUT_LABELS):
         ax = axes[j]
         for sign in (-1.0, 1.0):
@@ -265,10 +215,10 @@ def plot_inputs(
                            label="tightened bound" if sign > 0 else None)
         ax.set_ylabel(f"{name} [{unit}]")
         ax.grid(alpha=0.3)
-        _mark_tracking_phase(ax, scenario, logs)
+        mark_tracking_phase(ax, scenario, logs)
     axes[-1].set_xlabel("time [s]")
     axes[0].set_title("Control inputs")
-    _figure_legend(figure, axes, columns=3)
+    figure_legend(figure, axes, columns=3)
     window = _inset_window(max(logs, key=lambda log: log.time[-1]).time, scenario)
     if window is not None:
         inset = axes[0].inset_axes([0.42, 0.52, 0.3, 0.42])
@@ -286,7 +236,7 @@ def plot_inputs(
         inset.set_xlim(*window)
         inset.tick_params(labelsize=6)
         axes[0].indicate_inset_zoom(inset, edgecolor="0.4")
-    return _finish(figure, path)
+    return save_figure(figure, path)
 
 
 def plot_trigger_mode(logs: Sequence[SimulationLog], scenario: Scenario, path: Path) -> Path:
@@ -296,7 +246,7 @@ def plot_trigger_mode(logs: Sequence[SimulationLog], scenario: Scenario, path: P
     with_command = [log for log in logs if signal(log, "speed_command", 5) is not None]
     with_level = [log for log in logs if signal(log, "tube_level", 3) is not None]
     rows = 1 + bool(with_command) + bool(with_level)
-    figure, axes = _figure(rows, height=2.4)
+    figure, axes = new_figure(rows, height=2.4)
     ax = axes[0]
     plotted = False
     for index, log in enumerate(logs):
@@ -305,7 +255,7 @@ def plot_trigger_mode(logs: Sequence[SimulationLog], scenario: Scenario, path: P
             continue
         offset = 0.06 * (index - 0.5 * (len(logs) - 1))  # keep coincident steps apart
         ax.step(log.time, mode[:, 0] + offset, where="post", color=controller_color(log.controller, index),
-                linewidth=1.0, label=_label(log))
+                linewidth=1.0, label=run_label(log))
         plotted = True
     ax.set_yticks(list(_MODE_NAMES), list(_MODE_NAMES.values()))
     ax.set_ylim(-0.4, 2.4)
@@ -325,7 +275,7 @@ def plot_trigger_mode(logs: Sequence[SimulationLog], scenario: Scenario, path: P
             change = np.abs(np.diff(command[:, 0], prepend=command[0, 0]))
             color = controller_color(log.controller, index)
             axes[row].semilogy(log.time[1:], np.maximum(change[1:], 1e-6), color=color, linewidth=0.8,
-                               label=_label(log))
+                               label=run_label(log))
         axes[row].axhline(threshold, color="k", linestyle="--", linewidth=0.8, label=f"threshold Δū_s = {threshold:g}")
         axes[row].set_ylabel("Δu_s [m/s per step]")
         axes[row].grid(alpha=0.3, which="both")
@@ -338,97 +288,16 @@ def plot_trigger_mode(logs: Sequence[SimulationLog], scenario: Scenario, path: P
             color = controller_color(log.controller, index)
             for j, style in enumerate(("-", "--", ":")):
                 axes[row].plot(log.time, level[:, j], color=color, linestyle=style, linewidth=0.9,
-                               label=f"{_label(log)} {_INPUT_CHANNELS[j]}")
+                               label=f"{run_label(log)} {_INPUT_CHANNELS[j]}")
         axes[row].set_ylabel("tube level s [rigid-tube units]")
         axes[row].grid(alpha=0.3)
     for ax_ in axes:
-        _mark_tracking_phase(ax_, scenario, logs)
-    _figure_legend(figure, axes, columns=4)
+        mark_tracking_phase(ax_, scenario, logs)
+    figure_legend(figure, axes, columns=4)
     axes[-1].set_xlabel("time [s]")
     ax.set_xlim(left=0.0)
-    return _finish(figure, path)
+    return save_figure(figure, path)
 
-
-def ellipse_axes(P: np.ndarray, level: float) -> tuple[float, float, float]:
-    """Width, height (full axes) and angle (deg) of the 2-D ellipse ``{z : z' P z ≤ level}``."""
-    values, vectors = np.linalg.eigh(0.5 * (P + P.T))
-    if np.any(values <= 0) or level <= 0:
-        raise ValueError("ellipse_axes: P must be positive definite and the level positive")
-    half = np.sqrt(level / values)
-    angle = float(np.degrees(np.arctan2(vectors[1, 0], vectors[0, 0])))
-    return 2.0 * float(half[0]), 2.0 * float(half[1]), angle
-
-
-_CHANNEL_STATES = {
-    "surge": (("u", "m/s"),),
-    "heading": (("v", "m/s"), ("r", "rad/s")),
-    "depth": (("w", "m/s"), ("q", "rad/s")),
-}
-
-
-def _plot_channel_tube(ax: Axes, tube: ChannelTube, operating_speed: float | None = None) -> None:
-    P = np.atleast_2d(np.asarray(tube.P, dtype=float))
-    P_T = np.atleast_2d(np.asarray(tube.terminal.P_T, dtype=float))
-    names = _CHANNEL_STATES.get(tube.channel, tuple((f"x{i}", "") for i in range(P.shape[0])))
-    t = tube.tightening
-    if P.shape == (1, 1):
-        omega = float(np.sqrt(tube.gamma / P[0, 0]))
-        terminal = float(np.sqrt(tube.terminal.level / P_T[0, 0]))
-        centre = 0.5 * sum(tube.speed_range) if operating_speed is None else operating_speed
-        rows = (
-            ("state box", t.state_lower[0], t.state_upper[0], "0.5"),
-            ("tightened box", t.state_lower_tightened[0], t.state_upper_tightened[0], "tab:purple"),
-            (f"ū + Ω (ū = {centre:.2f})", centre - omega, centre + omega, "tab:blue"),
-            (f"X_f (x_s = {centre:.2f})", centre - terminal, centre + terminal, "tab:orange"),
-        )
-        for y, (label, low, high, color) in enumerate(rows):
-            ax.plot([low, high], [y, y], color=color, linewidth=5, solid_capstyle="butt", label=label)
-        ax.set_yticks(range(len(rows)), [r[0] for r in rows], fontsize=7)
-        ax.set_ylim(-0.7, len(rows) - 0.3)
-        ax.set_xlabel(f"{names[0][0]} [{names[0][1]}]")
-    else:
-        width, height, angle = ellipse_axes(P[:2, :2], tube.gamma)
-        ax.add_patch(Ellipse((0.0, 0.0), width, height, angle=angle, fill=True, alpha=0.25, color="tab:blue",
-                             label="Ω = {z : z'Pz ≤ γ}"))
-        tw, th, ta = ellipse_axes(P_T[:2, :2], tube.terminal.level)
-        ax.add_patch(Ellipse((0.0, 0.0), tw, th, angle=ta, fill=False, linewidth=1.4, color="tab:orange",
-                             label="X_f − x_s (terminal set)"))
-        for low, high, color, label in (
-            (t.state_lower, t.state_upper, "0.5", "state box"),
-            (t.state_lower_tightened, t.state_upper_tightened, "tab:purple", "tightened box"),
-        ):
-            ax.add_patch(Rectangle((low[0], low[1]), high[0] - low[0], high[1] - low[1], fill=False,
-                                   linestyle="--", color=color, label=label))
-        span = np.array([max(abs(t.state_lower[i]), abs(t.state_upper[i]), 0.5 * max(width, height, tw, th))
-                         for i in range(2)])
-        ax.set_xlim(-1.1 * span[0], 1.1 * span[0])
-        ax.set_ylim(-1.1 * span[1], 1.1 * span[1])
-        ax.set_xlabel(f"{names[0][0]} [{names[0][1]}]")
-        ax.set_ylabel(f"{names[1][0]} [{names[1][1]}]")
-    ax.grid(alpha=0.3)
-    ax.set_title(f"{tube.channel}: form {tube.form}, certified fraction {tube.certified_fraction:.2f}", fontsize=8)
-    _legend(ax, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncols=2)
-
-
-def plot_tube_sets(tubes: TubeSynthesis | Sequence[ChannelTube], path: Path) -> Path:
-    """The tube sets per channel: Ω ellipse, terminal set (about its centre ``x_s``) and the boxes.
-
-    Ω is ``{z : z' P z ≤ γ}`` in the error ``z = x − x̄``; the terminal set is
-    ``{x : (x − x_s)' P_T (x − x_s) ≤ level}`` drawn about ``x_s = 0``. A one-state channel
-    (surge) is drawn as intervals, Ω and X_f about the middle of the speed range the heading
-    and depth certificates are scheduled on (of its own ``speed_range`` for a channel list).
-    """
-    operating_speed = None
-    if isinstance(tubes, TubeSynthesis):
-        channels = [tubes.surge, tubes.heading, tubes.depth]
-        operating_speed = 0.5 * sum(tubes.heading.speed_range)  # the scheduled (certified) speeds
-    else:
-        channels = list(tubes)
-    figure, axes = _figure(1, len(channels), width=4.2 * len(channels), height=3.6)
-    for ax, tube in zip(axes, channels):
-        _plot_channel_tube(ax, tube, operating_speed)
-    figure.suptitle("Offline tube sets per channel")
-    return _finish(figure, path)
 
 
 def make_figures(
@@ -478,7 +347,7 @@ def suite_figure(result: dict, path: Path) -> Path:
     (log scale), with the growth ratio printed above each bar."""
     scenarios = list(result["table"])
     controllers = list(result["controllers"])
-    figure, axes = _figure(1, 1, height=3.6, width=8.0)
+    figure, axes = new_figure(1, 1, height=3.6, width=8.0)
     ax = axes[0]
     width = 0.8 / max(len(controllers), 1)
     for j, controller in enumerate(controllers):
@@ -500,5 +369,5 @@ def suite_figure(result: dict, path: Path) -> Path:
     ax.set_xticklabels(scenarios, fontsize=8)
     ax.set_ylabel("steady-phase max position deviation (m)")
     ax.set_title(f"Suite '{result['suite']}', {result['duration_s']:.0f} s runs (numbers: growth ratio)", fontsize=9)
-    _legend(ax, loc="upper left", ncol=len(controllers))
-    return _finish(figure, Path(path))
+    axes_legend(ax, loc="upper left", ncol=len(controllers))
+    return save_figure(figure, Path(path))
