@@ -21,8 +21,9 @@ import pandas as pd
 import pytest
 
 from auv_drake.campaign import CampaignConfig, SamplingBounds, add_campaign_parser, run_campaign
-from auv_drake.campaign.runner import SanityBounds, flatten_metrics, make_tasks, run_task
+from auv_drake.campaign.config import SanityBounds
 from auv_drake.campaign.sampling import COMPONENT_CHANNELS, disturbance_budget, sample_run
+from auv_drake.campaign.tasks import flatten_metrics, make_tasks, run_task
 from auv_drake.config import ConfigError
 from auv_drake.scenario import load_scenario
 

@@ -16,9 +16,11 @@ import pytest
 import yaml
 
 from auv_drake.campaign import CampaignConfig, run_campaign
+from auv_drake.campaign.config import SanityBounds
+from auv_drake.campaign.designs import MissionDesign, synthesize_mission
 from auv_drake.campaign.mission_report import CROSS_TRACK_GOAL_M, PATH_FIGURES, write_mission_table
 from auv_drake.campaign.missions import FAMILIES, draw_mission, mission_summary
-from auv_drake.campaign.runner import MissionDesign, RunTask, SanityBounds, make_tasks, run_task, synthesize_mission
+from auv_drake.campaign.tasks import RunTask, make_tasks, run_task
 from auv_drake.config import load_dataclass
 from auv_drake.scenario import DisturbanceConfig, Scenario, load_scenario, make_path_shape
 from auv_drake.synthesis.mission import resolve_design

@@ -288,7 +288,7 @@ def test_campaign_summary_reports_median_and_p95_of_the_path_following_figures(t
     import pandas as pd
 
     from auv_drake.campaign.report import summarise, write_summary
-    from auv_drake.campaign.runner import flatten_metrics
+    from auv_drake.campaign.tasks import flatten_metrics
 
     rows = []
     for run_id in range(20):

@@ -16,7 +16,8 @@ import argparse
 import os
 import sys
 
-from auv_drake.campaign.runner import CampaignConfig, CampaignResult, SanityBounds, run_campaign
+from auv_drake.campaign.config import CampaignConfig, SanityBounds
+from auv_drake.campaign.runner import CampaignResult, run_campaign
 from auv_drake.campaign.sampling import SamplingBounds
 from auv_drake.config import ConfigError, integer_flag, number_flag
 

@@ -1,7 +1,7 @@
 """The mission table of a ``--missions`` campaign: ``missions.md``, ``missions.json``, ``missions.parquet``.
 
 Every figure is read from the campaign table (``runs.parquet``: ``metrics.json`` flattened with
-underscores, :func:`auv_drake.campaign.runner.flatten_metrics`); nothing is recomputed here. A
+underscores, :func:`auv_drake.campaign.tasks.flatten_metrics`); nothing is recomputed here. A
 figure the metrics do not (yet) report is shown as ``n/a``. The columns are found by name:
 :data:`PATH_FIGURES` and :data:`CERTIFICATE_FIGURES` list the figures always shown (``n/a`` when
 absent), and every other column starting with one of :data:`FIGURE_PREFIXES` is shown too, so a new
