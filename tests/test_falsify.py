@@ -17,8 +17,9 @@ import numpy as np
 import pytest
 
 from auv_drake.cli import main
-from auv_drake.falsification.driver import search_worst, write_scenario_yaml
 from auv_drake.falsification.objective import VIOLATION_TOLERANCE, cross_track_errors, run_margins
+from auv_drake.falsification.outputs import write_scenario_yaml
+from auv_drake.falsification.search import search_worst
 from auv_drake.falsification.space import SearchBounds, search_space
 from auv_drake.scenario import load_scenario, make_path_shape
 from auv_drake.simulation import SimulationLog

@@ -3,7 +3,9 @@
 - :mod:`~auv_drake.falsification.space` (pure): the search space read from the scenario and its
   offline synthesis, and the map from a normalised vector to the evaluated scenario;
 - :mod:`~auv_drake.falsification.objective` (pure): the signed margins of one run;
-- :mod:`~auv_drake.falsification.driver`: CMA-ES, parallel evaluations, the outputs.
+- :mod:`~auv_drake.falsification.search`: one evaluation, and CMA-ES with parallel evaluations;
+- :mod:`~auv_drake.falsification.outputs`: ``worst.yaml``, ``convergence.png``, ``falsify.md``;
+- :mod:`~auv_drake.falsification.driver`: the configuration, the run and the worst case's checks.
 
 See ``docs/falsify.md``. Wiring into :mod:`auv_drake.cli` (two lines in ``build_parser``)::
 
@@ -21,10 +23,10 @@ from auv_drake.falsification.driver import (
     FalsifyConfig,
     FalsifyResult,
     default_workers,
-    evaluate_scenario,
     run_falsification,
 )
 from auv_drake.falsification.objective import run_margins
+from auv_drake.falsification.search import evaluate_scenario
 from auv_drake.falsification.space import SearchBounds, SearchSpace, search_space
 
 __all__ = ["FalsifyConfig", "FalsifyResult", "SearchBounds", "SearchSpace", "add_falsify_parser",

@@ -107,6 +107,52 @@ def row_kind(label: str) -> str:
     return "input" if label in ("F_x", "delta_r", "delta_s") else "state"
 
 
+def _row_series(name: str, j: int, rows: tuple[int, ...], synthesis: Any, scenario: Scenario, velocity: np.ndarray,
+                command: np.ndarray, rate: np.ndarray, tube_level: np.ndarray | None) -> list[np.ndarray]:
+    """Per-step margins of channel ``name`` (``j``-th), one array per row of :data:`ROW_LABELS`:
+    the state rows ``rows`` of ``velocity``, the input ``command``, the input ``rate`` per step
+    and, with a ``tube_level``, the tube (module docstring)."""
+    limits = scenario.actuators.magnitude()
+    rate_limits = scenario.actuators.rate_per_step()
+    tightening = synthesis.channel(name).tightening
+    lo, hi = np.asarray(tightening.state_lower, float), np.asarray(tightening.state_upper, float)
+    series: list[np.ndarray] = []
+    for k, i in enumerate(rows):
+        x = velocity[:, i]
+        half = 0.5 * (hi[k] - lo[k])
+        series.append(np.minimum(x - lo[k], hi[k] - x) / half)
+    series.append(1.0 - np.abs(command[:, _INPUT[name]]) / limits[_INPUT[name]])
+    series.append(1.0 - rate[:, _INPUT[name]] / rate_limits[_INPUT[name]])
+    if tube_level is not None:
+        series.append(1.0 - tube_level[:, j] ** 2)
+    return series
+
+
+def _smallest_margins(name: str, labels: tuple[str, ...], series: list[np.ndarray], counted: np.ndarray,
+                      time: np.ndarray, kinds: tuple[str, ...]) -> tuple[dict[str, float | None], float, Any]:
+    """The smallest margin of every row over the counted steps (a rate from the second step on; NaN
+    counts as :data:`DIVERGED_MARGIN`), and the channel's smallest over ``kinds`` with where it is
+    (``None`` when no row of those kinds has a counted step)."""
+    steps = len(time)
+    row_margins: dict[str, float | None] = {}
+    channel_min, channel_worst = np.inf, None
+    for label, values in zip(labels, series):
+        values = np.where(np.isfinite(values), values, DIVERGED_MARGIN)
+        if label.startswith("rate"):
+            mask = counted & (np.arange(steps) > 0)
+        else:
+            mask = counted
+        if not mask.any():
+            row_margins[label] = None
+            continue
+        masked = np.where(mask, values, np.inf)
+        k = int(np.argmin(masked))
+        row_margins[label] = float(masked[k])
+        if row_kind(label) in kinds and masked[k] < channel_min:
+            channel_min, channel_worst = float(masked[k]), {"channel": name, "row": label, "time_s": float(time[k])}
+    return row_margins, channel_min, channel_worst
+
+
 def run_margins(log: SimulationLog, scenario: Scenario, synthesis: Any,
                 certified: dict[str, float] | None = None, kinds: tuple[str, ...] = ROW_KINDS) -> dict[str, Any]:
     """Margins of one run (module docstring).
@@ -137,48 +183,20 @@ def run_margins(log: SimulationLog, scenario: Scenario, synthesis: Any,
         ``counted_from_s`` (first counted step), ``cross_track_max_m`` (``t ≥`` tracking phase
         start) and ``cross_track_max_all_m``, ``diverged``.
     """
-    steps = len(log.time)
     finite = np.all(np.isfinite(log.state), axis=1)
     velocity = water_relative_velocity(log, scenario) if finite.all() else np.where(
         finite[:, None], water_relative_velocity_safe(log, scenario, finite), np.nan)
     counted = _counted_steps(log, synthesis, velocity)
     command = log.signals.get("unsaturated_actuation", log.actuation)
-    limits = scenario.actuators.magnitude()
-    rate_limits = scenario.actuators.rate_per_step()
     rate = np.vstack([np.zeros((1, 3)), np.abs(np.diff(log.actuation, axis=0))])
     tube_level = log.signals.get("tube_level") if log.controller in TUBE_CONTROLLERS else None
     channels: dict[str, Any] = {}
     overall, worst = np.inf, None
     time = np.asarray(log.time, float)
     for j, (name, rows) in enumerate(CHANNEL_ROWS.items()):
-        tightening = synthesis.channel(name).tightening
-        lo, hi = np.asarray(tightening.state_lower, float), np.asarray(tightening.state_upper, float)
-        series: list[np.ndarray] = []
-        for k, i in enumerate(rows):
-            x = velocity[:, i]
-            half = 0.5 * (hi[k] - lo[k])
-            series.append(np.minimum(x - lo[k], hi[k] - x) / half)
-        series.append(1.0 - np.abs(command[:, _INPUT[name]]) / limits[_INPUT[name]])
-        series.append(1.0 - rate[:, _INPUT[name]] / rate_limits[_INPUT[name]])
-        if tube_level is not None:
-            series.append(1.0 - tube_level[:, j] ** 2)
+        series = _row_series(name, j, rows, synthesis, scenario, velocity, command, rate, tube_level)
         labels = ROW_LABELS[name][:len(series)]
-        row_margins: dict[str, float | None] = {}
-        channel_min, channel_worst = np.inf, None
-        for label, values in zip(labels, series):
-            values = np.where(np.isfinite(values), values, DIVERGED_MARGIN)
-            if label.startswith("rate"):
-                mask = counted & (np.arange(steps) > 0)
-            else:
-                mask = counted
-            if not mask.any():
-                row_margins[label] = None
-                continue
-            masked = np.where(mask, values, np.inf)
-            k = int(np.argmin(masked))
-            row_margins[label] = float(masked[k])
-            if row_kind(label) in kinds and masked[k] < channel_min:
-                channel_min, channel_worst = float(masked[k]), {"channel": name, "row": label, "time_s": float(time[k])}
+        row_margins, channel_min, channel_worst = _smallest_margins(name, labels, series, counted, time, kinds)
         counts = bool(certified is None or certified.get(name, 1.0) > 0.0)
         channels[name] = {"margin": None if channel_worst is None else channel_min, "rows": row_margins,
                           "counted": counts}
