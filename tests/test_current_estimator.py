@@ -13,7 +13,9 @@ from scipy.integrate import solve_ivp
 from auv_drake.cli import main
 from auv_drake.config import ConfigError
 from auv_drake.control.config import EstimatorConfig
-from auv_drake.control.estimation.current_estimator import CurrentEstimator, bounded_current, hydrodynamic_jacobian
+from auv_drake.control.estimation.current_bound import bounded_current
+from auv_drake.control.estimation.current_estimator import CurrentEstimator
+from auv_drake.control.estimation.filter_model import hydrodynamic_jacobian
 from auv_drake.model.dynamics import hydrodynamic_forces, state_derivative
 from auv_drake.scenario import load_scenario
 from auv_drake.simulation import build_diagram, simulate
@@ -83,7 +85,8 @@ def test_hydrodynamic_and_filter_jacobians_match_finite_differences(vehicle) -> 
     tau = np.array([5.0, 0.1, -0.05])
     x = np.concatenate([velocity, [0.1, -0.2, 0.02], [0.3, -0.2, 0.1, 0.01, -0.02], [-0.15]])
     analytic = np.zeros((14, 14))
-    f0 = estimator.derivative_and_jacobian(pose, x, tau, analytic)
+    model = estimator.process_model
+    f0 = model.derivative_and_jacobian(pose, x, tau, analytic)
     # the filter model is the plant's with the same current, the biases as τ_d and the scale error as δ_CD
     plant = state_derivative(vehicle, np.concatenate([pose, velocity]), tau, x[8:13], x[13], x[5:8])[5:]
     assert np.allclose(f0, plant, atol=1e-12)
@@ -92,7 +95,7 @@ def test_hydrodynamic_and_filter_jacobians_match_finite_differences(vehicle) -> 
         d = np.zeros(14)
         d[j] = 1e-6
         numeric[:, j] = (
-            estimator.derivative_and_jacobian(pose, x + d, tau) - estimator.derivative_and_jacobian(pose, x - d, tau)
+            model.derivative_and_jacobian(pose, x + d, tau) - model.derivative_and_jacobian(pose, x - d, tau)
         ) / 2e-6
     assert np.allclose(analytic[:5], numeric, atol=1e-6)
 

@@ -9,7 +9,8 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 
-from auv_drake.control.estimation.current_estimator import CurrentEstimator, bounded_current
+from auv_drake.control.estimation.current_bound import bounded_current
+from auv_drake.control.estimation.current_estimator import CurrentEstimator
 from auv_drake.model.dynamics import ACTUATION_SIZE, STATE_SIZE
 
 __all__ = ["CurrentEstimatorSystem"]

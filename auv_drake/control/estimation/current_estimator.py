@@ -32,7 +32,7 @@ Fossen (2021, ch. 13) with the Euler discretisation at the control period ``T``:
 with ``Q_d = blkdiag(T² M⁻¹ diag(σ_f²) M⁻ᵀ, T diag(σ_c²), T diag(σ_b²), T σ_s²)`` (``σ_f``:
 unmodelled force per control period, ``σ_c``/``σ_b``/``σ_s``: random-walk intensities) and
 ``R = diag(σ_ν²)``. The Jacobian ``∂f/∂x`` is analytic: the ``ν_r`` derivatives of the ``h`` part
-(:func:`hydrodynamic_jacobian`) are scaled by ``1 + ŝ``, those of the fin terms (``Y_uuδr u_r² δ_r``
+(:func:`~.filter_model.hydrodynamic_jacobian`) are scaled by ``1 + ŝ``, those of the fin terms (``Y_uuδr u_r² δ_r``
 …) are not, and ``∂ν̇/∂s = M⁻¹ h(ν_r)``. A component whose random walk and initial standard
 deviation are both zero is pinned at its initial value (its covariance row stays 0): with
 ``initial_hydrodynamic_scale_std = hydrodynamic_scale_random_walk = 0`` the filter is the one
@@ -135,29 +135,22 @@ import math
 import numpy as np
 
 from auv_drake.control.config import EstimatorConfig
-from auv_drake.control.memory import MemoryLayout
-from auv_drake.model.dynamics import (
-    ACTUATION_SIZE,
-    POSE_SIZE,
-    STATE_SIZE,
-    VELOCITY_SIZE,
-    hydrodynamic_forces,
-    rotation_earth_from_body,
+from auv_drake.control.estimation.filter_corrector import WATER_TRACK_SIZE, FilterCorrector
+from auv_drake.control.estimation.filter_model import (
+    CURRENT_STATES,
+    FILTER_STATE_SIZE,
+    FORCE_BIAS_STATES,
+    SCALE_INDEX,
+    VELOCITY_STATES,
+    FilterProcessModel,
 )
+from auv_drake.control.memory import MemoryLayout
+from auv_drake.model.dynamics import ACTUATION_SIZE, POSE_SIZE, STATE_SIZE
 from auv_drake.model.vehicle import VehicleParameters
 
-__all__ = ["CurrentEstimator", "hydrodynamic_jacobian", "bounded_current"]
+__all__ = ["CurrentEstimator"]
 
-_NV = VELOCITY_SIZE  # 5 velocity states
-_NC = 3  # current states
-_NB = VELOCITY_SIZE  # force-bias states
-_N = _NV + _NC + _NB + 1  # 14: ν, V_c, b, s
-_SLICE_NU = slice(0, _NV)
-_SLICE_C = slice(_NV, _NV + _NC)
-_SLICE_B = slice(_NV + _NC, _NV + _NC + _NB)
-_I_S = _N - 1  # the hydrodynamic scale error s
-_NW = 3  # water-track rows (u_r, v_r, w_r)
-_WATER_TRACK_NOISE_FLOOR = 1.0e-6  # m/s: the filter's water-track noise for a noiseless sensor
+_N = FILTER_STATE_SIZE  # 14: ν, V_c, b, s
 MEMORY = MemoryLayout([
     ("x", _N),  # x̂ = (ν, V_c, b, s)
     ("P", (_N, _N)),  # covariance, row-major
@@ -172,77 +165,6 @@ MEMORY_SIZE = MEMORY.size
 # the counters' indices, for the in-place increments of the hot path
 _I_WT_FAULTS, _I_FLAG, _I_FAULTS, _I_STEPS = (
     MEMORY.slice(name).start for name in ("water_track_faults", "has_previous", "faults", "steps"))
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
-
-
-def bounded_current(current: np.ndarray, speed_max: float | None) -> np.ndarray:
-    """``current`` projected onto the ball ``|V_c| ≤ speed_max`` (unchanged for ``None``).
-
-    The estimate handed to the controllers: the currents the design covers
-    (:func:`auv_drake.scenario.design_current_speed`, ``docs/design.md`` §7).
-    """
-    current = np.asarray(current, dtype=float)
-    if speed_max is None:
-        return current
-    speed = float(np.linalg.norm(current))
-    if speed <= speed_max:
-        return current
-    return (speed_max / speed) * current
-
-
-def hydrodynamic_jacobian(
-    vehicle: VehicleParameters, velocity: np.ndarray, out: np.ndarray | None = None
-) -> np.ndarray:
-    """``∂h/∂ν`` (5 x 5) of :func:`auv_drake.model.dynamics.hydrodynamic_forces`, analytically.
-
-    Parameters
-    ----------
-    vehicle
-        Coefficients.
-    velocity
-        ``ν`` (here the relative velocity ``ν_r``) at which to differentiate.
-    out
-        Optional preallocated 5 x 5 array, overwritten and returned.
-
-    Returns
-    -------
-    numpy.ndarray
-        Row ``i``, column ``j``: ``∂h_i / ∂ν_j`` (``d(x|x|)/dx = 2|x|``).
-    """
-    p = vehicle
-    m, zg = p.mass, p.z_g
-    u, v, w, q, r = (float(a) for a in velocity)
-    au, av, aw, aq, ar = abs(u), abs(v), abs(w), abs(q), abs(r)
-    jac = np.empty((5, 5)) if out is None else out
-    jac[0, 0] = 2.0 * p.X_uu * au
-    jac[0, 1] = (p.X_vr + m) * r
-    jac[0, 2] = (p.X_wq - m) * q
-    jac[0, 3] = (p.X_wq - m) * w + 2.0 * p.X_qq * q
-    jac[0, 4] = (p.X_vr + m) * v + 2.0 * p.X_rr * r
-    jac[1, 0] = p.Y_uv * v + (p.Y_ur - m) * r
-    jac[1, 1] = 2.0 * p.Y_vv * av + p.Y_uv * u
-    jac[1, 2] = 0.0
-    jac[1, 3] = -m * zg * r
-    jac[1, 4] = 2.0 * p.Y_rr * ar + (p.Y_ur - m) * u - m * zg * q
-    jac[2, 0] = p.Z_uw * w + (p.Z_uq + m) * q
-    jac[2, 1] = 0.0
-    jac[2, 2] = 2.0 * p.Z_ww * aw + p.Z_uw * u
-    jac[2, 3] = 2.0 * p.Z_qq * aq + (p.Z_uq + m) * u + 2.0 * m * zg * q
-    jac[2, 4] = 0.0
-    jac[3, 0] = p.M_uw * w + p.M_uq * q
-    jac[3, 1] = m * zg * r
-    jac[3, 2] = 2.0 * p.M_ww * aw + p.M_uw * u - m * zg * q
-    jac[3, 3] = 2.0 * p.M_qq * aq + p.M_uq * u - m * zg * w
-    jac[3, 4] = m * zg * v
-    jac[4, 0] = p.N_uv * v + p.N_ur * r
-    jac[4, 1] = 2.0 * p.N_vv * av + p.N_uv * u
-    jac[4, 2] = 0.0
-    jac[4, 3] = 0.0
-    jac[4, 4] = 2.0 * p.N_rr * ar + p.N_ur * u
-    return jac
 
 
 class CurrentEstimator:
@@ -281,40 +203,14 @@ class CurrentEstimator:
     ) -> None:
         if not period > 0.0:
             raise ValueError(f"period: must be positive, got {period!r}")
-        self._vehicle = vehicle
         self._config = EstimatorConfig() if config is None else config
         self._period = float(period)
         self._limits = (
             np.full(ACTUATION_SIZE, np.inf) if actuator_limits is None else np.asarray(actuator_limits, dtype=float)
         )
-        cfg = self._config
-        p = vehicle
-        self._m_inv = np.linalg.inv(vehicle.mass_matrix())
-        t = self._period
-        self._q_d = np.zeros((_N, _N))
-        sigma_f = np.asarray(cfg.force_noise_std, dtype=float)
-        self._q_d[_SLICE_NU, _SLICE_NU] = t * t * self._m_inv @ np.diag(sigma_f**2) @ self._m_inv.T
-        walk = cfg.water_track_current_random_walk_m_s if cfg.water_track else cfg.current_random_walk_m_s
-        self._q_d[_SLICE_C, _SLICE_C] = t * np.diag(np.asarray(walk, dtype=float) ** 2)
-        self._q_d[_SLICE_B, _SLICE_B] = t * np.diag(np.asarray(cfg.force_bias_random_walk, dtype=float) ** 2)
-        self._q_d[_I_S, _I_S] = t * float(cfg.hydrodynamic_scale_random_walk) ** 2
-        self._r = np.diag(np.asarray(cfg.velocity_noise_std, dtype=float) ** 2)
-        self._water_track = bool(cfg.water_track)
-        sigma_w = max(float(cfg.water_track_noise_std_m_s), _WATER_TRACK_NOISE_FLOOR)
-        self._r_full = np.zeros((_NV + _NW, _NV + _NW))
-        self._r_full[:_NV, :_NV] = self._r
-        self._r_full[_NV:, _NV:] = sigma_w**2 * np.eye(_NW)
-        self._h_full = np.zeros((_NV + _NW, _N))
-        self._h_full[:_NV, :_NV] = np.eye(_NV)
-        self._h_full[_NV:, :_NW] = np.eye(_NW)
-        self._w_minus_b = p.weight - p.buoyancy
-        self._zg_w = p.z_g * p.weight
-        # Preallocated work arrays of the hot path.
-        self._fin_coefficients = tuple(float(getattr(p, name)) for name in ("Y_uudr", "N_uudr", "Z_uuds", "M_uuds"))
-        self._jh = np.empty((_NV, _NV))
-        self._phi = np.eye(_N)  # rows 5.. stay identity (random walks)
-        self._eye = np.eye(_N)
-        self._eye5 = np.eye(_NV)
+        self._model = FilterProcessModel(vehicle, self._config, self._period)
+        self._corrector = FilterCorrector(self._config)
+        self._water_track = bool(self._config.water_track)
         self._memory = MEMORY.zeros()
         self._x = MEMORY.view(self._memory, "x")
         self._p = MEMORY.view(self._memory, "P")
@@ -327,12 +223,12 @@ class CurrentEstimator:
         """Return to the initial estimate and covariance (no previous measurement)."""
         cfg = self._config
         self._memory[:] = 0.0
-        self._x[_SLICE_C] = cfg.initial_current_m_s
+        self._x[CURRENT_STATES] = cfg.initial_current_m_s
         p0 = np.zeros(_N)
-        p0[_SLICE_NU] = np.asarray(cfg.velocity_noise_std, dtype=float) ** 2
-        p0[_SLICE_C] = np.asarray(cfg.initial_current_std_m_s, dtype=float) ** 2
-        p0[_SLICE_B] = np.asarray(cfg.initial_force_bias_std, dtype=float) ** 2
-        p0[_I_S] = float(cfg.initial_hydrodynamic_scale_std) ** 2
+        p0[VELOCITY_STATES] = np.asarray(cfg.velocity_noise_std, dtype=float) ** 2
+        p0[CURRENT_STATES] = np.asarray(cfg.initial_current_std_m_s, dtype=float) ** 2
+        p0[FORCE_BIAS_STATES] = np.asarray(cfg.initial_force_bias_std, dtype=float) ** 2
+        p0[SCALE_INDEX] = float(cfg.initial_hydrodynamic_scale_std) ** 2
         self._p[...] = np.diag(p0)
 
     def get_memory(self) -> np.ndarray:
@@ -356,32 +252,32 @@ class CurrentEstimator:
     @property
     def current_estimate(self) -> np.ndarray:
         """``V̂_c`` (3, NED, m/s)."""
-        return self._x[_SLICE_C].copy()
+        return self._x[CURRENT_STATES].copy()
 
     @property
     def current_std(self) -> np.ndarray:
         """Standard deviations of the current estimate (3, m/s), from the filter covariance."""
-        return np.sqrt(np.maximum(np.diag(self._p)[_SLICE_C], 0.0))
+        return np.sqrt(np.maximum(np.diag(self._p)[CURRENT_STATES], 0.0))
 
     @property
     def force_bias_estimate(self) -> np.ndarray:
         """``b̂`` (5 body-frame generalised forces: N, N, N, N m, N m)."""
-        return self._x[_SLICE_B].copy()
+        return self._x[FORCE_BIAS_STATES].copy()
 
     @property
     def hydrodynamic_scale_estimate(self) -> float:
         """``ŝ``, the estimated scale error of every hydrodynamic term (the model uses ``(1 + ŝ) h(ν_r)``;
         an estimate of the plant's ``δ_CD``)."""
-        return float(self._x[_I_S])
+        return float(self._x[SCALE_INDEX])
 
     @property
     def hydrodynamic_scale_std(self) -> float:
         """Standard deviation of :attr:`hydrodynamic_scale_estimate`, from the filter covariance."""
-        return math.sqrt(max(float(self._p[_I_S, _I_S]), 0.0))
+        return math.sqrt(max(float(self._p[SCALE_INDEX, SCALE_INDEX]), 0.0))
 
     @property
     def velocity_estimate(self) -> np.ndarray:
-        return self._x[_SLICE_NU].copy()
+        return self._x[VELOCITY_STATES].copy()
 
     @property
     def covariance(self) -> np.ndarray:
@@ -417,88 +313,12 @@ class CurrentEstimator:
     def memory_current_slice() -> slice:
         """Where ``V̂_c`` lives in the flat memory (for systems that output it from their state)."""
         start = MEMORY.slice("x").start
-        return slice(start + _SLICE_C.start, start + _SLICE_C.stop)
+        return slice(start + CURRENT_STATES.start, start + CURRENT_STATES.stop)
 
-    # -- model ----------------------------------------------------------------------------------
-
-    def derivative_and_jacobian(
-        self, pose: np.ndarray, x: np.ndarray, actuation: np.ndarray, jacobian: np.ndarray | None = None
-    ) -> np.ndarray:
-        """Filter model ``ẋ = f(x, η, τ)`` and, if ``jacobian`` (14 x 14) is given, ``∂f/∂x`` into it.
-
-        Parameters
-        ----------
-        pose
-            ``η`` (5) at which ``R(η)`` is evaluated.
-        x
-            Filter state ``(ν, V_c, b, s)`` (14).
-        actuation
-            Saturated ``τ`` (3).
-        jacobian
-            Optional output array for ``∂f/∂x``; only its first five rows are written (the random-walk
-            rows of ``V_c``, ``b`` and ``s`` are zero).
-
-        Returns
-        -------
-        numpy.ndarray
-            ``ν̇`` (5; ``V̇_c = ḃ = ṡ = 0``).
-        """
-        y_d, n_d, z_d, m_d = self._fin_coefficients
-        theta, psi = float(pose[3]), float(pose[4])
-        ct, st, cp, sp = math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi)
-        c_n, c_e, c_d = float(x[5]), float(x[6]), float(x[7])
-        # body-frame current n = R(η)ᵀ V_c, R = R_z(ψ) R_y(θ) as in dynamics.rotation_earth_from_body
-        n0 = cp * ct * c_n + sp * ct * c_e - st * c_d
-        n1 = -sp * c_n + cp * c_e
-        n2 = cp * st * c_n + sp * st * c_e + ct * c_d
-        u, v, w, q, r = float(x[0]), float(x[1]), float(x[2]), float(x[3]), float(x[4])
-        ur, vr, wr = u - n0, v - n1, w - n2
-        f_x, d_r, d_s = float(actuation[0]), float(actuation[1]), float(actuation[2])
-        scale = 1.0 + float(x[_I_S])
-        uu = ur * ur
-        wb = self._w_minus_b
-        relative = (ur, vr, wr, q, r)
-        hydro = hydrodynamic_forces(self._vehicle, relative)  # h(ν_r): the part δ_CD scales
-        # (1 + s) h(ν_r) + f_hs(θ) + G(u_r) τ + b
-        forces = scale * hydro
-        forces[0] += f_x - wb * st
-        forces[1] += y_d * uu * d_r
-        forces[2] += wb * ct + z_d * uu * d_s
-        forces[3] += m_d * uu * d_s - self._zg_w * st
-        forces[4] += n_d * uu * d_r
-        forces += x[_SLICE_B]
-        deriv = self._m_inv @ forces
-        # ν̇_c = −ω × ν_c with ω = (0, q, r), as in the plant (Fossen 2021, ch. 10: ν̇_c = −S(ω) ν_c)
-        deriv[0] += r * n1 - q * n2
-        deriv[1] -= r * n0
-        deriv[2] += q * n0
-        if jacobian is not None:
-            # ∂((1 + s) h(ν_r) + G(u_r) τ)/∂ν_r, analytic: the fin terms are not scaled
-            jh = hydrodynamic_jacobian(self._vehicle, relative, out=self._jh)
-            jh *= scale
-            jh[1, 0] += 2.0 * y_d * ur * d_r
-            jh[2, 0] += 2.0 * z_d * ur * d_s
-            jh[3, 0] += 2.0 * m_d * ur * d_s
-            jh[4, 0] += 2.0 * n_d * ur * d_r
-            a_nu = self._m_inv @ jh
-            a_c = -a_nu[:, :3]
-            # ∂ν̇/∂V_c = (−M⁻¹ (∂h/∂ν_r)[:, :3] + [∂(−ω × n)/∂n; 0]) Rᵀ
-            rt = np.array([[cp * ct, sp * ct, -st], [-sp, cp, 0.0], [cp * st, sp * st, ct]])
-            a_c[0, 1] += r
-            a_c[0, 2] -= q
-            a_c[1, 0] -= r
-            a_c[2, 0] += q
-            jacobian[:_NV, _SLICE_C] = a_c @ rt
-            # ∂(−ω × n)/∂(q, r)
-            a_nu[0, 3] -= n2
-            a_nu[0, 4] += n1
-            a_nu[1, 4] -= n0
-            a_nu[2, 3] += n0
-            jacobian[:_NV, _SLICE_NU] = a_nu
-            jacobian[:_NV, _SLICE_B] = self._m_inv
-            # ∂ν̇/∂s = M⁻¹ h(ν_r)
-            jacobian[:_NV, _I_S] = self._m_inv @ hydro
-        return deriv
+    @property
+    def process_model(self) -> FilterProcessModel:
+        """The filter's model ``ẋ = f(x, η, τ)``, its Jacobian and the predictor."""
+        return self._model
 
     # -- the filter -----------------------------------------------------------------------------
 
@@ -534,88 +354,41 @@ class CurrentEstimator:
         water = None
         if self._water_track and water_relative_velocity is not None:
             water = np.asarray(water_relative_velocity, dtype=float)
-            if water.shape != (_NW,):
-                raise ValueError(f"step: expected a water-track sample of {_NW}, got shape {water.shape}")
+            if water.shape != (WATER_TRACK_SIZE,):
+                raise ValueError(f"step: expected a water-track sample of {WATER_TRACK_SIZE}, got shape {water.shape}")
         mem = self._memory
         if not math.isfinite(float(measured_state.sum()) + float(actuation.sum())):
             mem[_I_FAULTS] += 1.0
             mem[_I_FLAG] = 0.0  # no prediction across the gap
-            return self._x[_SLICE_C].copy()
+            return self._x[CURRENT_STATES].copy()
         if mem[_I_FLAG] == 0.0:
             self._seed(measured_state)
-            return self._x[_SLICE_C].copy()
-        x, p, phi, t = self._x, self._p, self._phi, self._period
+            return self._x[CURRENT_STATES].copy()
+        x, p = self._x, self._p
         x_old = x.copy()
         p_old = p.copy()
         tau = np.minimum(np.maximum(actuation, -self._limits), self._limits)
-        # predictor: Φ = I + T ∂f/∂x (Fossen's Euler-discretised EKF); the mean with the explicit
-        # midpoint rule, the (measured, exogenous) pose interpolated to mid-interval
         pose, pose_k = self._pose, measured_state[:POSE_SIZE]
-        deriv = self.derivative_and_jacobian(pose, x, tau, phi)
-        phi[:_NV, :] *= t
-        phi[:_NV, :_NV] += self._eye5
-        pose_mid = 0.5 * (pose + pose_k)
-        pose_mid[4] = pose[4] + 0.5 * _wrap(float(pose_k[4] - pose[4]))
-        x_mid = x.copy()
-        x_mid[:_NV] += (0.5 * t) * deriv
-        x[:_NV] += t * self.derivative_and_jacobian(pose_mid, x_mid, tau)
-        p_pred = phi @ p @ phi.T
-        p_pred += self._q_d
-        theta, psi = float(pose_k[3]), float(pose_k[4])
+        p_pred = self._model.predict(x, p, pose, pose_k, tau)
         use_water = water is not None and math.isfinite(float(water.sum()))
         if self._water_track and not use_water:
             mem[_I_WT_FAULTS] += 1.0  # the water-track rows are skipped for this step
-        schmidt = not self._config.update_along_body
-        rotation = rotation_earth_from_body(theta, psi) if (use_water or schmidt) else None
-        if use_water:
-            # corrector, H = [I_5 0 0 0; [I_3 0] −R(η_k)ᵀ 0 0]: y = (ν_k, ν_r,lin,k)
-            rt = rotation.T
-            h = self._h_full
-            h[_NV:, _SLICE_C] = -rt
-            r_meas = self._r_full
-            ph = p_pred @ h.T
-            gain = np.linalg.solve(h @ ph + r_meas, ph.T).T  # K = P⁻ Hᵀ S⁻¹ (S symmetric)
-            innovation = np.concatenate(
-                [measured_state[POSE_SIZE:] - x[:_NV], water - (x[:_NW] - rt @ x[_SLICE_C])]
-            )
-        else:
-            # corrector, H = [I_5 0 0 0]: K = P⁻Hᵀ S⁻¹, x̂ = x̂⁻ + K (y − H x̂⁻)
-            p_rows = p_pred[:_NV, :]
-            gain = np.linalg.solve(p_rows[:, :_NV] + self._r, p_rows).T  # K = P⁻ Hᵀ S⁻¹ (S symmetric)
-            r_meas = self._r
-            innovation = measured_state[POSE_SIZE:] - x[:_NV]
-        if schmidt:
-            # Schmidt ("consider") update: the current along the body x axis at t_k is not corrected
-            e_x = rotation[:, 0]
-            k_c = gain[_SLICE_C]
-            k_c -= np.outer(e_x, e_x @ k_c)
-        x += gain @ innovation
-        # Joseph form, valid for the suboptimal (projected) gain: P = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ
-        if use_water:
-            i_kh = self._eye - gain @ h
-        else:
-            i_kh = self._eye.copy()
-            i_kh[:, :_NV] -= gain
-        p_new = i_kh @ p_pred @ i_kh.T
-        p_new += gain @ r_meas @ gain.T
-        p[...] = p_new
-        p += p_new.T
-        p *= 0.5
+        self._corrector.correct(x, p, p_pred, pose_k, measured_state[POSE_SIZE:], water if use_water else None)
         if not (math.isfinite(float(x.sum())) and math.isfinite(float(p.sum()))):
             x[:] = x_old
             p[...] = p_old
             mem[_I_FAULTS] += 1.0
-            return self._x[_SLICE_C].copy()
+            return self._x[CURRENT_STATES].copy()
         pose[:] = pose_k
         mem[_I_STEPS] += 1.0
-        return self._x[_SLICE_C].copy()
+        return self._x[CURRENT_STATES].copy()
 
     def _seed(self, measured_state: np.ndarray) -> None:
         """First measurement (or first after a gap): take ``ν`` and ``η`` as measured, keep ``V̂_c, b̂``."""
-        self._x[_SLICE_NU] = measured_state[POSE_SIZE:]
-        self._p[_SLICE_NU, :] = 0.0
-        self._p[:, _SLICE_NU] = 0.0
-        self._p[_SLICE_NU, _SLICE_NU] = self._r
+        self._x[VELOCITY_STATES] = measured_state[POSE_SIZE:]
+        self._p[VELOCITY_STATES, :] = 0.0
+        self._p[:, VELOCITY_STATES] = 0.0
+        self._p[VELOCITY_STATES, VELOCITY_STATES] = self._corrector.velocity_noise
         self._pose[:] = measured_state[:POSE_SIZE]
         self._memory[_I_FLAG] = 1.0
         self._memory[_I_STEPS] += 1.0
