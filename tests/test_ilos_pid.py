@@ -10,14 +10,14 @@ from pydrake.systems.analysis import Simulator
 
 from auv_drake.cli import main
 from auv_drake.config import ConfigError
-from auv_drake.control.baselines.ilos_pid import (
-    IlosPid,
+from auv_drake.control.baselines.ilos_laws import (
     ilos_angle,
     ilos_integral_rate,
     path_frame_errors,
     rate_limited,
     steady_turn_feedforward,
 )
+from auv_drake.control.baselines.ilos_pid import IlosPid
 from auv_drake.model.dynamics import STATE_SIZE
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import load_scenario

@@ -1,7 +1,8 @@
 """Baselines: controllers compared against the paper's, not part of its architecture.
 
 - :mod:`.ilos_pid`: :class:`~.ilos_pid.IlosPid`, integral LOS guidance with PID autopilots (the
-  ``ilos-pid`` controller of ``auv-drake compare``).
+  ``ilos-pid`` controller of ``auv-drake compare``), composed of the laws in :mod:`.ilos_laws`
+  (path-frame errors, integral LOS, rate commands, feed-forwards, actuator limits).
 
 May import :mod:`auv_drake.model`, :mod:`auv_drake.control.config` and
 :mod:`auv_drake.control.memory`; not the other control folders, the synthesis or

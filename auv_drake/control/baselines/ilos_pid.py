@@ -72,24 +72,27 @@ over [30, 65) s in each of these cases.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
+from auv_drake.control.baselines.ilos_laws import (
+    PathErrors,
+    current_feedforward,
+    ilos_angle,
+    ilos_angle_rate,
+    ilos_integral_rate,
+    path_frame_errors,
+    rate_command,
+    rate_limited,
+    steady_turn_feedforward,
+)
 from auv_drake.control.config import IlosPidConfig
 from auv_drake.control.memory import MemoryLayout
-from auv_drake.model.dynamics import ACTUATION_SIZE, rotation_earth_from_body, wrap_angle
+from auv_drake.model.dynamics import ACTUATION_SIZE, wrap_angle
 from auv_drake.model.vehicle import VehicleParameters
 
-__all__ = [
-    "PathErrors",
-    "path_frame_errors",
-    "ilos_angle",
-    "ilos_integral_rate",
-    "steady_turn_feedforward",
-    "rate_limited",
-    "IlosPid",
-]
+__all__ = ["IlosPid"]
 
 MEMORY = MemoryLayout([
     ("y_int", ()),
@@ -107,127 +110,25 @@ MEMORY_SIZE = MEMORY.size
 _MEMORY = {name: (MEMORY.slice(name) if MEMORY.shape(name) else MEMORY.slice(name).start) for name in MEMORY.names}
 
 
-@dataclass(frozen=True)
-class PathErrors:
-    """Position error of the vehicle in the path frame of the timed reference point, and its rate.
+class _DesiredAttitude(NamedTuple):
+    """``ψ_d``, ``ψ̇_d``, ``θ_d``, ``θ̇_d`` of the guidance and the steady-turn rudder feed-forward."""
 
-    ``error`` = ``(e_x, e_y, e_z)``: along-track, cross-track (starboard positive), vertical
-    (down positive), in m; ``rate`` its time derivative (m/s).
-    """
-
-    error: np.ndarray
-    rate: np.ndarray
+    psi_d: float
+    psi_d_rate: float
+    theta_d: float
+    theta_d_rate: float
+    rudder_ff: float
 
 
-def path_frame_rotation(theta_r: float, psi_r: float) -> np.ndarray:
-    """``R_p = R_z(ψ_r) R_y(θ_r)``: columns are the path tangent, the horizontal normal and the binormal."""
-    return rotation_earth_from_body(theta_r, psi_r)
+class _FinCommands(NamedTuple):
+    """The fin commands with the attitude errors and whether each rate command was clipped."""
 
-
-def path_frame_errors(state: np.ndarray, reference_pose: np.ndarray, reference_velocity: np.ndarray) -> PathErrors:
-    """Along-track, cross-track and vertical errors to the timed reference point, with their rates.
-
-    Parameters
-    ----------
-    state
-        Measured ``(η, ν)`` (10); ``ν`` is the over-ground body velocity.
-    reference_pose
-        ``η_r = (x_r, y_r, z_r, θ_r, ψ_r)`` at the current time.
-    reference_velocity
-        ``v_r = (u_sr, 0, 0, q_r, r_r)``: ``u_sr`` is the speed of ``p_r`` along the tangent.
-
-    Returns
-    -------
-    PathErrors
-        ``e = R_pᵀ (p − p_r)`` and ``ė = R_pᵀ (ṗ − u_sr t_p) − ω_p × e`` (module docstring).
-    """
-    theta_r, psi_r = reference_pose[3], reference_pose[4]
-    rot = path_frame_rotation(theta_r, psi_r)
-    error = rot.T @ (state[:3] - reference_pose[:3])
-    ground_velocity = rotation_earth_from_body(state[3], state[4]) @ state[5:8]
-    psi_rate = reference_velocity[4] / np.cos(theta_r)
-    omega = np.array([-np.sin(theta_r) * psi_rate, reference_velocity[3], np.cos(theta_r) * psi_rate])
-    rate = rot.T @ ground_velocity - np.array([reference_velocity[0], 0.0, 0.0]) - np.cross(omega, error)
-    return PathErrors(error=error, rate=rate)
-
-
-def ilos_angle(error: float, integral: float, lookahead: float, gain: float, limit: float = np.pi / 2) -> float:
-    """The LOS correction ``atan((e + κ e_int) / Δ)`` (Børhaug et al. 2008, eq. 9; subtracted from ψ_r),
-    clipped to ``±limit`` (the largest approach angle).
-
-    Parameters
-    ----------
-    error
-        Cross-track (or vertical) error ``e`` (m).
-    integral
-        Integral state ``e_int`` (s).
-    lookahead
-        Look-ahead distance ``Δ`` (m).
-    gain
-        Integral gain ``κ`` (m/s).
-    limit
-        Largest approach angle (rad); ``π/2`` leaves the law unclipped.
-    """
-    return float(np.clip(np.arctan((error + gain * integral) / lookahead), -limit, limit))
-
-
-def ilos_integral_rate(error: float, integral: float, lookahead: float, gain: float) -> float:
-    """``ė_int = Δ e / ((e + κ e_int)² + Δ²)`` (Børhaug et al. 2008, eq. 10)."""
-    shifted = error + gain * integral
-    return float(lookahead * error / (shifted * shifted + lookahead * lookahead))
-
-
-def _ilos_angle_rate(
-    error: float, error_rate: float, integral: float, lookahead: float, gain: float, limit: float = np.pi / 2
-) -> float:
-    """Time derivative of :func:`ilos_angle` along ``ė`` and the integrator's own rate (0 when clipped)."""
-    shifted = error + gain * integral
-    if abs(np.arctan(shifted / lookahead)) >= limit:
-        return 0.0
-    shifted_rate = error_rate + gain * ilos_integral_rate(error, integral, lookahead, gain)
-    return float(lookahead * shifted_rate / (lookahead * lookahead + shifted * shifted))
-
-
-def _rate_command(rate_d: float, error: float, kp: float, kd: float, rate_max: float) -> tuple[float, bool]:
-    """The PD part ``k_p e + k_d (ω − ω_d)`` written as ``k_d (ω − ω_c)`` with the rate command
-    ``ω_c = sat(ω_d − (k_p / k_d) e, ±ω_max)``; returns ``(ω_c, clipped)``.
-
-    Identical to the PD law while ``|ω_c| < ω_max``; beyond it the commanded turn (or pitch) rate is
-    bounded, so a large heading error does not drive the fin from stop to stop into a limit cycle.
-    """
-    raw = rate_d - kp / kd * error
-    clipped = float(np.clip(raw, -rate_max, rate_max))
-    return clipped, bool(abs(raw) > rate_max)
-
-
-def steady_turn_feedforward(vehicle: VehicleParameters, surge: float, yaw_rate: float) -> tuple[float, float]:
-    """Rudder and sway speed of a steady turn of the nominal model (linear lift terms only).
-
-    Solves the sway and yaw equations of the nominal model with ``v̇ = ṙ = 0``::
-
-        Y_uv u v + (Y_ur − m) u r + Y_uuδr u² δ_r = 0
-        N_uv u v +  N_ur u r      + N_uuδr u² δ_r = 0
-
-    for ``(v, δ_r)`` at the given ``(u, r)``.
-
-    Returns
-    -------
-    tuple
-        ``(δ_r, v)`` in rad and m/s; both are zero at ``u = 0``.
-    """
-    if surge <= 0.0:
-        return 0.0, 0.0
-    p = vehicle
-    matrix = np.array([[p.Y_uv, p.Y_uudr * surge], [p.N_uv, p.N_uudr * surge]])
-    rhs = -yaw_rate * np.array([p.Y_ur - p.mass, p.N_ur])
-    sway, rudder = np.linalg.solve(matrix, rhs)
-    return float(rudder), float(sway)
-
-
-def rate_limited(command: np.ndarray, previous: np.ndarray, magnitude: np.ndarray, rate: np.ndarray) -> np.ndarray:
-    """``clip(previous + clip(command − previous, ±rate), ±magnitude)``: the actuator limits."""
-    step = np.clip(command - previous, -rate, rate)
-    return np.clip(previous + step, -magnitude, magnitude)
+    rudder: float
+    stern: float
+    e_psi: float
+    e_theta: float
+    heading_clipped: bool
+    pitch_clipped: bool
 
 
 class IlosPid:
@@ -328,37 +229,39 @@ class IlosPid:
             The applied (limited) ``τ_k`` and a dict of diagnostics: ``errors`` (path-frame
             ``e``), ``desired`` (``ψ_d, θ_d``), ``unsaturated`` (the command before the limits).
         """
-        cfg, veh, dt = self.config, self.vehicle, self.period
         mem = self._memory
         previous = mem[_MEMORY["actuation"]].copy()
-        theta, psi = state[3], state[4]
-        u, q, r = state[5], state[8], state[9]
-        theta_r, psi_r = reference_pose[3], reference_pose[4]
         surge_ref = float(reference_velocity[0])
         path = path_frame_errors(state, reference_pose, reference_velocity)
-        e_x, e_y, e_z = path.error
-        de_x, de_y, de_z = path.rate
+        relative_surge, drift_angle, along_current = current_feedforward(
+            state, reference_pose, surge_ref, current, self.config.schedule_min_speed_m_s
+        )
+        desired = self._desired_attitude(path, reference_pose, reference_velocity, relative_surge, drift_angle)
+        fins = self._fin_commands(state, desired, relative_surge)
+        thrust, speed_limited = self._surge_thrust(path, surge_ref, along_current, relative_surge)
+        command = np.array([thrust, fins.rudder, fins.stern])
+        tau = rate_limited(command, previous, self.magnitude, self.rate)
+        self._memory = self._advanced_memory(path.error, fins, speed_limited, command, tau, surge_ref)
+        info: dict[str, object] = {
+            "errors": path.error.copy(),
+            "desired": np.array([desired.psi_d, desired.theta_d]),
+            "unsaturated": command,
+        }
+        return tau, info
 
-        # Water-relative quantities from the current estimate (feed-forward only).
-        body_current = np.zeros(3)
-        drift_angle = 0.0
-        along_current = 0.0
-        if current is not None:
-            body_current = rotation_earth_from_body(theta, psi).T @ current
-            rot = path_frame_rotation(theta_r, psi_r)
-            along_current = float(rot[:, 0] @ current)
-            cross_current = float(rot[:, 1] @ current)
-            water_speed = max(surge_ref - along_current, cfg.schedule_min_speed_m_s)
-            drift_angle = float(np.arcsin(np.clip(cross_current / water_speed, -0.9, 0.9)))
-        relative_surge = u - body_current[0]
-        schedule = self._schedule(relative_surge)
-
-        # Horizontal ILOS (Børhaug et al. 2008, eqs. 9-10) and its rate along the measured motion.
+    def _desired_attitude(self, path: PathErrors, reference_pose: np.ndarray, reference_velocity: np.ndarray,
+                          relative_surge: float, drift_angle: float) -> _DesiredAttitude:
+        """Horizontal ILOS (Børhaug et al. 2008, eqs. 9-10), the vertical one, and their rates along
+        the measured motion."""
+        cfg, mem = self.config, self._memory
+        _, e_y, e_z = path.error
+        _, de_y, de_z = path.rate
+        theta_r, psi_r = reference_pose[3], reference_pose[4]
         rudder_ff, sideslip_ff = 0.0, 0.0
         reference_yaw_rate = float(reference_velocity[4])
         if cfg.turn_feedforward:
             rudder_ff, sway_ff = steady_turn_feedforward(
-                veh, max(relative_surge, cfg.schedule_min_speed_m_s), reference_yaw_rate
+                self.vehicle, max(relative_surge, cfg.schedule_min_speed_m_s), reference_yaw_rate
             )
             sideslip_ff = float(np.arctan2(sway_ff, max(relative_surge, cfg.schedule_min_speed_m_s)))
         y_int, z_int = mem[_MEMORY["y_int"]], mem[_MEMORY["z_int"]]
@@ -366,27 +269,41 @@ class IlosPid:
         delta_v, kappa_v = cfg.vertical_lookahead_m, cfg.vertical_integral_gain_m_s
         approach = np.deg2rad(cfg.max_approach_deg)
         psi_d = psi_r - sideslip_ff - drift_angle - ilos_angle(e_y, y_int, delta_h, kappa_h, approach)
-        psi_d_rate = reference_yaw_rate / np.cos(theta_r) - _ilos_angle_rate(
+        psi_d_rate = reference_yaw_rate / np.cos(theta_r) - ilos_angle_rate(
             e_y, de_y, y_int, delta_h, kappa_h, approach
         )
         theta_d = theta_r + ilos_angle(e_z, z_int, delta_v, kappa_v, approach)
-        theta_d_rate = reference_velocity[3] + _ilos_angle_rate(e_z, de_z, z_int, delta_v, kappa_v, approach)
+        theta_d_rate = reference_velocity[3] + ilos_angle_rate(e_z, de_z, z_int, delta_v, kappa_v, approach)
+        return _DesiredAttitude(psi_d, psi_d_rate, theta_d, theta_d_rate, rudder_ff)
 
-        # Heading and pitch PID with 1/u² gain scheduling.
-        e_psi = float(wrap_angle(psi - psi_d))
-        e_theta = float(wrap_angle(theta - theta_d))
+    def _fin_commands(self, state: np.ndarray, desired: _DesiredAttitude, relative_surge: float) -> _FinCommands:
+        """Heading and pitch PID with 1/u² gain scheduling, the PD parts as bounded rate commands."""
+        cfg, mem = self.config, self._memory
+        theta, psi = state[3], state[4]
+        q, r = state[8], state[9]
+        schedule = self._schedule(relative_surge)
+        e_psi = float(wrap_angle(psi - desired.psi_d))
+        e_theta = float(wrap_angle(theta - desired.theta_d))
         heading_int, pitch_int = mem[_MEMORY["heading_int"]], mem[_MEMORY["pitch_int"]]
-        yaw_rate_d = psi_d_rate * np.cos(theta)
-        yaw_rate_c, heading_clipped = _rate_command(
+        yaw_rate_d = desired.psi_d_rate * np.cos(theta)
+        yaw_rate_c, heading_clipped = rate_command(
             yaw_rate_d, e_psi, cfg.heading_kp, cfg.heading_kd, self.yaw_rate_max
         )
-        pitch_rate_c, pitch_clipped = _rate_command(
-            theta_d_rate, e_theta, cfg.pitch_kp, cfg.pitch_kd, self.pitch_rate_max
+        pitch_rate_c, pitch_clipped = rate_command(
+            desired.theta_d_rate, e_theta, cfg.pitch_kp, cfg.pitch_kd, self.pitch_rate_max
         )
-        rudder = schedule * (cfg.heading_kd * (r - yaw_rate_c) + cfg.heading_ki * heading_int) + rudder_ff
+        rudder = schedule * (cfg.heading_kd * (r - yaw_rate_c) + cfg.heading_ki * heading_int) + desired.rudder_ff
         stern = schedule * (cfg.pitch_kd * (q - pitch_rate_c) + cfg.pitch_ki * pitch_int)
+        return _FinCommands(rudder, stern, e_psi, e_theta, heading_clipped, pitch_clipped)
 
-        # Surge: PD on the along-track error of the timed point, integral, drag feed-forward.
+    def _surge_thrust(
+        self, path: PathErrors, surge_ref: float, along_current: float, relative_surge: float
+    ) -> tuple[float, bool]:
+        """Surge: PD on the along-track error of the timed point, integral, drag feed-forward, under the
+        speed cap; returns ``(F_x, whether the cap limited it)``."""
+        cfg, veh, dt, mem = self.config, self.vehicle, self.period, self._memory
+        e_x = path.error[0]
+        de_x = path.rate[0]
         previous_speed = mem[_MEMORY["previous_surge_speed"]] if mem[_MEMORY["has_previous"]] > 0 else surge_ref
         speed_rate = (surge_ref - previous_speed) / dt
         speed_correction = float(
@@ -408,11 +325,21 @@ class IlosPid:
             thrust_cap = -veh.X_uu * cap * abs(cap) + cfg.surge_kp * (cap - relative_surge)
             speed_limited = bool(thrust > thrust_cap)
             thrust = min(thrust, thrust_cap)
+        return thrust, speed_limited
 
-        command = np.array([thrust, rudder, stern])
-        tau = rate_limited(command, previous, self.magnitude, self.rate)
-
-        # Integrators (forward Euler), frozen while their output is limited in their direction.
+    def _advanced_memory(self, error: np.ndarray, fins: _FinCommands, speed_limited: bool, command: np.ndarray,
+                         tau: np.ndarray, surge_ref: float) -> np.ndarray:
+        """The next memory: the integrators (forward Euler), each frozen while its output is limited in
+        its direction and bounded, the reference speed and the applied ``τ``."""
+        cfg, dt, mem = self.config, self.period, self._memory
+        e_x, e_y, e_z = error
+        e_psi, e_theta = fins.e_psi, fins.e_theta
+        heading_clipped, pitch_clipped = fins.heading_clipped, fins.pitch_clipped
+        y_int, z_int = mem[_MEMORY["y_int"]], mem[_MEMORY["z_int"]]
+        heading_int, pitch_int = mem[_MEMORY["heading_int"]], mem[_MEMORY["pitch_int"]]
+        along_int = mem[_MEMORY["along_int"]]
+        delta_h, kappa_h = cfg.lookahead_m, cfg.integral_gain_m_s
+        delta_v, kappa_v = cfg.vertical_lookahead_m, cfg.vertical_integral_gain_m_s
         limited = np.abs(tau - command) > 1e-12
         push = np.sign(command - tau)
 
@@ -444,10 +371,5 @@ class IlosPid:
         new[_MEMORY["previous_surge_speed"]] = surge_ref
         new[_MEMORY["has_previous"]] = 1.0
         new[_MEMORY["actuation"]] = tau
-        self._memory = new
-        info: dict[str, object] = {
-            "errors": path.error.copy(),
-            "desired": np.array([psi_d, theta_d]),
-            "unsaturated": command,
-        }
-        return tau, info
+        return new
+
