@@ -18,7 +18,9 @@ from typing import Any
 import numpy as np
 
 from auv_drake.config import ConfigError, dataclass_to_dict, load_dataclass, load_yaml_file
-from auv_drake.control.config import ControllersConfig, EstimatorConfig, GuidanceConfig, IlosPidConfig
+from auv_drake.control.baselines.ilos_pid_config import IlosPidConfig
+from auv_drake.control.config import ControllersConfig, GuidanceConfig
+from auv_drake.control.estimation.estimator_config import EstimatorConfig
 from auv_drake.model.reference import PATH_SHAPES, PathShape
 from auv_drake.model.sensors import SensorsConfig
 from auv_drake.synthesis.config import SynthesisConfig

@@ -13,8 +13,8 @@ import time
 
 import numpy as np
 
-from auv_drake.control.config import EstimatorConfig
 from auv_drake.control.estimation.current_estimator import CurrentEstimator
+from auv_drake.control.estimation.estimator_config import EstimatorConfig
 from auv_drake.model.dynamics import state_derivative
 from auv_drake.model.vehicle import load_vehicle
 

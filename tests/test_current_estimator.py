@@ -12,9 +12,9 @@ from scipy.integrate import solve_ivp
 
 from auv_drake.cli import main
 from auv_drake.config import ConfigError
-from auv_drake.control.config import EstimatorConfig
 from auv_drake.control.estimation.current_bound import bounded_current
 from auv_drake.control.estimation.current_estimator import CurrentEstimator
+from auv_drake.control.estimation.estimator_config import EstimatorConfig
 from auv_drake.control.estimation.filter_model import hydrodynamic_jacobian
 from auv_drake.model.dynamics import hydrodynamic_forces, state_derivative
 from auv_drake.scenario import load_scenario

@@ -5,13 +5,15 @@
   (``path_guidance``) that turn the reference path into the speed command ``v_d``;
 - :mod:`.tube`: the tube controller (``tube_controller``, with its speed cells), the event trigger
   (``trigger``), the channel OCP (``channel_ocp``) and its parts (``ocp/``);
-- :mod:`.estimation`: the ocean-current EKF (``current_estimator``);
-- :mod:`.baselines`: the ILOS guidance with PID autopilots (``ilos_pid``), compared against but not
-  part of the paper's architecture.
+- :mod:`.estimation`: the ocean-current EKF (``current_estimator``) and its parameters
+  (``estimator_config``);
+- :mod:`.baselines`: the ILOS guidance with PID autopilots (``ilos_pid``) and its gains
+  (``ilos_pid_config``), compared against but not part of the paper's architecture.
 
 Shared at this level (used by more than one folder):
 
-- :mod:`.config`: the parameter dataclasses of every controller (one scenario file section each);
+- :mod:`.config`: the parameter dataclasses of the guidance and the tube controllers (one scenario
+  file section each; the estimator's and the baseline's are in their folders);
 - :mod:`.statistics`: counters and timing samples (the tube controller, the channel OCPs and the
   systems of :mod:`auv_drake.systems` write to it);
 - :mod:`.active_set`: the exact active-set warm start, used by both the LMPC (guidance) and the

@@ -87,7 +87,7 @@ from auv_drake.control.baselines.ilos_laws import (
     rate_limited,
     steady_turn_feedforward,
 )
-from auv_drake.control.config import IlosPidConfig
+from auv_drake.control.baselines.ilos_pid_config import IlosPidConfig
 from auv_drake.control.memory import MemoryLayout
 from auv_drake.model.dynamics import ACTUATION_SIZE, wrap_angle
 from auv_drake.model.vehicle import VehicleParameters
@@ -137,7 +137,7 @@ class IlosPid:
     Parameters
     ----------
     config
-        Gains (:class:`~auv_drake.control.config.IlosPidConfig`).
+        Gains (:class:`~auv_drake.control.baselines.ilos_pid_config.IlosPidConfig`).
     vehicle
         The *nominal* model: only ``m − X_u̇``, ``X_uu`` and the lift and fin derivatives of the
         feed-forward terms are used (never the true plant's uncertainty or disturbance).

@@ -4,6 +4,8 @@
   force bias and hydrodynamic scale from the measured state and the applied actuation, composed of
   :mod:`.filter_model` (the state layout, the kinetic model, its Jacobian and the predictor) and
   :mod:`.filter_corrector` (the velocity and water-track measurement models, the Joseph-form update);
+- :mod:`.estimator_config`: :class:`~.estimator_config.EstimatorConfig`, its parameters (the
+  scenario's ``estimator`` section);
 - :mod:`.current_bound`: :func:`~.current_bound.bounded_current`, the estimate handed to the
   controllers, projected onto the currents the design covers.
 

@@ -134,7 +134,7 @@ import math
 
 import numpy as np
 
-from auv_drake.control.config import EstimatorConfig
+from auv_drake.control.estimation.estimator_config import EstimatorConfig
 from auv_drake.control.estimation.filter_corrector import WATER_TRACK_SIZE, FilterCorrector
 from auv_drake.control.estimation.filter_model import (
     CURRENT_STATES,

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from auv_drake.control.config import EstimatorConfig
+from auv_drake.control.estimation.estimator_config import EstimatorConfig
 from auv_drake.control.estimation.filter_model import CURRENT_STATES, FILTER_STATE_SIZE
 from auv_drake.model.dynamics import VELOCITY_SIZE, rotation_earth_from_body
 

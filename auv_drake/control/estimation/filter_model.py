@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from auv_drake.control.config import EstimatorConfig
+from auv_drake.control.estimation.estimator_config import EstimatorConfig
 from auv_drake.model.dynamics import VELOCITY_SIZE, hydrodynamic_forces
 from auv_drake.model.vehicle import VehicleParameters
 
