@@ -23,10 +23,11 @@ from auv_drake.control.tube.tube_controller import TubeController
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import Scenario, design_current_speed
 from auv_drake.synthesis.results import TubeSynthesis
-from auv_drake.systems.controllers import EventTriggerSystem, TubeMpcSystem
 from auv_drake.systems.estimator import CurrentEstimatorSystem
+from auv_drake.systems.event_trigger import EventTriggerSystem
 from auv_drake.systems.guidance import guidance_limits, make_guidance_system
 from auv_drake.systems.relative_velocity import WaterRelativeVelocity
+from auv_drake.systems.tube_mpc import TubeMpcSystem
 
 __all__ = ["build_tube_loop", "run_example"]
 

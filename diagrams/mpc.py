@@ -33,10 +33,10 @@ from auv_drake.control.tube.tube_controller import TubeController
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import Scenario, design_current_speed
 from auv_drake.synthesis.results import TubeSynthesis
-from auv_drake.systems.controllers import TubeMpcSystem
 from auv_drake.systems.estimator import CurrentEstimatorSystem
 from auv_drake.systems.guidance import make_guidance_system
 from auv_drake.systems.relative_velocity import WaterRelativeVelocity
+from auv_drake.systems.tube_mpc import TubeMpcSystem
 
 
 def build(scenario: Scenario, synthesis: TubeSynthesis) -> tuple[Diagram, dict[str, VectorLogSink]]:

@@ -4,7 +4,7 @@ One :class:`Statistics` object is shared by the parts of one controller (the gui
 event trigger, the tube controller and its channel OCPs); the Drake systems reset it in their
 initialization event, so a diagram simulated twice reports the second run only. It is diagnostics,
 not state: the numbers a step computes never depend on it (the counters that enter
-``metrics.json`` are also kept in the systems' discrete state, ``auv_drake/systems/controllers.py``).
+``metrics.json`` are also kept in the systems' discrete state, ``auv_drake/systems/tube_mpc.py``).
 
 Keys are dotted ``"<part>.<what>"`` strings, e.g. ``"heading.update"`` (samples, seconds) or
 ``"heading.fallbacks"`` (a counter); ``docs/performance.md`` lists them. Timing a span::
