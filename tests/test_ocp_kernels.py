@@ -1,5 +1,5 @@
 """The compiled assembly of the channel QP (:mod:`auv_drake.control.tube.ocp.kernels`) against its numpy
-reference (the parts' own methods, ``ChannelOcp(reference=True)``): the same QP to 1e-12 relative
+reference (the parts' own methods, ``ChannelOcp(assembler=NumpyAssembler)``): the same QP to 1e-12 relative
 in every channel and mode, with and without the stage-0 rows, and the same closed loop."""
 
 from __future__ import annotations
@@ -11,8 +11,10 @@ import pytest
 
 from auv_drake.bench.stand_in import CHANNEL_BOXES, stand_in_tube
 from auv_drake.control.config import ControllersConfig
-from auv_drake.control.tube.channel_ocp import MODES, ChannelOcp
+from auv_drake.control.tube.channel_ocp import ChannelOcp
+from auv_drake.control.tube.channel_qp import MODES
 from auv_drake.control.tube.ocp import kernels
+from auv_drake.control.tube.ocp.assembly import CompiledAssembler, NumpyAssembler
 from auv_drake.control.tube.ocp.bounds import FlexibleBounds, NominalBox
 from auv_drake.model.vehicle import load_vehicle
 
@@ -32,7 +34,7 @@ def _tube(name: str):
 def _pair(name: str) -> tuple[ChannelOcp, ChannelOcp]:
     """The same channel OCP twice: compiled assembly, numpy reference."""
     cfg, tube = getattr(ControllersConfig(), name), _tube(name)
-    return ChannelOcp(name, VEHICLE, tube, cfg, T), ChannelOcp(name, VEHICLE, tube, cfg, T, reference=True)
+    return ChannelOcp(name, VEHICLE, tube, cfg, T), ChannelOcp(name, VEHICLE, tube, cfg, T, assembler=NumpyAssembler)
 
 
 def _step(rng: np.random.Generator, name: str, ocp: ChannelOcp, mode: str, stage0: bool) -> tuple[np.ndarray, dict]:
@@ -172,7 +174,7 @@ def test_closed_loop_with_the_kernel_equals_the_reference() -> None:
     for reference in (False, True):
         built = build_diagram(scenario, "atmpc", synthesis=synthesis)
         for ocp in built.controller.tube_mpc.controller.ocps.values():
-            ocp.reference = reference
+            ocp.set_assembler(NumpyAssembler if reference else CompiledAssembler)
         logs.append(simulate(scenario, "atmpc", 20.0, built=built))
     kernel, numpy_path = logs
     assert np.max(np.abs(kernel.actuation - numpy_path.actuation)) <= 1e-8

@@ -8,8 +8,9 @@
   (:class:`~.step_info.TubeStepInfo`, what a step reports);
 - :mod:`.trigger`: the event trigger (:class:`~.trigger.EventTrigger`) and the modes
   (:class:`~.trigger.TubeMode`);
-- :mod:`.channel_ocp`: the condensed channel QP (eqs. 13–15, 38), composed of the parts in
-  :mod:`.ocp`.
+- :mod:`.channel_ocp`: the condensed channel QP (eqs. 13–15, 38) with its plan and step, on
+  :mod:`.channel_qp` (the QP built once: the parts in :mod:`.ocp`, the injected assembler and the
+  bounds of every mode).
 
 May import :mod:`auv_drake.model`, the synthesis results (:mod:`auv_drake.synthesis.results`: the
 certified tubes it runs on), and the shared :mod:`auv_drake.control.config`,
