@@ -15,8 +15,9 @@ from auv_drake.model.channels import CHANNELS, channel_model
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import design_current_speed, load_scenario, scheduled_speed_range
 from auv_drake.synthesis.certificate import designed_scenario, verify_channel, verify_synthesis
+from auv_drake.synthesis.channel_setup import channel_setup
 from auv_drake.synthesis.lmi import verify_rpi
-from auv_drake.synthesis.mismatch import channel_setup, ldi_vertices, tau_d_direction
+from auv_drake.synthesis.mismatch import ldi_vertices, tau_d_direction
 from auv_drake.synthesis.results import SynthesisError
 from auv_drake.synthesis.synthesize import synthesize, synthesize_channel
 from auv_drake.synthesis.terminal import nearest_steady_state, terminal_level

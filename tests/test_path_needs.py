@@ -12,7 +12,7 @@ from auv_drake.model.channels import channel_known_term, channel_model
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import load_scenario
 from auv_drake.simulation import simulate
-from auv_drake.synthesis.mismatch import scenario_path_needs
+from auv_drake.synthesis.channel_setup import scenario_path_needs
 from auv_drake.synthesis.path_needs import steady_climb, steady_turn
 from auv_drake.synthesis.synthesize import synthesize
 

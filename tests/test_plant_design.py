@@ -23,7 +23,7 @@ from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import design_uncertainty, load_scenario
 from auv_drake.simulation import simulate
 from auv_drake.synthesis.cache import cache_key
-from auv_drake.synthesis.mismatch import channel_setup
+from auv_drake.synthesis.channel_setup import channel_setup
 from auv_drake.systems.plant import make_plant
 
 BEYOND = {"vehicle": {"design_uncertainty": 0.2}, "plant": {"delta_cd": 0.3}}

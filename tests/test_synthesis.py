@@ -21,8 +21,9 @@ from auv_drake.model.channels import CHANNEL_ROWS, CHANNELS, channel_known_term,
 from auv_drake.model.dynamics import pose_derivative, velocity_derivative
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import load_scenario
+from auv_drake.synthesis.channel_setup import channel_setup
 from auv_drake.synthesis.lmi import verify_rpi
-from auv_drake.synthesis.mismatch import channel_setup, ldi_vertices
+from auv_drake.synthesis.mismatch import ldi_vertices
 from auv_drake.synthesis.report import format_synthesis_table, synthesis_from_json, synthesis_to_json
 from auv_drake.synthesis.results import ChannelTube, SynthesisError
 from auv_drake.synthesis.synthesize import CertifiedFractionWarning, synthesize

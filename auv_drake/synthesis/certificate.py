@@ -25,8 +25,9 @@ import numpy as np
 from auv_drake.model.channels import CHANNELS
 from auv_drake.model.vehicle import VehicleParameters, load_vehicle
 from auv_drake.scenario import Scenario
+from auv_drake.synthesis.channel_setup import channel_setup
 from auv_drake.synthesis.lmi import verify_rpi
-from auv_drake.synthesis.mismatch import additive_bound, channel_setup, current_bound, ldi_vertices
+from auv_drake.synthesis.mismatch import additive_bound, current_bound, ldi_vertices
 from auv_drake.synthesis.results import ChannelTube, TubeSynthesis
 
 __all__ = ["verify_channel", "verify_synthesis"]

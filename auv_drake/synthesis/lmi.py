@@ -132,6 +132,35 @@ def _lmi_data(prob: RpiProblem, lam: float, form: str) -> tuple[list[np.ndarray]
     return [np.mean(prob.A, axis=0)], [np.mean(prob.B, axis=0)]
 
 
+def _add_decay_lmis(prog: MathematicalProgram, A_list: list[np.ndarray], B_list: list[np.ndarray], B_w: np.ndarray,
+                    basis: list[np.ndarray], lam: float, all_vars: np.ndarray) -> None:
+    """Add eq. (31) at every vertex, ``[[He(A_j X + B_j Y) + λ X, B_ω], [B_ωᵀ, −diag(μ)]] ⪯ 0``, as
+    LMIs in ``all_vars`` = (``X`` in the symmetric ``basis``, ``Y``, ``μ``, ``τ``); ``τ`` does not enter."""
+    n = A_list[0].shape[0]
+    nw = B_w.shape[1]
+    size = n + nw
+    for a, b in zip(A_list, B_list):
+        f0 = np.zeros((size, size))
+        f0[:n, n:] = -B_w
+        f0[n:, :n] = -B_w.T
+        fs = [f0]
+        for e in basis:
+            m = np.zeros((size, size))
+            m[:n, :n] = -(a @ e + e @ a.T + lam * e)
+            fs.append(m)
+        for i in range(n):
+            m = np.zeros((size, size))
+            bi = np.outer(b[:, 0], np.eye(n)[i])
+            m[:n, :n] = -(bi + bi.T)
+            fs.append(m)
+        for i in range(nw):
+            m = np.zeros((size, size))
+            m[n + i, n + i] = 1.0
+            fs.append(m)
+        fs.append(np.zeros((size, size)))
+        prog.AddLinearMatrixInequalityConstraint(fs, all_vars)
+
+
 @np.errstate(invalid="ignore", over="ignore", divide="ignore")
 def solve_rpi(prob: RpiProblem, lam: float, form: str = "vertex") -> RpiSolution | None:
     """Solve the scaled SDP of the module docstring at decay ``λ`` with Clarabel; verify; unscale.
@@ -149,27 +178,7 @@ def solve_rpi(prob: RpiProblem, lam: float, form: str = "vertex") -> RpiSolution
     mv = prog.NewContinuousVariables(nw, "mu")
     tv = prog.NewContinuousVariables(1, "tau")
     all_vars = np.concatenate([xv, yv, mv, tv])
-    size = n + nw
-    for a, b in zip(A_list, B_list):
-        f0 = np.zeros((size, size))
-        f0[:n, n:] = -prob.B_w
-        f0[n:, :n] = -prob.B_w.T
-        fs = [f0]
-        for e in basis:
-            m = np.zeros((size, size))
-            m[:n, :n] = -(a @ e + e @ a.T + lam * e)
-            fs.append(m)
-        for i in range(n):
-            m = np.zeros((size, size))
-            bi = np.outer(b[:, 0], np.eye(n)[i])
-            m[:n, :n] = -(bi + bi.T)
-            fs.append(m)
-        for i in range(nw):
-            m = np.zeros((size, size))
-            m[n + i, n + i] = 1.0
-            fs.append(m)
-        fs.append(np.zeros((size, size)))
-        prog.AddLinearMatrixInequalityConstraint(fs, all_vars)
+    _add_decay_lmis(prog, A_list, B_list, prob.B_w, basis, lam, all_vars)
     prog.AddLinearConstraint(np.ones((1, nw)), -np.inf, lam, mv)
     prog.AddBoundingBoxConstraint(0.0, np.inf, mv)
     # X ⪰ 1e-9 I

@@ -27,148 +27,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from auv_drake.model.channels import CHANNEL_ROWS, ChannelModel, channel_model
+from auv_drake.model.channels import CHANNEL_ROWS
 from auv_drake.model.dynamics import hydrodynamic_forces
 from auv_drake.model.vehicle import VehicleParameters
-from auv_drake.scenario import (
-    Scenario,
-    design_current_speed,
-    design_uncertainty,
-    make_path_shape,
-    scheduled_speed_range,
-)
-from auv_drake.synthesis.config import SynthesisConfig
-from auv_drake.synthesis.path_needs import PathNeeds, path_needs
+from auv_drake.scenario import Scenario, design_uncertainty
+from auv_drake.synthesis.channel_setup import ChannelSetup
 
-__all__ = ["ChannelSetup", "channel_setup", "ldi_vertices", "additive_bound", "AdditiveBound",
-           "full_state_box", "acceleration_bounds", "current_bound", "tau_d_direction"]
-
-
-@dataclass(frozen=True)
-class ChannelSetup:
-    """Static data of one channel for the synthesis (boxes, needs, limits, uncertainty ranges).
-
-    ``state_lower/state_upper`` is the state box ``X``; ``need_lower/need_upper`` the region the
-    nominal needs; ``room`` the per-row room after the need (state rows, then input, then rate),
-    which normalises every tightening (``docs/design.md`` §8.2).
-
-    ``speed_range`` is the (water-relative) surge speed the LDI and the ``δ_CD h`` part cover;
-    ``schedule_range`` the measured speed the online schedule uses (equal unless the along-body
-    current error ``along_current`` separates them). ``current_model``: ``none``, ``ground`` (the
-    whole current ``lateral_current = along_current = |V_c|`` on ground-relative velocities) or
-    ``estimate`` (velocities relative to the estimated water: cross-body error ``lateral_current``,
-    along-body error ``along_current = |V_c|``).
-    """
-
-    name: str
-    model: ChannelModel
-    state_lower: np.ndarray
-    state_upper: np.ndarray
-    need_lower: np.ndarray
-    need_upper: np.ndarray
-    input_max: float
-    rate_max: float
-    input_need: float
-    rate_need: float
-    delta_range: tuple[float, float]
-    speed_range: tuple[float, float]
-    period: float
-    Q: np.ndarray
-    R: float
-    schedule_range: tuple[float, float] = (0.0, 0.0)
-    current_model: str = "none"
-    along_current: float = 0.0
-    lateral_current: float = 0.0
-
-    @property
-    def n(self) -> int:
-        return self.model.n
-
-    @property
-    def state_scale(self) -> np.ndarray:
-        """Per-state scaling used by every SDP (the box half-width magnitude)."""
-        return np.maximum(np.abs(self.state_lower), np.abs(self.state_upper))
-
-    @property
-    def state_room(self) -> np.ndarray:
-        """Room for a symmetric tube in each state row: ``min(need_lo − lo, hi − need_hi)``."""
-        return np.minimum(self.need_lower - self.state_lower, self.state_upper - self.need_upper)
-
-    @property
-    def room(self) -> np.ndarray:
-        """``(state rooms..., input room, rate room)``."""
-        return np.concatenate([self.state_room, [self.input_max - self.input_need,
-                                                 self.rate_max - self.rate_need]])
-
-
-def channel_setup(vehicle: VehicleParameters, scenario: Scenario, name: str,
-                  schedule: tuple[float, float] | None = None) -> ChannelSetup:
-    """Collect the channel's boxes and limits from the scenario (``docs/design.md`` §4 boxes, Tables 2–4 limits).
-
-    ``schedule``: the measured surge-speed range heading and depth are certified over (one speed
-    cell, ``docs/design.md`` §11.1); default the whole :func:`~auv_drake.scenario.scheduled_speed_range`.
-    """
-    cfg: SynthesisConfig = scenario.synthesis
-    limits = scenario.actuators.magnitude()
-    rates = scenario.actuators.rate_per_step()
-    delta = design_uncertainty(scenario)
-    ctrl = getattr(scenario.controllers, name)
-    speeds = scheduled_speed_range(scenario) if schedule is None else (float(schedule[0]), float(schedule[1]))
-    if name == "surge":
-        lo, hi = np.array([cfg.surge_state_min]), np.array([cfg.surge_state_max])
-        nlo, nhi = np.array([cfg.surge_need_speed[0]]), np.array([cfg.surge_need_speed[1]])
-        u_need, r_need = cfg.surge_need_force_n, cfg.surge_need_rate_n
-        speeds = (cfg.surge_state_min, cfg.surge_state_max)
-        model = channel_model(vehicle, name, 1.0)
-        idx = 0
-    else:
-        box = np.array(cfg.state_box(name))
-        need = np.array(cfg.heading_need_state if name == "heading" else cfg.depth_need_state)
-        deg = cfg.heading_need_rudder_deg if name == "heading" else cfg.depth_need_stern_deg
-        rdeg = cfg.heading_need_rate_deg if name == "heading" else cfg.depth_need_rate_deg
-        u_need, r_need = np.deg2rad(deg), np.deg2rad(rdeg)
-        # the path's own trim (steady turn, steady climb) with a margin, where it needs more
-        path = scenario_path_needs(vehicle, scenario, speeds)
-        margin = cfg.path_need_margin
-        trim_state = path.heading_state if name == "heading" else path.depth_state
-        trim_fin = path.rudder if name == "heading" else path.stern
-        need = np.maximum(need, margin * np.asarray(trim_state))
-        u_need = max(u_need, margin * trim_fin)
-        lo, hi, nlo, nhi = -box, box, -need, need
-        idx = 1 if name == "heading" else 2
-    schedule = (float(speeds[0]), float(speeds[1]))
-    vc = design_current_speed(scenario)
-    if vc == 0.0:
-        current_model, along, lateral = "none", 0.0, 0.0
-    elif scenario.estimator.enabled:
-        lateral = min(cfg.current_estimate_error_m_s, vc)
-        # without a water track the along-body current is not observable on a straight line
-        along = lateral if scenario.estimator.water_track else vc
-        current_model = "estimate"
-        if name != "surge":  # the true water-relative speed is the scheduled one ± the along-body error
-            speeds = (max(speeds[0] - along, 1e-3), speeds[1] + along)
-    else:
-        current_model, along, lateral = "ground", vc, vc
-    if name != "surge":
-        model = channel_model(vehicle, name, 0.5 * (speeds[0] + speeds[1]))
-    q = np.array(ctrl.Q, dtype=float)
-    if q.size == 1:
-        q = np.full(model.n, q[0])
-    if q.size != model.n:
-        raise ValueError(f"controllers.{name}.Q: needs {model.n} weights, got {q.size}")
-    return ChannelSetup(name, model, lo, hi, nlo, nhi, float(limits[idx]), float(rates[idx]),
-                        float(u_need), float(r_need), (-delta, delta), (float(speeds[0]), float(speeds[1])),
-                        scenario.simulation.control_period_s, np.diag(np.maximum(q, 1e-9)),
-                        float(ctrl.R_increment), schedule, current_model, along, lateral)
-
-
-def scenario_path_needs(vehicle: VehicleParameters, scenario: Scenario,
-                        speeds: tuple[float, float] | None = None) -> PathNeeds:
-    """The reference's steady-state needs over the run, at the ends of ``speeds`` (default the scheduled
-    speed range) and the design uncertainty ``δ̄`` (:func:`auv_drake.scenario.design_uncertainty`)
-    (:func:`auv_drake.synthesis.path_needs.path_needs`)."""
-    return path_needs(vehicle, make_path_shape(scenario.reference), scenario.simulation.duration_s,
-                      scheduled_speed_range(scenario) if speeds is None else speeds, design_uncertainty(scenario))
+__all__ = ["ldi_vertices", "additive_bound", "AdditiveBound", "full_state_box", "acceleration_bounds",
+           "current_bound", "tau_d_direction"]
 
 
 def ldi_vertices(setup: ChannelSetup, lower: np.ndarray, upper: np.ndarray,
@@ -342,7 +208,6 @@ def additive_bound(vehicle: VehicleParameters, scenario: Scenario, setup: Channe
         The ``current`` part if already computed (it does not depend on the nominal box).
     """
     cfg = scenario.synthesis
-    p, m = vehicle, vehicle.mass
     rows = list(CHANNEL_ROWS[setup.name])
     delta = design_uncertainty(scenario)
     margin = cfg.sampled_bound_margin
@@ -350,8 +215,31 @@ def additive_bound(vehicle: VehicleParameters, scenario: Scenario, setup: Channe
     nu_max = np.maximum(np.abs(lo), np.abs(hi))
     tau_d = _tau_d_bound(scenario)
     parts: dict[str, np.ndarray] = {"tau_d": tau_d[rows]}
+    parts["delta_h_nominal"] = _delta_h_nominal_part(setup, nominal_lower, nominal_upper, delta, margin)
+    parts["delta_known"] = delta * _known_coriolis_bound(vehicle, setup.name, nu_max)
+    acc = acceleration_bounds(vehicle, scenario)
+    parts["coupling"] = _coupling_part(vehicle, setup.name, nu_max, acc, delta, tau_d)
+    parts["speed_hold"] = _speed_hold_part(setup, nominal_lower, nominal_upper, nominal_input_max,
+                                           surge_speed_change)
+    parts["known_hold"] = _known_hold_part(vehicle, setup, nu_max, acc)
+    parts["current"] = (current_bound(vehicle, scenario, setup) if current_part is None
+                        else np.asarray(current_part, dtype=float))
+    if setup.current_model == "estimate" and setup.name != "surge":
+        parts["current"] = parts["current"] + _schedule_error_part(setup, nominal_lower, nominal_upper,
+                                                                   nominal_input_max)
+    total = sum(parts.values())
+    scale = cfg.bound_scale
+    parts = {k: scale * v for k, v in parts.items()}
+    direction = tau_d_direction(scenario, rows)
+    direction = None if direction is None else scale * direction
+    return AdditiveBound(parts, scale * np.asarray(total, dtype=float), direction)
+
+
+def _delta_h_nominal_part(setup: ChannelSetup, nominal_lower: np.ndarray, nominal_upper: np.ndarray,
+                          delta: float, margin: float) -> np.ndarray:
+    """``δ̄ max |h_c(x̄; ū)|`` over the nominal box and the speed range (dense grid with the corners),
+    times ``margin`` (part ``delta_h_nominal`` of :func:`additive_bound`)."""
     model = setup.model
-    # δ h_c(x̄) over the nominal box and speeds
     grid = _grid(nominal_lower, nominal_upper, 21)
     if setup.name == "surge":
         h = model.quadratic_force(grid)
@@ -362,64 +250,79 @@ def additive_bound(vehicle: VehicleParameters, scenario: Scenario, setup: Channe
             lin = model.mass @ (sp * model.linear_per_speed)
             h = grid @ lin.T + model.quadratic_force(grid)
             hmax = np.maximum(hmax, np.max(np.abs(h), axis=0))
-    parts["delta_h_nominal"] = delta * hmax * margin
-    # δ × known cross-plane Coriolis
+    return delta * hmax * margin
+
+
+def _known_coriolis_bound(vehicle: VehicleParameters, name: str, nu_max: np.ndarray) -> np.ndarray:
+    """Bound of the fed-forward cross-plane Coriolis terms over the state boxes (``δ̄`` times it is part
+    ``delta_known`` of :func:`additive_bound`)."""
+    p, m = vehicle, vehicle.mass
     u_, v_, w_, q_, r_ = nu_max
     mzg = m * p.z_g
-    if setup.name == "surge":
-        known = np.array([abs(p.X_wq - m) * w_ * q_ + abs(p.X_qq) * q_ * q_ + abs(p.X_vr + m) * v_ * r_
-                          + abs(p.X_rr) * r_ * r_])
-    elif setup.name == "heading":
-        known = np.array([mzg * q_ * r_, 0.0])
-    else:
-        known = np.array([0.0, mzg * v_ * r_])
-    parts["delta_known"] = delta * known
-    # inertial coupling
-    acc = acceleration_bounds(vehicle, scenario)
-    if setup.name == "surge":
-        parts["coupling"] = np.array([mzg * acc[3]])
-    elif setup.name == "heading":
-        parts["coupling"] = np.zeros(2)
-    else:
-        h_x = _hydro_term_bounds(vehicle, nu_max)[0]
-        m_x = m - p.X_udot
-        parts["coupling"] = np.array([0.0, mzg * (delta * h_x + tau_d[0] + mzg * acc[3]) / m_x])
-    # speed schedule residual within a period
+    if name == "surge":
+        return np.array([abs(p.X_wq - m) * w_ * q_ + abs(p.X_qq) * q_ * q_ + abs(p.X_vr + m) * v_ * r_
+                         + abs(p.X_rr) * r_ * r_])
+    if name == "heading":
+        return np.array([mzg * q_ * r_, 0.0])
+    return np.array([0.0, mzg * v_ * r_])
+
+
+def _coupling_part(vehicle: VehicleParameters, name: str, nu_max: np.ndarray, acc: np.ndarray, delta: float,
+                   tau_d: np.ndarray) -> np.ndarray:
+    """The surge–pitch inertial coupling not fed forward (part ``coupling`` of :func:`additive_bound`)."""
+    p, m = vehicle, vehicle.mass
+    mzg = m * p.z_g
+    if name == "surge":
+        return np.array([mzg * acc[3]])
+    if name == "heading":
+        return np.zeros(2)
+    h_x = _hydro_term_bounds(vehicle, nu_max)[0]
+    m_x = m - p.X_udot
+    return np.array([0.0, mzg * (delta * h_x + tau_d[0] + mzg * acc[3]) / m_x])
+
+
+def _speed_hold_part(setup: ChannelSetup, nominal_lower: np.ndarray, nominal_upper: np.ndarray,
+                     nominal_input_max: float, surge_speed_change: float) -> np.ndarray:
+    """The speed-schedule residual within a period (part ``speed_hold`` of :func:`additive_bound`)."""
     if setup.name == "surge" or surge_speed_change <= 0.0:
-        parts["speed_hold"] = np.zeros(setup.n)
-    else:
-        lin1 = np.abs(model.mass @ model.linear_per_speed)
-        nmax = np.maximum(np.abs(nominal_lower), np.abs(nominal_upper))
-        b2 = np.abs(model.mass @ model.B_per_speed2[:, 0])
-        parts["speed_hold"] = (lin1 @ nmax + 2.0 * setup.speed_range[1] * b2 * nominal_input_max) * surge_speed_change
-    # known terms are evaluated at the sample and held over the period: their change within it
+        return np.zeros(setup.n)
+    model = setup.model
+    lin1 = np.abs(model.mass @ model.linear_per_speed)
+    nmax = np.maximum(np.abs(nominal_lower), np.abs(nominal_upper))
+    b2 = np.abs(model.mass @ model.B_per_speed2[:, 0])
+    return (lin1 @ nmax + 2.0 * setup.speed_range[1] * b2 * nominal_input_max) * surge_speed_change
+
+
+def _known_hold_part(vehicle: VehicleParameters, setup: ChannelSetup, nu_max: np.ndarray,
+                     acc: np.ndarray) -> np.ndarray:
+    """The change over one period of the known terms, which are evaluated at the sample and held
+    (part ``known_hold`` of :func:`additive_bound`)."""
+    p, m = vehicle, vehicle.mass
+    u_, v_, w_, q_, r_ = nu_max
+    mzg = m * p.z_g
     T = setup.period
     a_ = acc
     wb = abs(p.weight - p.buoyancy)
     if setup.name == "surge":
         rate = (abs(p.X_wq - m) * (a_[2] * q_ + w_ * a_[3]) + abs(p.X_qq) * 2 * q_ * a_[3]
                 + abs(p.X_vr + m) * (a_[1] * r_ + v_ * a_[4]) + abs(p.X_rr) * 2 * r_ * a_[4] + wb * q_)
-        parts["known_hold"] = np.array([T * rate])
-    elif setup.name == "heading":
-        parts["known_hold"] = np.array([T * mzg * (a_[3] * r_ + q_ * a_[4]), 0.0])
-    else:
-        parts["known_hold"] = np.array([T * wb * q_, T * (p.z_g * p.weight * q_ + mzg * (a_[1] * r_ + v_ * a_[4]))])
-    parts["current"] = (current_bound(vehicle, scenario, setup) if current_part is None
-                        else np.asarray(current_part, dtype=float))
-    if setup.current_model == "estimate" and setup.name != "surge":
-        # the along-body error shifts the schedule: f₀(x̄, ū; u_r) − f₀(x̄, ū; x_u), |u_r − x_u| ≤ a
-        a = setup.along_current
-        lin1 = np.abs(model.mass @ model.linear_per_speed)
-        nmax = np.maximum(np.abs(nominal_lower), np.abs(nominal_upper))
-        b2 = np.abs(model.mass @ model.B_per_speed2[:, 0])
-        parts["current"] = parts["current"] + (lin1 @ nmax + (2.0 * setup.schedule_range[1] + a) * b2
-                                               * nominal_input_max) * a
-    total = sum(parts.values())
-    scale = cfg.bound_scale
-    parts = {k: scale * v for k, v in parts.items()}
-    direction = tau_d_direction(scenario, rows)
-    direction = None if direction is None else scale * direction
-    return AdditiveBound(parts, scale * np.asarray(total, dtype=float), direction)
+        return np.array([T * rate])
+    if setup.name == "heading":
+        return np.array([T * mzg * (a_[3] * r_ + q_ * a_[4]), 0.0])
+    return np.array([T * wb * q_, T * (p.z_g * p.weight * q_ + mzg * (a_[1] * r_ + v_ * a_[4]))])
+
+
+def _schedule_error_part(setup: ChannelSetup, nominal_lower: np.ndarray, nominal_upper: np.ndarray,
+                         nominal_input_max: float) -> np.ndarray:
+    """The along-body current error shifts the schedule: ``f₀(x̄, ū; u_r) − f₀(x̄, ū; x_u)``,
+    ``|u_r − x_u| ≤ a`` (added to part ``current`` of :func:`additive_bound` for heading and depth
+    with ``current_model = estimate``)."""
+    model = setup.model
+    a = setup.along_current
+    lin1 = np.abs(model.mass @ model.linear_per_speed)
+    nmax = np.maximum(np.abs(nominal_lower), np.abs(nominal_upper))
+    b2 = np.abs(model.mass @ model.B_per_speed2[:, 0])
+    return (lin1 @ nmax + (2.0 * setup.schedule_range[1] + a) * b2 * nominal_input_max) * a
 
 
 def current_bound(vehicle: VehicleParameters, scenario: Scenario, setup: ChannelSetup) -> np.ndarray:

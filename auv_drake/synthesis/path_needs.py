@@ -12,7 +12,7 @@ with every certificate intact (a helix descending at 5 cm/s: 0.37 m after 100 s,
 models of eqs. (19)–(23) (with the restoring terms of :func:`~auv_drake.model.channels.channel_known_term`)
 at the path's extreme flight-path angles and yaw rates, at both ends of the scheduled speed range
 and of the hydrodynamic uncertainty.
-:func:`~auv_drake.synthesis.mismatch.channel_setup` takes the larger of these and the configured
+:func:`~auv_drake.synthesis.channel_setup.channel_setup` takes the larger of these and the configured
 needs, so that a certified nominal box always contains the path's trim.
 """
 

@@ -151,7 +151,7 @@ def _fmt(v: np.ndarray, digits: int = 4) -> str:
 
 def format_synthesis_table(result: TubeSynthesis) -> str:
     """A readable per-channel summary (form, λ, μ, K, γ, tube share of each row, fraction, speeds)."""
-    from auv_drake.synthesis.synthesize import ROW_NAMES
+    from auv_drake.synthesis.binding import ROW_NAMES
 
     lines = [f"offline tube synthesis (key {result.key}; certified fraction {result.certified_fraction:.3f})"]
     for name in CHANNELS:

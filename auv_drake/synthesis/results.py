@@ -107,7 +107,7 @@ class ChannelTube:
       ``current_error_bound`` the ``(along-body, cross-body)`` bound of the current error the
       bound covers, per body component (m/s): the whole design current ``c̄`` for ``ground``; the
       estimation error for ``estimate``.
-    - ``binding``: the row that limits the certificate (:func:`auv_drake.synthesis.synthesize.binding_row`):
+    - ``binding``: the row that limits the certificate (:func:`auv_drake.synthesis.binding.binding_row`):
       its name and kind (state box, input, input rate), the share of its room the tube needs at the
       whole computed bound, its limit and the limit that would carry the whole bound, and the
       largest part of the bound.

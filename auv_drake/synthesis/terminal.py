@@ -128,25 +128,8 @@ def solve_terminal(model: ChannelModel, A: list[np.ndarray], B: list[np.ndarray]
     q_half = np.linalg.cholesky(Qs + 1e-12 * np.eye(n))  # Q = L Lᵀ, block S L
     room_u = input_bound / input_scale
     basis = sym_basis(n)
-    # step 1: max log det S  s.t.  He(A_j S + B_j Z) + 2 ε S ⪯ 0 (decay margin ε), rows
-    prog = MathematicalProgram()
-    sv = prog.NewContinuousVariables(len(basis), "S")
-    zv = prog.NewContinuousVariables(n, "Z")
-    eps = margin
-    for a, b in zip(As, Bs):
-        fs = [np.zeros((n, n))]
-        for e in basis:
-            fs.append(-(a @ e + e @ a.T + 2 * eps * e))
-        for i in range(n):
-            bi = np.outer(b[:, 0], np.eye(n)[i])
-            fs.append(-(bi + bi.T))
-        prog.AddLinearMatrixInequalityConstraint(fs, np.concatenate([sv, zv]))
-    _row_constraints(prog, basis, sv, zv, room_u, n)
-    S_sym = sum(v * e for v, e in zip(sv, basis))
-    prog.AddMaximizeLogDeterminantCost(S_sym)
-    res = ClarabelSolver().Solve(prog)
-    S1 = sum(c * e for c, e in zip(res.GetSolution(sv), basis))
-    if not np.all(np.isfinite(S1)) or np.min(np.linalg.eigvalsh(S1)) <= 0:
+    S1 = _max_volume_shape(As, Bs, basis, room_u, margin)
+    if S1 is None:
         return None
     # step 2: S fixed, min γ
     S_fixed = shrink * S1
@@ -176,6 +159,36 @@ def solve_terminal(model: ChannelModel, A: list[np.ndarray], B: list[np.ndarray]
     if not ok:
         return None
     return TerminalSolution(P_T, gamma, K_f, half_width, input_bound, worst, ok)
+
+
+def _max_volume_shape(As: list[np.ndarray], Bs: list[np.ndarray], basis: list[np.ndarray], room_u: float,
+                      margin: float) -> np.ndarray | None:
+    """Step 1 of :func:`solve_terminal` (scaled): the shape ``S*`` of largest ``log det S`` under the
+    decrease condition with a decay margin ``ε`` (``He(A_j S + B_j Z) + 2 ε S ⪯ 0``) and the rows.
+
+    Returns ``None`` when the solution is not finite or not positive definite.
+    """
+    n = As[0].shape[0]
+    prog = MathematicalProgram()
+    sv = prog.NewContinuousVariables(len(basis), "S")
+    zv = prog.NewContinuousVariables(n, "Z")
+    eps = margin
+    for a, b in zip(As, Bs):
+        fs = [np.zeros((n, n))]
+        for e in basis:
+            fs.append(-(a @ e + e @ a.T + 2 * eps * e))
+        for i in range(n):
+            bi = np.outer(b[:, 0], np.eye(n)[i])
+            fs.append(-(bi + bi.T))
+        prog.AddLinearMatrixInequalityConstraint(fs, np.concatenate([sv, zv]))
+    _row_constraints(prog, basis, sv, zv, room_u, n)
+    S_sym = sum(v * e for v, e in zip(sv, basis))
+    prog.AddMaximizeLogDeterminantCost(S_sym)
+    res = ClarabelSolver().Solve(prog)
+    S1 = sum(c * e for c, e in zip(res.GetSolution(sv), basis))
+    if not np.all(np.isfinite(S1)) or np.min(np.linalg.eigvalsh(S1)) <= 0:
+        return None
+    return S1
 
 
 def _row_constraints(prog: MathematicalProgram, basis: list[np.ndarray], sv: np.ndarray, zv: np.ndarray,
