@@ -208,7 +208,8 @@ def test_memory_roundtrip_gives_identical_step():
 
 def test_prediction_model_matches_nonlinear_channel_over_one_step():
     """The batched third-order ZOH of the linearised model against an RK4 of the nonlinear model."""
-    from auv_drake.model.channels import channel_model, discretize
+    from auv_drake.model.channels import channel_model
+    from auv_drake.model.discretization import discretize
 
     ocp = _ocp("heading")
     rng = np.random.default_rng(3)

@@ -5,14 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from auv_drake.model.channels import (
-    CHANNEL_ROWS,
-    CHANNELS,
-    DiscretizationGrid,
-    channel_known_term,
-    channel_model,
-    discretize,
-)
+from auv_drake.model.channels import CHANNEL_ROWS, CHANNELS, channel_known_term, channel_model
+from auv_drake.model.discretization import DiscretizationGrid, discretize
 from auv_drake.model.dynamics import velocity_derivative
 from auv_drake.model.vehicle import load_vehicle
 
