@@ -16,7 +16,8 @@ import pytest
 
 from auv_drake.config import ConfigError
 from auv_drake.metrics import compute_metrics
-from auv_drake.scenario import DisturbanceConfig, load_scenario
+from auv_drake.scenario import load_scenario
+from auv_drake.scenario_sections import DisturbanceConfig
 from auv_drake.simulation import build_diagram, simulate
 from auv_drake.synthesis.cache import cache_key
 from auv_drake.synthesis.synthesize import synthesize

@@ -20,7 +20,8 @@ from auv_drake.campaign.mission_report import CROSS_TRACK_GOAL_M, PATH_FIGURES, 
 from auv_drake.campaign.missions import FAMILIES, draw_mission, mission_summary
 from auv_drake.campaign.runner import MissionDesign, RunTask, SanityBounds, make_tasks, run_task, synthesize_mission
 from auv_drake.config import load_dataclass
-from auv_drake.scenario import DisturbanceConfig, Scenario, load_scenario, make_path_shape
+from auv_drake.scenario import Scenario, load_scenario, make_path_shape
+from auv_drake.scenario_sections import DisturbanceConfig
 from auv_drake.synthesis.mission import resolve_design
 
 PAPER_AMPLITUDE = np.abs(np.array(DisturbanceConfig().amplitude))

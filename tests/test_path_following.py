@@ -21,7 +21,8 @@ from auv_drake.analysis.path_following import (
 from auv_drake.cli import main
 from auv_drake.metrics import compute_metrics, tracking_errors
 from auv_drake.model.reference import PATH_SHAPES, HelixPath, LawnmowerPath, StraightLinePath
-from auv_drake.scenario import ReferenceConfig, SimulationConfig, load_scenario, make_path_shape
+from auv_drake.scenario import load_scenario, make_path_shape
+from auv_drake.scenario_sections import ReferenceConfig, SimulationConfig
 from auv_drake.simulation import simulate
 
 PERIOD = 0.05

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from auv_drake.config import ConfigError
-from auv_drake.scenario import DisturbanceConfig, ReferenceConfig, make_path_shape
+from auv_drake.scenario import make_path_shape
+from auv_drake.scenario_sections import DisturbanceConfig, ReferenceConfig
 from auv_drake.systems.sources import CurrentDisturbance, ReferencePath
 
 TIMES = np.array([0.0, 0.37, 3.3, 17.0, 42.5, 88.8, 100.0])

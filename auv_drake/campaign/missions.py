@@ -33,14 +33,14 @@ What is drawn (:class:`MissionRanges` holds the ranges)
   clockwise from north = +x towards east = +y; it flows towards the opposite bearing), horizontal.
 - The generalised-force disturbance ``τ_d,i = a_i sin(ω_i t + φ_i)`` per row ``i ∈ (X, Y, Z, M, N)``:
   ``a_i ~ U[0, A_i]`` with ``A_i`` the paper's amplitude (the default of
-  :class:`~auv_drake.scenario.DisturbanceConfig`), ``ω_i ~ U[0.3, 1.5]`` rad/s, ``φ_i ~ U[0, 2π)``,
+  :class:`~auv_drake.scenario_sections.DisturbanceConfig`), ``ω_i ~ U[0.3, 1.5]`` rad/s, ``φ_i ~ U[0, 2π)``,
   all independent; no bias, ``scale`` 1.
 - ``δ_CD ~ U[−0.3, 0.3]`` (``vehicle.delta_cd``: the true plant's, and the uncertainty the default
   synthesis covers, ``|δ_CD|``).
 - The release: a depth offset ``U[±1]`` m and a horizontal offset in a uniform direction with a
   length ``U[0, √(5² − dz²)]``, so at most 5 m from the path's start ``p(0)``; a yaw ``U[±90°]``
   off the path's heading ``ψ_r(0)``; pitch 0 and the starting velocity ``(0.1, 0, 0, 0, 0)`` of
-  :class:`~auv_drake.scenario.InitialState`.
+  :class:`~auv_drake.scenario_sections.InitialState`.
 
 :func:`mission_summary` reads the figures above back from a mission mapping (what the mission
 table lists about each mission).
@@ -190,7 +190,8 @@ def draw_mission(seed: int, index: int, ranges: MissionRanges | None = None) -> 
         and ``load_dataclass(Scenario, mapping)`` loads it. The simulation duration is left to the
         scenario default (the campaign adds ``simulation.duration_s`` when ``--duration`` is given).
     """
-    from auv_drake.scenario import DisturbanceConfig, ReferenceConfig, make_path_shape
+    from auv_drake.scenario import make_path_shape
+    from auv_drake.scenario_sections import DisturbanceConfig, ReferenceConfig
 
     ranges = ranges or MissionRanges()
     rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(int(index),)))

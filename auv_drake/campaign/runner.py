@@ -508,7 +508,7 @@ def make_mission_tasks(config: CampaignConfig) -> tuple[list[RunTask], dict[str,
     of ``(seed, i)``, with ``simulation.duration_s`` set when ``duration_s`` is given) times every
     controller, its manifest, and the :class:`MissionPlan` (each mission's synthesis runs in a worker)."""
     from auv_drake.campaign.missions import MissionRanges, draw_mission, mission_summary
-    from auv_drake.scenario import SimulationConfig
+    from auv_drake.scenario_sections import SimulationConfig
 
     duration = SimulationConfig().duration_s if config.duration_s is None else float(config.duration_s)
     ranges = MissionRanges()

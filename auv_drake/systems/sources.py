@@ -7,7 +7,7 @@ from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
 from auv_drake.model.disturbance import sinusoidal_disturbance
 from auv_drake.model.reference import PathShape
-from auv_drake.scenario import DisturbanceConfig
+from auv_drake.scenario_sections import DisturbanceConfig
 
 __all__ = ["CurrentDisturbance", "ReferencePath"]
 
