@@ -14,13 +14,15 @@ The guidance's ``speed_command`` is computed with direct feedthrough from the me
 ``t_k`` when the sink samples it, so its raw row ``k`` already is the step-``k`` command and is not
 shifted.
 With ``estimator.water_track`` a ``WaterTrackSensor`` (``water_track_sensor``) feeds the estimator
-the DVL water-track velocity of the true plant state and current, with its noise.
+the DVL water-track velocity of the true plant state and current, with its noise
+(:func:`~auv_drake.simulation_wiring.add_current_estimator`).
 With any of ``sensors.dvl``, ``ahrs``, ``depth``, ``navigation`` on (``docs/design.md`` §7.2),
-:func:`add_sensors` puts the sensors between the plant and the controllers: ``measured_state`` (the
-``MeasuredState`` system) feeds the guidance, the controllers and the estimator where the true state
-fed them, and is logged as ``signals["measured_state"]`` (not shifted: row ``k`` is what step ``k``
-read). The water-track sensor still samples the true state and current. With every section off
-nothing is added and the diagram is the one without the section.
+:func:`~auv_drake.simulation_wiring.add_sensors` puts the sensors between the plant and the
+controllers: ``measured_state`` (the ``MeasuredState`` system) feeds the guidance, the controllers
+and the estimator where the true state fed them, and is logged as ``signals["measured_state"]``
+(not shifted: row ``k`` is what step ``k`` read). The water-track sensor still samples the true
+state and current. With every section off nothing is added and the diagram is the one without the
+section.
 The ocean-current estimate (``signals["current_estimate"]``, present when ``estimator.enabled`` and
 the controller is not ``open-loop``) is discrete state of ``current_estimator`` and is shifted the
 same way: row ``k`` is the estimate available at ``t_k``, i.e. given the measurements up to and
@@ -39,7 +41,8 @@ from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem, Outpu
 from pydrake.systems.primitives import ConstantVectorSource, VectorLogSink
 
 from auv_drake.model.vehicle import load_vehicle
-from auv_drake.scenario import Scenario, design_current_speed, make_path_shape, plant_disturbance
+from auv_drake.scenario import Scenario, make_path_shape, plant_disturbance
+from auv_drake.simulation_wiring import add_current_estimator, add_sensors
 from auv_drake.systems.estimator import CurrentEstimatorSystem
 from auv_drake.systems.faults import MeasurementFaults
 from auv_drake.systems.plant import AuvPlant, make_plant
@@ -49,7 +52,6 @@ __all__ = [
     "CONTROLLERS",
     "BuiltDiagram",
     "SimulationLog",
-    "add_sensors",
     "build_diagram",
     "simulate",
 ]
@@ -162,53 +164,6 @@ def _make_controller(scenario: Scenario, controller: str, builder: DiagramBuilde
     raise ValueError(f"controller: unknown {controller!r} (choose from {', '.join(CONTROLLERS)})")
 
 
-def add_sensors(builder: DiagramBuilder, scenario: Scenario,
-                state: OutputPort) -> tuple[OutputPort, dict[str, LeafSystem]]:
-    """Add the sensors of ``scenario.sensors`` that are on, fed by the true ``state`` port.
-
-    Returns the port the controllers should read (``state`` itself when no sensor is on) and the
-    added systems by name (``dvl_bottom_track``, ``ahrs``, ``depth_sensor``, ``dead_reckoning``,
-    ``measured_state``).
-    """
-    config = scenario.sensors
-    if not config.measured:
-        return state, {}
-    from auv_drake.systems.sensors import Ahrs, DeadReckoning, DepthSensor, DvlBottomTrack, MeasuredState
-
-    period = scenario.simulation.control_period_s
-    initial = scenario.initial.state()
-    systems: dict[str, LeafSystem] = {}
-
-    def add(name: str, system: LeafSystem) -> LeafSystem:
-        systems[name] = builder.AddNamedSystem(name, system)
-        if system.HasInputPort("state"):
-            builder.Connect(state, system.GetInputPort("state"))
-        return systems[name]
-
-    sources: dict[str, OutputPort] = {}  # measured signal -> the port providing it
-    pings = None  # dead reckoning integrates the DVL's pings, the controllers read its average
-    if config.dvl.enabled:
-        dvl = add("dvl_bottom_track", DvlBottomTrack(period, config.dvl))
-        sources["velocity"], pings = dvl.GetOutputPort("velocity"), dvl.GetOutputPort("ping_velocity")
-    if config.ahrs.enabled:
-        ahrs = add("ahrs", Ahrs(period, config.ahrs))
-        sources["attitude"], sources["rates"] = ahrs.GetOutputPort("attitude"), ahrs.GetOutputPort("rates")
-    if config.depth.enabled:
-        sources["depth"] = add("depth_sensor", DepthSensor(period, config.depth)).GetOutputPort("depth")
-    if config.navigation.enabled:
-        navigation = add("dead_reckoning", DeadReckoning(period, initial[:3], initial[5:8], "velocity" in sources,
-                                                         "attitude" in sources))
-        sources["position"] = navigation.GetOutputPort("position")
-    assembler = add("measured_state", MeasuredState(period, initial[5:8], config.dvl.enabled, config.ahrs.enabled,
-                                                    config.depth.enabled, config.navigation.enabled))
-    for system in (systems.get("dead_reckoning"), assembler):
-        for name, port in sources.items():
-            if system is not None and system.HasInputPort(name):
-                use_pings = name == "velocity" and system is systems.get("dead_reckoning")
-                builder.Connect(pings if use_pings else port, system.GetInputPort(name))
-    return assembler.GetOutputPort("measured_state"), systems
-
-
 def build_diagram(scenario: Scenario, controller: str = "open-loop", **options: object) -> BuiltDiagram:
     """Wire reference, disturbance, controller and plant for ``scenario``.
 
@@ -266,40 +221,23 @@ def build_diagram(scenario: Scenario, controller: str = "open-loop", **options: 
     builder.Connect(actuation_port, plant.GetInputPort("actuation"))
     estimator = None
     if scenario.estimator.enabled and controller != "open-loop":
-        from auv_drake.control.estimation.current_estimator import CurrentEstimator
+        estimator = add_current_estimator(builder, scenario, vehicle, plant, disturbance, control, measured_state,
+                                          actuation_port)
 
-        estimator = builder.AddSystem(
-            CurrentEstimatorSystem(
-                CurrentEstimator(
-                    vehicle, scenario.estimator, scenario.simulation.control_period_s, scenario.actuators.magnitude()
-                ),
-                current_speed_max=design_current_speed(scenario),
-            )
-        )
-        estimator.set_name("current_estimator")
-        builder.Connect(measured_state, estimator.GetInputPort("state"))
-        builder.Connect(actuation_port, estimator.GetInputPort("actuation"))
-        if scenario.estimator.water_track:
-            from auv_drake.systems.water_track import WaterTrackSensor
+    loggers = _add_loggers(builder, scenario.simulation.log_period_s, plant, actuation_port, reference, disturbance,
+                           control, estimator, sensors)
+    diagram = builder.Build()
+    diagram.set_name(f"auv_{controller}")
+    return BuiltDiagram(diagram, plant, reference, disturbance, control, loggers, scenario, controller, estimator,
+                        sensors)
 
-            sensor = builder.AddSystem(
-                WaterTrackSensor(
-                    scenario.simulation.control_period_s,
-                    scenario.estimator.water_track_noise_std_m_s,
-                    scenario.estimator.water_track_seed,
-                    scenario.sensors.water_track.scale_bias,
-                    scenario.sensors.water_track.dropout_probability,
-                )
-            )
-            sensor.set_name("water_track_sensor")
-            builder.Connect(plant.GetOutputPort("state"), sensor.GetInputPort("state"))
-            builder.Connect(disturbance.GetOutputPort("current_velocity"), sensor.GetInputPort("current_velocity"))
-            builder.Connect(sensor.GetOutputPort("water_relative_velocity"),
-                            estimator.GetInputPort("water_relative_velocity"))
-        if control.HasInputPort("current_estimate"):
-            builder.Connect(estimator.GetOutputPort("current_estimate"), control.GetInputPort("current_estimate"))
 
-    period = scenario.simulation.log_period_s
+def _add_loggers(builder: DiagramBuilder, period: float, plant: AuvPlant, actuation_port: OutputPort,
+                 reference: ReferencePath, disturbance: CurrentDisturbance, control: LeafSystem,
+                 estimator: CurrentEstimatorSystem | None, sensors: dict[str, LeafSystem]) -> dict[str, VectorLogSink]:
+    """One ``VectorLogSink`` every ``period`` per logged signal, by log key (``state``, ``actuation``, the
+    reference, the disturbance, then ``signal:<name>`` for the controller's :data:`_CONTROLLER_SIGNALS`,
+    the current estimate and the measured state where present)."""
     loggers: dict[str, VectorLogSink] = {}
 
     def log(name: str, port: OutputPort) -> None:
@@ -320,10 +258,7 @@ def build_diagram(scenario: Scenario, controller: str = "open-loop", **options: 
         log("signal:current_estimate", estimator.GetOutputPort("current_estimate"))
     if sensors:
         log("signal:measured_state", sensors["measured_state"].GetOutputPort("measured_state"))
-    diagram = builder.Build()
-    diagram.set_name(f"auv_{controller}")
-    return BuiltDiagram(diagram, plant, reference, disturbance, control, loggers, scenario, controller, estimator,
-                        sensors)
+    return loggers
 
 
 def simulate(
