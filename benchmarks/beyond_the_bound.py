@@ -3,7 +3,7 @@
 The table of ``docs/beyond_the_bound.md``. The design stays the scenario's own — synthesised
 once at the disturbance the scenario names, never re-synthesised — while the plant's ``τ_d`` is
 scaled by ``plant.disturbance_scale`` (read by the plant's disturbance source only,
-``auv_drake/scenario.py``). ``k×`` the certified disturbance is
+``auv_drake/scenario_sections.py``). ``k×`` the certified disturbance is
 ``plant.disturbance_scale = k · β_min``, with ``β_min`` the smallest certified fraction of the
 design over the channels (surge, heading, depth; 1 on ``paper``). The δ_CD cases run the plant at
 ``plant.delta_cd = ± f · δ̄`` (``--delta-factor``, default 1.5) at 1× the certified disturbance.
