@@ -44,7 +44,8 @@ from pydrake.solvers import IpoptSolver, MathematicalProgram, SolverOptions
 from pydrake.symbolic import cos, sin
 
 from auv_drake.control.config import GuidanceConfig
-from auv_drake.control.guidance.lmpc import LmpcGuidance, unwrap_reference
+from auv_drake.control.guidance.lmpc import LmpcGuidance
+from auv_drake.control.guidance.lmpc_prediction import unwrap_reference
 from auv_drake.model.dynamics import kinematics_matrix, wrap_angle
 from auv_drake.model.reference import PaperSinePath
 

@@ -22,7 +22,8 @@ import time
 import cvxpy as cp
 import numpy as np
 
-from auv_drake.control.guidance.lmpc import LmpcGuidance, unwrap_reference
+from auv_drake.control.guidance.lmpc import LmpcGuidance
+from auv_drake.control.guidance.lmpc_prediction import unwrap_reference
 from auv_drake.control.tube.channel_ocp import ChannelOcp
 
 __all__ = ["CvxpyChannelOcp", "CvxpyLmpc"]

@@ -1,6 +1,8 @@
 """Guidance (paper Fig. 2, "LMPC guidance"): from the reference path to the speed command ``v_d``.
 
 - :mod:`.lmpc`: the paper's kinematic LMPC (eqs. 26–30), :class:`~.lmpc.LmpcGuidance`;
+- :mod:`.lmpc_prediction`: the LMPC's condensed prediction and cost (eqs. 24–26), pure functions;
+- :mod:`.lmpc_program`: the LMPC's QP — constraints (27)–(28), the Drake program and its solver chain;
 - :mod:`.path_guidance`: the underactuated path guidance, :class:`~.path_guidance.UnderactuatedGuidance`;
 - :mod:`.kernels`: the path guidance's compiled per-step update.
 
