@@ -221,6 +221,47 @@ def test_acquisition_step_keeps_the_command_box_valid_in_a_head_current(vehicle,
     assert np.all(commands[:, 0] - head >= floor - 1e-9)
 
 
+def _circle_preview(radius: float, speed: float, step: float, samples: int) -> np.ndarray:
+    """A timed preview ``(η_r, u_sr)`` along a level circle to starboard from the origin, heading north."""
+    angle = speed * step * np.arange(samples) / radius
+    preview = np.zeros((samples, 6))
+    preview[:, 0], preview[:, 1] = radius * np.sin(angle), radius * (1.0 - np.cos(angle))
+    preview[:, 4], preview[:, 5] = angle, speed
+    return preview
+
+
+@pytest.mark.parametrize("reference", [False, True])
+def test_surge_command_keeps_the_turn_the_yaw_rate_bound_holds(vehicle, reference):
+    """On a tight circle whose timetable is faster than the turn bound can follow, the acquired
+    guidance caps its surge command over ground at the speed at which ``r̄`` holds the path's
+    curvature ``κ``, with the crab angle's turn in a current: ``U κ (1 + c/U_w) ≤ r̄``. Negative
+    control: on a straight line the same timetable takes the command to the guidance's cap."""
+    scenario = load_scenario("helix")
+    law = scenario.guidance.underactuated
+    rudder_max = float(scenario.actuators.magnitude()[1])
+    yaw_rate_max, floor, radius, speed = 0.06, 0.6, 15.0, 1.4
+    current = np.array([0.1, 0.0, 0.0])
+    crab = 1.0 + 0.1 / floor
+    h = law.prediction_period_s
+    samples = sum(law.move_blocks) + 1
+    state = np.zeros(STATE_SIZE)
+    state[5] = 1.0  # on the path, aligned: acquired at the first step
+    top = {}
+    for shape, curvature in (("circle", 1.0 / radius), ("line", 0.0)):
+        preview = _circle_preview(radius if curvature else 1e9, speed, h, samples)
+        guidance = UnderactuatedGuidance(scenario.guidance, vehicle, scenario.simulation.control_period_s,
+                                         initial_speed=np.array([1.0, 0, 0, 0, 0]), yaw_rate_max=yaw_rate_max,
+                                         rudder_max=rudder_max, surge_min=floor, reference=reference)
+        commands = np.array([guidance.step(state, preview, current) for _ in range(80)])
+        assert guidance.path_acquired and guidance.qp_failures == 0
+        settled = commands[10:, 0]  # past the ramp from the initial 1 m/s (per-step increment limit)
+        assert np.all(settled * curvature * crab <= yaw_rate_max + 1e-6), shape
+        top[shape] = float(settled.max())
+    assert top["circle"] == pytest.approx(yaw_rate_max * radius / crab, rel=1e-3)
+    cap = min(scenario.guidance.speed_max[0], law.surge_command_max + current[0])  # over ground
+    assert top["line"] == pytest.approx(cap, abs=1e-6) and top["circle"] < cap - 0.3
+
+
 @pytest.mark.parametrize("pitch_max_deg, keeps_box", [(None, True), (90.0, False)])
 @pytest.mark.slow
 def test_a_climb_from_a_depth_offset_keeps_the_heave_bound(pitch_max_deg, keeps_box):

@@ -109,8 +109,8 @@ def _weighted_gram(Yt, weights, target, gram, linear):
 
 @_jit
 def assemble_path_qp(state, preview, current, plan_u, a_prev, sigma_in, history, record_history, along_shift,
-                     surge_floor, surge_cap, constants, stage_move, cost_maps, box_lo, box_hi,
-                     rows, row_lo, row_hi, H, out):
+                     surge_floor, surge_cap, ground_speed_cap, constants, stage_move, cost_maps, box_lo,
+                     box_hi, rows, row_lo, row_hi, H, out):
     """One step's QP of the path guidance into ``H``, ``out`` and the rows (module docstring).
 
     Parameters
@@ -125,11 +125,12 @@ def assemble_path_qp(state, preview, current, plan_u, a_prev, sigma_in, history,
         and, when the vehicle is more than ``along_track_error_max`` behind it, return ``False`` at
         once (nothing else written: the caller re-samples the preview for the catch-up and calls
         again without ``record_history``). ``along_shift``: the catch-up shift of the along-track term.
-    surge_floor, surge_cap, box_lo, box_hi
-        The surge floor and cap through the water and the command box (``n_z`` each, over ground);
-        its surge entries are written: ``box_lo[0::3] = max(surge_speed_min, floor + u_c)`` and
-        ``box_hi[0::3] = max(min(surge_speed_max, cap + u_c), box_lo[0])``, with ``u_c`` the
-        body-frame surge component of the current (the limits through the water,
+    surge_floor, surge_cap, ground_speed_cap, box_lo, box_hi
+        The surge floor and cap through the water, the cap over ground at which the yaw-rate bound holds
+        the preview's tightest turn, and the command box (``n_z`` each, over ground); its surge entries
+        are written: ``box_lo[0::3] = max(surge_speed_min, floor + u_c)`` and
+        ``box_hi[0::3] = max(min(surge_speed_max, cap + u_c, ground_speed_cap), box_lo[0])``, with
+        ``u_c`` the body-frame surge component of the current (the limits through the water,
         ``UnderactuatedGuidance._limit_surge_through_the_water``).
     constants, stage_move, cost_maps
         The guidance's constants (:func:`path_qp_constants`), the move of each stage (N) and
@@ -192,7 +193,7 @@ def assemble_path_qp(state, preview, current, plan_u, a_prev, sigma_in, history,
     for i in range(3):
         nu_c[i] = body[0, i] * current[0] + body[1, i] * current[1] + body[2, i] * current[2]
     low = max(surge_speed_min, surge_floor + nu_c[0])
-    high = max(min(surge_speed_max, surge_cap + nu_c[0]), low)
+    high = max(min(surge_speed_max, surge_cap + nu_c[0], ground_speed_cap), low)
     for j in range(0, nz, 3):
         box_lo[j] = low
         box_hi[j] = high

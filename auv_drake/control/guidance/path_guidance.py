@@ -104,6 +104,14 @@ the surge stays at its cap as long as the vehicle is behind and it catches up al
 ``along_track_error_max_m`` (every shipped scenario after its start-up) the timed reference is used
 unchanged.
 
+Turns: once the path is acquired the surge command over ground is also capped at the speed at which
+the yaw-rate bound ``r̄`` holds the tightest turn of the preview, ``U ≤ r̄ / (κ_max (1 + c/U_w))``
+(``κ`` the path's heading change per distance between preview samples, ``c`` the current's speed,
+``U_w`` the surge floor through the water: in a current the crab angle turns with the course, so
+the heading turns up to ``c/U_w`` faster than the course). A catch-up at the cap on a tight helix in
+a following current otherwise asks for a turn the tube's nominal cannot make, and the vehicle
+spirals outwards off the path. The floor wins where the two cross.
+
 Acquisition: a tube controller keeps its nominal yaw rate inside the heading tube's nominal box, a
 tighter turn than the nominal MPC's, so released off the path it would take a wider arc to reach it.
 The guidance is therefore given two yaw-rate bounds: ``approach_yaw_rate_max`` until the path is
@@ -561,7 +569,7 @@ class UnderactuatedGuidance(SolverChainOwner):
         if self.reference:
             preview, along_shift = self._catch_up_preview(state, preview)
             H, b, e0, nu_c = self._assemble_reference(state, preview, current, along_shift)
-            self._limit_surge_through_the_water(float(nu_c[0]))
+            self._limit_surge_through_the_water(float(nu_c[0]), self._turn_speed_cap(preview, current))
         else:  # the same, in one compiled call (history, surge limits through the water included)
             H, b, e0, nu_c, out = self._H, self._b, self._e0, self._nu_c, self._kernel_out
             self._history_count = min(self._history_count + 1, self._history_len)
@@ -569,8 +577,9 @@ class UnderactuatedGuidance(SolverChainOwner):
             record, along_shift = True, 0.0
             while not assemble_path_qp(state, preview, current, self._plan_u, self._a_prev, self._sigma,
                                        self._history, record, along_shift, float(self._a_min[0]), self._surge_cap(),
-                                       self._kernel_constants, self._stage_move_index, self._cost_maps, self._lo,
-                                       self._hi, self._rows, self._row_lo, self._row_hi, H, out):
+                                       self._turn_speed_cap(preview, current), self._kernel_constants,
+                                       self._stage_move_index, self._cost_maps, self._lo, self._hi, self._rows,
+                                       self._row_lo, self._row_hi, H, out):
                 # catch-up: the history is recorded; the QP on the re-sampled preview
                 preview, along_shift = self._catch_up_from_history(state, preview)
                 record = False
@@ -580,7 +589,7 @@ class UnderactuatedGuidance(SolverChainOwner):
             if not self._acquired:
                 self._latch_acquisition(state, e0)
                 if self._acquired:  # the acquired floor, through the water as the update's
-                    self._limit_surge_through_the_water(float(nu_c[0]))
+                    self._limit_surge_through_the_water(float(nu_c[0]), self._turn_speed_cap(preview, current))
             self._row_lo[:nz], self._row_hi[:nz] = self._lo, self._hi  # the command box (after cap and latch)
         self._step_H, self._step_b = H, b
         solve_start = stats.clock()
@@ -685,16 +694,16 @@ class UnderactuatedGuidance(SolverChainOwner):
         out[:, 4] = wrap_angle(out[:, 4])
         return out, -self._along_max
 
-    def _limit_surge_through_the_water(self, surge_current: float) -> None:
+    def _limit_surge_through_the_water(self, surge_current: float, ground_speed_cap: float = math.inf) -> None:
         """Bound the surge command over ground so that the command through the water, ``u_d − u_c``
         (``u_c`` the body-frame surge component of the current estimate), stays between the floor
         (the turn speed of the rudder, the tube's certified window) and the cap
         (``surge_command_max``): the channel controllers receive ``u_d − u_c``, the rudder turns with
         the speed through the water, and a head current would otherwise raise the speed through the
         water above the cap that keeps start-up inside the surge state box, or a floor over ground
-        hold the vehicle faster than the path needs."""
+        hold the vehicle faster than the path needs. ``ground_speed_cap``: :meth:`_turn_speed_cap`."""
         low = max(self._surge_speed_min, float(self._a_min[0]) + surge_current)
-        high = min(self._surge_speed_max, self._surge_cap() + surge_current)
+        high = min(self._surge_speed_max, self._surge_cap() + surge_current, ground_speed_cap)
         self._lo[0::3] = low  # the Drake box gets them when a Drake solver runs
         self._hi[0::3] = max(high, low)
 
@@ -702,6 +711,25 @@ class UnderactuatedGuidance(SolverChainOwner):
         """The cap of the surge command through the water: ``surge_command_max``, or in catch-up once
         acquired the certified window's top, so that the tube can engage."""
         return self._acquired_surge_cap if self._acquired and self.catch_up_lag_s > 0.0 else self._surge_command_max
+
+    def _turn_speed_cap(self, preview: np.ndarray, current: np.ndarray) -> float:
+        """The speed over ground at which the yaw-rate bound ``r̄`` holds the tightest turn of
+        ``preview``, once the path is acquired (module docstring, "Turns"); ``inf`` before, or
+        without the capability limits.
+
+        The preview's heading change per distance, ``κ = |Δψ_r| / |Δp_r|`` between consecutive
+        samples, is the path's curvature; at a speed ``U`` over ground the course turns at ``U κ``.
+        In a current of speed ``c`` the crab angle ``≈ c/U_w`` turns with the course, so the heading
+        turns at up to ``U κ (1 + c/U_w)`` (``U_w`` the surge floor through the water); the cap is
+        ``r̄ / (max κ (1 + c/U_w))``.
+        """
+        if not (self._capability and self._acquired):
+            return math.inf
+        step = np.linalg.norm(np.diff(preview[:, :3], axis=0), axis=1)
+        turn = np.abs(wrap_angle(np.diff(preview[:, 4])))
+        curvature = float(np.max(turn / np.maximum(step, 1e-6)))
+        crab = math.hypot(float(current[0]), float(current[1])) / max(float(self._a_min[0]), _MIN_LINEARISATION_SPEED)
+        return self._turn_box / (curvature * (1.0 + crab)) if curvature > 0.0 else math.inf
 
     def _set_pitch_rows(self, pitch_gain: np.ndarray, pitch_free: np.ndarray,
                         reference_pitch: np.ndarray) -> None:
