@@ -13,11 +13,9 @@ import numpy as np
 import pytest
 
 from auv_drake.config import ConfigError
-from auv_drake.control.guidance.path_guidance import (
-    UnderactuatedGuidance,
-    steady_sideslip_ratios,
-    steady_turn_rate_per_speed,
-)
+from auv_drake.control.guidance.command_limits import steady_turn_rate_per_speed
+from auv_drake.control.guidance.path_guidance import UnderactuatedGuidance
+from auv_drake.control.guidance.path_prediction import steady_sideslip_ratios
 from auv_drake.metrics_signals import water_relative_velocity
 from auv_drake.model.channels import channel_model
 from auv_drake.model.dynamics import STATE_SIZE, kinematics_matrix
@@ -70,7 +68,7 @@ def _nonlinear_prediction(guidance, state, preview, moves):
                        rates[1], rates[2]])
         for _ in range(substeps):
             pose = pose + (h / substeps) * kinematics_matrix(pose) @ nu
-        rates = rates + guidance._lag * (command - rates)
+        rates = rates + guidance._path_model.lag * (command - rates)
         state_k = np.concatenate([pose, np.zeros(5)])
         errors.append(guidance.reference_frame_errors(state_k, preview[k + 1, :5])[:3])
     return np.array(errors)

@@ -47,14 +47,14 @@ class UnderactuatedGuidanceConfig:
     ``surge_command_max`` caps the surge command through the water (m/s), below the surge state bound;
     the ``ilos-pid`` baseline caps its speed at the same value.
     ``turn_rudder_fraction`` ``f_δ`` and ``turn_box_fraction`` ``f_box`` set the yaw-rate limits from
-    the vehicle's capability (:mod:`~auv_drake.control.guidance.path_guidance`, "Capability"):
+    the vehicle's capability (:mod:`~auv_drake.control.guidance.command_limits`, "Capability"):
     ``|r| ≤ c_r f_δ δ̄ u`` (the steady turn the rudder holds at ``f_δ`` of its limit ``δ̄`` and speed
     ``u``) and ``|r| ≤ f_box r̄`` (``r̄`` the heading state box). ``along_track_error_max_m``: beyond this
     lag behind the timed point the guidance tracks the path from the point that far ahead of the vehicle
-    (m; "Catch-up"), from the past reference samples of the last ``catch_up_history_s`` seconds (a
-    vehicle further behind tracks from the oldest sample, a point ahead of it: 40 s covers the lag of
-    a release 5 m and 90° off a 15 m helix; 10 s did not, and the vehicle flew straight outside the
-    circle).
+    (m; :mod:`~auv_drake.control.guidance.catch_up`), from the past reference samples of the last
+    ``catch_up_history_s`` seconds (a vehicle further behind tracks from the oldest sample, a point
+    ahead of it: 40 s covers the lag of a release 5 m and 90° off a 15 m helix; 10 s did not, and the
+    vehicle flew straight outside the circle).
     ``acquired_error_max_m`` and ``acquired_course_error_max_deg``: the path counts as acquired (and
     latched so) once the cross-track and vertical errors and the course error are all within these
     ("Acquisition"); until then the yaw-rate command may use the approach bound.

@@ -4,7 +4,11 @@
 - :mod:`.lmpc_prediction`: the LMPC's condensed prediction and cost (eqs. 24–26), pure functions;
 - :mod:`.lmpc_program`: the LMPC's QP — constraints (27)–(28), the Drake program and its solver chain;
 - :mod:`.path_guidance`: the underactuated path guidance, :class:`~.path_guidance.UnderactuatedGuidance`;
-- :mod:`.kernels`: the path guidance's compiled per-step update.
+- :mod:`.path_prediction`: its prediction model of the path-frame errors (numpy path);
+- :mod:`.path_qp`: its QP — cost, integral states, pitch rows and the Drake program;
+- :mod:`.command_limits`: its command box and the vehicle's capability limits;
+- :mod:`.catch_up`: its catch-up reference from the past reference samples;
+- :mod:`.compiled_update` and :mod:`.kernels`: its compiled per-step update.
 
 May import :mod:`auv_drake.model`, :mod:`auv_drake.control.config`, :mod:`auv_drake.control.active_set`,
 :mod:`auv_drake.control.solvers` (the shared solver chain), :mod:`auv_drake.control.statistics` and

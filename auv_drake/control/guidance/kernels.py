@@ -2,10 +2,11 @@
 
 :func:`assemble_path_qp` does in one call what the numpy path of
 :class:`~auv_drake.control.guidance.path_guidance.UnderactuatedGuidance` does in about a hundred
-small array operations (:meth:`~auv_drake.control.guidance.path_guidance.UnderactuatedGuidance.prediction`,
-the conditional integration of ``σ``, the cost, ``_set_pitch_rows``): the path-frame errors ``e_0``,
-the exact stepping of the position errors between the reference frames of consecutive stages, the
-condensed outputs ``y = y_0 + Y z``, the cost ``½ z'Hz + b'z`` and the relaxed pitch rows.
+small array operations (:meth:`~auv_drake.control.guidance.path_prediction.PathPrediction.predict`,
+the conditional integration of ``σ``, the cost and the pitch rows of :mod:`.path_qp`): the
+path-frame errors ``e_0``, the exact stepping of the position errors between the reference frames of
+consecutive stages, the condensed outputs ``y = y_0 + Y z``, the cost ``½ z'Hz + b'z`` and the relaxed
+pitch rows.
 :func:`finish_path_step` is the step's tail after the solve: the ramped command, the plan's surge
 and ``v_d``. The numpy path stays the reference the kernels are tested against
 (``tests/test_path_guidance.py``, ``UnderactuatedGuidance(..., reference=True)``).
@@ -131,7 +132,7 @@ def assemble_path_qp(state, preview, current, plan_u, a_prev, sigma_in, history,
         are written: ``box_lo[0::3] = max(surge_speed_min, floor + u_c)`` and
         ``box_hi[0::3] = max(min(surge_speed_max, cap + u_c, ground_speed_cap), box_lo[0])``, with
         ``u_c`` the body-frame surge component of the current (the limits through the water,
-        ``UnderactuatedGuidance._limit_surge_through_the_water``).
+        :meth:`~auv_drake.control.guidance.command_limits.CommandLimits.limit_surge_through_the_water`).
     constants, stage_move, cost_maps
         The guidance's constants (:func:`path_qp_constants`), the move of each stage (N) and
         ``[H_moves | B_lᵀR_a | (DᵀR_Δ)[:, :3]]`` (``n_z × (n_z + 3N + 3)``: the move part of ``H``,

@@ -1,0 +1,175 @@
+"""The path guidance's command box and the vehicle's capability limits on it.
+
+:class:`CommandLimits` holds the box on the commands ``a = (u, q, r)`` of
+:class:`~auv_drake.control.guidance.path_guidance.UnderactuatedGuidance`: the entries (u, q, r) of
+``GuidanceConfig.speed_min``/``speed_max``, or, with the capability limits, the yaw-rate bound and the
+surge floor and caps below.
+
+Capability (with ``yaw_rate_max`` and ``rudder_max``, as :func:`~auv_drake.systems.guidance.make_guidance_system`
+builds it): the turn and speed limits come from the vehicle, not from the fixed ``speed_max`` entry
+(0.08 rad/s). The yaw-rate command is bounded by ``yaw_rate_max``, the turn the channel controller
+keeps (:func:`~auv_drake.systems.guidance.guidance_limits`: a share of the heading state box for the
+nominal MPC, the heading tube's nominal bound for the tube controllers). The heading channel model's
+steady turn is ``r = c_r u δ_r`` (:func:`steady_turn_rate_per_speed`; ``A ∝ u``, ``B ∝ u²``), so the
+surge command is at least ``yaw_rate_max / (c_r f_δ δ̄)``, the speed at which ``f_δ =
+turn_rudder_fraction`` of the rudder limit ``δ̄`` holds that turn (the rest of the rudder is left to
+the channel controller for the disturbance and the uncertainty), or ``surge_min`` if higher; the
+applied (ramped) command keeps ``|r| ≤ c_r f_δ δ̄ u`` at the speed it has reached, so a start from
+rest turns as the speed builds up. Both limits are on the speed through the water, ``u − u_c``
+(the rudder turns with it, the tube is certified on it): over ground the floor is shifted by the
+current's surge component ``u_c``, as the cap is, so a head current does not hold the vehicle
+faster than its timetable. Without the floor the QP, released pointing away from the path,
+plans to turn on the spot (its kinematic prediction lets it) and the vehicle stands still, or slows
+to turn tighter, out of the tube controllers' certified speed range. The surge cap stays
+``surge_command_max`` through the water (below the surge state bound ``synthesis.surge_state_max``).
+
+Turns: once the path is acquired the surge command over ground is also capped at the speed at which
+the yaw-rate bound ``r̄`` holds the tightest turn of the preview, ``U ≤ r̄ / (κ_max (1 + c/U_w))``
+(``κ`` the path's heading change per distance between preview samples, ``c`` the current's speed,
+``U_w`` the surge floor through the water: in a current the crab angle turns with the course, so
+the heading turns up to ``c/U_w`` faster than the course). A catch-up at the cap on a tight helix in
+a following current otherwise asks for a turn the tube's nominal cannot make, and the vehicle
+spirals outwards off the path. The floor wins where the two cross.
+
+The yaw-rate bound and the surge floor of the approach hold until the path is acquired, those of
+the acquired path from then on (:meth:`CommandLimits.set_turn_box`; the guidance's module docstring,
+"Acquisition").
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from auv_drake.control.config import GuidanceConfig
+from auv_drake.control.guidance.path_prediction import MIN_LINEARISATION_SPEED
+from auv_drake.model.channels import channel_model
+from auv_drake.model.dynamics import wrap_angle
+from auv_drake.model.vehicle import VehicleParameters
+
+__all__ = ["COMMANDED", "CommandLimits", "steady_turn_rate_per_speed"]
+
+COMMANDED = (0, 3, 4)  # indices of (u, q, r) in the body velocity ν = (u, v, w, q, r)
+
+
+def steady_turn_rate_per_speed(vehicle: VehicleParameters) -> float:
+    """``c_r``: the steady yaw rate of the heading channel model per unit surge speed and rudder.
+
+    ``A (v, r) + B δ_r = 0`` (eqs. 19–23 at ``ū``) gives ``(v, r) = −A⁻¹ B δ_r``; ``A`` scales with ``ū``
+    and ``B`` with ``ū²``, so ``r = c_r ū δ_r`` (REMUS 100: 0.74 rad/s per m/s per rad, i.e.
+    0.19 rad/s at 1 m/s and 15° of rudder; linear lift terms only).
+    """
+    model = channel_model(vehicle, "heading", 1.0)
+    return float(abs(np.linalg.solve(model.A, model.B[:, 0])[1]))
+
+
+
+class CommandLimits:
+    """The command box of the path guidance, over ground, and the limits it is written from
+    (module docstring).
+
+    Parameters
+    ----------
+    config
+        The guidance section: the entries (u, q, r) of ``speed_min``, ``speed_max`` and
+        ``increment_max``; ``config.underactuated`` the surge cap ``surge_command_max`` and the
+        rudder share ``turn_rudder_fraction``.
+    vehicle
+        Coefficients of the controller model (for ``c_r``, :func:`steady_turn_rate_per_speed`).
+    n_moves
+        The moves of the QP (the box repeats the entries per move).
+    yaw_rate_max, rudder_max, surge_min, approach_yaw_rate_max, surge_max
+        The capability limits, as
+        :class:`~auv_drake.control.guidance.path_guidance.UnderactuatedGuidance` takes them.
+    """
+
+    def __init__(self, config: GuidanceConfig, vehicle: VehicleParameters, n_moves: int,
+                 yaw_rate_max: float | None = None, rudder_max: float | None = None,
+                 surge_min: float | None = None, approach_yaw_rate_max: float | None = None,
+                 surge_max: float | None = None) -> None:
+        law = config.underactuated
+        idx = np.asarray(COMMANDED)
+        self.a_min = np.asarray(config.speed_min, float)[idx]
+        """The entries (u, q, r) of the box; ``a_min[0]`` is the surge floor through the water."""
+        self.a_max = np.asarray(config.speed_max, float)[idx]
+        self.surge_speed_min = float(self.a_min[0])  # over ground; a_min[0] becomes the floor through the water
+        self.surge_command_max = float(law.surge_command_max)
+        self.surge_speed_max = float(self.a_max[0])
+        self.a_max[0] = min(self.a_max[0], self.surge_command_max)
+        self.a_step = np.asarray(config.increment_max, float)[idx]
+        """The per-step increment limit of the applied command (u, q, r)."""
+        # capability: |r| ≤ r_max, and u ≥ r_max / (c_r f_δ δ̄), the speed at which the rudder holds that turn
+        self.capability = yaw_rate_max is not None and rudder_max is not None
+        self.turn_per_speed = 0.0  # (rad/s per m/s) the turn the reached speed holds, with the capability limits
+        if self.capability:
+            self.turn_box = float(yaw_rate_max)
+            self.turn_per_speed = steady_turn_rate_per_speed(vehicle) * float(law.turn_rudder_fraction) * float(
+                rudder_max)
+            self.a_min[2], self.a_max[2] = -self.turn_box, self.turn_box
+            floor = self.turn_box / self.turn_per_speed if surge_min is None else max(
+                self.turn_box / self.turn_per_speed, float(surge_min))
+            self.surge_floor = max(self.a_min[0], min(floor, self.a_max[0]))
+            self.a_min[0] = self.surge_floor
+            # the approach: the turn speed of its bound, no certified-range floor
+            self.approach_turn_box = (self.turn_box if approach_yaw_rate_max is None
+                                      else max(float(approach_yaw_rate_max), self.turn_box))
+            self.approach_surge_floor = (self.surge_floor if approach_yaw_rate_max is None else max(
+                self.surge_speed_min, min(self.approach_turn_box / self.turn_per_speed, self.a_max[0])))
+        self.acquired_surge_cap = (self.surge_command_max if surge_max is None
+                                   else min(float(surge_max), self.surge_command_max))
+        self.lo = np.tile(self.a_min, n_moves)
+        """The box on the moves ``z`` (n_z): written in place each step (the QP's first rows)."""
+        self.hi = np.tile(self.a_max, n_moves)
+        self.scale = np.maximum(np.maximum(np.abs(self.lo), np.abs(self.hi)), 1e-3)
+        """The box rows' sizes (of the acquired path's box; the solver chain's tolerances)."""
+        self.set_turn_box(acquired=False)
+
+    def set_turn_box(self, acquired: bool) -> None:
+        """The yaw-rate entries of the command box and the surge floor: the approach's until the path is
+        acquired (the guidance's module docstring, "Acquisition")."""
+        if not self.capability:
+            return
+        bound = self.turn_box if acquired else self.approach_turn_box
+        floor = self.surge_floor if acquired else self.approach_surge_floor
+        self.a_min[2], self.a_max[2] = -bound, bound
+        self.lo[2::3], self.hi[2::3] = -bound, bound
+        self.a_min[0] = floor  # through the water: each step writes the box's surge entries from it
+
+    def limit_surge_through_the_water(self, surge_current: float, acquired: bool, catching_up: bool,
+                                      ground_speed_cap: float = math.inf) -> None:
+        """Bound the surge command over ground so that the command through the water, ``u_d − u_c``
+        (``u_c`` the body-frame surge component of the current estimate), stays between the floor
+        (the turn speed of the rudder, the tube's certified window) and the cap
+        (:meth:`surge_cap`): the channel controllers receive ``u_d − u_c``, the rudder turns with
+        the speed through the water, and a head current would otherwise raise the speed through the
+        water above the cap that keeps start-up inside the surge state box, or a floor over ground
+        hold the vehicle faster than the path needs. ``ground_speed_cap``: :meth:`turn_speed_cap`."""
+        low = max(self.surge_speed_min, float(self.a_min[0]) + surge_current)
+        high = min(self.surge_speed_max, self.surge_cap(acquired, catching_up) + surge_current, ground_speed_cap)
+        self.lo[0::3] = low  # the Drake box gets them when a Drake solver runs
+        self.hi[0::3] = max(high, low)
+
+    def surge_cap(self, acquired: bool, catching_up: bool) -> float:
+        """The cap of the surge command through the water: ``surge_command_max``, or in catch-up once
+        acquired the certified window's top, so that the tube can engage."""
+        return self.acquired_surge_cap if acquired and catching_up else self.surge_command_max
+
+    def turn_speed_cap(self, preview: np.ndarray, current: np.ndarray, acquired: bool) -> float:
+        """The speed over ground at which the yaw-rate bound ``r̄`` holds the tightest turn of
+        ``preview``, once the path is acquired (module docstring, "Turns"); ``inf`` before, or
+        without the capability limits.
+
+        The preview's heading change per distance, ``κ = |Δψ_r| / |Δp_r|`` between consecutive
+        samples, is the path's curvature; at a speed ``U`` over ground the course turns at ``U κ``.
+        In a current of speed ``c`` the crab angle ``≈ c/U_w`` turns with the course, so the heading
+        turns at up to ``U κ (1 + c/U_w)`` (``U_w`` the surge floor through the water); the cap is
+        ``r̄ / (max κ (1 + c/U_w))``.
+        """
+        if not (self.capability and acquired):
+            return math.inf
+        step = np.linalg.norm(np.diff(preview[:, :3], axis=0), axis=1)
+        turn = np.abs(wrap_angle(np.diff(preview[:, 4])))
+        curvature = float(np.max(turn / np.maximum(step, 1e-6)))
+        crab = math.hypot(float(current[0]), float(current[1])) / max(float(self.a_min[0]), MIN_LINEARISATION_SPEED)
+        return self.turn_box / (curvature * (1.0 + crab)) if curvature > 0.0 else math.inf
