@@ -30,7 +30,7 @@ from numba import njit
 
 __all__ = ["CONSTANTS", "assemble_path_qp", "finish_path_step", "path_qp_constants"]
 
-_MIN_LINEARISATION_SPEED = 0.3  # m/s, as in path_guidance
+_MIN_LINEARISATION_SPEED = 0.3  # m/s, as in path_prediction
 _TWO_PI = 2.0 * math.pi
 
 
