@@ -1,4 +1,5 @@
-"""Controllers designed on Prestero's model, run on an independent plant: the table of ``docs/design.md`` §13.2.
+"""Controllers designed on Prestero's model, run on an independent plant: the table of ``docs/results.md``,
+"Measurements behind the design", §13.2.
 
 Every controller (``mpc``, ``rtmpc``, ``atmpc``, ``ilos-pid``) keeps its design on
 ``vehicle.data = remus100`` (Prestero 2001, ``δ̄`` from the scenario) and runs on the REMUS 100 of

@@ -1,4 +1,4 @@
-"""The controllers on measurements: the table of ``docs/design.md`` §7.2.
+"""The controllers on measurements: the table of ``docs/results.md``, "Measurements behind the design", §7.2.
 
 Each suite scenario runs each controller twice for 100 s, on the true state (sensors off) and on
 the measured state with the benchmark sensors (DVL bottom track 1 cm/s per axis and a 0.3 % scale
@@ -83,7 +83,7 @@ def _fmt(value: object, spec: str = ".3f") -> str:
 
 
 def table(rows: list[dict[str, object]]) -> str:
-    """The markdown table of ``docs/design.md`` §7.2."""
+    """The markdown table of ``docs/results.md``, "Measurements behind the design", §7.2."""
     lines = [
         "| scenario | controller | true state, off (m) | navigation, on (m) | ratio | true position, on (m) "
         "| drift / distance | measurement_error | true / measured containment | wall s per s, off / on |",

@@ -1,4 +1,4 @@
-"""Scenarios no default was tuned on: the table of ``docs/design.md`` §13.1.
+"""Scenarios no default was tuned on: the table of ``docs/results.md``, "Measurements behind the design", §13.1.
 
 Each case is a shipped scenario with overrides it was not tuned for (the other sign and size of
 δ_CD, tighter and steeper helices, initial offsets, an untuned current). Every controller runs each
