@@ -11,7 +11,7 @@ shorter than a phase, a controller without a tube) is left out or says what is m
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 from auv_drake.analysis.records import (
@@ -81,6 +81,13 @@ def _preconditions_line(name: str, m: RunMetrics) -> str | None:
     )
 
 
+def _table(headings: Sequence[str], rows: Iterable[Sequence[str]]) -> list[str]:
+    """A Markdown table: the heading row, the separator and one row of cells per entry of ``rows``."""
+    lines = ["| " + " | ".join(headings) + " |", "|" + "---|" * len(headings)]
+    lines += ["| " + " | ".join(cells) + " |" for cells in rows]
+    return lines
+
+
 def _path_following_table(scenario: Scenario, runs: Runs) -> list[str]:
     """The per-controller path-following table (``metrics.json`` ``path_following``, ``docs/metrics.md``)."""
     sim = scenario.simulation
@@ -93,22 +100,21 @@ def _path_following_table(scenario: Scenario, runs: Runs) -> list[str]:
         f"{sim.steady_after_acquisition_s:g} s; lost: cross-track above {sim.lost_path_cross_track_m:g} m after the "
         "path was first reached.",
         "",
-        "| controller | acquisition (s) | cross-track steady max (m) | cross-track steady RMS (m) |"
-        " lag steady max abs (m) | lag final (m) |"
-        f" lag at t = {sim.tracking_phase_start_s:g} s (m) | cross-track max after reaching (m) | lost path |",
-        "|---|---|---|---|---|---|---|---|---|",
     ]
-    for name, m in runs.items():
+
+    def row(name: str, m: RunMetrics) -> list[str]:
         pf = path_figures(m)
         lost = pf.lost_path
-        lines.append(
-            f"| {name} | {format_value(pf.acquisition_time_s, 2)} | {format_value(pf.cross_track_steady_max_m)} |"
-            f" {format_value(pf.cross_track_steady_rms_m)} | {format_value(pf.along_track_lag_steady_max_m)} |"
-            f" {format_value(pf.along_track_lag_final_m)} | {format_value(pf.along_track_lag_at_tracking_start_m)} |"
-            f" {format_value(pf.cross_track_max_after_acquisition_m)} |"
-            f" {'–' if lost is None else ('yes' if lost else 'no')} |"
-        )
-    return lines
+        return [name, format_value(pf.acquisition_time_s, 2), format_value(pf.cross_track_steady_max_m),
+                format_value(pf.cross_track_steady_rms_m), format_value(pf.along_track_lag_steady_max_m),
+                format_value(pf.along_track_lag_final_m), format_value(pf.along_track_lag_at_tracking_start_m),
+                format_value(pf.cross_track_max_after_acquisition_m),
+                "–" if lost is None else ("yes" if lost else "no")]
+
+    headings = ("controller", "acquisition (s)", "cross-track steady max (m)", "cross-track steady RMS (m)",
+                "lag steady max abs (m)", "lag final (m)", f"lag at t = {sim.tracking_phase_start_s:g} s (m)",
+                "cross-track max after reaching (m)", "lost path")
+    return lines + _table(headings, (row(name, m) for name, m in runs.items()))
 
 
 def summary_markdown(scenario: Scenario, metrics: Mapping[str, Mapping[str, Any] | RunMetrics],
@@ -161,46 +167,35 @@ def _header_lines(scenario: Scenario, runs: Runs) -> list[str]:
 
 def _table5_lines(runs: Runs) -> list[str]:
     """The Table 5 analogue: maximum deviations, whole run and tracking phase, beside the paper's."""
-    lines = [
-        "",
-        "## Table 5 analogue: maximum deviations",
-        "",
-        "| controller | position (m) whole run | position (m) tracking phase | paper | pitch (°) tracking | paper"
-        " | yaw (°) tracking | paper | course (°) tracking |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    for name, m in runs.items():
+
+    def row(name: str, m: RunMetrics) -> list[str]:
         paper = PAPER_TABLE_5.get(name, (None, None, None))
         tp = m.phase("tracking_phase")
-        lines.append(
-            f"| {name} | {format_value(m.max_position_deviation_m)} | {format_value(tp.max_position_deviation_m)}"
-            f" | {format_value(paper[0], 2)} | {format_value(tp.max_pitch_deviation_deg, 2)}"
-            f" | {format_value(paper[1], 2)}"
-            f" | {format_value(tp.max_yaw_deviation_deg, 2)} | {format_value(paper[2], 2)}"
-            f" | {format_value(tp.max_course_deviation_deg, 2)} |"
-        )
-    return lines
+        return [name, format_value(m.max_position_deviation_m), format_value(tp.max_position_deviation_m),
+                format_value(paper[0], 2), format_value(tp.max_pitch_deviation_deg, 2), format_value(paper[1], 2),
+                format_value(tp.max_yaw_deviation_deg, 2), format_value(paper[2], 2),
+                format_value(tp.max_course_deviation_deg, 2)]
+
+    headings = ("controller", "position (m) whole run", "position (m) tracking phase", "paper", "pitch (°) tracking",
+                "paper", "yaw (°) tracking", "paper", "course (°) tracking")
+    return ["", "## Table 5 analogue: maximum deviations", "",
+            *_table(headings, (row(name, m) for name, m in runs.items()))]
 
 
 def _steady_phase_lines(runs: Runs) -> list[str]:
     """The steady-phase maxima per controller."""
-    lines = [
-        "",
-        f"Steady phase ({phase_label(runs, 'steady_phase')}):",
-        "",
-        "| controller | position (m) | x / y / z (m) | pitch (°) | yaw (°) | course (°) |",
-        "|---|---|---|---|---|---|",
-    ]
-    for name, m in runs.items():
+
+    def row(name: str, m: RunMetrics) -> list[str]:
         sp = m.phase("steady_phase")
         axes = sp.max_axis_deviation_m or AxisDeviation()
-        lines.append(
-            f"| {name} | {format_value(sp.max_position_deviation_m)} | "
-            f"{format_value(axes.x)} / {format_value(axes.y)} / {format_value(axes.z)} | "
-            f"{format_value(sp.max_pitch_deviation_deg, 2)} | {format_value(sp.max_yaw_deviation_deg, 2)} | "
-            f"{format_value(sp.max_course_deviation_deg, 2)} |"
-        )
-    return lines
+        return [name, format_value(sp.max_position_deviation_m),
+                f"{format_value(axes.x)} / {format_value(axes.y)} / {format_value(axes.z)}",
+                format_value(sp.max_pitch_deviation_deg, 2), format_value(sp.max_yaw_deviation_deg, 2),
+                format_value(sp.max_course_deviation_deg, 2)]
+
+    headings = ("controller", "position (m)", "x / y / z (m)", "pitch (°)", "yaw (°)", "course (°)")
+    return ["", f"Steady phase ({phase_label(runs, 'steady_phase')}):", "",
+            *_table(headings, (row(name, m) for name, m in runs.items()))]
 
 
 def _table6_lines(runs: Runs) -> list[str]:
@@ -217,32 +212,23 @@ def _table6_lines(runs: Runs) -> list[str]:
         "",
         "## Table 6 analogue: controller time per control step",
         "",
-        "| controller | mean (ms) | median (ms) | p99 (ms) | max (ms) | paper mean | paper max | real-time factor |",
-        "|---|---|---|---|---|---|---|---|",
     ]
-    for name, m in runs.items():
+
+    def row(name: str, m: RunMetrics) -> list[str]:
         st = m.step_time_ms or TimingSummary()
         paper = PAPER_TABLE_6.get(name, (None, None))
-        lines.append(
-            f"| {name} | {format_value(st.mean)} | {format_value(st.median)} | {format_value(st.p99)} | "
-            f"{format_value(st.max)} | {format_value(paper[0], 2)} | {format_value(paper[1], 2)} | "
-            f"{format_value(m.realtime_factor, 0)} |"
-        )
-    return lines
+        return [name, format_value(st.mean), format_value(st.median), format_value(st.p99), format_value(st.max),
+                format_value(paper[0], 2), format_value(paper[1], 2), format_value(m.realtime_factor, 0)]
+
+    headings = ("controller", "mean (ms)", "median (ms)", "p99 (ms)", "max (ms)", "paper mean", "paper max",
+                "real-time factor")
+    return lines + _table(headings, (row(name, m) for name, m in runs.items()))
 
 
 def _robustness_table(runs: Runs) -> list[str]:
     """Violations, containment, fallbacks and trigger counts per controller."""
-    lines = [
-        "",
-        "## Robustness",
-        "",
-        "| controller | violations state / input / rate (tube-mode steps; mpc: after start-up)"
-        " | containment surge / heading / depth |"
-        " fallbacks | QP failures | steps startup / rigid / adaptive | switches (to rigid / to adaptive) |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for name, m in runs.items():
+
+    def row(name: str, m: RunMetrics) -> list[str]:
         cv = m.constraint_violations
         tc = m.tube_containment or ChannelFigures()
         tr = m.trigger
@@ -254,11 +240,13 @@ def _robustness_table(runs: Runs) -> list[str]:
         switches = ("– (– / –)" if tr is None else
                     f"{format_count(tr.switches)} ({format_count(tr.switches_to_rigid)} / "
                     f"{format_count(tr.switches_to_adaptive)})")
-        lines.append(
-            f"| {name} | {counts} | {format_value(tc.surge)} / {format_value(tc.heading)} / {format_value(tc.depth)} | "
-            f"{format_count(m.fallbacks)} | {format_count(m.qp_failures)} | {steps} | {switches} |"
-        )
-    return lines
+        containment = f"{format_value(tc.surge)} / {format_value(tc.heading)} / {format_value(tc.depth)}"
+        return [name, counts, containment, format_count(m.fallbacks), format_count(m.qp_failures), steps, switches]
+
+    headings = ("controller", "violations state / input / rate (tube-mode steps; mpc: after start-up)",
+                "containment surge / heading / depth", "fallbacks", "QP failures", "steps startup / rigid / adaptive",
+                "switches (to rigid / to adaptive)")
+    return ["", "## Robustness", "", *_table(headings, (row(name, m) for name, m in runs.items()))]
 
 
 def _robustness_lines(runs: Runs) -> list[str]:
