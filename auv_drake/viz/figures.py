@@ -23,7 +23,7 @@ The shared scaffolding is in :mod:`auv_drake.viz.figure_layout`, the tube sets i
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -106,38 +106,63 @@ def plot_trajectory(logs: Sequence[SimulationLog], scenario: Scenario, path: Pat
 
 def plot_deviation(logs: Sequence[SimulationLog], scenario: Scenario, path: Path) -> Path:
     """Paper Fig. 4: position (m) and attitude (deg) deviations ``η − η_r`` over time."""
-    figure, axes = new_figure(5)
-    for index, log in enumerate(logs):
-        errors = tracking_errors(log)
-        color = controller_color(log.controller, index)
-        for i, (_, _, factor) in enumerate(_POSE_LABELS):
-            axes[i].plot(log.time, errors[:, i] * factor, color=color, linewidth=1.0, label=run_label(log))
-    for i, (name, unit, _) in enumerate(_POSE_LABELS):
-        axes[i].set_ylabel(f"e_{name} [{unit}]")
-        axes[i].axhline(0.0, color="0.3", linewidth=0.5)
-        axes[i].grid(alpha=0.3)
-        mark_tracking_phase(axes[i], scenario, logs)
-    axes[-1].set_xlabel("time [s]")
-    axes[0].set_title("Deviations from the reference (dotted line: start of the tracking phase)")
-    figure_legend(figure, axes[:1])
-    return save_figure(figure, path)
+
+    def deviation(log: SimulationLog) -> tuple[np.ndarray, np.ndarray]:
+        return log.time, tracking_errors(log)
+
+    return _plot_pose_series(logs, scenario, path, deviation, "e_{name} [{unit}]",
+                             "Deviations from the reference (dotted line: start of the tracking phase)",
+                             linewidth=1.0, reference_lines=True)
 
 
 def plot_integral_deviation(logs: Sequence[SimulationLog], scenario: Scenario, path: Path) -> Path:
     """Paper Fig. 5: ``Se(t) = ∫_0^t |e| dτ`` per axis (eq. 40)."""
-    figure, axes = new_figure(5)
-    for index, log in enumerate(logs):
+
+    def integral(log: SimulationLog) -> tuple[np.ndarray, np.ndarray]:
         errors = tracking_errors(log)
         finite = np.all(np.isfinite(errors), axis=1)
-        integral = integral_deviation(log.time[finite], errors[finite])
+        return log.time[finite], integral_deviation(log.time[finite], errors[finite])
+
+    return _plot_pose_series(logs, scenario, path, integral, "∫|e_{name}|dt [{unit}·s]",
+                             "Integral deviations (paper eq. 40)", linewidth=1.1, reference_lines=False)
+
+
+def _plot_pose_series(
+    logs: Sequence[SimulationLog],
+    scenario: Scenario,
+    path: Path,
+    series: Callable[[SimulationLog], tuple[np.ndarray, np.ndarray]],
+    ylabel: str,
+    title: str,
+    linewidth: float,
+    reference_lines: bool,
+) -> Path:
+    """One panel per pose axis ``x, y, z, θ, ψ`` (angles in degrees), one curve per run.
+
+    Parameters
+    ----------
+    series
+        The run's times and its ``(len(times), 5)`` pose-sized values, in SI.
+    ylabel
+        Panel label, formatted with the axis ``name`` and ``unit``.
+    reference_lines
+        Draw the zero line and mark the start of the tracking phase on every panel.
+    """
+    figure, axes = new_figure(5)
+    for index, log in enumerate(logs):
+        time, values = series(log)
         color = controller_color(log.controller, index)
         for i, (_, _, factor) in enumerate(_POSE_LABELS):
-            axes[i].plot(log.time[finite], integral[:, i] * factor, color=color, linewidth=1.1, label=run_label(log))
+            axes[i].plot(time, values[:, i] * factor, color=color, linewidth=linewidth, label=run_label(log))
     for i, (name, unit, _) in enumerate(_POSE_LABELS):
-        axes[i].set_ylabel(f"∫|e_{name}|dt [{unit}·s]")
+        axes[i].set_ylabel(ylabel.format(name=name, unit=unit))
+        if reference_lines:
+            axes[i].axhline(0.0, color="0.3", linewidth=0.5)
         axes[i].grid(alpha=0.3)
+        if reference_lines:
+            mark_tracking_phase(axes[i], scenario, logs)
     axes[-1].set_xlabel("time [s]")
-    axes[0].set_title("Integral deviations (paper eq. 40)")
+    axes[0].set_title(title)
     figure_legend(figure, axes[:1])
     return save_figure(figure, path)
 
