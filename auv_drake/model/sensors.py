@@ -18,6 +18,7 @@ from.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 
@@ -44,13 +45,23 @@ __all__ = [
 _NONNEGATIVE = {"nonnegative": True}
 
 
-def _check_probability(value: float, name: str) -> None:
-    if not 0.0 <= value < 1.0:
-        raise ConfigError(f"{name}: a dropout probability must lie in [0, 1), got {value!r}")
+class _DropoutConfig:
+    """Base of the sensor configs with a ``dropout_probability``: it must lie in [0, 1).
+
+    ``SECTION`` is the config's path in a scenario (``sensors.dvl``), named by the error.
+    """
+
+    SECTION: ClassVar[str]
+
+    def __post_init__(self) -> None:
+        value = self.dropout_probability
+        if not 0.0 <= value < 1.0:
+            raise ConfigError(f"{self.SECTION}.dropout_probability: a dropout probability must lie in [0, 1), "
+                              f"got {value!r}")
 
 
 @dataclass(frozen=True)
-class DvlConfig:
+class DvlConfig(_DropoutConfig):
     """DVL bottom track: the body-frame velocity over ground ``(u, v, w)``, measured as
     ``(1 + s) (u, v, w) + σ n_k``.
 
@@ -93,12 +104,11 @@ class DvlConfig:
     seed: int = 101
     averaging_time_s: float = field(default=0.0, metadata=_NONNEGATIVE)
 
-    def __post_init__(self) -> None:
-        _check_probability(self.dropout_probability, "sensors.dvl.dropout_probability")
+    SECTION: ClassVar[str] = "sensors.dvl"
 
 
 @dataclass(frozen=True)
-class WaterTrackErrorConfig:
+class WaterTrackErrorConfig(_DropoutConfig):
     """Scale bias and dropouts of the DVL water track (``estimator.water_track``; its white noise is
     ``estimator.water_track_noise_std_m_s``, 2 mm/s by default, per axis and sample).
 
@@ -118,8 +128,7 @@ class WaterTrackErrorConfig:
     scale_bias: float = 0.0
     dropout_probability: float = field(default=0.0, metadata=_NONNEGATIVE)
 
-    def __post_init__(self) -> None:
-        _check_probability(self.dropout_probability, "sensors.water_track.dropout_probability")
+    SECTION: ClassVar[str] = "sensors.water_track"
 
 
 @dataclass(frozen=True)
