@@ -23,6 +23,8 @@ from auv_drake.model.reference import HelixPath
 from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import load_scenario
 from auv_drake.simulation import simulate
+from auv_drake.synthesis.path_needs import steady_turn
+from auv_drake.systems.guidance import held_yaw_rate
 
 
 @pytest.fixture(scope="module")
@@ -219,45 +221,80 @@ def test_acquisition_step_keeps_the_command_box_valid_in_a_head_current(vehicle,
     assert np.all(commands[:, 0] - head >= floor - 1e-9)
 
 
-def _circle_preview(radius: float, speed: float, step: float, samples: int) -> np.ndarray:
-    """A timed preview ``(η_r, u_sr)`` along a level circle to starboard from the origin, heading north."""
-    angle = speed * step * np.arange(samples) / radius
-    preview = np.zeros((samples, 6))
-    preview[:, 0], preview[:, 1] = radius * np.sin(angle), radius * (1.0 - np.cos(angle))
-    preview[:, 4], preview[:, 5] = angle, speed
-    return preview
+def _arc_pose(radius: float, arc: np.ndarray) -> np.ndarray:
+    """Poses ``(x, y, z, θ, ψ)`` at arc lengths ``arc`` of a level circle to starboard from the origin,
+    heading north (``radius = inf``: the straight line north)."""
+    pose = np.zeros((np.size(arc), 5))
+    if math.isinf(radius):
+        pose[:, 0] = arc
+        return pose
+    angle = np.asarray(arc) / radius
+    pose[:, 0], pose[:, 1], pose[:, 4] = radius * np.sin(angle), radius * (1.0 - np.cos(angle)), angle
+    return pose
 
 
 @pytest.mark.parametrize("reference", [False, True])
-def test_surge_command_keeps_the_turn_the_yaw_rate_bound_holds(vehicle, reference):
-    """On a tight circle whose timetable is faster than the turn bound can follow, the acquired
-    guidance caps its surge command over ground at the speed at which ``r̄`` holds the path's
-    curvature ``κ``, with the crab angle's turn in a current: ``U κ (1 + c/U_w) ≤ r̄``. Negative
-    control: on a straight line the same timetable takes the command to the guidance's cap."""
+def test_catch_up_keeps_the_turn_the_yaw_rate_bound_holds(vehicle, reference):
+    """A vehicle 3 m behind its timetable on a tight circle (radius ``R``) catches up along the path,
+    and the acquired guidance caps its surge command over ground at the speed at which the yaw-rate
+    bound ``r̄`` holds the path's turn: ``r̄ R`` in still water (``r̄_h R`` with a held turn rate
+    ``r̄_h < r̄``); lower in a current that follows the path (the crab angle turns with the course),
+    higher in a head current. Negative control: on a straight line the same catch-up takes the
+    command to the guidance's cap."""
     scenario = load_scenario("helix")
     law = scenario.guidance.underactuated
     rudder_max = float(scenario.actuators.magnitude()[1])
-    yaw_rate_max, floor, radius, speed = 0.06, 0.6, 15.0, 1.4
-    current = np.array([0.1, 0.0, 0.0])
-    crab = 1.0 + 0.1 / floor
-    h = law.prediction_period_s
-    samples = sum(law.move_blocks) + 1
-    state = np.zeros(STATE_SIZE)
-    state[5] = 1.0  # on the path, aligned: acquired at the first step
+    period = scenario.simulation.control_period_s
+    yaw_rate_max, floor, radius, speed, behind = 0.06, 0.6, 15.0, 1.0, 3.0
+    offsets = law.prediction_period_s * speed * np.arange(sum(law.move_blocks) + 1)
     top = {}
-    for shape, curvature in (("circle", 1.0 / radius), ("line", 0.0)):
-        preview = _circle_preview(radius if curvature else 1e9, speed, h, samples)
-        guidance = UnderactuatedGuidance(scenario.guidance, vehicle, scenario.simulation.control_period_s,
+    for case, curve_radius, north, held in (("still", radius, 0.0, None), ("following", radius, 0.1, None),
+                                            ("head", radius, -0.1, None), ("held", radius, 0.0, 0.045),
+                                            ("line", math.inf, 0.0, None)):
+        guidance = UnderactuatedGuidance(scenario.guidance, vehicle, period,
                                          initial_speed=np.array([1.0, 0, 0, 0, 0]), yaw_rate_max=yaw_rate_max,
-                                         rudder_max=rudder_max, surge_min=floor, reference=reference)
-        commands = np.array([guidance.step(state, preview, current) for _ in range(80)])
+                                         rudder_max=rudder_max, surge_min=floor, reference=reference,
+                                         held_yaw_rate=held)
+        current = np.array([north, 0.0, 0.0])  # the circle starts northwards: along the path at first
+        commands, caught_up = [], []
+        for k in range(160):
+            timetable = speed * period * k
+            preview = np.column_stack([_arc_pose(curve_radius, timetable + offsets), np.full(offsets.size, speed)])
+            state = np.zeros(STATE_SIZE)
+            state[:5] = _arc_pose(curve_radius, np.array([max(timetable - behind, 0.0)]))[0]
+            state[5] = 1.0  # on the path and aligned, 3 m behind its timed point once that is 3 m out
+            commands.append(guidance.step(state, preview, current)[0])
+            caught_up.append(guidance.catch_up_lag_s > 0.0)
         assert guidance.path_acquired and guidance.qp_failures == 0
-        settled = commands[10:, 0]  # past the ramp from the initial 1 m/s (per-step increment limit)
-        assert np.all(settled * curvature * crab <= yaw_rate_max + 1e-6), shape
-        top[shape] = float(settled.max())
-    assert top["circle"] == pytest.approx(yaw_rate_max * radius / crab, rel=1e-3)
-    cap = min(scenario.guidance.speed_max[0], law.surge_command_max + current[0])  # over ground
-    assert top["line"] == pytest.approx(cap, abs=1e-6) and top["circle"] < cap - 0.3
+        assert all(caught_up[120:]), case
+        top[case] = float(np.max(commands[120:]))  # in catch-up, past the ramp (per-step increment limit)
+    assert top["still"] == pytest.approx(yaw_rate_max * radius, rel=1e-4)  # κ over chords, not arcs
+    assert top["held"] == pytest.approx(0.045 * radius, rel=1e-4)  # the held turn, not the bound
+    assert top["following"] < top["still"] - 0.05 and top["head"] > top["still"] + 0.05
+    cap = min(scenario.guidance.speed_max[0], law.surge_command_max)  # over ground, in still water
+    assert top["line"] == pytest.approx(cap, abs=1e-6) and top["still"] < cap - 0.2
+
+
+class _HeadingTube:
+    """The two facts :func:`held_yaw_rate` reads of a heading tube: its nominal box and speed range."""
+
+    def __init__(self, sway_max: float, yaw_rate_max: float, speed_range: tuple[float, float]) -> None:
+        self.speed_range = speed_range
+        self._upper = np.array([sway_max, yaw_rate_max])
+
+    def rigid_state_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return -self._upper, self._upper
+
+
+def test_held_yaw_rate_keeps_the_steady_sway_inside_the_nominal_box(vehicle):
+    """The held turn is the fastest steady turn whose sway fills the nominal box's sway row at the
+    tube's slowest speed; where the sway row leaves room, it is the yaw-rate bound itself."""
+    bound, speed = 0.08, 0.9
+    held = held_yaw_rate(vehicle, _HeadingTube(0.03, bound, (speed, 1.2)), bound)
+    assert 0.0 < held < bound
+    assert abs(steady_turn(vehicle, speed, held)[0]) == pytest.approx(0.03, abs=1e-6)
+    assert abs(steady_turn(vehicle, 1.2, held)[0]) < 0.03  # the slowest speed needs the most sway
+    assert held_yaw_rate(vehicle, _HeadingTube(0.2, bound, (speed, 1.2)), bound) == bound
 
 
 @pytest.mark.parametrize("pitch_max_deg, keeps_box", [(None, True), (90.0, False)])

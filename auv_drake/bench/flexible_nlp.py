@@ -11,8 +11,8 @@ sizes ``s_1 … s_N`` and the tube increments ``w_0 … w_{N−1}``. With the *s
          |ū_k| ≤ u_max − c_u s_k,  |Δū_k| ≤ Δu_max − c_Δ s_k   (k = 0 … N−1)
          terminal soft constraint as in the QP
 
-``J`` does not depend on ``(s, w)``; the small ``ε Σ s`` makes the tube unique (``docs/design.md`` §9, 'Flexible
-tube as a QP'). Because ``α`` is non-decreasing on ``s ≥ 0`` and larger ``s`` only tightens, the
+``J`` does not depend on ``(s, w)``; the small ``ε Σ s`` makes the tube unique (``docs/decisions-control.md``,
+'Flexible tube as a QP'). Because ``α`` is non-decreasing on ``s ≥ 0`` and larger ``s`` only tightens, the
 optimum takes ``w_k`` at its bound and ``s`` is the smallest tube — so the first input equals the
 fast QP's. For ``s ≥ 0`` and degree ``l ≤ 3``, (39) has an exact second-order-cone form
 (``s² ≤ t₂``; ``s³ ≤ t₃ ⇔ ∃y: s² ≤ y, y² ≤ t₃ s``), so the default solves (38) as an SOCP with

@@ -197,8 +197,8 @@ class ChannelMpcConfig:
 
     ``sqp_iterations``: number of re-linearisations per step (1 = real-time iteration).
     ``flexible_initial_level``: the flexible tube's ``s_0`` — ``measured`` (default:
-    ``s_0 = sqrt(z'Pz/γ)``, the measured error level in rigid-tube units, ``docs/design.md`` §9 'details that
-    decide'; the certified recursion bounds the error only when started from the actual level)
+    ``s_0 = sqrt(z'Pz/γ)``, the measured error level in rigid-tube units, ``docs/design.md`` §9;
+    the certified recursion bounds the error only when started from the actual level)
     or ``zero`` (eq. 38 literally, ``s_{0|t} = 0`` at every step, which under-tightens the first
     stages whenever ``z ≠ 0``; closed-loop figures are the same to 1 cm / 0.01°).
     ``relax_input_rows``: when a tube-mode QP is infeasible with its stage-0 input and rate rows on

@@ -20,11 +20,12 @@ from auv_drake.control.guidance.path_guidance import UnderactuatedGuidance
 from auv_drake.control.memory import MemoryLayout
 from auv_drake.control.statistics import Statistics
 from auv_drake.model.dynamics import STATE_SIZE
-from auv_drake.model.vehicle import load_vehicle
+from auv_drake.model.vehicle import VehicleParameters, load_vehicle
 from auv_drake.scenario import Scenario
+from auv_drake.synthesis.path_needs import steady_turn
 
 __all__ = ["GuidanceLimits", "LmpcGuidanceSystem", "UnderactuatedGuidanceSystem", "guidance_limits",
-           "make_guidance_system"]
+           "held_yaw_rate", "make_guidance_system"]
 
 
 class _GuidanceStatistics:
@@ -263,6 +264,8 @@ class GuidanceLimits(NamedTuple):
     """Yaw-rate bound until the path is acquired (rad/s)."""
     surge_max: float | None = None
     """Surge cap through the water once the path is acquired (m/s), or ``None`` for the guidance's own."""
+    held_yaw_rate: float | None = None
+    """The yaw rate the channel controller holds in a steady turn (rad/s), or ``None`` for ``yaw_rate_max``."""
 
 
 def make_guidance_system(
@@ -286,7 +289,7 @@ def make_guidance_system(
         scenario.guidance, vehicle, period, initial_speed=initial_speed,
         yaw_rate_max=limits.yaw_rate_max, rudder_max=float(scenario.actuators.magnitude()[1]),
         surge_min=limits.surge_min, approach_yaw_rate_max=limits.approach_yaw_rate_max,
-        surge_max=limits.surge_max,
+        surge_max=limits.surge_max, held_yaw_rate=limits.held_yaw_rate,
     )
     return UnderactuatedGuidanceSystem(guidance, initial_speed)
 
@@ -309,6 +312,9 @@ def guidance_limits(scenario: Scenario, controller: str = "mpc",
     ``mpc`` no floor beyond the turn speed of the rudder and the guidance's own cap.
     Approach (until the path is acquired, when the tube controllers have not engaged and run the
     start-up OCP): the nominal MPC's bound for every controller.
+    Held turn: for the tube controllers the fastest steady turn of the nominal inside the heading
+    tube's nominal box, its sway row included (:func:`held_yaw_rate`); the guidance's turn-speed cap
+    uses it.
     """
     box = (float(synthesis.channel("heading").tightening.state_upper[1]) if synthesis is not None
            else scenario.synthesis.state_box("heading")[1])  # the box the synthesis chose, else the largest
@@ -322,4 +328,24 @@ def guidance_limits(scenario: Scenario, controller: str = "mpc",
         window_low, window_high = synthesis.channel("surge").rigid_state_bounds()
         if np.size(window_low):
             floor, ceiling = float(window_low[0]), float(window_high[0])
+        vehicle = load_vehicle(scenario.vehicle.data)
+        held = min(held_yaw_rate(vehicle, synthesis.cell_channel("heading", c), bound) for c in cells)
+        return GuidanceLimits(bound, floor, approach, ceiling, held)
     return GuidanceLimits(bound, floor, approach, ceiling)
+
+
+def held_yaw_rate(vehicle: VehicleParameters, heading_tube: object, bound: float) -> float:
+    """The fastest steady turn (rad/s, at most ``bound``) of the heading channel model whose sway stays
+    inside the tube's nominal box, at the slowest speed of the tube's range (the largest sway per yaw
+    rate): bisection on the steady turn of eqs. (19)–(23)
+    (:func:`~auv_drake.synthesis.path_needs.steady_turn`). The nominal bound on ``r`` alone overstates
+    the turn the tube controller holds: its nominal reaches the sway row first (docs/design.md §6.2)."""
+    sway_max = float(heading_tube.rigid_state_bounds()[1][0])
+    speed = float(heading_tube.speed_range[0])
+    if abs(steady_turn(vehicle, speed, bound)[0]) <= sway_max:
+        return float(bound)
+    low, high = 0.0, float(bound)
+    for _ in range(30):
+        mid = 0.5 * (low + high)
+        low, high = (mid, high) if abs(steady_turn(vehicle, speed, mid)[0]) <= sway_max else (low, mid)
+    return low

@@ -23,13 +23,17 @@ plans to turn on the spot (its kinematic prediction lets it) and the vehicle sta
 to turn tighter, out of the tube controllers' certified speed range. The surge cap stays
 ``surge_command_max`` through the water (below the surge state bound ``synthesis.surge_state_max``).
 
-Turns: once the path is acquired the surge command over ground is also capped at the speed at which
-the yaw-rate bound ``r̄`` holds the tightest turn of the preview, ``U ≤ r̄ / (κ_max (1 + c/U_w))``
-(``κ`` the path's heading change per distance between preview samples, ``c`` the current's speed,
-``U_w`` the surge floor through the water: in a current the crab angle turns with the course, so
-the heading turns up to ``c/U_w`` faster than the course). A catch-up at the cap on a tight helix in
-a following current otherwise asks for a turn the tube's nominal cannot make, and the vehicle
-spirals outwards off the path. The floor wins where the two cross.
+Turns: in catch-up once the path is acquired the surge command over ground is also capped at the
+speed at which the yaw rate the channel controller holds in a steady turn, ``r̄_h ≤ r̄`` (the tube's
+nominal keeps its sway inside its box as well as its yaw rate), keeps every turn of the preview.
+Flown at ``U`` over ground in a current whose component along the path is ``c_t``, a path of
+curvature ``κ`` (its heading change per distance between preview samples) turns the heading at
+``U κ U / (U − c_t)``: the crab angle turns with the course, faster in a following current, slower
+in a head current. A catch-up at the cap on a tight helix in a following current otherwise asks for
+a turn the tube's nominal cannot make, and the vehicle spirals outwards off the path. The floor wins
+where the two cross. On the timed reference the timetable sets the speed: a cap there slows the
+vehicle ahead of the turns of a sine in a strong current, and the timetable runs away from it
+(docs/decisions-control.md, "Turn-speed cap").
 
 The yaw-rate bound and the surge floor of the approach hold until the path is acquired, those of
 the acquired path from then on (:meth:`CommandLimits.set_turn_box`; the guidance's module docstring,
@@ -43,7 +47,6 @@ import math
 import numpy as np
 
 from auv_drake.control.config import GuidanceConfig
-from auv_drake.control.guidance.path_prediction import MIN_LINEARISATION_SPEED
 from auv_drake.model.channels import channel_model
 from auv_drake.model.dynamics import wrap_angle
 from auv_drake.model.vehicle import VehicleParameters
@@ -87,7 +90,7 @@ class CommandLimits:
     def __init__(self, config: GuidanceConfig, vehicle: VehicleParameters, n_moves: int,
                  yaw_rate_max: float | None = None, rudder_max: float | None = None,
                  surge_min: float | None = None, approach_yaw_rate_max: float | None = None,
-                 surge_max: float | None = None) -> None:
+                 surge_max: float | None = None, held_yaw_rate: float | None = None) -> None:
         law = config.underactuated
         idx = np.asarray(COMMANDED)
         self.a_min = np.asarray(config.speed_min, float)[idx]
@@ -116,6 +119,8 @@ class CommandLimits:
                                       else max(float(approach_yaw_rate_max), self.turn_box))
             self.approach_surge_floor = (self.surge_floor if approach_yaw_rate_max is None else max(
                 self.surge_speed_min, min(self.approach_turn_box / self.turn_per_speed, self.a_max[0])))
+            self.held_yaw_rate = self.turn_box if held_yaw_rate is None else min(float(held_yaw_rate), self.turn_box)
+            """The yaw rate the channel controller holds in a steady turn (``≤ r̄``): the turn-speed cap's."""
         self.acquired_surge_cap = (self.surge_command_max if surge_max is None
                                    else min(float(surge_max), self.surge_command_max))
         self.lo = np.tile(self.a_min, n_moves)
@@ -155,21 +160,26 @@ class CommandLimits:
         acquired the certified window's top, so that the tube can engage."""
         return self.acquired_surge_cap if acquired and catching_up else self.surge_command_max
 
-    def turn_speed_cap(self, preview: np.ndarray, current: np.ndarray, acquired: bool) -> float:
-        """The speed over ground at which the yaw-rate bound ``r̄`` holds the tightest turn of
-        ``preview``, once the path is acquired (module docstring, "Turns"); ``inf`` before, or
-        without the capability limits.
+    def turn_speed_cap(self, preview: np.ndarray, current: np.ndarray, acquired: bool, catching_up: bool) -> float:
+        """The speed over ground at which the held yaw rate ``r̄_h ≤ r̄`` keeps every turn of
+        ``preview``, in catch-up once the path is acquired (module docstring, "Turns"); ``inf``
+        otherwise, or without the capability limits.
 
-        The preview's heading change per distance, ``κ = |Δψ_r| / |Δp_r|`` between consecutive
-        samples, is the path's curvature; at a speed ``U`` over ground the course turns at ``U κ``.
-        In a current of speed ``c`` the crab angle ``≈ c/U_w`` turns with the course, so the heading
-        turns at up to ``U κ (1 + c/U_w)`` (``U_w`` the surge floor through the water); the cap is
-        ``r̄ / (max κ (1 + c/U_w))``.
+        Between consecutive samples the path turns by ``κ = |Δψ_r| / |Δp_r|`` per distance. Flown at
+        ``U`` over ground in a current with the component ``c_t`` along the path, the heading turns
+        at ``U κ U / (U − c_t)`` (the crab angle turns with the course); ``≤ r̄_h`` for
+        ``U ≤ (r̄_h + √(r̄_h² − 4 κ r̄_h c_t)) / (2κ)``, the vertex ``r̄_h / (2κ)`` where no speed holds
+        the turn.
         """
-        if not (self.capability and acquired):
+        if not (self.capability and acquired and catching_up):
             return math.inf
         step = np.linalg.norm(np.diff(preview[:, :3], axis=0), axis=1)
-        turn = np.abs(wrap_angle(np.diff(preview[:, 4])))
-        curvature = float(np.max(turn / np.maximum(step, 1e-6)))
-        crab = math.hypot(float(current[0]), float(current[1])) / max(float(self.a_min[0]), MIN_LINEARISATION_SPEED)
-        return self.turn_box / (curvature * (1.0 + crab)) if curvature > 0.0 else math.inf
+        curvature = np.abs(wrap_angle(np.diff(preview[:, 4]))) / np.maximum(step, 1e-6)
+        turning = curvature > 1e-9
+        if not np.any(turning):
+            return math.inf
+        heading = preview[:-1, 4][turning]
+        along = float(current[0]) * np.cos(heading) + float(current[1]) * np.sin(heading)  # c_t
+        kappa, rate = curvature[turning], self.held_yaw_rate
+        root = np.sqrt(np.maximum(rate * rate - 4.0 * kappa * rate * along, 0.0))
+        return float(np.min((rate + root) / (2.0 * kappa)))

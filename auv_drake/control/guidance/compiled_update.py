@@ -67,7 +67,8 @@ class CompiledPathUpdate:
         while not assemble_path_qp(state, preview, current, plan_u, a_prev, sigma, catch_up.history, record,
                                    along_shift, float(limits.a_min[0]),
                                    limits.surge_cap(acquired, catch_up.lag_s > 0.0),
-                                   limits.turn_speed_cap(preview, current, acquired), self.constants,
+                                   limits.turn_speed_cap(preview, current, acquired, catch_up.lag_s > 0.0),
+                                   self.constants,
                                    self.stage_move, qp.cost_maps, limits.lo, limits.hi, qp.rows, qp.row_lo,
                                    qp.row_hi, H, out):
             # catch-up: the history is recorded; the QP on the re-sampled preview

@@ -128,13 +128,19 @@ class UnderactuatedGuidance(SolverChainOwner):
     reference
         Update the QP with the numpy methods (:meth:`prediction` …) instead of the compiled kernel
         (the same numbers to rounding; for tests).
+    held_yaw_rate
+        The yaw rate the channel controller holds in a steady turn (rad/s, at most ``yaw_rate_max``;
+        the tube's nominal keeps its sway inside its box, :func:`~auv_drake.systems.guidance.guidance_limits`):
+        the rate of the turn-speed cap in catch-up (:mod:`~auv_drake.control.guidance.command_limits`,
+        "Turns"); ``None``: ``yaw_rate_max``.
     """
 
     def __init__(self, config: GuidanceConfig, vehicle: VehicleParameters, period: float,
                  initial_speed: np.ndarray | None = None, yaw_rate_max: float | None = None,
                  rudder_max: float | None = None, surge_min: float | None = None,
                  approach_yaw_rate_max: float | None = None, surge_max: float | None = None,
-                 stats: Statistics | None = None, reference: bool = False) -> None:
+                 stats: Statistics | None = None, reference: bool = False,
+                 held_yaw_rate: float | None = None) -> None:
         self.config = config
         law = config.underactuated
         self.period = float(period)
@@ -148,7 +154,7 @@ class UnderactuatedGuidance(SolverChainOwner):
         self._stage_move = self._path_model.stage_move  # a_k = (Bl z)_k: stage k uses move j(k)
         self._limits = CommandLimits(config, vehicle, self.n_moves, yaw_rate_max=yaw_rate_max, rudder_max=rudder_max,
                                      surge_min=surge_min, approach_yaw_rate_max=approach_yaw_rate_max,
-                                     surge_max=surge_max)
+                                     surge_max=surge_max, held_yaw_rate=held_yaw_rate)
         self._acquired_error_max = float(law.acquired_error_max_m)
         self._acquired_course_max = math.radians(float(law.acquired_course_error_max_deg))
         self._acquired = False
@@ -307,9 +313,10 @@ class UnderactuatedGuidance(SolverChainOwner):
     def _limit_surge(self, surge_current: float, preview: np.ndarray, current: np.ndarray) -> None:
         """The box's surge entries through the water for the step's acquisition, catch-up and
         preview (:meth:`~auv_drake.control.guidance.command_limits.CommandLimits.limit_surge_through_the_water`)."""
-        acquired = self._acquired
-        self._limits.limit_surge_through_the_water(surge_current, acquired, self._catch_up.lag_s > 0.0,
-                                                   self._limits.turn_speed_cap(preview, current, acquired))
+        acquired, catching_up = self._acquired, self._catch_up.lag_s > 0.0
+        self._limits.limit_surge_through_the_water(surge_current, acquired, catching_up,
+                                                   self._limits.turn_speed_cap(preview, current, acquired,
+                                                                               catching_up))
 
     def _latch_acquisition(self, state: np.ndarray, e0: np.ndarray) -> None:
         """Set the acquired flag once the cross-track and vertical errors and the course error
