@@ -311,8 +311,7 @@ def test_tolerance_detects_a_wrong_jacobian():
     """The bound (★) is tight enough to catch a modelling error of 0.1 rad in the frozen J (most sampled states)."""
     rng = np.random.default_rng(11)
     cfg = GuidanceConfig()
-    wrong = LmpcGuidance(cfg, T)
-    wrong._jacobians = lambda pose: [kinematics_matrix(pose + np.array([0, 0, 0, 0, 0.1]))] * 4
+    wrong = LmpcGuidance(cfg, T, jacobians=lambda pose: [kinematics_matrix(pose + np.array([0, 0, 0, 0, 0.1]))] * 4)
     path = PaperSinePath(PaperSinePath.Parameters())
     violations = 0
     for _ in range(8):

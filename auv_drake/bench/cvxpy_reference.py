@@ -179,24 +179,29 @@ class CvxpyLmpc:
         """Same signature and memory effect as :meth:`LmpcGuidance.step`; returns ``v_d``."""
         g = self.guidance
         n, T = g.horizon, g.period
+        layout = g.memory_layout  # the guidance's state, through its named memory fields
+        memory = g.get_memory()
+        v_min, v_max = np.asarray(g.config.speed_min, float), np.asarray(g.config.speed_max, float)
         pose = np.asarray(pose, float)
-        if not g._initialised:
-            g._nominal_pose = pose.copy()
-        if g.config.pose_feedback == "nominal" and g._initialised:
-            pose = g._nominal_pose
+        initialised = layout.get(memory, "initialised") > 0.5
+        if not initialised:
+            layout.set(memory, "nominal_pose", pose)
+        if g.config.pose_feedback == "nominal" and initialised:
+            pose = np.array(layout.get(memory, "nominal_pose"), float)
         if reference_poses is None:
             reference_poses, reference_surge = g.reference_arrays(t)
         if previous_speed is not None:
-            g._v_prev = np.clip(np.asarray(previous_speed, float), g._v_min, g._v_max)
-        v_prev = g._v_prev
-        jac = g._jacobians(pose)[0]
+            layout.set(memory, "v_prev", np.clip(np.asarray(previous_speed, float), v_min, v_max))
+        v_prev = np.array(layout.get(memory, "v_prev"), float)
+        g.set_memory(memory)  # the Jacobians read the (shifted) plan and the initialised flag
+        jac = g.stage_jacobians(pose)[0]
         self.TJ.value = T * jac
         self.TJv.value = T * jac @ v_prev
         self.pose.value = pose
         self.ref.value = unwrap_reference(pose, np.asarray(reference_poses, float))[1:]
         self.usr.value = np.asarray(reference_surge, float)
-        self.v_lo.value = np.tile(g._v_min - v_prev, (n, 1))
-        self.v_hi.value = np.tile(g._v_max - v_prev, (n, 1))
+        self.v_lo.value = np.tile(v_min - v_prev, (n, 1))
+        self.v_hi.value = np.tile(v_max - v_prev, (n, 1))
         self.v_prev_u.value = float(v_prev[0])
         t0 = time.perf_counter()
         try:
@@ -209,8 +214,9 @@ class CvxpyLmpc:
         speeds = v_prev + np.cumsum(dv, axis=0)
         v_d = speeds[0].copy()
         poses = pose + T * (np.cumsum(speeds, axis=0) @ jac.T)  # η_k = η_0 + T J Σ_{j<k} v̄_j
-        g._plan = np.vstack([pose, poses])
-        g._speeds = speeds
-        g._v_prev = v_d.copy()
-        g._initialised = True
+        layout.set(memory, "plan", np.vstack([pose, poses]))
+        layout.set(memory, "speeds", speeds)
+        layout.set(memory, "v_prev", v_d)
+        layout.set(memory, "initialised", 1.0)
+        g.set_memory(memory)
         return v_d

@@ -71,7 +71,9 @@ def ldi_vertices(setup: ChannelSetup, lower: np.ndarray, upper: np.ndarray,
             for av, ar in itertools.product(*mags):
                 jacs.append(model.quadratic_force_jacobian(np.array([av, ar])))
         else:
-            z_ww, z_qq, m_ww, m_qq, mzg = model._quad
+            drag, coriolis = model.quadratic_coefficients
+            (z_ww, z_qq), (m_ww, m_qq) = drag
+            mzg = coriolis[0, 1, 1]
             for (aw, w), (aq, q) in itertools.product(abs_pairs(lower[0], upper[0]), abs_pairs(lower[1], upper[1])):
                 jacs.append(np.array([[2 * z_ww * aw, 2 * z_qq * aq + 2 * mzg * q],
                                       [2 * m_ww * aw - mzg * q, 2 * m_qq * aq - mzg * w]]))

@@ -100,6 +100,10 @@ class LmpcGuidance(SolverChainOwner):
         Where the step's update (``"guidance.update"``) and solve (``"guidance.solve"``) times go
         when it times (:attr:`Statistics.timing <auv_drake.control.statistics.Statistics.timing>`);
         ``None``: a private, untimed object. Settable (:attr:`stats`).
+    jacobians
+        The stage Jacobians ``J_k`` of the prediction model as a function of the pose (N matrices),
+        in place of those of ``config.jacobian`` (:meth:`stage_jacobians`): e.g. a deliberately
+        wrong model, to check what the solution tolerance detects. ``None``: ``config.jacobian``'s.
     """
 
     def __init__(
@@ -109,8 +113,10 @@ class LmpcGuidance(SolverChainOwner):
         reference: ReferenceFunction | None = None,
         initial_speed: np.ndarray | None = None,
         stats: Statistics | None = None,
+        jacobians: Callable[[np.ndarray], list[np.ndarray]] | None = None,
     ) -> None:
         self.config = config
+        self._jacobian_model = jacobians
         self.period = float(period)
         self.reference = reference
         n = config.horizon
@@ -185,7 +191,12 @@ class LmpcGuidance(SolverChainOwner):
         """The previous plan ``η̂_0 … η̂_N`` (made at t − T) translated so that ``η̂_1`` is ``pose``."""
         return self._plan + (pose - self._plan[1])
 
-    def _jacobians(self, pose: np.ndarray) -> list[np.ndarray]:
+    def stage_jacobians(self, pose: np.ndarray) -> list[np.ndarray]:
+        """The stage Jacobians ``J_k`` of the prediction (eq. 24): ``J(η)`` at the pose for
+        ``config.jacobian = "current_pose"`` (and at the first step), else along the shifted previous
+        plan; those of the ``jacobians`` model when one was given."""
+        if self._jacobian_model is not None:
+            return self._jacobian_model(pose)
         if self.config.jacobian == "current_pose" or not self._initialised:
             jac = kinematics_matrix(pose)
             return [jac] * self.horizon
@@ -228,8 +239,8 @@ class LmpcGuidance(SolverChainOwner):
         """:meth:`condensed` with the Jacobians of ``config.jacobian`` (for ``"current_pose"`` the
         loop-free :func:`~.lmpc_prediction.condense_current_pose`, the same numbers)."""
         if self.config.jacobian == "current_pose":
-            if "_jacobians" in self.__dict__:  # replaced on the instance (tests): honour it
-                jac = self._jacobians(pose)[0]
+            if self._jacobian_model is not None:
+                jac = self._jacobian_model(pose)[0]
             else:
                 jac = kinematics_from_angles(float(pose[3]), float(pose[4]))
             return condense_current_pose(self.condensing, pose, v_prev, ref_poses, ref_surge, jac)
@@ -237,7 +248,7 @@ class LmpcGuidance(SolverChainOwner):
             jacobians, a_list, c_list = self.linearisation(pose)
             affine = (a_list, c_list)
         else:
-            jacobians, affine = self._jacobians(pose), None
+            jacobians, affine = self.stage_jacobians(pose), None
         return self.condensed(pose, v_prev, ref_poses, ref_surge, jacobians, affine)
 
     # ------------------------------------------------------------------ step
