@@ -239,10 +239,8 @@ class LmpcGuidance(SolverChainOwner):
         """:meth:`condensed` with the Jacobians of ``config.jacobian`` (for ``"current_pose"`` the
         loop-free :func:`~.lmpc_prediction.condense_current_pose`, the same numbers)."""
         if self.config.jacobian == "current_pose":
-            if self._jacobian_model is not None:
-                jac = self._jacobian_model(pose)[0]
-            else:
-                jac = kinematics_from_angles(float(pose[3]), float(pose[4]))
+            jac = (self.stage_jacobians(pose)[0] if self._jacobian_model is not None
+                   else kinematics_from_angles(float(pose[3]), float(pose[4])))  # J(η), loop-free
             return condense_current_pose(self.condensing, pose, v_prev, ref_poses, ref_surge, jac)
         if self.config.jacobian == "linearised":
             jacobians, a_list, c_list = self.linearisation(pose)
