@@ -235,8 +235,9 @@ def _arc_pose(radius: float, arc: np.ndarray) -> np.ndarray:
 
 @pytest.mark.parametrize("reference", [False, True])
 def test_catch_up_keeps_the_turn_the_yaw_rate_bound_holds(vehicle, reference):
-    """A vehicle 3 m behind its timetable on a tight circle (radius ``R``) catches up along the path,
-    and the acquired guidance caps its surge command over ground at the speed at which the yaw-rate
+    """A vehicle 3 m behind its timetable on a tight circle (radius ``R``) catches up along the path
+    (a vehicle on the path that flies the commanded surge through the prediction's lag and turns
+    with the path), and the acquired guidance caps its surge command over ground at the speed at which the yaw-rate
     bound ``r̄`` holds the path's turn: ``r̄ R`` in still water (``r̄_h R`` with a held turn rate
     ``r̄_h < r̄``); lower in a current that follows the path (the crab angle turns with the course),
     higher in a head current. Negative control: on a straight line the same catch-up takes the
@@ -256,23 +257,72 @@ def test_catch_up_keeps_the_turn_the_yaw_rate_bound_holds(vehicle, reference):
                                          rudder_max=rudder_max, surge_min=floor, reference=reference,
                                          held_yaw_rate=held)
         current = np.array([north, 0.0, 0.0])  # the circle starts northwards: along the path at first
-        commands, caught_up = [], []
+        commands, caught_up, arc, surge = [], [], 0.0, 1.0
         for k in range(160):
             timetable = speed * period * k
             preview = np.column_stack([_arc_pose(curve_radius, timetable + offsets), np.full(offsets.size, speed)])
+            # on the path and aligned, at the start until its timed point is 3 m out, then flying
+            # along the path at the surge that follows the command through the prediction's lag
+            if commands:
+                surge += period / law.response_time_s[0] * (commands[-1] - surge)
+            if timetable > behind:
+                arc += period * surge
             state = np.zeros(STATE_SIZE)
-            state[:5] = _arc_pose(curve_radius, np.array([max(timetable - behind, 0.0)]))[0]
-            state[5] = 1.0  # on the path and aligned, 3 m behind its timed point once that is 3 m out
+            state[:5] = _arc_pose(curve_radius, np.array([arc]))[0]
+            state[5], state[9] = surge, surge / curve_radius
             commands.append(guidance.step(state, preview, current)[0])
             caught_up.append(guidance.catch_up_lag_s > 0.0)
         assert guidance.path_acquired and guidance.qp_failures == 0
         assert all(caught_up[120:]), case
         top[case] = float(np.max(commands[120:]))  # in catch-up, past the ramp (per-step increment limit)
-    assert top["still"] == pytest.approx(yaw_rate_max * radius, rel=1e-4)  # κ over chords, not arcs
-    assert top["held"] == pytest.approx(0.045 * radius, rel=1e-4)  # the held turn, not the bound
+    assert top["still"] == pytest.approx(yaw_rate_max * radius, rel=1e-3)  # κ over chords, not arcs
+    assert top["held"] == pytest.approx(0.045 * radius, rel=1e-3)  # the held turn, not the bound
     assert top["following"] < top["still"] - 0.05 and top["head"] > top["still"] + 0.05
     cap = min(scenario.guidance.speed_max[0], law.surge_command_max)  # over ground, in still water
     assert top["line"] == pytest.approx(cap, abs=1e-6) and top["still"] < cap - 0.2
+
+
+def _sine_preview(times: np.ndarray, speed: float, amplitude: float, omega: float) -> np.ndarray:
+    """``(η_r, u_sr)`` of the level sine ``(U t, A sin ωt)`` at ``times``."""
+    preview = np.zeros((np.size(times), 6))
+    slope = amplitude * omega * np.cos(omega * np.asarray(times))
+    preview[:, 0], preview[:, 1] = speed * np.asarray(times), amplitude * np.sin(omega * np.asarray(times))
+    preview[:, 4], preview[:, 5] = np.arctan2(slope, speed), np.hypot(speed, slope)
+    return preview
+
+
+@pytest.mark.parametrize("reference", [False, True])
+def test_catch_up_stays_on_the_bends_of_a_sine(vehicle, reference):
+    """A timetable faster than the surge cap (1.3 m/s on the paper's sine, cap 1.15 m/s) keeps the
+    vehicle in catch-up for the whole run; it must still fly on the path's geometry through every
+    bend. A kinematic vehicle follows the surge and yaw-rate commands through the prediction's lags.
+    On the timetable's pace with the along-track term shifted instead (the earlier catch-up), the QP
+    bought along-track progress with cross-track error and flew 0.12 m inside the bends."""
+    scenario = load_scenario("helix")
+    law = scenario.guidance.underactuated
+    period = scenario.simulation.control_period_s
+    speed, amplitude, omega = 1.3, 5.0, 0.1
+    guidance = UnderactuatedGuidance(scenario.guidance, vehicle, period, initial_speed=np.array([1.0, 0, 0, 0, 0]),
+                                     yaw_rate_max=0.08, rudder_max=float(scenario.actuators.magnitude()[1]),
+                                     surge_min=0.6, reference=reference)
+    grid = law.prediction_period_s * np.arange(sum(law.move_blocks) + 1)
+    curve = _sine_preview(np.linspace(0.0, 60.0, 60001), speed, amplitude, omega)[:, :2]
+    state = np.zeros(STATE_SIZE)
+    state[4], state[5] = _sine_preview(np.zeros(1), speed, amplitude, omega)[0, 4], 1.0
+    distance, lags = [], []
+    for k in range(int(55.0 / period)):  # the bend at t = 47 s
+        v_d = guidance.step(state, _sine_preview(period * k + grid, speed, amplitude, omega), np.zeros(3))
+        state[5] += period / law.response_time_s[0] * (v_d[0] - state[5])
+        state[9] += period / law.response_time_s[2] * (v_d[4] - state[9])
+        state[4] += period * state[9]
+        state[:2] += period * state[5] * np.array([math.cos(state[4]), math.sin(state[4])])
+        if k * period >= 30.0 and k % 10 == 0:  # past the start-up
+            near = curve[np.abs(curve[:, 0] - state[0]) < 2.0]
+            distance.append(float(np.min(np.hypot(*(near - state[:2]).T))))
+            lags.append(guidance.catch_up_lag_s)
+    assert min(lags) > 0.0  # in catch-up throughout
+    assert guidance.qp_failures == 0
+    assert max(distance) < 0.02
 
 
 class _HeadingTube:

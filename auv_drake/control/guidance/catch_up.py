@@ -11,11 +11,22 @@ the vehicle (zero along-track error; the guidance keeps the past reference sampl
 ``catch_up_history_s`` of them, in its memory, and the along-track error to each), interpolated
 linearly between samples. The cross-track and course errors are then those to the path itself (in
 the frame of a point ``d`` ahead a vehicle on a curve of radius ``R`` reads ``d²/2R`` of cross-track
-it does not have, and the integral action, which needs every error component small, would stay off),
-and the along-track term is held at ``−along_track_error_max_m`` (a constant shift over the horizon,
-as for the approach), so the surge stays at its cap as long as the vehicle is behind and it catches
-up along the path. Within ``along_track_error_max_m`` (every shipped scenario after its start-up)
-the timed reference is used unchanged.
+it does not have, and the integral action, which needs every error component small, would stay off).
+
+The re-sampled preview moves along the path at the catch-up speed ``U_c``, the surge over ground the
+vehicle flies while behind (the top of the command box in catch-up:
+:meth:`~auv_drake.control.guidance.command_limits.CommandLimits.catch_up_speed`): its stage ``k`` is
+the sample at ``t − λ + ρ k h``, ``ρ = U_c / U_p`` with ``U_p`` the path's own speed at the
+vehicle's projection. The along-track error then measures the lag behind a point that moves as fast as
+the vehicle can, so the QP flies at ``U_c`` (its feed-forward speed) with no along-track error to
+win. On the timetable's pace instead (``ρ = 1``, with the along-track term shifted to keep the surge
+at its cap) the along-track error grows over the horizon whatever the vehicle does, and the
+curvature term ``r_r e_y`` of ``ė_x`` (:mod:`~auv_drake.control.guidance.path_prediction`) lets the
+QP buy along-track progress with cross-track error: the vehicle flew ≈ 0.1 m inside every bend of a
+sine and never came within the acquisition threshold (``docs/decisions-control.md``, "Catch-up at the
+vehicle's pace"). ``ρ`` is kept within ``[0.25, (λ + N h) / N h]`` so the last stage stays inside the
+preview. Within ``along_track_error_max_m`` (every shipped scenario after its start-up) the timed
+reference is used unchanged.
 
 :class:`CatchUpReference` holds the history (newest first; the compiled update records into the
 same array, :func:`~auv_drake.control.guidance.kernels.assemble_path_qp`) and the step's lag.
@@ -59,17 +70,17 @@ class CatchUpReference:
         self.count = min(self.count + 1, self.length)
         self.lag_s = 0.0
 
-    def preview(self, state: np.ndarray, preview: np.ndarray) -> tuple[np.ndarray, float]:
-        """Record ``preview[0]`` in the reference history and return the preview the QP uses with the
-        shift of its along-track term: the timed preview and 0, or, when the vehicle is more than
-        ``along_track_error_max_m`` behind its timed point, the path from the vehicle's projection
-        onto it and ``−along_track_error_max_m`` (module docstring)."""
+    def preview(self, state: np.ndarray, preview: np.ndarray, pace_speed: float) -> np.ndarray:
+        """Record ``preview[0]`` in the reference history and return the preview the QP uses: the
+        timed preview, or, when the vehicle is more than ``along_track_error_max_m`` behind its timed
+        point, the path from the vehicle's projection onto it at the pace of ``pace_speed``, the
+        catch-up speed over ground (module docstring)."""
         self.history[1:] = self.history[:-1]
         self.history[0] = preview[0]
         self.start_step()
-        return self.from_history(state, preview)
+        return self.from_history(state, preview, pace_speed)
 
-    def from_history(self, state: np.ndarray, preview: np.ndarray) -> tuple[np.ndarray, float]:
+    def from_history(self, state: np.ndarray, preview: np.ndarray, pace_speed: float) -> np.ndarray:
         """:meth:`preview` once ``preview[0]`` is recorded in the history."""
         count = self.count
         past = self.history[:count]
@@ -77,7 +88,7 @@ class CatchUpReference:
         tangent = np.stack([ct * np.cos(past[:, 4]), ct * np.sin(past[:, 4]), -np.sin(past[:, 3])], axis=1)
         along = np.einsum("ki,ki->k", tangent, state[:3] - past[:, :3])  # e_x to each past point
         if along[0] >= -self.along_max:
-            return preview, 0.0
+            return preview
         ahead = np.flatnonzero(along >= 0.0)
         if ahead.size == 0:
             lag_steps = float(count - 1)
@@ -91,9 +102,15 @@ class CatchUpReference:
                                 self.step_length * np.arange(1, self.horizon + 1)])
         values = np.vstack([past[::-1], preview[1:]])
         values[:, 4] = np.unwrap(values[:, 4])
-        wanted = -lag + self.step_length * np.arange(self.horizon + 1)
+        stages = self.step_length * np.arange(self.horizon + 1)
+        # the path's own speed at the vehicle's projection, then its samples at the vehicle's pace
+        start = np.stack([np.interp(-lag + stages[:2], times, values[:, column]) for column in range(3)], axis=1)
+        path_speed = float(np.linalg.norm(start[1] - start[0])) / self.step_length
+        horizon_s = stages[-1]
+        pace = min(max(pace_speed / max(path_speed, 1e-3), 0.25), (lag + horizon_s) / horizon_s)
+        wanted = -lag + pace * stages
         out = np.empty_like(preview)
         for column in range(6):
             out[:, column] = np.interp(wanted, times, values[:, column])
         out[:, 4] = wrap_angle(out[:, 4])
-        return out, -self.along_max
+        return out

@@ -160,6 +160,18 @@ class CommandLimits:
         acquired the certified window's top, so that the tube can engage."""
         return self.acquired_surge_cap if acquired and catching_up else self.surge_command_max
 
+    def catch_up_speed(self, state: np.ndarray, preview: np.ndarray, current: np.ndarray, acquired: bool) -> float:
+        """The surge over ground a catch-up flies (the box's top in catch-up: the cap through the
+        water shifted by the current's surge component, and :meth:`turn_speed_cap`), at which the
+        catch-up reference moves along the path (:mod:`~auv_drake.control.guidance.catch_up`)."""
+        theta, psi = float(state[3]), float(state[4])
+        surge_current = (math.cos(theta) * (math.cos(psi) * float(current[0]) + math.sin(psi) * float(current[1]))
+                         - math.sin(theta) * float(current[2]))
+        low = max(self.surge_speed_min, float(self.a_min[0]) + surge_current)
+        high = min(self.surge_speed_max, self.surge_cap(acquired, True) + surge_current,
+                   self.turn_speed_cap(preview, current, acquired, True))
+        return max(high, low)
+
     def turn_speed_cap(self, preview: np.ndarray, current: np.ndarray, acquired: bool, catching_up: bool) -> float:
         """The speed over ground at which the held yaw rate ``r̄_h ≤ r̄`` keeps every turn of
         ``preview``, in catch-up once the path is acquired (module docstring, "Turns"); ``inf``

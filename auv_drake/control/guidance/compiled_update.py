@@ -63,16 +63,16 @@ class CompiledPathUpdate:
         preview the QP uses (re-sampled in catch-up)."""
         H, out, catch_up, limits, qp = self.H, self.out, self._catch_up, self._limits, self._qp
         catch_up.start_step()
-        record, along_shift = True, 0.0
+        record = True
         while not assemble_path_qp(state, preview, current, plan_u, a_prev, sigma, catch_up.history, record,
-                                   along_shift, float(limits.a_min[0]),
+                                   float(limits.a_min[0]),
                                    limits.surge_cap(acquired, catch_up.lag_s > 0.0),
                                    limits.turn_speed_cap(preview, current, acquired, catch_up.lag_s > 0.0),
                                    self.constants,
                                    self.stage_move, qp.cost_maps, limits.lo, limits.hi, qp.rows, qp.row_lo,
                                    qp.row_hi, H, out):
             # catch-up: the history is recorded; the QP on the re-sampled preview
-            preview, along_shift = catch_up.from_history(state, preview)
+            preview = catch_up.from_history(state, preview, limits.catch_up_speed(state, preview, current, acquired))
             record = False
         return H, self.b, self.e0, self.nu_c, out[self.n_z + 8:], preview
 

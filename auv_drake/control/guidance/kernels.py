@@ -109,7 +109,7 @@ def _weighted_gram(Yt, weights, target, gram, linear):
 
 
 @_jit
-def assemble_path_qp(state, preview, current, plan_u, a_prev, sigma_in, history, record_history, along_shift,
+def assemble_path_qp(state, preview, current, plan_u, a_prev, sigma_in, history, record_history,
                      surge_floor, surge_cap, ground_speed_cap, constants, stage_move, cost_maps, box_lo,
                      box_hi, rows, row_lo, row_hi, H, out):
     """One step's QP of the path guidance into ``H``, ``out`` and the rows (module docstring).
@@ -121,11 +121,11 @@ def assemble_path_qp(state, preview, current, plan_u, a_prev, sigma_in, history,
     plan_u, a_prev, sigma_in, history
         The guidance memory: the previous plan's surge (N), command (3) and integral states (3), and
         the reference history (newest first).
-    record_history, along_shift
+    record_history
         With ``record_history``: shift ``history`` by one sample, record ``preview[0]`` as the newest
         and, when the vehicle is more than ``along_track_error_max`` behind it, return ``False`` at
         once (nothing else written: the caller re-samples the preview for the catch-up and calls
-        again without ``record_history``). ``along_shift``: the catch-up shift of the along-track term.
+        again without ``record_history``).
     surge_floor, surge_cap, ground_speed_cap, box_lo, box_hi
         The surge floor and cap through the water, the cap over ground at which the yaw-rate bound holds
         the preview's tightest turn, and the command box (``n_z`` each, over ground); its surge entries
@@ -309,7 +309,6 @@ def assemble_path_qp(state, preview, current, plan_u, a_prev, sigma_in, history,
     for i in (1, 2):
         excess = e0[i] - min(max(e0[i], -approach_max), approach_max)
         offset[i] -= excess
-    offset[0] += along_shift
     # H = 2 YᵀWY + H_moves, b = 2 (YᵀW (y0 + offset) − B_lᵀR_a a_r − DᵀR_Δ[:, :3] a_prev)
     target = np.empty(5 * n)
     for r in range(5 * n):

@@ -273,8 +273,9 @@ class UnderactuatedGuidance(SolverChainOwner):
         if not self._initialised:
             self._plan_u[:] = max(float(state[5]), MIN_LINEARISATION_SPEED)
         if self.reference:
-            preview, along_shift = self._catch_up.preview(state, preview)
-            H, b, e0, nu_c = self._assemble_reference(state, preview, current, along_shift)
+            preview = self._catch_up.preview(
+                state, preview, self._limits.catch_up_speed(state, preview, current, self._acquired))
+            H, b, e0, nu_c = self._assemble_reference(state, preview, current)
             self._limit_surge(float(nu_c[0]), preview, current)
         else:  # the same, in one compiled call (history, surge limits through the water included)
             H, b, e0, nu_c, self._sigma, preview = self._compiled.assemble(state, preview, current, self._plan_u,
@@ -300,13 +301,13 @@ class UnderactuatedGuidance(SolverChainOwner):
         return v_d
 
     def _assemble_reference(self, state: np.ndarray, preview: np.ndarray, current: np.ndarray,
-                            along_shift: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The numpy path of the step's update: ``(H, b, e_0, ν_c)``, ``σ`` and the pitch rows
         updated (what :func:`~auv_drake.control.guidance.kernels.assemble_path_qp` computes)."""
         Y, y0, a_ref, e0, pitch = self.prediction(state, preview, current)
         nu_c = body_current_velocity(state[:5], current)  # (u_c, v_c, w_c, 0, 0) in body axes
         self._sigma = self._qp.integrate(self._sigma, e0, self._a_prev, state, self.period)
-        H, b = self._qp.assemble_cost(Y, y0, a_ref, e0, self._sigma, along_shift, self._a_prev)
+        H, b = self._qp.assemble_cost(Y, y0, a_ref, e0, self._sigma, self._a_prev)
         self._qp.set_pitch_rows(self._limits.lo, self._limits.hi, *pitch, preview[1:, 3])
         return H, b, e0, nu_c[:3]
 

@@ -130,10 +130,10 @@ class PathQp:
         return sigma
 
     def assemble_cost(self, Y: np.ndarray, y0: np.ndarray, a_ref: np.ndarray, e0: np.ndarray, sigma: np.ndarray,
-             along_shift: float, a_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+             a_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(H, b)`` of the step's cost from the prediction ``y = y0 + Y z``, the feed-forward
-        ``a_ref``, the measured error ``e0``, the integral states, the catch-up shift of the
-        along-track term and the previous command (module docstring)."""
+        ``a_ref``, the measured error ``e0``, the integral states and the previous command (module
+        docstring)."""
         offset = np.zeros(5)
         offset[:3] = self.kappa * sigma
         # approach: the cross-track and vertical errors beyond ``approach_error_max_m`` are not priced
@@ -141,7 +141,6 @@ class PathQp:
         # it can still turn out of (module docstring, "Approach")
         excess = e0[1:3] - np.clip(e0[1:3], -self.approach_max, self.approach_max)
         offset[1:3] -= excess
-        offset[0] += along_shift  # catch-up: the along-track term held at its bound
         target = y0 + np.tile(offset, self.horizon)
         YW = Y.T * self.W
         H = 2.0 * (YW @ Y) + self.H_moves
