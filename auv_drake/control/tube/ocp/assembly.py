@@ -26,6 +26,7 @@ from auv_drake.control.tube.ocp import kernels
 from auv_drake.control.tube.ocp.bounds import FlexibleBounds, RigidBounds, StageBounds, StartupBounds
 from auv_drake.control.tube.ocp.condenser import Condenser
 from auv_drake.control.tube.ocp.cost import TrackingCost
+from auv_drake.control.tube.ocp.kernel_records import ChannelQpModel, ChannelStepInputs, QpBuffers, StageBoundArrays
 from auv_drake.control.tube.ocp.layout import RowLayout
 
 __all__ = ["AssembledQp", "QpAssembler", "AssemblerFactory", "CompiledAssembler", "NumpyAssembler",
@@ -105,13 +106,19 @@ class CompiledAssembler:
         self._n, self._horizon = n, N
         self._no_speeds = np.zeros(N)
         self._no_speeds.setflags(write=False)
-        self._model = (condenser.coefficients, condenser.feature_offsets, condenser.scheduled,
-                       np.asarray(cost.Q, float), cost.weights, 2.0 * cost.R, layout.F, layout.f, layout.offsets,
-                       *base_bounds[2:])
+        model = ChannelQpModel(coefficients=condenser.coefficients, feature_offsets=condenser.feature_offsets,
+                               scheduled=condenser.scheduled, state_weights=np.asarray(cost.Q, float),
+                               stage_weights=cost.weights, twice_increment_weight=2.0 * cost.R,
+                               facet_normals=layout.F, facet_offsets=layout.f, row_offsets=layout.offsets,
+                               input_bound=base_bounds[2], rate_bound=base_bounds[3])
         self._E = np.empty((n * N, N + 1))
         self._H, self._b = cost.H, cost.b
-        self._buffers = (self._E, cost.H, cost.b, layout.A, layout.lo, layout.hi)
-        self._flexible_scratch = (np.empty((N + 1, n)), np.empty((N + 1, n)), np.empty(N), np.empty(N))
+        buffers = QpBuffers(condensed_prediction=self._E, hessian=cost.H, gradient=cost.b, constraint_matrix=layout.A,
+                            lower=layout.lo, upper=layout.hi)
+        flexible_scratch = StageBoundArrays(state_lower=np.empty((N + 1, n)), state_upper=np.empty((N + 1, n)),
+                                            input_max=np.empty(N), rate_max=np.empty(N))
+        # the kernels take each record as the plain tuple of its fields (kernel_records: typed in C, any layout)
+        self._model, self._buffers, self._flexible_scratch = tuple(model), tuple(buffers), tuple(flexible_scratch)
 
     def assemble(self, provider: BoundsProvider, s0: float, measured: np.ndarray | None, x0: np.ndarray,
                  plan_x: np.ndarray, u_prev: float, x_d: np.ndarray, speeds: np.ndarray | None,
@@ -119,16 +126,19 @@ class CompiledAssembler:
         """:meth:`QpAssembler.assemble`; flexible bounds from ``s_0 > 0`` are computed in the same
         call, into scratch arrays (only the levels ``s`` leave it)."""
         x_s = np.empty(self._n)
-        call = (x0, plan_x, shift, self._no_speeds if speeds is None else speeds, known, u_prev, x_d,
-                applied_prev is not None, float(feedback), 0.0 if applied_prev is None else float(applied_prev))
+        step = tuple(ChannelStepInputs(initial_state=x0, previous_plan_states=plan_x, shift_plan=shift,
+                                       stage_speeds=self._no_speeds if speeds is None else speeds,
+                                       known_acceleration=known, previous_input=u_prev, target_state=x_d,
+                                       has_stage0_rows=applied_prev is not None, feedback=float(feedback),
+                                       previous_applied_input=0.0 if applied_prev is None else float(applied_prev)))
         if isinstance(provider, FlexibleBounds) and provider.compiled and provider.computes(s0):
             s = np.empty(self._horizon + 1)
-            feasible, rows_ok = kernels.assemble_flexible(*provider.kernel_constants, *self._model, float(s0), *call,
-                                                          s, *self._flexible_scratch, x_s, *self._buffers)
+            feasible, rows_ok = kernels.assemble_flexible(provider.kernel_constants, self._model, float(s0), step, s,
+                                                          self._flexible_scratch, x_s, self._buffers)
             return AssembledQp(self._E, x_s, self._H, self._b, s, feasible, rows_ok)
         bounds = provider(s0, measured)
-        rows_ok = kernels.assemble(*self._model, *call, bounds.x_lo, bounds.x_hi, bounds.u_max, bounds.du_max, x_s,
-                                   *self._buffers)
+        stage_bounds = (bounds.x_lo, bounds.x_hi, bounds.u_max, bounds.du_max)  # a StageBoundArrays
+        rows_ok = kernels.assemble(self._model, step, stage_bounds, x_s, self._buffers)
         return AssembledQp(self._E, x_s, self._H, self._b, bounds.s, bounds.feasible, rows_ok)
 
 

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from auv_drake.control.tube.ocp import kernels
+from auv_drake.control.tube.ocp.kernel_records import FlexibleTubeConstants
 from auv_drake.synthesis.results import Tightening, TubeTable
 
 __all__ = ["StageBounds", "StartupBounds", "startup_guard", "RigidBounds", "FlexibleBounds", "NominalBox",
@@ -280,11 +281,14 @@ class FlexibleBounds:
         self._floored = not (self.rate_floor == 0.0 and self.rate_slope == 0.0)
         self._upper_clamp = None if box is None else np.append(box.upper, box.input_max)
         rho, const, powers = self._constants
-        self.kernel_constants = (rho, const, np.array(powers, float), self._coefficients, self._base, self.du_max,
-                                 self._floored, box is not None,
-                                 np.full(n, -np.inf) if box is None else np.ascontiguousarray(box.lower, float),
-                                 np.full(n + 1, np.inf) if box is None else self._upper_clamp)
-        """The arguments of :func:`~auv_drake.control.tube.ocp.kernels.flexible_bounds` after ``s0``."""
+        self.kernel_constants = tuple(FlexibleTubeConstants(
+            contraction=rho, recursion_constant=const, power_coefficients=np.array(powers, float),
+            column_coefficients=self._coefficients, column_base=self._base, rate_max=self.du_max,
+            rate_floored=self._floored, box_clamped=box is not None,
+            box_lower=np.full(n, -np.inf) if box is None else np.ascontiguousarray(box.lower, float),
+            box_upper=np.full(n + 1, np.inf) if box is None else self._upper_clamp))
+        """The :class:`~auv_drake.control.tube.ocp.kernel_records.FlexibleTubeConstants` of the compiled
+        flexible bounds, as the plain tuple the kernels take."""
 
     def rate_tightening(self, s: np.ndarray) -> np.ndarray:
         """``max(c_Δ s, ē₀ + (ē − ē₀) s)`` per stage: the bound of ``|K Δz|`` for ``z ∈ sΩ``."""
@@ -344,7 +348,7 @@ class FlexibleBounds:
         if not self.compiled:
             return self._from_levels(self.levels(s0))
         s, x_lo, x_hi, u_max, du_max = self.empty()
-        feasible = kernels.flexible_bounds(float(s0), *self.kernel_constants, s, x_lo, x_hi, u_max, du_max)
+        feasible = kernels.flexible_bounds(float(s0), self.kernel_constants, s, (x_lo, x_hi, u_max, du_max))
         return StageBounds(x_lo, x_hi, u_max, du_max, s, feasible)
 
 

@@ -19,66 +19,30 @@ block-bidiagonal system of eq. (15) in place of ``dtrsm``, the Gram blocks of eq
 block-diagonal weight, the rows. Results equal the numpy path to rounding (different
 associations of the same sums, ≈ 1e-16 relative).
 
-The kernels write into buffers the caller allocated once: those the solver chain reads
-(``RowLayout.A``/``lo``/``hi``, ``TrackingCost.H``/``b``) and ``E``. Each public kernel has one
-explicit signature, compiled when this module is imported: a call's inputs of any layout and write
-flag, the constants and buffers of a channel OCP in C order. Every call runs the same machine code
-and no call compiles. The machine code is cached beside this module (``cache=True``); numba uses
-its user-wide cache directory (or ``NUMBA_CACHE_DIR``) when the package directory is read-only,
-and compiles in every process when nothing is writable (:func:`_jit`).
+The kernels take a few records of :mod:`~auv_drake.control.tube.ocp.kernel_records`, each as the
+plain tuple of its fields, and write into buffers the caller allocated once (``QpBuffers``: those
+the solver chain reads, ``RowLayout.A``/``lo``/``hi`` and ``TrackingCost.H``/``b``, and ``E``).
+Each public kernel has one explicit signature, compiled when this module is imported: a call's
+inputs of any layout and write flag, the constants and buffers of a channel OCP in C order. Every
+call runs the same machine code and no call compiles. The machine code is cached beside this
+module (:func:`~auv_drake.control.tube.ocp.kernel_records.jit`), rebuilt when the records changed.
 """
 
 from __future__ import annotations
 
-import warnings
-from collections.abc import Callable
-
 import numpy as np
-from numba import njit, types
+from numba import types
+from numba.core.dispatcher import Dispatcher
+
+from auv_drake.control.tube.ocp import kernel_records as records
+from auv_drake.control.tube.ocp.kernel_records import jit as _jit
 
 __all__ = ["assemble", "assemble_flexible", "flexible_bounds", "HORNER"]
 
+_bool, _f64, _in1, _out1 = records.BOOL, records.F64, records.IN1, records.OUT1
+
 HORNER = (1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 1.0 / 2.0, 1.0)
 """``1/(i+1)!`` for ``i = 4 … 0``: the Horner coefficients of ``Γ Y`` (the first one starts ``V``)."""
-
-
-def _array(ndim: int, dtype: types.Type = types.float64, readonly: bool = False, layout: str = "A") -> types.Array:
-    """An array type of the signatures: any layout for a call's inputs (views, copies and read-only
-    arrays all convert to it), C order for the constants and buffers a channel OCP allocates once."""
-    return types.Array(dtype, ndim, layout, readonly=readonly)
-
-
-_OPTIONS = {"error_model": "numpy"}
-"""IEEE division (no ``ZeroDivisionError`` paths: every divisor is checked before it is used)."""
-
-
-def _jit(*signature: types.Type) -> Callable[[Callable], Callable]:
-    """``njit(*signature, cache=True)``, or without the on-disk cache where numba has nowhere to write it.
-
-    numba caches beside this module, else in its user-wide cache directory (or ``NUMBA_CACHE_DIR``);
-    with none of them writable (a read-only install for a user without a cache directory) it raises
-    at decoration. The kernels are then compiled in every process that imports them (a few seconds).
-    """
-
-    def decorate(func: Callable) -> Callable:
-        try:
-            return njit(*signature, cache=True, **_OPTIONS)(func)
-        except RuntimeError as error:  # numba.core.caching: "cannot cache function …: no locator available"
-            if "locator" not in str(error):
-                raise
-            warnings.warn("numba cannot cache the channel-OCP kernels (no writable cache directory): they are "
-                          "compiled in every process; set NUMBA_CACHE_DIR to a writable directory to keep them",
-                          RuntimeWarning, stacklevel=1)
-            return njit(*signature, **_OPTIONS)(func)
-
-    return decorate
-
-
-_in1, _in2 = (_array(d, readonly=True) for d in (1, 2))  # a call's inputs
-_const1, _const2, _const3 = (_array(d, readonly=True, layout="C") for d in (1, 2, 3))  # built once
-_out1, _out2 = (_array(d, layout="C") for d in (1, 2))  # outputs
-_index = _array(1, types.int64, readonly=True, layout="C")
-_f64, _bool = types.float64, types.boolean
 
 
 @_jit()
@@ -291,60 +255,42 @@ def _write_rows(E: np.ndarray, x_s: np.ndarray, u_prev: float, x_lo: np.ndarray,
     return u0_lo - u_prev <= u0_hi - u_prev and du0_lo <= du0_hi
 
 
-def _assemble_step(coefficients: np.ndarray, features: np.ndarray, scheduled: bool, Q: np.ndarray,
-                   weights: np.ndarray, two_r: float, F: np.ndarray, f: np.ndarray, offsets: np.ndarray,
-                   u_abs: float, du_abs: float, x0: np.ndarray, plan_x: np.ndarray, shift: bool,
-                   speeds: np.ndarray, known: np.ndarray, u_prev: float, x_d: np.ndarray, has_stage0: bool,
-                   feedback: float, applied_prev: float, x_lo: np.ndarray, x_hi: np.ndarray, u_max: np.ndarray,
-                   du_max: np.ndarray, x_s: np.ndarray, E: np.ndarray, H: np.ndarray, b: np.ndarray, A: np.ndarray,
-                   lo: np.ndarray, hi: np.ndarray) -> bool:  # pragma: no cover - compiled
+def _assemble_step(model: tuple, step: tuple, bounds: tuple, x_s: np.ndarray,
+                   buffers: tuple) -> bool:  # pragma: no cover - compiled
     """One step's QP: linearisation, condensing, steady state, cost and rows; ``False`` if a stage-0
     row is empty.
 
-    Parameters
-    ----------
-    coefficients, features, scheduled
-        ``C_f`` of ``Y = Σ_f φ_f C_f`` (``(n_f, n, n + 2)``), the offsets of the features in ``φ``,
-        and whether the speed features enter (:class:`~auv_drake.control.tube.ocp.condenser.Condenser`).
-    Q, weights, two_r
-        Cost (eqs. 13/37): the diagonal of ``Q``, the stage blocks of ``2W`` and ``2R``
-        (:class:`~auv_drake.control.tube.ocp.cost.TrackingCost`).
-    F, f, offsets
-        Terminal facets and the first row of each row group (:class:`~auv_drake.control.tube.ocp.layout.RowLayout`).
-    u_abs, du_abs
-        The original input and rate bounds (of the stage-0 rows on the actual input).
-    x0, plan_x, shift, speeds, known
-        The linearisation point (eq. 12): ``x̄_0``, the previous plan ``(N + 1, n)`` read shifted
-        (``plan_x[k + 1]`` at stage ``k ≥ 1``) or not, the stage speeds ``(N,)`` (read only when
-        ``scheduled``) and the known acceleration ``(n,)``.
-    u_prev, x_d
-        ``ū_{−1}`` and the target.
-    has_stage0, feedback, applied_prev
-        The exact stage-0 rows on the actual input ``τ_0 = ū_0 + feedback``
-        (:meth:`ChannelOcp.solve <auv_drake.control.tube.channel_ocp.ChannelOcp.solve>`): ``|τ_0| ≤ u_abs``,
-        ``|τ_0 − applied_prev| ≤ du_abs`` and ``|ū_0| ≤ u_max[0]``.
-    x_lo, x_hi, u_max, du_max
-        The mode's stage bounds (:class:`~auv_drake.control.tube.ocp.bounds.StageBounds`); the steady
-        state's input bound is ``u_max[N − 1]``.
-    x_s, E, H, b, A, lo, hi
-        Outputs: the steady state, ``[x_free | G]`` ``(n N, N + 1)``, and the QP (``H[:N, :N]``,
-        ``b[:N]``, every row but ``σ ≥ 0``; the other entries are left as they are).
+    ``model``, ``step``, ``bounds`` and ``buffers`` are a ``ChannelQpModel``, ``ChannelStepInputs``,
+    ``StageBoundArrays`` and ``QpBuffers`` (:mod:`~auv_drake.control.tube.ocp.kernel_records`, their
+    fields); ``x_s`` is the steady state (output). The exact stage-0 rows on the actual input
+    ``τ_0 = ū_0 + feedback`` (:meth:`ChannelOcp.solve <auv_drake.control.tube.channel_ocp.ChannelOcp.solve>`):
+    ``|τ_0| ≤ input_bound``, ``|τ_0 − previous_applied_input| ≤ rate_bound`` and ``|ū_0| ≤ u_max[0]``.
     """
+    model, step = records.ChannelQpModel(*model), records.ChannelStepInputs(*step)  # the fields by name
+    bounds, buffers = records.StageBoundArrays(*bounds), records.QpBuffers(*buffers)
+    x0, plan_x, u_prev, u_max = step.initial_state, step.previous_plan_states, step.previous_input, bounds.input_max
+    E = buffers.condensed_prediction
     N, n = plan_x.shape[0] - 1, x0.shape[0]
     lin = np.empty((N, n, n + 2))
-    _linearise(coefficients, features, scheduled, x0, plan_x, shift, speeds, known, lin)
+    _linearise(model.coefficients, model.feature_offsets, model.scheduled, x0, plan_x, step.shift_plan,
+               step.stage_speeds, step.known_acceleration, lin)
     _condense(lin, x0, u_prev, E)
-    _steady_state(lin, x_d, Q, u_max[N - 1], x_s)
-    _cost(E, x_d, x_s, weights, two_r, H, b)
+    _steady_state(lin, step.target_state, model.state_weights, u_max[N - 1], x_s)
+    _cost(E, step.target_state, x_s, model.stage_weights, model.twice_increment_weight, buffers.hessian,
+          buffers.gradient)
     u0_lo = u0_hi = du0_lo = du0_hi = 0.0
+    has_stage0 = step.has_stage0_rows
     if has_stage0:
+        u_abs, du_abs, feedback, applied_prev = (model.input_bound, model.rate_bound, step.feedback,
+                                                 step.previous_applied_input)
         u_nominal = u_max[0]
         u0_lo = max(-u_abs - feedback, -u_nominal)
         u0_hi = min(u_abs - feedback, u_nominal)
         du0_lo = applied_prev - du_abs - feedback - u_prev
         du0_hi = applied_prev + du_abs - feedback - u_prev
-    return _write_rows(E, x_s, u_prev, x_lo, x_hi, u_max, du_max, F, f, offsets, has_stage0, u0_lo, u0_hi,
-                       du0_lo, du0_hi, A, lo, hi)
+    return _write_rows(E, x_s, u_prev, bounds.state_lower, bounds.state_upper, u_max, bounds.rate_max,
+                       model.facet_normals, model.facet_offsets, model.row_offsets, has_stage0, u0_lo, u0_hi,
+                       du0_lo, du0_hi, buffers.constraint_matrix, buffers.lower, buffers.upper)
 
 
 _assemble = _jit()(_assemble_step)  # untyped: inlined into assemble_flexible
@@ -368,13 +314,14 @@ _levels = _jit()(_tube_levels)  # untyped: inlined into the flexible bounds
 
 
 @_jit()
-def _flexible_bounds(s0: float, rho: float, const: float, powers: np.ndarray, coefficients: np.ndarray,
-                     base: np.ndarray, du_max: float, floored: bool, clamped: bool, lower: np.ndarray,
-                     upper: np.ndarray, s: np.ndarray, x_lo: np.ndarray, x_hi: np.ndarray, u_out: np.ndarray,
-                     du_out: np.ndarray) -> bool:  # pragma: no cover - compiled
+def _flexible_bounds(s0: float, constants: tuple, s: np.ndarray, bounds: tuple) -> bool:  # pragma: no cover
     """:func:`flexible_bounds` (its docstring)."""
+    tube, bounds = records.FlexibleTubeConstants(*constants), records.StageBoundArrays(*bounds)  # the fields by name
+    coefficients, base, lower, upper = tube.column_coefficients, tube.column_base, tube.box_lower, tube.box_upper
+    floored, clamped, du_max = tube.rate_floored, tube.box_clamped, tube.rate_max
+    x_lo, x_hi, u_out, du_out = bounds.state_lower, bounds.state_upper, bounds.input_max, bounds.rate_max
     N1, n = x_lo.shape[0], x_lo.shape[1]
-    _levels(s0, rho, const, powers, s)
+    _levels(s0, tube.contraction, tube.recursion_constant, tube.power_coefficients, s)
     feasible = True
     for k in range(N1):
         sk = s[k]
@@ -402,18 +349,8 @@ def _flexible_bounds(s0: float, rho: float, const: float, powers: np.ndarray, co
     return feasible
 
 
-# argument groups of the public signatures: the constants of one channel OCP (built once), one
-# call's inputs, the bounds, the outputs (x_s new per call, then the buffers)
-_MODEL = (_const3, _index, _bool, _const1, _const3, _f64, _const2, _const1, _index, _f64, _f64)
-_CALL = (_in1, _in2, _bool, _in1, _in1, _f64, _in1, _bool, _f64, _f64)
-_BOUNDS = (_in2, _in2, _in1, _in1)
-_QP = (_out1, _out2, _out2, _out1, _out2, _out1, _out1)
-_TUBE = (_f64, _f64, _const1, _const1, _const1, _f64, _bool, _bool, _const1, _const1)
-_TUBE_OUT = (_out1, _out2, _out2, _out1, _out1)
-
-
-assemble = _jit(_bool(*_MODEL, *_CALL, *_BOUNDS, *_QP))(_assemble_step)
-"""One step's QP (:func:`_assemble_step`, typed: compiled at import)."""
+assemble = _jit(_bool(records.MODEL, records.STEP, records.BOUNDS, _out1, records.BUFFERS))(_assemble_step)
+"""One step's QP, ``assemble(model, step, bounds, x_s, buffers)`` (:func:`_assemble_step`, typed: at import)."""
 
 
 tube_levels = _jit(types.none(_f64, _f64, _f64, _in1, _out1))(_tube_levels)
@@ -421,47 +358,42 @@ tube_levels = _jit(types.none(_f64, _f64, _f64, _in1, _out1))(_tube_levels)
 flexible tube, also behind :func:`~auv_drake.control.tube.ocp.bounds.tube_recursion`."""
 
 
-@_jit(_bool(_f64, *_TUBE, *_TUBE_OUT))
-def flexible_bounds(s0: float, rho: float, const: float, powers: np.ndarray, coefficients: np.ndarray,
-                    base: np.ndarray, du_max: float, floored: bool, clamped: bool, lower: np.ndarray,
-                    upper: np.ndarray, s: np.ndarray, x_lo: np.ndarray, x_hi: np.ndarray, u_out: np.ndarray,
-                    du_out: np.ndarray) -> bool:  # pragma: no cover - compiled
-    """Eqs. (38)–(39) from ``s_0``: the levels ``s`` and the stage bounds; ``True`` iff non-empty.
+@_jit(_bool(_f64, records.TUBE, _out1, records.BOUNDS_OUT))
+def flexible_bounds(s0: float, constants: tuple, s: np.ndarray, bounds: tuple) -> bool:  # pragma: no cover
+    """Eqs. (38)–(39) from ``s_0``: the levels ``s`` and the stage ``bounds`` (a ``StageBoundArrays``,
+    outputs); ``True`` iff non-empty.
 
-    ``s_{k+1} = ρ s_k + const + Σ_i a_i s_k^{i+1}`` (:func:`~auv_drake.control.tube.ocp.bounds.tube_recursion`,
-    ``powers`` the ``a_i``); every column is ``base + coefficient · s_k``: ``x_lo + c_x s``,
-    ``x_hi − c_x s``, ``u_max − c_u s``, the rate tightening ``c_Δ s`` and its floor
-    ``ē₀ + (ē − ē₀) s`` (taken when ``floored``); with ``clamped`` the state rows are intersected
-    with ``[lower, upper[:n]]`` and the input bound with ``upper[n]``
-    (:class:`~auv_drake.control.tube.ocp.bounds.FlexibleBounds`, whose ``kernel_constants`` are the
-    arguments from ``rho`` to ``upper``).
+    ``s_{k+1} = ρ s_k + const + Σ_i a_i s_k^{i+1}`` (:func:`~auv_drake.control.tube.ocp.bounds.tube_recursion`);
+    every column is ``base + coefficient · s_k``: ``x_lo + c_x s``, ``x_hi − c_x s``, ``u_max − c_u s``,
+    the rate tightening ``c_Δ s`` and its floor ``ē₀ + (ē − ē₀) s`` (taken when ``rate_floored``);
+    with ``box_clamped`` the state rows are intersected with ``[box_lower, box_upper[:n]]`` and the
+    input bound with ``box_upper[n]``. ``constants`` is a ``FlexibleTubeConstants``
+    (:attr:`FlexibleBounds.kernel_constants <auv_drake.control.tube.ocp.bounds.FlexibleBounds.kernel_constants>`).
     """
-    return _flexible_bounds(s0, rho, const, powers, coefficients, base, du_max, floored, clamped, lower, upper,
-                            s, x_lo, x_hi, u_out, du_out)
+    return _flexible_bounds(s0, constants, s, bounds)
 
 
-@_jit(types.UniTuple(_bool, 2)(*_TUBE, *_MODEL, _f64, *_CALL, *_TUBE_OUT, *_QP))
-def assemble_flexible(rho: float, const: float, powers: np.ndarray, tube_coefficients: np.ndarray,
-                      base: np.ndarray, du_abs_max: float, floored: bool, clamped: bool, lower: np.ndarray,
-                      upper: np.ndarray, coefficients: np.ndarray, features: np.ndarray, scheduled: bool,
-                      Q: np.ndarray, weights: np.ndarray, two_r: float, F: np.ndarray, f: np.ndarray,
-                      offsets: np.ndarray, u_abs: float, du_abs: float, s0: float, x0: np.ndarray,
-                      plan_x: np.ndarray, shift: bool, speeds: np.ndarray, known: np.ndarray, u_prev: float,
-                      x_d: np.ndarray, has_stage0: bool, feedback: float, applied_prev: float, s: np.ndarray,
-                      x_lo: np.ndarray, x_hi: np.ndarray, u_max: np.ndarray, du_max: np.ndarray, x_s: np.ndarray,
-                      E: np.ndarray, H: np.ndarray, b: np.ndarray, A: np.ndarray, lo: np.ndarray,
-                      hi: np.ndarray) -> tuple[bool, bool]:  # pragma: no cover - compiled
-    """:func:`flexible_bounds` from ``s0``, then :func:`assemble` on those bounds, in one call:
-    ``(bounds non-empty, stage-0 rows non-empty)``.
+@_jit(types.UniTuple(_bool, 2)(records.TUBE, records.MODEL, _f64, records.STEP, _out1, records.BOUNDS_OUT, _out1,
+                               records.BUFFERS))
+def assemble_flexible(constants: tuple, model: tuple, s0: float, step: tuple, s: np.ndarray, bounds: tuple,
+                      x_s: np.ndarray, buffers: tuple) -> tuple[bool, bool]:  # pragma: no cover - compiled
+    """:func:`flexible_bounds` from ``s0`` into ``s`` and ``bounds``, then :func:`assemble` on those
+    bounds, in one call: ``(bounds non-empty, stage-0 rows non-empty)``.
 
     The flexible mode from a measured ``s_0 > 0`` (eqs. 38–39) computes its bounds every step; this
-    is then the step's only compiled call. Arguments: the flexible constants, those of
-    :func:`assemble` with ``s0`` before the call's inputs and the bounds ``(s, x_lo, x_hi, u_max,
-    du_max)`` as outputs.
+    is then the step's only compiled call.
     """
-    feasible = _flexible_bounds(s0, rho, const, powers, tube_coefficients, base, du_abs_max, floored, clamped, lower,
-                                upper, s, x_lo, x_hi, u_max, du_max)
-    rows_ok = _assemble(coefficients, features, scheduled, Q, weights, two_r, F, f, offsets, u_abs, du_abs, x0,
-                        plan_x, shift, speeds, known, u_prev, x_d, has_stage0, feedback, applied_prev, x_lo, x_hi,
-                        u_max, du_max, x_s, E, H, b, A, lo, hi)
+    feasible = _flexible_bounds(s0, constants, s, bounds)
+    rows_ok = _assemble(model, step, bounds, x_s, buffers)
     return feasible, rows_ok
+
+
+@_jit(types.int64())
+def _compiled_layout() -> int:  # pragma: no cover - compiled
+    """The record layout this machine code was compiled against (``kernel_records.LAYOUT_FINGERPRINT``)."""
+    return records.LAYOUT_FINGERPRINT
+
+
+if _compiled_layout() != records.LAYOUT_FINGERPRINT:  # a cache of other records (numba watches this file only)
+    for _kernel in [value for value in globals().values() if isinstance(value, Dispatcher)]:
+        _kernel.recompile()  # in definition order: the helpers' caches are flushed before the kernels compile
