@@ -16,6 +16,7 @@ from auv_drake.control.tube.channel_qp import MODES
 from auv_drake.control.tube.ocp import kernels
 from auv_drake.control.tube.ocp.assembly import CompiledAssembler, NumpyAssembler
 from auv_drake.control.tube.ocp.bounds import FlexibleBounds, NominalBox
+from auv_drake.control.tube.ocp.kernel_records import LAYOUT_FINGERPRINT, QpBuffers, record_type
 from auv_drake.model.vehicle import load_vehicle
 
 T = 0.05
@@ -156,6 +157,16 @@ def test_one_compiled_signature_takes_any_layout() -> None:
     assert again.u0 == first.u0 and np.array_equal(again.plan_x, first.plan_x)
     for kernel in (kernels.assemble, kernels.assemble_flexible, kernels.flexible_bounds):
         assert len(kernel.signatures) == 1, kernel
+
+
+def test_records_fix_the_kernels_argument_layout() -> None:
+    """A record's signature type is given field by field in the record's order; the cached machine code
+    was compiled against the records as they are (else the import rebuilt it)."""
+    types = dict.fromkeys(QpBuffers._fields, kernels.records.OUT1)
+    assert len(record_type(QpBuffers, **types)) == len(QpBuffers._fields)
+    with pytest.raises(TypeError, match="QpBuffers"):
+        record_type(QpBuffers, **dict(reversed(types.items())))
+    assert kernels._compiled_layout() == LAYOUT_FINGERPRINT
 
 
 @pytest.mark.slow

@@ -26,7 +26,7 @@ from auv_drake.control.tube.ocp import kernels
 from auv_drake.control.tube.ocp.bounds import FlexibleBounds, RigidBounds, StageBounds, StartupBounds
 from auv_drake.control.tube.ocp.condenser import Condenser
 from auv_drake.control.tube.ocp.cost import TrackingCost
-from auv_drake.control.tube.ocp.kernel_records import ChannelQpModel, ChannelStepInputs, QpBuffers, StageBoundArrays
+from auv_drake.control.tube.ocp.kernel_records import ChannelQpModel, QpBuffers, StageBoundArrays
 from auv_drake.control.tube.ocp.layout import RowLayout
 
 __all__ = ["AssembledQp", "QpAssembler", "AssemblerFactory", "CompiledAssembler", "NumpyAssembler",
@@ -126,11 +126,9 @@ class CompiledAssembler:
         """:meth:`QpAssembler.assemble`; flexible bounds from ``s_0 > 0`` are computed in the same
         call, into scratch arrays (only the levels ``s`` leave it)."""
         x_s = np.empty(self._n)
-        step = tuple(ChannelStepInputs(initial_state=x0, previous_plan_states=plan_x, shift_plan=shift,
-                                       stage_speeds=self._no_speeds if speeds is None else speeds,
-                                       known_acceleration=known, previous_input=u_prev, target_state=x_d,
-                                       has_stage0_rows=applied_prev is not None, feedback=float(feedback),
-                                       previous_applied_input=0.0 if applied_prev is None else float(applied_prev)))
+        # the fields of a ChannelStepInputs, in order (a record built by keyword would cost ≈ 2 µs more a call)
+        step = (x0, plan_x, shift, self._no_speeds if speeds is None else speeds, known, u_prev, x_d,
+                applied_prev is not None, float(feedback), 0.0 if applied_prev is None else float(applied_prev))
         if isinstance(provider, FlexibleBounds) and provider.compiled and provider.computes(s0):
             s = np.empty(self._horizon + 1)
             feasible, rows_ok = kernels.assemble_flexible(provider.kernel_constants, self._model, float(s0), step, s,

@@ -1,12 +1,12 @@
 """The argument records of the compiled channel-OCP kernels (:mod:`~auv_drake.control.tube.ocp.kernels`),
 their types in the kernels' signatures and how the kernels are compiled (:func:`jit`).
 
-Each record is a ``NamedTuple`` built once by its owner (the step's :class:`ChannelStepInputs` every
-call) and passed to a kernel as the plain tuple of its fields, ``tuple(record)``; the kernel reads
-the fields by name (``ChannelQpModel(*model).coefficients``, free in compiled code). A plain tuple
-is typed in numba's C dispatcher and converts its arrays of any layout or write flag to the one
-signature; a ``NamedTuple`` is typed in Python on every call (≈ 2 µs more per record) and converts
-none of them.
+Each record is a ``NamedTuple`` built by its owner (once; the step's :class:`ChannelStepInputs`
+every call) and passed to a kernel as the plain tuple of its fields, ``tuple(record)``; the kernel
+reads the fields by name (``ChannelQpModel(*model).coefficients``, free in compiled code). numba
+types a plain tuple in its C dispatcher and converts its arrays of any layout or write flag to the
+one signature; a ``NamedTuple`` argument it types in Python on every call (≈ 0.5 µs per field,
+≈ 20 µs per call of ``assemble_flexible``) and converts none of its arrays.
 
 numba's cache watches only the file of a compiled function: the kernels' machine code is
 compiled against these records' field order, which :data:`LAYOUT_FINGERPRINT` stands for; the
