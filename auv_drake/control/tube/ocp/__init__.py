@@ -8,6 +8,7 @@
 - :mod:`.solvers`: the solver chain (active set → Clarabel → OSQP → shifted plan);
 - :mod:`.kernels`: the compiled assembly (linearisation to rows in one numba call, and the flexible
   bounds), tested against the numpy methods of the parts above;
+- :mod:`.kernel_records`: the kernels' named argument records and their types in the signatures;
 - :mod:`.assembly`: the two assemblers a channel OCP is given, the compiled kernel and the numpy
   reference.
 """
