@@ -150,10 +150,16 @@ class CommandLimits:
         the speed through the water, and a head current would otherwise raise the speed through the
         water above the cap that keeps start-up inside the surge state box, or a floor over ground
         hold the vehicle faster than the path needs. ``ground_speed_cap``: :meth:`turn_speed_cap`."""
-        low = max(self.surge_speed_min, float(self.a_min[0]) + surge_current)
-        high = min(self.surge_speed_max, self.surge_cap(acquired, catching_up) + surge_current, ground_speed_cap)
+        low, high = self._surge_bounds(surge_current, acquired, catching_up, ground_speed_cap)
         self.lo[0::3] = low  # the Drake box gets them when a Drake solver runs
         self.hi[0::3] = max(high, low)
+
+    def _surge_bounds(self, surge_current: float, acquired: bool, catching_up: bool,
+                      ground_speed_cap: float) -> tuple[float, float]:
+        """The surge floor and cap over ground (the cap before it is raised to the floor)."""
+        low = max(self.surge_speed_min, float(self.a_min[0]) + surge_current)
+        high = min(self.surge_speed_max, self.surge_cap(acquired, catching_up) + surge_current, ground_speed_cap)
+        return low, high
 
     def surge_cap(self, acquired: bool, catching_up: bool) -> float:
         """The cap of the surge command through the water: ``surge_command_max``, or in catch-up once
@@ -167,9 +173,8 @@ class CommandLimits:
         theta, psi = float(state[3]), float(state[4])
         surge_current = (math.cos(theta) * (math.cos(psi) * float(current[0]) + math.sin(psi) * float(current[1]))
                          - math.sin(theta) * float(current[2]))
-        low = max(self.surge_speed_min, float(self.a_min[0]) + surge_current)
-        high = min(self.surge_speed_max, self.surge_cap(acquired, True) + surge_current,
-                   self.turn_speed_cap(preview, current, acquired, True))
+        low, high = self._surge_bounds(surge_current, acquired, True,
+                                       self.turn_speed_cap(preview, current, acquired, True))
         return max(high, low)
 
     def turn_speed_cap(self, preview: np.ndarray, current: np.ndarray, acquired: bool, catching_up: bool) -> float:
