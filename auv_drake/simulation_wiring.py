@@ -30,6 +30,7 @@ def add_sensors(builder: DiagramBuilder, scenario: Scenario,
     config = scenario.sensors
     if not config.measured:
         return state, {}
+    from auv_drake.model.sensors import averaging_weight
     from auv_drake.systems.sensors import Ahrs, DeadReckoning, DepthSensor, DvlBottomTrack, MeasuredState
 
     period = scenario.simulation.control_period_s
@@ -52,17 +53,24 @@ def add_sensors(builder: DiagramBuilder, scenario: Scenario,
         sources["attitude"], sources["rates"] = ahrs.GetOutputPort("attitude"), ahrs.GetOutputPort("rates")
     if config.depth.enabled:
         sources["depth"] = add("depth_sensor", DepthSensor(period, config.depth)).GetOutputPort("depth")
+    fused_depth = None  # the navigation's depth, fused from the depth sensor and the vertical rate
     if config.navigation.enabled:
+        fuse = "depth" in sources and config.navigation.depth_time_constant_s > 0.0
+        gain = averaging_weight(period, config.navigation.depth_time_constant_s) if fuse else None
         navigation = add("dead_reckoning", DeadReckoning(period, initial[:3], initial[5:8], "velocity" in sources,
-                                                         "attitude" in sources))
+                                                         "attitude" in sources, depth_gain=gain))
         sources["position"] = navigation.GetOutputPort("position")
+        fused_depth = navigation.GetOutputPort("depth") if fuse else None
     assembler = add("measured_state", MeasuredState(period, initial[5:8], config.dvl.enabled, config.ahrs.enabled,
                                                     config.depth.enabled, config.navigation.enabled))
     for system in (systems.get("dead_reckoning"), assembler):
         for name, port in sources.items():
             if system is not None and system.HasInputPort(name):
-                use_pings = name == "velocity" and system is systems.get("dead_reckoning")
-                builder.Connect(pings if use_pings else port, system.GetInputPort(name))
+                if system is systems.get("dead_reckoning"):
+                    port = pings if name == "velocity" else port
+                elif name == "depth" and fused_depth is not None:
+                    port = fused_depth
+                builder.Connect(port, system.GetInputPort(name))
     return assembler.GetOutputPort("measured_state"), systems
 
 

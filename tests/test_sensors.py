@@ -10,13 +10,16 @@ import pytest
 from pydrake.systems.analysis import Simulator
 
 from auv_drake.config import ConfigError
+from auv_drake.model.dynamics import rotation_earth_from_body
 from auv_drake.model.sensors import (
     AhrsConfig,
     DepthConfig,
     DvlConfig,
     SensorsConfig,
+    averaging_weight,
     dead_reckon,
     dead_reckoning_drift_rate,
+    depth_fusion_step,
 )
 from auv_drake.scenario import load_scenario
 from auv_drake.simulation import build_diagram, simulate
@@ -167,6 +170,71 @@ def test_dead_reckoning_system_matches_the_pure_integration() -> None:
     out = _samples(system, "position", 60, states)
     expected = dead_reckon(STATE[:3], states[:-1, 3:5], states[:-1, 5:8], PERIOD)[:, :2]
     np.testing.assert_allclose(out, expected, rtol=0.0, atol=1e-12)
+
+
+def _fused_depth(gain: float, depth: np.ndarray, rate: np.ndarray, start: float) -> np.ndarray:
+    estimate, out = start, []
+    for k in range(len(depth)):
+        estimate = depth_fusion_step(estimate, rate[k - 1] if k else 0.0, depth[k], gain, PERIOD if k else 0.0)
+        out.append(estimate)
+    return np.array(out)
+
+
+def test_depth_fusion_filters_the_depth_noise_at_its_predicted_level() -> None:
+    rng = np.random.default_rng(3)
+    steps, sigma_z, sigma_rate, climb = 6000, 0.01, 0.01, -0.1
+    true = 5.0 + climb * PERIOD * np.arange(steps)
+    depth = true + sigma_z * rng.standard_normal(steps)
+    rate = climb + sigma_rate * rng.standard_normal(steps)
+    gain = averaging_weight(PERIOD, 0.5)
+    error = (_fused_depth(gain, depth, rate, 5.0) - true)[200:]
+    keep = (1.0 - gain) ** 2
+    predicted = math.sqrt(gain / (2.0 - gain) * sigma_z**2 + keep / (1.0 - keep) * (sigma_rate * PERIOD) ** 2)
+    assert abs(error.std() / predicted - 1.0) < 0.15, (error.std(), predicted)
+    assert error.std() < 0.3 * sigma_z
+    assert abs(error.mean()) < 0.1 * sigma_z  # no lag on a steady climb: the rate carries it
+    # a constant rate bias b leaves b T (1 - K) / K
+    biased = (_fused_depth(gain, true, np.full(steps, climb + 0.02), 5.0) - true)[200:]
+    np.testing.assert_allclose(biased, 0.02 * PERIOD * (1.0 - gain) / gain, rtol=1e-6)
+    # negative control: K = 1 is the raw sensor
+    np.testing.assert_allclose(_fused_depth(1.0, depth, rate, 5.0), depth, rtol=0.0, atol=1e-15)
+
+
+def test_dead_reckoning_fuses_the_depth_sensor_as_the_pure_step() -> None:
+    rng = np.random.default_rng(5)
+    states = np.tile(STATE, (80, 1))
+    states[:, 3] = 0.1  # climbing at 1.05 m/s under 0.1 rad of pitch
+    depth = STATE[2] + 0.01 * rng.standard_normal(80)
+    gain = averaging_weight(PERIOD, 0.5)
+    system = DeadReckoning(PERIOD, STATE[:3], STATE[5:8], velocity=False, attitude=False, depth_gain=gain)
+    simulator = Simulator(system)
+    context = simulator.get_mutable_context()
+    system.GetInputPort("state").FixValue(context, states[0])
+    system.GetInputPort("depth").FixValue(context, depth[:1])
+    simulator.Initialize()
+    rows = []
+    for k in range(80):
+        simulator.AdvanceTo(k * PERIOD)
+        rows.append(system.GetOutputPort("depth").Eval(context)[0])
+        system.GetInputPort("depth").FixValue(context, depth[k:k + 1])
+    rate = np.array([(rotation_earth_from_body(0.1, STATE[4]) @ STATE[5:8])[2]] * 80)
+    # the output at t_k is the prediction from the fused estimate at t_{k-1}
+    fused = _fused_depth(gain, depth, rate, STATE[2])
+    np.testing.assert_allclose(rows[1:], fused[:-1] + PERIOD * rate[:-1], rtol=0.0, atol=1e-12)
+    with pytest.raises(ValueError, match="depth_gain"):
+        DeadReckoning(PERIOD, STATE[:3], STATE[5:8], depth_gain=0.0)
+
+
+def test_navigation_depth_is_fused_in_the_closed_loop() -> None:
+    sensors = {"depth": {"enabled": True, "noise_std_m": 0.01}, "navigation": {"enabled": True}}
+    errors = {}
+    for tau in (0.5, 0.0):
+        scenario = load_scenario("paper", {"sensors": {**sensors, "navigation": {"enabled": True,
+                                                                                 "depth_time_constant_s": tau}}})
+        log = simulate(scenario, "mpc", duration_s=6.0)
+        errors[tau] = np.std(log.signals["measured_state"][20:, 2] - log.state[20:, 2])
+    assert errors[0.0] > 0.008  # the raw sensor's 1 cm
+    assert errors[0.5] < 0.4 * errors[0.0], errors
 
 
 def test_bad_sensor_configuration_is_named() -> None:

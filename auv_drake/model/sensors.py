@@ -40,6 +40,7 @@ __all__ = [
     "dead_reckoning_step",
     "dead_reckon",
     "dead_reckoning_drift_rate",
+    "depth_fusion_step",
 ]
 
 _NONNEGATIVE = {"nonnegative": True}
@@ -217,13 +218,24 @@ class NavigationConfig:
     walk of the white noise (``σ_v T √k``, 2 cm after 100 s at 1 cm/s): a DVL-aided REMUS drifts
     0.1–1 % of the distance between fixes; the defaults (0.2 % scale, no heading bias) give 0.2 %.
 
+    With the depth sensor on, the navigation also fuses depth (:func:`depth_fusion_step`): the
+    dead-reckoned vertical position, pulled to the depth sensor with the time constant
+    ``depth_time_constant_s``, as an AUV's navigation filter blends its pressure sensor with the
+    vertical velocity. At the benchmark noise (1 cm of depth, 1 cm/s of DVL) and ``τ = 0.5 s`` the
+    depth error is ≈ 0.25 cm against the sensor's 1 cm, and a rate bias ``b`` (a pitch bias
+    ``b_θ`` gives ``b ≈ u b_θ``) shifts it by ``b τ``: 1 cm at 1.2 m/s and 1° of pitch bias.
+
     Attributes
     ----------
     enabled
         Navigate by dead reckoning; off: the controllers read the true ``(x, y)``.
+    depth_time_constant_s
+        ``τ`` of the depth fusion (s); 0: the controllers read the depth sensor's raw sample.
+        Ignored when the depth sensor is off.
     """
 
     enabled: bool = False
+    depth_time_constant_s: float = field(default=0.5, metadata=_NONNEGATIVE)
 
 
 @dataclass(frozen=True)
@@ -319,3 +331,32 @@ def dead_reckoning_drift_rate(scale_bias: float, heading_bias_rad: float) -> flo
     """
     gain = 1.0 + float(scale_bias)
     return float(np.sqrt(max(gain * gain - 2.0 * gain * np.cos(float(heading_bias_rad)) + 1.0, 0.0)))
+
+
+def depth_fusion_step(depth_estimate: float, vertical_rate: float, measured_depth: float, gain: float,
+                      dt: float) -> float:
+    """One step of the navigation's depth fusion: ``ẑ_k = ẑ_k⁻ + K (z_m,k − ẑ_k⁻)`` with the
+    dead-reckoned prediction ``ẑ_k⁻ = ẑ_{k−1} + dt ż_{k−1}``.
+
+    A complementary filter: the depth sensor's white noise ``σ_z`` passes scaled by
+    ``sqrt(K / (2 − K))`` (0.23 at ``K = 0.095``, ``τ = 0.5 s``, ``dt = 0.05 s``), the vertical rate's
+    noise ``σ_ż`` integrates to ``σ_ż dt / sqrt(K (2 − K))`` instead of a random walk, and a constant
+    rate bias ``b`` leaves ``b dt (1 − K) / K ≈ b τ``.
+
+    Parameters
+    ----------
+    depth_estimate
+        ``ẑ_{k−1}`` (m).
+    vertical_rate
+        ``ż_{k−1}``: the earth-frame vertical rate ``(R(θ̂, ψ̂) v̂)_z`` of the step's start (m/s).
+    measured_depth
+        ``z_m,k`` (m); NaN: no correction (the prediction is returned).
+    gain
+        ``K`` in ``[0, 1]``, ``1 − e^{−dt/τ}`` (:func:`averaging_weight`).
+    dt
+        Step (s).
+    """
+    predicted = float(depth_estimate) + float(dt) * float(vertical_rate)
+    if not np.isfinite(measured_depth):
+        return predicted
+    return predicted + float(gain) * (float(measured_depth) - predicted)

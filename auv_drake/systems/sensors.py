@@ -30,6 +30,7 @@ from auv_drake.model.sensors import (
     ahrs_measurement,
     averaging_weight,
     bottom_track,
+    depth_fusion_step,
     depth_measurement,
     sample,
 )
@@ -258,8 +259,10 @@ class DeadReckoning(LeafSystem):
         - state
         - velocity (with the DVL)
         - attitude (with the AHRS)
+        - depth (with depth fusion)
         output_ports:
         - position
+        - depth (with depth fusion)
 
     At each ``t_k`` the update stores ``p̂_k`` and the earth-frame rate ``R(θ̂_k, ψ̂_k) v̂_k``, with the
     measured attitude and DVL velocity (the true ones from ``state`` when those ports are not
@@ -267,6 +270,10 @@ class DeadReckoning(LeafSystem):
     ``t_{k+1}`` it is the forward-Euler step from the samples at ``t_k`` (no direct feedthrough). A
     dropped DVL sample (NaN) is replaced by the last valid one and counted (:meth:`dropouts`).
     The integration starts from ``initial_position``, the known initial fix.
+
+    With ``depth_gain`` the vertical position is fused with the depth sensor's sample at each
+    ``t_k`` (:func:`auv_drake.model.sensors.depth_fusion_step`) and output on ``depth`` (1: ``ẑ``),
+    extrapolated with the vertical rate as the horizontal position is.
 
     Parameters
     ----------
@@ -278,19 +285,29 @@ class DeadReckoning(LeafSystem):
         ``(u, v, w)`` held before the first valid DVL sample.
     velocity, attitude
         Declare the measured ``velocity`` / ``attitude`` ports.
+    depth_gain
+        ``K`` of the depth fusion in ``(0, 1]``: declare the ``depth`` input (the depth sensor) and
+        output; None: no depth fusion.
     """
 
     def __init__(self, period: float, initial_position: np.ndarray, initial_velocity: np.ndarray,
-                 velocity: bool = True, attitude: bool = True) -> None:
+                 velocity: bool = True, attitude: bool = True, depth_gain: float | None = None) -> None:
         super().__init__()
         self._period = float(period)
+        if depth_gain is not None and not 0.0 < depth_gain <= 1.0:
+            raise ValueError(f"depth_gain: must lie in (0, 1], got {depth_gain!r}")
+        self._depth_gain = depth_gain
         # position (3), earth-frame rate (3), t_k, last valid body velocity (3), dropouts
         initial = np.concatenate([np.asarray(initial_position, float)[:3], np.zeros(3), [0.0],
                                   np.asarray(initial_velocity, float)[:3], [0.0]])
         self._index = self.DeclareDiscreteState(BasicVector(initial))
         self._inputs = _MeasuredInputs(self, velocity, attitude)
-        self.DeclareVectorOutputPort("position", 2, self._calc, prerequisites_of_calc={
-            self.time_ticket(), self.discrete_state_ticket(self._index)})
+        tickets = {self.time_ticket(), self.discrete_state_ticket(self._index)}
+        self.DeclareVectorOutputPort("position", 2, self._calc, prerequisites_of_calc=tickets)
+        self._depth = None
+        if depth_gain is not None:
+            self._depth = self.DeclareVectorInputPort("depth", 1)
+            self.DeclareVectorOutputPort("depth", 1, self._calc_depth, prerequisites_of_calc=tickets)
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
 
     def _position(self, context: Context) -> np.ndarray:
@@ -300,12 +317,19 @@ class DeadReckoning(LeafSystem):
     def _calc(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self._position(context)[:2])
 
+    def _calc_depth(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(self._position(context)[2:3])
+
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         values = context.get_discrete_state(self._index).get_value()
         _, attitude, velocity, dropped = self._inputs.read(context, values[7:10])
         rate = rotation_earth_from_body(float(attitude[0]), float(attitude[1])) @ velocity
+        position = self._position(context)
+        if self._depth is not None:  # the prediction p̂_k⁻ corrected by the depth sample at t_k
+            position[2] = depth_fusion_step(values[2], values[5], float(self._depth.Eval(context)[0]),
+                                            self._depth_gain, context.get_time() - values[6])
         discrete_state.set_value(self._index, np.concatenate([
-            self._position(context), rate, [context.get_time()], velocity, [values[10] + float(dropped)]]))
+            position, rate, [context.get_time()], velocity, [values[10] + float(dropped)]]))
 
     def dropouts(self, context: Context) -> int:
         """Steps that dead-reckoned on a held DVL sample (this system's context)."""
