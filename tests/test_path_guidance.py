@@ -7,6 +7,7 @@ The paper's literal guidance (``guidance.model: paper``) fails it on the helix; 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -323,6 +324,41 @@ def test_catch_up_stays_on_the_bends_of_a_sine(vehicle, reference):
     assert min(lags) > 0.0  # in catch-up throughout
     assert guidance.qp_failures == 0
     assert max(distance) < 0.02
+
+
+@pytest.mark.parametrize("reference", [False, True])
+@pytest.mark.parametrize("release_m, held_at_top", [(None, True), (1.5, False)])
+def test_catch_up_hands_over_to_the_timetable_below_the_certified_top(vehicle, reference, release_m, held_at_top):
+    """Released 3 m behind its timed point on a 1 m/s line, the vehicle catches up at the certified
+    top (1.08 m/s) and the timed reference takes over once the lag is below ``catch_up_release_m``
+    (5 cm): the surge command never leaves the certified window and the lag closes to a few
+    centimetres. Negative control: released at ``along_track_error_max_m`` (1.5 m) the QP meets a
+    1.5 m along-track error and the timetable's surge cap (1.15 m/s) in one step, and flies at that
+    cap, above the window where the tube engages, for seconds."""
+    scenario = load_scenario("helix")
+    law = scenario.guidance.underactuated
+    if release_m is not None:
+        law = dataclasses.replace(law, catch_up_release_m=release_m)
+    config = dataclasses.replace(scenario.guidance, underactuated=law)
+    period = scenario.simulation.control_period_s
+    guidance = UnderactuatedGuidance(config, vehicle, period, initial_speed=np.array([1.0, 0, 0, 0, 0]),
+                                     yaw_rate_max=0.08, rudder_max=float(scenario.actuators.magnitude()[1]),
+                                     surge_min=0.6, surge_max=1.08, reference=reference)
+    grid = law.prediction_period_s * np.arange(sum(law.move_blocks) + 1)
+    state = np.zeros(STATE_SIZE)
+    state[0], state[5] = -3.0, 1.0
+    commands, lags = [], []
+    for k in range(int(60.0 / period)):
+        v_d = guidance.step(state, _sine_preview(period * k + grid, 1.0, 0.0, 0.0), np.zeros(3))
+        state[5] += period / law.response_time_s[0] * (v_d[0] - state[5])
+        state[0] += period * state[5]
+        commands.append(v_d[0])
+        lags.append(period * k + period - state[0])
+    assert guidance.path_acquired and guidance.qp_failures == 0
+    assert abs(lags[-1]) < 0.05
+    above_top_s = period * np.count_nonzero(np.array(commands[int(1.0 / period):]) > 1.08 + 1e-6)
+    assert (above_top_s == 0.0) == held_at_top, above_top_s
+    assert held_at_top or above_top_s > 5.0
 
 
 class _HeadingTube:

@@ -50,8 +50,10 @@ class UnderactuatedGuidanceConfig:
     the vehicle's capability (:mod:`~auv_drake.control.guidance.command_limits`, "Capability"):
     ``|r| ≤ c_r f_δ δ̄ u`` (the steady turn the rudder holds at ``f_δ`` of its limit ``δ̄`` and speed
     ``u``) and ``|r| ≤ f_box r̄`` (``r̄`` the heading state box). ``along_track_error_max_m``: beyond this
-    lag behind the timed point the guidance tracks the path from the point that far ahead of the vehicle
-    (m; :mod:`~auv_drake.control.guidance.catch_up`), from the past reference samples of the last
+    lag behind the timed point the guidance tracks the path from the vehicle's own projection onto it
+    (m; :mod:`~auv_drake.control.guidance.catch_up`), until the lag is below ``catch_up_release_m``
+    (the hand-over back to the timed reference then steps the along-track error by at most that much),
+    from the past reference samples of the last
     ``catch_up_history_s`` seconds (a vehicle further behind tracks from the oldest sample, a point
     ahead of it: 40 s covers the lag of a release 5 m and 90° off a 15 m helix; 10 s did not, and the
     vehicle flew straight outside the circle).
@@ -79,6 +81,7 @@ class UnderactuatedGuidanceConfig:
     turn_rudder_fraction: float = field(default=0.75, metadata={"positive": True})
     turn_box_fraction: float = field(default=0.8, metadata={"positive": True})
     along_track_error_max_m: float = field(default=1.5, metadata={"positive": True})
+    catch_up_release_m: float = field(default=0.05, metadata={"positive": True})
     approach_error_max_m: float = field(default=3.0, metadata={"positive": True})
     catch_up_history_s: float = field(default=40.0, metadata={"nonnegative": True})
     acquired_error_max_m: float = field(default=0.25, metadata={"positive": True})

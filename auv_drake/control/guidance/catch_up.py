@@ -25,8 +25,16 @@ curvature term ``r_r e_y`` of ``ė_x`` (:mod:`~auv_drake.control.guidance.path_p
 QP buy along-track progress with cross-track error: the vehicle flew ≈ 0.1 m inside every bend of a
 sine and never came within the acquisition threshold (``docs/decisions-control.md``, "Catch-up at the
 vehicle's pace"). ``ρ`` is kept within ``[0.25, (λ + N h) / N h]`` so the last stage stays inside the
-preview. Within ``along_track_error_max_m`` (every shipped scenario after its start-up) the timed
-reference is used unchanged.
+preview, and, with the catch-up speed above the path's, the preview closes the lag over the horizon.
+Within ``along_track_error_max_m`` (every shipped scenario after its start-up) the timed reference is
+used unchanged.
+
+Hand-over: once engaged, the catch-up stays engaged until the lag is below ``catch_up_release_m``
+(5 cm), a latch kept in the guidance's memory (:attr:`CatchUpReference.engaged`). The timed reference
+then takes over with an along-track error of at most that much. Released at ``along_track_error_max_m``
+instead, the QP met a 1.5 m along-track error in one step and the surge cap of the timed reference:
+the surge jumped to its cap and the cross-track error kicked by up to 0.1 m on a straight line
+(``docs/decisions-control.md``, "The catch-up's hand-over").
 
 :class:`CatchUpReference` holds the history (newest first; the compiled update records into the
 same array, :func:`~auv_drake.control.guidance.kernels.assemble_path_qp`) and the step's lag.
@@ -64,6 +72,15 @@ class CatchUpReference:
         """Samples recorded so far (at most :attr:`length`)."""
         self.lag_s = 0.0
         """The step's catch-up lag ``λ`` (s); zero on the timed reference."""
+        self.release = float(law.catch_up_release_m)
+        self.engaged = False
+        """Whether the catch-up is engaged (latched until the lag is below ``catch_up_release_m``)."""
+
+    @property
+    def threshold(self) -> float:
+        """The along-track lag (m) beyond which the step catches up: ``along_track_error_max_m``, or
+        ``catch_up_release_m`` while engaged (module docstring, "Hand-over")."""
+        return self.release if self.engaged else self.along_max
 
     def start_step(self) -> None:
         """Count the step's sample (recorded in :attr:`history`) and reset the lag."""
@@ -72,9 +89,9 @@ class CatchUpReference:
 
     def preview(self, state: np.ndarray, preview: np.ndarray, pace_speed: float) -> np.ndarray:
         """Record ``preview[0]`` in the reference history and return the preview the QP uses: the
-        timed preview, or, when the vehicle is more than ``along_track_error_max_m`` behind its timed
-        point, the path from the vehicle's projection onto it at the pace of ``pace_speed``, the
-        catch-up speed over ground (module docstring)."""
+        timed preview, or, when the vehicle is more than :attr:`threshold` behind its timed point,
+        the path from the vehicle's projection onto it at the pace of ``pace_speed``, the catch-up
+        speed over ground (module docstring)."""
         self.history[1:] = self.history[:-1]
         self.history[0] = preview[0]
         self.start_step()
@@ -87,8 +104,10 @@ class CatchUpReference:
         ct = np.cos(past[:, 3])
         tangent = np.stack([ct * np.cos(past[:, 4]), ct * np.sin(past[:, 4]), -np.sin(past[:, 3])], axis=1)
         along = np.einsum("ki,ki->k", tangent, state[:3] - past[:, :3])  # e_x to each past point
-        if along[0] >= -self.along_max:
+        if along[0] >= -self.threshold:
+            self.engaged = False
             return preview
+        self.engaged = True
         ahead = np.flatnonzero(along >= 0.0)
         if ahead.size == 0:
             lag_steps = float(count - 1)

@@ -14,7 +14,7 @@ import numpy as np
 
 from auv_drake.control.guidance.catch_up import CatchUpReference
 from auv_drake.control.guidance.command_limits import CommandLimits
-from auv_drake.control.guidance.kernels import assemble_path_qp, finish_path_step, path_qp_constants
+from auv_drake.control.guidance.kernels import CONSTANTS, assemble_path_qp, finish_path_step, path_qp_constants
 from auv_drake.control.guidance.path_prediction import PathPrediction
 from auv_drake.control.guidance.path_qp import PathQp
 
@@ -53,6 +53,7 @@ class CompiledPathUpdate:
         self.finish_constants = np.array([*limits.a_step, float(limits.capability), limits.turn_per_speed,
                                           model.k_v, model.k_w])
         self._limits, self._qp, self._catch_up = limits, qp, catch_up
+        self._threshold_index = CONSTANTS.index("along_track_error_max")
 
     def assemble(self, state: np.ndarray, preview: np.ndarray, current: np.ndarray, plan_u: np.ndarray,
                  a_prev: np.ndarray, sigma: np.ndarray, acquired: bool,
@@ -63,6 +64,7 @@ class CompiledPathUpdate:
         preview the QP uses (re-sampled in catch-up)."""
         H, out, catch_up, limits, qp = self.H, self.out, self._catch_up, self._limits, self._qp
         catch_up.start_step()
+        self.constants[self._threshold_index] = catch_up.threshold  # the kernel's catch-up test
         record = True
         while not assemble_path_qp(state, preview, current, plan_u, a_prev, sigma, catch_up.history, record,
                                    float(limits.a_min[0]),
@@ -74,6 +76,8 @@ class CompiledPathUpdate:
             # catch-up: the history is recorded; the QP on the re-sampled preview
             preview = catch_up.from_history(state, preview, limits.catch_up_speed(state, preview, current, acquired))
             record = False
+        if record:  # the kernel found the vehicle within the threshold: the timed reference
+            catch_up.engaged = False
         return H, self.b, self.e0, self.nu_c, out[self.n_z + 8:], preview
 
     def finish(self, z: np.ndarray, a_prev: np.ndarray, nu_c: np.ndarray, plan_u: np.ndarray) -> np.ndarray:

@@ -173,7 +173,8 @@ class UnderactuatedGuidance(SolverChainOwner):
         self._compiled = CompiledPathUpdate(self.period, self._path_model, limits, qp, self._catch_up)
         self.memory_layout = MemoryLayout([("a_prev", 3), ("v_d", 5), ("sigma", 3), ("plan_u", self.horizon),
                                            ("active_set", qp.n_rows), ("history", (self._catch_up.length, 6)),
-                                           ("history_count", ()), ("initialised", ()), ("acquired", ())])
+                                           ("history_count", ()), ("initialised", ()), ("acquired", ()),
+                                           ("catching_up", ())])
         """The fields of :meth:`get_memory`."""
         nu0 = np.zeros(5) if initial_speed is None else np.asarray(initial_speed, float)
         self._a_prev = nu0[np.asarray(COMMANDED)].copy()
@@ -200,14 +201,15 @@ class UnderactuatedGuidance(SolverChainOwner):
 
     def get_memory(self) -> np.ndarray:
         """Flat memory ``[a_prev (3), v_d (5), σ (3), plan surge (N), active set (n_z + N),
-        reference history (6 H), history count (1), initialised (1), path acquired (1)]``
+        reference history (6 H), history count (1), initialised (1), path acquired (1), catching up (1)]``
         (:attr:`memory_layout`)."""
         active = self._warm.get_memory() if self._warm is not None else np.zeros(self._qp.n_rows)
         return self.memory_layout.pack(a_prev=self._a_prev, v_d=self._v_d, sigma=self._sigma, plan_u=self._plan_u,
                                        active_set=active, history=self._catch_up.history,
                                        history_count=float(self._catch_up.count),
                                        initialised=1.0 if self._initialised else 0.0,
-                                       acquired=1.0 if self._acquired else 0.0)
+                                       acquired=1.0 if self._acquired else 0.0,
+                                       catching_up=1.0 if self._catch_up.engaged else 0.0)
 
     def set_memory(self, memory: np.ndarray) -> None:
         """Restore the memory written by :meth:`get_memory`."""
@@ -216,6 +218,7 @@ class UnderactuatedGuidance(SolverChainOwner):
         if self._warm is not None:
             self._warm.set_memory(f["active_set"])
         self._catch_up.history, self._catch_up.count = f["history"], int(f["history_count"])
+        self._catch_up.engaged = f["catching_up"] > 0.5
         self._initialised = f["initialised"] > 0.5
         acquired = f["acquired"] > 0.5
         if acquired != self._acquired:
