@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from auv_drake.cli import main
-from auv_drake.falsification.objective import VIOLATION_TOLERANCE, cross_track_errors, run_margins
+from auv_drake.falsification.objective import VIOLATION_TOLERANCE, cross_track_errors, margin_text, run_margins
 from auv_drake.falsification.outputs import write_scenario_yaml
 from auv_drake.falsification.search import search_worst
 from auv_drake.falsification.space import SearchBounds, search_space
@@ -175,6 +175,12 @@ def test_margins_of_a_constructed_run(paper_scenario, paper_design):
     record = run_margins(_log(scenario, velocity * 0 + [1.0, 0, 0, 0, 0], actuation), scenario, paper_design,
                          {"surge": 1.0, "heading": 0.0, "depth": 1.0})
     assert record["margin"] > 0 and record["channels"]["heading"]["counted"] is False
+
+
+def test_margin_text_reads_a_limit_reached_exactly_as_zero():
+    assert margin_text(-0.5 * VIOLATION_TOLERANCE) == "0.0000"
+    assert margin_text(-1e-9 - 1e-12) == "-0.0000"  # beyond the tolerance: a violation, signed
+    assert margin_text(-0.25) == "-0.2500" and margin_text(0.3) == "0.3000" and margin_text(None) == "n/a"
 
 
 def test_tube_margin_counts_tube_steps_only(paper_scenario, paper_design):

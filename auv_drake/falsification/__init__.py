@@ -25,7 +25,7 @@ from auv_drake.falsification.driver import (
     default_workers,
     run_falsification,
 )
-from auv_drake.falsification.objective import run_margins
+from auv_drake.falsification.objective import margin_text, run_margins
 from auv_drake.falsification.search import evaluate_scenario
 from auv_drake.falsification.space import SearchBounds, SearchSpace, search_space
 
@@ -115,7 +115,7 @@ def run_falsify_command(args: argparse.Namespace) -> int:
     margin = worst.get("margin")
     cross = worst.get("cross_track_max_m")
     print(f"falsify: {len(result.evaluations)} evaluations in {result.wall_time_s:.1f} s; smallest margin "
-          f"{'n/a' if margin is None else f'{margin:.4f}'} ({where.get('channel')} {where.get('row')}), "
+          f"{margin_text(margin)} ({where.get('channel')} {where.get('row')}), "
           f"cross-track {'n/a' if cross is None else f'{cross:.3f}'} m; wrote {result.out}/falsify.md, "
           "evaluations.json, worst.yaml, convergence.png")
     return 0

@@ -39,7 +39,7 @@ from auv_drake.scenario import Scenario, make_path_shape
 from auv_drake.simulation import SimulationLog
 
 __all__ = ["DIVERGED_MARGIN", "VIOLATION_TOLERANCE", "CHANNEL_ROWS", "ROW_KINDS", "ROW_LABELS", "TUBE_CONTROLLERS",
-           "cross_track_errors", "row_kind", "run_margins"]
+           "cross_track_errors", "margin_text", "row_kind", "run_margins"]
 
 CHANNEL_ROWS = {"surge": (0,), "heading": (1, 4), "depth": (2, 3)}  # indices into ν = (u, v, w, q, r)
 ROW_LABELS = {
@@ -55,6 +55,17 @@ VIOLATION_TOLERANCE = 1e-9
 #: Margin given to a non-finite sample (a diverged run): a finite number, so the search can rank it.
 DIVERGED_MARGIN = -10.0
 _INPUT = {"surge": 0, "heading": 1, "depth": 2}
+
+
+def margin_text(margin: float | None, digits: int = 4) -> str:
+    """A margin for a report: ``n/a`` for None, and a margin within :data:`VIOLATION_TOLERANCE` below
+    zero (a rate exactly at its limit) as ``0.0000``, not ``-0.0000``, since it is no violation."""
+    if margin is None:
+        return "n/a"
+    value = float(margin)
+    if -VIOLATION_TOLERANCE <= value < 0.0:
+        value = 0.0
+    return f"{value:.{digits}f}"
 
 
 def cross_track_errors(log: SimulationLog, scenario: Scenario, horizon_s: float = 20.0) -> np.ndarray:

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from auv_drake.analysis.json_io import json_text
-from auv_drake.falsification.objective import TUBE_CONTROLLERS, VIOLATION_TOLERANCE
+from auv_drake.falsification.objective import TUBE_CONTROLLERS, VIOLATION_TOLERANCE, margin_text
 from auv_drake.scenario import Scenario
 
 if TYPE_CHECKING:
@@ -41,9 +41,7 @@ OBJECTIVE_NOTE = (
 
 
 def _fmt(value: Any, digits: int = 4) -> str:
-    if value is None:
-        return "n/a"
-    return f"{float(value):.{digits}f}"
+    return margin_text(value, digits)
 
 
 def _where(entry: dict[str, Any]) -> str:
@@ -128,7 +126,7 @@ def summary_markdown(result: FalsifyResult, config: FalsifyConfig, command: str,
                 if value is not None:
                     rows[row] = min(rows.get(row, np.inf), value)
         for row, value in rows.items():
-            lines.append(f"| {channel} | {row} | {value:.4f} |")
+            lines.append(f"| {channel} | {row} | {margin_text(value)} |")
     if "preconditions" in worst and config.controller in TUBE_CONTROLLERS:
         pre = json_text(worst["preconditions"], indent=None)
         lines += ["", f"Certificate preconditions on the worst case's tube steps: `{pre}`."]

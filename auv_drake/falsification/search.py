@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from auv_drake.falsification.objective import DIVERGED_MARGIN, ROW_KINDS, run_margins
+from auv_drake.falsification.objective import DIVERGED_MARGIN, ROW_KINDS, margin_text, run_margins
 from auv_drake.falsification.space import SearchSpace
 from auv_drake.scenario import Scenario
 
@@ -129,7 +129,7 @@ def _evaluate_generation(todo: list[np.ndarray], generation: int, space: SearchS
         values.append(entry["margin"] if entry["margin"] is not None else 1.0)
         if bar is not None:
             known = [e["margin"] for e in evaluations if e["margin"] is not None]
-            bar.set_postfix_str(f"best margin {min(known) if known else float('nan'):.4f}")
+            bar.set_postfix_str(f"best margin {margin_text(min(known)) if known else 'n/a'}")
             bar.update(1)
     return values
 
