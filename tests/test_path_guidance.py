@@ -662,3 +662,9 @@ def test_integral_state_integrates_a_constant_cross_track_offset(vehicle):
     np.testing.assert_array_equal(plain.memory_layout.get(plain.get_memory(), "sigma"), np.zeros(3))
     assert commands[-1, 4] < plain_commands[-1, 4] - 1e-4
     assert guidance.qp_failures == 0
+
+
+def test_a_catch_up_release_beyond_its_engagement_is_named():
+    with pytest.raises(ConfigError, match=r"guidance\.underactuated\.catch_up_release_m"):
+        load_scenario("paper", {"guidance": {"underactuated": {"catch_up_release_m": 2.0}}})
+    assert load_scenario("paper", {"guidance": {"underactuated": {"catch_up_release_m": 1.5}}})

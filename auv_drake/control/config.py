@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from auv_drake.config import ConfigError
+
 __all__ = [
     "GuidanceConfig",
     "UnderactuatedGuidanceConfig",
@@ -86,6 +88,12 @@ class UnderactuatedGuidanceConfig:
     catch_up_history_s: float = field(default=40.0, metadata={"nonnegative": True})
     acquired_error_max_m: float = field(default=0.25, metadata={"positive": True})
     acquired_course_error_max_deg: float = field(default=5.0, metadata={"positive": True})
+
+    def __post_init__(self) -> None:
+        if self.catch_up_release_m > self.along_track_error_max_m:
+            raise ConfigError(f"guidance.underactuated.catch_up_release_m: the catch-up releases below the lag it "
+                              f"engages at (along_track_error_max_m = {self.along_track_error_max_m:g} m), got "
+                              f"{self.catch_up_release_m!r}")
 
 
 @dataclass(frozen=True)
