@@ -66,12 +66,15 @@ def run_headless(
     window: tuple[int, int] = (1280, 720),
     playback_s: float = 4.0,
     browser: str | None = None,
-    timeout_s: float = 120.0,
+    timeout_s: float = 600.0,
 ) -> subprocess.CompletedProcess[str]:
     """Load ``url`` in headless Chromium for ``playback_s`` of virtual time, with ``extra`` flags.
 
     Console messages are on the returned ``stderr`` (``--enable-logging=stderr``); use
-    ``--dump-dom`` (stdout) or ``--screenshot=FILE`` in ``extra`` to read the page.
+    ``--dump-dom`` (stdout) or ``--screenshot=FILE`` in ``extra`` to read the page. On a loaded
+    machine Chromium can take minutes for a recording, hence the generous ``timeout_s``; the
+    throw-away profile is removed even when Chromium's helper processes still write into it as the
+    run ends (which failed the browser tests on a machine running four jobs on two cores).
 
     Raises
     ------
@@ -81,7 +84,7 @@ def run_headless(
     executable = browser or find_browser()
     if executable is None:
         raise BrowserNotFoundError("no Chromium browser found (Debian: apt-get install chromium)")
-    with tempfile.TemporaryDirectory(prefix="auv-drake-chromium-") as profile:
+    with tempfile.TemporaryDirectory(prefix="auv-drake-chromium-", ignore_cleanup_errors=True) as profile:
         command = [
             executable,
             *HEADLESS_FLAGS,
