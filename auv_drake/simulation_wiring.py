@@ -63,13 +63,14 @@ def add_sensors(builder: DiagramBuilder, scenario: Scenario,
         fused_depth = navigation.GetOutputPort("depth") if fuse else None
     assembler = add("measured_state", MeasuredState(period, initial[5:8], config.dvl.enabled, config.ahrs.enabled,
                                                     config.depth.enabled, config.navigation.enabled))
-    for system in (systems.get("dead_reckoning"), assembler):
-        for name, port in sources.items():
-            if system is not None and system.HasInputPort(name):
-                if system is systems.get("dead_reckoning"):
-                    port = pings if name == "velocity" else port
-                elif name == "depth" and fused_depth is not None:
-                    port = fused_depth
+    # what each consumer reads: dead reckoning the DVL's pings and the raw depth, the assembler the
+    # (averaged) velocity and the navigation's fused depth
+    consumers = [(assembler, {**sources, **({"depth": fused_depth} if fused_depth is not None else {})})]
+    if "dead_reckoning" in systems:
+        consumers.append((systems["dead_reckoning"], {**sources, "velocity": pings}))
+    for system, inputs in consumers:
+        for name, port in inputs.items():
+            if system.HasInputPort(name):
                 builder.Connect(port, system.GetInputPort(name))
     return assembler.GetOutputPort("measured_state"), systems
 

@@ -40,10 +40,6 @@ OBJECTIVE_NOTE = (
     "with the water-relative surge speed in the certified speed range on (mpc, ilos-pid); negative = violated")
 
 
-def _fmt(value: Any, digits: int = 4) -> str:
-    return margin_text(value, digits)
-
-
 def _where(entry: dict[str, Any]) -> str:
     w = entry.get("worst") or {}
     t = w.get("time_s")
@@ -53,7 +49,7 @@ def _where(entry: dict[str, Any]) -> str:
 def worst_yaml_header(command: str, worst: dict[str, Any], duration: float, config: FalsifyConfig) -> str:
     """The comment at the top of ``worst.yaml``: the search command, the worst evaluation, how to rerun it."""
     return (f"Worst case found by: {command}\n"
-            f"evaluation {worst['index']}, margin {_fmt(worst['margin'])} ({_where(worst)}).\n"
+            f"evaluation {worst['index']}, margin {margin_text(worst['margin'])} ({_where(worst)}).\n"
             f"Rerun: auv-drake compare --scenario worst.yaml --duration {duration:g} "
             f"--controllers {config.controller}\n"
             f"(the design is that of '{config.scenario}': the plant's delta_cd, disturbance and current are in\n"
@@ -109,11 +105,11 @@ def summary_markdown(result: FalsifyResult, config: FalsifyConfig, command: str,
         "their periodic part only on the segment along the scenario's amplitude vector (docs/design.md §8.1, §11).",
         "", "## Worst case found", ""]
     margin = worst.get("margin")
-    lines.append(f"- Smallest margin **{_fmt(margin)}** ({_where(worst)}), evaluation {worst['index']}"
+    lines.append(f"- Smallest margin **{margin_text(margin)}** ({_where(worst)}), evaluation {worst['index']}"
                  f"{'; error: ' + worst['error'] if 'error' in worst else ''}.")
     lines.append(f"- Largest cross-track error (t ≥ {space.scenario.simulation.tracking_phase_start_s:g} s): worst "
-                 f"case {_fmt(worst.get('cross_track_max_m'))} m; over all evaluations "
-                 f"{_fmt(max((e.get('cross_track_max_m') or 0.0) for e in ran) if ran else None)} m.")
+                 f"case {margin_text(worst.get('cross_track_max_m'))} m; over all evaluations "
+                 f"{margin_text(max((e.get('cross_track_max_m') or 0.0) for e in ran) if ran else None)} m.")
     violated = [e for e in evals if e.get("margin") is not None and e["margin"] < -VIOLATION_TOLERANCE]
     lines.append(f"- Evaluations with a violation (margin < −1e-9): {len(violated)} of {len(evals)}; failed runs: "
                  f"{sum('error' in e for e in evals)}.")
@@ -143,12 +139,12 @@ def summary_markdown(result: FalsifyResult, config: FalsifyConfig, command: str,
               "`worst.yaml` is the evaluated plant on the nominal design (the found δ_CD, τ_d and current in its "
               f"`plant` section; `load_scenario` reloads it equal: {checks.get('yaml_reloads_equal', 'not checked')}).",
               f"- Replay on the design of `{config.scenario}` (what the search evaluated): margin "
-              f"{_fmt(checks.get('replay_margin'))}.",
+              f"{margin_text(checks.get('replay_margin'))}.",
               f"- `auv-drake compare --scenario worst.yaml --duration {duration:g} --controllers {config.controller}`: "
               "compare synthesises the file's design, the nominal one "
               f"({checks.get('rerun_design_is_nominal', 'not checked')}; certified fractions "
               f"{checks.get('rerun_certified_fractions')}); margin "
-              f"{_fmt(checks.get('rerun_margin'))}"
+              f"{margin_text(checks.get('rerun_margin'))}"
               + (f" ({checks['rerun_worst'].get('channel')} {checks['rerun_worst'].get('row')})"
                  if checks.get("rerun_worst") else "") + ".",
               "", "Files: `evaluations.json` (every evaluation), `worst.yaml`, `convergence.png`.", ""]
