@@ -8,6 +8,8 @@
 - a mission whose disturbance rows have their own frequencies and phases certifies heading ≥ 0.7
   and depth ≥ 0.9 with the defaults only, and a line in a 0.3 m/s cross current is certified instead
   of refused;
+- where one certificate carries the whole bound only in a small box, the search takes more speed cells
+  and a larger box (the nominal keeps the room the path's turns need);
 - a mission no tube fits is refused with a message that names the binding limit and the mission.
 """
 
@@ -140,6 +142,51 @@ def test_independent_rows_need_the_searched_design(independent_rows):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         assert synthesize(fixed).certified_fractions()["heading"] < 0.7
+
+
+SINE = {"shape": "paper_sine", "parameters": {"forward_speed_m_s": 1.0, "amplitude_m": 5.0,
+                                              "angular_frequency_rad_s": 0.1, "descent_rate_m_s": 0.01}}
+
+
+@pytest.fixture(scope="module")
+def sway_heavy_sine(tmp_path_factory):
+    """The paper's sine with independent rows, the sway row at 91 % of the paper's (a campaign draw)."""
+    path = _mission(tmp_path_factory.mktemp("m"), "sine-sway-heavy", vehicle={"delta_cd": -0.145},
+                    initial={"position_m": [0.16, -0.68, 0.83], "yaw_deg": 17.47}, reference=SINE,
+                    disturbance={"amplitude": [0.1476, 0.7163, 0.00952, 0.0015, 0.1997],
+                                 "angular_frequency_rad_s": [0.806, 0.992, 0.574, 0.875, 0.388],
+                                 "phase_rad": [5.067, 5.564, 4.927, 5.617, 2.342]})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return load_scenario(path), synthesize(load_scenario(path))
+
+
+def test_the_search_prefers_a_larger_box_in_more_cells_to_a_smaller_box_in_one(sway_heavy_sine):
+    """One certificate carries the whole bound only at 0.7 x the largest box, which leaves the nominal
+    |v| <= 0.030 m/s against the 0.026 m/s the sine's steady turns need; two cells carry it at 0.85 x."""
+    scenario, result = sway_heavy_sine
+    assert len(result.speed_cells) >= 2
+    box = result.speed_cells[0].heading.tightening.state_upper
+    largest = np.asarray(scenario.synthesis.heading_state_box)
+    assert box[0] >= 0.85 * largest[0] - 1e-9, box
+    for cell in result.speed_cells:
+        assert cell.heading.certified_fraction == 1.0 and cell.depth.certified_fraction == 1.0
+        assert cell.heading.nominal_box_upper[0] > 0.035, cell.heading.nominal_box_upper
+
+
+@pytest.mark.slow
+def test_the_larger_box_holds_the_sines_turns(sway_heavy_sine):
+    from auv_drake.metrics import compute_metrics
+    from auv_drake.simulation import simulate
+
+    scenario, synthesis = sway_heavy_sine
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        metrics = compute_metrics(simulate(scenario, "atmpc", 100.0, synthesis=synthesis), scenario)
+    assert metrics["constraint_violations"] == {"state": 0, "input": 0, "rate": 0}
+    # measured: 0.033 m; with the one-cell design at 0.7 x the box the nominal sat on its sway row
+    # at the sine's peaks and the steady cross-track reached 0.082 m
+    assert metrics["path_following"]["cross_track_steady_max_m"] < 0.05
 
 
 def test_a_strong_cross_current_is_certified_not_refused(tmp_path):

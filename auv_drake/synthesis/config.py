@@ -45,13 +45,14 @@ class SynthesisConfig:
     speed_cells
         Number of overlapping cells the schedule is split into, each with its own heading and depth
         certificate (``docs/design.md`` §11.1). Unset (default): chosen by the synthesis
-        (``docs/design.md`` §14) — the fewest cells, up to ``speed_cells_max``, whose slowest cell
-        certifies the whole bound; the search stops when one more cell lifts the slowest cell's
-        fraction by less than ``speed_cell_min_gain``. Cells are split at equal speed *ratios* (the
-        fins' force goes with ``u²``: the slow cells, the hardest, are narrow) and neighbours
-        overlap by twice the surge tube plus ``speed_cell_margin_m_s``, so that the surge nominal's
-        windows ``[lo + t_u, hi − t_u]`` of neighbouring cells overlap and the controller can move
-        between cells without leaving either certificate.
+        (``docs/design.md`` §14) together with the state boxes: the layout, up to
+        ``speed_cells_max`` cells, whose slowest cell certifies the whole bound with the largest
+        box, fewer cells on a tie; short of the whole bound, the search stops when one more cell
+        lifts the slowest cell's fraction by less than ``speed_cell_min_gain``. Cells are split at
+        equal speed *ratios* (the fins' force goes with ``u²``: the slow cells, the hardest, are
+        narrow) and neighbours overlap by twice the surge tube plus ``speed_cell_margin_m_s``, so
+        that the surge nominal's windows ``[lo + t_u, hi − t_u]`` of neighbouring cells overlap and
+        the controller can move between cells without leaving either certificate.
     speed_cell_margin_m_s
         How far the surge windows of neighbouring cells overlap (m/s; the band in which a switch is
         possible).
@@ -91,7 +92,8 @@ class SynthesisConfig:
         The channel state boxes ``|v| ≤ ·, |r| ≤ ·`` and ``|w| ≤ ·, |q| ≤ ·``. Unset (default):
         searched by the synthesis among ``state_box_scales`` times the largest boxes
         ``heading_state_box`` (0.08 m/s, 0.18 rad/s) and ``depth_state_box`` (0.02 m/s, 0.07 rad/s)
-        for the one that certifies most (``docs/design.md`` §14); the chosen box is in the result's
+        for the largest that certifies the whole bound, else the one that certifies most, with the
+        speed cells (``docs/design.md`` §14); the chosen box is in the result's
         ``tightening.state_lower/upper`` and in ``TubeSynthesis.design``.
     water_track_error_sigmas, estimate_error_without_water_track_m_s
         How ``current_estimate_error_m_s`` is derived when unset: with the water track, this many

@@ -62,14 +62,18 @@ def design_cells_and_boxes(vehicle: VehicleParameters, scenario: Scenario, speed
     Nothing to choose when one certificate over the whole schedule carries the whole bound in
     heading and depth. Otherwise, for one cell, two, … up to ``speed_cells_max`` (or only the
     scenario's ``speed_cells``): for every channel short of the whole bound, its state box is tried
-    at each of ``state_box_scales`` times the largest box (``<channel>_state_box``; a smaller box
-    shrinks the LDI and the ``δ_CD h(x̄)`` part of the bound but leaves less room for the nominal
-    and the tube, so the fraction has an interior optimum) on the *slowest* cell of the layout —
-    the hardest, as the fins' force goes with ``u²``. The first layout whose slowest cell carries
-    the whole bound is kept, else the one that carries most (the fewer cells, the larger box on a
-    tie); the search stops when one more cell lifts the slowest cell's fraction by less than
-    ``speed_cell_min_gain``. Each trial certifies one channel on one cell, searched around the whole
-    schedule's ``λ``; the box the previous layout chose is tried first.
+    at each of ``state_box_scales`` times the largest box (``<channel>_state_box``), largest first,
+    on the *slowest* cell of the layout — the hardest, as the fins' force goes with ``u²``. The
+    channel takes the largest box that carries the whole bound there, else the one that carries
+    most. A smaller box shrinks the LDI and the ``δ_CD h(x̄)`` part of the bound, so it certifies
+    more, but it leaves the nominal less room to turn (the sway row binds first in a turn: the
+    steady turn needs ``|v̄|`` in proportion to ``r̄``), and more cells narrow each cell's LDI, so
+    they certify a larger box. The layouts are ranked by the slowest cell's fraction, then by the
+    box (the smallest scale over the channels), then by fewer cells: once a layout carries the
+    whole bound, a further cell is tried only with the boxes larger than its own, and the search
+    stops at the first cell count that buys no larger box, at the largest box, or (short of the
+    whole bound) when one more cell lifts the fraction by less than ``speed_cell_min_gain``. Each
+    trial certifies one channel on one cell, searched around the whole schedule's ``λ``.
 
     ``trials`` collects every trial's tube by ``(channel, box, cell)``, for the caller to reuse.
     Returns the scenario with ``<channel>_state_max`` set where it was searched, and the count.
@@ -80,59 +84,70 @@ def design_cells_and_boxes(vehicle: VehicleParameters, scenario: Scenario, speed
     if not short:
         return scenario, int(fixed_count or 1)
     counts = range(1, int(cfg.speed_cells_max) + 1) if fixed_count is None else (int(fixed_count),)
-    best: tuple[float, int, dict[str, tuple[float, ...] | None]] | None = None
-    previous_boxes: dict[str, tuple[float, ...] | None] = {}
+    scales = sorted(cfg.state_box_scales, reverse=True)
+    # best layout: (fraction of the slowest cell, smallest box scale, count, boxes)
+    best: tuple[float, float, int, dict[str, tuple[float, ...] | None]] | None = None
     for count in counts:
         try:
             slowest = speed_cell_ranges(scenario, surge_tube, count)[0]
         except SynthesisError:
             break
+        carried = best is not None and best[0] >= 1.0
         boxes: dict[str, tuple[float, ...] | None] = {}
-        score = 1.0
+        fraction_min, scale_min = 1.0, scales[0]
         for name in short:
             field_name = f"{name}_state_max"
-            searched = getattr(cfg, field_name) is None
             largest = np.asarray(cfg.state_box(name))
-            boxes_tried: list[tuple[float, ...] | None] = (
-                [tuple(float(b) for b in scale * largest) for scale in sorted(cfg.state_box_scales, reverse=True)]
-                if searched else [None])
-            if name in previous_boxes and previous_boxes[name] in boxes_tried:  # the previous choice first
-                boxes_tried.remove(previous_boxes[name])
-                boxes_tried.insert(0, previous_boxes[name])
-            best_box: tuple[float, tuple[float, ...] | None] = (-1.0, None)
-            for box in boxes_tried:
-                trial = scenario if box is None else scenario.replace(synthesis=replace(cfg, **{field_name: box}))
-                if count == 1 and (box is None or trial.synthesis.state_box(name) == cfg.state_box(name)):
-                    fraction = whole[name].certified_fraction  # this very certificate is the whole schedule's
-                else:
-                    try:
-                        with warnings.catch_warnings():
-                            warnings.simplefilter("ignore", CertifiedFractionWarning)
-                            tube, _ = synthesize_channel(vehicle, trial, name, speed_change, slowest,
-                                                         hint=whole[name])
-                        trials[(name, trial.synthesis.state_box(name), slowest)] = tube
-                        fraction = tube.certified_fraction
-                    except SynthesisError:
-                        fraction = 0.0
-                if fraction > best_box[0] + 1e-3:
-                    best_box = (fraction, box)
+            if getattr(cfg, field_name) is not None:
+                candidates: list[tuple[float, tuple[float, ...] | None]] = [(scales[0], None)]
+            else:
+                candidates = [(scale, tuple(float(b) for b in scale * largest)) for scale in scales
+                              if not carried or scale > best[1] + 1e-9]  # a carried layout: larger boxes only
+            choice: tuple[float, float, tuple[float, ...] | None] = (-1.0, 0.0, None)
+            for scale, box in candidates:
+                fraction = _trial_fraction(vehicle, scenario, name, box, count, slowest, speed_change,
+                                           whole, trials)
+                if fraction > choice[0] + 1e-3:
+                    choice = (fraction, scale, box)
                 if fraction >= 1.0:
                     break
-            boxes[name] = best_box[1]
-            score = min(score, best_box[0])
-        previous_boxes = boxes
-        gain = score - best[0] if best is not None else 1.0
-        if best is None or score > best[0] + 1e-3:
-            best = (score, count, boxes)
-        if score >= 1.0 or (count > 2 and gain < cfg.speed_cell_min_gain):
-            break  # whole bound carried, or one more cell buys too little
+            boxes[name] = choice[2]
+            fraction_min, scale_min = min(fraction_min, choice[0]), min(scale_min, choice[1])
+        layout = (fraction_min, scale_min, count, boxes)
+        improved = best is None or fraction_min > best[0] + 1e-3 or (
+            fraction_min >= best[0] - 1e-3 and scale_min > best[1] + 1e-9)
+        gain = fraction_min - best[0] if best is not None else 1.0
+        if improved:
+            best = layout
+        if best[0] >= 1.0 and (best[1] >= scales[0] or (carried and not improved)):
+            break  # the whole bound at the largest box, or one more cell buys no larger box
+        if best[0] < 1.0 and count > 2 and gain < cfg.speed_cell_min_gain:
+            break  # short of the whole bound, and one more cell buys too little
     if best is None:
         return scenario, int(fixed_count or 1)
-    _, count, boxes = best
+    _, _, count, boxes = best
     chosen = {f"{name}_state_max": box for name, box in boxes.items() if box is not None}
     if chosen:
         scenario = scenario.replace(synthesis=replace(cfg, **chosen))
     return scenario, count
+
+
+def _trial_fraction(vehicle: VehicleParameters, scenario: Scenario, name: str, box: tuple[float, ...] | None,
+                    count: int, cell: tuple[float, float], speed_change: float, whole: dict[str, ChannelTube],
+                    trials: dict[tuple[str, tuple[float, float], tuple[float, float]], ChannelTube]) -> float:
+    """The certified fraction of channel ``name`` with state box ``box`` (``None``: the scenario's) on ``cell``."""
+    cfg = scenario.synthesis
+    trial = scenario if box is None else scenario.replace(synthesis=replace(cfg, **{f"{name}_state_max": box}))
+    if count == 1 and trial.synthesis.state_box(name) == cfg.state_box(name):
+        return whole[name].certified_fraction  # this very certificate is the whole schedule's
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", CertifiedFractionWarning)
+            tube, _ = synthesize_channel(vehicle, trial, name, speed_change, cell, hint=whole[name])
+    except SynthesisError:
+        return 0.0
+    trials[(name, trial.synthesis.state_box(name), cell)] = tube
+    return tube.certified_fraction
 
 
 class CellError(Exception):

@@ -178,13 +178,15 @@ def _design_record(requested: Scenario, designed: Scenario, count: int) -> dict[
     choices = [choice.to_dict() for choice in design_choices(requested)]
     asked, chosen = requested.synthesis, designed.synthesis
     choices.append({"field": "synthesis.speed_cells", "value": int(count), "derived": asked.speed_cells is None,
-                    "reason": "the fewest cells whose slowest cell carries the whole bound (docs/design.md section 14)"
+                    "reason": "with the boxes: the largest box whose slowest cell carries the whole bound, "
+                              "fewer cells on a tie (docs/design.md section 14)"
                     if asked.speed_cells is None else "override"})
     for name in ("heading", "depth"):
         field_name = f"{name}_state_max"
         searched = getattr(asked, field_name) is None
         choices.append({"field": f"synthesis.{field_name}", "value": list(chosen.state_box(name)), "derived": searched,
-                        "reason": "the box among synthesis.state_box_scales x the largest that certifies most"
+                        "reason": "the largest box among synthesis.state_box_scales x the largest that carries the "
+                                  "whole bound, else the one that certifies most"
                         if searched else "override"})
     return {"choices": choices, "feasibility": [issue.to_dict() for issue in mission_feasibility(designed)]}
 
