@@ -271,3 +271,31 @@ def test_the_trigger_fires_on_the_speed_steps_at_the_derived_threshold():
     near_step = np.minimum(np.abs(rigid_times - 15.0), np.abs(rigid_times - 30.0)) < 6.0
     assert near_step.mean() > 0.8, rigid_times
     assert never["trigger"]["rigid_steps"] == 0
+
+
+@pytest.mark.slow
+def test_the_nominal_mpc_keeps_time_on_a_helix_in_a_following_current(tmp_path):
+    """A 42 m helix at 0.97 m/s in a 0.29 m/s current (a campaign draw): where the current follows,
+    the timetable needs 0.68 m/s through the water, below the 0.74 m/s turn speed of the nominal
+    MPC's yaw-rate bound. Measured with the turn speed as the floor throughout: 2 m ahead of the
+    timetable after 100 s, drifting 0.26 m off the path, never acquired."""
+    from auv_drake.metrics import compute_metrics
+    from auv_drake.simulation import simulate
+
+    path = _mission(tmp_path, "helix-following-current", vehicle={"delta_cd": 0.065},
+                    initial={"position_m": [2.82, 1.31, -0.82], "yaw_deg": -106.99},
+                    reference={"shape": "helix", "parameters": {
+                        "center_m": [-41.3668, -7.8228, 0.0], "radius_m": 42.1, "angular_rate_rad_s": -0.022995,
+                        "descent_rate_m_s": 0.017, "initial_angle_rad": 6.470086}},
+                    disturbance={"amplitude": [1.081, 0.1266, 0.3602, 0.016, 0.01022],
+                                 "angular_frequency_rad_s": [0.804, 0.694, 0.77, 0.31, 0.333],
+                                 "phase_rad": [1.702, 2.126, 3.453, 5.596, 4.77],
+                                 "current_velocity_m_s": [-0.2929, 0.0344, 0.0]})
+    scenario = load_scenario(path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        metrics = compute_metrics(simulate(scenario, "mpc", 100.0), scenario)
+    following = metrics["path_following"]
+    assert following["acquisition_time_s"] is not None and following["acquisition_time_s"] < 40.0
+    assert following["cross_track_steady_max_m"] < 0.05
+    assert abs(following["along_track_lag_final_m"]) < 0.3  # measured 0.008 m; before, 1.9 m ahead

@@ -195,6 +195,35 @@ def test_surge_floor_is_through_the_water_in_a_current(vehicle, reference):
 
 
 @pytest.mark.parametrize("reference", [False, True])
+def test_on_the_timetable_the_turn_speed_floor_yields_to_the_timetables_speed(vehicle, reference):
+    """The nominal MPC's guidance (no certified window): the turn speed of its yaw-rate bound,
+    0.8 x 0.18 rad/s, is 0.74 m/s through the water. A path at 0.8 m/s in a 0.2 m/s following
+    current needs 0.6 m/s through the water; a vehicle ahead of its timetable on the acquired path
+    slows to that, in the compiled update and in the numpy reference. Held at the turn speed it
+    would fly 0.14 m/s faster than its timetable and run away from it."""
+    scenario = load_scenario("helix")
+    law = scenario.guidance.underactuated
+    rudder_max = float(scenario.actuators.magnitude()[1])
+    yaw_rate_max = law.turn_box_fraction * scenario.synthesis.heading_state_box[1]
+    slope = steady_turn_rate_per_speed(vehicle) * law.turn_rudder_fraction * rudder_max
+    turn_speed = yaw_rate_max / slope
+    path_speed, following = 0.8, 0.2
+    assert turn_speed > path_speed - following + 0.1  # the case: the turn speed is above the need
+    preview = np.zeros((13, 6))
+    preview[:, 0], preview[:, 5] = path_speed * 0.5 * np.arange(13), path_speed  # along +x (north)
+    state = np.zeros(STATE_SIZE)
+    state[0], state[5] = 1.0, 0.8  # 1 m ahead of the reference, on the path, heading north
+    current = np.array([following, 0.0, 0.0])
+    guidance = UnderactuatedGuidance(scenario.guidance, vehicle, scenario.simulation.control_period_s,
+                                     initial_speed=np.array([0.8, 0, 0, 0, 0]), yaw_rate_max=yaw_rate_max,
+                                     rudder_max=rudder_max, reference=reference)
+    commands = np.array([guidance.step(state, preview, current) for _ in range(60)])
+    assert guidance.path_acquired
+    assert commands[-1, 0] - following == pytest.approx(path_speed - following, abs=1e-6)
+    assert np.all(np.abs(commands[:, 4]) <= slope * (commands[:, 0] - following) + 1e-9)
+
+
+@pytest.mark.parametrize("reference", [False, True])
 def test_acquisition_step_keeps_the_command_box_valid_in_a_head_current(vehicle, reference):
     """On the step the path is acquired the surge floor rises to the certified window's bottom; in
     a head current that floor over ground (``floor + u_c``) is below the cap over ground

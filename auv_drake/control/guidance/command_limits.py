@@ -35,6 +35,16 @@ where the two cross. On the timed reference the timetable sets the speed: a cap 
 vehicle ahead of the turns of a sine in a strong current, and the timetable runs away from it
 (docs/decisions-control.md, "Turn-speed cap").
 
+Floor: the turn speed of the yaw-rate bound is the floor on the approach, where the QP would
+otherwise plan to turn on the spot. Once the path is acquired on the timed reference the timetable
+sets the speed, and the floor is at most the slowest speed through the water that the timetable
+needs over the preview (:meth:`CommandLimits.step_surge_floor`); the certified window's bottom still
+holds for the tube controllers. The applied command keeps ``|r| ≤ c_r f_δ δ̄ u`` at any speed. With
+the turn speed as the floor throughout, a path flown at 0.97 m/s in a 0.29 m/s following current
+(0.68 m/s through the water) was held at the 0.74 m/s turn speed of the nominal MPC's yaw-rate
+bound (0.8 × 0.18 rad/s). The vehicle ran 2 m ahead of its timetable in 36 s and drifted 0.26 m
+off a 42 m helix (docs/decisions-control.md, "The floor on the timetable").
+
 The yaw-rate bound and the surge floor of the approach hold until the path is acquired, those of
 the acquired path from then on (:meth:`CommandLimits.set_turn_box`; the guidance's module docstring,
 "Acquisition").
@@ -113,6 +123,10 @@ class CommandLimits:
             floor = self.turn_box / self.turn_per_speed if surge_min is None else max(
                 self.turn_box / self.turn_per_speed, float(surge_min))
             self.surge_floor = max(self.a_min[0], min(floor, self.a_max[0]))
+            # on the acquired timed reference the turn speed yields to the timetable's own speed
+            # through the water; the certified window's bottom does not (module docstring, "Floor")
+            self.timetable_floor_min = max(float(self.a_min[0]),
+                                           -math.inf if surge_min is None else min(float(surge_min), self.a_max[0]))
             self.a_min[0] = self.surge_floor
             # the approach: the turn speed of its bound, no certified-range floor
             self.approach_turn_box = (self.turn_box if approach_yaw_rate_max is None
@@ -141,23 +155,39 @@ class CommandLimits:
         self.lo[2::3], self.hi[2::3] = -bound, bound
         self.a_min[0] = floor  # through the water: each step writes the box's surge entries from it
 
+    def step_surge_floor(self, preview: np.ndarray, current: np.ndarray, acquired: bool, catching_up: bool) -> float:
+        """The step's surge floor through the water: :attr:`a_min` ``[0]``, or on the acquired timed
+        reference at most the slowest speed through the water the timetable needs over ``preview``,
+        ``min_k ‖u_sr,k t_k − V_c‖`` (``t_k`` the path's tangent), and never below the certified
+        window's bottom (module docstring, "Floor")."""
+        floor = float(self.a_min[0])
+        if not (self.capability and acquired) or catching_up:
+            return floor
+        theta, psi = preview[:, 3], preview[:, 4]
+        ct = np.cos(theta)
+        ground = preview[:, 5:6] * np.stack([ct * np.cos(psi), ct * np.sin(psi), -np.sin(theta)], axis=1)
+        need = float(np.min(np.linalg.norm(ground - np.asarray(current, float)[:3], axis=1)))
+        return max(self.timetable_floor_min, min(floor, need))
+
     def limit_surge_through_the_water(self, surge_current: float, acquired: bool, catching_up: bool,
-                                      ground_speed_cap: float = math.inf) -> None:
+                                      ground_speed_cap: float = math.inf, floor: float | None = None) -> None:
         """Bound the surge command over ground so that the command through the water, ``u_d − u_c``
         (``u_c`` the body-frame surge component of the current estimate), stays between the floor
         (the turn speed of the rudder, the tube's certified window) and the cap
         (:meth:`surge_cap`): the channel controllers receive ``u_d − u_c``, the rudder turns with
         the speed through the water, and a head current would otherwise raise the speed through the
         water above the cap that keeps start-up inside the surge state box, or a floor over ground
-        hold the vehicle faster than the path needs. ``ground_speed_cap``: :meth:`turn_speed_cap`."""
-        low, high = self._surge_bounds(surge_current, acquired, catching_up, ground_speed_cap)
+        hold the vehicle faster than the path needs. ``ground_speed_cap``: :meth:`turn_speed_cap`;
+        ``floor``: the step's floor through the water (:meth:`step_surge_floor`), :attr:`a_min` ``[0]``
+        when ``None``."""
+        low, high = self._surge_bounds(surge_current, acquired, catching_up, ground_speed_cap, floor)
         self.lo[0::3] = low  # the Drake box gets them when a Drake solver runs
         self.hi[0::3] = max(high, low)
 
     def _surge_bounds(self, surge_current: float, acquired: bool, catching_up: bool,
-                      ground_speed_cap: float) -> tuple[float, float]:
+                      ground_speed_cap: float, floor: float | None = None) -> tuple[float, float]:
         """The surge floor and cap over ground (the cap before it is raised to the floor)."""
-        low = max(self.surge_speed_min, float(self.a_min[0]) + surge_current)
+        low = max(self.surge_speed_min, (float(self.a_min[0]) if floor is None else floor) + surge_current)
         high = min(self.surge_speed_max, self.surge_cap(acquired, catching_up) + surge_current, ground_speed_cap)
         return low, high
 

@@ -318,9 +318,10 @@ class UnderactuatedGuidance(SolverChainOwner):
         """The box's surge entries through the water for the step's acquisition, catch-up and
         preview (:meth:`~auv_drake.control.guidance.command_limits.CommandLimits.limit_surge_through_the_water`)."""
         acquired, catching_up = self._acquired, self._catch_up.lag_s > 0.0
-        self._limits.limit_surge_through_the_water(surge_current, acquired, catching_up,
-                                                   self._limits.turn_speed_cap(preview, current, acquired,
-                                                                               catching_up))
+        limits = self._limits
+        limits.limit_surge_through_the_water(surge_current, acquired, catching_up,
+                                             limits.turn_speed_cap(preview, current, acquired, catching_up),
+                                             limits.step_surge_floor(preview, current, acquired, catching_up))
 
     def _latch_acquisition(self, state: np.ndarray, e0: np.ndarray) -> None:
         """Set the acquired flag once the cross-track and vertical errors and the course error
