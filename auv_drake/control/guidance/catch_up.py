@@ -36,6 +36,14 @@ instead, the QP met a 1.5 m along-track error in one step and the surge cap of t
 the surge jumped to its cap and the cross-track error kicked by up to 0.1 m on a straight line
 (``docs/decisions-control.md``, "The catch-up's hand-over").
 
+Out of reach: where the timetable needs more than the surge cap through the water (a fast leg in
+a head current: :meth:`~auv_drake.control.guidance.command_limits.CommandLimits.timetable_out_of_reach`),
+the vehicle falls behind whatever it does; on the timed reference the QP then buys along-track
+progress with cross-track error in the turns (0.07 m inside a lawn-mower's turn, 1 m behind its
+timed point). There the catch-up engages from ``catch_up_release_m`` of lag instead of
+``along_track_error_max_m``: the vehicle flies the path's geometry at its own pace and hands over
+to the timetable once it has caught up (``docs/decisions-control.md``, "Out of reach").
+
 :class:`CatchUpReference` holds the history (newest first; the compiled update records into the
 same array, :func:`~auv_drake.control.guidance.kernels.assemble_path_qp`) and the step's lag.
 """
@@ -75,12 +83,16 @@ class CatchUpReference:
         self.release = float(law.catch_up_release_m)
         self.engaged = False
         """Whether the catch-up is engaged (latched until the lag is below ``catch_up_release_m``)."""
+        self.timetable_out_of_reach = False
+        """Set by the guidance each step: the timetable needs more than the surge cap through the water
+        somewhere in the preview (module docstring, "Out of reach")."""
 
     @property
     def threshold(self) -> float:
         """The along-track lag (m) beyond which the step catches up: ``along_track_error_max_m``, or
-        ``catch_up_release_m`` while engaged (module docstring, "Hand-over")."""
-        return self.release if self.engaged else self.along_max
+        ``catch_up_release_m`` while engaged or while the timetable is out of reach (module
+        docstring, "Hand-over", "Out of reach")."""
+        return self.release if self.engaged or self.timetable_out_of_reach else self.along_max
 
     def start_step(self) -> None:
         """Count the step's sample (recorded in :attr:`history`) and reset the lag."""

@@ -155,6 +155,20 @@ class CommandLimits:
         self.lo[2::3], self.hi[2::3] = -bound, bound
         self.a_min[0] = floor  # through the water: each step writes the box's surge entries from it
 
+    def timetable_out_of_reach(self, preview: np.ndarray, current: np.ndarray) -> bool:
+        """Whether the timetable needs more than the surge cap ``surge_command_max`` through the water
+        somewhere in ``preview``: ``max_k ‖u_sr,k t_k − V_c‖ > surge_command_max`` (``t_k`` the
+        path's tangent; :mod:`~auv_drake.control.guidance.catch_up`, "Out of reach")."""
+        return bool(np.max(self._timetable_through_water(preview, current)) > self.surge_command_max + 1e-9)
+
+    @staticmethod
+    def _timetable_through_water(preview: np.ndarray, current: np.ndarray) -> np.ndarray:
+        """``‖u_sr,k t_k − V_c‖`` per preview sample: the speed through the water the timetable needs."""
+        theta, psi = preview[:, 3], preview[:, 4]
+        ct = np.cos(theta)
+        ground = preview[:, 5:6] * np.stack([ct * np.cos(psi), ct * np.sin(psi), -np.sin(theta)], axis=1)
+        return np.linalg.norm(ground - np.asarray(current, float)[:3], axis=1)
+
     def step_surge_floor(self, preview: np.ndarray, current: np.ndarray, acquired: bool, catching_up: bool) -> float:
         """The step's surge floor through the water: :attr:`a_min` ``[0]``, or on the acquired timed
         reference at most the slowest speed through the water the timetable needs over ``preview``,
@@ -163,10 +177,7 @@ class CommandLimits:
         floor = float(self.a_min[0])
         if not (self.capability and acquired) or catching_up:
             return floor
-        theta, psi = preview[:, 3], preview[:, 4]
-        ct = np.cos(theta)
-        ground = preview[:, 5:6] * np.stack([ct * np.cos(psi), ct * np.sin(psi), -np.sin(theta)], axis=1)
-        need = float(np.min(np.linalg.norm(ground - np.asarray(current, float)[:3], axis=1)))
+        need = float(np.min(self._timetable_through_water(preview, current)))
         return max(self.timetable_floor_min, min(floor, need))
 
     def limit_surge_through_the_water(self, surge_current: float, acquired: bool, catching_up: bool,

@@ -275,6 +275,7 @@ class UnderactuatedGuidance(SolverChainOwner):
         current = np.zeros(3) if current is None else np.asarray(current, float)
         if not self._initialised:
             self._plan_u[:] = max(float(state[5]), MIN_LINEARISATION_SPEED)
+        self._catch_up.timetable_out_of_reach = self._limits.timetable_out_of_reach(preview, current)
         if self.reference:
             preview = self._catch_up.preview(
                 state, preview, self._limits.catch_up_speed(state, preview, current, self._acquired))
