@@ -390,6 +390,39 @@ def test_catch_up_hands_over_to_the_timetable_below_the_certified_top(vehicle, r
     assert held_at_top or above_top_s > 5.0
 
 
+@pytest.mark.parametrize("reference", [False, True])
+def test_a_timetable_out_of_reach_is_caught_up_on_the_path_not_chased(vehicle, reference):
+    """A line at 1.25 m/s in still water needs more than the 1.15 m/s surge cap through the water:
+    the vehicle falls behind whatever it does. The catch-up engages once the lag exceeds
+    ``catch_up_release_m`` (5 cm), long before ``along_track_error_max_m`` (1.5 m), and the surge
+    flies at the cap. Negative control: at 1.1 m/s the timetable is in reach and the timed
+    reference is kept (no catch-up)."""
+    scenario = load_scenario("helix")
+    law = scenario.guidance.underactuated
+    period = scenario.simulation.control_period_s
+    grid = law.prediction_period_s * np.arange(sum(law.move_blocks) + 1)
+    for path_speed, out_of_reach in ((1.25, True), (1.1, False)):
+        guidance = UnderactuatedGuidance(scenario.guidance, vehicle, period,
+                                         initial_speed=np.array([path_speed, 0, 0, 0, 0]), yaw_rate_max=0.08,
+                                         rudder_max=float(scenario.actuators.magnitude()[1]), reference=reference)
+        state = np.zeros(STATE_SIZE)
+        state[5] = min(path_speed, law.surge_command_max)
+        engaged_lags = []
+        for k in range(int(10.0 / period)):
+            v_d = guidance.step(state, _sine_preview(period * k + grid, path_speed, 0.0, 0.0), np.zeros(3))
+            state[5] += period / law.response_time_s[0] * (v_d[0] - state[5])
+            state[0] += period * state[5]
+            lag = path_speed * period * (k + 1) - state[0]
+            if guidance.catch_up_lag_s > 0.0:
+                engaged_lags.append(lag)
+        assert guidance.qp_failures == 0
+        if out_of_reach:
+            assert engaged_lags and max(engaged_lags) < law.along_track_error_max_m, engaged_lags[-3:]
+            assert v_d[0] == pytest.approx(law.surge_command_max, abs=1e-6)
+        else:
+            assert not engaged_lags
+
+
 class _HeadingTube:
     """The two facts :func:`held_yaw_rate` reads of a heading tube: its nominal box and speed range."""
 
