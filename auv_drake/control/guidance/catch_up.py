@@ -37,7 +37,7 @@ the surge jumped to its cap and the cross-track error kicked by up to 0.1 m on a
 (``docs/decisions-control.md``, "The catch-up's hand-over").
 
 Out of reach: where the timetable needs more than the surge cap through the water (a fast leg in
-a head current: :meth:`~auv_drake.control.guidance.command_limits.CommandLimits.timetable_out_of_reach`),
+a head current: :meth:`~auv_drake.control.guidance.command_limits.CommandLimits.observe_timetable`),
 the vehicle falls behind whatever it does; on the timed reference the QP then buys along-track
 progress with cross-track error in the turns (0.07 m inside a lawn-mower's turn, 1 m behind its
 timed point). There the catch-up engages from ``catch_up_release_m`` of lag instead of

@@ -125,8 +125,8 @@ class CommandLimits:
             self.surge_floor = max(self.a_min[0], min(floor, self.a_max[0]))
             # on the acquired timed reference the turn speed yields to the timetable's own speed
             # through the water; the certified window's bottom does not (module docstring, "Floor")
-            self.timetable_floor_min = max(float(self.a_min[0]),
-                                           -math.inf if surge_min is None else min(float(surge_min), self.a_max[0]))
+            self.timetable_floor_min = (float(self.a_min[0]) if surge_min is None
+                                        else max(float(self.a_min[0]), min(float(surge_min), self.a_max[0])))
             self.a_min[0] = self.surge_floor
             # the approach: the turn speed of its bound, no certified-range floor
             self.approach_turn_box = (self.turn_box if approach_yaw_rate_max is None
@@ -135,6 +135,8 @@ class CommandLimits:
                 self.surge_speed_min, min(self.approach_turn_box / self.turn_per_speed, self.a_max[0])))
             self.held_yaw_rate = self.turn_box if held_yaw_rate is None else min(float(held_yaw_rate), self.turn_box)
             """The yaw rate the channel controller holds in a steady turn (``≤ r̄``): the turn-speed cap's."""
+        self.timetable_need_min = math.inf
+        """The slowest speed through the water the step's timetable needs (:meth:`observe_timetable`)."""
         self.acquired_surge_cap = (self.surge_command_max if surge_max is None
                                    else min(float(surge_max), self.surge_command_max))
         self.lo = np.tile(self.a_min, n_moves)
@@ -155,30 +157,27 @@ class CommandLimits:
         self.lo[2::3], self.hi[2::3] = -bound, bound
         self.a_min[0] = floor  # through the water: each step writes the box's surge entries from it
 
-    def timetable_out_of_reach(self, preview: np.ndarray, current: np.ndarray) -> bool:
-        """Whether the timetable needs more than the surge cap ``surge_command_max`` through the water
-        somewhere in ``preview``: ``max_k ‖u_sr,k t_k − V_c‖ > surge_command_max`` (``t_k`` the
-        path's tangent; :mod:`~auv_drake.control.guidance.catch_up`, "Out of reach")."""
-        return bool(np.max(self._timetable_through_water(preview, current)) > self.surge_command_max + 1e-9)
-
-    @staticmethod
-    def _timetable_through_water(preview: np.ndarray, current: np.ndarray) -> np.ndarray:
-        """``‖u_sr,k t_k − V_c‖`` per preview sample: the speed through the water the timetable needs."""
+    def observe_timetable(self, preview: np.ndarray, current: np.ndarray) -> bool:
+        """Once per step, on the timed preview: the speeds through the water the timetable needs,
+        ``‖u_sr,k t_k − V_c‖`` (``t_k`` the path's tangent), kept for :meth:`step_surge_floor`; returns
+        whether their largest exceeds the surge cap ``surge_command_max`` (the timetable is out of
+        reach: :mod:`~auv_drake.control.guidance.catch_up`, "Out of reach")."""
         theta, psi = preview[:, 3], preview[:, 4]
         ct = np.cos(theta)
         ground = preview[:, 5:6] * np.stack([ct * np.cos(psi), ct * np.sin(psi), -np.sin(theta)], axis=1)
-        return np.linalg.norm(ground - np.asarray(current, float)[:3], axis=1)
+        need = np.linalg.norm(ground - np.asarray(current, float)[:3], axis=1)
+        self.timetable_need_min = float(np.min(need))
+        return bool(np.max(need) > self.surge_command_max + 1e-9)
 
-    def step_surge_floor(self, preview: np.ndarray, current: np.ndarray, acquired: bool, catching_up: bool) -> float:
+    def step_surge_floor(self, acquired: bool, catching_up: bool) -> float:
         """The step's surge floor through the water: :attr:`a_min` ``[0]``, or on the acquired timed
-        reference at most the slowest speed through the water the timetable needs over ``preview``,
-        ``min_k ‖u_sr,k t_k − V_c‖`` (``t_k`` the path's tangent), and never below the certified
-        window's bottom (module docstring, "Floor")."""
+        reference at most the slowest speed through the water the timetable needs over the step's
+        preview (:meth:`observe_timetable`), and never below the certified window's bottom (module
+        docstring, "Floor")."""
         floor = float(self.a_min[0])
         if not (self.capability and acquired) or catching_up:
             return floor
-        need = float(np.min(self._timetable_through_water(preview, current)))
-        return max(self.timetable_floor_min, min(floor, need))
+        return max(self.timetable_floor_min, min(floor, self.timetable_need_min))
 
     def limit_surge_through_the_water(self, surge_current: float, acquired: bool, catching_up: bool,
                                       ground_speed_cap: float = math.inf, floor: float | None = None) -> None:

@@ -67,7 +67,7 @@ class CompiledPathUpdate:
         self.constants[self._threshold_index] = catch_up.threshold  # the kernel's catch-up test
         record = True
         while not assemble_path_qp(state, preview, current, plan_u, a_prev, sigma, catch_up.history, record,
-                                   limits.step_surge_floor(preview, current, acquired, catch_up.lag_s > 0.0),
+                                   limits.step_surge_floor(acquired, catch_up.lag_s > 0.0),
                                    limits.surge_cap(acquired, catch_up.lag_s > 0.0),
                                    limits.turn_speed_cap(preview, current, acquired, catch_up.lag_s > 0.0),
                                    self.constants,

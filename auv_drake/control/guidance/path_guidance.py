@@ -275,7 +275,7 @@ class UnderactuatedGuidance(SolverChainOwner):
         current = np.zeros(3) if current is None else np.asarray(current, float)
         if not self._initialised:
             self._plan_u[:] = max(float(state[5]), MIN_LINEARISATION_SPEED)
-        self._catch_up.timetable_out_of_reach = self._limits.timetable_out_of_reach(preview, current)
+        self._catch_up.timetable_out_of_reach = self._limits.observe_timetable(preview, current)
         if self.reference:
             preview = self._catch_up.preview(
                 state, preview, self._limits.catch_up_speed(state, preview, current, self._acquired))
@@ -322,7 +322,7 @@ class UnderactuatedGuidance(SolverChainOwner):
         limits = self._limits
         limits.limit_surge_through_the_water(surge_current, acquired, catching_up,
                                              limits.turn_speed_cap(preview, current, acquired, catching_up),
-                                             limits.step_surge_floor(preview, current, acquired, catching_up))
+                                             limits.step_surge_floor(acquired, catching_up))
 
     def _latch_acquisition(self, state: np.ndarray, e0: np.ndarray) -> None:
         """Set the acquired flag once the cross-track and vertical errors and the course error
