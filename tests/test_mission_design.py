@@ -189,6 +189,41 @@ def test_the_larger_box_holds_the_sines_turns(sway_heavy_sine):
     assert metrics["path_following"]["cross_track_steady_max_m"] < 0.05
 
 
+@pytest.mark.slow
+def test_a_sine_flown_in_its_fast_speed_cell_turns_with_that_cells_bound(tmp_path):
+    """The paper's sine in a 0.18 m/s cross current (a campaign draw): two speed cells, the vehicle
+    flies in the fast one. The guidance bounds its yaw-rate command by the active cell's nominal
+    bound, above the slow cell's, and the steady cross-track stays below 0.05 m (measured 0.036 m;
+    with the slow cell's bound in every cell the command sat on 0.058 rad/s through the sine's
+    turns and the cross-track reached 0.073 m)."""
+    from auv_drake.metrics import compute_metrics
+    from auv_drake.simulation import simulate
+    from auv_drake.systems.guidance import guidance_limits
+
+    path = _mission(tmp_path, "sine-cross-current", vehicle={"delta_cd": 0.188},
+                    initial={"position_m": [0.51, 3.05, 0.99], "yaw_deg": 22.67}, reference=SINE,
+                    simulation={"duration_s": 100.0},
+                    disturbance={"amplitude": [1.126, 0.4361, 0.3726, 0.02187, 0.3023],
+                                 "angular_frequency_rad_s": [1.043, 1.065, 0.776, 0.677, 0.451],
+                                 "phase_rad": [1.951, 3.5, 5.833, 4.807, 2.837],
+                                 "current_velocity_m_s": [0.0077, 0.1848, 0.0]})
+    scenario = load_scenario(path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        synthesis = synthesize(scenario)
+        log = simulate(scenario, "atmpc", synthesis=synthesis)
+    limits = guidance_limits(scenario, "atmpc", synthesis)
+    assert limits.cell_yaw_rate_max is not None and max(limits.cell_yaw_rate_max) > limits.yaw_rate_max + 0.005
+    tube = log.signals["mode"][:, 0] > 0
+    fast = tube & (log.signals["speed_cell"][:, 0] == len(limits.cell_yaw_rate_max) - 1)
+    assert fast.mean() > 0.5  # flown mostly in the fast cell
+    assert np.abs(log.signals["speed_command"][fast, 4]).max() > limits.yaw_rate_max + 0.002
+    metrics = compute_metrics(log, scenario, synthesis)
+    assert metrics["constraint_violations"] == {"state": 0, "input": 0, "rate": 0}
+    assert min(metrics["tube_containment"].values()) == 1.0
+    assert metrics["path_following"]["cross_track_steady_max_m"] < 0.05
+
+
 def test_a_strong_cross_current_is_certified_not_refused(tmp_path):
     path = _mission(tmp_path, "line-0.3-cross", reference=LINE, disturbance={"current_velocity_m_s": [0.0, 0.3, 0.0]})
     scenario = load_scenario(path)

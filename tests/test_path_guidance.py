@@ -634,6 +634,45 @@ def test_approach_bound_until_the_path_is_acquired_then_the_tube_bound(vehicle):
     assert commands[:, 0].max() <= cap + 1e-12  # in catch-up, below the certified window's top (no current)
 
 
+@pytest.mark.parametrize("reference", [False, True])
+def test_the_acquired_yaw_rate_bound_is_the_active_speed_cells(vehicle, reference):
+    """A tube controller with two speed cells keeps a larger heading nominal box in its fast cell:
+    once the path is acquired, the yaw-rate command is bounded by the bound of the cell selected
+    (the cell the tube controller ran in), on both update paths. Negative control: with the slow
+    cell selected, and without per-cell bounds, the command stays on the smallest bound."""
+    scenario = load_scenario("helix")
+    rudder_max = float(scenario.actuators.magnitude()[1])
+    slow, fast = 0.05, 0.07
+    period = scenario.simulation.control_period_s
+
+    def guidance(cells):
+        return UnderactuatedGuidance(scenario.guidance, vehicle, period, initial_speed=np.array([1.0, 0, 0, 0, 0]),
+                                     yaw_rate_max=slow, rudder_max=rudder_max, surge_min=1.0,
+                                     approach_yaw_rate_max=0.15, surge_max=1.1, reference=reference,
+                                     cell_yaw_rate_max=cells, cell_held_yaw_rate=cells)
+
+    preview = np.zeros((guidance(None).horizon + 1, 6))
+    preview[:, 0], preview[:, 5] = 0.5 * np.arange(preview.shape[0]), 1.0
+    on_path = np.zeros(STATE_SIZE)
+    on_path[5] = 1.0
+    off_path = on_path.copy()
+    off_path[1], off_path[4] = -3.0, math.radians(-30.0)  # 3 m to port, pointing away: a hard turn back
+
+    def largest_turn(cell, cells):
+        g = guidance(cells)
+        g.step(on_path, preview)
+        assert g.path_acquired
+        turns = []
+        for _ in range(20):
+            g.select_speed_cell(cell)
+            turns.append(abs(g.step(off_path, preview)[4]))
+        return max(turns)
+
+    assert largest_turn(1, (slow, fast)) == pytest.approx(fast, abs=1e-9)
+    assert largest_turn(0, (slow, fast)) == pytest.approx(slow, abs=1e-9)
+    assert largest_turn(1, None) == pytest.approx(slow, abs=1e-9)
+
+
 def test_catch_up_reference_is_abeam_of_a_lagging_vehicle(vehicle):
     """The vehicle held at the start of a northbound line while the timed point moves on at 1 m/s:
     up to ``along_track_error_max_m`` behind the guidance uses the timed reference; beyond it, the

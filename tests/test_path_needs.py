@@ -10,10 +10,10 @@ import pytest
 
 from auv_drake.model.channels import channel_known_term, channel_model
 from auv_drake.model.vehicle import load_vehicle
-from auv_drake.scenario import load_scenario
+from auv_drake.scenario import load_scenario, make_path_shape
 from auv_drake.simulation import simulate
 from auv_drake.synthesis.channel_setup import scenario_path_needs
-from auv_drake.synthesis.path_needs import steady_climb, steady_turn
+from auv_drake.synthesis.path_needs import path_turn_and_climb, steady_climb, steady_turn
 from auv_drake.synthesis.synthesize import synthesize
 
 VEHICLE = load_vehicle("remus100")
@@ -43,6 +43,58 @@ def test_steady_turn_is_a_steady_state_of_the_heading_model(yaw_rate):
     v, rudder = steady_turn(VEHICLE, 1.0, yaw_rate, -0.2)
     model = channel_model(VEHICLE, "heading", 1.0)
     np.testing.assert_allclose(model.f(np.array([v, yaw_rate]), rudder, -0.2), 0.0, atol=1e-10)
+
+
+def _sampled(shape, times):
+    return (np.broadcast_to(np.asarray(shape.velocity(times), float).reshape(3, -1), (3, times.size)),
+            np.broadcast_to(np.asarray(shape.acceleration(times), float).reshape(3, -1), (3, times.size)))
+
+
+def test_the_turn_through_the_water_is_the_path_flown_at_that_speed_in_the_current():
+    """Fly the paper's sine at 1.15 m/s through the water in a 0.2 m/s current at 45°: integrate the
+    pace that holds that speed, and differentiate the heading of the velocity through the water
+    numerically; it matches :func:`path_turn_and_climb` at the same points, and its largest turn is
+    faster than the path's own at the reference pace (still water: the speed ratio exactly)."""
+    shape = make_path_shape(load_scenario("paper").reference)
+    speed, current = 1.15, np.array([0.2 / math.sqrt(2.0), 0.2 / math.sqrt(2.0), 0.0])
+    dt, sigma, sigmas = 0.01, 0.0, []
+    for _ in range(6000):  # σ̇ = s(σ), |s ṗ(σ) − V_c| = speed (midpoint rule)
+        sigmas.append(sigma)
+        half = sigma + 0.5 * dt * _pace(shape, sigma, speed, current)
+        sigma += dt * _pace(shape, half, speed, current)
+    sigmas = np.asarray(sigmas)
+    velocity = np.asarray(shape.velocity(sigmas), float).reshape(3, -1)
+    water = np.gradient(np.asarray(shape.position(sigmas), float).reshape(3, -1), dt, axis=1) - current[:, None]
+    heading_rate = np.gradient(np.unwrap(np.arctan2(water[1], water[0])), dt)
+    yaw_rate, _ = path_turn_and_climb(*_sampled(shape, sigmas), speed, current)
+    inner = slice(5, -5)
+    np.testing.assert_allclose(yaw_rate[inner], heading_rate[inner], atol=2e-4)
+    own = np.abs(np.gradient(np.unwrap(np.arctan2(velocity[1], velocity[0])), sigmas)).max()
+    assert np.abs(yaw_rate).max() > 1.1 * own
+    still, _ = path_turn_and_climb(*_sampled(shape, sigmas), speed)
+    acceleration = np.asarray(shape.acceleration(sigmas), float).reshape(3, -1)
+    own_rate = ((velocity[0] * acceleration[1] - velocity[1] * acceleration[0])
+                / (velocity[0] ** 2 + velocity[1] ** 2))  # the heading rate of the path at its own pace
+    np.testing.assert_allclose(still, speed / np.linalg.norm(velocity, axis=0) * own_rate, rtol=1e-9, atol=1e-12)
+
+
+def _pace(shape, sigma, speed, current):
+    pdot = np.asarray(shape.velocity(np.array([sigma])), float).reshape(3)
+    a2, b = pdot @ pdot, pdot @ current
+    return (b + math.sqrt(b * b - a2 * (current @ current - speed * speed))) / a2
+
+
+def test_the_path_needs_the_turn_of_the_fastest_speed_in_the_current():
+    """The heading need of the paper's sine is the turn of the path flown at the top of its speed
+    range (1.2 × the path's own 0.05 rad/s at 1 m/s in still water), and more in a following
+    current, where the same speed through the water flies the path faster over the ground."""
+    scenario = load_scenario("paper")
+    still = scenario_path_needs(VEHICLE, scenario, (0.9, 1.2))
+    following = scenario_path_needs(VEHICLE, load_scenario(
+        "paper", overrides={"disturbance": {"current_velocity_m_s": [0.2, 0.0, 0.0]}}), (0.9, 1.2))
+    assert still.heading_state[1] == pytest.approx(1.2 * 0.05, rel=1e-3)
+    assert following.heading_state[1] > 1.1 * still.heading_state[1]
+    assert following.heading_state[0] > still.heading_state[0]
 
 
 @pytest.mark.slow

@@ -148,7 +148,9 @@ def channel_setup(vehicle: VehicleParameters, scenario: Scenario, name: str,
 def scenario_path_needs(vehicle: VehicleParameters, scenario: Scenario,
                         speeds: tuple[float, float] | None = None) -> PathNeeds:
     """The reference's steady-state needs over the run, at the ends of ``speeds`` (default the scheduled
-    speed range) and the design uncertainty ``δ̄`` (:func:`auv_drake.scenario.design_uncertainty`)
+    speed range), the design uncertainty ``δ̄`` (:func:`auv_drake.scenario.design_uncertainty`) and the
+    mission's current (``disturbance.current_velocity_m_s``)
     (:func:`auv_drake.synthesis.path_needs.path_needs`)."""
     return path_needs(vehicle, make_path_shape(scenario.reference), scenario.simulation.duration_s,
-                      scheduled_speed_range(scenario) if speeds is None else speeds, design_uncertainty(scenario))
+                      scheduled_speed_range(scenario) if speeds is None else speeds, design_uncertainty(scenario),
+                      np.asarray(scenario.disturbance.current_velocity_m_s, dtype=float))

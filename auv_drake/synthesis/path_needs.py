@@ -9,16 +9,22 @@ nominal box leaves less than that, the nominal cannot follow the path and the ve
 with every certificate intact (a helix descending at 5 cm/s: 0.37 m after 100 s, growing).
 
 :func:`path_needs` computes, from the reference over the run, the steady states of the channel
-models of eqs. (19)–(23) (with the restoring terms of :func:`~auv_drake.model.channels.channel_known_term`)
+models of eqs. (19)–(23) (with the restoring terms of :func:`~auv_drake.model.channels.channel_known_term)
 at the path's extreme flight-path angles and yaw rates, at both ends of the scheduled speed range
-and of the hydrodynamic uncertainty.
+and of the hydrodynamic uncertainty. The yaw rate is that of the path *through the water*, flown at
+each end's speed (:func:`path_turn_and_climb`): a vehicle that catches up flies the same geometry
+faster and turns faster, and in a current the heading that holds the course turns at another rate
+than the course (the crab angle changes along a bend). The flight-path angle is the reference's own
+(over the ground). Through the water a following current steepens it; with the margin of 1.1 that
+left a helix descending 3.9 cm/s at 0.81 m/s in a 0.10 m/s current no room in the heave box of its
+slowest cell, and its synthesis was refused, so the climb stays as it was
+(docs/decisions-synthesis.md, §8.2).
 :func:`~auv_drake.synthesis.channel_setup.channel_setup` takes the larger of these and the configured
 needs, so that a certified nominal box always contains the path's trim.
 """
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass
 
@@ -28,7 +34,7 @@ from scipy.optimize import fsolve
 from auv_drake.model.channels import channel_known_term, channel_model
 from auv_drake.model.vehicle import VehicleParameters
 
-__all__ = ["PathNeeds", "path_needs", "steady_turn", "steady_climb"]
+__all__ = ["PathNeeds", "path_needs", "path_turn_and_climb", "steady_turn", "steady_climb"]
 
 _SAMPLES = 401
 
@@ -86,38 +92,90 @@ def steady_climb(vehicle: VehicleParameters, speed: float, flight_path: float,
     return float(solution[0]), float(solution[1]), float(solution[2])
 
 
+def path_turn_and_climb(velocity: np.ndarray, acceleration: np.ndarray, speed: float,
+                        current: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Heading rate and flight-path angle through the water of a path flown at ``speed`` through the water.
+
+    The geometry ``p(σ)`` is flown at the pace ``s`` that makes the speed through the water
+    ``|s ṗ − V_c| = speed`` at each sample (``ṗ``, ``p̈`` the reference's velocity and acceleration
+    at its own pace, ``V_c`` the earth-frame current): the velocity through the water is
+    ``w = s ṗ − V_c`` and its rate ``ẇ = ṡ ṗ + s² p̈`` with ``ṡ = −s² (w·p̈)/(w·ṗ)`` (``|w|`` held),
+    so the heading of ``w`` turns at ``ψ̇ = (w_x ẇ_y − w_y ẇ_x) / (w_x² + w_y²)``, and
+    ``γ = atan2(−w_z, |w_xy|)`` (NED, positive climbing). In still water
+    ``ψ̇ = (speed / |ṗ|) × the path's own heading rate``.
+
+    Parameters
+    ----------
+    velocity, acceleration
+        ``ṗ`` and ``p̈``, (3, K), earth frame (NED).
+    speed
+        The speed through the water, m/s.
+    current
+        ``V_c`` (3,), m/s; default still water.
+
+    Returns
+    -------
+    yaw_rate, flight_path
+        (K,) each, rad/s and rad.
+    """
+    pdot = np.asarray(velocity, float)
+    pddot = np.asarray(acceleration, float)
+    c = np.zeros((3, 1)) if current is None else np.asarray(current, float).reshape(3, 1)
+    a2 = np.maximum(np.sum(pdot * pdot, axis=0), 1e-12)
+    b = np.sum(pdot * c, axis=0)
+    pace = (b + np.sqrt(np.maximum(b * b - a2 * (float(np.sum(c * c)) - speed * speed), 0.0))) / a2
+    w = pace * pdot - c
+    # d/dt (s ṗ) = ṡ ṗ + s² p̈, and |w| constant gives w·ẇ = 0: ṡ = −s² (w·p̈)/(w·ṗ)
+    along = np.sum(w * pddot, axis=0) / np.maximum(np.sum(w * pdot, axis=0), 1e-12)
+    wdot = pace * pace * (pddot - along * pdot)
+    horizontal = np.maximum(w[0] ** 2 + w[1] ** 2, 1e-12)
+    yaw_rate = (w[0] * wdot[1] - w[1] * wdot[0]) / horizontal
+    return yaw_rate, np.arctan2(-w[2], np.sqrt(horizontal))
+
+
 def path_needs(vehicle: VehicleParameters, shape, duration_s: float,
-               speeds: tuple[float, float], delta_cd_max: float = 0.0) -> PathNeeds:
+               speeds: tuple[float, float], delta_cd_max: float = 0.0,
+               current: np.ndarray | None = None) -> PathNeeds:
     """The path's steady-state needs over ``[0, duration_s]`` (``_SAMPLES`` samples), the worst of
     the two ends of the scheduled speed range ``speeds`` and of ``δ_CD ∈ {−δ̄, 0, δ̄}`` (a vehicle with
     less drag than modelled needs more heave and sway for the same trim: the nominal must reach the
     true vehicle's trim, not the model's).
+
+    At each end ``u`` of ``speeds`` the turn is that of the path flown at ``u`` through the water in
+    the current (:func:`path_turn_and_climb`): the steady turn at the largest heading rate at that
+    speed. The climb is at the reference's own extreme flight-path angles (over the ground).
 
     Parameters
     ----------
     vehicle
         The controller model's coefficients.
     shape
-        The reference (:class:`~auv_drake.model.reference.PathShape`): its pitch and its pitch and
-        yaw rates.
+        The reference (:class:`~auv_drake.model.reference.PathShape`): its velocity, acceleration,
+        pitch and pitch rate.
     duration_s
         The run's length.
     speeds
         ``(low, high)`` surge speeds through the water the certificate covers.
     delta_cd_max
         ``δ̄``, the design bound on the hydrodynamic uncertainty.
+    current
+        The mission's earth-frame current ``V_c`` (3,), m/s; default still water.
     """
     times = np.linspace(0.0, float(duration_s), _SAMPLES)
     pose, velocity = shape.evaluate_many(times)  # θ_r is the flight-path angle, positive climbing
+    pdot = np.broadcast_to(np.asarray(shape.velocity(times), float).reshape(3, -1), (3, times.size))
+    pddot = np.broadcast_to(np.asarray(shape.acceleration(times), float).reshape(3, -1), (3, times.size))
     gammas = (float(pose[:, 3].min()), float(pose[:, 3].max()))
-    r_max = float(np.abs(velocity[:, 4]).max())
     pitch_rate = float(np.abs(velocity[:, 3]).max())
-    v_need = rudder = w_need = stern = 0.0
-    for speed, delta in itertools.product(speeds, sorted({-delta_cd_max, 0.0, delta_cd_max})):
-        v, dr = steady_turn(vehicle, speed, r_max, delta)
-        v_need, rudder = max(v_need, abs(v)), max(rudder, abs(dr))
-        for gamma in gammas:
-            w, ds, _ = steady_climb(vehicle, speed, gamma, delta)
-            w_need, stern = max(w_need, abs(w)), max(stern, abs(ds))
-    return PathNeeds((v_need, r_max), rudder, (w_need, pitch_rate), stern,
+    r_need = v_need = rudder = w_need = stern = 0.0
+    for speed in speeds:
+        r_speed = float(np.abs(path_turn_and_climb(pdot, pddot, float(speed), current)[0]).max())
+        r_need = max(r_need, r_speed)
+        for delta in sorted({-delta_cd_max, 0.0, delta_cd_max}):
+            v, dr = steady_turn(vehicle, speed, r_speed, delta)
+            v_need, rudder = max(v_need, abs(v)), max(rudder, abs(dr))
+            for gamma in gammas:
+                w, ds, _ = steady_climb(vehicle, speed, gamma, delta)
+                w_need, stern = max(w_need, abs(w)), max(stern, abs(ds))
+    return PathNeeds((v_need, r_need), rudder, (w_need, pitch_rate), stern,
                      (math.degrees(gammas[0]), math.degrees(gammas[1])))

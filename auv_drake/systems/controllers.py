@@ -91,6 +91,8 @@ class PathTrackingController(Diagram):
             state_inputs.append(tube_mpc.GetInputPort("state"))
             channel_command = guidance.GetOutputPort("speed_command")
         builder.Connect(channel_command, tube_mpc.GetInputPort("speed_command"))
+        if guidance.HasInputPort("speed_cell"):  # the active cell's turn (held output: no loop)
+            builder.Connect(tube_mpc.GetOutputPort("speed_cell"), guidance.GetInputPort("speed_cell"))
         if trigger is not None:
             builder.AddNamedSystem("event_trigger", trigger)
             builder.Connect(channel_command, trigger.GetInputPort("speed_command"))

@@ -161,6 +161,7 @@ class UnderactuatedGuidanceSystem(_GuidanceStatistics, LeafSystem):
         - state
         - reference_preview
         - current_estimate (optional)
+        - speed_cell (optional)
         output_ports:
         - speed_command
         - path_acquired
@@ -168,7 +169,10 @@ class UnderactuatedGuidanceSystem(_GuidanceStatistics, LeafSystem):
 
     ``state`` is the measured plant state (10); ``reference_preview`` the
     :class:`~auv_drake.systems.sources.ReferencePath` ``preview`` on the guidance grid (η_r and u_sr
-    at ``t + kh``); ``current_estimate`` the earth-frame current estimate (zero when unconnected).
+    at ``t + kh``); ``current_estimate`` the earth-frame current estimate (zero when unconnected);
+    ``speed_cell`` the speed cell the tube controller ran in at the previous step (its held
+    ``speed_cell`` output), which selects the cell's yaw-rate bound
+    (:meth:`UnderactuatedGuidance.select_speed_cell`; unconnected: the smallest over the cells).
     ``speed_command`` is ``v_d``, computed with direct feedthrough; ``path_acquired`` is 1 once the
     guidance has acquired the path (latched, :attr:`UnderactuatedGuidance.path_acquired`), read by
     the event trigger; ``step_result`` is the step as a Python object (the command, the new memory,
@@ -184,6 +188,7 @@ class UnderactuatedGuidanceSystem(_GuidanceStatistics, LeafSystem):
         self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE)
         self._preview_port = self.DeclareVectorInputPort("reference_preview", 6 * (guidance.horizon + 1))
         self._current_port = self.DeclareVectorInputPort("current_estimate", 3)
+        self._cell_port = self.DeclareVectorInputPort("speed_cell", 1)
         self._result_port = self.DeclareAbstractOutputPort(
             "step_result",
             lambda: AbstractValue.Make(_GuidanceStepResult()),
@@ -227,6 +232,8 @@ class UnderactuatedGuidanceSystem(_GuidanceStatistics, LeafSystem):
             result.non_finite_measurement = True
         else:
             guidance.set_memory(memory)
+            if self._cell_port.HasValue(context):
+                guidance.select_speed_cell(int(round(float(self._cell_port.Eval(context)[0]))))
             try:
                 result.command = guidance.step(state, preview, current)
                 result.memory = guidance.get_memory()
@@ -266,6 +273,10 @@ class GuidanceLimits(NamedTuple):
     """Surge cap through the water once the path is acquired (m/s), or ``None`` for the guidance's own."""
     held_yaw_rate: float | None = None
     """The yaw rate the channel controller holds in a steady turn (rad/s), or ``None`` for ``yaw_rate_max``."""
+    cell_yaw_rate_max: tuple[float, ...] | None = None
+    """Per speed cell of the tube controller, the acquired yaw-rate bound (rad/s), or ``None``."""
+    cell_held_yaw_rate: tuple[float, ...] | None = None
+    """Per speed cell, the held steady turn (rad/s), or ``None``."""
 
 
 def make_guidance_system(
@@ -290,6 +301,7 @@ def make_guidance_system(
         yaw_rate_max=limits.yaw_rate_max, rudder_max=float(scenario.actuators.magnitude()[1]),
         surge_min=limits.surge_min, approach_yaw_rate_max=limits.approach_yaw_rate_max,
         surge_max=limits.surge_max, held_yaw_rate=limits.held_yaw_rate,
+        cell_yaw_rate_max=limits.cell_yaw_rate_max, cell_held_yaw_rate=limits.cell_held_yaw_rate,
     )
     return UnderactuatedGuidanceSystem(guidance, initial_speed)
 
@@ -302,8 +314,8 @@ def guidance_limits(scenario: Scenario, controller: str = "mpc",
     Yaw rate: ``turn_box_fraction`` of the heading state box's yaw-rate bound (the box the synthesis
     chose, ``docs/design.md`` §14)
     (the nominal MPC constrains the measured state: the fraction leaves room for its overshoot); for
-    the tube controllers (``rtmpc``, ``atmpc``) at most the heading tube's nominal bound on ``r``, the
-    smallest over the speed cells (the nominal keeps it in tube mode: a faster turn is not followed).
+    the tube controllers (``rtmpc``, ``atmpc``) at most the heading tube's nominal bound on ``r``
+    (the nominal keeps it in tube mode: a faster turn is not followed), per speed cell (below).
     Surge floor and cap: for the tube controllers the ends of the surge nominal's window (the
     certified speed range less the surge tube). The floor keeps the guidance from asking for a speed
     the heading and depth certificates do not cover; the cap applies in catch-up once the path is
@@ -315,6 +327,9 @@ def guidance_limits(scenario: Scenario, controller: str = "mpc",
     Held turn: for the tube controllers the fastest steady turn of the nominal inside the heading
     tube's nominal box, its sway row included (:func:`held_yaw_rate`); the guidance's turn-speed cap
     uses it.
+    Speed cells: with more than one, the yaw-rate bound and the held turn of each cell as well
+    (``cell_yaw_rate_max``, ``cell_held_yaw_rate``): the guidance uses the active cell's once the
+    path is acquired (its ``speed_cell`` input), the smallest for the surge floor.
     """
     box = (float(synthesis.channel("heading").tightening.state_upper[1]) if synthesis is not None
            else scenario.synthesis.state_box("heading")[1])  # the box the synthesis chose, else the largest
@@ -323,14 +338,17 @@ def guidance_limits(scenario: Scenario, controller: str = "mpc",
     floor = ceiling = None
     if controller in ("rtmpc", "atmpc") and synthesis is not None:
         cells = range(max(1, len(getattr(synthesis, "speed_cells", ()))))
-        tube = min(float(synthesis.cell_channel("heading", c).rigid_state_bounds()[1][1]) for c in cells)
-        bound = min(bound, tube)
+        cell_bounds = tuple(min(bound, float(synthesis.cell_channel("heading", c).rigid_state_bounds()[1][1]))
+                            for c in cells)
         window_low, window_high = synthesis.channel("surge").rigid_state_bounds()
         if np.size(window_low):
             floor, ceiling = float(window_low[0]), float(window_high[0])
         vehicle = load_vehicle(scenario.vehicle.data)
-        held = min(held_yaw_rate(vehicle, synthesis.cell_channel("heading", c), bound) for c in cells)
-        return GuidanceLimits(bound, floor, approach, ceiling, held)
+        cell_held = tuple(held_yaw_rate(vehicle, synthesis.cell_channel("heading", c), b)
+                          for c, b in zip(cells, cell_bounds))
+        per_cell = len(cell_bounds) > 1
+        return GuidanceLimits(min(cell_bounds), floor, approach, ceiling, min(cell_held),
+                              cell_bounds if per_cell else None, cell_held if per_cell else None)
     return GuidanceLimits(bound, floor, approach, ceiling)
 
 

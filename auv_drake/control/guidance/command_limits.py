@@ -48,6 +48,15 @@ off a 42 m helix (docs/decisions-control.md, "The floor on the timetable").
 The yaw-rate bound and the surge floor of the approach hold until the path is acquired, those of
 the acquired path from then on (:meth:`CommandLimits.set_turn_box`; the guidance's module docstring,
 "Acquisition").
+
+Speed cells: a tube controller with several speed cells has one heading nominal box per cell, the
+faster cells' larger (the fins' authority grows with ``u²``). Given the bounds per cell
+(``cell_yaw_rate_max``, ``cell_held_yaw_rate``), the acquired yaw-rate bound and the held turn are
+those of the cell the tube controller ran in at the previous step (:meth:`CommandLimits.select_cell`;
+the tube's ``speed_cell`` output), never below the smallest, from which the floor is computed. With
+the smallest bound throughout, a sine flown in the fast cell of two had its yaw-rate command on the
+slow cell's bound through every turn, 0.058 where the fast cell's nominal keeps 0.067 rad/s, and the
+cross-track error reached 0.073 m (docs/decisions-control.md, "The turn of the active cell").
 """
 
 from __future__ import annotations
@@ -100,7 +109,9 @@ class CommandLimits:
     def __init__(self, config: GuidanceConfig, vehicle: VehicleParameters, n_moves: int,
                  yaw_rate_max: float | None = None, rudder_max: float | None = None,
                  surge_min: float | None = None, approach_yaw_rate_max: float | None = None,
-                 surge_max: float | None = None, held_yaw_rate: float | None = None) -> None:
+                 surge_max: float | None = None, held_yaw_rate: float | None = None,
+                 cell_yaw_rate_max: tuple[float, ...] | None = None,
+                 cell_held_yaw_rate: tuple[float, ...] | None = None) -> None:
         law = config.underactuated
         idx = np.asarray(COMMANDED)
         self.a_min = np.asarray(config.speed_min, float)[idx]
@@ -135,6 +146,14 @@ class CommandLimits:
                 self.surge_speed_min, min(self.approach_turn_box / self.turn_per_speed, self.a_max[0])))
             self.held_yaw_rate = self.turn_box if held_yaw_rate is None else min(float(held_yaw_rate), self.turn_box)
             """The yaw rate the channel controller holds in a steady turn (``≤ r̄``): the turn-speed cap's."""
+            # per speed cell (module docstring, "Speed cells"): never below the bound the floor comes from
+            self.cell_turn_boxes = (None if cell_yaw_rate_max is None
+                                    else np.maximum(np.asarray(cell_yaw_rate_max, float), self.turn_box))
+            self.cell_held_yaw_rates = (None if cell_yaw_rate_max is None else np.minimum(
+                np.asarray(cell_held_yaw_rate if cell_held_yaw_rate is not None else cell_yaw_rate_max, float),
+                self.cell_turn_boxes))
+            self.acquired_turn_box = self.turn_box
+            """The yaw-rate bound once acquired: :attr:`turn_box`, or the active speed cell's (:meth:`select_cell`)."""
         self.timetable_need_min = math.inf
         """The slowest speed through the water the step's timetable needs (:meth:`observe_timetable`)."""
         self.acquired_surge_cap = (self.surge_command_max if surge_max is None
@@ -144,14 +163,29 @@ class CommandLimits:
         self.hi = np.tile(self.a_max, n_moves)
         self.scale = np.maximum(np.maximum(np.abs(self.lo), np.abs(self.hi)), 1e-3)
         """The box rows' sizes (of the acquired path's box; the solver chain's tolerances)."""
+        self._box_acquired = False
         self.set_turn_box(acquired=False)
+
+    def select_cell(self, cell: int) -> None:
+        """The yaw-rate bound and the held turn of speed cell ``cell`` of the tube controller (module
+        docstring, "Speed cells"); nothing without per-cell bounds. Written into the box at once when
+        the path is acquired."""
+        if not self.capability or self.cell_turn_boxes is None:
+            return
+        index = min(max(int(cell), 0), self.cell_turn_boxes.size - 1)
+        self.acquired_turn_box = float(self.cell_turn_boxes[index])
+        self.held_yaw_rate = float(self.cell_held_yaw_rates[index])
+        if self._box_acquired:
+            self.set_turn_box(acquired=True)
 
     def set_turn_box(self, acquired: bool) -> None:
         """The yaw-rate entries of the command box and the surge floor: the approach's until the path is
-        acquired (the guidance's module docstring, "Acquisition")."""
+        acquired (the guidance's module docstring, "Acquisition"), then the active speed cell's
+        (:meth:`select_cell`)."""
         if not self.capability:
             return
-        bound = self.turn_box if acquired else self.approach_turn_box
+        self._box_acquired = bool(acquired)
+        bound = self.acquired_turn_box if acquired else self.approach_turn_box
         floor = self.surge_floor if acquired else self.approach_surge_floor
         self.a_min[2], self.a_max[2] = -bound, bound
         self.lo[2::3], self.hi[2::3] = -bound, bound

@@ -133,6 +133,11 @@ class UnderactuatedGuidance(SolverChainOwner):
         the tube's nominal keeps its sway inside its box, :func:`~auv_drake.systems.guidance.guidance_limits`):
         the rate of the turn-speed cap in catch-up (:mod:`~auv_drake.control.guidance.command_limits`,
         "Turns"); ``None``: ``yaw_rate_max``.
+    cell_yaw_rate_max, cell_held_yaw_rate
+        The yaw-rate bound and the held turn per speed cell of the tube controller (rad/s; each at
+        least ``yaw_rate_max``): :meth:`select_speed_cell` makes one cell's the acquired bound
+        (:mod:`~auv_drake.control.guidance.command_limits`, "Speed cells"); ``None``: ``yaw_rate_max``
+        in every cell.
     """
 
     def __init__(self, config: GuidanceConfig, vehicle: VehicleParameters, period: float,
@@ -140,7 +145,8 @@ class UnderactuatedGuidance(SolverChainOwner):
                  rudder_max: float | None = None, surge_min: float | None = None,
                  approach_yaw_rate_max: float | None = None, surge_max: float | None = None,
                  stats: Statistics | None = None, reference: bool = False,
-                 held_yaw_rate: float | None = None) -> None:
+                 held_yaw_rate: float | None = None, cell_yaw_rate_max: tuple[float, ...] | None = None,
+                 cell_held_yaw_rate: tuple[float, ...] | None = None) -> None:
         self.config = config
         law = config.underactuated
         self.period = float(period)
@@ -154,7 +160,8 @@ class UnderactuatedGuidance(SolverChainOwner):
         self._stage_move = self._path_model.stage_move  # a_k = (Bl z)_k: stage k uses move j(k)
         self._limits = CommandLimits(config, vehicle, self.n_moves, yaw_rate_max=yaw_rate_max, rudder_max=rudder_max,
                                      surge_min=surge_min, approach_yaw_rate_max=approach_yaw_rate_max,
-                                     surge_max=surge_max, held_yaw_rate=held_yaw_rate)
+                                     surge_max=surge_max, held_yaw_rate=held_yaw_rate,
+                                     cell_yaw_rate_max=cell_yaw_rate_max, cell_held_yaw_rate=cell_held_yaw_rate)
         self._acquired_error_max = float(law.acquired_error_max_m)
         self._acquired_course_max = math.radians(float(law.acquired_course_error_max_deg))
         self._acquired = False
@@ -233,6 +240,12 @@ class UnderactuatedGuidance(SolverChainOwner):
         self.memory_layout.set(memory, "v_d", nu0)
         self.memory_layout.set(memory, "plan_u", max(float(nu0[0]), MIN_LINEARISATION_SPEED))
         return memory
+
+    def select_speed_cell(self, cell: int) -> None:
+        """Bound the yaw-rate command by speed cell ``cell``'s turn once the path is acquired
+        (:meth:`CommandLimits.select_cell <auv_drake.control.guidance.command_limits.CommandLimits.select_cell>`):
+        the cell the tube controller ran in at the previous step."""
+        self._limits.select_cell(cell)
 
     # ------------------------------------------------------------------ model
     def reference_frame_errors(self, state: np.ndarray, reference_pose: np.ndarray) -> np.ndarray:
