@@ -191,11 +191,11 @@ def test_the_larger_box_holds_the_sines_turns(sway_heavy_sine):
 
 @pytest.mark.slow
 def test_a_sine_flown_in_its_fast_speed_cell_turns_with_that_cells_bound(tmp_path):
-    """The paper's sine in a 0.18 m/s cross current (a campaign draw): two speed cells, the vehicle
-    flies in the fast one. The guidance bounds its yaw-rate command by the active cell's nominal
-    bound, above the slow cell's, and the steady cross-track stays below 0.05 m (measured 0.036 m;
-    with the slow cell's bound in every cell the command sat on 0.058 rad/s through the sine's
-    turns and the cross-track reached 0.073 m)."""
+    """The paper's sine in a 0.18 m/s cross current (a campaign draw): several speed cells, the
+    vehicle flies mostly in the fastest. The guidance bounds its yaw-rate command by the active
+    cell's nominal bound, above the slowest cell's, and the steady cross-track stays below 0.05 m
+    (measured 0.037 m; with the slowest cell's bound in every cell the command sat on it through the
+    sine's turns, and the cross-track reached 0.073 m)."""
     from auv_drake.metrics import compute_metrics
     from auv_drake.simulation import simulate
     from auv_drake.systems.guidance import guidance_limits

@@ -13,7 +13,7 @@ from auv_drake.model.vehicle import load_vehicle
 from auv_drake.scenario import load_scenario, make_path_shape
 from auv_drake.simulation import simulate
 from auv_drake.synthesis.channel_setup import scenario_path_needs
-from auv_drake.synthesis.path_needs import path_turn_and_climb, steady_climb, steady_turn
+from auv_drake.synthesis.path_needs import path_turn_rate, steady_climb, steady_turn
 from auv_drake.synthesis.synthesize import synthesize
 
 VEHICLE = load_vehicle("remus100")
@@ -53,7 +53,7 @@ def _sampled(shape, times):
 def test_the_turn_through_the_water_is_the_path_flown_at_that_speed_in_the_current():
     """Fly the paper's sine at 1.15 m/s through the water in a 0.2 m/s current at 45°: integrate the
     pace that holds that speed, and differentiate the heading of the velocity through the water
-    numerically; it matches :func:`path_turn_and_climb` at the same points, and its largest turn is
+    numerically; it matches :func:`path_turn_rate` at the same points, and its largest turn is
     faster than the path's own at the reference pace (still water: the speed ratio exactly)."""
     shape = make_path_shape(load_scenario("paper").reference)
     speed, current = 1.15, np.array([0.2 / math.sqrt(2.0), 0.2 / math.sqrt(2.0), 0.0])
@@ -66,12 +66,12 @@ def test_the_turn_through_the_water_is_the_path_flown_at_that_speed_in_the_curre
     velocity = np.asarray(shape.velocity(sigmas), float).reshape(3, -1)
     water = np.gradient(np.asarray(shape.position(sigmas), float).reshape(3, -1), dt, axis=1) - current[:, None]
     heading_rate = np.gradient(np.unwrap(np.arctan2(water[1], water[0])), dt)
-    yaw_rate, _ = path_turn_and_climb(*_sampled(shape, sigmas), speed, current)
+    yaw_rate = path_turn_rate(*_sampled(shape, sigmas), speed, current)
     inner = slice(5, -5)
     np.testing.assert_allclose(yaw_rate[inner], heading_rate[inner], atol=2e-4)
     own = np.abs(np.gradient(np.unwrap(np.arctan2(velocity[1], velocity[0])), sigmas)).max()
     assert np.abs(yaw_rate).max() > 1.1 * own
-    still, _ = path_turn_and_climb(*_sampled(shape, sigmas), speed)
+    still = path_turn_rate(*_sampled(shape, sigmas), speed)
     acceleration = np.asarray(shape.acceleration(sigmas), float).reshape(3, -1)
     own_rate = ((velocity[0] * acceleration[1] - velocity[1] * acceleration[0])
                 / (velocity[0] ** 2 + velocity[1] ** 2))  # the heading rate of the path at its own pace

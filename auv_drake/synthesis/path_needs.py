@@ -9,10 +9,10 @@ nominal box leaves less than that, the nominal cannot follow the path and the ve
 with every certificate intact (a helix descending at 5 cm/s: 0.37 m after 100 s, growing).
 
 :func:`path_needs` computes, from the reference over the run, the steady states of the channel
-models of eqs. (19)–(23) (with the restoring terms of :func:`~auv_drake.model.channels.channel_known_term)
+models of eqs. (19)–(23) (with the restoring terms of :func:`~auv_drake.model.channels.channel_known_term`)
 at the path's extreme flight-path angles and yaw rates, at both ends of the scheduled speed range
 and of the hydrodynamic uncertainty. The yaw rate is that of the path *through the water*, flown at
-each end's speed (:func:`path_turn_and_climb`): a vehicle that catches up flies the same geometry
+each end's speed (:func:`path_turn_rate`): a vehicle that catches up flies the same geometry
 faster and turns faster, and in a current the heading that holds the course turns at another rate
 than the course (the crab angle changes along a bend). The flight-path angle is the reference's own
 (over the ground). Through the water a following current steepens it; with the margin of 1.1 that
@@ -34,7 +34,7 @@ from scipy.optimize import fsolve
 from auv_drake.model.channels import channel_known_term, channel_model
 from auv_drake.model.vehicle import VehicleParameters
 
-__all__ = ["PathNeeds", "path_needs", "path_turn_and_climb", "steady_turn", "steady_climb"]
+__all__ = ["PathNeeds", "path_needs", "path_turn_rate", "steady_turn", "steady_climb"]
 
 _SAMPLES = 401
 
@@ -92,16 +92,15 @@ def steady_climb(vehicle: VehicleParameters, speed: float, flight_path: float,
     return float(solution[0]), float(solution[1]), float(solution[2])
 
 
-def path_turn_and_climb(velocity: np.ndarray, acceleration: np.ndarray, speed: float,
-                        current: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Heading rate and flight-path angle through the water of a path flown at ``speed`` through the water.
+def path_turn_rate(velocity: np.ndarray, acceleration: np.ndarray, speed: float,
+                   current: np.ndarray | None = None) -> np.ndarray:
+    """Heading rate through the water of a path flown at ``speed`` through the water.
 
     The geometry ``p(σ)`` is flown at the pace ``s`` that makes the speed through the water
     ``|s ṗ − V_c| = speed`` at each sample (``ṗ``, ``p̈`` the reference's velocity and acceleration
     at its own pace, ``V_c`` the earth-frame current): the velocity through the water is
     ``w = s ṗ − V_c`` and its rate ``ẇ = ṡ ṗ + s² p̈`` with ``ṡ = −s² (w·p̈)/(w·ṗ)`` (``|w|`` held),
-    so the heading of ``w`` turns at ``ψ̇ = (w_x ẇ_y − w_y ẇ_x) / (w_x² + w_y²)``, and
-    ``γ = atan2(−w_z, |w_xy|)`` (NED, positive climbing). In still water
+    so the heading of ``w`` turns at ``ψ̇ = (w_x ẇ_y − w_y ẇ_x) / (w_x² + w_y²)``. In still water
     ``ψ̇ = (speed / |ṗ|) × the path's own heading rate``.
 
     Parameters
@@ -115,8 +114,8 @@ def path_turn_and_climb(velocity: np.ndarray, acceleration: np.ndarray, speed: f
 
     Returns
     -------
-    yaw_rate, flight_path
-        (K,) each, rad/s and rad.
+    np.ndarray
+        ``ψ̇`` (K,), rad/s.
     """
     pdot = np.asarray(velocity, float)
     pddot = np.asarray(acceleration, float)
@@ -128,9 +127,7 @@ def path_turn_and_climb(velocity: np.ndarray, acceleration: np.ndarray, speed: f
     # d/dt (s ṗ) = ṡ ṗ + s² p̈, and |w| constant gives w·ẇ = 0: ṡ = −s² (w·p̈)/(w·ṗ)
     along = np.sum(w * pddot, axis=0) / np.maximum(np.sum(w * pdot, axis=0), 1e-12)
     wdot = pace * pace * (pddot - along * pdot)
-    horizontal = np.maximum(w[0] ** 2 + w[1] ** 2, 1e-12)
-    yaw_rate = (w[0] * wdot[1] - w[1] * wdot[0]) / horizontal
-    return yaw_rate, np.arctan2(-w[2], np.sqrt(horizontal))
+    return (w[0] * wdot[1] - w[1] * wdot[0]) / np.maximum(w[0] ** 2 + w[1] ** 2, 1e-12)
 
 
 def path_needs(vehicle: VehicleParameters, shape, duration_s: float,
@@ -142,7 +139,7 @@ def path_needs(vehicle: VehicleParameters, shape, duration_s: float,
     true vehicle's trim, not the model's).
 
     At each end ``u`` of ``speeds`` the turn is that of the path flown at ``u`` through the water in
-    the current (:func:`path_turn_and_climb`): the steady turn at the largest heading rate at that
+    the current (:func:`path_turn_rate`): the steady turn at the largest heading rate at that
     speed. The climb is at the reference's own extreme flight-path angles (over the ground).
 
     Parameters
@@ -169,7 +166,7 @@ def path_needs(vehicle: VehicleParameters, shape, duration_s: float,
     pitch_rate = float(np.abs(velocity[:, 3]).max())
     r_need = v_need = rudder = w_need = stern = 0.0
     for speed in speeds:
-        r_speed = float(np.abs(path_turn_and_climb(pdot, pddot, float(speed), current)[0]).max())
+        r_speed = float(np.abs(path_turn_rate(pdot, pddot, float(speed), current)).max())
         r_need = max(r_need, r_speed)
         for delta in sorted({-delta_cd_max, 0.0, delta_cd_max}):
             v, dr = steady_turn(vehicle, speed, r_speed, delta)

@@ -91,7 +91,7 @@ class PathTrackingController(Diagram):
             state_inputs.append(tube_mpc.GetInputPort("state"))
             channel_command = guidance.GetOutputPort("speed_command")
         builder.Connect(channel_command, tube_mpc.GetInputPort("speed_command"))
-        if guidance.HasInputPort("speed_cell"):  # the active cell's turn (held output: no loop)
+        if trigger is not None and guidance.HasInputPort("speed_cell"):  # the active cell's turn (a held output)
             builder.Connect(tube_mpc.GetOutputPort("speed_cell"), guidance.GetInputPort("speed_cell"))
         if trigger is not None:
             builder.AddNamedSystem("event_trigger", trigger)
