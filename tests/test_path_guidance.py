@@ -769,3 +769,32 @@ def test_a_catch_up_release_beyond_its_engagement_is_named():
     with pytest.raises(ConfigError, match=r"guidance\.underactuated\.catch_up_release_m"):
         load_scenario("paper", {"guidance": {"underactuated": {"catch_up_release_m": 2.0}}})
     assert load_scenario("paper", {"guidance": {"underactuated": {"catch_up_release_m": 1.5}}})
+
+
+@pytest.mark.parametrize("reference", [False, True])
+def test_a_depth_offset_held_at_the_pitch_bound_does_not_wind_up_the_integral(vehicle, reference):
+    """A level line, the vehicle held 0.1 m below it, on time, its pitch rate following the command
+    (so the pitch-rate test of the anti-windup passes). Pitched at the row's bound (4°), it closes
+    the offset no faster whatever the integral asks, so ``σ_z`` stays 0 and the integral cannot
+    overshoot the depth once the offset is closed (a descending helix released 0.8 m off in depth
+    overshot by 0.2 m, never acquired). Negative control: pitched 1° clear of the bound, ``σ_z``
+    grows by ``period × 0.1`` per step; in the compiled update and in the numpy reference."""
+    scenario = load_scenario("helix")
+    period = scenario.simulation.control_period_s
+    bound = math.radians(scenario.guidance.underactuated.pitch_max_deg)
+    sigma_z = {}
+    for pitch in (bound, bound - math.radians(1.0)):
+        guidance = UnderactuatedGuidance(scenario.guidance, vehicle, period, initial_speed=np.array([1.0, 0, 0, 0, 0]),
+                                         reference=reference)
+        v_d = np.array([1.0, 0.0, 0.0, 0.0, 0.0])
+        for k in range(100):
+            t = k * period
+            state = np.zeros(STATE_SIZE)
+            state[0], state[2], state[3], state[5] = t, 0.1, pitch, 1.0  # 0.1 m below, pitched up
+            state[8], state[9] = v_d[3], v_d[4]
+            preview = np.zeros((guidance.horizon + 1, 6))
+            preview[:, 0], preview[:, 5] = t + 0.5 * np.arange(guidance.horizon + 1), 1.0
+            v_d = guidance.step(state, preview)
+        sigma_z[pitch] = guidance.memory_layout.get(guidance.get_memory(), "sigma")[2]
+    assert sigma_z[bound] == 0.0
+    assert abs(sigma_z[bound - math.radians(1.0)]) == pytest.approx(100 * period * 0.1, rel=1e-9)

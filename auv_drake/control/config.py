@@ -37,7 +37,10 @@ class UnderactuatedGuidanceConfig:
     the last stage, ``R_command`` the distance of the commands ``(u, q, r)`` from the path's own speed
     and rates, ``R_move`` the change between consecutive moves. ``integral_gain`` κ (1/s),
     ``integral_limit_m`` (bound on ``κσ``) and ``integral_error_limit_m`` (integrate only while every
-    position error is below it) set the integral action that makes the law offset-free.
+    position error is below it) set the integral action that makes the law offset-free; the vertical
+    error integrates only while the pitch is ``integral_pitch_margin_deg`` clear of the bound of
+    ``pitch_max_deg`` (a descent held at that bound would otherwise wind up the integral through a
+    60 s depth approach and overshoot by its whole limit).
     ``response_time_s`` are the time constants of the first-order lags through which the realised
     ``(u, q, r)`` follow the commands in the prediction: the closed loops of the channel controllers
     (surge follows a speed step within about 0.5 s).
@@ -78,6 +81,7 @@ class UnderactuatedGuidanceConfig:
     integral_tracking_tolerance: tuple[float, ...] = field(
         default=(0.05, 0.02, 0.02), metadata={"length": 3, "positive": True}
     )
+    integral_pitch_margin_deg: float = field(default=0.25, metadata={"nonnegative": True})
     surge_command_max: float = field(default=1.15, metadata={"positive": True})
     pitch_max_deg: float = field(default=4.0, metadata={"positive": True})
     turn_rudder_fraction: float = field(default=0.75, metadata={"positive": True})

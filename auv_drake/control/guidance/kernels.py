@@ -63,7 +63,8 @@ def _rotation(theta: float, psi: float, out: np.ndarray) -> None:
 
 
 CONSTANTS = ("step_length", "period", "k_v", "k_w", "integral_gain", "integral_limit", "integral_error_limit",
-             "approach_error_max", "pitch_max", "surge_speed_min", "surge_speed_max", "along_track_error_max")
+             "approach_error_max", "pitch_max", "surge_speed_min", "surge_speed_max", "along_track_error_max",
+             "pitch_integral_margin")
 """The scalars at the start of :func:`assemble_path_qp`'s ``constants``; then the lags ``α`` (3), the
 integral tracking tolerances (3), the output weights ``W`` (5N) and the pitch-rate trials."""
 
@@ -150,13 +151,13 @@ def assemble_path_qp(state, preview, current, plan_u, a_prev, sigma_in, history,
     n = plan_u.shape[0]
     nz = H.shape[0]
     (step_length, period, k_v, k_w, kappa, sigma_limit, sigma_error_limit, approach_max, pitch_max,
-     surge_speed_min, surge_speed_max, along_max) = (constants[0], constants[1], constants[2], constants[3],
-                                                     constants[4], constants[5], constants[6], constants[7],
-                                                     constants[8], constants[9], constants[10], constants[11])
-    lag = constants[12:15]
-    tracking_tolerance = constants[15:18]
-    weights = constants[18:18 + 5 * n]
-    pitch_rate_trials = constants[18 + 5 * n:]
+     surge_speed_min, surge_speed_max, along_max, pitch_margin) = (
+        constants[0], constants[1], constants[2], constants[3], constants[4], constants[5], constants[6],
+        constants[7], constants[8], constants[9], constants[10], constants[11], constants[12])
+    lag = constants[13:16]
+    tracking_tolerance = constants[16:19]
+    weights = constants[19:19 + 5 * n]
+    pitch_rate_trials = constants[19 + 5 * n:]
     H_moves = cost_maps[:, :nz]
     blocking_Ra = cost_maps[:, nz:nz + 3 * n]
     D_Rd_prev = cost_maps[:, nz + 3 * n:]
@@ -297,7 +298,8 @@ def assemble_path_qp(state, preview, current, plan_u, a_prev, sigma_in, history,
     if (abs(e0[0]) < sigma_error_limit and abs(e0[1]) < sigma_error_limit and abs(e0[2]) < sigma_error_limit
             and kappa > 0.0):
         surge_ok = abs(a_prev[0] - state[5]) <= tracking_tolerance[0]
-        pitch_ok = abs(a_prev[1] - state[8]) <= tracking_tolerance[1]
+        pitch_ok = (abs(a_prev[1] - state[8]) <= tracking_tolerance[1]
+                    and abs(state[3]) <= max(pitch_max, abs(preview[0, 3]) + 0.5 * pitch_max) - pitch_margin)
         yaw_ok = abs(a_prev[2] - state[9]) <= tracking_tolerance[2]
         limit = sigma_limit / kappa
         for i, realised in ((0, surge_ok), (1, yaw_ok), (2, pitch_ok)):

@@ -323,7 +323,7 @@ class UnderactuatedGuidance(SolverChainOwner):
         updated (what :func:`~auv_drake.control.guidance.kernels.assemble_path_qp` computes)."""
         Y, y0, a_ref, e0, pitch = self.prediction(state, preview, current)
         nu_c = body_current_velocity(state[:5], current)  # (u_c, v_c, w_c, 0, 0) in body axes
-        self._sigma = self._qp.integrate(self._sigma, e0, self._a_prev, state, self.period)
+        self._sigma = self._qp.integrate(self._sigma, e0, self._a_prev, state, self.period, preview[0, 3])
         H, b = self._qp.assemble_cost(Y, y0, a_ref, e0, self._sigma, self._a_prev)
         self._qp.set_pitch_rows(self._limits.lo, self._limits.hi, *pitch, preview[1:, 3])
         return H, b, e0, nu_c[:3]

@@ -11,8 +11,10 @@ of the commands ``a = (u, q, r)``, with the outputs ``y = y_0 + Y z`` of
   error is below ``integral_error_limit_m``, so the start-up lag does not wind it up, and only
   while the command that corrects a component — surge for along-track, yaw rate for cross-track,
   pitch rate for vertical — is realised to ``integral_tracking_tolerance``: a command the channel
-  controllers cannot follow, e.g. at the tube's nominal box, must not wind it up) and ``|κσ|`` is
-  clipped to ``integral_limit_m``.
+  controllers cannot follow, e.g. at the tube's nominal box, must not wind it up; for the vertical
+  error, also only while the measured pitch is ``integral_pitch_margin_deg`` clear of the pitch
+  row's bound below, since a vehicle held at that bound closes a depth offset no faster whatever
+  the integral asks) and ``|κσ|`` is clipped to ``integral_limit_m``.
 
 Cost (``k`` over the stages of the horizon; ``N`` stages of ``h``)::
 
@@ -75,6 +77,7 @@ class PathQp:
         m = nz // 3
         self.horizon, self.n_z = n, nz
         self.pitch_max = math.radians(float(law.pitch_max_deg))
+        self.pitch_integral_margin = math.radians(float(law.integral_pitch_margin_deg))
         w_stage = np.concatenate([np.asarray(law.Q_position, float), np.asarray(law.Q_attitude, float)])
         self.W = np.tile(w_stage, (n, 1))
         self.W[-1] *= law.terminal_weight
@@ -117,13 +120,17 @@ class PathQp:
         """``[H_moves | B_lᵀR_a | (DᵀR_Δ)[:, :3]]`` for the compiled update."""
 
     def integrate(self, sigma: np.ndarray, e0: np.ndarray, a_prev: np.ndarray, state: np.ndarray,
-                  period: float) -> np.ndarray:
+                  period: float, reference_pitch: float) -> np.ndarray:
         """The integral states after the step: ``σ̇ = e_p`` (conditional integration, clipped;
-        module docstring, "Offset-free"); ``sigma`` itself when nothing integrates."""
+        module docstring, "Offset-free"); ``sigma`` itself when nothing integrates.
+        ``reference_pitch`` is the path's pitch ``θ_r`` now, for the pitch row's bound."""
         if np.all(np.abs(e0[:3]) < self.sigma_error_limit) and self.kappa > 0.0:
             # anti-windup: an error component integrates only while the command that corrects it
-            # is realised (along-track: surge; cross-track: yaw rate; vertical: pitch rate)
+            # is realised (along-track: surge; cross-track: yaw rate; vertical: pitch rate, and the
+            # pitch clear of its row's bound: a vehicle held at the bound cannot correct faster)
             realised = np.abs(a_prev - state[[5, 8, 9]]) <= self.tracking_tolerance
+            bound = max(self.pitch_max, abs(reference_pitch) + 0.5 * self.pitch_max)
+            realised[1] &= abs(state[3]) <= bound - self.pitch_integral_margin
             sigma = sigma + period * e0[:3] * realised[[0, 2, 1]]
             limit = self.sigma_limit / self.kappa
             np.clip(sigma, -limit, limit, out=sigma)
