@@ -224,6 +224,37 @@ def test_a_sine_flown_in_its_fast_speed_cell_turns_with_that_cells_bound(tmp_pat
     assert metrics["path_following"]["cross_track_steady_max_m"] < 0.05
 
 
+@pytest.mark.slow
+def test_a_descending_helix_released_above_it_is_acquired_without_a_depth_overshoot(tmp_path):
+    """A helix descending 3.9 cm/s at 0.81 m/s in a 0.1 m/s current, released 0.77 m above its
+    start (a campaign draw). The depth approach runs at the guidance's pitch bound for about a
+    minute; the vertical integral does not wind up meanwhile, so the vehicle settles on the path
+    instead of crossing it at the approach's rate: acquired (measured at 61 s) and within 0.05 m
+    after (measured 0.031 m). With the integral running through the pitch bound it crossed the path
+    at 80 s and was 0.2 m below it at 100 s, never acquired."""
+    from auv_drake.metrics import compute_metrics
+    from auv_drake.simulation import simulate
+
+    path = _mission(tmp_path, "descending-helix", vehicle={"delta_cd": 0.17},
+                    initial={"position_m": [-0.85, 1.14, -0.77], "yaw_deg": -139.44},
+                    reference={"shape": "helix", "parameters": {
+                        "angular_rate_rad_s": 0.031801, "center_m": [12.7244, -21.983, 0.0],
+                        "descent_rate_m_s": 0.039, "initial_angle_rad": 2.095503, "radius_m": 25.4}},
+                    simulation={"duration_s": 100.0},
+                    disturbance={"amplitude": [1.203, 0.6001, 0.2836, 0.004112, 0.1628],
+                                 "angular_frequency_rad_s": [0.754, 0.517, 0.93, 1.065, 1.427],
+                                 "phase_rad": [1.89, 5.716, 0.54, 1.854, 3.115],
+                                 "current_velocity_m_s": [0.0759, -0.0665, 0.0]})
+    scenario = load_scenario(path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        synthesis = synthesize(scenario)
+        log = simulate(scenario, "mpc", synthesis=synthesis)
+    following = compute_metrics(log, scenario, synthesis)["path_following"]
+    assert following["acquisition_time_s"] is not None and following["acquisition_time_s"] < 80.0
+    assert following["cross_track_steady_max_m"] < 0.05
+
+
 def test_a_strong_cross_current_is_certified_not_refused(tmp_path):
     path = _mission(tmp_path, "line-0.3-cross", reference=LINE, disturbance={"current_velocity_m_s": [0.0, 0.3, 0.0]})
     scenario = load_scenario(path)
