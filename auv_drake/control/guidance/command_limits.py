@@ -164,6 +164,8 @@ class CommandLimits:
         self.scale = np.maximum(np.maximum(np.abs(self.lo), np.abs(self.hi)), 1e-3)
         """The box rows' sizes (of the acquired path's box; the solver chain's tolerances)."""
         self._box_acquired = False
+        self._cell = -1
+        """The speed cell last selected (:meth:`select_cell`); −1 before the first."""
         self.set_turn_box(acquired=False)
 
     def select_cell(self, cell: int) -> None:
@@ -173,6 +175,9 @@ class CommandLimits:
         if not self.capability or self.cell_turn_boxes is None:
             return
         index = min(max(int(cell), 0), self.cell_turn_boxes.size - 1)
+        if index == self._cell:  # called every step: the box changes only when the cell does
+            return
+        self._cell = index
         self.acquired_turn_box = float(self.cell_turn_boxes[index])
         self.held_yaw_rate = float(self.cell_held_yaw_rates[index])
         if self._box_acquired:
