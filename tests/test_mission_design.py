@@ -255,6 +255,82 @@ def test_a_descending_helix_released_above_it_is_acquired_without_a_depth_oversh
     assert following["cross_track_steady_max_m"] < 0.05
 
 
+LAWNMOWERS_IN_CROSS_CURRENTS = {
+    # a speed step at the catch-up's hand-over in a 0.21 m/s cross current (crab 9 → 12°)
+    "speed-step-in-a-cross-current": dict(
+        vehicle={"delta_cd": -0.126}, initial={"position_m": [-0.71, 0.08, -0.64], "yaw_deg": -76.3},
+        reference={"shape": "lawnmower", "parameters": {"start_m": [0.0, 0.0, 0.0], "leg_length_m": 64.1,
+                                                        "turn_radius_m": 30.6, "speeds_m_s": [1.02, 0.808]}},
+        disturbance={"amplitude": [0.9292, 0.112, 0.08135, 0.01592, 0.04007],
+                     "angular_frequency_rad_s": [0.889, 0.651, 0.508, 1.464, 0.427],
+                     "phase_rad": [3.486, 4.521, 0.356, 0.479, 0.496], "current_velocity_m_s": [0.0721, -0.1982, 0.0]}),
+    # 20 m behind a timetable out of reach; the projection crosses a 0.88 → 1.17 m/s step inside a turn
+    "speed-step-in-a-turn-far-behind": dict(
+        vehicle={"delta_cd": 0.13}, initial={"position_m": [-2.01, 0.61, 0.64], "yaw_deg": 59.8},
+        reference={"shape": "lawnmower", "parameters": {"start_m": [0.0, 0.0, 0.0], "leg_length_m": 58.5,
+                                                        "turn_radius_m": 28.1, "speeds_m_s": [0.88, 1.174]}},
+        disturbance={"amplitude": [0.6295, 0.2507, 0.3608, 0.02732, 0.007548],
+                     "angular_frequency_rad_s": [1.112, 0.509, 0.754, 0.88, 1.222],
+                     "phase_rad": [1.342, 4.757, 3.963, 5.75, 3.079], "current_velocity_m_s": [-0.1716, 0.126, 0.0]}),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(LAWNMOWERS_IN_CROSS_CURRENTS))
+def test_a_lawnmower_in_a_cross_current_is_held_within_5_cm_through_its_speed_steps(tmp_path, name):
+    """Two campaign draws (lawn-mowers in 0.21 m/s currents, speed steps, released off the path):
+    within 0.05 m of the path after acquisition (measured 0.029 and 0.021 m). Before the guidance
+    linearised its kinematics about the measured course error, the integral held the crab's
+    second-order drift and re-learnt it at every speed step (0.086 m on the first); before the
+    catch-up spaced its stages in distance, the second left a turn by 0.06 m where its projection
+    crossed a speed step."""
+    from auv_drake.metrics import compute_metrics
+    from auv_drake.simulation import simulate
+
+    path = _mission(tmp_path, name, simulation={"duration_s": 100.0}, **LAWNMOWERS_IN_CROSS_CURRENTS[name])
+    scenario = load_scenario(path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        synthesis = synthesize(scenario)
+        log = simulate(scenario, "mpc", synthesis=synthesis)
+    following = compute_metrics(log, scenario, synthesis)["path_following"]
+    assert following["acquisition_time_s"] is not None
+    assert following["cross_track_steady_max_m"] < 0.05
+    assert not following["lost_path"]
+
+
+@pytest.mark.slow
+def test_released_across_a_helix_in_a_current_the_approach_keeps_its_speed(tmp_path):
+    """A campaign draw: a 40 m helix in a 0.2 m/s current, released 3.7 m off and 81° off its
+    heading. The prediction's linearisation angle is the measured course error limited to the largest crab the
+    current can demand plus 5° (≈ 17° here): `mpc` acquires the path (measured at 48 s) and holds it
+    within 0.05 m. Linearised about the 81° of the moment, the QP read that the surge hardly
+    advances along the path, slowed the turn to its floor (0.54–0.7 m/s) while the current carried
+    it 9.6 m off, crossed the path twice at a shallow angle and was never acquired."""
+    from auv_drake.metrics import compute_metrics
+    from auv_drake.simulation import simulate
+
+    path = _mission(tmp_path, "released-across-a-helix", vehicle={"delta_cd": -0.237},
+                    initial={"position_m": [-3.28, -1.77, 0.17], "yaw_deg": -92.08},
+                    reference={"shape": "helix", "parameters": {
+                        "center_m": [5.1241, -39.8721, 0.0], "radius_m": 40.2, "angular_rate_rad_s": 0.024561,
+                        "descent_rate_m_s": -0.024, "initial_angle_rad": 1.698608}},
+                    simulation={"duration_s": 100.0},
+                    disturbance={"amplitude": [0.8869, 0.3691, 0.04751, 0.03171, 0.05664],
+                                 "angular_frequency_rad_s": [1.062, 0.97, 0.41, 1.194, 0.898],
+                                 "phase_rad": [0.278, 3.455, 1.602, 1.906, 0.724],
+                                 "current_velocity_m_s": [0.1989, -0.0006, 0.0]})
+    scenario = load_scenario(path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        synthesis = synthesize(scenario)
+        log = simulate(scenario, "mpc", synthesis=synthesis)
+    following = compute_metrics(log, scenario, synthesis)["path_following"]
+    assert following["acquisition_time_s"] is not None and following["acquisition_time_s"] < 60.0
+    assert following["cross_track_steady_max_m"] < 0.05
+    assert not following["lost_path"]
+
+
 def test_a_strong_cross_current_is_certified_not_refused(tmp_path):
     path = _mission(tmp_path, "line-0.3-cross", reference=LINE, disturbance={"current_velocity_m_s": [0.0, 0.3, 0.0]})
     scenario = load_scenario(path)

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from auv_drake.config import ConfigError
+from auv_drake.control.guidance.catch_up import CatchUpReference
 from auv_drake.control.guidance.command_limits import steady_turn_rate_per_speed
 from auv_drake.control.guidance.path_guidance import UnderactuatedGuidance
 from auv_drake.control.guidance.path_prediction import steady_sideslip_ratios
@@ -55,21 +56,28 @@ def test_steady_sideslip_ratios_are_steady_states_of_the_channel_models(vehicle,
     assert -0.5 < k_v < -0.35 and 0.35 < k_w < 0.5
 
 
-def _nonlinear_prediction(guidance, state, preview, moves):
+def _nonlinear_prediction(guidance, state, preview, moves, current=None):
     """The same discrete model as the guidance's (body velocities held over each step of ``h``),
     but with the kinematics ``J(η)`` integrated finely within the step (the vehicle turns while it
-    moves) and the exact path-frame errors (no small-angle linearisation)."""
+    moves), the sway over ground turning with the heading in a horizontal ``current`` exactly, and
+    the exact path-frame errors (no small-angle linearisation)."""
+    current = np.zeros(3) if current is None else current
     h = guidance.step_length
     substeps = 50
     pose = state[:5].copy()
     rates = state[[5, 8, 9]].copy()
     v_m, w_m, q_m, r_m = state[6], state[7], state[8], state[9]
+
+    def current_sway(psi):  # the current's body-frame sway component
+        return -math.sin(psi) * current[0] + math.cos(psi) * current[1]
+
+    v_water = v_m - current_sway(state[4])
     errors = []
     for k in range(guidance.horizon):
         command = moves[guidance._stage_move[k]]
-        nu = np.array([rates[0], v_m + guidance.k_v * (rates[2] - r_m), w_m + guidance.k_w * (rates[1] - q_m),
-                       rates[1], rates[2]])
         for _ in range(substeps):
+            nu = np.array([rates[0], v_water + current_sway(pose[4]) + guidance.k_v * (rates[2] - r_m),
+                           w_m + guidance.k_w * (rates[1] - q_m), rates[1], rates[2]])
             pose = pose + (h / substeps) * kinematics_matrix(pose) @ nu
         rates = rates + guidance._path_model.lag * (command - rates)
         state_k = np.concatenate([pose, np.zeros(5)])
@@ -104,6 +112,35 @@ def test_linear_prediction_matches_the_exact_kinematics_near_the_path(vehicle):
         linear = (y0 + Y @ moves.reshape(-1)).reshape(-1, 5)[:, :3]
         exact = _nonlinear_prediction(guidance, state, preview, moves)
         assert np.abs(linear - exact).max() < 0.02
+
+
+@pytest.mark.parametrize("crab_deg", [-18.0, 12.0])
+def test_linear_prediction_matches_the_exact_kinematics_while_crabbing(vehicle, crab_deg):
+    """Crabbing 12–18° on a straight line in the cross current that holds its course there
+    (0.22–0.34 m/s at 1 m/s), the prediction is linearised about the measured course error, so the
+    position errors equal the exact kinematics to 1 cm over the horizon. Linearised about the path's
+    tangent instead, the model reads a drift ``v̄ ē²/2`` and an along-track speed ``u (1 + ē²)`` the
+    vehicle does not have (2–6 cm across and 0.15–0.28 m along over the 6 s horizon)."""
+    scenario = load_scenario("line-cross-current")
+    guidance = UnderactuatedGuidance(scenario.guidance, vehicle, scenario.simulation.control_period_s)
+    times = guidance.step_length * np.arange(guidance.horizon + 1)
+    preview = np.zeros((times.size, 6))
+    preview[:, 0], preview[:, 5] = times, 1.0
+    crab = math.radians(crab_deg)
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        state = np.zeros(STATE_SIZE)
+        state[1] = rng.uniform(-0.2, 0.2)
+        state[4] = crab + math.radians(rng.uniform(-1, 1))
+        state[5:] = [1.0, -math.tan(crab), 0.0, 0.0, 0.0]  # no drift over ground at the crab
+        current = np.array([0.0, -math.tan(crab) / math.cos(crab), 0.0])  # all of the sway over ground
+        moves = np.column_stack([1.0 + rng.uniform(-0.05, 0.05, guidance.n_moves),
+                                 np.zeros(guidance.n_moves), rng.uniform(-0.01, 0.01, guidance.n_moves)])
+        guidance._plan_u[:] = moves[guidance._stage_move, 0]
+        Y, y0, _, _, _ = guidance.prediction(state, preview, current)
+        linear = (y0 + Y @ moves.reshape(-1)).reshape(-1, 5)[:, :3]
+        exact = _nonlinear_prediction(guidance, state, preview, moves, current)
+        assert np.abs(linear - exact).max() < 0.01
 
 
 @pytest.mark.slow
@@ -697,6 +734,75 @@ def test_catch_up_reference_is_abeam_of_a_lagging_vehicle(vehicle):
     ahead = times > limit + 1e-9
     np.testing.assert_allclose(lags[ahead], times[ahead], atol=1e-9)
     assert guidance.qp_failures == 0
+
+
+def test_catch_up_stages_are_evenly_spaced_across_a_speed_step_of_the_timetable():
+    """A line whose timetable steps from 1.2 to 0.8 m/s inside the horizon, the vehicle 3 m behind
+    its timed point: the catch-up preview's stages lie ``U_c h`` apart along the path on both sides
+    of the step (re-sampled in time at the pace of the projection's speed they were 0.8 / 1.2 as far
+    apart beyond it, and the feed-forward speed and turn rate jumped as the projection crossed it)."""
+    scenario = load_scenario("helix")
+    law = scenario.guidance.underactuated
+    period, step_length, horizon = scenario.simulation.control_period_s, 0.5, 12
+    catch_up = CatchUpReference(law, period, step_length, horizon)
+
+    def arc(t):  # the timetable's distance along +x: 1.2 m/s until 10 s, then 0.8 m/s
+        t = np.asarray(t, float)
+        return np.where(t < 10.0, 1.2 * t, 12.0 + 0.8 * (t - 10.0))
+
+    pace = 1.1
+    out = None
+    for k in range(int(round(8.0 / period)) + 1):
+        t = k * period
+        times = t + step_length * np.arange(horizon + 1)
+        preview = np.zeros((horizon + 1, 6))
+        preview[:, 0] = arc(times)
+        preview[:, 5] = np.where(times < 10.0, 1.2, 0.8)
+        state = np.zeros(STATE_SIZE)
+        state[0] = float(arc(t)) - 3.0
+        out = catch_up.preview(state, preview, pace)
+    assert catch_up.engaged
+    spacing = np.diff(out[:, 0])
+    assert out[0, 0] < 12.0 < out[-1, 0]  # the stages span the step (12 m along, at 10 s)
+    np.testing.assert_allclose(spacing, pace * step_length, atol=1e-6)
+
+
+def test_catch_up_meets_the_timetable_as_the_lag_closes():
+    """Engaged 0.1 m behind the timed point of a line whose timetable runs at 0.82 m/s and steps to
+    1.17 m/s 2 s ahead, catching up at 0.97 m/s: no stage of the catch-up preview passes the timed
+    preview's own stage, and from where the catch-up meets the timetable the stages of its 0.82 m/s
+    section are the timed ones, so the hand-over (5 cm on) finds the reference at the timetable's
+    speed; beyond the step they keep the catch-up's pace. Bounded by
+    the preview's end alone, the stages ran at 0.97 m/s through the 0.82 m/s section, up to 0.2 m
+    ahead of the timetable."""
+    scenario = load_scenario("helix")
+    law = scenario.guidance.underactuated
+    period, step_length, horizon = scenario.simulation.control_period_s, 0.5, 12
+    catch_up = CatchUpReference(law, period, step_length, horizon)
+
+    def arc(t):  # 0.82 m/s until 12 s, then 1.17 m/s
+        t = np.asarray(t, float)
+        return np.where(t < 12.0, 0.82 * t, 0.82 * 12.0 + 1.17 * (t - 12.0))
+
+    out = preview = None
+    for k in range(int(round(10.0 / period)) + 1):
+        t = k * period
+        times = t + step_length * np.arange(horizon + 1)
+        preview = np.zeros((horizon + 1, 6))
+        preview[:, 0] = arc(times)
+        preview[:, 5] = np.where(times < 12.0, 0.82, 1.17)
+        state = np.zeros(STATE_SIZE)
+        state[0] = float(arc(t)) - 0.1
+        catch_up.engaged = True  # engaged earlier, released below 5 cm
+        out = catch_up.preview(state, preview, 0.97)
+    assert catch_up.engaged
+    assert np.all(out[:, 0] <= preview[:, 0] + 1e-9)
+    met = np.flatnonzero(np.abs(out[:, 0] - preview[:, 0]) < 1e-6)
+    assert met.size and met[0] <= 2  # 0.1 m at 0.15 m/s of closing speed: met within 0.7 s
+    slow = preview[:, 5] < 1.0  # the 0.82 m/s section: on the timetable from the meeting on
+    np.testing.assert_allclose(out[met[0]:, 0][slow[met[0]:]], preview[met[0]:, 0][slow[met[0]:]], atol=1e-6)
+    # beyond the step the timetable pulls away at 1.17 m/s: the last stages keep the catch-up's pace
+    np.testing.assert_allclose(np.diff(out[-4:, 0]), 0.97 * step_length, atol=1e-6)
 
 
 def _path_distance(scenario, positions: np.ndarray, horizon_s: float) -> np.ndarray:

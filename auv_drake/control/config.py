@@ -41,6 +41,9 @@ class UnderactuatedGuidanceConfig:
     error integrates only while the pitch is ``integral_pitch_margin_deg`` clear of the bound of
     ``pitch_max_deg`` (a descent held at that bound would otherwise wind up the integral through a
     60 s depth approach and overshoot by its whole limit).
+    The prediction linearises the horizontal velocity about the measured course error, limited to
+    the largest crab the current estimate demands plus ``crab_linearisation_margin_deg``
+    (:func:`~auv_drake.control.guidance.path_prediction.crab_linearisation_angle`).
     ``response_time_s`` are the time constants of the first-order lags through which the realised
     ``(u, q, r)`` follow the commands in the prediction: the closed loops of the channel controllers
     (surge follows a speed step within about 0.5 s).
@@ -82,6 +85,7 @@ class UnderactuatedGuidanceConfig:
         default=(0.05, 0.02, 0.02), metadata={"length": 3, "positive": True}
     )
     integral_pitch_margin_deg: float = field(default=0.25, metadata={"nonnegative": True})
+    crab_linearisation_margin_deg: float = field(default=5.0, metadata={"nonnegative": True})
     surge_command_max: float = field(default=1.15, metadata={"positive": True})
     pitch_max_deg: float = field(default=4.0, metadata={"positive": True})
     turn_rudder_fraction: float = field(default=0.75, metadata={"positive": True})

@@ -42,7 +42,8 @@ class CompiledPathUpdate:
              "integral_error_limit": qp.sigma_error_limit, "approach_error_max": qp.approach_max,
              "pitch_max": qp.pitch_max, "surge_speed_min": limits.surge_speed_min,
              "surge_speed_max": limits.surge_speed_max,
-             "along_track_error_max": catch_up.along_max, "pitch_integral_margin": qp.pitch_integral_margin},
+             "along_track_error_max": catch_up.along_max, "pitch_integral_margin": qp.pitch_integral_margin,
+             "crab_margin": model.crab_margin},
             model.lag, qp.tracking_tolerance, qp.W, qp.pitch_rate_trials)
         self.H = np.empty((nz, nz))
         self.out = np.empty(nz + 11)  # b, e_0, ν_c, σ

@@ -64,7 +64,7 @@ def _rotation(theta: float, psi: float, out: np.ndarray) -> None:
 
 CONSTANTS = ("step_length", "period", "k_v", "k_w", "integral_gain", "integral_limit", "integral_error_limit",
              "approach_error_max", "pitch_max", "surge_speed_min", "surge_speed_max", "along_track_error_max",
-             "pitch_integral_margin")
+             "pitch_integral_margin", "crab_margin")
 """The scalars at the start of :func:`assemble_path_qp`'s ``constants``; then the lags ``α`` (3), the
 integral tracking tolerances (3), the output weights ``W`` (5N) and the pitch-rate trials."""
 
@@ -151,13 +151,13 @@ def assemble_path_qp(state, preview, current, plan_u, a_prev, sigma_in, history,
     n = plan_u.shape[0]
     nz = H.shape[0]
     (step_length, period, k_v, k_w, kappa, sigma_limit, sigma_error_limit, approach_max, pitch_max,
-     surge_speed_min, surge_speed_max, along_max, pitch_margin) = (
+     surge_speed_min, surge_speed_max, along_max, pitch_margin, crab_margin) = (
         constants[0], constants[1], constants[2], constants[3], constants[4], constants[5], constants[6],
-        constants[7], constants[8], constants[9], constants[10], constants[11], constants[12])
-    lag = constants[13:16]
-    tracking_tolerance = constants[16:19]
-    weights = constants[19:19 + 5 * n]
-    pitch_rate_trials = constants[19 + 5 * n:]
+        constants[7], constants[8], constants[9], constants[10], constants[11], constants[12], constants[13])
+    lag = constants[14:17]
+    tracking_tolerance = constants[17:20]
+    weights = constants[20:20 + 5 * n]
+    pitch_rate_trials = constants[20 + 5 * n:]
     H_moves = cost_maps[:, :nz]
     blocking_Ra = cost_maps[:, nz:nz + 3 * n]
     D_Rd_prev = cost_maps[:, nz + 3 * n:]
@@ -205,6 +205,12 @@ def assemble_path_qp(state, preview, current, plan_u, a_prev, sigma_in, history,
     psi_m = state[4]
     u_c = math.cos(psi_m) * current[0] + math.sin(psi_m) * current[1]
     w_aff = w_m - k_w * q_m
+    # the horizontal velocity in the path frame linearised about the measured course error ē, limited
+    # to the crab the current estimate can demand (path_prediction.crab_linearisation_angle)
+    crab_max = math.asin(min(math.sqrt(current[0] * current[0] + current[1] * current[1])
+                             / max(plan_u[0], _MIN_LINEARISATION_SPEED), 1.0)) + crab_margin
+    e_bar = min(max(e0[4], -crab_max), crab_max)
+    c_bar, s_bar = math.cos(e_bar), math.sin(e_bar)
     # x = (e (5), realised (u, q, r) (3)) with its affine column nz: x_{k+1} = Φ_k x_k + Γ_k z + c_k
     traj = np.empty((n, 8, nz + 1))
     start = np.zeros((8, nz + 1))
@@ -213,6 +219,9 @@ def assemble_path_qp(state, preview, current, plan_u, a_prev, sigma_in, history,
     start[5, nz], start[6, nz], start[7, nz] = u_m, q_m, r_m
     a_ref = np.empty(3 * n)
     inv_u = np.empty(n)
+    course_u = np.empty(n)
+    course_v = np.empty(n)
+    course_0 = np.empty(n)
     v_aff = np.empty(n)
     vmap = np.zeros((3, 8))
     phi = np.empty((3, 8))
@@ -232,7 +241,11 @@ def assemble_path_qp(state, preview, current, plan_u, a_prev, sigma_in, history,
         a_ref[3 * k], a_ref[3 * k + 1], a_ref[3 * k + 2] = speed, d_theta / h, (d_psi / h) * cos_theta
         u_lin = max(plan_u[k], _MIN_LINEARISATION_SPEED)
         inv_u[k] = 1.0 / u_lin
+        norm = u_lin * u_lin + v_m * v_m
+        course_u[k], course_v[k], course_0[k] = u_lin / norm, v_m / norm, math.atan2(v_m, u_lin)
         v_aff[k] = v_m - k_v * r_m - u_c * _wrap(preview[k, 4] - psi_m)
+        lateral_slope = u_lin * c_bar - v_m * s_bar
+        along_slope = -(u_lin * s_bar + v_m * c_bar)
         # Q_k = R_{k+1}ᵀ R_k, Δp_k = R_kᵀ (p_r,k+1 − p_r,k)
         for i in range(3):
             for j in range(3):
@@ -241,17 +254,19 @@ def assemble_path_qp(state, preview, current, plan_u, a_prev, sigma_in, history,
             dp[i] = rot[k, 0, i] * dpos[0] + rot[k, 1, i] * dpos[1] + rot[k, 2, i] * dpos[2]
         # E + h D_k (the velocity map) and Φ_k rows 0–2 = Q_k (E + h D_k)
         vmap[0, 0] = vmap[1, 1] = vmap[2, 2] = 1.0
-        vmap[0, 5] = h
-        vmap[0, 3], vmap[0, 4] = h * w_m, -h * v_m
-        vmap[1, 4] = h * (u_lin - u_c)
-        vmap[1, 7] = h * k_v + 0.5 * h * h * (u_lin - u_c) / cos_theta
+        vmap[0, 5] = h * c_bar
+        vmap[0, 3], vmap[0, 4] = h * w_m, h * (along_slope + s_bar * u_c)
+        vmap[0, 7] = -h * s_bar * k_v
+        vmap[1, 4] = h * (lateral_slope - c_bar * u_c)
+        vmap[1, 5] = h * s_bar
+        vmap[1, 7] = h * c_bar * k_v + 0.5 * h * h * (lateral_slope - c_bar * u_c) / cos_theta
         vmap[2, 3] = -h * u_lin
         vmap[2, 6] = h * k_w - 0.5 * h * h * u_lin
         for i in range(3):
             for j in range(8):
                 phi[i, j] = frame[i, 0] * vmap[0, j] + frame[i, 1] * vmap[1, j] + frame[i, 2] * vmap[2, j]
-        affine[0] = 0.0 - dp[0]
-        affine[1] = h * v_aff[k] - dp[1]
+        affine[0] = -h * (s_bar * v_aff[k] + along_slope * e_bar) - dp[0]
+        affine[1] = h * (c_bar * v_aff[k] - lateral_slope * e_bar) - dp[1]
         affine[2] = h * w_aff - dp[2]
         cur = start if k == 0 else traj[k - 1]
         nxt = traj[k]
@@ -277,21 +292,24 @@ def assemble_path_qp(state, preview, current, plan_u, a_prev, sigma_in, history,
         move = 3 * stage_move[k]
         for i in range(3):
             nxt[5 + i, move + i] += lag[i]
-    # outputs y = y0 + Y z per stage: positions, flight-path error e_θ − w/ū, course error e_ψ + v/ū
+    # outputs y = y0 + Y z per stage: positions, flight-path error e_θ − w/ū, course error over ground
+    # e_ψ + atan2(v̄, ū) + (ū (v − v̄) − v̄ (u − ū)) / (ū² + v̄²)
     Yt = np.empty((nz, 5 * n))  # Yᵀ
     y0 = np.empty(5 * n)
     for k in range(n):
         r = 5 * k
         iu = inv_u[k]
-        course = 1.0 - iu * u_c
-        kw_u, kv_u = k_w * iu, k_v * iu
+        cu, cv = course_u[k], course_v[k]
+        course = 1.0 - cu * u_c
+        kw_u, kv_u = k_w * iu, k_v * cu
         for c in range(nz):
             Yt[c, r], Yt[c, r + 1], Yt[c, r + 2] = traj[k, 0, c], traj[k, 1, c], traj[k, 2, c]
             Yt[c, r + 3] = traj[k, 3, c] - kw_u * traj[k, 6, c]
-            Yt[c, r + 4] = traj[k, 4, c] * course + kv_u * traj[k, 7, c]
+            Yt[c, r + 4] = traj[k, 4, c] * course + kv_u * traj[k, 7, c] - cv * traj[k, 5, c]
         y0[r], y0[r + 1], y0[r + 2] = traj[k, 0, nz], traj[k, 1, nz], traj[k, 2, nz]
         y0[r + 3] = traj[k, 3, nz] - iu * (w_aff + k_w * traj[k, 6, nz])
-        y0[r + 4] = traj[k, 4, nz] * course + iu * (v_aff[k] + k_v * traj[k, 7, nz])
+        y0[r + 4] = (traj[k, 4, nz] * course + cu * (v_aff[k] + k_v * traj[k, 7, nz]) - cv * traj[k, 5, nz]
+                     + course_0[k])
     # integral states: σ̇ = e_p (conditional integration, clipped)
     for i in range(3):
         sigma_out[i] = sigma_in[i]

@@ -15,10 +15,12 @@ model for an underactuated vehicle:
   a horizon of several seconds with a handful of decision variables).
 * **Sway and heave are predicted, not decided**, from the steady sideslip of the channel models in a
   turn and the rotation of the current with the heading, and the **errors are in the path frame of
-  the timed reference**, linearised about it: :mod:`~auv_drake.control.guidance.path_prediction`.
-* **Course, not heading**: the attitude terms of the cost are the course error ``e_ψ + v/ū`` and the
-  flight-path error ``e_θ − w/ū``; under a current the vehicle crabs, and its heading differs from
-  the path tangent by the crab angle, which a heading cost would fight.
+  the timed reference**, the horizontal velocity linearised about the measured course error (the
+  crab): :mod:`~auv_drake.control.guidance.path_prediction`.
+* **Course, not heading**: the attitude terms of the cost are the course error over ground
+  ``e_ψ + atan2(v, u)`` (linearised about the measured sway and the planned surge; ``e_ψ + v/ū``
+  without sway) and the flight-path error ``e_θ − w/ū``; under a current the vehicle crabs, and its
+  heading differs from the path tangent by the crab angle, which a heading cost would fight.
 * **Offset-free**: integral states ``σ`` of the measured path-frame position error enter the
   position terms of the cost; the cost, its constraints (the command box, the relaxed pitch rows)
   and the approach: :mod:`~auv_drake.control.guidance.path_qp`.

@@ -13,16 +13,24 @@ compiled call) for an underactuated vehicle:
   eqs. (19)–(23), a speed-independent ratio (:func:`steady_sideslip_ratios`), and ``u_c`` the
   body-frame surge component of the current estimate.
 * **Errors in the path frame of the timed reference** ``η_r(t + kh)`` (rotation
-  ``R_r = R(θ_r, ψ_r)``), ``e = (R_rᵀ(p − p_r), θ − θ_r, ψ − ψ_r)``, linearised about the
-  reference (first order in the angle errors, ``R_rᵀ R(θ, ψ) ≈ R_z(e_ψ) R_y(e_θ)``)::
+  ``R_r = R(θ_r, ψ_r)``), ``e = (R_rᵀ(p − p_r), θ − θ_r, ψ − ψ_r)``. The horizontal velocity in the
+  path frame, ``(u cos e_ψ − v sin e_ψ, u sin e_ψ + v cos e_ψ)``, is linearised about the measured
+  course error ``ē = e_ψ,0`` (not about the path's tangent: a vehicle crabbing ``ē`` = 10–20° into a
+  0.2–0.3 m/s cross current would read, to first order about zero, a drift of ``v̄ ē²/2`` ≈ 3–14
+  mm/s it does not have, which the integral states would have to hold and re-learn at every change
+  of speed or of heading to the current; ``ē`` is limited to the largest crab the current estimate
+  can demand, plus ``crab_linearisation_margin_deg``: :func:`crab_linearisation_angle`); the pitch
+  plane stays first order about the reference
+  (``R_rᵀ R(θ, ψ) ≈ R_z(e_ψ) R_y(e_θ)``). With ``c = cos ē, s = sin ē``::
 
-      ė_x = u − U_r − v̄ e_ψ + w̄ e_θ + r_r e_y − q_r e_z
-      ė_y = v + ū e_ψ − r_r e_x
+      ė_x = c u − s v − (ū s + v̄ c)(e_ψ − ē) + w̄ e_θ − U_r + r_r e_y − q_r e_z
+      ė_y = s u + c v + (ū c − v̄ s)(e_ψ − ē) − r_r e_x
       ė_z = w − ū e_θ + q_r e_x
       ė_θ = q − q_r,      ė_ψ = r / cos θ_r − ψ̇_r
 
-  with ``U_r, q_r, r_r`` the reference path's speed and rates, ``ū, v̄, w̄`` the linearisation speeds
-  (the previous plan's surge, the measured sway and heave) and a step ``h`` that takes the
+  (at ``ē = 0``: ``ė_x = u − U_r − v̄ e_ψ + …``, ``ė_y = v + ū e_ψ − …``), with ``U_r, q_r, r_r``
+  the reference path's speed and rates, ``ū, v̄, w̄`` the linearisation speeds (the previous plan's
+  surge, the measured sway and heave) and a step ``h`` that takes the
   vehicle's direction at mid-step: in ``ė_y`` and ``ė_z`` the angle errors are
   ``e_ψ + (h/2) r / cos θ_r`` and ``e_θ + (h/2) q`` (the vehicle turns within the step as the
   reference frame does; the exact frame stepping below carries the frame's turn, an explicit Euler
@@ -43,7 +51,8 @@ from auv_drake.model.channels import channel_model
 from auv_drake.model.dynamics import POSE_SIZE, STATE_SIZE, rotation_earth_from_body, wrap_angle
 from auv_drake.model.vehicle import VehicleParameters
 
-__all__ = ["MIN_LINEARISATION_SPEED", "PathPrediction", "reference_frame_errors", "steady_sideslip_ratios"]
+__all__ = ["MIN_LINEARISATION_SPEED", "PathPrediction", "crab_linearisation_angle", "reference_frame_errors",
+           "steady_sideslip_ratios"]
 
 MIN_LINEARISATION_SPEED = 0.3  # m/s: floor of ū in v/ū, w/ū and ū e_ψ (start-up from rest)
 
@@ -84,11 +93,26 @@ def reference_frame_errors(state: np.ndarray, reference_pose: np.ndarray) -> np.
     return e
 
 
-def _cost_outputs(gains: np.ndarray, states: np.ndarray, u_lin: np.ndarray, u_c: float, v_aff: np.ndarray,
-                  w_aff: float, k_v: float, k_w: float) -> tuple[np.ndarray, np.ndarray]:
+def crab_linearisation_angle(course_error: float, current: np.ndarray, surge: float, margin: float) -> float:
+    """``ē``: the measured course error ``e_ψ,0`` about which the horizontal velocity is linearised,
+    limited to ``asin(‖V_c,xy‖ / ū_0) + margin``, the largest crab the current estimate can demand at
+    the planned surge ``ū_0`` (module docstring). Near the path the vehicle flies at its crab and the
+    linearisation is exact there; released across the path (60–90° off) the model stays linear about
+    that crab, so the QP does not read, from the heading of the moment, that the surge hardly
+    advances along the path and slow the approach to the floor."""
+    current_speed = math.sqrt(float(current[0]) ** 2 + float(current[1]) ** 2)
+    limit = math.asin(min(current_speed / max(surge, MIN_LINEARISATION_SPEED), 1.0)) + margin
+    return min(max(course_error, -limit), limit)
+
+
+def _cost_outputs(gains: np.ndarray, states: np.ndarray, u_lin: np.ndarray, v_lin: float, u_c: float,
+                  v_aff: np.ndarray, w_aff: float, k_v: float, k_w: float) -> tuple[np.ndarray, np.ndarray]:
     """The stacked cost outputs ``(Y, y0)`` (5N × n_z, 5N) from the stage states ``x_{k+1}``: their
     gains ``∂x_{k+1}/∂z`` (N, 8, n_z) and affine parts (N, 8); the position errors, then the
-    flight-path and course errors at the realised rates."""
+    flight-path and course errors at the realised rates.
+
+    The course error over ground ``e_ψ + atan2(v, u)`` is linearised about ``(v̄, ū)``:
+    ``e_ψ + atan2(v̄, ū) + (ū (v − v̄) − v̄ (u − ū)) / (ū² + v̄²)`` (``e_ψ + v/ū`` at ``v̄ = 0``)."""
     n, _, nz = gains.shape
     inv_u = (1.0 / u_lin)[:, None]
     Y = np.empty((n, 5, nz))
@@ -98,9 +122,13 @@ def _cost_outputs(gains: np.ndarray, states: np.ndarray, u_lin: np.ndarray, u_c:
     # flight-path error e_θ − w/ū with w = w_aff + k_w q (realised q)
     Y[:, 3] = gains[:, 3] - (k_w * inv_u) * gains[:, 6]
     y0[:, 3] = states[:, 3] - inv_u[:, 0] * (w_aff + k_w * states[:, 6])
-    # course error e_ψ + v/ū with v = v_aff + k_v r − u_c e_ψ (realised r)
-    Y[:, 4] = gains[:, 4] * (1.0 - inv_u * u_c) + (k_v * inv_u) * gains[:, 7]
-    y0[:, 4] = states[:, 4] * (1.0 - inv_u[:, 0] * u_c) + inv_u[:, 0] * (v_aff + k_v * states[:, 7])
+    # course error with v = v_aff + k_v r − u_c e_ψ (realised r and u)
+    norm = u_lin * u_lin + v_lin * v_lin
+    du = (u_lin / norm)[:, None]
+    dv = (v_lin / norm)[:, None]
+    Y[:, 4] = gains[:, 4] * (1.0 - du * u_c) + (k_v * du) * gains[:, 7] - dv * gains[:, 5]
+    y0[:, 4] = (states[:, 4] * (1.0 - du[:, 0] * u_c) + du[:, 0] * (v_aff + k_v * states[:, 7])
+                - dv[:, 0] * states[:, 5] + np.arctan2(v_lin, u_lin))
     return Y.reshape(5 * n, nz), y0.reshape(-1)
 
 
@@ -123,6 +151,8 @@ class PathPrediction:
         m = len(blocks)
         self.n_z = nz = 3 * m
         self.k_v, self.k_w = k_v, k_w
+        self.crab_margin = math.radians(float(law.crab_linearisation_margin_deg))
+        """The margin of :func:`crab_linearisation_angle` (rad)."""
         self.lag = 1.0 - np.exp(-self.step_length / np.asarray(law.response_time_s, float))
         """The realised rates' first-order lags ``α`` per stage of ``h`` (u, q, r)."""
         # a_k = (Bl z)_k: stage k uses move j(k)
@@ -176,8 +206,9 @@ class PathPrediction:
         # x = (e (5), realised (u, q, r) (3)); one step x_{k+1} = Φ_k x_k + Γ_k a_k + c_k with
         #   position errors stepped exactly between the reference frames of consecutive stages,
         #   e_{k+1} = Q_k (e_k + h d_k − Δp_k), Q_k = R_{k+1}ᵀ R_k, Δp_k = R_kᵀ (p_r,k+1 − p_r,k), and
-        #   d_k the vehicle's velocity in frame k, linear in x:
-        #   d = (u − v_m e_ψ + w_m e_θ, v + ū e_ψ, w − ū e_θ), v = v_aff + k_v r − u_c e_ψ, w = w_aff + k_w q;
+        #   d_k the vehicle's velocity in frame k, linearised about the measured course error ē:
+        #   d = (c u − s v − (ū s + v̄ c)(e_ψ − ē) + w_m e_θ, s u + c v + (ū c − v̄ s)(e_ψ − ē), w − ū e_θ),
+        #   v = v_aff + k_v r − u_c e_ψ, w = w_aff + k_w q, v̄ = v_m;
         #   angle errors stepped by h (q, r / cos θ_r) less the reference's own change;
         #   realised rates through first-order lags ρ_{k+1} = ρ_k + α (a_k − ρ_k).
         rotations = _rotations(ref[:, 3], ref[:, 4])
@@ -187,17 +218,26 @@ class PathPrediction:
         u_lin = np.maximum(plan_u, MIN_LINEARISATION_SPEED)
         v_aff = v_m - k_v * r_m - u_c * wrap_angle(ref[:n, 4] - psi_m)
         w_aff = w_m - k_w * q_m
+        e_bar = crab_linearisation_angle(float(e[4]), current, float(u_lin[0]), self.crab_margin)
+        c, s = math.cos(e_bar), math.sin(e_bar)
+        lateral_slope = u_lin * c - v_m * s  # ∂(u sin e_ψ + v cos e_ψ)/∂e_ψ at ē
+        along_slope = -(u_lin * s + v_m * c)  # ∂(u cos e_ψ − v sin e_ψ)/∂e_ψ at ē
         velocity_map = self._velocity_map0.copy()  # E + h D_k: e_p + h d_k = (E + h D_k) x + h d_aff
-        velocity_map[:, 0, 3], velocity_map[:, 0, 4] = h * w_m, -h * v_m
-        velocity_map[:, 1, 4] = h * (u_lin - u_c)
-        velocity_map[:, 1, 7] = h * k_v + 0.5 * h * h * (u_lin - u_c) / cos_theta
+        velocity_map[:, 0, 5] = h * c
+        velocity_map[:, 0, 3], velocity_map[:, 0, 4] = h * w_m, h * (along_slope + s * u_c)
+        velocity_map[:, 0, 7] = -h * s * k_v
+        velocity_map[:, 1, 4] = h * (lateral_slope - c * u_c)
+        velocity_map[:, 1, 5] = h * s
+        velocity_map[:, 1, 7] = h * c * k_v + 0.5 * h * h * (lateral_slope - c * u_c) / cos_theta
         velocity_map[:, 2, 3] = -h * u_lin
         velocity_map[:, 2, 6] = h * k_w - 0.5 * h * h * u_lin
         phi = self._phi0.copy()
         phi[:, :3] = frame_step @ velocity_map
         phi[:, 4, 7] = h / cos_theta
         d_aff = np.zeros((n, 3))
-        d_aff[:, 1], d_aff[:, 2] = h * v_aff, h * w_aff
+        d_aff[:, 0] = -h * (s * v_aff + along_slope * e_bar)
+        d_aff[:, 1] = h * (c * v_aff - lateral_slope * e_bar)
+        d_aff[:, 2] = h * w_aff
         offset = np.zeros((n, 8))
         offset[:, :3] = (frame_step @ (d_aff - dp)[:, :, None])[:, :, 0]
         offset[:, 3], offset[:, 4] = -d_theta, -d_psi
@@ -214,5 +254,5 @@ class PathPrediction:
             current_x += forced[k]
         gains = trajectory[:, :, :nz]  # ∂x_{k+1}/∂z
         states = trajectory[:, :, nz]  # affine part of x_{k+1}
-        Y, y0 = _cost_outputs(gains, states, u_lin, u_c, v_aff, w_aff, k_v, k_w)
+        Y, y0 = _cost_outputs(gains, states, u_lin, v_m, u_c, v_aff, w_aff, k_v, k_w)
         return Y, y0, a_ref, e, (gains[:, 3], states[:, 3])

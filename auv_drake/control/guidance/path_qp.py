@@ -18,12 +18,13 @@ of the commands ``a = (u, q, r)``, with the outputs ``y = y_0 + Y z`` of
 
 Cost (``k`` over the stages of the horizon; ``N`` stages of ``h``)::
 
-    Σ_{k=1}^{N} ‖(e_{p,k} + κσ, e_θ,k − w_k/ū_k, e_ψ,k + v_k/ū_k)‖²_{W_k}
+    Σ_{k=1}^{N} ‖(e_{p,k} + κσ, e_θ,k − w_k/ū_k, e_ψ,k + atan2(v_k, u_k))‖²_{W_k}
       + Σ_{k=0}^{N−1} ‖a_k − a_r,k‖²_{R_a} + Σ_j ‖z_j − z_{j−1}‖²_{R_Δ}
 
-with ``W_N = terminal_weight · W``, ``a_r = (U_r, q_r, ψ̇_r cos θ_r)`` the path's own speed and
-rates (feed-forward) and ``z_{−1}`` the previous command; constraints: the command box of
-``GuidanceConfig.speed_min``/``speed_max`` (entries u, q, r;
+with the course error over ground linearised about the measured sway and the planned surge
+(:mod:`~auv_drake.control.guidance.path_prediction`), ``W_N = terminal_weight · W``,
+``a_r = (U_r, q_r, ψ̇_r cos θ_r)`` the path's own speed and rates (feed-forward) and ``z_{−1}`` the
+previous command; constraints: the command box of ``GuidanceConfig.speed_min``/``speed_max`` (entries u, q, r;
 :class:`~auv_drake.control.guidance.command_limits.CommandLimits`) and, on every stage, the predicted
 pitch angle ``|θ_k| ≤ max(θ_max, |θ_r,k| + θ_max/2)`` (``pitch_max_deg``: the trim heave of a
 steeper climb leaves the depth channel's heave bound; a path steeper than that keeps its own pitch
