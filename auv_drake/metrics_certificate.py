@@ -14,7 +14,8 @@ run has none (``mpc``, a run that never leaves start-up) or lacks the signal. Pr
   the box over which :func:`auv_drake.synthesis.mismatch.additive_bound` bounded the
   ``δ_CD h_c(x̄)`` part: the synthesis' ``nominal_box_lower … nominal_box_upper``, which the
   online OCP keeps the nominal inside in every tube mode (the rigid tightened box of eq. (11),
-  ``tightening.state_lower_tightened … state_upper_tightened``, for results without it).
+  ``tightening.state_lower_tightened … state_upper_tightened``, for results without it), to the
+  online QPs' feasibility (``SOLUTION_CHECK_TOLERANCE``, 1e-8; so ``nominal_input``).
 - ``nominal_input`` (per channel): the logged ``nominal_actuation`` satisfies ``|ū| ≤
   nominal_input_max``, the input bound the same computation covers (``speed_hold`` part), or
   ``input_max_tightened`` for results without it (the flexible rows may give the nominal more
@@ -53,6 +54,7 @@ from auv_drake.metrics_signals import (
     BOUND_CHECK_TOLERANCE,
     CHANNEL_INPUT,
     CHANNEL_ROWS,
+    SOLUTION_CHECK_TOLERANCE,
     current_error,
     water_relative_velocity,
 )
@@ -195,15 +197,15 @@ def _nominal_preconditions(signals: dict[str, np.ndarray], tube: np.ndarray, cel
             peaks[name] = None
         else:
             values = nominal[:, list(rows)]
-            inside = np.all(values >= lower - BOUND_CHECK_TOLERANCE, axis=1)
-            inside &= np.all(values <= upper + BOUND_CHECK_TOLERANCE, axis=1)
+            inside = np.all(values >= lower - SOLUTION_CHECK_TOLERANCE, axis=1)
+            inside &= np.all(values <= upper + SOLUTION_CHECK_TOLERANCE, axis=1)
             box[name] = _tube_fraction(inside, tube)
             peaks[name] = {"state": np.abs(values[tube]).max(axis=0).tolist()}
         if nominal_input is None or not n_tube:
             inputs[name] = None
         else:
             applied = np.abs(nominal_input[:, CHANNEL_INPUT[name]])
-            inputs[name] = _tube_fraction(applied <= limit + BOUND_CHECK_TOLERANCE, tube)
+            inputs[name] = _tube_fraction(applied <= limit + SOLUTION_CHECK_TOLERANCE, tube)
             if peaks[name] is not None:
                 peaks[name]["input"] = float(applied[tube].max())
     return box, inputs, peaks

@@ -18,6 +18,7 @@ __all__ = [
     "CHANNEL_ROWS",
     "CHANNEL_INPUT",
     "BOUND_CHECK_TOLERANCE",
+    "SOLUTION_CHECK_TOLERANCE",
     "water_relative_velocity",
     "current_error",
 ]
@@ -26,8 +27,13 @@ __all__ = [
 CHANNEL_ROWS = {"surge": (0,), "heading": (1, 4), "depth": (2, 3)}  # indices into ν = (u, v, w, q, r)
 #: Column of ``τ`` per channel.
 CHANNEL_INPUT = {"surge": 0, "heading": 1, "depth": 2}
-#: Tolerance applied to every bound a figure checks.
+#: Tolerance applied to every bound a figure checks on the plant's signals.
 BOUND_CHECK_TOLERANCE = 1e-9
+#: Tolerance of the checks on what the online QPs decide (the nominal state and input): they hold
+#: their rows to their solvers' feasibility, ``1e-9`` relative to a row's size in the active-set warm
+#: start's check and ``1e-8`` in Clarabel's, so a nominal met on its box reads up to ≈ 1e-9 m/s
+#: beyond it (a surge nominal 1.007e-9 m/s above its 1.062 m/s bound on one step of a campaign run).
+SOLUTION_CHECK_TOLERANCE = 1e-8
 
 
 def water_relative_velocity(log: SimulationLog, scenario: Scenario) -> np.ndarray:

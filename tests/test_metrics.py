@@ -194,6 +194,17 @@ def test_nominal_outside_the_tightened_box_is_counted_per_channel(scenario) -> N
     assert cert["nominal_max_abs"]["heading"]["state"][1] == pytest.approx(0.06)
 
 
+def test_a_nominal_on_its_box_to_the_solvers_feasibility_is_inside_and_beyond_it_is_not(scenario) -> None:
+    """The online QPs hold their rows to ≈ 1e-9 (the nominal at its bound reads up to that beyond
+    it): counted inside; 1e-6 beyond is a nominal outside its box."""
+    log = _log(_tube_mode())
+    upper = float(TIGHT["surge"][1][0])
+    log.signals["nominal_velocity"][20, 0] = upper + 1.007e-9
+    log.signals["nominal_velocity"][25, 0] = upper + 1e-6
+    box = certificate_figures(log, scenario, _synthesis())["preconditions"]["nominal_box"]
+    assert box["surge"] == pytest.approx(29 / 30)
+
+
 def test_nominal_input_is_checked_against_the_covered_bound_when_published(scenario) -> None:
     """A synthesis whose additive bound covers ``|ū| ≤ nominal_input_max`` (here 13 N of surge, above
     the rigid tightening's 12 N): 12.5 N is inside the covered bound, 13.5 N is not."""
