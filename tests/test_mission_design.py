@@ -23,7 +23,9 @@ import numpy as np
 import pytest
 import yaml
 
+from auv_drake.metrics import compute_metrics
 from auv_drake.scenario import load_scenario, scheduled_speed_range
+from auv_drake.simulation import simulate
 from auv_drake.synthesis.mission import (
     derived_trigger_threshold,
     design_choices,
@@ -46,6 +48,17 @@ def _mission(tmp_path: Path, name: str, **sections) -> Path:
     path = tmp_path / f"{name}.yaml"
     path.write_text(yaml.safe_dump(data))
     return path
+
+
+def _mpc_path_following(path: Path) -> dict:
+    """The ``path_following`` block of ``metrics.json`` of an ``mpc`` run of the mission at ``path``
+    with its derived design."""
+    scenario = load_scenario(path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        synthesis = synthesize(scenario)
+        log = simulate(scenario, "mpc", synthesis=synthesis)
+    return compute_metrics(log, scenario, synthesis)["path_following"]
 
 
 def test_shipped_scenarios_carry_no_design_knobs():
@@ -176,9 +189,6 @@ def test_the_search_prefers_a_larger_box_in_more_cells_to_a_smaller_box_in_one(s
 
 @pytest.mark.slow
 def test_the_larger_box_holds_the_sines_turns(sway_heavy_sine):
-    from auv_drake.metrics import compute_metrics
-    from auv_drake.simulation import simulate
-
     scenario, synthesis = sway_heavy_sine
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -196,8 +206,6 @@ def test_a_sine_flown_in_its_fast_speed_cell_turns_with_that_cells_bound(tmp_pat
     cell's nominal bound, above the slowest cell's, and the steady cross-track stays below 0.05 m
     (measured 0.037 m; with the slowest cell's bound in every cell the command sat on it through the
     sine's turns, and the cross-track reached 0.073 m)."""
-    from auv_drake.metrics import compute_metrics
-    from auv_drake.simulation import simulate
     from auv_drake.systems.guidance import guidance_limits
 
     path = _mission(tmp_path, "sine-cross-current", vehicle={"delta_cd": 0.188},
@@ -232,9 +240,6 @@ def test_a_descending_helix_released_above_it_is_acquired_without_a_depth_oversh
     instead of crossing it at the approach's rate: acquired (measured at 61 s) and within 0.05 m
     after (measured 0.031 m). With the integral running through the pitch bound it crossed the path
     at 80 s and was 0.2 m below it at 100 s, never acquired."""
-    from auv_drake.metrics import compute_metrics
-    from auv_drake.simulation import simulate
-
     path = _mission(tmp_path, "descending-helix", vehicle={"delta_cd": 0.17},
                     initial={"position_m": [-0.85, 1.14, -0.77], "yaw_deg": -139.44},
                     reference={"shape": "helix", "parameters": {
@@ -245,12 +250,7 @@ def test_a_descending_helix_released_above_it_is_acquired_without_a_depth_oversh
                                  "angular_frequency_rad_s": [0.754, 0.517, 0.93, 1.065, 1.427],
                                  "phase_rad": [1.89, 5.716, 0.54, 1.854, 3.115],
                                  "current_velocity_m_s": [0.0759, -0.0665, 0.0]})
-    scenario = load_scenario(path)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        synthesis = synthesize(scenario)
-        log = simulate(scenario, "mpc", synthesis=synthesis)
-    following = compute_metrics(log, scenario, synthesis)["path_following"]
+    following = _mpc_path_following(path)
     assert following["acquisition_time_s"] is not None and following["acquisition_time_s"] < 80.0
     assert following["cross_track_steady_max_m"] < 0.05
 
@@ -279,21 +279,13 @@ LAWNMOWERS_IN_CROSS_CURRENTS = {
 @pytest.mark.parametrize("name", sorted(LAWNMOWERS_IN_CROSS_CURRENTS))
 def test_a_lawnmower_in_a_cross_current_is_held_within_5_cm_through_its_speed_steps(tmp_path, name):
     """Two campaign draws (lawn-mowers in 0.21 m/s currents, speed steps, released off the path):
-    within 0.05 m of the path after acquisition (measured 0.029 and 0.021 m). Before the guidance
+    within 0.05 m of the path after acquisition (measured 0.020 and 0.020 m). Before the guidance
     linearised its kinematics about the measured course error, the integral held the crab's
     second-order drift and re-learnt it at every speed step (0.086 m on the first); before the
     catch-up spaced its stages in distance, the second left a turn by 0.06 m where its projection
     crossed a speed step."""
-    from auv_drake.metrics import compute_metrics
-    from auv_drake.simulation import simulate
-
     path = _mission(tmp_path, name, simulation={"duration_s": 100.0}, **LAWNMOWERS_IN_CROSS_CURRENTS[name])
-    scenario = load_scenario(path)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        synthesis = synthesize(scenario)
-        log = simulate(scenario, "mpc", synthesis=synthesis)
-    following = compute_metrics(log, scenario, synthesis)["path_following"]
+    following = _mpc_path_following(path)
     assert following["acquisition_time_s"] is not None
     assert following["cross_track_steady_max_m"] < 0.05
     assert not following["lost_path"]
@@ -307,9 +299,6 @@ def test_released_across_a_helix_in_a_current_the_approach_keeps_its_speed(tmp_p
     within 0.05 m. Linearised about the 81° of the moment, the QP read that the surge hardly
     advances along the path, slowed the turn to its floor (0.54–0.7 m/s) while the current carried
     it 9.6 m off, crossed the path twice at a shallow angle and was never acquired."""
-    from auv_drake.metrics import compute_metrics
-    from auv_drake.simulation import simulate
-
     path = _mission(tmp_path, "released-across-a-helix", vehicle={"delta_cd": -0.237},
                     initial={"position_m": [-3.28, -1.77, 0.17], "yaw_deg": -92.08},
                     reference={"shape": "helix", "parameters": {
@@ -320,12 +309,7 @@ def test_released_across_a_helix_in_a_current_the_approach_keeps_its_speed(tmp_p
                                  "angular_frequency_rad_s": [1.062, 0.97, 0.41, 1.194, 0.898],
                                  "phase_rad": [0.278, 3.455, 1.602, 1.906, 0.724],
                                  "current_velocity_m_s": [0.1989, -0.0006, 0.0]})
-    scenario = load_scenario(path)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        synthesis = synthesize(scenario)
-        log = simulate(scenario, "mpc", synthesis=synthesis)
-    following = compute_metrics(log, scenario, synthesis)["path_following"]
+    following = _mpc_path_following(path)
     assert following["acquisition_time_s"] is not None and following["acquisition_time_s"] < 60.0
     assert following["cross_track_steady_max_m"] < 0.05
     assert not following["lost_path"]
@@ -368,9 +352,6 @@ def test_the_binding_row_is_reported_for_a_partly_certified_channel():
 
 @pytest.mark.slow
 def test_a_strong_cross_current_mission_runs_inside_its_certificate(tmp_path):
-    from auv_drake.metrics import compute_metrics
-    from auv_drake.simulation import simulate
-
     path = _mission(tmp_path, "line-0.3-cross-run", reference=LINE,
                     disturbance={"current_velocity_m_s": [0.0, 0.3, 0.0]})
     scenario = load_scenario(path)
@@ -394,9 +375,6 @@ def test_a_strong_cross_current_mission_runs_inside_its_certificate(tmp_path):
 
 @pytest.mark.slow
 def test_the_trigger_fires_on_the_speed_steps_at_the_derived_threshold():
-    from auv_drake.metrics import compute_metrics
-    from auv_drake.simulation import simulate
-
     scenario = load_scenario("lawnmower")  # path speed steps 1.1 -> 0.8 m/s at t = 15 s and back at 30 s
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -421,9 +399,6 @@ def test_the_nominal_mpc_keeps_time_on_a_helix_in_a_following_current(tmp_path):
     the timetable needs 0.68 m/s through the water, below the 0.74 m/s turn speed of the nominal
     MPC's yaw-rate bound. Measured with the turn speed as the floor throughout: 2 m ahead of the
     timetable after 100 s, drifting 0.26 m off the path, never acquired."""
-    from auv_drake.metrics import compute_metrics
-    from auv_drake.simulation import simulate
-
     path = _mission(tmp_path, "helix-following-current", vehicle={"delta_cd": 0.065},
                     initial={"position_m": [2.82, 1.31, -0.82], "yaw_deg": -106.99},
                     reference={"shape": "helix", "parameters": {

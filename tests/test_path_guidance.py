@@ -736,35 +736,45 @@ def test_catch_up_reference_is_abeam_of_a_lagging_vehicle(vehicle):
     assert guidance.qp_failures == 0
 
 
+def _catch_up_on_a_stepped_line(speeds: tuple[float, float], step_s: float, lag_m: float, pace: float,
+                                 until_s: float, engaged: bool = False) -> tuple[CatchUpReference, np.ndarray,
+                                                                                 np.ndarray]:
+    """A :class:`CatchUpReference` fed, every control period until ``until_s``, the timed preview of a
+    line along +x whose timetable runs at ``speeds[0]`` until ``step_s``, then at ``speeds[1]``, with
+    the vehicle ``lag_m`` behind its timed point (``engaged``: latched as if engaged earlier).
+    Returns it, the last catch-up preview and the last timed preview."""
+    scenario = load_scenario("helix")
+    period, step_length, horizon = scenario.simulation.control_period_s, 0.5, 12
+    catch_up = CatchUpReference(scenario.guidance.underactuated, period, step_length, horizon)
+
+    def arc(t):
+        t = np.asarray(t, float)
+        return np.where(t < step_s, speeds[0] * t, speeds[0] * step_s + speeds[1] * (t - step_s))
+
+    out = preview = None
+    for k in range(int(round(until_s / period)) + 1):
+        t = k * period
+        times = t + step_length * np.arange(horizon + 1)
+        preview = np.zeros((horizon + 1, 6))
+        preview[:, 0] = arc(times)
+        preview[:, 5] = np.where(times < step_s, speeds[0], speeds[1])
+        state = np.zeros(STATE_SIZE)
+        state[0] = float(arc(t)) - lag_m
+        if engaged:
+            catch_up.engaged = True
+        out = catch_up.preview(state, preview, pace)
+    return catch_up, out, preview
+
+
 def test_catch_up_stages_are_evenly_spaced_across_a_speed_step_of_the_timetable():
     """A line whose timetable steps from 1.2 to 0.8 m/s inside the horizon, the vehicle 3 m behind
     its timed point: the catch-up preview's stages lie ``U_c h`` apart along the path on both sides
     of the step (re-sampled in time at the pace of the projection's speed they were 0.8 / 1.2 as far
     apart beyond it, and the feed-forward speed and turn rate jumped as the projection crossed it)."""
-    scenario = load_scenario("helix")
-    law = scenario.guidance.underactuated
-    period, step_length, horizon = scenario.simulation.control_period_s, 0.5, 12
-    catch_up = CatchUpReference(law, period, step_length, horizon)
-
-    def arc(t):  # the timetable's distance along +x: 1.2 m/s until 10 s, then 0.8 m/s
-        t = np.asarray(t, float)
-        return np.where(t < 10.0, 1.2 * t, 12.0 + 0.8 * (t - 10.0))
-
-    pace = 1.1
-    out = None
-    for k in range(int(round(8.0 / period)) + 1):
-        t = k * period
-        times = t + step_length * np.arange(horizon + 1)
-        preview = np.zeros((horizon + 1, 6))
-        preview[:, 0] = arc(times)
-        preview[:, 5] = np.where(times < 10.0, 1.2, 0.8)
-        state = np.zeros(STATE_SIZE)
-        state[0] = float(arc(t)) - 3.0
-        out = catch_up.preview(state, preview, pace)
+    catch_up, out, _ = _catch_up_on_a_stepped_line((1.2, 0.8), 10.0, 3.0, 1.1, 8.0)
     assert catch_up.engaged
-    spacing = np.diff(out[:, 0])
     assert out[0, 0] < 12.0 < out[-1, 0]  # the stages span the step (12 m along, at 10 s)
-    np.testing.assert_allclose(spacing, pace * step_length, atol=1e-6)
+    np.testing.assert_allclose(np.diff(out[:, 0]), 1.1 * catch_up.step_length, atol=1e-6)
 
 
 def test_catch_up_meets_the_timetable_as_the_lag_closes():
@@ -772,29 +782,9 @@ def test_catch_up_meets_the_timetable_as_the_lag_closes():
     1.17 m/s 2 s ahead, catching up at 0.97 m/s: no stage of the catch-up preview passes the timed
     preview's own stage, and from where the catch-up meets the timetable the stages of its 0.82 m/s
     section are the timed ones, so the hand-over (5 cm on) finds the reference at the timetable's
-    speed; beyond the step they keep the catch-up's pace. Bounded by
-    the preview's end alone, the stages ran at 0.97 m/s through the 0.82 m/s section, up to 0.2 m
-    ahead of the timetable."""
-    scenario = load_scenario("helix")
-    law = scenario.guidance.underactuated
-    period, step_length, horizon = scenario.simulation.control_period_s, 0.5, 12
-    catch_up = CatchUpReference(law, period, step_length, horizon)
-
-    def arc(t):  # 0.82 m/s until 12 s, then 1.17 m/s
-        t = np.asarray(t, float)
-        return np.where(t < 12.0, 0.82 * t, 0.82 * 12.0 + 1.17 * (t - 12.0))
-
-    out = preview = None
-    for k in range(int(round(10.0 / period)) + 1):
-        t = k * period
-        times = t + step_length * np.arange(horizon + 1)
-        preview = np.zeros((horizon + 1, 6))
-        preview[:, 0] = arc(times)
-        preview[:, 5] = np.where(times < 12.0, 0.82, 1.17)
-        state = np.zeros(STATE_SIZE)
-        state[0] = float(arc(t)) - 0.1
-        catch_up.engaged = True  # engaged earlier, released below 5 cm
-        out = catch_up.preview(state, preview, 0.97)
+    speed; beyond the step they keep the catch-up's pace. Bounded by the preview's end alone, the
+    stages ran at 0.97 m/s through the 0.82 m/s section, up to 0.2 m ahead of the timetable."""
+    catch_up, out, preview = _catch_up_on_a_stepped_line((0.82, 1.17), 12.0, 0.1, 0.97, 10.0, engaged=True)
     assert catch_up.engaged
     assert np.all(out[:, 0] <= preview[:, 0] + 1e-9)
     met = np.flatnonzero(np.abs(out[:, 0] - preview[:, 0]) < 1e-6)
@@ -802,7 +792,7 @@ def test_catch_up_meets_the_timetable_as_the_lag_closes():
     slow = preview[:, 5] < 1.0  # the 0.82 m/s section: on the timetable from the meeting on
     np.testing.assert_allclose(out[met[0]:, 0][slow[met[0]:]], preview[met[0]:, 0][slow[met[0]:]], atol=1e-6)
     # beyond the step the timetable pulls away at 1.17 m/s: the last stages keep the catch-up's pace
-    np.testing.assert_allclose(np.diff(out[-4:, 0]), 0.97 * step_length, atol=1e-6)
+    np.testing.assert_allclose(np.diff(out[-4:, 0]), 0.97 * catch_up.step_length, atol=1e-6)
 
 
 def _path_distance(scenario, positions: np.ndarray, horizon_s: float) -> np.ndarray:
