@@ -1,5 +1,5 @@
 # Worst case found by: auv-drake falsify --scenario helix-current --controller atmpc --budget 500 --seed 0 --duration 40 --workers 1
-# evaluation 390, margin 0.0000 (depth rate delta_s at t = 8.85 s).
+# evaluation 250, margin 0.0000 (depth rate delta_s at t = 5.95 s).
 # Rerun: auv-drake compare --scenario worst.yaml --duration 40 --controllers atmpc
 # (the design is that of 'helix-current': the plant's delta_cd, disturbance and current are in
 #  the plant section, which the synthesis does not read; see falsify.md).
@@ -9,22 +9,22 @@ description: Helix of radius 30 m at 1 m/s, descending 0.02 m/s, in a steady 0.1
 vehicle: {data: remus100, delta_cd: 0.2, design_uncertainty: 0.2}
 plant:
   data: null
-  delta_cd: -0.0021447835344488575
+  delta_cd: -0.14962604010941855
   disturbance_scale: 1.0
   disturbance:
-    amplitude: [0.4320310432894937, 0.5541201873050365, 0.2946338659974, 0.019743506484361857, 0.22941281640017436]
-    angular_frequency_rad_s: [0.1000662965464368, 1.4992798900697875, 1.2273914783940383, 1.2273914783940383, 1.4992798900697875]
-    phase_rad: [1.8949194113577525, 3.942046110347875, 0.006497265107867243, 0.006497265107867243, 3.942046110347875]
+    amplitude: [1.2119183019128101, 0.7846405306200782, 0.31431917693635686, 0.02106262525862185, 0.3248511750974846]
+    angular_frequency_rad_s: [1.9305357772028409, 1.4518217811434968, 1.6874427544855062, 1.6874427544855062, 1.4518217811434968]
+    phase_rad: [2.3861075942235352, 4.665369256639911, 5.011851051011983, 5.011851051011983, 4.665369256639911]
     bias: [0.0, 0.0, 0.0, 0.0, 0.0]
     scale: 1.0
     scale_to_certified: false
-    current_velocity_m_s: [0.06591570556331997, -0.03833653451141812, 0.0]
+    current_velocity_m_s: [0.0840177892256511, -0.0489683215445539, 0.0]
 actuators: {surge_force_n: 15.0, surge_force_rate_n: 2.0, rudder_deg: 20.0, rudder_rate_deg: 5.0, stern_deg: 14.0,
   stern_rate_deg: 5.0}
 initial:
-  position_m: [0.25772938785228, 0.15597554192164859, -0.29565244065050034]
-  pitch_deg: 0.6145371920739635
-  yaw_deg: 2.158509937161581
+  position_m: [0.25443284721925247, -0.1062272401634835, -0.2949394528461681]
+  pitch_deg: 0.6896214383905417
+  yaw_deg: -0.34008234390492165
   velocity: [0.1, 0.0, 0.0, 0.0, 0.0]
 reference:
   shape: helix
@@ -74,6 +74,8 @@ guidance:
     integral_error_limit_m: 0.25
     response_time_s: [0.5, 1.0, 1.0]
     integral_tracking_tolerance: [0.05, 0.02, 0.02]
+    integral_pitch_margin_deg: 0.25
+    crab_linearisation_margin_deg: 5.0
     surge_command_max: 1.15
     pitch_max_deg: 4.0
     turn_rudder_fraction: 0.75

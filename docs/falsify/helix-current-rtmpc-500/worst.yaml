@@ -1,5 +1,5 @@
-# Worst case found by: auv-drake falsify --scenario helix-current --controller rtmpc --budget 500 --seed 0 --duration 40 --workers 2
-# evaluation 429, margin 0.0000 (heading rate delta_r at t = 2.55 s).
+# Worst case found by: auv-drake falsify --scenario helix-current --controller rtmpc --budget 500 --seed 0 --duration 40 --workers 1
+# evaluation 306, margin 0.0000 (heading rate delta_r at t = 2.40 s).
 # Rerun: auv-drake compare --scenario worst.yaml --duration 40 --controllers rtmpc
 # (the design is that of 'helix-current': the plant's delta_cd, disturbance and current are in
 #  the plant section, which the synthesis does not read; see falsify.md).
@@ -9,22 +9,22 @@ description: Helix of radius 30 m at 1 m/s, descending 0.02 m/s, in a steady 0.1
 vehicle: {data: remus100, delta_cd: 0.2, design_uncertainty: 0.2}
 plant:
   data: null
-  delta_cd: -0.07120484111284095
+  delta_cd: -0.1999929013505942
   disturbance_scale: 1.0
   disturbance:
-    amplitude: [0.7330756772048277, 0.38549136364758235, 0.0011935868014801513, 7.998262071774209e-05, 0.15959833526810735]
-    angular_frequency_rad_s: [1.5553577325292143, 1.04438758298385, 0.1033058530570891, 0.1033058530570891, 1.04438758298385]
-    phase_rad: [4.786596454808522, 0.6785899960220318, 1.078318930998256, 1.078318930998256, 0.6785899960220318]
+    amplitude: [1.2482305001418335, 0.7278387005148629, 0.4277390690062455, 0.028662927304542223, 0.301334493843733]
+    angular_frequency_rad_s: [0.7570107565034966, 0.4186987760733806, 1.3779493850071456, 1.3779493850071456, 0.4186987760733806]
+    phase_rad: [5.3564214526446134, 6.055877116017975, 1.422130113660861, 1.422130113660861, 6.055877116017975]
     bias: [0.0, 0.0, 0.0, 0.0, 0.0]
     scale: 1.0
     scale_to_certified: false
-    current_velocity_m_s: [0.01610786793642291, 0.09301278981498994, 0.0]
+    current_velocity_m_s: [-0.03275966012719643, 0.09269259968896076, 0.0]
 actuators: {surge_force_n: 15.0, surge_force_rate_n: 2.0, rudder_deg: 20.0, rudder_rate_deg: 5.0, stern_deg: 14.0,
   stern_rate_deg: 5.0}
 initial:
-  position_m: [-0.006298819969401792, 0.08526882367233474, 0.02025886346737671]
-  pitch_deg: -0.7325375218123941
-  yaw_deg: 0.012072704350571506
+  position_m: [-0.10252527395912928, -0.0613470312419212, -0.1563522209644423]
+  pitch_deg: 0.20859082236919657
+  yaw_deg: 0.51878226410079
   velocity: [0.1, 0.0, 0.0, 0.0, 0.0]
 reference:
   shape: helix
@@ -74,6 +74,8 @@ guidance:
     integral_error_limit_m: 0.25
     response_time_s: [0.5, 1.0, 1.0]
     integral_tracking_tolerance: [0.05, 0.02, 0.02]
+    integral_pitch_margin_deg: 0.25
+    crab_linearisation_margin_deg: 5.0
     surge_command_max: 1.15
     pitch_max_deg: 4.0
     turn_rudder_fraction: 0.75
