@@ -1,5 +1,5 @@
-# Worst case found by: auv-drake falsify --scenario line-cross-current --controller atmpc --budget 500 --seed 0 --duration 40 --workers 2
-# evaluation 57, margin 0.0000 (depth rate delta_s at t = 8.60 s).
+# Worst case found by: auv-drake falsify --scenario line-cross-current --controller atmpc --budget 500 --seed 0 --duration 40 --workers 1
+# evaluation 15, margin 0.2115 (surge u at t = 32.00 s).
 # Rerun: auv-drake compare --scenario worst.yaml --duration 40 --controllers atmpc
 # (the design is that of 'line-cross-current': the plant's delta_cd, disturbance and current are in
 #  the plant section, which the synthesis does not read; see falsify.md).
@@ -9,22 +9,22 @@ description: Straight line along +x at 1 m/s with a steady 0.1 m/s cross current
 vehicle: {data: remus100, delta_cd: 0.2, design_uncertainty: 0.2}
 plant:
   data: null
-  delta_cd: -0.0006519679379947685
+  delta_cd: -0.09490463555265999
   disturbance_scale: 1.0
   disturbance:
-    amplitude: [1.2292638308387034, 0.7456417198453518, 0.3984723477158878, 0.026701755259312072, 0.3087051706366106]
-    angular_frequency_rad_s: [0.7457621611947718, 1.5021383314692014, 0.7725995428672026, 0.7725995428672026, 1.5021383314692014]
-    phase_rad: [1.1216942071813376, 5.594803834065586, 2.2135471223710392, 2.2135471223710392, 5.594803834065586]
+    amplitude: [1.247038881861133, 0.17099749673425219, 0.23046447931203942, 0.015443496036373777, 0.0707951419600407]
+    angular_frequency_rad_s: [0.35271448284932927, 1.083856061350237, 0.936634044150988, 0.936634044150988, 1.083856061350237]
+    phase_rad: [3.0300053794332356, 3.123089508207588, 1.0909024259311773, 1.0909024259311773, 3.123089508207588]
     bias: [0.0, 0.0, 0.0, 0.0, 0.0]
     scale: 1.0
     scale_to_certified: false
-    current_velocity_m_s: [0.08249539754825111, -0.03907525647136877, 0.0]
+    current_velocity_m_s: [-0.05300483256171698, 0.0013185732750623082, 0.0]
 actuators: {surge_force_n: 15.0, surge_force_rate_n: 2.0, rudder_deg: 20.0, rudder_rate_deg: 5.0, stern_deg: 14.0,
   stern_rate_deg: 5.0}
 initial:
-  position_m: [0.09456467974696087, 0.11979693451241369, 0.19900180742095291]
-  pitch_deg: -0.5272425859499659
-  yaw_deg: -1.8093426618127415
+  position_m: [0.29954163483685986, -0.07098295979050573, 0.15480164656677003]
+  pitch_deg: 0.14809453612886503
+  yaw_deg: -0.37570713078256723
   velocity: [0.1, 0.0, 0.0, 0.0, 0.0]
 reference:
   shape: straight_line
@@ -73,6 +73,8 @@ guidance:
     integral_error_limit_m: 0.25
     response_time_s: [0.5, 1.0, 1.0]
     integral_tracking_tolerance: [0.05, 0.02, 0.02]
+    integral_pitch_margin_deg: 0.25
+    crab_linearisation_margin_deg: 5.0
     surge_command_max: 1.15
     pitch_max_deg: 4.0
     turn_rudder_fraction: 0.75
