@@ -1,5 +1,5 @@
-# Worst case found by: auv-drake falsify --scenario paper --controller atmpc --budget 500 --seed 0 --duration 40 --workers 2
-# evaluation 457, margin -0.0000 (heading rate delta_r at t = 6.35 s).
+# Worst case found by: auv-drake falsify --scenario paper --controller atmpc --budget 500 --seed 0 --duration 40 --workers 1
+# evaluation 222, margin 0.0000 (heading rate delta_r at t = 2.25 s).
 # Rerun: auv-drake compare --scenario worst.yaml --duration 40 --controllers atmpc
 # (the design is that of 'paper': the plant's delta_cd, disturbance and current are in
 #  the plant section, which the synthesis does not read; see falsify.md).
@@ -9,12 +9,12 @@ description: Sinusoidal path of eq. (41), sinusoidal disturbance tau_d = (1.25, 
 vehicle: {data: remus100, delta_cd: 0.2, design_uncertainty: 0.2}
 plant:
   data: null
-  delta_cd: 0.05158488298669295
+  delta_cd: -0.19998344755235833
   disturbance_scale: 1.0
   disturbance:
-    amplitude: [0.7564813314672404, 0.3326524848585114, 0.2890829663809847, 0.01937153898429279, 0.1377223663426958]
-    angular_frequency_rad_s: [0.40004640455988283, 1.4483274502294539, 1.9634167154100965, 1.9634167154100965, 1.4483274502294539]
-    phase_rad: [3.51164029336557, 1.1145599967998445, 4.827625547352552, 4.827625547352552, 1.1145599967998445]
+    amplitude: [1.2452623685940956, 0.7330957441442222, 0.40182272385926265, 0.026926265000878427, 0.30351097687499645]
+    angular_frequency_rad_s: [0.5632886631824828, 0.33269662587719284, 1.9985152700404858, 1.9985152700404858, 0.33269662587719284]
+    phase_rad: [0.44950193539603644, 0.9171958220244905, 5.722178038147171, 5.722178038147171, 0.9171958220244905]
     bias: [0.0, 0.0, 0.0, 0.0, 0.0]
     scale: 1.0
     scale_to_certified: false
@@ -22,9 +22,9 @@ plant:
 actuators: {surge_force_n: 15.0, surge_force_rate_n: 2.0, rudder_deg: 20.0, rudder_rate_deg: 5.0, stern_deg: 14.0,
   stern_rate_deg: 5.0}
 initial:
-  position_m: [-0.28682968649795243, -0.21005877163383074, 0.02639702096504204]
-  pitch_deg: 0.40938481076318634
-  yaw_deg: 27.15570761492545
+  position_m: [-0.2999712214379207, -0.29978164657850764, -0.14181481628483322]
+  pitch_deg: -0.18571923822235448
+  yaw_deg: 28.46949918880607
   velocity: [0.1, 0.0, 0.0, 0.0, 0.0]
 reference:
   shape: paper_sine
@@ -70,13 +70,16 @@ guidance:
     integral_error_limit_m: 0.25
     response_time_s: [0.5, 1.0, 1.0]
     integral_tracking_tolerance: [0.05, 0.02, 0.02]
+    integral_pitch_margin_deg: 0.25
+    crab_linearisation_margin_deg: 5.0
     surge_command_max: 1.15
     pitch_max_deg: 4.0
     turn_rudder_fraction: 0.75
     turn_box_fraction: 0.8
     along_track_error_max_m: 1.5
+    catch_up_release_m: 0.05
     approach_error_max_m: 3.0
-    catch_up_history_s: 10.0
+    catch_up_history_s: 40.0
     acquired_error_max_m: 0.25
     acquired_course_error_max_deg: 5.0
 controllers:
@@ -199,5 +202,5 @@ sensors:
   ahrs: {enabled: false, pitch_noise_deg: 0.1, heading_noise_deg: 0.1, rate_noise_deg_s: 0.05, pitch_bias_deg: 0.0,
     heading_bias_deg: 0.0, rate_bias_deg_s: 0.0, delay: false, seed: 102}
   depth: {enabled: false, noise_std_m: 0.01, bias_m: 0.0, delay: false, seed: 103}
-  navigation: {enabled: false}
+  navigation: {enabled: false, depth_time_constant_s: 0.5}
   water_track: {scale_bias: 0.0, dropout_probability: 0.0}

@@ -1,5 +1,5 @@
 # Worst case found by: auv-drake falsify --scenario paper --controller rtmpc --budget 500 --seed 0 --duration 40 --workers 1
-# evaluation 4, margin -0.0000 (surge rate F_x at t = 2.45 s).
+# evaluation 339, margin 0.0000 (heading rate delta_r at t = 2.60 s).
 # Rerun: auv-drake compare --scenario worst.yaml --duration 40 --controllers rtmpc
 # (the design is that of 'paper': the plant's delta_cd, disturbance and current are in
 #  the plant section, which the synthesis does not read; see falsify.md).
@@ -9,12 +9,12 @@ description: Sinusoidal path of eq. (41), sinusoidal disturbance tau_d = (1.25, 
 vehicle: {data: remus100, delta_cd: 0.2, design_uncertainty: 0.2}
 plant:
   data: null
-  delta_cd: -0.08057010296324217
+  delta_cd: -0.08595774957593792
   disturbance_scale: 1.0
   disturbance:
-    amplitude: [0.42770182670216417, 0.13253553226612141, 0.4330145445721719, 0.029016438553805337, 0.05487139870890378]
-    angular_frequency_rad_s: [1.545434607012113, 1.6260657835292975, 1.995927785707052, 1.995927785707052, 1.6260657835292975]
-    phase_rad: [2.6663748276516483, 4.295850845650842, 5.796222093700928, 5.796222093700928, 4.295850845650842]
+    amplitude: [0.9461590344939841, 0.3993019901468996, 0.04611992045548419, 0.0030905101336149198, 0.16531611057037246]
+    angular_frequency_rad_s: [1.9728185142223833, 1.6159175444203757, 1.5206814260059853, 1.5206814260059853, 1.6159175444203757]
+    phase_rad: [2.758195542707971, 3.1879833502895676, 1.4893697932161782, 1.4893697932161782, 3.1879833502895676]
     bias: [0.0, 0.0, 0.0, 0.0, 0.0]
     scale: 1.0
     scale_to_certified: false
@@ -22,9 +22,9 @@ plant:
 actuators: {surge_force_n: 15.0, surge_force_rate_n: 2.0, rudder_deg: 20.0, rudder_rate_deg: 5.0, stern_deg: 14.0,
   stern_rate_deg: 5.0}
 initial:
-  position_m: [-0.16519308356811205, -0.23998563481505336, 0.13602910776682592]
-  pitch_deg: 0.059309708860730614
-  yaw_deg: 28.25713575827894
+  position_m: [-0.15483475128073207, -0.23479626668516573, -0.08513029507554457]
+  pitch_deg: 0.38261447151594985
+  yaw_deg: 25.575937350443805
   velocity: [0.1, 0.0, 0.0, 0.0, 0.0]
 reference:
   shape: paper_sine
@@ -70,11 +70,14 @@ guidance:
     integral_error_limit_m: 0.25
     response_time_s: [0.5, 1.0, 1.0]
     integral_tracking_tolerance: [0.05, 0.02, 0.02]
+    integral_pitch_margin_deg: 0.25
+    crab_linearisation_margin_deg: 5.0
     surge_command_max: 1.15
     pitch_max_deg: 4.0
     turn_rudder_fraction: 0.75
     turn_box_fraction: 0.8
     along_track_error_max_m: 1.5
+    catch_up_release_m: 0.05
     approach_error_max_m: 3.0
     catch_up_history_s: 40.0
     acquired_error_max_m: 0.25
@@ -199,5 +202,5 @@ sensors:
   ahrs: {enabled: false, pitch_noise_deg: 0.1, heading_noise_deg: 0.1, rate_noise_deg_s: 0.05, pitch_bias_deg: 0.0,
     heading_bias_deg: 0.0, rate_bias_deg_s: 0.0, delay: false, seed: 102}
   depth: {enabled: false, noise_std_m: 0.01, bias_m: 0.0, delay: false, seed: 103}
-  navigation: {enabled: false}
+  navigation: {enabled: false, depth_time_constant_s: 0.5}
   water_track: {scale_bias: 0.0, dropout_probability: 0.0}
