@@ -1,5 +1,5 @@
-# Worst case found by: auv-drake falsify --scenario helix --controller atmpc --budget 500 --seed 0 --duration 40 --workers 2
-# evaluation 373, margin 0.0000 (depth rate delta_s at t = 9.80 s).
+# Worst case found by: auv-drake falsify --scenario helix --controller atmpc --budget 500 --seed 0 --duration 40 --workers 1
+# evaluation 481, margin 0.2330 (surge u at t = 10.05 s).
 # Rerun: auv-drake compare --scenario worst.yaml --duration 40 --controllers atmpc
 # (the design is that of 'helix': the plant's delta_cd, disturbance and current are in
 #  the plant section, which the synthesis does not read; see falsify.md).
@@ -9,12 +9,12 @@ description: Helix of radius 20 m flown at 1 m/s, descending 0.02 m/s, no curren
 vehicle: {data: remus100, delta_cd: 0.2, design_uncertainty: 0.2}
 plant:
   data: null
-  delta_cd: -0.19947826020342174
+  delta_cd: -0.19483755211475157
   disturbance_scale: 1.0
   disturbance:
-    amplitude: [1.24999127581639, 0.5570200201493609, 0.35268451660852135, 0.023633498535622566, 0.23061338413827046]
-    angular_frequency_rad_s: [1.0074239453667118, 1.2274990484320276, 1.4121663473278356, 1.4121663473278356, 1.2274990484320276]
-    phase_rad: [1.2263272118249593, 1.6598821451302048, 0.04190529510024366, 0.04190529510024366, 1.6598821451302048]
+    amplitude: [1.0514448821570606, 0.0003032553579051661, 0.2390551954331637, 0.016019162580572826, 0.00012555158129831718]
+    angular_frequency_rad_s: [0.6783169925232383, 1.9264786017487079, 1.9275854800335457, 1.9275854800335457, 1.9264786017487079]
+    phase_rad: [1.0841372206340132, 3.4671241868298055, 5.508054435340513, 5.508054435340513, 3.4671241868298055]
     bias: [0.0, 0.0, 0.0, 0.0, 0.0]
     scale: 1.0
     scale_to_certified: false
@@ -22,9 +22,9 @@ plant:
 actuators: {surge_force_n: 15.0, surge_force_rate_n: 2.0, rudder_deg: 20.0, rudder_rate_deg: 5.0, stern_deg: 14.0,
   stern_rate_deg: 5.0}
 initial:
-  position_m: [0.28214326893399194, 0.20983624275307117, -0.2990206751019205]
-  pitch_deg: 0.7307205061660489
-  yaw_deg: 1.438069604829722
+  position_m: [-0.12297360582156963, 0.033753055409955324, 0.14767441942504805]
+  pitch_deg: -0.7726038863831122
+  yaw_deg: 2.3517041470860436
   velocity: [0.1, 0.0, 0.0, 0.0, 0.0]
 reference:
   shape: helix
@@ -74,11 +74,14 @@ guidance:
     integral_error_limit_m: 0.25
     response_time_s: [0.5, 1.0, 1.0]
     integral_tracking_tolerance: [0.05, 0.02, 0.02]
+    integral_pitch_margin_deg: 0.25
+    crab_linearisation_margin_deg: 5.0
     surge_command_max: 1.15
     pitch_max_deg: 4.0
     turn_rudder_fraction: 0.75
     turn_box_fraction: 0.8
     along_track_error_max_m: 1.5
+    catch_up_release_m: 0.05
     approach_error_max_m: 3.0
     catch_up_history_s: 40.0
     acquired_error_max_m: 0.25
@@ -203,5 +206,5 @@ sensors:
   ahrs: {enabled: false, pitch_noise_deg: 0.1, heading_noise_deg: 0.1, rate_noise_deg_s: 0.05, pitch_bias_deg: 0.0,
     heading_bias_deg: 0.0, rate_bias_deg_s: 0.0, delay: false, seed: 102}
   depth: {enabled: false, noise_std_m: 0.01, bias_m: 0.0, delay: false, seed: 103}
-  navigation: {enabled: false}
+  navigation: {enabled: false, depth_time_constant_s: 0.5}
   water_track: {scale_bias: 0.0, dropout_probability: 0.0}
