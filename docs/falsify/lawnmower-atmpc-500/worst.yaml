@@ -1,5 +1,5 @@
-# Worst case found by: auv-drake falsify --scenario lawnmower --controller atmpc --budget 500 --seed 0 --duration 80 --workers 2
-# evaluation 446, margin 0.0000 (depth rate delta_s at t = 52.85 s).
+# Worst case found by: auv-drake falsify --scenario lawnmower --controller atmpc --budget 500 --seed 0 --duration 80 --workers 1
+# evaluation 474, margin 0.0000 (depth rate delta_s at t = 3.55 s).
 # Rerun: auv-drake compare --scenario worst.yaml --duration 80 --controllers atmpc
 # (the design is that of 'lawnmower': the plant's delta_cd, disturbance and current are in
 #  the plant section, which the synthesis does not read; see falsify.md).
@@ -10,12 +10,13 @@ description: Lawn-mower survey of 60 m legs joined by 25 m-radius semicircles, t
 vehicle: {data: remus100, delta_cd: 0.2, design_uncertainty: 0.2}
 plant:
   data: null
-  delta_cd: -0.19608018571081073
+  delta_cd: -0.19793599144478968
   disturbance_scale: 1.0
   disturbance:
-    amplitude: [0.32854835131669374, 0.43170696581713575, 0.43501340870324123, 0.029150383057433695, 0.17873218330008805]
-    angular_frequency_rad_s: [0.392591612192142, 0.4047591018757959, 0.33058105943574173, 0.33058105943574173, 0.4047591018757959]
-    phase_rad: [3.6161569138999843, 2.9247893103413425, 6.228116800035063, 6.228116800035063, 2.9247893103413425]
+    amplitude: [0.038979537525614595, 0.6457799364236152, 0.43269485720480805, 0.028995016204445903, 0.26736112017538205]
+    angular_frequency_rad_s: [0.31041468074227685, 0.17318596759452923, 1.8494686655454486, 1.8494686655454486,
+      0.17318596759452923]
+    phase_rad: [3.920114149446199, 2.41479254707152, 4.073452619876136, 4.073452619876136, 2.41479254707152]
     bias: [0.0, 0.0, 0.0, 0.0, 0.0]
     scale: 1.0
     scale_to_certified: false
@@ -23,9 +24,9 @@ plant:
 actuators: {surge_force_n: 15.0, surge_force_rate_n: 2.0, rudder_deg: 20.0, rudder_rate_deg: 5.0, stern_deg: 14.0,
   stern_rate_deg: 5.0}
 initial:
-  position_m: [-0.29139043269775844, 0.09974446024474848, 0.20839735496733341]
-  pitch_deg: 0.5179827762677205
-  yaw_deg: 0.02507876205877224
+  position_m: [0.10717968923702048, -0.24124119674537783, -0.2994209327406354]
+  pitch_deg: -0.8485461719895306
+  yaw_deg: -1.5950723732607008
   velocity: [0.1, 0.0, 0.0, 0.0, 0.0]
 reference:
   shape: lawnmower
@@ -76,6 +77,7 @@ guidance:
     response_time_s: [0.5, 1.0, 1.0]
     integral_tracking_tolerance: [0.05, 0.02, 0.02]
     integral_pitch_margin_deg: 0.25
+    crab_linearisation_margin_deg: 5.0
     surge_command_max: 1.15
     pitch_max_deg: 4.0
     turn_rudder_fraction: 0.75

@@ -1,5 +1,5 @@
-# Worst case found by: auv-drake falsify --scenario lawnmower --controller rtmpc --budget 500 --seed 0 --duration 80 --workers 2
-# evaluation 197, margin 0.0000 (depth rate delta_s at t = 39.95 s).
+# Worst case found by: auv-drake falsify --scenario lawnmower --controller rtmpc --budget 500 --seed 0 --duration 80 --workers 1
+# evaluation 496, margin 0.0000 (heading rate delta_r at t = 2.45 s).
 # Rerun: auv-drake compare --scenario worst.yaml --duration 80 --controllers rtmpc
 # (the design is that of 'lawnmower': the plant's delta_cd, disturbance and current are in
 #  the plant section, which the synthesis does not read; see falsify.md).
@@ -10,13 +10,12 @@ description: Lawn-mower survey of 60 m legs joined by 25 m-radius semicircles, t
 vehicle: {data: remus100, delta_cd: 0.2, design_uncertainty: 0.2}
 plant:
   data: null
-  delta_cd: -0.10710381948766473
+  delta_cd: -0.17807037217801158
   disturbance_scale: 1.0
   disturbance:
-    amplitude: [1.2354111806369537, 0.6899730460888649, 0.484959910154301, 0.03249731356704079, 0.2856576305463453]
-    angular_frequency_rad_s: [0.46972460171725594, 1.069489898144483, 0.19923264314789496, 0.19923264314789496,
-      1.069489898144483]
-    phase_rad: [3.4794821590802285, 1.6179670313980763, 1.3431207602880275, 1.3431207602880275, 1.6179670313980763]
+    amplitude: [0.4372711184826277, 0.7641438395463934, 0.4637151978031167, 0.03107369882185834, 0.3163652838886342]
+    angular_frequency_rad_s: [1.7900681700855479, 0.15549287053544564, 1.8667022525935006, 1.8667022525935006, 0.15549287053544564]
+    phase_rad: [3.2475448729599554, 5.574426820206022, 1.8737006310644644, 1.8737006310644644, 5.574426820206022]
     bias: [0.0, 0.0, 0.0, 0.0, 0.0]
     scale: 1.0
     scale_to_certified: false
@@ -24,9 +23,9 @@ plant:
 actuators: {surge_force_n: 15.0, surge_force_rate_n: 2.0, rudder_deg: 20.0, rudder_rate_deg: 5.0, stern_deg: 14.0,
   stern_rate_deg: 5.0}
 initial:
-  position_m: [0.2644914968249645, -0.05298446844320981, -0.2691554881727946]
-  pitch_deg: -0.4524634195605074
-  yaw_deg: -1.927972327841672
+  position_m: [0.280079883263415, -0.13395293285024004, -0.10652412205616965]
+  pitch_deg: 0.009164529785367748
+  yaw_deg: 0.5573867728212076
   velocity: [0.1, 0.0, 0.0, 0.0, 0.0]
 reference:
   shape: lawnmower
@@ -77,6 +76,7 @@ guidance:
     response_time_s: [0.5, 1.0, 1.0]
     integral_tracking_tolerance: [0.05, 0.02, 0.02]
     integral_pitch_margin_deg: 0.25
+    crab_linearisation_margin_deg: 5.0
     surge_command_max: 1.15
     pitch_max_deg: 4.0
     turn_rudder_fraction: 0.75
