@@ -16,25 +16,25 @@ it does not have, and the integral action, which needs every error component sma
 The re-sampled preview moves along the path at the catch-up speed ``U_c``, the surge over ground the
 vehicle flies while behind (the top of the command box in catch-up:
 :meth:`~auv_drake.control.guidance.command_limits.CommandLimits.catch_up_speed`): its stage ``k`` is
-the path's point ``U_c k h`` beyond the vehicle's projection (measured along the path, so that a speed
-step of the timetable inside the horizon does not move the stages beyond it faster: on a lawn-mower
-whose legs step 0.88 ↔ 1.17 m/s, re-sampled in time, the yaw-rate command fell from 0.039 to
-0.012 rad/s within 0.1 s as the projection crossed a step inside a turn, and the vehicle left the
-turn by 0.06 m; ``docs/decisions-control.md``, "Catch-up in distance"). The along-track error then measures the lag
-behind a point that moves as fast as the vehicle can, so the QP flies at ``U_c`` (its feed-forward
-speed) with no along-track error to win. On the timetable's pace instead (with the along-track term
-shifted to keep the surge at its cap) the along-track error grows over the horizon whatever the vehicle does, and the
-curvature term ``r_r e_y`` of ``ė_x`` (:mod:`~auv_drake.control.guidance.path_prediction`) lets the
-QP buy along-track progress with cross-track error: the vehicle flew ≈ 0.1 m inside every bend of a
-sine and never came within the acquisition threshold (``docs/decisions-control.md``, "Catch-up at the
-vehicle's pace"). The pace is at least ``U_p / 4``, and no stage passes the timed preview's own
-stage ``k`` (the stage is at ``min(s_0 + U_c k h, s_r(t + kh))`` along the path, ``s_0`` at the
-projection): the reference catches up at ``U_c`` until it meets the timetable, then follows it, so
-that as the lag closes it becomes the timed preview and the hand-over finds the vehicle at the
-timetable's speed (capped at the preview's end alone, a catch-up at 0.97 m/s handed over to a
-timetable at 0.82 m/s, and the surge command fell to its floor).
-Within ``along_track_error_max_m`` (every shipped scenario after its start-up) the timed reference is
-used unchanged.
+the path's point ``U_c k h`` beyond the vehicle's projection (measured along the path, so that a
+speed step of the timetable inside the horizon does not move the stages beyond it faster: on a
+lawn-mower whose legs step 0.88 ↔ 1.17 m/s, re-sampled in time, the yaw-rate command fell from 0.039
+to 0.012 rad/s within 0.1 s as the projection crossed a step inside a turn, and the vehicle left the
+turn by 0.06 m; ``docs/decisions-control.md``, "Catch-up in distance"). The along-track error then
+measures the lag behind a point that moves as fast as the vehicle can, so the QP flies at ``U_c``
+(its feed-forward speed) with no along-track error to win. On the timetable's pace instead (with the
+along-track term shifted to keep the surge at its cap) the along-track error grows over the horizon
+whatever the vehicle does, and the curvature term ``r_r e_y`` of ``ė_x``
+(:mod:`~auv_drake.control.guidance.path_prediction`) lets the QP buy along-track progress with
+cross-track error: the vehicle flew ≈ 0.1 m inside every bend of a sine and never came within the
+acquisition threshold (``docs/decisions-control.md``, "Catch-up at the vehicle's pace"). The pace is
+at least ``U_p / 4``, and no stage passes the timed preview's own stage ``k`` (the stage is at
+``min(s_0 + U_c k h, s_r(t + kh))`` along the path, ``s_0`` at the projection): the reference
+catches up at ``U_c`` until it meets the timetable, then follows it, so that as the lag closes it
+becomes the timed preview and the hand-over finds the vehicle at the timetable's speed (capped at
+the preview's end alone, a catch-up at 0.97 m/s handed over to a timetable at 0.82 m/s, and the
+surge command fell to its floor). Within ``along_track_error_max_m`` (every shipped scenario after
+its start-up) the timed reference is used unchanged.
 
 Hand-over: once engaged, the catch-up stays engaged until the lag is below ``catch_up_release_m``
 (5 cm), a latch kept in the guidance's memory (:attr:`CatchUpReference.engaged`). The timed reference
@@ -143,7 +143,7 @@ class CatchUpReference:
         stages = self.step_length * np.arange(self.horizon + 1)
         # the path's own speed at the vehicle's projection, then its samples at the vehicle's pace,
         # spaced evenly in distance along the path (a speed step of the timetable inside the horizon
-        # must not move the stages beyond it faster)
+        # must not move the stages beyond it faster) and never past the timed preview's own stages
         start = np.stack([np.interp(-lag + stages[:2], times, values[:, column]) for column in range(3)], axis=1)
         path_speed = float(np.linalg.norm(start[1] - start[0])) / self.step_length
         arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(values[:, :3], axis=0), axis=1))])
