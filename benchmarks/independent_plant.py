@@ -5,16 +5,18 @@ Every controller (``mpc``, ``rtmpc``, ``atmpc``, ``ilos-pid``) keeps its design 
 ``vehicle.data = remus100`` (Prestero 2001, ``δ̄`` from the scenario) and runs on the REMUS 100 of
 Fossen's MSS Python Vehicle Simulator (``plant: {data: remus100_mss, delta_cd: 0}``,
 ``docs/design.md`` §2.1) across the scenarios of the default suite, for 100 s each. The table gives
-the steady-phase (t ≥ 30 s) maximum position deviation from the timed reference, the largest
-cross-track error after acquisition (t ≥ 30 s: the distance to the path's curve; from the metrics'
-``path_following`` block when they have one), the along-track lag at the end, whether the path was
-lost (cross-track beyond :data:`LOST_M`), the state-box
-violations after box entry, the tube-mode violations, the lowest run-time certificate precondition
-and the model precondition, and the fallbacks. ``--pair`` adds the run pair of a ``δ̄ = 0.2``
-design against a ``δ_CD = 0.2`` and a ``δ_CD = 0.3`` plant (Prestero's model) on ``paper``::
+the steady-phase (t ≥ 30 s) maximum position deviation from the timed reference, the path figures of
+``metrics.json`` (``path_following``: the acquisition time, the largest cross-track error after the
+path was first reached, the along-track lag at the end, whether the path was lost: :func:`row`), the
+state-box violations after box entry, the tube-mode violations, the lowest run-time certificate
+precondition and the model precondition, when the tube was handed back to the start-up OCP
+(``tube_hand_back``, ``docs/design.md`` §9) and the fallbacks. ``--pair`` adds the run pair of a ``δ̄ = 0.2``
+design against a ``δ_CD = 0.2`` and a ``δ_CD = 0.3`` plant (Prestero's model) on ``paper``; ``--radii``
+the ``helix`` scenario on the MSS plant at other radii (the envelope of paths it can follow)::
 
     python benchmarks/independent_plant.py --json results/independent_plant.json          # suite on MSS
     python benchmarks/independent_plant.py --pair --json results/independent_plant.json   # and the pair
+    python benchmarks/independent_plant.py --radii 30,40,60 --json results/independent_plant.json  # wider helices
     python benchmarks/independent_plant.py --table results/independent_plant.json        # print a stored table
     python benchmarks/independent_plant.py --feasibility   # the paths' radii against the turning circles
     python benchmarks/independent_plant.py --distance      # the MSS plant against the design's model set
@@ -44,8 +46,6 @@ from auv_drake.synthesis.synthesize import synthesize
 
 CONTROLLERS = ("mpc", "rtmpc", "atmpc", "ilos-pid")
 DURATION_S = 100.0
-#: A run whose cross-track error after acquisition (t ≥ the steady-phase start) exceeds this has lost the path (m).
-LOST_M = 1.0
 MSS_PLANT = {"data": "remus100_mss", "delta_cd": 0.0}
 
 
@@ -55,9 +55,24 @@ def suite_scenarios() -> list[str]:
     return list(data["scenarios"])
 
 
-def cases(pair: bool) -> list[tuple[str, str, dict[str, Any]]]:
-    """``(label, scenario, overrides)``: the suite on the MSS plant, and optionally the ``δ̄`` pair."""
+def helix_of_radius(radius_m: float) -> dict[str, Any]:
+    """The ``reference`` section of the ``helix`` scenario with its radius set to ``radius_m``, flown
+    at the same 1 m/s (angular rate ``1 / radius``) and descent."""
+    reference = yaml.safe_load((scenario_directory() / "helix.yaml").read_text())["reference"]
+    speed = reference["parameters"]["radius_m"] * reference["parameters"]["angular_rate_rad_s"]
+    reference["parameters"].update(center_m=[0.0, radius_m, 0.0], radius_m=radius_m,
+                                   angular_rate_rad_s=speed / radius_m)
+    return reference
+
+
+def cases(pair: bool, radii: list[float] | None = None) -> list[tuple[str, str, dict[str, Any]]]:
+    """``(label, scenario, overrides)``: the suite on the MSS plant, optionally the ``δ̄`` pair, and
+    optionally the ``helix`` scenario on the MSS plant at other radii (each design re-derived from
+    its mission, ``docs/design.md`` §14)."""
     out = [(f"{name} on MSS", name, {"plant": MSS_PLANT}) for name in suite_scenarios()]
+    for radius in radii or []:
+        out.append((f"helix of radius {radius:g} m on MSS", "helix",
+                    {"plant": MSS_PLANT, "reference": helix_of_radius(radius)}))
     if pair:
         for delta in (0.2, 0.3):
             out.append((f"paper, design 0.2, plant delta_CD {delta}", "paper",
@@ -70,51 +85,27 @@ def _lowest(values: list[float | None]) -> float | None:
     return min(present) if present else None
 
 
-def path_errors(log: Any, scenario: Any, sample_s: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
-    """Per logged step, the cross-track error (m: the distance from the vehicle to the path's curve,
-    a polyline through the path sampled every ``sample_s`` over the run and 20 s beyond) and the
-    along-track lag (m: the path length from the nearest point of the curve to the reference's point
-    at that time; positive behind)."""
-    shape = make_path_shape(scenario.reference)
-    times = np.arange(0.0, float(log.time[-1]) + 20.0, sample_s)
-    curve = shape.evaluate_many(times)[0][:, :3]
-    segment = np.diff(curve, axis=0)
-    length = np.concatenate([[0.0], np.cumsum(np.linalg.norm(segment, axis=1))])
-    cross = np.full(len(log.time), np.nan)
-    lag = np.full(len(log.time), np.nan)
-    states = np.asarray(log.state)
-    for i, (t, position) in enumerate(zip(log.time, states[:, :3])):
-        if not np.all(np.isfinite(position)):
-            continue
-        offset = position - curve[:-1]
-        along = np.clip(np.einsum("ij,ij->i", offset, segment) / np.maximum(np.einsum("ij,ij->i", segment, segment),
-                                                                               1e-12), 0.0, 1.0)
-        distance = np.linalg.norm(offset - along[:, None] * segment, axis=1)
-        j = int(np.argmin(distance))
-        cross[i] = distance[j]
-        lag[i] = float(np.interp(t, times, length)) - (length[j] + along[j] * (length[j + 1] - length[j]))
-    return cross, lag
+def row(metrics: dict[str, Any]) -> dict[str, Any]:
+    """The table's figures of one run's ``metrics.json``.
 
-
-def row(metrics: dict[str, Any], log: Any = None, scenario: Any = None) -> dict[str, Any]:
-    """The table's figures of one run's ``metrics.json`` (and its log, for the path errors)."""
-    steady = metrics["steady_phase"]["max_position_deviation_m"]
-    path = metrics.get("path_following") or {}
-    cross = path.get("cross_track_after_acquisition_max_m")
-    lag = None
-    if cross is None and log is not None:
-        errors, lags = path_errors(log, scenario)
-        after = np.asarray(log.time) >= scenario.simulation.steady_phase_start_s
-        cross = float(np.nanmax(errors[after])) if np.any(np.isfinite(errors[after])) else None
-        lag = float(lags[-1]) if np.isfinite(lags[-1]) else None
+    The path figures are the ``path_following`` block's (``docs/metrics.md``): the acquisition time
+    (from which the cross-track error stays within ``simulation.acquisition_threshold_m``, 0.1 m, to
+    the end), the largest cross-track error after the path was first reached, the along-track lag at
+    the end and whether the path was lost (cross-track beyond ``simulation.lost_path_cross_track_m``,
+    1 m, after it was first reached; a run that diverged or never reached the path counts as lost).
+    """
+    path = metrics["path_following"]
+    cross = path["cross_track_max_after_acquisition_m"]
     out: dict[str, Any] = {
-        "steady_max_m": steady,
+        "steady_max_m": metrics["steady_phase"]["max_position_deviation_m"],
+        "acquisition_s": path["acquisition_time_s"],
         "cross_track_m": cross,
-        "along_track_lag_m": lag,
-        "lost": bool(metrics["diverged"] or cross is None or not math.isfinite(cross) or cross > LOST_M),
+        "along_track_lag_m": path["along_track_lag_final_m"],
+        "lost": bool(metrics["diverged"] or cross is None or path["lost_path"]),
         "after_box_entry": (metrics.get("constraint_violations_after_box_entry") or {}).get("state"),
         "fallbacks": metrics.get("fallbacks"),
         "beyond_design": metrics["plant"]["beyond_design"],
+        "hand_back": metrics.get("tube_hand_back"),
     }
     cert = metrics.get("certificate")
     if cert:
@@ -136,7 +127,7 @@ def run_case(scenario_name: str, overrides: dict[str, Any], controller: str) -> 
         synthesis = None if controller == "ilos-pid" else synthesize(scenario)
         log = simulate(scenario, controller, synthesis=synthesis) if synthesis else simulate(scenario, controller)
     metrics = compute_metrics(log, scenario, synthesis)
-    return {**row(metrics, log, scenario), "wall_s": time.perf_counter() - start}
+    return {**row(metrics), "wall_s": time.perf_counter() - start}
 
 
 def model_distance(scenario_name: str = "paper", points: int = 5) -> dict[str, list[float]]:
@@ -230,12 +221,22 @@ def _fmt(value: Any, digits: int = 3) -> str:
     return str(value)
 
 
+def _hand_back(r: dict[str, Any]) -> str:
+    """``time s (channel)`` of the tube's hand-back to the start-up OCP, ``no``, or ``–`` for a run
+    without tube steps (``mpc``, ``ilos-pid``, a tube that never engaged)."""
+    if r.get("containment") is None:
+        return "–"
+    event = r.get("hand_back")
+    return f"{event['time_s']:.1f} s ({event['channel']})" if event else "no"
+
+
 def table(results: dict[str, dict[str, dict[str, Any]]]) -> str:
     """Markdown table: one line per case and controller."""
     lines = [
-        "| case | controller | steady max (m) | cross-track (m) | along-track lag (m) | lost | after box entry "
-        "| tube violations | containment (lowest) | preconditions (lowest) | model precondition | fallbacks |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| case | controller | steady max (m) | acquired at (s) | cross-track (m) | along-track lag (m) | lost "
+        "| after box entry | tube violations | containment (lowest) | preconditions (lowest) | model precondition "
+        "| handed back | fallbacks |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for label, runs in results.items():
         for controller in CONTROLLERS:
@@ -243,14 +244,15 @@ def table(results: dict[str, dict[str, dict[str, Any]]]) -> str:
             if r is None:
                 continue
             if "error" in r:
-                lines.append(f"| {label} | {controller} | error: {r['error']} |" + " |" * 9)
+                lines.append(f"| {label} | {controller} | error: {r['error']} |" + " |" * 11)
                 continue
             lines.append(
-                f"| {label} | {controller} | {_fmt(r['steady_max_m'])} | {_fmt(r['cross_track_m'])} | "
+                f"| {label} | {controller} | {_fmt(r['steady_max_m'])} | {_fmt(r.get('acquisition_s'), 1)} | "
+                f"{_fmt(r['cross_track_m'])} | "
                 f"{_fmt(r.get('along_track_lag_m'), 2)} | "
                 f"{_fmt(r['lost'])} | {_fmt(r['after_box_entry'])} | {_fmt(r.get('tube_violations'))} | "
                 f"{_fmt(r.get('containment'))} | {_fmt(r.get('preconditions'))} | "
-                f"{_fmt(r.get('model_precondition'))} | {_fmt(r['fallbacks'])} |"
+                f"{_fmt(r.get('model_precondition'))} | {_hand_back(r)} | {_fmt(r['fallbacks'])} |"
             )
     return "\n".join(lines)
 
@@ -262,6 +264,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, default=None, help="write (and resume from) the figures as JSON")
     parser.add_argument("--table", type=Path, default=None, help="print the table of a stored JSON and exit")
     parser.add_argument("--distance", action="store_true", help="print how far the MSS plant is from the design")
+    parser.add_argument("--radii", default="",
+                        help="also the helix at these radii on the MSS plant (comma-separated, m)")
     parser.add_argument("--feasibility", action="store_true", help="print the paths' radii against the turning circles")
     args = parser.parse_args(argv)
     if args.feasibility:
@@ -280,6 +284,14 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: --table: cannot read {args.table}: {error}", file=sys.stderr)
             return 2
         return 0
+    try:
+        radii = [float(value) for value in args.radii.split(",") if value.strip()]
+    except ValueError:
+        print(f"error: --radii: comma-separated radii in metres, got {args.radii!r}", file=sys.stderr)
+        return 2
+    if any(not (math.isfinite(radius) and radius > 0.0) for radius in radii):
+        print(f"error: --radii: every radius must be positive, got {args.radii!r}", file=sys.stderr)
+        return 2
     chosen = [c for c in args.controllers.split(",") if c]
     if not chosen or any(c not in CONTROLLERS for c in chosen):
         print(f"error: --controllers: choose from {', '.join(CONTROLLERS)}, got {args.controllers!r}", file=sys.stderr)
@@ -287,7 +299,7 @@ def main(argv: list[str] | None = None) -> int:
     results: dict[str, dict[str, dict[str, Any]]] = {}
     if args.json is not None and args.json.exists():
         results = json.loads(args.json.read_text())
-    for label, name, overrides in cases(args.pair):
+    for label, name, overrides in cases(args.pair, radii):
         for controller in chosen:
             if controller in results.get(label, {}):
                 continue

@@ -67,8 +67,10 @@ def build_tube_loop(scenario: Scenario, synthesis: TubeSynthesis, controller: st
         builder.Connect(relative.GetOutputPort("relative_state"), system.GetInputPort("state"))
         builder.Connect(relative.GetOutputPort("relative_speed_command"), system.GetInputPort("speed_command"))
     builder.Connect(trigger.GetOutputPort("mode"), tube_mpc.GetInputPort("mode"))
-    # The guidance bounds its yaw-rate command by the speed cell the tube MPC ran in (a held output).
+    # The guidance bounds its yaw-rate command by the speed cell the tube MPC ran in, and takes the
+    # nominal MPC's limits once the tube MPC has handed its tube back (held outputs).
     builder.Connect(tube_mpc.GetOutputPort("speed_cell"), guidance.GetInputPort("speed_cell"))
+    builder.Connect(tube_mpc.GetOutputPort("handed_back"), guidance.GetInputPort("tube_handed_back"))
     if guidance.HasOutputPort("path_acquired"):  # the tube engages once the guidance has the path
         builder.Connect(guidance.GetOutputPort("path_acquired"), trigger.GetInputPort("path_acquired"))
     builder.Connect(tube_mpc.GetOutputPort("actuation"), plant.GetInputPort("actuation"))

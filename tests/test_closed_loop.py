@@ -80,6 +80,7 @@ def _check_certified_guarantees(paper_certified, controller: str, duration: floa
     assert metrics["certificate"]["preconditions"]["speed_range"] == 1.0
     assert metrics["certificate"]["preconditions"]["current_error"] == 1.0
     assert metrics["fallbacks"] == 0
+    assert metrics["tube_hand_back"] is None  # in the model set the error never stays outside the tube
     trigger = metrics["trigger"]
     if controller == "atmpc":
         assert trigger["adaptive_steps"] > 0.5 * (trigger["adaptive_steps"] + trigger["rigid_steps"])

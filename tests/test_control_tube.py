@@ -319,3 +319,92 @@ def test_no_rigid_retry_outside_the_flexible_mode():
     _, info = ctl.step(2 * T, _state(u=x_bar + 2.0), v_d, TubeMode.RIGID)
     assert info.channel_mode["surge"] == "rigid" and not info.success["surge"] and info.rigid_retries == ()
     assert ctl.rigid_retries == 0 and ctl.fallbacks == 1 and ctl.qp_failures == 1
+
+
+def _on_the_nominal(ctl):
+    """The measured state equal to the controller's nominal states (every error zero)."""
+    nominal = ctl.nominal_states()
+    return _state(u=nominal["surge"][0], v=nominal["heading"][0], r=nominal["heading"][1],
+                  w=nominal["depth"][0], q=nominal["depth"][1])
+
+
+def _engaged(config=None):
+    controllers = SCENARIO.controllers if config is None else config
+    ctl = TubeController(VEHICLE, _tubes(), controllers, T, MAG, RATE, "tube")
+    v_d = np.array([1.0, 0.0, 0.0, 0.0, 0.0])
+    ctl.step(0.0, _state(), v_d, TubeMode.STARTUP)
+    _, info = ctl.step(T, _state(), v_d, TubeMode.RIGID)
+    assert info.engaged_now
+    return ctl, v_d
+
+
+def test_a_sustained_breach_hands_the_tube_back_to_the_startup_ocp():
+    """``hand_back_after_breach_s`` (2 s = 40 periods): 39 steps outside the tube keep it engaged, the
+    40th hands it back for the rest of the run — the mode the trigger asks for is then ignored, the
+    time and the channel are kept in the memory (a fresh controller restored from it stays handed
+    back)."""
+    ctl, v_d = _engaged()
+    steps = ctl.hand_back_steps
+    assert steps == round(SCENARIO.controllers.hand_back_after_breach_s / T) == 40
+    outside = None
+    for k in range(steps):
+        outside = _on_the_nominal(ctl)
+        outside[9] += 0.05  # yaw rate 0.05 rad/s off the nominal: far outside the heading tube
+        _, info = ctl.step((2 + k) * T, outside, v_d, TubeMode.RIGID)
+        if k < steps - 1:
+            assert info.mode == TubeMode.RIGID and not info.handed_back and info.tube_level["heading"] > 1.0
+    assert info.mode == TubeMode.STARTUP and info.handed_back
+    assert ctl.hand_back == (pytest.approx((1 + steps) * T), "heading")
+    restored = TubeController(VEHICLE, _tubes(), SCENARIO.controllers, T, MAG, RATE, "tube")
+    restored.set_memory(ctl.get_memory())
+    for controller in (ctl, restored):
+        _, info = controller.step((2 + steps) * T, _state(), v_d, TubeMode.FLEXIBLE)  # inside again: stays back
+        assert info.mode == TubeMode.STARTUP and info.handed_back and not info.engaged_now
+        assert all(np.allclose(z, 0.0) for z in info.z.values())  # the start-up OCP from x̄ = x
+
+
+def test_a_breach_shorter_than_the_window_keeps_the_tube_and_none_never_hands_back():
+    ctl, v_d = _engaged()
+    k = 2
+    for _ in range(2):  # twice 39 steps outside, one step inside between them
+        for _ in range(ctl.hand_back_steps - 1):
+            x = _on_the_nominal(ctl)
+            x[9] += 0.05
+            _, info = ctl.step(k * T, x, v_d, TubeMode.RIGID)
+            k += 1
+            assert info.mode == TubeMode.RIGID
+        _, info = ctl.step(k * T, _on_the_nominal(ctl), v_d, TubeMode.RIGID)
+        k += 1
+        assert info.mode == TubeMode.RIGID and info.in_tube["heading"]
+    assert ctl.hand_back is None
+    never, v_d = _engaged(dataclasses.replace(SCENARIO.controllers, hand_back_after_breach_s=None))
+    assert never.hand_back_steps is None
+    for j in range(100):
+        x = _on_the_nominal(never)
+        x[9] += 0.05
+        _, info = never.step((2 + j) * T, x, v_d, TubeMode.RIGID)
+        assert info.mode == TubeMode.RIGID and not info.handed_back
+    assert never.hand_back is None
+
+
+def test_in_the_model_set_the_hand_back_changes_nothing():
+    """``atmpc`` on ``paper`` for 30 s (in the model set: the error never stays outside the tube):
+    the run with the default hand-back is bit-identical to the run without one."""
+    import warnings
+
+    from auv_drake.metrics import compute_metrics
+    from auv_drake.simulation import simulate
+    from auv_drake.synthesis.synthesize import synthesize
+
+    logs = []
+    for controllers in ({}, {"hand_back_after_breach_s": None}):
+        scenario = load_scenario("paper", {"controllers": controllers})
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            synthesis = synthesize(scenario)
+        logs.append((simulate(scenario, "atmpc", 30.0, synthesis=synthesis), scenario, synthesis))
+    (default, scenario, synthesis), (never, _, _) = logs
+    metrics = compute_metrics(default, scenario, synthesis)
+    assert metrics["tube_hand_back"] is None and metrics["trigger"]["adaptive_steps"] > 300
+    np.testing.assert_array_equal(default.state, never.state)
+    np.testing.assert_array_equal(default.actuation, never.actuation)

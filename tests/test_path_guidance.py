@@ -710,6 +710,46 @@ def test_the_acquired_yaw_rate_bound_is_the_active_speed_cells(vehicle, referenc
     assert largest_turn(1, None) == pytest.approx(slow, abs=1e-9)
 
 
+@pytest.mark.parametrize("reference", [False, True])
+def test_after_the_tube_is_handed_back_the_guidance_has_the_nominal_mpcs_limits(vehicle, reference):
+    """Once the tube controller has handed its tube back to the start-up OCP, the acquired path's
+    yaw-rate command is bounded by the nominal MPC's bound (the approach's, 0.15 rad/s here), not by
+    the tube nominal's (0.05), and neither the certified window's floor (1.0 m/s) nor its catch-up cap
+    (1.1 m/s) holds; the flag cleared restores the tube controller's limits (on both update paths)."""
+    scenario = load_scenario("helix")
+    rudder_max = float(scenario.actuators.magnitude()[1])
+    period = scenario.simulation.control_period_s
+    g = UnderactuatedGuidance(scenario.guidance, vehicle, period, initial_speed=np.array([1.0, 0, 0, 0, 0]),
+                              yaw_rate_max=0.05, rudder_max=rudder_max, surge_min=1.0, approach_yaw_rate_max=0.15,
+                              surge_max=1.1, reference=reference, cell_yaw_rate_max=(0.05, 0.07),
+                              cell_held_yaw_rate=(0.05, 0.07))
+    preview = np.zeros((g.horizon + 1, 6))
+    preview[:, 0], preview[:, 5] = 0.5 * np.arange(preview.shape[0]), 1.0
+    on_path = np.zeros(STATE_SIZE)
+    on_path[5] = 1.0
+    g.step(on_path, preview)
+    assert g.path_acquired
+    off_path = on_path.copy()
+    off_path[1], off_path[4] = -3.0, math.radians(-30.0)  # 3 m to port, pointing away: a hard turn back
+
+    def commands(handed_back):
+        out = []
+        for _ in range(30):
+            g.select_speed_cell(0)
+            g.hand_back_limits(handed_back)
+            out.append(g.step(off_path, preview))
+        return np.array(out)
+
+    tube = commands(False)
+    assert np.abs(tube[:, 4]).max() == pytest.approx(0.05, abs=1e-9)
+    released = commands(True)
+    assert np.abs(released[:, 4]).max() > 0.05 + 0.02
+    assert np.abs(released[:, 4]).max() <= 0.15 + 1e-12
+    assert released[:, 0].min() < 1.0 - 1e-3  # below the certified window's floor: turning at the MPC's speed
+    again = commands(False)  # back on the tube's bound once the command has ramped down to it
+    assert np.abs(again[-20:, 4]).max() <= 0.05 + 1e-12
+
+
 def test_catch_up_reference_is_abeam_of_a_lagging_vehicle(vehicle):
     """The vehicle held at the start of a northbound line while the timed point moves on at 1 m/s:
     up to ``along_track_error_max_m`` behind the guidance uses the timed reference; beyond it, the

@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from auv_drake.analysis.records import RunMetrics
+from auv_drake.analysis.report_tube_notes import certificate_note
 from auv_drake.config import ConfigError
 from auv_drake.metrics import compute_metrics
 from auv_drake.model.dynamics import (
@@ -144,6 +146,40 @@ def test_a_plant_beyond_the_design_gets_the_same_synthesis_and_a_failed_model_pr
         pre[label] = metrics["certificate"]["preconditions"]
     assert pre["beyond"]["model"] is False and "outside the design uncertainty" in pre["beyond"]["model_note"]
     assert pre["inside"]["model"] is True
+
+
+@pytest.mark.parametrize("controller", ["rtmpc", "atmpc"])
+def test_on_a_plant_outside_the_model_set_the_tube_is_handed_back_and_the_lag_closes(controller) -> None:
+    """Designed on Prestero's model and run on MSS's REMUS 100 (3.7–10× outside the design's model set,
+    ``docs/results.md`` §13.2) on ``line-cross-current`` for 60 s: the measured error stays outside the
+    tube, the tube is handed back to the start-up OCP within its first seconds (``tube_hand_back``:
+    time and channel), and the along-track lag the tube's feedback left (2.6 m at 100 s, the design's
+    drag 3.8× too small) closes to centimetres. Negative control: with ``hand_back_after_breach_s:
+    None`` the tube stays engaged and the vehicle falls metres behind. Same design both times
+    (the option is online-only: not in the synthesis key)."""
+    from auv_drake.synthesis.synthesize import synthesize
+
+    runs = {}
+    for label, controllers in (("default", {}), ("never", {"hand_back_after_breach_s": None})):
+        scenario = load_scenario("line-cross-current", {"plant": {"data": "remus100_mss", "delta_cd": 0.0},
+                                                        "controllers": controllers,
+                                                        "simulation": {"duration_s": 60.0}})
+        synthesis = synthesize(scenario)
+        runs[label] = (compute_metrics(simulate(scenario, controller, synthesis=synthesis), scenario, synthesis),
+                       cache_key(scenario), synthesis)
+    (handed, key, synthesis), (kept, never_key, _) = runs["default"], runs["never"]
+    assert key == never_key
+    event = handed["tube_hand_back"]
+    assert event is not None and event["channel"] in ("surge", "heading", "depth")
+    assert 0.0 < event["time_s"] < 20.0 and event["after_breach_s"] == 2.0
+    assert handed["trigger"]["startup_steps"] > 0.6 * handed["controlled_steps"]
+    assert kept["tube_hand_back"] is None
+    lag, kept_lag = (m["path_following"]["along_track_lag_final_m"] for m in (handed, kept))
+    assert abs(lag) < 0.1 < 1.0 < kept_lag
+    assert not handed["path_following"]["lost_path"] and not handed["diverged"]
+    note = certificate_note({controller: RunMetrics.from_json_dict(handed)}, synthesis)  # summary.md says so
+    assert f"`{controller}` at {event['time_s']:.1f} s ({event['channel']})" in note
+    assert "Handed back" not in certificate_note({controller: RunMetrics.from_json_dict(kept)}, synthesis)
 
 
 # --- the MSS file -----------------------------------------------------------------------------

@@ -75,6 +75,23 @@ def surge_note(runs: Runs, synthesis: Any) -> str:
     return text
 
 
+def _hand_back_text(runs: Runs) -> str:
+    """The tube controllers that handed their tube back to the start-up OCP (``tube_hand_back``,
+    ``docs/design.md`` §9, "Hand-back"), with when and why; empty if none did."""
+    parts = []
+    for name in TUBE_CONTROLLERS:
+        event = runs[name].extra.get("tube_hand_back") if name in runs else None
+        if event:
+            parts.append(f"`{name}` at {event['time_s']:.1f} s ({event['channel']})")
+    if not parts:
+        return ""
+    window = next(runs[n].extra["tube_hand_back"]["after_breach_s"] for n in TUBE_CONTROLLERS
+                  if n in runs and runs[n].extra.get("tube_hand_back"))
+    return (f" Handed back to the start-up OCP after the measured error stayed outside the tube for {window:g} s: "
+            + ", ".join(parts) + "; the certificate does not cover these runs from then on (the plant or the "
+            "disturbance is outside what the design assumed).")
+
+
 def heading_note(runs: Runs, synthesis: Any) -> str:
     cells = getattr(synthesis, "speed_cells", ())
     tubes = [cell.heading for cell in cells] or [synthesis.channel("heading")]
@@ -156,4 +173,4 @@ def certificate_note(runs: Runs, synthesis: Any) -> str:
         text += (f" The paper's flexible-tube constants (ρ = {table.rho:g}, c_δu = {table.c_delta_u:g}) end at "
                  f"s = {min(ends):.3f}–{max(ends):.3f} of the rigid tube; "
                  + (f"certified in {code_names(certified)}." if certified else "no channel certifies them."))
-    return text
+    return text + _hand_back_text(runs)

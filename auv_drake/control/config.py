@@ -296,6 +296,16 @@ class ControllersConfig:
     ``hold_speed_range``: in the tube modes, keep the surge nominal inside the heading and depth
     channels' certified ``speed_range`` shrunk by the surge tube's speed support, so the measured
     speed stays in the range the heading and depth certificates hold for (``docs/design.md`` §9).
+
+    ``hand_back_after_breach_s``: once engaged, the tube controllers hand the run back to their
+    start-up OCP (full input and rate bounds, from the measured state) for the rest of the run when
+    the measured error has stayed outside the active tube in some channel for this long (s): the
+    certificate's premises (the plant in the model set, the disturbance in the certified set) are
+    then contradicted by the measurements, and the tube's feedback, designed for the model set, is
+    no longer kept. ``None``: never (the tube stays engaged whatever the error). The default, 2 s,
+    is over three times the longest run outside the tube that measurement noise alone gives with
+    the sensors of ``benchmarks/sensors.py`` (0.6 s); a run in the model set never leaves the
+    tube (``docs/design.md`` §9, "Hand-back"). The synthesis does not read it.
     """
 
     surge: SurgeMpcConfig = SurgeMpcConfig()
@@ -305,3 +315,4 @@ class ControllersConfig:
     trigger_acceleration_share: float = field(default=0.4, metadata={"positive": True})
     rate_saturation: bool = False
     hold_speed_range: bool = True
+    hand_back_after_breach_s: float | None = field(default=2.0, metadata={"positive": True})

@@ -3,7 +3,8 @@
 Key: a hash of the scenario sections the synthesis depends on (``vehicle`` as the design model and
 its ``δ̄`` only — never the ``plant`` — ``actuators``,
 ``disturbance``, ``synthesis``, ``controllers``, ``simulation``, ``estimator``, and ``reference``, whose
-speed range sets the surge nominal's need), :data:`SYNTHESIS_VERSION`, and a
+speed range sets the surge nominal's need; the online-only fields of :data:`ONLINE_ONLY` left out),
+:data:`SYNTHESIS_VERSION`, and a
 fingerprint of what else decides the result: the source of ``auv_drake/synthesis`` and
 ``auv_drake/model`` and the package's vehicle data files — so an edited algorithm or coefficient
 never returns a stale cached table.
@@ -26,6 +27,8 @@ from auv_drake.synthesis.results import TubeSynthesis
 __all__ = ["cache_dir", "cache_key", "cache_path", "load_cached", "store_cached"]
 
 SECTIONS = ("vehicle", "actuators", "disturbance", "synthesis", "controllers", "simulation", "estimator", "reference")
+ONLINE_ONLY = {"controllers": ("hand_back_after_breach_s",)}
+"""Fields of :data:`SECTIONS` that only the online controller reads: left out of the key."""
 
 
 def cache_dir() -> Path:
@@ -54,6 +57,8 @@ def cache_key(scenario: Scenario) -> str:
 
     data = scenario.to_dict()
     chosen = {k: data[k] for k in SECTIONS}
+    for section, names in ONLINE_ONLY.items():
+        chosen[section] = {k: v for k, v in chosen[section].items() if k not in names}
     chosen["vehicle"] = {"data": scenario.vehicle.data, "design_uncertainty": design_uncertainty(scenario)}
     digest = hashlib.sha256(json.dumps(chosen, sort_keys=True).encode()).hexdigest()[:16]
     return hashlib.sha256(f"{digest}-v{SYNTHESIS_VERSION}-{code_fingerprint()}".encode()).hexdigest()[:16]

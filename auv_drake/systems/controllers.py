@@ -93,6 +93,8 @@ class PathTrackingController(Diagram):
         builder.Connect(channel_command, tube_mpc.GetInputPort("speed_command"))
         if trigger is not None and guidance.HasInputPort("speed_cell"):  # the active cell's turn (a held output)
             builder.Connect(tube_mpc.GetOutputPort("speed_cell"), guidance.GetInputPort("speed_cell"))
+        if trigger is not None and guidance.HasInputPort("tube_handed_back"):  # the MPC's limits after a hand-back
+            builder.Connect(tube_mpc.GetOutputPort("handed_back"), guidance.GetInputPort("tube_handed_back"))
         if trigger is not None:
             builder.AddNamedSystem("event_trigger", trigger)
             builder.Connect(channel_command, trigger.GetInputPort("speed_command"))
@@ -157,8 +159,18 @@ class PathTrackingController(Diagram):
             "rigid_retries_by_channel": dict(counters["rigid_retries"]),
             "input_rows_relaxed_by_channel": dict(counters["input_rows_relaxed"]),
             "certified_fraction": self.synthesis.certified_fractions(),
+            "tube_hand_back": self._hand_back_figures(context),
             "speed_cells": self._speed_cell_figures(),
         }
+
+    def _hand_back_figures(self, context: Context) -> dict[str, object] | None:
+        """The hand-back of the tube to the start-up OCP (``docs/design.md`` §9, "Hand-back"): its time,
+        the channel outside its tube and the breach duration that triggered it; ``None`` if the tube was
+        not handed back (and for ``mpc``)."""
+        event = self.tube_mpc.hand_back(context)
+        if event is None:
+            return None
+        return {**event, "after_breach_s": self.tube_mpc.controller.config.hand_back_after_breach_s}
 
     def _speed_cell_figures(self) -> dict[str, object]:
         """The speed cells the tube controller switched between (``docs/design.md`` §11.1)."""

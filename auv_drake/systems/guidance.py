@@ -162,6 +162,7 @@ class UnderactuatedGuidanceSystem(_GuidanceStatistics, LeafSystem):
         - reference_preview
         - current_estimate (optional)
         - speed_cell (optional)
+        - tube_handed_back (optional)
         output_ports:
         - speed_command
         - path_acquired
@@ -172,7 +173,10 @@ class UnderactuatedGuidanceSystem(_GuidanceStatistics, LeafSystem):
     at ``t + kh``); ``current_estimate`` the earth-frame current estimate (zero when unconnected);
     ``speed_cell`` the speed cell the tube controller ran in at the previous step (its held
     ``speed_cell`` output), which selects the cell's yaw-rate bound
-    (:meth:`UnderactuatedGuidance.select_speed_cell`; unconnected: the smallest over the cells).
+    (:meth:`UnderactuatedGuidance.select_speed_cell`; unconnected: the smallest over the cells);
+    ``tube_handed_back`` the tube controller's held flag that it has handed its tube back to the
+    start-up OCP, which gives the guidance the nominal MPC's limits
+    (:meth:`UnderactuatedGuidance.hand_back_limits`; unconnected: never).
     ``speed_command`` is ``v_d``, computed with direct feedthrough; ``path_acquired`` is 1 once the
     guidance has acquired the path (latched, :attr:`UnderactuatedGuidance.path_acquired`), read by
     the event trigger; ``step_result`` is the step as a Python object (the command, the new memory,
@@ -189,6 +193,7 @@ class UnderactuatedGuidanceSystem(_GuidanceStatistics, LeafSystem):
         self._preview_port = self.DeclareVectorInputPort("reference_preview", 6 * (guidance.horizon + 1))
         self._current_port = self.DeclareVectorInputPort("current_estimate", 3)
         self._cell_port = self.DeclareVectorInputPort("speed_cell", 1)
+        self._hand_back_port = self.DeclareVectorInputPort("tube_handed_back", 1)
         self._result_port = self.DeclareAbstractOutputPort(
             "step_result",
             lambda: AbstractValue.Make(_GuidanceStepResult()),
@@ -234,6 +239,8 @@ class UnderactuatedGuidanceSystem(_GuidanceStatistics, LeafSystem):
             guidance.set_memory(memory)
             if self._cell_port.HasValue(context):
                 guidance.select_speed_cell(int(round(float(self._cell_port.Eval(context)[0]))))
+            if self._hand_back_port.HasValue(context):
+                guidance.hand_back_limits(float(self._hand_back_port.Eval(context)[0]) > 0.5)
             try:
                 result.command = guidance.step(state, preview, current)
                 result.memory = guidance.get_memory()

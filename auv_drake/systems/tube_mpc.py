@@ -27,6 +27,7 @@ SIGNALS = {
     "tube_level": len(CHANNELS),
     "unsaturated_actuation": len(CHANNELS),
     "speed_cell": 1,
+    "handed_back": 1,
 }
 _COUNTERS = ("qp_failures", "fallbacks", "solves", "rigid_retries", "input_rows_relaxed")
 TubeMpcCounters = namedview("TubeMpcCounters", [f"{name}_{c}" for name in _COUNTERS for c in CHANNELS])
@@ -55,6 +56,7 @@ class TubeMpcSystem(LeafSystem):
         - tube_level
         - unsaturated_actuation
         - speed_cell
+        - handed_back
 
     At each ``t_k`` the discrete update reads the measured state, the LMPC command and the trigger's
     mode of step ``k`` and stores ``τ_k = sat(τ̄_0 + K (ν − ν̄))`` (Algorithm 2, line 8) with the
@@ -64,7 +66,8 @@ class TubeMpcSystem(LeafSystem):
     after a rigid step (Ω), ``sqrt(z'Pz/γ) / s_1`` after a flexible step (``s_1`` the level the QP of
     the previous step tightened its stage 1 for, eq. 38), so containment metrics measure against the
     tube the QP relied on; ``speed_cell`` is the index of the speed cell whose heading and depth
-    tubes the step used (0 without cells, ``docs/design.md`` §11.1). When the ``mode`` input is
+    tubes the step used (0 without cells, ``docs/design.md`` §11.1); ``handed_back`` is 1 once the
+    tube has been handed back to the start-up OCP (``docs/design.md`` §9, "Hand-back"). When the ``mode`` input is
     not connected (the ``mpc`` baseline) the controller runs its nominal variant.
 
     Discrete state, one group each: ``memory`` (the controller's, :meth:`TubeController.get_memory
@@ -137,7 +140,8 @@ class TubeMpcSystem(LeafSystem):
         signals = {"actuation": tau, "nominal_velocity": info.nominal_velocity,
                    "nominal_actuation": info.nominal_input, "mode": [info.mode],
                    "tube_level": [info.tube_level[c] for c in CHANNELS],
-                   "unsaturated_actuation": info.tau_unsaturated, "speed_cell": [info.speed_cell]}
+                   "unsaturated_actuation": info.tau_unsaturated, "speed_cell": [info.speed_cell],
+                   "handed_back": [float(info.handed_back)]}
         discrete_state.set_value(self._memory_index, controller.get_memory())
         for name, index in self._signal_index.items():
             discrete_state.set_value(index, signals[name])
@@ -147,6 +151,18 @@ class TubeMpcSystem(LeafSystem):
         """Steps held because of a non-finite input or a controller exception."""
         values = TubeMpcFaults(context.get_discrete_state(self._fault_index).get_value())
         return {name: int(getattr(values, name)) for name in TubeMpcFaults.get_fields()}
+
+    def hand_back(self, context: Context) -> dict[str, object] | None:
+        """When and in which channel the tube was handed back to the start-up OCP (``time_s``,
+        ``channel``; :attr:`TubeController.hand_back
+        <auv_drake.control.tube.tube_controller.TubeController.hand_back>`), from this system's
+        context; ``None`` if it was not."""
+        memory = context.get_discrete_state(self._memory_index).get_value()
+        layout = self._controller.memory_layout
+        time, channel = layout.get(memory, "hand_back_time"), layout.get(memory, "hand_back_channel")
+        if time < 0.0:
+            return None
+        return {"time_s": float(time), "channel": CHANNELS[int(round(channel))]}
 
     def counters(self, context: Context) -> dict[str, dict[str, int]]:
         """Counted QP failures, fallbacks, solves and rigid retries per channel (from this system's context)."""

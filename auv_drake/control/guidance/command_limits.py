@@ -166,6 +166,9 @@ class CommandLimits:
         self._box_acquired = False
         self._cell = -1
         """The speed cell last selected (:meth:`select_cell`); −1 before the first."""
+        self._handed_back = False
+        self._tube_limits: tuple | None = None
+        """The tube controller's acquired limits while the nominal MPC's hold (:meth:`hand_back`)."""
         self.set_turn_box(acquired=False)
 
     def select_cell(self, cell: int) -> None:
@@ -182,6 +185,34 @@ class CommandLimits:
         self.held_yaw_rate = float(self.cell_held_yaw_rates[index])
         if self._box_acquired:
             self.set_turn_box(acquired=True)
+
+    def hand_back(self, handed_back: bool) -> None:
+        """The limits of the channel controller the tube controller has become: once it has handed its
+        tube back to the start-up OCP (``docs/design.md`` §9, "Hand-back"), the nominal MPC's for the
+        acquired path too — the approach's yaw-rate bound and turn-speed floor, neither the certified
+        window's floor nor the catch-up cap, no held-turn cap and no per-cell bounds; ``False``
+        restores the tube controller's. Called every step with the tube controller's held flag.
+
+        Kept with the tube's limits, a tube controller handed back on a plant that turns 6–8 times wider than its
+        design model was still bounded by the tube nominal's yaw rate, and lost a 25 m lawn-mower turn
+        (5.2 m off) that the start-up OCP holds within 0.9 m with the nominal MPC's bound
+        (``docs/results.md`` §13.2)."""
+        handed_back = bool(handed_back)
+        if not self.capability or handed_back == self._handed_back:
+            return
+        self._handed_back = handed_back
+        if handed_back:
+            self._tube_limits = (self.acquired_turn_box, self.held_yaw_rate, self.surge_floor,
+                                 self.timetable_floor_min, self.acquired_surge_cap, self.cell_turn_boxes,
+                                 self.cell_held_yaw_rates)
+            self.acquired_turn_box = self.held_yaw_rate = self.approach_turn_box
+            self.surge_floor, self.timetable_floor_min = self.approach_surge_floor, self.surge_speed_min
+            self.acquired_surge_cap = self.surge_command_max
+            self.cell_turn_boxes = self.cell_held_yaw_rates = None
+        else:
+            (self.acquired_turn_box, self.held_yaw_rate, self.surge_floor, self.timetable_floor_min,
+             self.acquired_surge_cap, self.cell_turn_boxes, self.cell_held_yaw_rates) = self._tube_limits
+        self.set_turn_box(acquired=self._box_acquired)
 
     def set_turn_box(self, acquired: bool) -> None:
         """The yaw-rate entries of the command box and the surge floor: the approach's until the path is

@@ -249,6 +249,12 @@ class UnderactuatedGuidance(SolverChainOwner):
         the cell the tube controller ran in at the previous step."""
         self._limits.select_cell(cell)
 
+    def hand_back_limits(self, handed_back: bool) -> None:
+        """The nominal MPC's limits once the tube controller has handed its tube back to the start-up
+        OCP, the tube controller's before (:meth:`CommandLimits.hand_back
+        <auv_drake.control.guidance.command_limits.CommandLimits.hand_back>`)."""
+        self._limits.hand_back(handed_back)
+
     # ------------------------------------------------------------------ model
     def reference_frame_errors(self, state: np.ndarray, reference_pose: np.ndarray) -> np.ndarray:
         """``e = (R_rᵀ(p − p_r), θ − θ_r, ψ − ψ_r)`` with the angle errors wrapped to (−π, π]

@@ -14,7 +14,10 @@ import numpy as np
 from auv_drake.control.tube.channel_ocp import ChannelSolution
 from auv_drake.control.tube.trigger import TubeMode
 
-__all__ = ["TubeStepInfo", "StepRecorder"]
+__all__ = ["IN_TUBE_TOLERANCE", "TubeStepInfo", "StepRecorder"]
+
+IN_TUBE_TOLERANCE = 1e-9
+"""A relative tube level at most ``1 + IN_TUBE_TOLERANCE`` is inside the active tube."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -47,6 +50,9 @@ class TubeStepInfo:
         ``ν̄`` (5, ν layout) the step started from: the channel nominal states, measured entries elsewhere.
     nominal_input, tau_unsaturated
         ``ū_0`` (3) and ``ū_0 + K z`` before saturation (3).
+    handed_back
+        The tube has been handed back to the start-up OCP (at this step or before; ``docs/design.md``
+        §9, "Hand-back").
     """
 
     t: float
@@ -66,6 +72,7 @@ class TubeStepInfo:
     nominal_velocity: np.ndarray
     nominal_input: np.ndarray
     tau_unsaturated: np.ndarray
+    handed_back: bool = False
 
     @property
     def rigid_retries(self) -> tuple[str, ...]:
@@ -99,7 +106,7 @@ class StepRecorder:
     def start(self, channel: str, z: np.ndarray, relative_level: float, level: float, s0: float) -> None:
         """The channel's error, its levels and the flexible tube's ``s_0`` at the start of the step."""
         self.z[channel] = z
-        self.in_tube[channel] = relative_level <= 1.0 + 1e-9
+        self.in_tube[channel] = relative_level <= 1.0 + IN_TUBE_TOLERANCE
         self.tube_level[channel] = relative_level
         self.omega_level[channel] = level
         self.s0[channel] = s0
@@ -116,10 +123,11 @@ class StepRecorder:
         self.slack[channel] = solution.slack
         self.channel_mode[channel] = solution.mode
 
-    def info(self, t: float, mode: int, engaged_now: bool, speed_cell: int, cell_switched: bool) -> TubeStepInfo:
+    def info(self, t: float, mode: int, engaged_now: bool, speed_cell: int, cell_switched: bool,
+             handed_back: bool = False) -> TubeStepInfo:
         """The step's record."""
         return TubeStepInfo(t=t, mode=int(mode), engaged_now=engaged_now, speed_cell=speed_cell,
                             cell_switched=cell_switched, z=self.z, in_tube=self.in_tube, tube_level=self.tube_level,
                             omega_level=self.omega_level, s0=self.s0, success=self.success, solver=self.solver,
                             slack=self.slack, channel_mode=self.channel_mode, nominal_velocity=self.nu_bar,
-                            nominal_input=self.u_nom, tau_unsaturated=self.tau_raw)
+                            nominal_input=self.u_nom, tau_unsaturated=self.tau_raw, handed_back=handed_back)

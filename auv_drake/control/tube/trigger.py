@@ -11,7 +11,9 @@ OCPs and the logs (:class:`TubeMode`; the OCP mode is :attr:`TubeMode.label`):
   controller runs the start-up OCP from the measured state. The mode is latched: once the tube has
   engaged it stays engaged (leaving the range later is reported by the tube's containment metrics,
   not by switching back — switching would re-initialise the nominal state and hide tube
-  violations).
+  violations). The tube controller itself hands the run back to the start-up OCP after a sustained
+  breach of the tube (``controllers.hand_back_after_breach_s``, ``docs/design.md`` §9, "Hand-back"),
+  reported as such; the trigger's request is then ignored.
 - ``rigid`` (1) when ``Δu_s = |u_sd,k − u_sd,k−1| > Δū_s`` (paper: 0.05): offline tightening (14);
 - ``flexible`` (2) when ``Δu_s ≤ Δū_s``: the flexible tube (38)–(39).
 

@@ -47,6 +47,11 @@ only after the channel's rigid retry failed too: a failed flexible QP is solved 
 rigid tube (eq. 14) from the same nominal, for that step (counted ``rigid_retries``; the channel's
 active level is then 1, the rigid tube).
 
+Hand-back (``config.hand_back_after_breach_s``, ``docs/design.md`` §9): once engaged, a run of
+:attr:`TubeController.hand_back_steps` consecutive steps that start with the measured error outside
+the active tube in some channel hands the run back to the start-up OCP for good
+(:meth:`TubeController._handing_back`, :attr:`TubeController.hand_back`; ``info.handed_back``).
+
 Speed cells (``synthesis.speed_cells > 1``, ``docs/design.md`` §11.1): heading and depth have one
 tube and one OCP per cell of the surge-speed schedule, surge one tube whose nominal is held in the
 active cell's window. Before engagement the cell follows the measured speed; in tube mode the
@@ -80,6 +85,7 @@ times live in the controller's :class:`~auv_drake.control.statistics.Statistics`
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 
 import numpy as np
@@ -90,7 +96,7 @@ from auv_drake.control.tube.channel_ocp import ChannelOcp, ChannelSolution
 from auv_drake.control.tube.channel_pass import ChannelStart, KnownTerms, inside_nominal_boxes, run_channel_pass
 from auv_drake.control.tube.ocp.assembly import AssemblerFactory
 from auv_drake.control.tube.speed_cells import SpeedCells
-from auv_drake.control.tube.step_info import StepRecorder, TubeStepInfo
+from auv_drake.control.tube.step_info import IN_TUBE_TOLERANCE, StepRecorder, TubeStepInfo
 from auv_drake.control.tube.trigger import TubeMode
 from auv_drake.control.tube.tube_memory import TubeMemory
 from auv_drake.model.channels import CHANNEL_ROWS, CHANNELS
@@ -149,6 +155,11 @@ class TubeController:
         """The fields of :meth:`get_memory` (:class:`~auv_drake.control.tube.tube_memory.TubeMemory`)."""
         self._magnitude, self._rate = self.magnitude.tolist(), self.rate.tolist()
         self._known = KnownTerms(vehicle)
+        breach = config.hand_back_after_breach_s
+        self.hand_back_steps = None if breach is None or variant != "tube" else max(
+            1, math.ceil(float(breach) / self.period - 1e-9))
+        """Consecutive tube-mode steps outside the tube after which the tube is handed back
+        (``config.hand_back_after_breach_s`` in periods; ``None``: never)."""
 
     # ------------------------------------------------------------------ speed cells
     speed_cell = property(lambda self: self.cells.index, doc="Index of the active speed cell (0 without cells).")
@@ -219,6 +230,8 @@ class TubeController:
         v_d = np.asarray(v_d, float)
         requested = TubeMode(int(mode)) if self.variant == "tube" else TubeMode.STARTUP
         memory = self._memory
+        if requested != TubeMode.STARTUP and self._handing_back(t, nu):
+            requested = TubeMode.STARTUP
         engaged_now = requested != TubeMode.STARTUP and memory.in_startup
         cell_switched = False
         if len(self.cells) > 1:
@@ -244,9 +257,51 @@ class TubeController:
         run_channel_pass(self.ocps, self._known, pose, nu, v_d, ocp_mode, start, settle, sqp_iterations=True,
                          rigid_retry=ocp_mode == "flexible", timing=(stats, _STEP_KEYS))
         memory.tau_prev, memory.last_mode, memory.started = record.tau.copy(), mode, True
-        info = record.info(t, mode, engaged_now, self.cells.index, cell_switched)
+        info = record.info(t, mode, engaged_now, self.cells.index, cell_switched, memory.hand_back_time is not None)
         stats.record("tube.step", t_start)
         return record.tau, info
+
+    def _levels(self, c: str, x: np.ndarray) -> tuple[np.ndarray, float, float]:
+        """Channel ``c``'s error ``z = x − x̄``, its level ``sqrt(z'Pz/γ)`` (rigid units) and the level
+        relative to the active tube (``s_1`` of the last flexible QP, 1 after a rigid step)."""
+        memory = self._memory
+        z = x - memory.x_bar[c]
+        _, P, gamma, _ = self.cells.feedback
+        level = float(np.sqrt(max(float(z @ P[c] @ z), 0.0) / gamma[c])) if gamma[c] > 0 else 0.0
+        active = memory.active[c]
+        relative = level / active if active > 1e-12 else (0.0 if level == 0.0 else np.inf)
+        return z, level, relative
+
+    def _handing_back(self, t: float, nu: np.ndarray) -> bool:
+        """Whether this step runs on the start-up OCP because the tube has been handed back
+        (``config.hand_back_after_breach_s``; ``docs/design.md`` §9, "Hand-back").
+
+        In tube mode, a step that starts with the measured error outside the active tube in some
+        channel (relative level above ``1 + IN_TUBE_TOLERANCE``, the containment test of the
+        metrics) counts one breach step, a step inside every tube resets the count; at
+        :attr:`hand_back_steps` consecutive breach steps the tube is handed back for the rest of the
+        run, the time and the channel with the largest relative level kept in the memory.
+        """
+        memory = self._memory
+        if memory.hand_back_time is not None:
+            return True
+        if self.hand_back_steps is None or memory.in_startup:
+            return False
+        relative = [self._levels(c, nu[_ROWS[c]])[2] for c in CHANNELS]
+        worst = int(np.argmax(relative))
+        memory.breach_steps = memory.breach_steps + 1 if relative[worst] > 1.0 + IN_TUBE_TOLERANCE else 0
+        if memory.breach_steps < self.hand_back_steps:
+            return False
+        memory.hand_back_time, memory.hand_back_channel = float(t), worst
+        return True
+
+    @property
+    def hand_back(self) -> tuple[float, str] | None:
+        """``(time, channel)`` of the hand-back to the start-up OCP (:meth:`_handing_back`), or ``None``."""
+        memory = self._memory
+        if memory.hand_back_time is None:
+            return None
+        return memory.hand_back_time, CHANNELS[memory.hand_back_channel]
 
     def _start_channel(self, i: int, c: str, ocp: ChannelOcp, nu: np.ndarray, ocp_mode: str, startup: bool,
                        restart: bool, record: StepRecorder) -> ChannelStart:
@@ -257,11 +312,8 @@ class TubeController:
             memory.x_bar[c] = x.copy()
             memory.active[c] = 1.0
         x_bar = memory.x_bar[c]
-        z = x - x_bar
-        K, P, gamma, _ = self.cells.feedback
-        level = float(np.sqrt(max(float(z @ P[c] @ z), 0.0) / gamma[c])) if gamma[c] > 0 else 0.0
-        active = memory.active[c]
-        relative = level / active if active > 1e-12 else (0.0 if level == 0.0 else np.inf)
+        z, level, relative = self._levels(c, x)
+        K = self.cells.feedback[0]
         s0 = level if (ocp_mode == "flexible" and ocp.config.flexible_initial_level == "measured") else 0.0
         record.start(c, z, relative, level, s0)
         feedback = 0.0 if startup else float(K[c] @ z)
