@@ -252,16 +252,16 @@ def degradation(results: dict[str, Any]) -> str:
                 f"{_fmt(worst([r['cross_track_steady_max_m'] for r in done]))} | "
                 f"{_fmt(worst([r['max_position_deviation_steady_m'] for r in done]))} | {violations} | "
                 f"{_fmt(after_sum)} | {_fmt(worst([r['containment_lowest'] for r in done], min))} | "
-                f"{_hand_backs(done)} | {sum(r['qp_failures'] or 0 for r in done)} | "
+                f"{_hand_backs(controller, done)} | {sum(r['qp_failures'] or 0 for r in done)} | "
                 f"{sum(r['fallbacks'] or 0 for r in done)} | "
                 f"{'**' + str(diverged) + '**' if diverged else 0} | {len(rows) - len(done)} |")
     return "\n".join(lines)
 
 
-def _hand_backs(runs: list[dict[str, Any]]) -> str:
+def _hand_backs(controller: str, runs: list[dict[str, Any]]) -> str:
     """How many of the runs handed their tube back to the start-up OCP (``tube_hand_back``), and the
     earliest time; ``–`` for controllers without a tube (and for runs from before the hand-back)."""
-    if not any("tube_hand_back" in r and r.get("tube_steps") is not None for r in runs):
+    if controller not in ("rtmpc", "atmpc") or not any("tube_hand_back" in r for r in runs):
         return "–"
     times = [r["tube_hand_back"]["time_s"] for r in runs if r.get("tube_hand_back")]
     return f"{len(times)} (from {min(times):.1f} s)" if times else "0"

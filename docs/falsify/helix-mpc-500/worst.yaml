@@ -1,5 +1,5 @@
 # Worst case found by: auv-drake falsify --scenario helix --controller mpc --budget 500 --seed 0 --duration 40 --workers 1
-# evaluation 487, margin -0.2681 (depth w at t = 2.70 s).
+# evaluation 366, margin -0.2869 (depth w at t = 2.65 s).
 # Rerun: auv-drake compare --scenario worst.yaml --duration 40 --controllers mpc
 # (the design is that of 'helix': the plant's delta_cd, disturbance and current are in
 #  the plant section, which the synthesis does not read; see falsify.md).
@@ -9,13 +9,12 @@ description: Helix of radius 20 m flown at 1 m/s, descending 0.02 m/s, no curren
 vehicle: {data: remus100, delta_cd: 0.2, design_uncertainty: 0.2}
 plant:
   data: null
-  delta_cd: -0.19263662033520154
+  delta_cd: -0.1927320980057168
   disturbance_scale: 1.0
   disturbance:
-    amplitude: [0.6446461917520674, 0.708817520081184, 0.46459761019429474, 0.031132829549102226, 0.293459482836159]
-    angular_frequency_rad_s: [0.10339725079397623, 0.31400947665648393, 0.4942335639319303, 0.4942335639319303,
-      0.31400947665648393]
-    phase_rad: [4.380755028304065, 6.218979179534233, 0.9245994646765995, 0.9245994646765995, 6.218979179534233]
+    amplitude: [0.32433848660192166, 0.1799880421724962, 0.47817046505473415, 0.03204235075109044, 0.07451734230071498]
+    angular_frequency_rad_s: [1.6787066188689326, 0.6410186394788892, 0.1652645366184396, 0.1652645366184396, 0.6410186394788892]
+    phase_rad: [3.8413611136417884, 6.2816756819749635, 1.1210037127656733, 1.1210037127656733, 6.2816756819749635]
     bias: [0.0, 0.0, 0.0, 0.0, 0.0]
     scale: 1.0
     scale_to_certified: false
@@ -23,9 +22,9 @@ plant:
 actuators: {surge_force_n: 15.0, surge_force_rate_n: 2.0, rudder_deg: 20.0, rudder_rate_deg: 5.0, stern_deg: 14.0,
   stern_rate_deg: 5.0}
 initial:
-  position_m: [0.16686247952216593, -0.22134686215949534, 0.29239505034997276]
-  pitch_deg: 0.6726881176754103
-  yaw_deg: -2.229030685740947
+  position_m: [-0.2899936288163709, 0.0034353280076985793, 0.29425624463201755]
+  pitch_deg: 0.6915765956167468
+  yaw_deg: 2.0946004529178284
   velocity: [0.1, 0.0, 0.0, 0.0, 0.0]
 reference:
   shape: helix
@@ -76,6 +75,7 @@ guidance:
     response_time_s: [0.5, 1.0, 1.0]
     integral_tracking_tolerance: [0.05, 0.02, 0.02]
     integral_pitch_margin_deg: 0.25
+    crab_linearisation_margin_deg: 5.0
     surge_command_max: 1.15
     pitch_max_deg: 4.0
     turn_rudder_fraction: 0.75

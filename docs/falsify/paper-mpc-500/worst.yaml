@@ -1,5 +1,5 @@
-# Worst case found by: auv-drake falsify --scenario paper --controller mpc --budget 500 --seed 0 --duration 40 --workers 2
-# evaluation 498, margin -0.3021 (depth w at t = 2.50 s).
+# Worst case found by: auv-drake falsify --scenario paper --controller mpc --budget 500 --seed 0 --duration 40 --workers 1
+# evaluation 453, margin -0.3080 (depth w at t = 2.65 s).
 # Rerun: auv-drake compare --scenario worst.yaml --duration 40 --controllers mpc
 # (the design is that of 'paper': the plant's delta_cd, disturbance and current are in
 #  the plant section, which the synthesis does not read; see falsify.md).
@@ -9,13 +9,13 @@ description: Sinusoidal path of eq. (41), sinusoidal disturbance tau_d = (1.25, 
 vehicle: {data: remus100, delta_cd: 0.2, design_uncertainty: 0.2}
 plant:
   data: null
-  delta_cd: -0.1981038694744572
+  delta_cd: -0.19567117203149773
   disturbance_scale: 1.0
   disturbance:
-    amplitude: [0.1923360832435793, 0.03374799326520059, 0.48458904862668134, 0.032472462021375555, 0.013972099122535275]
-    angular_frequency_rad_s: [1.1031760185845216, 1.0386374677161603, 0.18950595375992996, 0.18950595375992996,
-      1.0386374677161603]
-    phase_rad: [4.292260626616764, 4.881671709742418, 1.2524305072835542, 1.2524305072835542, 4.881671709742418]
+    amplitude: [0.6088512071869029, 0.21838543249564796, 0.4795842380303409, 0.03213708811543522, 0.09041435103323005]
+    angular_frequency_rad_s: [1.171174242386279, 0.13357087147129065, 0.14594326055980805, 0.14594326055980805,
+      0.13357087147129065]
+    phase_rad: [3.9257683731422826, 4.174380100448757, 1.1781399721154493, 1.1781399721154493, 4.174380100448757]
     bias: [0.0, 0.0, 0.0, 0.0, 0.0]
     scale: 1.0
     scale_to_certified: false
@@ -23,9 +23,9 @@ plant:
 actuators: {surge_force_n: 15.0, surge_force_rate_n: 2.0, rudder_deg: 20.0, rudder_rate_deg: 5.0, stern_deg: 14.0,
   stern_rate_deg: 5.0}
 initial:
-  position_m: [0.16261617778714144, 0.06246570320431577, 0.1866820477881192]
-  pitch_deg: 0.9986842080368645
-  yaw_deg: 27.092507778295342
+  position_m: [0.08629203635613641, 0.1533863489112311, 0.20112601085337217]
+  pitch_deg: 0.9847564445681922
+  yaw_deg: 27.90938292286867
   velocity: [0.1, 0.0, 0.0, 0.0, 0.0]
 reference:
   shape: paper_sine
@@ -71,11 +71,14 @@ guidance:
     integral_error_limit_m: 0.25
     response_time_s: [0.5, 1.0, 1.0]
     integral_tracking_tolerance: [0.05, 0.02, 0.02]
+    integral_pitch_margin_deg: 0.25
+    crab_linearisation_margin_deg: 5.0
     surge_command_max: 1.15
     pitch_max_deg: 4.0
     turn_rudder_fraction: 0.75
     turn_box_fraction: 0.8
     along_track_error_max_m: 1.5
+    catch_up_release_m: 0.05
     approach_error_max_m: 3.0
     catch_up_history_s: 40.0
     acquired_error_max_m: 0.25
@@ -200,5 +203,5 @@ sensors:
   ahrs: {enabled: false, pitch_noise_deg: 0.1, heading_noise_deg: 0.1, rate_noise_deg_s: 0.05, pitch_bias_deg: 0.0,
     heading_bias_deg: 0.0, rate_bias_deg_s: 0.0, delay: false, seed: 102}
   depth: {enabled: false, noise_std_m: 0.01, bias_m: 0.0, delay: false, seed: 103}
-  navigation: {enabled: false}
+  navigation: {enabled: false, depth_time_constant_s: 0.5}
   water_track: {scale_bias: 0.0, dropout_probability: 0.0}
