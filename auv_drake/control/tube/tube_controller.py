@@ -155,6 +155,7 @@ class TubeController:
         """The fields of :meth:`get_memory` (:class:`~auv_drake.control.tube.tube_memory.TubeMemory`)."""
         self._magnitude, self._rate = self.magnitude.tolist(), self.rate.tolist()
         self._known = KnownTerms(vehicle)
+        self._step_levels: dict[str, tuple[np.ndarray, float, float]] = {}
         breach = config.hand_back_after_breach_s
         self.hand_back_steps = None if breach is None or variant != "tube" else max(
             1, math.ceil(float(breach) / self.period - 1e-9))
@@ -230,6 +231,7 @@ class TubeController:
         v_d = np.asarray(v_d, float)
         requested = TubeMode(int(mode)) if self.variant == "tube" else TubeMode.STARTUP
         memory = self._memory
+        self._step_levels = {}
         if requested != TubeMode.STARTUP and self._handing_back(t, nu):
             requested = TubeMode.STARTUP
         engaged_now = requested != TubeMode.STARTUP and memory.in_startup
@@ -287,7 +289,10 @@ class TubeController:
             return True
         if self.hand_back_steps is None or memory.in_startup:
             return False
-        relative = [self._levels(c, nu[_ROWS[c]])[2] for c in CHANNELS]
+        levels = self._step_levels  # kept for the channel starts of this step (same x̄ unless restarted)
+        for c in CHANNELS:
+            levels[c] = self._levels(c, nu[_ROWS[c]])
+        relative = [levels[c][2] for c in CHANNELS]
         worst = int(np.argmax(relative))
         memory.breach_steps = memory.breach_steps + 1 if relative[worst] > 1.0 + IN_TUBE_TOLERANCE else 0
         if memory.breach_steps < self.hand_back_steps:
@@ -312,7 +317,8 @@ class TubeController:
             memory.x_bar[c] = x.copy()
             memory.active[c] = 1.0
         x_bar = memory.x_bar[c]
-        z, level, relative = self._levels(c, x)
+        cached = None if restart else self._step_levels.get(c)
+        z, level, relative = cached if cached is not None else self._levels(c, x)
         K = self.cells.feedback[0]
         s0 = level if (ocp_mode == "flexible" and ocp.config.flexible_initial_level == "measured") else 0.0
         record.start(c, z, relative, level, s0)
