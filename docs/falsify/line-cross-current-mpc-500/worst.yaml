@@ -1,5 +1,5 @@
 # Worst case found by: auv-drake falsify --scenario line-cross-current --controller mpc --budget 500 --seed 0 --duration 40 --workers 1
-# evaluation 455, margin -0.2732 (depth w at t = 2.50 s).
+# evaluation 455, margin -0.2051 (depth w at t = 2.55 s).
 # Rerun: auv-drake compare --scenario worst.yaml --duration 40 --controllers mpc
 # (the design is that of 'line-cross-current': the plant's delta_cd, disturbance and current are in
 #  the plant section, which the synthesis does not read; see falsify.md).
@@ -9,22 +9,22 @@ description: Straight line along +x at 1 m/s with a steady 0.1 m/s cross current
 vehicle: {data: remus100, delta_cd: 0.2, design_uncertainty: 0.2}
 plant:
   data: null
-  delta_cd: -0.19972642262934814
+  delta_cd: -0.02395590418219551
   disturbance_scale: 1.0
   disturbance:
-    amplitude: [1.1583509330022244, 0.20480167224265017, 0.4834738788373341, 0.03239773414889353, 0.08479050124695707]
-    angular_frequency_rad_s: [0.42099882737730265, 1.978324737169397, 0.8905448082338863, 0.8905448082338863, 1.978324737169397]
-    phase_rad: [3.143331832440836, 1.241498658362338, 6.2826454460796, 6.2826454460796, 1.241498658362338]
+    amplitude: [0.0005293403740213102, 0.4042471075652608, 0.48194749989275254, 0.03229545102374115, 0.16736345217670032]
+    angular_frequency_rad_s: [1.591876532670421, 1.986931709245899, 0.7744069706594244, 0.7744069706594244, 1.986931709245899]
+    phase_rad: [6.276141983955589, 1.9670516960092803, 6.264092476578648, 6.264092476578648, 1.9670516960092803]
     bias: [0.0, 0.0, 0.0, 0.0, 0.0]
     scale: 1.0
     scale_to_certified: false
-    current_velocity_m_s: [-0.09409160439620048, -0.03217456574790009, 0.0]
+    current_velocity_m_s: [-0.05675482322303248, 0.03969077970241664, 0.0]
 actuators: {surge_force_n: 15.0, surge_force_rate_n: 2.0, rudder_deg: 20.0, rudder_rate_deg: 5.0, stern_deg: 14.0,
   stern_rate_deg: 5.0}
 initial:
-  position_m: [0.036487047443867715, -0.26045183762013413, 0.27544111089061324]
-  pitch_deg: 0.8242653326968721
-  yaw_deg: 2.9946343320381894
+  position_m: [-0.18082616877641797, -0.22808355152776466, 0.2151154118588186]
+  pitch_deg: 0.8996972265178911
+  yaw_deg: 2.27017136075475
   velocity: [0.1, 0.0, 0.0, 0.0, 0.0]
 reference:
   shape: straight_line
@@ -74,6 +74,7 @@ guidance:
     response_time_s: [0.5, 1.0, 1.0]
     integral_tracking_tolerance: [0.05, 0.02, 0.02]
     integral_pitch_margin_deg: 0.25
+    crab_linearisation_margin_deg: 5.0
     surge_command_max: 1.15
     pitch_max_deg: 4.0
     turn_rudder_fraction: 0.75
