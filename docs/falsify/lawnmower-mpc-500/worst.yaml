@@ -1,5 +1,5 @@
 # Worst case found by: auv-drake falsify --scenario lawnmower --controller mpc --budget 500 --seed 0 --duration 80 --workers 1
-# evaluation 480, margin -0.2279 (depth w at t = 2.80 s).
+# evaluation 410, margin -0.2843 (depth w at t = 2.70 s).
 # Rerun: auv-drake compare --scenario worst.yaml --duration 80 --controllers mpc
 # (the design is that of 'lawnmower': the plant's delta_cd, disturbance and current are in
 #  the plant section, which the synthesis does not read; see falsify.md).
@@ -10,12 +10,13 @@ description: Lawn-mower survey of 60 m legs joined by 25 m-radius semicircles, t
 vehicle: {data: remus100, delta_cd: 0.2, design_uncertainty: 0.2}
 plant:
   data: null
-  delta_cd: -0.1999693224246736
+  delta_cd: -0.1712405631589115
   disturbance_scale: 1.0
   disturbance:
-    amplitude: [1.2436580235541688, 0.09124259786736263, 0.4660096354371745, 0.031227449797336437, 0.037775597843175614]
-    angular_frequency_rad_s: [1.3859015725358401, 1.4751051226555627, 0.7554496170679823, 0.7554496170679823, 1.4751051226555627]
-    phase_rad: [2.8193054044622583, 0.1897520287520368, 6.26892877987836, 6.26892877987836, 0.1897520287520368]
+    amplitude: [1.007047182441224, 0.21870406097118733, 0.4705656888776408, 0.03153275234747077, 0.09054626728106481]
+    angular_frequency_rad_s: [0.2710669548351365, 1.5429725276058899, 0.22344584435857856, 0.22344584435857856,
+      1.5429725276058899]
+    phase_rad: [3.8363610562119628, 3.5960531963905327, 1.5061080069221606, 1.5061080069221606, 3.5960531963905327]
     bias: [0.0, 0.0, 0.0, 0.0, 0.0]
     scale: 1.0
     scale_to_certified: false
@@ -23,9 +24,9 @@ plant:
 actuators: {surge_force_n: 15.0, surge_force_rate_n: 2.0, rudder_deg: 20.0, rudder_rate_deg: 5.0, stern_deg: 14.0,
   stern_rate_deg: 5.0}
 initial:
-  position_m: [0.014371919201015382, 0.2991383546065394, 0.22549678557456138]
-  pitch_deg: 0.9839519357193092
-  yaw_deg: -0.5308859739615119
+  position_m: [-0.08111516008444744, -0.020815260213541853, 0.258878252702712]
+  pitch_deg: 0.8555042202802423
+  yaw_deg: 1.3326077679344888
   velocity: [0.1, 0.0, 0.0, 0.0, 0.0]
 reference:
   shape: lawnmower
@@ -76,6 +77,7 @@ guidance:
     response_time_s: [0.5, 1.0, 1.0]
     integral_tracking_tolerance: [0.05, 0.02, 0.02]
     integral_pitch_margin_deg: 0.25
+    crab_linearisation_margin_deg: 5.0
     surge_command_max: 1.15
     pitch_max_deg: 4.0
     turn_rudder_fraction: 0.75
