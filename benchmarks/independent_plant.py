@@ -20,6 +20,7 @@ the ``helix`` scenario on the MSS plant at other radii (the envelope of paths it
     python benchmarks/independent_plant.py --table results/independent_plant.json        # print a stored table
     python benchmarks/independent_plant.py --feasibility   # the paths' radii against the turning circles
     python benchmarks/independent_plant.py --distance      # the MSS plant against the design's model set
+    python benchmarks/independent_plant.py --figure docs/independent/hand-back.png   # cross-track, the hand-back
 
 With ``--json`` every finished run is written at once and runs already in the file are not repeated.
 """
@@ -211,6 +212,51 @@ def feasibility_table() -> str:
     return "\n".join(lines)
 
 
+def hand_back_figure(path: Path, scenarios: tuple[str, ...] = ("line-cross-current", "lawnmower")) -> None:
+    """Cross-track error against time on the MSS plant, per scenario: ``rtmpc`` with the hand-back
+    (the default), ``rtmpc`` with the tube kept (``hand_back_after_breach_s: None``) and ``mpc``, the
+    hand-back time marked (``docs/results.md`` §13.2)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from auv_drake.analysis.path_projection import project_onto_path
+    from auv_drake.viz.common import controller_color
+
+    runs = (("rtmpc", "rtmpc, handed back (default)", {}, "-"),
+            ("rtmpc", "rtmpc, tube kept", {"hand_back_after_breach_s": None}, "--"),
+            ("mpc", "mpc", {}, "-"))
+    figure = Figure(figsize=(10.0, 3.6 * len(scenarios)), layout="constrained")
+    FigureCanvasAgg(figure)
+    for row, name in enumerate(scenarios):
+        axes = figure.add_subplot(len(scenarios), 1, row + 1)
+        for index, (controller, label, controllers, style) in enumerate(runs):
+            scenario = load_scenario(name, {"plant": MSS_PLANT, "controllers": controllers,
+                                            "simulation": {"duration_s": DURATION_S}})
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                synthesis = synthesize(scenario)
+                log = simulate(scenario, controller, synthesis=synthesis)
+            metrics = compute_metrics(log, scenario, synthesis)
+            cross = project_onto_path(make_path_shape(scenario.reference), log.time, log.pose[:, :3]).cross_track_m
+            color = controller_color(controller, index)
+            axes.plot(log.time, cross, style, color=color, label=label, linewidth=1.4)
+            event = metrics.get("tube_hand_back")
+            if event:
+                axes.axvline(event["time_s"], color=color, linewidth=0.8, linestyle=":")
+                axes.text(event["time_s"] + 0.8, 0.5, f"hand-back at {event['time_s']:.1f} s ({event['channel']})",
+                          transform=axes.get_xaxis_transform(), fontsize=8, color=color, rotation=90, va="center")
+        axes.axhline(scenario.simulation.lost_path_cross_track_m, color="0.5", linewidth=0.8, linestyle="--")
+        axes.set_yscale("symlog", linthresh=0.1)
+        axes.set_ylim(bottom=0.0)
+        axes.set_ylabel("cross-track (m; linear below 0.1)")
+        axes.set_title(f"{name} on MSS's REMUS 100 (designs on Prestero's model)", fontsize=10)
+        axes.grid(True, which="both", alpha=0.3)
+        axes.legend(loc="upper right", fontsize=8)
+    axes.set_xlabel("time (s)")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=110)
+
+
 def _fmt(value: Any, digits: int = 3) -> str:
     if value is None:
         return "–"
@@ -264,12 +310,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, default=None, help="write (and resume from) the figures as JSON")
     parser.add_argument("--table", type=Path, default=None, help="print the table of a stored JSON and exit")
     parser.add_argument("--distance", action="store_true", help="print how far the MSS plant is from the design")
+    parser.add_argument("--figure", type=Path, default=None,
+                        help="draw the hand-back figure (cross-track on the MSS plant) to this PNG and exit")
     parser.add_argument("--radii", default="",
                         help="also the helix at these radii on the MSS plant (comma-separated, m)")
     parser.add_argument("--feasibility", action="store_true", help="print the paths' radii against the turning circles")
     args = parser.parse_args(argv)
     if args.feasibility:
         print(feasibility_table())
+        return 0
+    if args.figure is not None:
+        hand_back_figure(args.figure)
+        print(f"wrote {args.figure}")
         return 0
     if args.distance:
         figures = model_distance()
