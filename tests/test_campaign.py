@@ -185,6 +185,8 @@ def test_summary_reports_containment_and_violations_per_controller_and_scale(tmp
                         "constraint_violations_input": 0,
                         "constraint_violations_rate": 0,
                         "fallbacks": 1 if bad else 0,
+                        "tube_hand_back": float("nan"),  # flattened null: not handed back
+                        "tube_hand_back_time_s": 12.5 if bad and run_id < 2 else float("nan"),
                     }
                 )
     rows.append({"run_id": 10, "controller": "atmpc", "scale": 2.0, "status": "failed", "error": "boom | x"})
@@ -198,8 +200,11 @@ def test_summary_reports_containment_and_violations_per_controller_and_scale(tmp
     assert entry["percentiles"]["max_position_deviation_m"]["max"] == pytest.approx(2.0)
     assert entry["percentiles"]["max_position_deviation_m"]["p50"] == pytest.approx(1.1)
     assert summary[("rtmpc", 1.0)]["violations"]["constraint_violations_state"]["runs_with_any"] == 0
+    assert entry["violations"]["tube_hand_backs"] == {"total": 2.0, "runs_with_any": 2}
+    assert summary[("rtmpc", 2.0)]["violations"]["tube_hand_backs"] == {"total": 0.0, "runs_with_any": 0}
     text = write_summary(table, tmp_path).read_text()
     assert "| atmpc | 2 | 1 | 0.97 | 1 | 0.7 | 0.9 |" in text and "| atmpc | 2 | 6 / 3 |" in text
+    assert "tube_hand_backs |" in text and "| 2 / 2 |" in text
     assert "boom \\| x" in text and (tmp_path / "summary.png").stat().st_size > 1000
 
 

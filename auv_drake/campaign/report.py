@@ -25,6 +25,10 @@ KEY_FIGURES: tuple[str, ...] = (
 _CONTAINMENT = ("tube_containment_surge", "tube_containment_heading", "tube_containment_depth")
 _VIOLATIONS = ("constraint_violations_state", "constraint_violations_input", "constraint_violations_rate")
 _EVENTS = ("fallbacks", "qp_failures", "rigid_retries", "input_rows_relaxed")
+#: The flattened ``tube_hand_back`` of ``metrics.json``: its time, NaN for a run whose tube was not
+#: handed back (``docs/design.md`` §9, "Hand-back"); counted as the event ``tube_hand_backs``.
+_HAND_BACK_TIME = "tube_hand_back_time_s"
+_HAND_BACK_EVENT = "tube_hand_backs"
 _PERCENTILES = (50, 90, 99)
 #: Path-following figures (``docs/metrics.md``; ``metrics.json`` ``path_following`` flattened by
 #: ``flatten_metrics``) reported as median and 95th percentile over the runs that have them.
@@ -95,6 +99,10 @@ def summarise(table: pd.DataFrame) -> dict[tuple[str, float], dict[str, object]]
                     "total": float(values.sum()),
                     "runs_with_any": int((values > 0).sum()),
                 }
+        if _HAND_BACK_TIME in ran or "tube_hand_back" in ran:  # the metrics have the key (null when not handed back)
+            times = pd.to_numeric(ran[_HAND_BACK_TIME], errors="coerce") if _HAND_BACK_TIME in ran else None
+            handed = 0 if times is None else int(np.isfinite(times.to_numpy(float)).sum())
+            entry["violations"][_HAND_BACK_EVENT] = {"total": float(handed), "runs_with_any": handed}
         out[(str(controller), float(scale))] = entry
     return out
 
@@ -151,6 +159,8 @@ def _markdown(table: pd.DataFrame, summary: dict[tuple[str, float], dict[str, ob
         lines.append("No containment figures (no tube controller in this table).")
     lines += ["", "## Constraint violations and fault events (total over runs / runs with any)", ""]
     names = [n for n in (*_VIOLATIONS, *_EVENTS) if n in table]
+    if any(_HAND_BACK_EVENT in e["violations"] for e in summary.values()):
+        names.append(_HAND_BACK_EVENT)
     if names:
         lines += ["| controller | scale | " + " | ".join(names) + " |", "|---|---|" + "---|" * len(names)]
         for (c, s), e in summary.items():
