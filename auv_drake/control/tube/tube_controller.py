@@ -50,7 +50,7 @@ active level is then 1, the rigid tube).
 Hand-back (``config.hand_back_after_breach_s``, ``docs/design.md`` §9): once engaged, a run of
 :attr:`TubeController.hand_back_steps` consecutive steps that start with the measured error outside
 the active tube in some channel hands the run back to the start-up OCP for good
-(:meth:`TubeController._handing_back`, :attr:`TubeController.hand_back`; ``info.handed_back``).
+(:meth:`TubeController._update_hand_back`, :attr:`TubeController.hand_back`; ``info.handed_back``).
 
 Speed cells (``synthesis.speed_cells > 1``, ``docs/design.md`` §11.1): heading and depth have one
 tube and one OCP per cell of the surge-speed schedule, surge one tube whose nominal is held in the
@@ -232,7 +232,7 @@ class TubeController:
         requested = TubeMode(int(mode)) if self.variant == "tube" else TubeMode.STARTUP
         memory = self._memory
         self._step_levels = {}
-        if requested != TubeMode.STARTUP and self._handing_back(t, nu):
+        if requested != TubeMode.STARTUP and self._update_hand_back(t, nu):
             requested = TubeMode.STARTUP
         engaged_now = requested != TubeMode.STARTUP and memory.in_startup
         cell_switched = False
@@ -274,9 +274,9 @@ class TubeController:
         relative = level / active if active > 1e-12 else (0.0 if level == 0.0 else np.inf)
         return z, level, relative
 
-    def _handing_back(self, t: float, nu: np.ndarray) -> bool:
-        """Whether this step runs on the start-up OCP because the tube has been handed back
-        (``config.hand_back_after_breach_s``; ``docs/design.md`` §9, "Hand-back").
+    def _update_hand_back(self, t: float, nu: np.ndarray) -> bool:
+        """Count this step's breach and return whether it runs on the start-up OCP because the tube has
+        been handed back (``config.hand_back_after_breach_s``; ``docs/design.md`` §9, "Hand-back").
 
         In tube mode, a step that starts with the measured error outside the active tube in some
         channel (relative level above ``1 + IN_TUBE_TOLERANCE``, the containment test of the
@@ -302,7 +302,7 @@ class TubeController:
 
     @property
     def hand_back(self) -> tuple[float, str] | None:
-        """``(time, channel)`` of the hand-back to the start-up OCP (:meth:`_handing_back`), or ``None``."""
+        """``(time, channel)`` of the hand-back to the start-up OCP (:meth:`_update_hand_back`), or ``None``."""
         memory = self._memory
         if memory.hand_back_time is None:
             return None
