@@ -50,6 +50,7 @@ from auv_drake.systems.sources import CurrentDisturbance, ReferencePath
 
 __all__ = [
     "CONTROLLERS",
+    "INTEGRATOR_DIVERGENCE_MESSAGES",
     "BuiltDiagram",
     "SimulationLog",
     "build_diagram",
@@ -57,6 +58,10 @@ __all__ = [
 ]
 
 CONTROLLERS = ("open-loop", "mpc", "rtmpc", "atmpc", "ilos-pid")
+INTEGRATOR_DIVERGENCE_MESSAGES = ("step smaller than minimum allowed",)
+"""Drake integrator errors that mean the plant's state diverged (the step size collapses, e.g. at the
+pitch singularity of the Euler-angle kinematics): :func:`simulate` ends the run there and returns a
+diverged log; any other error propagates."""
 
 # Controller signals computed with direct feedthrough (sampled at t_k as the step-k value: not shifted)
 _FEEDTHROUGH_SIGNALS = frozenset({"signal:speed_command", "signal:measured_state"})
@@ -281,6 +286,10 @@ def simulate(
         Called with the simulated time about once per simulated second.
     built
         A diagram from :func:`build_diagram` to reuse.
+
+    A plant that diverges so far that the integrator gives up (:data:`INTEGRATOR_DIVERGENCE_MESSAGES`)
+    ends the run there: the log holds every row up to it and one last row with a non-finite state
+    (``metrics.json``: ``diverged``, and ``simulation_stopped`` with the time and the message).
     """
     built = built or build_diagram(scenario, controller, **options)
     duration = scenario.simulation.duration_s if duration_s is None else float(duration_s)
@@ -289,14 +298,7 @@ def simulate(
     context = simulator.get_mutable_context()
     start = time.perf_counter()
     simulator.Initialize()
-    if progress is None:
-        simulator.AdvanceTo(duration)
-    else:
-        t = 0.0
-        while t < duration - 1e-12:
-            t = min(duration, t + 1.0)
-            simulator.AdvanceTo(t)
-            progress(t)
+    stopped = _advance(simulator, duration, progress)
     wall = time.perf_counter() - start
 
     def read(name: str) -> np.ndarray:
@@ -304,12 +306,18 @@ def simulate(
         return sink_log.data().T.copy()
 
     times = built.loggers["state"].FindLog(context).sample_times().copy()
+    state = read("state")
     signals = {}
     actuation = read("actuation")
     held = {"actuation": actuation}
     for name in built.loggers:
         if name.startswith("signal:"):
             held[name] = read(name)
+    reference = {name: read(name) for name in ("reference_pose", "reference_velocity", "disturbance")}
+    if stopped is not None:  # one last row at the stop: the state non-finite, the rest held
+        times, state = np.append(times, stopped["time_s"]), np.vstack([state, np.full(state.shape[1], np.nan)])
+        held = {name: np.vstack([data, data[-1:]]) for name, data in held.items()}
+        reference = {name: np.vstack([data, data[-1:]]) for name, data in reference.items()}
     if controller != "open-loop":
         for name, data in held.items():  # row k: value applied on [t_k, t_{k+1})
             if name not in _FEEDTHROUGH_SIGNALS:
@@ -322,21 +330,39 @@ def simulate(
     stats = stats(context) if callable(stats) else {}
     if built.sensors:
         stats = {**stats, "sensors": _sensor_counters(built, context)}
+    if stopped is not None:
+        stats = {**stats, "simulation_stopped": stopped}
     return SimulationLog(
         controller=controller,
         scenario=scenario.name,
         time=times,
-        state=read("state"),
+        state=state,
         actuation=np.clip(held["actuation"], -limits, limits),
-        reference_pose=read("reference_pose"),
-        reference_velocity=read("reference_velocity"),
-        disturbance=read("disturbance"),
+        **reference,
         signals=signals,
         wall_time_s=wall,
         controller_stats=stats,
         synthesis=getattr(built.controller, "synthesis", None),
         disturbance_scale=built.scenario.disturbance.scale,
     )
+
+
+def _advance(simulator: Simulator, duration: float, progress: Callable[[float], None] | None) -> dict | None:
+    """Advance to ``duration`` (in 1 s steps reported to ``progress``, when given). ``None``, or where
+    and why the integrator gave up on a diverging plant (:data:`INTEGRATOR_DIVERGENCE_MESSAGES`):
+    ``{"time_s", "message"}``, ``metrics.json``'s ``simulation_stopped``."""
+    t = 0.0
+    try:
+        while t < duration - 1e-12:
+            t = duration if progress is None else min(duration, t + 1.0)
+            simulator.AdvanceTo(t)
+            if progress is not None:
+                progress(t)
+    except RuntimeError as error:
+        if not any(message in str(error) for message in INTEGRATOR_DIVERGENCE_MESSAGES):
+            raise
+        return {"time_s": float(simulator.get_context().get_time()), "message": str(error).splitlines()[0]}
+    return None
 
 
 def _sensor_counters(built: BuiltDiagram, context: object) -> dict[str, int]:

@@ -113,3 +113,30 @@ def test_nan_measurement_holds_the_command_and_is_counted(certified) -> None:
     k = int(round(12.0 / scenario.simulation.control_period_s))
     np.testing.assert_array_equal(log.actuation[k], log.actuation[k - 1])  # held over the faulty period
     assert metrics["constraint_violations"] == {"state": 0, "input": 0, "rate": 0}
+
+
+def test_a_plant_the_integrator_gives_up_on_ends_the_run_as_diverged_not_as_an_exception() -> None:
+    """A mission written as a user might (a climbing helix whose start lies 68 m from the release, a
+    0.3 m/s current from the south-west): ``ilos-pid`` reverses and pitches the vehicle towards the
+    vertical, where the Euler-angle kinematics is singular, and Drake's integrator gives up at about
+    25 s. ``simulate`` returns the log up to there with one non-finite last row, ``metrics.json``
+    says ``diverged`` and when it stopped, and ``summary.md``'s analysis says so."""
+    from auv_drake.analysis.records import RunMetrics
+    from auv_drake.analysis.report_notes import analysis_notes
+
+    scenario = load_scenario("helix", {
+        "vehicle": {"delta_cd": -0.25},
+        "initial": {"position_m": [3.0, -2.0, 1.0], "yaw_deg": -40.0},
+        "reference": {"shape": "helix", "parameters": {"center_m": [0.0, -35.0, 0.0], "radius_m": 35.0,
+                                                       "angular_rate_rad_s": -0.03, "descent_rate_m_s": -0.01}},
+        "disturbance": {"current_velocity_m_s": [0.21, 0.21, 0.0]}})
+    log = simulate(scenario, "ilos-pid", 40.0)
+    metrics = compute_metrics(log, scenario)
+    stopped = metrics["simulation_stopped"]
+    assert 5.0 < stopped["time_s"] < 40.0 and "step smaller than minimum allowed" in stopped["message"]
+    assert metrics["diverged"] and log.time[-1] == pytest.approx(stopped["time_s"])
+    assert np.all(np.isfinite(log.state[:-1])) and not np.any(np.isfinite(log.state[-1]))
+    assert all(len(array) == len(log.time) for array in (log.actuation, log.reference_pose, log.disturbance,
+                                                           *log.signals.values()))
+    notes = analysis_notes(scenario, {"ilos-pid": RunMetrics.from_json_dict(metrics)}, None)
+    assert notes[0].startswith("- **`ilos-pid` diverged**: the simulation stopped at")

@@ -64,7 +64,7 @@ def analysis_notes(scenario: Scenario, metrics: Mapping[str, Mapping[str, Any] |
     if not metrics:
         return []
     runs = as_run_metrics(metrics)
-    notes = _startup_notes(runs)
+    notes = _diverged_notes(runs) + _startup_notes(runs)
     if synthesis is not None:
         notes.append(surge_note(runs, synthesis))
         notes.append(heading_note(runs, synthesis))
@@ -77,6 +77,21 @@ def analysis_notes(scenario: Scenario, metrics: Mapping[str, Mapping[str, Any] |
     notes += _trigger_note(runs)
     notes += _speed_cell_note(runs)
     notes += _others_note(runs)
+    return notes
+
+
+def _diverged_notes(runs: Runs) -> list[str]:
+    """One line per run whose state diverged: when the simulation stopped and why
+    (``simulation_stopped``), or that a logged state is non-finite; its figures cover the run up to then."""
+    notes = []
+    for name, run in runs.items():
+        if not run.diverged:
+            continue
+        stopped = run.extra.get("simulation_stopped")
+        where = (f"the simulation stopped at {stopped['time_s']:.1f} s, the integrator giving up on the "
+                 "diverging plant" if stopped else "a logged state is non-finite")
+        notes.append(f"- **`{name}` diverged**: {where}; its figures cover the run up to then (`nan` or `–` where "
+                     "a figure needs the rest).")
     return notes
 
 

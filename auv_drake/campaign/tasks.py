@@ -27,8 +27,6 @@ from auv_drake.campaign.sampling import (
 
 __all__ = ["RunTask", "flatten_metrics", "make_mission_tasks", "make_tasks", "run_task"]
 
-_DIVERGENCE_MESSAGES = ("step smaller than minimum allowed",)
-
 
 @dataclass(frozen=True)
 class RunTask:
@@ -92,6 +90,9 @@ def flatten_metrics(metrics: Mapping[str, Any], prefix: str = "", keep_strings: 
 def _sanity_reason(log: Any, metrics: Mapping[str, Any], sanity: SanityBounds) -> str:
     import numpy as np
 
+    stopped = metrics.get("simulation_stopped")
+    if stopped:  # simulate ended the run where the integrator gave up on the diverging plant
+        return f"simulation stopped at {stopped['time_s']:.3g} s: {stopped['message']}"
     if metrics.get("diverged") or not np.all(np.isfinite(log.state)):
         return "non-finite state"
     deviation = float(metrics.get("max_position_deviation_m", 0.0))
@@ -145,7 +146,9 @@ def run_task(task: RunTask, synthesis: Any = None) -> dict[str, Any]:
     except Exception as error:  # noqa: BLE001 - a failed run is a row, never a lost one
         message = f"{type(error).__name__}: {error}".strip()
         row.update(error=message[:4000], traceback=traceback.format_exc()[-8000:])
-        if any(m in str(error) for m in _DIVERGENCE_MESSAGES):
+        from auv_drake.simulation import INTEGRATOR_DIVERGENCE_MESSAGES
+
+        if any(m in str(error) for m in INTEGRATOR_DIVERGENCE_MESSAGES):  # raised outside simulate's own stop
             row.update(status="diverged")
         else:
             row.update(status="failed", failure_kind="exception")
