@@ -78,15 +78,12 @@ def surge_note(runs: Runs, synthesis: Any) -> str:
 def _hand_back_text(runs: Runs) -> str:
     """The tube controllers that handed their tube back to the start-up OCP (``tube_hand_back``,
     ``docs/design.md`` §9, "Hand-back"), with when and why; empty if none did."""
-    parts = []
-    for name in TUBE_CONTROLLERS:
-        event = runs[name].extra.get("tube_hand_back") if name in runs else None
-        if event:
-            parts.append(f"`{name}` at {event['time_s']:.1f} s ({event['channel']})")
-    if not parts:
+    events = {name: runs[name].extra.get("tube_hand_back") for name in TUBE_CONTROLLERS if name in runs}
+    events = {name: event for name, event in events.items() if event}
+    if not events:
         return ""
-    window = next(runs[n].extra["tube_hand_back"]["after_breach_s"] for n in TUBE_CONTROLLERS
-                  if n in runs and runs[n].extra.get("tube_hand_back"))
+    window = next(iter(events.values()))["after_breach_s"]
+    parts = [f"`{name}` at {event['time_s']:.1f} s ({event['channel']})" for name, event in events.items()]
     return (f" Handed back to the start-up OCP after the measured error stayed outside the tube for {window:g} s: "
             + ", ".join(parts) + "; the certificate does not cover these runs from then on (the plant or the "
             "disturbance is outside what the design assumed).")

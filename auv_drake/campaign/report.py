@@ -100,8 +100,8 @@ def summarise(table: pd.DataFrame) -> dict[tuple[str, float], dict[str, object]]
                     "runs_with_any": int((values > 0).sum()),
                 }
         if _HAND_BACK_TIME in ran or "tube_hand_back" in ran:  # the metrics have the key (null when not handed back)
-            times = pd.to_numeric(ran[_HAND_BACK_TIME], errors="coerce") if _HAND_BACK_TIME in ran else None
-            handed = 0 if times is None else int(np.isfinite(times.to_numpy(float)).sum())
+            handed = (int(np.isfinite(pd.to_numeric(ran[_HAND_BACK_TIME], errors="coerce").to_numpy(float)).sum())
+                      if _HAND_BACK_TIME in ran else 0)
             entry["violations"][_HAND_BACK_EVENT] = {"total": float(handed), "runs_with_any": handed}
         out[(str(controller), float(scale))] = entry
     return out

@@ -108,7 +108,8 @@ def run_task(task: RunTask, synthesis: Any = None) -> dict[str, Any]:
     """Simulate one (run, controller) and return its row; never raises for a failing run.
 
     Runs inside a Dask worker (or in-process). Exceptions of the run become a ``failed`` row with
-    the error text and traceback; Drake's integrator blow-up becomes ``diverged``.
+    the error text and traceback; Drake's integrator blow-up, which ``simulate`` ends as a diverged
+    run (``simulation_stopped``), becomes ``diverged``.
 
     Parameters
     ----------
@@ -145,13 +146,8 @@ def run_task(task: RunTask, synthesis: Any = None) -> dict[str, Any]:
             row.update(status="diverged", error=reason)
     except Exception as error:  # noqa: BLE001 - a failed run is a row, never a lost one
         message = f"{type(error).__name__}: {error}".strip()
-        row.update(error=message[:4000], traceback=traceback.format_exc()[-8000:])
-        from auv_drake.simulation import INTEGRATOR_DIVERGENCE_MESSAGES
-
-        if any(m in str(error) for m in INTEGRATOR_DIVERGENCE_MESSAGES):  # raised outside simulate's own stop
-            row.update(status="diverged")
-        else:
-            row.update(status="failed", failure_kind="exception")
+        row.update(error=message[:4000], traceback=traceback.format_exc()[-8000:], status="failed",
+                   failure_kind="exception")
     row["task_wall_time_s"] = time.perf_counter() - start
     row["task_cpu_time_s"] = time.process_time() - cpu_start
     return row

@@ -157,12 +157,9 @@ class TubeMpcSystem(LeafSystem):
         ``channel``; :attr:`TubeController.hand_back
         <auv_drake.control.tube.tube_controller.TubeController.hand_back>`), from this system's
         context; ``None`` if it was not."""
-        memory = context.get_discrete_state(self._memory_index).get_value()
-        layout = self._controller.memory_layout
-        time, channel = layout.get(memory, "hand_back_time"), layout.get(memory, "hand_back_channel")
-        if time < 0.0:
-            return None
-        return {"time_s": float(time), "channel": CHANNELS[int(round(channel))]}
+        self._controller.set_memory(context.get_discrete_state(self._memory_index).get_value())
+        event = self._controller.hand_back
+        return None if event is None else {"time_s": event[0], "channel": event[1]}
 
     def counters(self, context: Context) -> dict[str, dict[str, int]]:
         """Counted QP failures, fallbacks, solves and rigid retries per channel (from this system's context)."""

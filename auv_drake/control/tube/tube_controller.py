@@ -279,8 +279,8 @@ class TubeController:
         been handed back (``config.hand_back_after_breach_s``; ``docs/design.md`` §9, "Hand-back").
 
         In tube mode, a step that starts with the measured error outside the active tube in some
-        channel (relative level above ``1 + IN_TUBE_TOLERANCE``, the containment test of the
-        metrics) counts one breach step, a step inside every tube resets the count; at
+        channel (relative level above ``1 + IN_TUBE_TOLERANCE``, the step record's ``in_tube`` test)
+        counts one breach step, a step inside every tube resets the count; at
         :attr:`hand_back_steps` consecutive breach steps the tube is handed back for the rest of the
         run, the time and the channel with the largest relative level kept in the memory.
         """
